@@ -1,0 +1,42 @@
+"""Render settings as the core sees them (DESIGN.md sec. 9).
+
+``ui/properties.py`` owns the Blender PropertyGroup ``scene.planelight``;
+``render_engine.py`` copies it into this dataclass so the core and the
+benchmarks never need ``bpy``.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+METHODS = ("PATH", "LIGHT")
+PLANE_DOMAINS = ("DISK", "RECT", "HULL", "BOXES")
+DIRECTION_SAMPLINGS = ("UNIFORM", "LUMINANCE", "PRODUCT")
+
+
+@dataclass
+class RenderSettings:
+    method: str = "PATH"
+    samples: int = 16            # camera samples per pixel; light paths = samples x pixels
+    time_limit: float = 0.0      # seconds, 0 = no limit
+    seed: int = 0
+    max_bounces: int = 8
+    plane_domain: str = "HULL"
+    direction_sampling: str = "PRODUCT"
+    threads: int = 0             # 0 = all cores
+
+    def validated(self) -> "RenderSettings":
+        if self.method not in METHODS:
+            raise ValueError(f"unknown method {self.method!r}; expected one of {METHODS}")
+        if self.plane_domain not in PLANE_DOMAINS:
+            raise ValueError(f"unknown plane_domain {self.plane_domain!r}")
+        if self.direction_sampling not in DIRECTION_SAMPLINGS:
+            raise ValueError(f"unknown direction_sampling {self.direction_sampling!r}")
+        if self.samples < 1:
+            raise ValueError("samples must be at least 1")
+        if self.max_bounces < 0:
+            raise ValueError("max_bounces must be >= 0")
+        return self
+
+    def worker_count(self) -> int:
+        return self.threads if self.threads > 0 else (os.cpu_count() or 1)
