@@ -1,0 +1,598 @@
+"""Blender depsgraph -> ``SceneData`` (DESIGN.md sec. 2): the only exporter.
+
+Everything Blender-specific happens here; the result is plain numpy arrays.
+Decisions (each also visible as a warning to the user when it applies):
+
+- Geometry: every mesh-like object instance of the evaluated depsgraph
+  (modifiers and instancing applied), triangulated with ``loop_triangles``,
+  with Blender's corner normals (flat and smooth shading, custom normals,
+  "auto smooth" all come out right), moved to world space by the instance
+  matrix; normals by the inverse transpose, renormalised.  A mirroring
+  matrix (negative determinant) swaps the winding so the geometric normal
+  keeps pointing to the same side as the shading normals.
+- Triangles with a non-finite vertex or zero area are dropped (counted in a
+  warning); an empty scene is valid (background only, warning).
+- Lamps are not light sources here (the environment is the only light):
+  warned about and ignored.
+- Cameras: perspective only.  Orthographic and panoramic cameras raise
+  ``SceneError``; rendering them as a pinhole would silently give a
+  different picture.
+- Materials: Diffuse BSDF -> DIFFUSE(color); Glossy BSDF -> MIRROR(color)
+  (roughness > 0 warned, rendered as a perfect mirror); Glass BSDF ->
+  GLASS(color, IOR) (roughness > 0 warned, smooth); Principled BSDF:
+  Transmission Weight > 0.5 -> GLASS(base color, IOR), Metallic > 0.5 ->
+  MIRROR(base color), else DIFFUSE(base color).  Linked (textured) inputs use
+  the socket's own value, with a warning.  Anything else: warning + gray 0.8.
+- World: Background (or Emission) into the active World Output, with an
+  optional Environment Texture fed by an optional Mapping node.  The
+  ``mapping`` matrix is built so that the texture is looked up in direction
+  ``mapping @ w`` exactly as Cycles evaluates the Mapping node on the
+  default (Generated = view direction) coordinate.  Missing image ->
+  warning, Background color alone.  No node tree -> ``world.color``
+  (warning).  No world -> black (warning).
+"""
+from __future__ import annotations
+
+import math
+import os
+import time
+from typing import Callable, Dict, List, Optional, Tuple
+
+import numpy as np
+
+import bpy
+
+from .scene_data import (DIFFUSE, GLASS, MIRROR, CameraData, EnvironmentData, Materials,
+                         SceneData, SceneError)
+
+MESH_LIKE = {"MESH", "CURVE", "SURFACE", "META", "FONT", "CURVES", "POINTCLOUD", "VOLUME"}
+DEFAULT_GRAY = (0.8, 0.8, 0.8)
+DEFAULT_IOR = 1.45
+
+
+class ExportCancelled(Exception):
+    """The user pressed Esc while the scene was being exported."""
+
+
+# ---------------------------------------------------------------------------
+# small helpers
+
+class _Warnings:
+    """Ordered, de-duplicated list of messages for the user."""
+
+    def __init__(self):
+        self.items: List[str] = []
+        self._seen = set()
+
+    def add(self, msg: str):
+        if msg not in self._seen:
+            self._seen.add(msg)
+            self.items.append(msg)
+
+
+def _matrix_np(m) -> np.ndarray:
+    return np.array([list(row) for row in m], dtype=np.float64)
+
+
+def _rgb(socket) -> np.ndarray:
+    return np.array(socket.default_value[:3], dtype=np.float64)
+
+
+def _upstream(socket):
+    """The node feeding ``socket`` (through reroutes), or None."""
+    seen = 0
+    while socket is not None and socket.is_linked and seen < 64:
+        link = socket.links[0]
+        if not link.is_valid or link.is_muted:
+            return None
+        node = link.from_node
+        if node.type == "REROUTE":
+            socket = node.inputs[0]
+            seen += 1
+            continue
+        return node
+    return None
+
+
+def _active_output(node_tree, output_type: str):
+    """The active output node (target All or Cycles) of a node tree."""
+    outs = [n for n in node_tree.nodes if n.type == output_type]
+    if not outs:
+        return None
+    for n in outs:
+        if n.is_active_output and getattr(n, "target", "ALL") in ("ALL", "CYCLES"):
+            return n
+    for n in outs:
+        if getattr(n, "target", "ALL") in ("ALL", "CYCLES"):
+            return n
+    return outs[0]
+
+
+# ---------------------------------------------------------------------------
+# materials
+
+class _MaterialTable:
+    def __init__(self, warn: _Warnings):
+        self.warn = warn
+        self.kind: List[int] = []
+        self.color: List[Tuple[float, float, float]] = []
+        self.ior: List[float] = []
+        self.names: List[str] = []
+        self._index: Dict[object, int] = {}
+
+    def _add(self, key, name, kind, color, ior):
+        self._index[key] = len(self.kind)
+        self.kind.append(int(kind))
+        self.color.append(tuple(float(c) for c in np.clip(color, 0.0, None)))
+        self.ior.append(float(ior))
+        self.names.append(name)
+        return self._index[key]
+
+    def default(self) -> int:
+        key = ("<default gray>",)
+        if key not in self._index:
+            self._add(key, "<default gray>", DIFFUSE, DEFAULT_GRAY, DEFAULT_IOR)
+        return self._index[key]
+
+    def index(self, material) -> int:
+        if material is None:
+            return self.default()
+        key = material.name_full
+        if key not in self._index:
+            kind, color, ior = self._convert(material)
+            self._add(key, material.name, kind, color, ior)
+        return self._index[key]
+
+    def _socket_value(self, mat, node, name):
+        sock = node.inputs[name]
+        if sock.is_linked:
+            self.warn.add(f"Material '{mat.name}': input '{name}' of node '{node.name}' is "
+                          f"linked; Planelight uses the socket's own value instead")
+        v = sock.default_value
+        return np.array(v[:3], dtype=np.float64) if hasattr(v, "__len__") else float(v)
+
+    def _convert(self, mat):
+        gray = (DIFFUSE, DEFAULT_GRAY, DEFAULT_IOR)
+        tree = mat.node_tree
+        out = _active_output(tree, "OUTPUT_MATERIAL") if tree is not None else None
+        if out is None:
+            self.warn.add(f"Material '{mat.name}' has no node tree / Material Output node; "
+                          f"using gray diffuse 0.8")
+            return gray
+        node = _upstream(out.inputs["Surface"])
+        if node is None:
+            self.warn.add(f"Material '{mat.name}': nothing connected to the Material Output "
+                          f"surface; using gray diffuse 0.8")
+            return gray
+        if node.type == "BSDF_DIFFUSE":
+            return DIFFUSE, self._socket_value(mat, node, "Color"), DEFAULT_IOR
+        if node.type == "BSDF_GLOSSY":
+            rough = self._socket_value(mat, node, "Roughness")
+            if rough > 0.0:
+                self.warn.add(f"Material '{mat.name}': Glossy BSDF '{node.name}' has roughness "
+                              f"{rough:.3g}; rendered as a perfect mirror")
+            return MIRROR, self._socket_value(mat, node, "Color"), DEFAULT_IOR
+        if node.type == "BSDF_GLASS":
+            rough = self._socket_value(mat, node, "Roughness")
+            if rough > 0.0:
+                self.warn.add(f"Material '{mat.name}': Glass BSDF '{node.name}' has roughness "
+                              f"{rough:.3g}; rendered as smooth glass")
+            return (GLASS, self._socket_value(mat, node, "Color"),
+                    self._socket_value(mat, node, "IOR"))
+        if node.type == "BSDF_PRINCIPLED":
+            base = self._socket_value(mat, node, "Base Color")
+            if self._socket_value(mat, node, "Transmission Weight") > 0.5:
+                return GLASS, base, self._socket_value(mat, node, "IOR")
+            if self._socket_value(mat, node, "Metallic") > 0.5:
+                return MIRROR, base, DEFAULT_IOR
+            return DIFFUSE, base, DEFAULT_IOR
+        self.warn.add(f"Material '{mat.name}': node '{node.name}' ({node.bl_idname}) is not "
+                      f"supported; using gray diffuse 0.8")
+        return gray
+
+    def build(self) -> Materials:
+        if not self.kind:
+            return Materials.default_gray()
+        return Materials(kind=np.array(self.kind, np.int32),
+                         color=np.array(self.color, np.float64).reshape(-1, 3),
+                         ior=np.array(self.ior, np.float64), names=list(self.names))
+
+
+# ---------------------------------------------------------------------------
+# meshes
+
+def _read_mesh(obj):
+    """Local-space arrays of an evaluated object, or None if it has no triangles.
+
+    Returns (co (V,3) f64, tris (T,3) i32, normals (T,3,3) f64, slot (T,) i32).
+    """
+    try:
+        mesh = obj.to_mesh()
+    except RuntimeError:
+        return None
+    if mesh is None:
+        return None
+    try:
+        mesh.calc_loop_triangles()
+        nv, nt = len(mesh.vertices), len(mesh.loop_triangles)
+        if nt == 0:
+            return None
+        co = np.empty(nv * 3, np.float32)
+        mesh.vertices.foreach_get("co", co)
+        tris = np.empty(nt * 3, np.int32)
+        mesh.loop_triangles.foreach_get("vertices", tris)
+        slot = np.empty(nt, np.int32)
+        mesh.loop_triangles.foreach_get("material_index", slot)
+        if hasattr(mesh, "corner_normals"):          # Blender 4.1+
+            loops = np.empty(nt * 3, np.int32)
+            mesh.loop_triangles.foreach_get("loops", loops)
+            cn = np.empty(len(mesh.corner_normals) * 3, np.float32)
+            mesh.corner_normals.foreach_get("vector", cn)
+            nrm = cn.reshape(-1, 3)[loops]
+        else:
+            nrm = np.empty(nt * 9, np.float32)
+            mesh.loop_triangles.foreach_get("split_normals", nrm)
+        return (co.reshape(-1, 3).astype(np.float64), tris.reshape(-1, 3),
+                nrm.reshape(-1, 3, 3).astype(np.float64), slot)
+    finally:
+        obj.to_mesh_clear()
+
+
+def _to_world(local, m: np.ndarray):
+    co, tris, nrm, slot = local
+    lin, t = m[:3, :3], m[:3, 3]
+    with np.errstate(all="ignore"):
+        wco = co @ lin.T + t
+        try:
+            nmat = np.linalg.inv(lin).T
+        except np.linalg.LinAlgError:                    # flattened by a zero scale
+            nmat = np.linalg.pinv(lin).T
+        wn = nrm @ nmat.T
+    if np.linalg.det(lin) < 0.0:                         # mirrored: keep winding vs normals
+        tris = tris[:, [0, 2, 1]]
+        wn = wn[:, [0, 2, 1]]
+    return wco, tris, wn, slot
+
+
+def _clean_triangles(co, tris, nrm):
+    """Masks and repaired normals: drop non-finite and zero-area triangles.
+
+    Returns (keep (T,) bool, n_nonfinite, n_degenerate, normals).
+    """
+    p = co[tris]                                                  # (T,3,3)
+    finite = np.isfinite(p).all(axis=(1, 2))
+    with np.errstate(all="ignore"):
+        e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
+        ng = np.cross(e1, e2)
+        area2 = np.linalg.norm(ng, axis=1)
+        scale2 = np.maximum((e1 * e1).sum(1), (e2 * e2).sum(1))
+        # zero area, up to float32 round-off of the vertex positions
+        degenerate = finite & ~(area2 > 1e-7 * scale2)
+        keep = finite & ~degenerate
+        ln = np.linalg.norm(nrm, axis=2, keepdims=True)
+        nrm = nrm / ln
+        gn = ng / area2[:, None]
+    bad = ~np.isfinite(nrm).all(axis=2) | (ln[..., 0] < 1e-12)
+    if bad.any():                                                  # fall back to the face normal
+        nrm = np.where(bad[..., None], gn[:, None, :], nrm)
+    return keep, int((~finite).sum()), int(degenerate.sum()), nrm
+
+
+# ---------------------------------------------------------------------------
+# camera
+
+def render_size(scene) -> Tuple[int, int]:
+    """Final image size in pixels, resolution percentage included (as Blender)."""
+    r = scene.render
+    return (max(1, r.resolution_x * r.resolution_percentage // 100),
+            max(1, r.resolution_y * r.resolution_percentage // 100))
+
+
+def export_camera(depsgraph, scene) -> CameraData:
+    cam_obj = scene.camera
+    if cam_obj is None:
+        raise SceneError("Scene has no camera: add a camera and make it the active scene camera")
+    cam_eval = cam_obj.evaluated_get(depsgraph)
+    if cam_eval.type != "CAMERA":
+        raise SceneError(f"Scene camera '{cam_obj.name}' is a {cam_eval.type.lower()} object, "
+                         f"not a camera")
+    if cam_eval.data.type != "PERSP":
+        raise SceneError(f"Camera '{cam_obj.name}' is {cam_eval.data.type.lower()}; Planelight "
+                         f"renders perspective (pinhole) cameras only")
+    w, h = render_size(scene)
+    r = scene.render
+    proj = cam_eval.calc_matrix_camera(depsgraph, x=w, y=h,
+                                       scale_x=r.pixel_aspect_x, scale_y=r.pixel_aspect_y)
+    loc, rot, _scale = cam_eval.matrix_world.decompose()
+    c2w = np.eye(4)
+    c2w[:3, :3] = _matrix_np(rot.to_matrix())
+    c2w[:3, 3] = tuple(loc)
+    return CameraData(cam_to_world=c2w, projection=_matrix_np(proj), width=w, height=h)
+
+
+# ---------------------------------------------------------------------------
+# world
+
+def _srgb_to_linear(c: np.ndarray) -> np.ndarray:
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def read_image(image, warn: _Warnings) -> Optional[np.ndarray]:
+    """(h, w, 3) float32 scene-linear, row 0 the top row; None if unusable."""
+    path = bpy.path.abspath(image.filepath) if image.filepath else ""
+    label = f"'{image.name}'" + (f" ({path})" if path else "")
+    try:
+        w, h = image.size
+        n = len(image.pixels) if w * h > 0 else 0
+    except (RuntimeError, ReferenceError):
+        w = h = n = 0
+    if w * h == 0 or n == 0:
+        warn.add(f"Environment image {label} could not be loaded (missing or unreadable "
+                 f"file); using the Background color alone")
+        return None
+    px = np.empty(n, np.float32)
+    image.pixels.foreach_get(px)
+    ch = n // (w * h)
+    px = px.reshape(h, w, ch)
+    if ch >= 3:
+        rgb = px[..., :3]
+    else:
+        rgb = np.repeat(px[..., :1], 3, axis=2)
+    # ``image.pixels`` holds scene-linear floats for float images, but the raw
+    # (display-encoded) values for 8-bit images.
+    space = image.colorspace_settings.name
+    if not image.is_float:
+        if space.lower().startswith("srgb"):
+            rgb = _srgb_to_linear(rgb.astype(np.float64))
+        elif space not in ("Non-Color", "Linear Rec.709", "Linear", "Raw"):
+            warn.add(f"Environment image {label}: color space '{space}' is read as sRGB")
+            rgb = _srgb_to_linear(rgb.astype(np.float64))
+    rgb = np.nan_to_num(np.asarray(rgb, np.float32), nan=0.0, posinf=0.0, neginf=0.0)
+    rgb = np.maximum(rgb, 0.0)
+    return np.ascontiguousarray(rgb[::-1])                # bottom-up -> row 0 at the top
+
+
+def _euler_xyz(rx, ry, rz) -> np.ndarray:
+    """Rz @ Ry @ Rx, Blender's (and Cycles') XYZ Euler convention."""
+    cx, sx, cy, sy, cz, sz = (math.cos(rx), math.sin(rx), math.cos(ry), math.sin(ry),
+                              math.cos(rz), math.sin(rz))
+    Rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+    Ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+    Rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
+    return Rz @ Ry @ Rx
+
+
+def mapping_matrix(node, warn: _Warnings, where: str) -> np.ndarray:
+    """3x3 matrix M of a Mapping node acting on a direction: lookup = M @ w.
+
+    Cycles (svm_mapping): POINT = T R S v, VECTOR = R S v,
+    TEXTURE = S^-1 R^-1 (v - T), NORMAL = normalize(R S^-1 v).  Translation
+    has no meaning for a direction (the lookup normalises), so it is dropped
+    with a warning; scale is kept (a negative scale mirrors the map).  The
+    core normalises ``M @ w`` before the lookup.
+    """
+    def val(name):
+        s = node.inputs.get(name)
+        if s is None:
+            return None
+        if s.is_linked:
+            warn.add(f"{where}: input '{name}' of Mapping node '{node.name}' is linked; "
+                     f"using its own value")
+        return np.array(s.default_value[:3], dtype=np.float64)
+
+    vtype = node.vector_type
+    rot = val("Rotation")
+    scale = val("Scale")
+    loc = val("Location")
+    R = _euler_xyz(*rot) if rot is not None else np.eye(3)
+    S = np.diag(scale) if scale is not None else np.eye(3)
+    if loc is not None and vtype in ("POINT", "TEXTURE") and np.any(np.abs(loc) > 0):
+        warn.add(f"{where}: Mapping node '{node.name}' location is ignored for an "
+                 f"environment direction")
+    with np.errstate(all="ignore"):
+        if vtype in ("POINT", "VECTOR"):
+            M = R @ S
+        elif vtype == "TEXTURE":
+            M = np.diag(1.0 / np.where(np.diag(S) == 0, np.inf, np.diag(S))) @ R.T
+        else:                                                      # NORMAL
+            M = R @ np.diag(1.0 / np.where(np.diag(S) == 0, np.inf, np.diag(S)))
+    if not np.isfinite(M).all() or abs(np.linalg.det(M)) < 1e-12:
+        warn.add(f"{where}: Mapping node '{node.name}' has a zero scale; ignored")
+        return np.eye(3)
+    return M
+
+
+def export_environment(scene, warn: _Warnings) -> EnvironmentData:
+    world = scene.world
+    if world is None:
+        warn.add("Scene has no world: the environment is black (no light)")
+        return EnvironmentData(color=np.zeros(3), strength=0.0)
+    tree = world.node_tree
+    out = _active_output(tree, "OUTPUT_WORLD") if tree is not None else None
+    if out is None:
+        warn.add(f"World '{world.name}' has no nodes (no World Output); using its "
+                 f"Viewport Display color {tuple(round(c, 4) for c in world.color)}")
+        return EnvironmentData(color=np.array(world.color[:3], np.float64), strength=1.0)
+    where = f"World '{world.name}'"
+    node = _upstream(out.inputs["Surface"])
+    if node is None:
+        warn.add(f"{where}: nothing connected to the World Output surface; the "
+                 f"environment is black")
+        return EnvironmentData(color=np.zeros(3), strength=0.0)
+    if node.type not in ("BACKGROUND", "EMISSION"):
+        warn.add(f"{where}: node '{node.name}' ({node.bl_idname}) is not supported as world "
+                 f"surface; using the world color {tuple(round(c, 4) for c in world.color)}")
+        return EnvironmentData(color=np.array(world.color[:3], np.float64), strength=1.0)
+
+    strength_sock = node.inputs["Strength"]
+    if strength_sock.is_linked:
+        warn.add(f"{where}: Strength of '{node.name}' is linked; using its own value")
+    strength = float(strength_sock.default_value)
+    color_sock = node.inputs["Color"]
+    env = EnvironmentData(color=_rgb(color_sock), strength=strength)
+    if not color_sock.is_linked:
+        return env
+    tex = _upstream(color_sock)
+    if tex is None or tex.type != "TEX_ENVIRONMENT":
+        name = "?" if tex is None else f"'{tex.name}' ({tex.bl_idname})"
+        warn.add(f"{where}: node {name} feeding the Background color is not supported; "
+                 f"using the Background color {tuple(round(c, 4) for c in env.color)}")
+        return env
+    if tex.image is None:
+        warn.add(f"{where}: Environment Texture '{tex.name}' has no image; using the "
+                 f"Background color")
+        return env
+    if tex.projection != "EQUIRECTANGULAR":
+        warn.add(f"{where}: Environment Texture '{tex.name}' projection {tex.projection} is "
+                 f"read as equirectangular")
+    interp = tex.interpolation
+    if interp not in ("Linear", "Closest"):
+        warn.add(f"{where}: Environment Texture '{tex.name}' interpolation {interp} is "
+                 f"rendered as Linear")
+        interp = "Linear"
+    mapping = np.eye(3)
+    vec = tex.inputs["Vector"]
+    if vec.is_linked:
+        src = _upstream(vec)
+        if src is not None and src.type == "MAPPING":
+            mapping = mapping_matrix(src, warn, where)
+            coord = _upstream(src.inputs["Vector"])
+            if coord is None:
+                warn.add(f"{where}: Vector input of Mapping node '{src.name}' is not linked; "
+                         f"using the view direction (Generated)")
+        else:
+            coord = src
+        if coord is not None and not (coord.type == "TEX_COORD" and _linked_output(
+                coord, vec if src is coord else src.inputs["Vector"]) == "Generated"):
+            warn.add(f"{where}: node '{coord.name}' ({coord.bl_idname}) as texture "
+                     f"coordinate is not supported; using the view direction (Generated)")
+    image = read_image(tex.image, warn)
+    if image is None:
+        return env
+    env.image = image
+    env.color = np.ones(3)
+    env.mapping = mapping
+    env.interpolation = interp
+    return env
+
+
+def _linked_output(node, to_socket) -> Optional[str]:
+    """Name of the output of ``node`` that reaches ``to_socket`` (through reroutes)."""
+    sock = to_socket
+    for _ in range(64):
+        if not sock.is_linked:
+            return None
+        link = sock.links[0]
+        if link.from_node == node:
+            return link.from_socket.name
+        if link.from_node.type != "REROUTE":
+            return None
+        sock = link.from_node.inputs[0]
+    return None
+
+
+# ---------------------------------------------------------------------------
+# the scene
+
+def export_scene(depsgraph, scene=None, cancel: Optional[Callable[[], bool]] = None,
+                 progress: Optional[Callable[[float, str], None]] = None) -> SceneData:
+    """Read the evaluated scene into a ``SceneData``.
+
+    cancel() -> bool is polled between objects (raises ``ExportCancelled``);
+    progress(fraction, "4/23 objects") is called as objects are converted.
+    Raises ``SceneError`` for input that cannot be rendered at all.
+    """
+    scene = scene if scene is not None else depsgraph.scene
+    warn = _Warnings()
+    camera = export_camera(depsgraph, scene)
+    environment = export_environment(scene, warn)
+
+    mats = _MaterialTable(warn)
+    verts: List[np.ndarray] = []
+    tris: List[np.ndarray] = []
+    norms: List[np.ndarray] = []
+    mat_ids: List[np.ndarray] = []
+    obj_ids: List[np.ndarray] = []
+    names: List[str] = []
+    cache: Dict[tuple, object] = {}      # (object, data) names -> local arrays (instancing)
+    lamps: List[str] = []
+    n_nonfinite = n_degenerate = 0
+    n_vert = 0
+    total = max(1, len(depsgraph.objects))
+    done = 0
+    last_report = 0.0
+
+    for inst in depsgraph.object_instances:
+        if cancel is not None and cancel():
+            raise ExportCancelled()
+        obj = inst.object
+        if not inst.is_instance:
+            done += 1
+        now = time.monotonic()
+        if progress is not None and now - last_report > 0.1:
+            last_report = now
+            progress(min(done / total, 1.0), f"{done}/{total} objects")
+        if obj.type == "LIGHT":
+            lamps.append(obj.name)
+            continue
+        if obj.type not in MESH_LIKE or not inst.show_self:
+            continue
+        key = (obj.name_full, obj.data.name_full if obj.data is not None else "")
+        if key not in cache:
+            local = _read_mesh(obj)
+            slots = [s.material for s in obj.material_slots]
+            cache[key] = None if local is None else (local, [mats.index(m) for m in slots])
+        entry = cache[key]
+        if entry is None:
+            continue
+        local, slot_mats = entry
+        co, t, n, slot = _to_world(local, _matrix_np(inst.matrix_world))
+        keep, bad_f, bad_d, n = _clean_triangles(co, t, n)
+        n_nonfinite += bad_f
+        n_degenerate += bad_d
+        if not keep.any():
+            continue
+        t, n, slot = t[keep], n[keep], slot[keep]
+        if slot_mats:
+            lut = np.array(slot_mats, np.int32)
+            mid = lut[np.clip(slot, 0, len(lut) - 1)]
+        else:
+            mid = np.full(len(t), mats.default(), np.int32)
+        co = np.where(np.isfinite(co), co, 0.0)         # unreferenced bad vertices
+        name = obj.name if not inst.is_instance else (
+            f"{obj.name} (instance of {inst.parent.name if inst.parent else '?'})")
+        verts.append(co.astype(np.float32))
+        tris.append((t + n_vert).astype(np.int32))
+        norms.append(n.astype(np.float32))
+        mat_ids.append(mid)
+        obj_ids.append(np.full(len(t), len(names), np.int32))
+        names.append(name)
+        n_vert += len(co)
+    if progress is not None:
+        progress(1.0, f"{done}/{total} objects")
+
+    if lamps:
+        shown = ", ".join(f"'{n}'" for n in lamps[:5]) + (" ..." if len(lamps) > 5 else "")
+        warn.add(f"{len(lamps)} lamp(s) ignored ({shown}): Planelight lights the scene with "
+                 f"the world only")
+    if n_nonfinite:
+        warn.add(f"Dropped {n_nonfinite} triangle(s) with NaN or infinite vertices")
+    if n_degenerate:
+        warn.add(f"Dropped {n_degenerate} degenerate (zero-area) triangle(s)")
+    if tris:
+        vertices = np.concatenate(verts)
+        triangles = np.concatenate(tris)
+        normals = np.concatenate(norms)
+        material = np.concatenate(mat_ids)
+        object_id = np.concatenate(obj_ids)
+    else:
+        warn.add("scene has no geometry: only the background is rendered")
+        vertices = np.zeros((0, 3), np.float32)
+        triangles = np.zeros((0, 3), np.int32)
+        normals = np.zeros((0, 3, 3), np.float32)
+        material = np.zeros(0, np.int32)
+        object_id = np.zeros(0, np.int32)
+    return SceneData(vertices=vertices, triangles=triangles, normals=normals,
+                     material=material, object_id=object_id, object_names=names,
+                     materials=mats.build(), camera=camera, environment=environment,
+                     warnings=warn.items)

@@ -1,0 +1,146 @@
+"""The Blender RenderEngine: export, run the core, put pixels back (thin glue).
+
+One call of ``render`` renders one view layer:
+1. export the depsgraph (``export.py``), polling Esc; fatal input -> an
+   {'ERROR'} report, and nothing else happens;
+2. report the exporter's and later the core's warnings as {'WARNING'};
+3. run the core with ``cancel=self.test_break`` and show each completed pass
+   in the image editor (``update_result``), progress and stats as it goes;
+4. write the final (or, after Esc, the partial) image and the statistics
+   (render metadata + stats line), then ``end_result``.
+"""
+from __future__ import annotations
+
+import time
+from typing import List, Tuple
+
+import numpy as np
+
+import bpy
+
+from .export import ExportCancelled, export_scene, render_size
+from .scene_data import SceneError
+
+# Reports of the last render, newest last: (level, message).  Blender shows
+# them in the UI; tests and scripts read them here.
+LAST_REPORTS: List[Tuple[str, str]] = []
+LAST_STATS: dict = {}
+
+
+def _rgba(image: np.ndarray, width: int, height: int) -> np.ndarray:
+    """(H, W, 3) running estimate, row 0 bottom -> flat float32 RGBA, alpha 1."""
+    img = np.asarray(image, np.float32)
+    if img.shape[:2] != (height, width):
+        raise ValueError(f"core returned a {img.shape[1]}x{img.shape[0]} image for a "
+                         f"{width}x{height} render")
+    out = np.ones((height, width, 4), np.float32)
+    out[..., :3] = np.nan_to_num(img[..., :3], nan=0.0, posinf=0.0, neginf=0.0)
+    return out.reshape(-1)
+
+
+def _stats_line(stats: dict) -> str:
+    parts = []
+    for k, v in stats.items():
+        if isinstance(v, float):
+            parts.append(f"{k} {v:.4g}")
+        else:
+            parts.append(f"{k} {v}")
+    return " | ".join(parts)
+
+
+class PlanelightRenderEngine(bpy.types.RenderEngine):
+    bl_idname = "PLANELIGHT"
+    bl_label = "Planelight"
+    bl_use_preview = False
+    bl_use_shading_nodes_custom = False     # materials/worlds use Blender's shader nodes
+    bl_use_eevee_viewport = True            # material preview / viewport: EEVEE
+
+    def _report(self, level: str, msg: str):
+        LAST_REPORTS.append((level, msg))
+        self.report({level}, msg)
+
+    def render(self, depsgraph):
+        LAST_REPORTS.clear()
+        LAST_STATS.clear()
+        scene = depsgraph.scene
+        t0 = time.monotonic()
+
+        # 1. export
+        self.update_stats("", "Planelight | Exporting scene")
+
+        def export_progress(fraction, text):
+            self.update_progress(0.0)
+            self.update_stats("", f"Planelight | Exporting {text}")
+
+        try:
+            data = export_scene(depsgraph, scene, cancel=self.test_break,
+                                progress=export_progress)
+        except ExportCancelled:
+            self._report("INFO", "Planelight: render cancelled during export")
+            return
+        except SceneError as err:
+            self._report("ERROR", f"Planelight: {err}")
+            return
+        for w in data.warnings:
+            self._report("WARNING", f"Planelight: {w}")
+        t_export = time.monotonic() - t0
+
+        # 2. settings and the core
+        try:
+            settings = scene.planelight.to_render_settings().validated()
+        except ValueError as err:
+            self._report("ERROR", f"Planelight: invalid settings: {err}")
+            return
+        try:
+            from .renderer import render as core_render
+        except ImportError as err:
+            self._report("ERROR", f"Planelight: the renderer core could not be loaded ({err})")
+            return
+
+        width, height = render_size(scene)
+        result = self.begin_result(0, 0, width, height, layer=depsgraph.view_layer.name)
+        try:
+            combined = result.layers[0].passes["Combined"]
+
+            def update(image):
+                combined.rect.foreach_set(_rgba(image, width, height))
+                self.update_result(result)
+
+            def progress(fraction, stats):
+                self.update_progress(float(min(max(fraction, 0.0), 1.0)))
+                self.update_stats("", f"Planelight | {stats}")
+
+            try:
+                out = core_render(data, settings, cancel=self.test_break,
+                                  progress=progress, update=update)
+            except Exception as err:        # keep Blender alive, say what happened
+                self._report("ERROR", f"Planelight: render failed: {type(err).__name__}: {err}")
+                return
+
+            combined.rect.foreach_set(_rgba(out.image, width, height))
+            for w in getattr(out, "warnings", []) or []:
+                self._report("WARNING", f"Planelight: {w}")
+
+            # 3. statistics: metadata + stats line
+            stats = {"export_s": round(t_export, 3)}
+            stats.update(getattr(out, "stats", {}) or {})
+            stats["passes"] = int(out.passes)
+            stats["cancelled"] = bool(out.cancelled)
+            LAST_STATS.update(stats)
+            if hasattr(result, "stamp_data_add_field"):
+                for k, v in stats.items():
+                    result.stamp_data_add_field(f"Planelight {k}", str(v))
+            line = _stats_line(stats)
+            self.update_stats("", f"Planelight | {'Cancelled | ' if out.cancelled else ''}{line}")
+            if out.cancelled:
+                self._report("INFO", f"Planelight: cancelled after {out.passes} pass(es)")
+        finally:
+            self.end_result(result)
+
+
+def register():
+    bpy.utils.register_class(PlanelightRenderEngine)
+
+
+def unregister():
+    bpy.utils.unregister_class(PlanelightRenderEngine)

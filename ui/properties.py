@@ -1,0 +1,97 @@
+"""``scene.planelight``: the user settings of DESIGN.md sec. 9.
+
+The defaults come from ``engine.settings.RenderSettings`` so the UI and the
+core can never disagree.  Enum items carry explicit indices: Blender stores
+the index in .blend files, so reordering or inserting items later must keep
+these numbers (append new items with new numbers).
+"""
+import bpy
+from bpy.props import EnumProperty, FloatProperty, IntProperty, PointerProperty
+
+from ..engine.settings import RenderSettings
+
+_DEFAULTS = RenderSettings()
+
+METHOD_ITEMS = [
+    ("PATH", "Path Tracing",
+     "Camera path tracer: next event estimation to the environment, BSDF "
+     "sampling, multiple importance sampling", 0),
+    ("LIGHT", "Light Tracing",
+     "Light tracer whose paths start on the environment by plane sampling; "
+     "camera rays cover what a light tracer cannot reach", 1),
+]
+
+PLANE_DOMAIN_ITEMS = [
+    ("DISK", "Disk", "Disk of the scene's bounding sphere radius (pbrt-v4, Mitsuba 3)", 0),
+    ("RECT", "Rectangle", "Bounding rectangle of the projected scene box", 1),
+    ("HULL", "Box Projection", "Exact projection of the scene's bounding box (a hexagon)", 2),
+    ("BOXES", "Object Boxes", "Union of the projections of per-object bounding boxes", 3),
+]
+
+DIRECTION_SAMPLING_ITEMS = [
+    ("UNIFORM", "Uniform", "Uniform directions over the sphere", 0),
+    ("LUMINANCE", "Luminance", "Directions proportional to the environment's luminance", 1),
+    ("PRODUCT", "Luminance x Area",
+     "Luminance times the area of the plane region, so photons carry nearly equal flux", 2),
+]
+
+
+def _enum_default(items, name):
+    if name not in {i[0] for i in items}:
+        raise ValueError(f"default {name!r} is not one of the enum items")
+    return name
+
+
+class PlanelightRenderSettings(bpy.types.PropertyGroup):
+    method: EnumProperty(
+        name="Method", description="Rendering algorithm",
+        items=METHOD_ITEMS, default=_enum_default(METHOD_ITEMS, _DEFAULTS.method))
+    samples: IntProperty(
+        name="Samples",
+        description="Camera samples per pixel; the light tracer emits samples x pixels paths",
+        default=_DEFAULTS.samples, min=1, soft_max=4096)
+    time_limit: FloatProperty(
+        name="Time Limit",
+        description="Stop after this many seconds, or when all samples are done, "
+                    "whichever comes first (0 = no limit)",
+        default=_DEFAULTS.time_limit, min=0.0, soft_max=3600.0, subtype='TIME_ABSOLUTE',
+        unit='TIME_ABSOLUTE')
+    seed: IntProperty(
+        name="Seed", description="Random seed; the same seed gives the same image",
+        default=_DEFAULTS.seed, min=0)
+    max_bounces: IntProperty(
+        name="Max Bounces", description="Maximum number of bounces of a path",
+        default=_DEFAULTS.max_bounces, min=0, soft_max=64)
+    plane_domain: EnumProperty(
+        name="Plane Region",
+        description="Region of the plane perpendicular to a light direction on which "
+                    "light paths start",
+        items=PLANE_DOMAIN_ITEMS,
+        default=_enum_default(PLANE_DOMAIN_ITEMS, _DEFAULTS.plane_domain))
+    direction_sampling: EnumProperty(
+        name="Directions", description="How light directions are chosen on the environment",
+        items=DIRECTION_SAMPLING_ITEMS,
+        default=_enum_default(DIRECTION_SAMPLING_ITEMS, _DEFAULTS.direction_sampling))
+    threads: IntProperty(
+        name="Threads", description="Worker threads (0 = all cores)",
+        default=_DEFAULTS.threads, min=0, soft_max=256)
+
+    def to_render_settings(self) -> RenderSettings:
+        """The core's plain settings object (no bpy types inside)."""
+        return RenderSettings(
+            method=self.method, samples=int(self.samples), time_limit=float(self.time_limit),
+            seed=int(self.seed), max_bounces=int(self.max_bounces),
+            plane_domain=self.plane_domain, direction_sampling=self.direction_sampling,
+            threads=int(self.threads))
+
+
+def register():
+    bpy.utils.register_class(PlanelightRenderSettings)
+    bpy.types.Scene.planelight = PointerProperty(
+        type=PlanelightRenderSettings, name="Planelight", description="Planelight render settings")
+
+
+def unregister():
+    if hasattr(bpy.types.Scene, "planelight"):
+        del bpy.types.Scene.planelight
+    bpy.utils.unregister_class(PlanelightRenderSettings)
