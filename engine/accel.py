@@ -1,0 +1,123 @@
+"""The Embree scene: batched, thread-safe ray queries and surface records.
+
+``embreex`` releases the GIL inside ``EmbreeScene.run``, so worker threads
+query one committed scene concurrently.  Rays start at tnear = 0: callers
+offset origins with ``spawn`` (DESIGN.md sec. 5).
+"""
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+
+from .scene_data import SceneData
+
+_MISS_T = 1e30
+
+
+class Hits:
+    """Result of an intersection batch (only the hit lanes are meaningful)."""
+    __slots__ = ("hit", "t", "prim", "u", "v")
+
+    def __init__(self, hit, t, prim, u, v):
+        self.hit, self.t, self.prim, self.u, self.v = hit, t, prim, u, v
+
+
+class Accel:
+    def __init__(self, scene: SceneData):
+        self.warnings = []
+        V = np.asarray(scene.vertices, np.float64)
+        F = np.asarray(scene.triangles, np.int64)
+        N = np.asarray(scene.normals, np.float64)
+        # Guard the core against what the exporter should already have dropped.
+        keep = np.ones(len(F), bool)
+        if len(F):
+            p = V[F]                                          # (T, 3, 3)
+            ng = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+            area2 = np.linalg.norm(ng, axis=1)
+            keep = np.isfinite(p).all(axis=(1, 2)) & (area2 > 0) & np.isfinite(area2)
+            dropped = int((~keep).sum())
+            if dropped:
+                self.warnings.append(f"{dropped} degenerate or non-finite triangles ignored.")
+        self.index = np.nonzero(keep)[0]                       # Embree prim -> scene triangle
+        F = F[keep]
+        self.p0 = V[F[:, 0]] if len(F) else np.zeros((0, 3))
+        self.e1 = V[F[:, 1]] - self.p0 if len(F) else np.zeros((0, 3))
+        self.e2 = V[F[:, 2]] - self.p0 if len(F) else np.zeros((0, 3))
+        ng = np.cross(self.e1, self.e2)
+        self.ng = ng / np.maximum(np.linalg.norm(ng, axis=1, keepdims=True), 1e-300)
+        ns = N[keep] if len(N) else np.zeros((0, 3, 3))
+        bad = ~np.isfinite(ns).all(axis=2) | (np.linalg.norm(ns, axis=2) < 1e-12)
+        ns = np.where(bad[:, :, None], self.ng[:, None, :], ns)
+        self.ns = ns
+        self.material = np.asarray(scene.material, np.int64)[keep]
+        self.object_id = np.asarray(scene.object_id, np.int64)[keep]
+        self.num_prims = len(F)
+        lo, hi = (np.vstack([self.p0, self.p0 + self.e1, self.p0 + self.e2]).min(axis=0),
+                  np.vstack([self.p0, self.p0 + self.e1, self.p0 + self.e2]).max(axis=0)) \
+            if len(F) else (np.zeros(3), np.zeros(3))
+        self.box = np.stack([lo, hi])
+        self.extent = float(max(np.max(hi - lo), 1e-6))
+        self.eps = 1e-5 * max(self.extent, float(np.max(np.abs(self.box))) if len(F) else 1.0)
+        self._scene = None
+        if len(F):
+            from embreex import rtcore_scene, mesh_construction
+            self._scene = rtcore_scene.EmbreeScene()
+            verts = np.ascontiguousarray(V.astype(np.float32))
+            mesh_construction.TriangleMesh(self._scene, verts,
+                                           np.ascontiguousarray(F.astype(np.int32)))
+        self._lock = threading.Lock()
+        self.embree_seconds = 0.0
+        self.rays = 0
+
+    def _account(self, dt, n):
+        with self._lock:
+            self.embree_seconds += dt
+            self.rays += n
+
+    def intersect(self, o: np.ndarray, d: np.ndarray) -> Hits:
+        n = len(o)
+        if self._scene is None or n == 0:
+            z = np.zeros(n)
+            return Hits(np.zeros(n, bool), z + _MISS_T, np.zeros(n, np.int64), z, z)
+        t0 = time.perf_counter()
+        r = self._scene.run(np.ascontiguousarray(o, np.float32),
+                            np.ascontiguousarray(d, np.float32), output=True)
+        self._account(time.perf_counter() - t0, n)
+        prim = r["primID"].astype(np.int64)
+        hit = prim >= 0
+        return Hits(hit, r["tfar"].astype(np.float64), np.where(hit, prim, 0),
+                    r["u"].astype(np.float64), r["v"].astype(np.float64))
+
+    def occluded(self, o: np.ndarray, d: np.ndarray, tmax: np.ndarray) -> np.ndarray:
+        n = len(o)
+        if self._scene is None or n == 0:
+            return np.zeros(n, bool)
+        t0 = time.perf_counter()
+        r = self._scene.run(np.ascontiguousarray(o, np.float32),
+                            np.ascontiguousarray(d, np.float32),
+                            dists=np.ascontiguousarray(np.minimum(tmax, 1e37), np.float32),
+                            query="OCCLUDED")
+        self._account(time.perf_counter() - t0, n)
+        return r != -1
+
+    def surface(self, h: Hits, idx=None):
+        """Position, unit geometric normal, unit shading normal, material id."""
+        prim = h.prim if idx is None else h.prim[idx]
+        u = h.u if idx is None else h.u[idx]
+        v = h.v if idx is None else h.v[idx]
+        p = self.p0[prim] + u[:, None] * self.e1[prim] + v[:, None] * self.e2[prim]
+        b0 = (1.0 - u - v)[:, None]
+        ns = b0 * self.ns[prim, 0] + u[:, None] * self.ns[prim, 1] + v[:, None] * self.ns[prim, 2]
+        ln = np.linalg.norm(ns, axis=1, keepdims=True)
+        ng = self.ng[prim]
+        ns = np.where(ln > 1e-12, ns / np.maximum(ln, 1e-300), ng)
+        return p, ng, ns, self.material[prim]
+
+    def spawn(self, p: np.ndarray, ng: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """Ray origin just off the surface on the side that d leaves towards."""
+        side = np.sign(np.einsum("ij,ij->i", d, ng))
+        side = np.where(side == 0, 1.0, side)
+        scale = self.eps + 1e-6 * np.abs(p).max(axis=1, keepdims=True)
+        return p + ng * (side[:, None] * scale)

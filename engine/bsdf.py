@@ -1,0 +1,151 @@
+"""Vectorized BSDFs: DIFFUSE (two-sided Lambert), MIRROR, GLASS.
+
+All functions take per-lane arrays: outgoing direction ``wo`` (towards where
+the path came from), unit geometric normal ``ng`` and shading normal ``ns``.
+``sample`` returns the new direction, the throughput factor f |cos| / pdf
+(with the adjoint correction in importance mode), the solid-angle pdf (0 for
+delta lobes), a delta flag and a validity mask.
+
+Transport modes (Veach 1997, sec. 5.2-5.3):
+- RADIANCE (camera paths): refraction scales radiance by 1/eta^2;
+- IMPORTANCE (light paths): flux is not scaled, and shading normals need
+  the adjoint factor |wo.ns| |wi.ng| / (|wo.ng| |wi.ns|).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .scene_data import DIFFUSE, MIRROR, GLASS
+
+RADIANCE = 0
+IMPORTANCE = 1
+INV_PI = 1.0 / np.pi
+
+
+def dot(a, b):
+    return np.einsum("ij,ij->i", a, b)
+
+
+def frame(n):
+    """Orthonormal (t, b) perpendicular to unit n (Duff et al. 2017)."""
+    s = np.where(n[:, 2] >= 0, 1.0, -1.0)
+    a = -1.0 / (s + n[:, 2])
+    b = n[:, 0] * n[:, 1] * a
+    t = np.stack([1.0 + s * n[:, 0] ** 2 * a, s * b, -s * n[:, 0]], axis=-1)
+    bb = np.stack([b, s + n[:, 1] ** 2 * a, -n[:, 1]], axis=-1)
+    return t, bb
+
+
+def cosine_hemisphere(n, u1, u2):
+    r = np.sqrt(u1)
+    phi = 2.0 * np.pi * u2
+    x, y = r * np.cos(phi), r * np.sin(phi)
+    z = np.sqrt(np.maximum(0.0, 1.0 - u1))
+    t, b = frame(n)
+    return t * x[:, None] + b * y[:, None] + n * z[:, None]
+
+
+def facing(wo, ng, ns):
+    """Geometric and shading normals flipped to the side of wo."""
+    s = np.where(dot(wo, ng) >= 0, 1.0, -1.0)[:, None]
+    ngf = ng * s
+    nsf = ns * np.where(dot(ns, ngf) >= 0, 1.0, -1.0)[:, None]
+    return ngf, nsf
+
+
+def adjoint_factor(wo, wi, ng, ns):
+    """|wo.ns| |wi.ng| / (|wo.ng| |wi.ns|), guarded against grazing angles."""
+    num = np.abs(dot(wo, ns)) * np.abs(dot(wi, ng))
+    den = np.abs(dot(wo, ng)) * np.abs(dot(wi, ns))
+    return np.where(den > 1e-12, num / np.maximum(den, 1e-300), 0.0)
+
+
+def fresnel_dielectric(cos_i, eta):
+    """Unpolarised Fresnel reflectance; eta = eta_t / eta_i; returns (F, cos_t)."""
+    sin2_t = (1.0 - cos_i * cos_i) / (eta * eta)
+    tir = sin2_t >= 1.0
+    cos_t = np.sqrt(np.maximum(0.0, 1.0 - sin2_t))
+    r_par = (eta * cos_i - cos_t) / (eta * cos_i + cos_t)
+    r_perp = (cos_i - eta * cos_t) / (cos_i + eta * cos_t)
+    F = np.where(tir, 1.0, 0.5 * (r_par ** 2 + r_perp ** 2))
+    return F, cos_t
+
+
+def diffuse_eval(color, wo, wi, ng, ns, mode=RADIANCE):
+    """f |cos| for a fixed pair (used by NEE and camera connections).
+
+    RADIANCE: f |wi.ns|.  IMPORTANCE (wo = towards light, wi = towards camera):
+    f |wo.ns| |wi.ng| / |wo.ng|.  Zero unless wi is on wo's geometric side.
+    """
+    ngf, nsf = facing(wo, ng, ns)
+    same = dot(wi, ngf) > 0
+    if mode == RADIANCE:
+        c = np.maximum(dot(wi, nsf), 0.0)
+    else:
+        den = np.abs(dot(wo, ng))
+        c = np.where(den > 1e-12, np.abs(dot(wo, ns)) * np.abs(dot(wi, ng)) / np.maximum(den, 1e-300), 0.0)
+    return color * INV_PI * np.where(same, c, 0.0)[:, None]
+
+
+def diffuse_pdf(wo, wi, ng, ns):
+    ngf, nsf = facing(wo, ng, ns)
+    return np.where(dot(wi, ngf) > 0, np.maximum(dot(wi, nsf), 0.0) * INV_PI, 0.0)
+
+
+def sample(kind, color, ior, wo, ng, ns, u, mode=RADIANCE):
+    """Sample all lanes by their material kind; returns (wi, weight, pdf, delta, valid)."""
+    n = len(wo)
+    wi = np.zeros((n, 3))
+    weight = np.zeros((n, 3))
+    pdf = np.zeros(n)
+    delta = kind != DIFFUSE
+    ngf, nsf = facing(wo, ng, ns)
+
+    m = kind == DIFFUSE
+    if m.any():
+        d = cosine_hemisphere(nsf[m], u[m, 0], u[m, 1])
+        wi[m] = d
+        pdf[m] = np.maximum(dot(d, nsf[m]), 0.0) * INV_PI
+        w = color[m]
+        if mode == IMPORTANCE:
+            w = w * adjoint_factor(wo[m], d, ng[m], ns[m])[:, None]
+        weight[m] = w
+
+    m = kind == MIRROR
+    if m.any():
+        c = dot(wo[m], nsf[m])
+        d = 2.0 * c[:, None] * nsf[m] - wo[m]
+        wi[m] = d
+        w = color[m]
+        if mode == IMPORTANCE:
+            w = w * adjoint_factor(wo[m], d, ng[m], ns[m])[:, None]
+        weight[m] = w
+
+    m = kind == GLASS
+    if m.any():
+        wom, ngm, nsm = wo[m], ng[m], ns[m]
+        entering = dot(wom, ngm) > 0
+        eta = np.where(entering, ior[m], 1.0 / ior[m])
+        nf = nsf[m]
+        cos_i = np.clip(dot(wom, nf), 0.0, 1.0)
+        F, cos_t = fresnel_dielectric(cos_i, eta)
+        refl = u[m, 2] < F
+        d_r = 2.0 * cos_i[:, None] * nf - wom
+        d_t = -wom / eta[:, None] + (cos_i / eta - cos_t)[:, None] * nf
+        d = np.where(refl[:, None], d_r, d_t)
+        d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
+        wi[m] = d
+        w = color[m].copy()
+        if mode == RADIANCE:
+            w = w * np.where(refl, 1.0, 1.0 / (eta * eta))[:, None]
+        else:
+            w = w * adjoint_factor(wom, d, ngm, nsm)[:, None]
+        weight[m] = w
+
+    # A sampled direction must leave on the geometric side its lobe implies.
+    side = dot(wi, ngf)
+    transmit = (kind == GLASS) & (side < 0)
+    valid = np.where(transmit, True, side > 0) & np.isfinite(weight).all(axis=1)
+    valid &= (kind != DIFFUSE) | (pdf > 0)
+    weight[~valid] = 0.0
+    return wi, weight, pdf, delta, valid

@@ -1,0 +1,116 @@
+"""Camera paths: the PATH integrator, and the camera half of LIGHT mode.
+
+A wavefront loop (intersect, shade, compact) over the live lanes.  Next event
+estimation samples the environment by luminance; BSDF sampling catches it
+when a ray escapes; both are weighted by the power heuristic (Veach 1997,
+sec. 9.2).  Russian roulette from the fourth vertex on.
+
+``first_diffuse_ends`` implements DESIGN.md sec. 6 for LIGHT mode: a path whose
+first camera vertex is diffuse belongs to the light tracer, so it ends there;
+paths that meet a specular vertex first are traced on as usual.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import bsdf
+from .scene_data import DIFFUSE
+
+RR_START = 3        # vertices before Russian roulette may end a path
+
+
+def power_heuristic(a, b):
+    a2, b2 = a * a, b * b
+    return np.where(a2 + b2 > 0, a2 / np.maximum(a2 + b2, 1e-300), 0.0)
+
+
+def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
+    """Radiance estimates (n, 3) for one jittered camera ray per entry of ``pixels``."""
+    cam, accel, env = ctx.camera, ctx.accel, ctx.env
+    max_vertices = ctx.settings.max_bounces + 1
+    n = len(pixels)
+    L = np.zeros((n, 3))
+
+    # Loop state, one entry per live lane.
+    lane = np.arange(n)                          # index into L
+    px = (pixels % cam.width) + rng.random(n)
+    py = (pixels // cam.width) + rng.random(n)
+    o, d = cam.generate_rays(px, py)             # ray origin, direction
+    beta = np.ones((n, 3))                       # path throughput
+    depth = np.zeros(n, np.int64)                # surface vertices so far
+    specular = np.ones(n, bool)                  # last scattering was delta (or the camera)
+    pdf_prev = np.zeros(n)                       # solid-angle pdf of the last BSDF sample
+
+    while len(lane):
+        ctx.check_cancel()
+        h = accel.intersect(o, d)
+
+        # 1. Escaped rays see the environment, MIS-weighted after a diffuse bounce.
+        miss = ~h.hit
+        if miss.any():
+            Le = env.eval(d[miss])
+            w = np.ones(int(miss.sum()))
+            ns_ = ~specular[miss]
+            if ns_.any():
+                p_env = ctx.env_sampler.pdf(d[miss][ns_])
+                w[ns_] = power_heuristic(pdf_prev[miss][ns_], p_env)
+            np.add.at(L, lane[miss], beta[miss] * Le * w[:, None])
+
+        keep = h.hit & (depth < max_vertices)
+        idx = np.nonzero(keep)[0]
+        if not len(idx):
+            break
+        lane, o, d, beta, depth = lane[idx], o[idx], d[idx], beta[idx], depth[idx] + 1
+        specular, pdf_prev = specular[idx], pdf_prev[idx]
+        p, ng, ns, mid = accel.surface(h, idx)
+        kind = ctx.mat_kind[mid]
+        color = ctx.mat_color[mid]
+        wo = -d
+
+        if first_diffuse_ends:
+            # 2. E D... paths are the light tracer's: end them here.
+            ok = ~((depth == 1) & (kind == DIFFUSE))
+            if not ok.all():
+                sel = np.nonzero(ok)[0]
+                lane, beta, depth, specular, pdf_prev = lane[sel], beta[sel], depth[sel], specular[sel], pdf_prev[sel]
+                p, ng, ns, kind, color, wo = p[sel], ng[sel], ns[sel], kind[sel], color[sel], wo[sel]
+                mid = mid[sel]
+                if not len(lane):
+                    break
+
+        # 3. Next event estimation to the environment at diffuse vertices.
+        m = np.nonzero(kind == DIFFUSE)[0]
+        u_light = rng.random((len(m), 3))
+        if len(m):
+            wl, p_env = ctx.env_sampler.sample(u_light)
+            f = bsdf.diffuse_eval(color[m], wo[m], wl, ng[m], ns[m])
+            live = (p_env > 0) & (f.max(axis=1) > 0)
+            if live.any():
+                mm = m[live]
+                origin = accel.spawn(p[mm], ng[mm], wl[live])
+                blocked = accel.occluded(origin, wl[live], np.full(len(mm), np.inf))
+                vis = ~blocked
+                if vis.any():
+                    sel = mm[vis]
+                    wv, pe = wl[live][vis], p_env[live][vis]
+                    p_bsdf = bsdf.diffuse_pdf(wo[sel], wv, ng[sel], ns[sel])
+                    w = power_heuristic(pe, p_bsdf)
+                    contrib = beta[sel] * f[live][vis] * env.eval(wv) * (w / pe)[:, None]
+                    np.add.at(L, lane[sel], contrib)
+
+        # 4. Sample the BSDF for the next direction.
+        u = rng.random((len(lane), 3))
+        wi, weight, pdf, delta, valid = bsdf.sample(kind, color, ctx.mat_ior[mid], wo, ng, ns, u,
+                                                   bsdf.RADIANCE)
+        beta = beta * weight
+        # 5. Russian roulette.
+        u_rr = rng.random(len(lane))
+        q = np.where(depth >= RR_START, np.minimum(beta.max(axis=1), 0.95), 1.0)
+        survive = valid & (beta.max(axis=1) > 0) & (u_rr < q)
+        beta = beta / np.where(q > 0, q, 1.0)[:, None]
+        sel = np.nonzero(survive)[0]
+        lane, beta, depth = lane[sel], beta[sel], depth[sel]
+        specular, pdf_prev = delta[sel], pdf[sel]
+        d = wi[sel]
+        o = accel.spawn(p[sel], ng[sel], d)
+    return L

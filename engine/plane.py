@@ -1,0 +1,402 @@
+"""Plane regions for starting light paths on the environment map.
+
+Plane sampling (Dammertz & Hanika 2009, appendix Eq. 4; DESIGN.md sec. 4):
+a light path starts with a direction ``w ~ p(w)`` and a point ``y ~ p(y|w)``
+on a region ``P(w)`` of a plane perpendicular to ``w``; the ray is
+``(y, -w)`` and carries the flux
+
+    beta0 = L_env(w) / (p(w) * p(y|w))        p(y|w) per unit plane area.
+
+The estimate is unbiased when ``P(w)`` covers the orthogonal projection
+(along ``w``) of everything that can receive light from ``w``.  Only the
+*line* through ``y`` matters for the density: a point may slide along ``w``
+without changing ``p(y|w)``.  Every region here therefore picks a line and
+then slides its start point onto the common origin plane
+
+    w . (y - c) = h(w) + margin,     h(w) = sum_i |w_i| S_i / 2,
+
+which lies in front of the whole (padded) scene box, centre ``c`` and sides
+``S``: ``h(w)`` is the box's support distance along ``w``, so every point of
+the box is strictly behind every origin and the ray ``(y, -w)`` meets every
+occluder.  ``margin = margin_frac * |S|`` (the box diagonal).
+
+This module is the single owner of the plane-region pdf: ``area(w)`` is the
+normaliser the PRODUCT direction density multiplies in, ``sample`` and
+``pdf`` agree with it (tests/test_plane.py proves it statistically).
+
+All functions are vectorised over ``n`` directions, float64, numpy only.
+Directions must be unit vectors (they are not renormalised here).
+
+Departures from DESIGN.md sec. 4, written down as that file asks:
+- HULL / BOXES: DESIGN moves the face point "outwards along +w by a margin".
+  That is also outside the box, but only by ``margin * |w_i|`` along the face
+  normal for a grazing face; here every region uses the one origin plane
+  above, a fixed clearance in front of the whole scene box (for BOXES this is
+  exactly DESIGN's "slide the origin past the whole scene's bounds").
+- BOXES: ``area(w)`` returns the normaliser ``sum_k A_k(w)``, not the area of
+  the union of the projections; ``1/pdf`` is ``sum_k A_k / c(y)``, which is
+  not constant over the region.
+- The origin plane and the BOXES exit plane use the union of the scene box and
+  the object boxes, in case an object box sticks out of ``scene_box``.
+- Degenerate boxes are padded: every side shorter than ``PAD_FRAC`` times the
+  scene size is widened symmetrically to that length (DESIGN: "padding the box
+  by a small epsilon").  A zero-size scene uses size ``max(1, max|coord|)``.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+KINDS = ("DISK", "RECT", "HULL", "BOXES")
+
+PAD_FRAC = 1e-4          # min box side, relative to the scene size
+_HIT_TOL = 1e-9          # slab tolerance, relative to the scene size
+_PARALLEL = 1e-12        # |w_i| below this: the line is parallel to slab i
+_CHUNK_ELEMS = 1 << 21   # bound on (rows x boxes) temporaries in BOXES
+
+
+# --------------------------------------------------------------------------
+# small helpers
+# --------------------------------------------------------------------------
+
+def frame(w):
+    """Orthonormal ``(t, b)`` perpendicular to unit ``w``; ``(t, b, w)`` is
+    right-handed.  Branchless ONB of Duff et al. 2017 ("Building an
+    orthonormal basis, revisited", JCGT 6(1)): continuous except across the
+    plane ``w_z = 0`` where the sign flips, and exact at ``w = (0, 0, -1)``.
+
+    ``w`` is (3,) or (n, 3); ``t`` and ``b`` have the same shape.
+    """
+    w = np.asarray(w, dtype=np.float64)
+    x, y, z = w[..., 0], w[..., 1], w[..., 2]
+    s = np.copysign(1.0, z)
+    a = -1.0 / (s + z)
+    c = x * y * a
+    t = np.stack([1.0 + s * x * x * a, s * c, -s * x], axis=-1)
+    b = np.stack([c, s + y * y * a, -y], axis=-1)
+    return t, b
+
+
+def _dirs(w, n=None):
+    """``w`` as (n, 3) float64; a single direction is broadcast to ``n``."""
+    w = np.atleast_2d(np.asarray(w, dtype=np.float64))
+    if w.ndim != 2 or w.shape[1] != 3:
+        raise ValueError(f"directions must be (3,) or (n, 3), got {w.shape}")
+    if n is not None and w.shape[0] != n:
+        if w.shape[0] != 1:
+            raise ValueError(f"{w.shape[0]} directions for {n} samples")
+        w = np.broadcast_to(w, (n, 3))
+    return w
+
+
+def _check_box(box, name):
+    box = np.asarray(box, dtype=np.float64)
+    if not np.all(np.isfinite(box)):
+        raise ValueError(f"{name} is not finite")
+    if np.any(box[..., 0, :] > box[..., 1, :]):
+        raise ValueError(f"{name} has min > max")
+    return box
+
+
+def _pad(boxes, pad):
+    """Widen every side shorter than ``pad`` symmetrically to ``pad``."""
+    lo, hi = boxes[..., 0, :], boxes[..., 1, :]
+    grow = np.maximum(pad - (hi - lo), 0.0) * 0.5
+    return np.stack([lo - grow, hi + grow], axis=-2)
+
+
+def _face_areas(boxes):
+    """(K, 3) areas of the faces with normal e_x, e_y, e_z: Sy Sz, Sx Sz, Sx Sy."""
+    S = boxes[:, 1, :] - boxes[:, 0, :]
+    return np.stack([S[:, 1] * S[:, 2], S[:, 0] * S[:, 2], S[:, 0] * S[:, 1]], axis=1)
+
+
+# --------------------------------------------------------------------------
+# regions
+# --------------------------------------------------------------------------
+
+class _Region:
+    """Shared state: the padded outer box (centre, half sides), the origin
+    plane, and the padded boxes whose projection the region must cover."""
+
+    kind = None
+
+    def __init__(self, box, boxes, scale, margin_frac):
+        self.box = box                                   # (2, 3) padded outer box
+        self.boxes = boxes                               # (K, 2, 3) padded boxes
+        self.center = 0.5 * (box[0] + box[1])
+        self.half = 0.5 * (box[1] - box[0])
+        self.scale = scale                               # scene size (max side)
+        self.margin = margin_frac * 2.0 * float(np.linalg.norm(self.half))
+        self.hit_tol = _HIT_TOL * scale
+
+    # -- the origin plane ---------------------------------------------------
+    def _offset(self, w):
+        """Distance of the origin plane from the centre: h(w) + margin."""
+        return np.abs(w) @ self.half + self.margin
+
+    def _slide(self, w, x):
+        """Slide points ``x`` along their lines ``x + s w`` onto the origin
+        plane (the density per unit perpendicular area is unchanged)."""
+        s = self._offset(w) - np.einsum("ij,ij->i", w, x - self.center)
+        return x + s[:, None] * w
+
+    def _plane_coords(self, w, y):
+        """(t, b) coordinates of the line through ``y``, relative to the centre."""
+        t, b = frame(w)
+        d = y - self.center
+        return np.einsum("ij,ij->i", t, d), np.einsum("ij,ij->i", b, d)
+
+    # -- API ----------------------------------------------------------------
+    def area(self, w):
+        raise NotImplementedError
+
+    def sample(self, w, u):
+        raise NotImplementedError
+
+    def pdf(self, w, y):
+        raise NotImplementedError
+
+    @staticmethod
+    def _args(w, u_or_y):
+        a = np.atleast_2d(np.asarray(u_or_y, dtype=np.float64))
+        if a.ndim != 2 or a.shape[1] != 3:
+            raise ValueError(f"expected (n, 3), got {a.shape}")
+        return _dirs(w, a.shape[0]), a
+
+    def __repr__(self):
+        return f"<{type(self).__name__} {self.kind} K={len(self.boxes)}>"
+
+
+class DiskRegion(_Region):
+    """DISK: the disk of the bounding sphere's radius around the box centre,
+    ``R = |S| / 2`` (half the padded box diagonal), the baseline of pbrt-v4
+    and Mitsuba 3.  ``A(w) = pi R^2`` for every ``w``; uniform on the disk:
+    ``r = R sqrt(u0)``, ``phi = 2 pi u1``, ``p(y|w) = 1 / (pi R^2)``.
+    """
+
+    kind = "DISK"
+
+    def __init__(self, *args):
+        super().__init__(*args)
+        self.radius = float(np.linalg.norm(self.half))
+
+    def area(self, w):
+        w = _dirs(w)
+        return np.full(w.shape[0], np.pi * self.radius ** 2)
+
+    def sample(self, w, u):
+        w, u = self._args(w, u)
+        t, b = frame(w)
+        r = self.radius * np.sqrt(u[:, 0])
+        phi = 2.0 * np.pi * u[:, 1]
+        x = self.center + (r * np.cos(phi))[:, None] * t + (r * np.sin(phi))[:, None] * b
+        return self._slide(w, x), 1.0 / self.area(w)
+
+    def pdf(self, w, y):
+        w, y = self._args(w, y)
+        d = y - self.center
+        d = d - np.einsum("ij,ij->i", w, d)[:, None] * w       # perpendicular part
+        inside = np.einsum("ij,ij->i", d, d) <= self.radius ** 2
+        return np.where(inside, 1.0 / self.area(w), 0.0)
+
+
+class RectRegion(_Region):
+    """RECT: the bounding rectangle, in the frame ``(t, b) = frame(w)``, of
+    the 8 projected corners of the scene box (the seed's virtual planes just
+    outside the bounding box).  With the box centred at ``c`` its half
+    extents are ``ht = sum_i |t_i| S_i / 2`` and ``hb = sum_i |b_i| S_i / 2``;
+    ``A(w) = 4 ht hb``, uniform: ``p(y|w) = 1 / A(w)`` inside the rectangle.
+    (The rectangle depends on the choice of frame, so ``pdf`` uses the same
+    ``frame(w)`` as ``sample``.)
+    """
+
+    kind = "RECT"
+
+    def _half_extents(self, w):
+        t, b = frame(w)
+        return np.abs(t) @ self.half, np.abs(b) @ self.half
+
+    def area(self, w):
+        ht, hb = self._half_extents(_dirs(w))
+        return 4.0 * ht * hb
+
+    def sample(self, w, u):
+        w, u = self._args(w, u)
+        t, b = frame(w)
+        ht, hb = self._half_extents(w)
+        st = (2.0 * u[:, 0] - 1.0) * ht
+        sb = (2.0 * u[:, 1] - 1.0) * hb
+        x = self.center + st[:, None] * t + sb[:, None] * b
+        return self._slide(w, x), 1.0 / (4.0 * ht * hb)
+
+    def pdf(self, w, y):
+        w, y = self._args(w, y)
+        ht, hb = self._half_extents(w)
+        st, sb = self._plane_coords(w, y)
+        inside = (np.abs(st) <= ht) & (np.abs(sb) <= hb)
+        return np.where(inside, 1.0 / (4.0 * ht * hb), 0.0)
+
+
+class _FaceRegion(_Region):
+    """Union of K boxes sampled through their front faces (HULL is K = 1).
+
+    The three faces of a box that look at the environment (normals
+    ``sign(w_i) e_i``) project along ``w`` onto areas ``|w_i| F_i``
+    (``F = (Sy Sz, Sx Sz, Sx Sy)``) that tile the box's silhouette, a hexagon
+    of area ``A(w) = sum_i |w_i| F_i``.  Choosing (box k, face i) with
+    probability ``|w_i| F_ki / sum_j A_j(w)`` (one uniform ``u0``) and a
+    uniform point on that face (``u1``, ``u2``) gives the line density
+    ``c(y) / sum_j A_j(w)``, ``c(y)`` the number of boxes the line through
+    ``y`` along ``w`` crosses (slab test).
+    """
+
+    def __init__(self, *args):
+        super().__init__(*args)
+        self.face_areas = _face_areas(self.boxes)        # (K, 3)
+        self._face_sum = self.face_areas.sum(axis=0)     # (3,)
+
+    def area(self, w):
+        """``sum_k A_k(w) = sum_i |w_i| sum_k F_ki``."""
+        return np.abs(_dirs(w)) @ self._face_sum
+
+    def _face_weights(self, w):
+        """(m, K, 3) unnormalised probabilities ``|w_i| F_ki`` of the faces."""
+        return np.abs(w)[:, None, :] * self.face_areas[None, :, :]
+
+    def _rows(self):
+        return max(1, _CHUNK_ELEMS // (3 * len(self.boxes)))
+
+    def _face_points(self, w, u):
+        """Uniform points on the chosen front faces (before sliding)."""
+        n, K = w.shape[0], len(self.boxes)
+        k = np.empty(n, np.intp)
+        i = np.empty(n, np.intp)
+        step = self._rows()
+        for s in range(0, n, step):
+            sl = slice(s, s + step)
+            wt = self._face_weights(w[sl]).reshape(-1, 3 * K)
+            cum = np.cumsum(wt, axis=1)
+            target = u[sl, 0] * cum[:, -1]
+            # index of the first entry with cum > target; zero-weight entries
+            # have an empty interval and are never chosen
+            idx = np.count_nonzero(cum[:, :-1] <= target[:, None], axis=1)
+            last = 3 * K - 1 - np.argmax(wt[:, ::-1] > 0.0, axis=1)
+            idx = np.minimum(idx, last)                  # guards rounding at u0 -> 1
+            k[sl], i[sl] = np.divmod(idx, 3)
+        rows = np.arange(n)
+        lo, hi = self.boxes[k, 0, :], self.boxes[k, 1, :]
+        U = np.empty((n, 3))
+        U[rows, (i + 1) % 3] = u[:, 1]
+        U[rows, (i + 2) % 3] = u[:, 2]
+        U[rows, i] = 0.0
+        x = lo + U * (hi - lo)
+        front = w[rows, i] >= 0.0                        # face normal sign(w_i) e_i
+        x[rows, i] = np.where(front, hi[rows, i], lo[rows, i])
+        return x
+
+    def count(self, w, y):
+        """(n,) ``c(y)``: how many boxes the line through ``y`` along ``w``
+        crosses (slab test, closed boxes widened by ``hit_tol``)."""
+        w, y = self._args(w, y)
+        n = w.shape[0]
+        # foot of each line on the plane through the centre: keeps the slab
+        # parameters of the order of the scene size
+        y = y - np.einsum("ij,ij->i", w, y - self.center)[:, None] * w
+        lo = self.boxes[:, 0, :] - self.hit_tol
+        hi = self.boxes[:, 1, :] + self.hit_tol
+        out = np.empty(n, np.int64)
+        step = max(1, _CHUNK_ELEMS // len(self.boxes))
+        for s in range(0, n, step):
+            ws, ys = w[s:s + step], y[s:s + step]
+            tmin = np.full((ws.shape[0], len(self.boxes)), -np.inf)
+            tmax = np.full_like(tmin, np.inf)
+            for a in range(3):
+                wa, ya = ws[:, a:a + 1], ys[:, a:a + 1]
+                par = np.abs(wa) < _PARALLEL
+                inv = 1.0 / np.where(par, 1.0, wa)
+                t0 = (lo[None, :, a] - ya) * inv
+                t1 = (hi[None, :, a] - ya) * inv
+                near, far = np.minimum(t0, t1), np.maximum(t0, t1)
+                # a parallel line is in the slab for all s, or for none
+                inslab = (ya >= lo[None, :, a]) & (ya <= hi[None, :, a])
+                near = np.where(par, np.where(inslab, -np.inf, np.inf), near)
+                far = np.where(par, np.where(inslab, np.inf, -np.inf), far)
+                np.maximum(tmin, near, out=tmin)
+                np.minimum(tmax, far, out=tmax)
+            out[s:s + step] = np.count_nonzero(tmin <= tmax, axis=1)
+        return out
+
+    def sample(self, w, u):
+        w, u = self._args(w, u)
+        y = self._slide(w, self._face_points(w, u))
+        return y, self.count(w, y) / self.area(w)
+
+    def pdf(self, w, y):
+        w, y = self._args(w, y)
+        return self.count(w, y) / self.area(w)
+
+
+class HullRegion(_FaceRegion):
+    """HULL: the exact projection of the scene box, a hexagon of area
+    ``A(w) = |wx| Sy Sz + |wy| Sx Sz + |wz| Sx Sy`` (DESIGN.md sec. 4).
+    Sampled exactly: face ``i`` with probability ``|w_i| F_i / A(w)``, a
+    uniform point on the face with normal ``sign(w_i) e_i``, slid onto the
+    origin plane; ``p(y|w) = 1 / A(w)`` on the hexagon, 0 off it.
+    """
+
+    kind = "HULL"
+
+
+class BoxesRegion(_FaceRegion):
+    """BOXES: the union of the projections of K boxes (per object or per
+    cluster).  Box k is chosen with probability ``A_k(w) / sum_j A_j(w)`` and
+    sampled as HULL; ``p(y|w) = c(y) / sum_j A_j(w)`` with ``c(y)`` the number
+    of boxes the line through ``y`` crosses (``count``).  The box only
+    chooses the line: the origin is slid past the *whole* scene box, so
+    occluders outside box k on the light's side are not skipped.
+    ``area(w)`` is the normaliser ``sum_j A_j(w)`` (not the union's area).
+    """
+
+    kind = "BOXES"
+
+
+_CLASSES = {"DISK": DiskRegion, "RECT": RectRegion, "HULL": HullRegion,
+            "BOXES": BoxesRegion}
+
+
+def make_region(kind, scene_box, object_boxes=None, margin_frac=1e-3):
+    """Build the plane region ``kind`` ('DISK', 'RECT', 'HULL', 'BOXES').
+
+    scene_box: (2, 3) [min, max] of the scene.  object_boxes: (K, 2, 3), used
+    by BOXES only (a BOXES region without object boxes uses the scene box,
+    i.e. it is HULL).  Boxes are padded so no side is shorter than
+    ``PAD_FRAC`` times the scene size; ``margin_frac`` times the padded box
+    diagonal is the clearance of the ray origins in front of the scene box.
+    Raises ValueError for an unknown kind or a non-finite or inverted box.
+    """
+    if kind not in _CLASSES:
+        raise ValueError(f"unknown plane region {kind!r}; expected one of {KINDS}")
+    if not margin_frac > 0.0:
+        raise ValueError("margin_frac must be > 0")
+    scene = _check_box(scene_box, "scene_box").reshape(2, 3)
+    objs = None
+    if kind == "BOXES" and object_boxes is not None:
+        objs = _check_box(object_boxes, "object_boxes").reshape(-1, 2, 3)
+        if len(objs) == 0:
+            objs = None
+    allb = scene[None] if objs is None else np.concatenate([scene[None], objs])
+    outer = np.stack([allb[:, 0].min(axis=0), allb[:, 1].max(axis=0)])
+    scale = float(np.max(outer[1] - outer[0]))
+    if not scale > 0.0:
+        scale = max(1.0, float(np.max(np.abs(outer))))
+    pad = max(PAD_FRAC * scale, 1e-12 * float(np.max(np.abs(outer))))
+    if objs is None:
+        outer = _pad(outer, pad)
+        boxes = outer[None]
+    else:
+        # pad first, then take the union, so the outer box holds every
+        # padded object box (a flat object on the scene's boundary grows)
+        boxes = _pad(objs, pad)
+        allb = np.concatenate([_pad(scene, pad)[None], boxes])
+        outer = np.stack([allb[:, 0].min(axis=0), allb[:, 1].max(axis=0)])
+    return _CLASSES[kind](outer, boxes, scale, margin_frac)

@@ -1,0 +1,145 @@
+"""Drives a render: passes of batches on a thread pool, progress and cancel.
+
+A pass is one camera sample per pixel (and, in LIGHT mode, as many light
+paths as pixels).  A pass is split into fixed batches; batch (pass, b) draws
+its random numbers from ``SeedSequence(seed, spawn_key=(pass, b))`` and
+results are accumulated in batch order, so a seed gives the same image at
+any thread count (DESIGN.md sec. 7).
+"""
+from __future__ import annotations
+
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .context import Cancelled, RenderContext
+from .film import Film
+from .path_tracer import trace_camera_paths
+from .scene_data import SceneData
+from .settings import RenderSettings
+
+BATCH_PIXELS = 1 << 14
+
+
+@dataclass
+class RenderResult:
+    image: np.ndarray
+    passes: int
+    cancelled: bool
+    stats: dict = field(default_factory=dict)
+    warnings: list = field(default_factory=list)
+
+
+def _batch_rng(seed: int, pass_index: int, batch: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence(int(seed) & 0xFFFFFFFF,
+                                                        spawn_key=(pass_index, batch)))
+
+
+def _run_batch(ctx, tracer, pass_index, batch, pixels):
+    t0 = time.perf_counter()
+    rng = _batch_rng(ctx.settings.seed, pass_index, batch)
+    if tracer is None:
+        radiance = trace_camera_paths(ctx, pixels, rng)
+        out = (radiance, None)
+    else:
+        radiance = trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=True)
+        out = (radiance, tracer.trace(len(pixels), rng))
+    return out, time.perf_counter() - t0
+
+
+def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=None,
+           update=None, batch_pixels: int = BATCH_PIXELS) -> RenderResult:
+    t_start = time.perf_counter()
+    ctx = RenderContext(scene, settings, cancel)
+    s = ctx.settings
+    cam = ctx.camera
+    film = Film(cam.width, cam.height)
+    tracer = None
+    if s.method == "LIGHT":
+        from .light_tracer import LightTracer
+        tracer = LightTracer(ctx)
+    npix = cam.num_pixels
+    starts = list(range(0, npix, batch_pixels))
+    total_batches = s.samples * len(starts)
+    done = 0
+    passes = 0
+    busy = 0.0
+    cancelled = False
+    timed_out = False
+    workers = s.worker_count()
+    t_render = time.perf_counter()
+
+    def out_of_time():
+        return s.time_limit > 0 and time.perf_counter() - t_render >= s.time_limit
+
+    def stats_line():
+        el = time.perf_counter() - t_render
+        line = f"Pass {passes}/{s.samples} | {el:.1f} s"
+        if s.time_limit > 0:
+            line += f" of {s.time_limit:.0f} s"
+        return line
+
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        for pass_index in range(s.samples):
+            if cancelled or timed_out:
+                break
+            pending = []
+            nxt = 0
+            while nxt < len(starts) or pending:
+                while nxt < len(starts) and len(pending) < 2 * workers and not (cancelled or timed_out):
+                    a = starts[nxt]
+                    pix = np.arange(a, min(a + batch_pixels, npix))
+                    pending.append((pix, pool.submit(_run_batch, ctx, tracer, pass_index, nxt, pix)))
+                    nxt += 1
+                if not pending:
+                    break
+                pix, fut = pending.pop(0)
+                try:
+                    (radiance, light), dt = fut.result()
+                except Cancelled:
+                    cancelled = True
+                    continue
+                busy += dt
+                film.add_camera(pix, radiance)
+                if light is not None:
+                    film.add_light(light.image, light.paths)
+                    tracer.record(light)
+                done += 1
+                if cancel is not None and not cancelled and cancel():
+                    cancelled = True
+                    ctx._cancel = lambda: True
+                if not cancelled and out_of_time() and pass_index > 0:
+                    timed_out = True
+                if progress is not None:
+                    frac = done / total_batches
+                    if s.time_limit > 0:
+                        frac = max(frac, min(1.0, (time.perf_counter() - t_render) / s.time_limit))
+                    progress(frac, stats_line())
+            if not cancelled and nxt == len(starts) and not pending:
+                passes += 1
+            if update is not None:
+                update(film.image())
+            if out_of_time():
+                timed_out = True
+
+    wall = time.perf_counter() - t_render
+    image = film.image()
+    samples_done = float(film.camera_count.sum())
+    stats = {
+        "method": s.method,
+        "passes": passes,
+        "samples_per_pixel": samples_done / npix,
+        "wall_seconds": wall,
+        "setup_seconds": t_render - t_start,
+        "threads": workers,
+        "samples_per_second": samples_done / wall if wall > 0 else 0.0,
+        "rays": ctx.accel.rays,
+        "rays_per_second": ctx.accel.rays / wall if wall > 0 else 0.0,
+        "embree_share": ctx.accel.embree_seconds / busy if busy > 0 else 0.0,
+    }
+    if tracer is not None:
+        stats.update(tracer.summary())
+    return RenderResult(image=image, passes=passes, cancelled=cancelled, stats=stats,
+                        warnings=list(ctx.warnings))

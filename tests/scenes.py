@@ -1,0 +1,118 @@
+"""Small scenes built from arrays for core tests (no bpy)."""
+from __future__ import annotations
+
+import numpy as np
+
+from engine.scene_data import (CameraData, EnvironmentData, Materials, SceneData,
+                               DIFFUSE, MIRROR, GLASS)
+
+
+def look_at(eye, target, up=(0, 0, 1), fov_deg=40.0, width=32, height=24):
+    """CameraData like Blender's: looks down local -Z, horizontal fov, sensor fit AUTO."""
+    eye, target, up = (np.asarray(v, np.float64) for v in (eye, target, up))
+    back = eye - target
+    back /= np.linalg.norm(back)
+    right = np.cross(up, back)
+    if np.linalg.norm(right) < 1e-9:
+        right = np.cross((0, 1, 0), back)
+    right /= np.linalg.norm(right)
+    upv = np.cross(back, right)
+    M = np.eye(4)
+    M[:3, 0], M[:3, 1], M[:3, 2], M[:3, 3] = right, upv, back, eye
+    t = np.tan(np.radians(fov_deg) / 2)
+    aspect = width / height
+    if aspect >= 1:
+        sx, sy = 1 / t, aspect / t
+    else:
+        sx, sy = 1 / (t * aspect), 1 / t
+    P = np.array([[sx, 0, 0, 0], [0, sy, 0, 0], [0, 0, -1.0002, -0.2], [0, 0, -1, 0]])
+    return CameraData(cam_to_world=M, projection=P, width=width, height=height)
+
+
+def uv_sphere(center=(0, 0, 0), radius=1.0, n_u=48, n_v=24):
+    """Triangles and smooth (exact sphere) corner normals."""
+    th = np.linspace(0, np.pi, n_v + 1)
+    ph = np.linspace(0, 2 * np.pi, n_u + 1)[:-1]
+    T, PH = np.meshgrid(th, ph, indexing="ij")
+    n = np.stack([np.sin(T) * np.cos(PH), np.sin(T) * np.sin(PH), np.cos(T)], -1).reshape(-1, 3)
+    V = n * radius + np.asarray(center, float)
+    tris = []
+    for i in range(n_v):
+        for j in range(n_u):
+            a, b = i * n_u + j, i * n_u + (j + 1) % n_u
+            c, d = (i + 1) * n_u + j, (i + 1) * n_u + (j + 1) % n_u
+            if i > 0:
+                tris.append((a, c, b))
+            if i < n_v - 1:
+                tris.append((b, c, d))
+    F = np.array(tris, np.int32)
+    return V.astype(np.float32), F, n[F].astype(np.float32)
+
+
+def quad(center=(0, 0, 0), size=1.0, normal_axis=2):
+    h = size / 2
+    c = np.asarray(center, float)
+    if normal_axis == 2:
+        V = np.array([[-h, -h, 0], [h, -h, 0], [h, h, 0], [-h, h, 0]]) + c
+        nrm = (0, 0, 1)
+    else:
+        raise ValueError
+    F = np.array([[0, 1, 2], [0, 2, 3]], np.int32)
+    N = np.tile(np.asarray(nrm, np.float32), (2, 3, 1))
+    return V.astype(np.float32), F, N
+
+
+def box(lo, hi):
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    c = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
+    V = lo + c * (hi - lo)
+    faces = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+    F, N = [], []
+    for f in faces:
+        a, b, cc, d = f
+        for tri in ((a, b, cc), (a, cc, d)):
+            F.append(tri)
+            p = V[list(tri)]
+            nn = np.cross(p[1] - p[0], p[2] - p[0])
+            N.append([nn / np.linalg.norm(nn)] * 3)
+    return V.astype(np.float32), np.array(F, np.int32), np.array(N, np.float32)
+
+
+def assemble(parts, camera, environment=None, materials=None):
+    """parts: list of (V, F, N, material index)."""
+    Vs, Fs, Ns, Ms, Os = [], [], [], [], []
+    off = 0
+    for k, (V, F, N, m) in enumerate(parts):
+        Vs.append(V)
+        Fs.append(F + off)
+        Ns.append(N)
+        Ms.append(np.full(len(F), m, np.int32))
+        Os.append(np.full(len(F), k, np.int32))
+        off += len(V)
+    if materials is None:
+        materials = Materials.default_gray()
+    if environment is None:
+        environment = EnvironmentData()
+    return SceneData(
+        vertices=np.concatenate(Vs) if Vs else np.zeros((0, 3), np.float32),
+        triangles=np.concatenate(Fs) if Fs else np.zeros((0, 3), np.int32),
+        normals=np.concatenate(Ns) if Ns else np.zeros((0, 3, 3), np.float32),
+        material=np.concatenate(Ms) if Ms else np.zeros(0, np.int32),
+        object_id=np.concatenate(Os) if Os else np.zeros(0, np.int32),
+        object_names=[f"obj{k}" for k in range(len(parts))],
+        materials=materials, camera=camera, environment=environment)
+
+
+def materials(*entries):
+    """entries: (kind, (r, g, b), ior)."""
+    return Materials(kind=np.array([e[0] for e in entries], np.int32),
+                     color=np.array([e[1] for e in entries], float),
+                     ior=np.array([e[2] if len(e) > 2 else 1.5 for e in entries], float),
+                     names=[f"m{k}" for k in range(len(entries))])
+
+
+def furnace_scene(albedo=0.8, width=24, height=18):
+    V, F, N = uv_sphere(radius=1.0)
+    cam = look_at((0, -4, 0), (0, 0, 0), fov_deg=40, width=width, height=height)
+    mats = materials((DIFFUSE, (albedo,) * 3))
+    return assemble([(V, F, N, 0)], cam, EnvironmentData(color=np.ones(3)), mats)
