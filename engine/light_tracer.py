@@ -1,0 +1,170 @@
+"""LIGHT mode: light paths from the environment by plane sampling (t = 1).
+
+1. Sample a direction w ~ p(w) (UNIFORM, LUMINANCE or PRODUCT).
+2. Sample a start point y on the plane region P(w) (DISK, RECT, HULL, BOXES),
+   p(y|w) per unit perpendicular area; the ray is (y, -w) and its flux is
+   beta0 = L_env(w) / (p(w) p(y|w))               (seed, Eq. 4).
+3. Trace through the scene with Russian roulette; at every diffuse vertex
+   connect to the pinhole (DESIGN.md sec. 5):
+   I_j += beta f* |wc.n| / (d^2 A_pix cos^3 theta_c) / N,
+   with the adjoint BSDF f* for shading normals (Veach 1997, sec. 5.3).
+
+The camera half of the image (E S* L and E S+ D...) is traced by
+``path_tracer.trace_camera_paths(first_diffuse_ends=True)``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import bsdf, plane
+from .path_tracer import RR_START
+from .scene_data import DIFFUSE
+
+
+@dataclass
+class LightBatch:
+    image: np.ndarray          # (pixels, 3) summed splats (divide by N later)
+    paths: int                 # light paths emitted
+    hit_scene: int             # paths whose first ray hit a surface
+    reached_camera: int        # paths with at least one unoccluded splat
+    splats: int
+    splat_sum: float           # sum of splat luminances (before / N)
+    splat_max: float
+
+
+class LightTracer:
+    def __init__(self, ctx):
+        self.ctx = ctx
+        s = ctx.settings
+        accel = ctx.accel
+        obj_boxes = self._object_boxes(accel)
+        self.region = plane.make_region(s.plane_domain, accel.box, obj_boxes)
+        self.directions = ctx.env.sampler(s.direction_sampling, area=self.region.area)
+        self._totals = dict(paths=0, hit_scene=0, reached_camera=0, splats=0,
+                            splat_sum=0.0, splat_max=0.0)
+
+    @staticmethod
+    def _object_boxes(accel):
+        if not accel.num_prims:
+            return accel.box[None]
+        pts = np.stack([accel.p0, accel.p0 + accel.e1, accel.p0 + accel.e2], axis=1)
+        lo, hi = pts.min(axis=1), pts.max(axis=1)
+        ids, inv = np.unique(accel.object_id, return_inverse=True)
+        K = len(ids)
+        blo = np.full((K, 3), np.inf)
+        bhi = np.full((K, 3), -np.inf)
+        for a in range(3):
+            np.minimum.at(blo[:, a], inv, lo[:, a])
+            np.maximum.at(bhi[:, a], inv, hi[:, a])
+        return np.stack([blo, bhi], axis=1)
+
+    # -- one batch ----------------------------------------------------------
+    def trace(self, n: int, rng: np.random.Generator) -> LightBatch:
+        ctx = self.ctx
+        accel, cam, env = ctx.accel, ctx.camera, ctx.env
+        npix = cam.num_pixels
+        max_vertices = ctx.settings.max_bounces + 1
+        image = np.zeros((npix, 3))
+
+        # 1.-2. Emission: direction, then a point on the plane region.
+        w, p_w = self.directions.sample(rng.random((n, 3)))
+        y, p_y = self.region.sample(w, rng.random((n, 3)))
+        Le = env.eval(w)
+        ok = (p_w > 0) & (p_y > 0) & (Le.max(axis=1) > 0)
+        beta0 = np.where(ok[:, None], Le / np.where(ok, p_w * p_y, 1.0)[:, None], 0.0)
+
+        # Loop state, one entry per live light path.
+        lane = np.nonzero(ok)[0]                     # emitted path index
+        o = y[lane]                                  # ray origin
+        d = -w[lane]                                 # ray direction (photon travels along -w)
+        beta = beta0[lane]                           # flux carried
+        beta_ref = beta.max(axis=1)                  # emitted flux, for roulette
+        depth = np.zeros(len(lane), np.int64)        # surface vertices so far
+        reached = np.zeros(n, bool)
+        hit_scene = 0
+        splats, splat_sum, splat_max = 0, 0.0, 0.0
+
+        while len(lane):
+            ctx.check_cancel()
+            h = accel.intersect(o, d)
+            if not depth.any():
+                hit_scene = int(h.hit.sum())
+            idx = np.nonzero(h.hit)[0]
+            if not len(idx):
+                break
+            lane, d, beta, beta_ref, depth = lane[idx], d[idx], beta[idx], beta_ref[idx], depth[idx] + 1
+            p, ng, ns, mid = accel.surface(h, idx)
+            kind = ctx.mat_kind[mid]
+            color = ctx.mat_color[mid]
+            wo = -d                                   # towards the light
+
+            # 3. Connect diffuse vertices to the camera.
+            m = np.nonzero(kind == DIFFUSE)[0]
+            if len(m):
+                pix, inside, cos_c, dist, wc = cam.project(p[m])
+                f = bsdf.diffuse_eval(color[m], wo[m], wc, ng[m], ns[m], bsdf.IMPORTANCE)
+                live = inside & (f.max(axis=1) > 0) & (cos_c > 0)
+                if live.any():
+                    mm = m[live]
+                    origin = accel.spawn(p[mm], ng[mm], wc[live])
+                    tmax = np.linalg.norm(cam.origin - origin, axis=1) * (1.0 - 1e-6)
+                    vis = ~accel.occluded(origin, wc[live], tmax)
+                    if vis.any():
+                        sel = mm[vis]
+                        dd, cc = dist[live][vis], cos_c[live][vis]
+                        scale = 1.0 / (dd * dd * cam.pixel_area * cc ** 3)
+                        contrib = beta[sel] * f[live][vis] * scale[:, None]
+                        px = pix[live][vis]
+                        for c in range(3):
+                            image[:, c] += np.bincount(px, weights=contrib[:, c], minlength=npix)
+                        reached[lane[sel]] = True
+                        lum = contrib @ np.array([0.2126, 0.7152, 0.0722])
+                        splats += len(lum)
+                        splat_sum += float(lum.sum())
+                        splat_max = max(splat_max, float(lum.max()))
+
+            # 4. Continue the light path (adjoint BSDF sampling).
+            go = depth < max_vertices
+            u = rng.random((len(lane), 3))
+            wi, weight, _, _, valid = bsdf.sample(kind, color, ctx.mat_ior[mid], wo, ng, ns, u,
+                                                 bsdf.IMPORTANCE)
+            beta = beta * weight
+            # 5. Russian roulette relative to the emitted flux.
+            u_rr = rng.random(len(lane))
+            rel = beta.max(axis=1) / np.maximum(beta_ref, 1e-300)
+            q = np.where(depth >= RR_START, np.minimum(rel, 0.95), 1.0)
+            survive = go & valid & (rel > 0) & (u_rr < q)
+            beta = beta / np.where(q > 0, q, 1.0)[:, None]
+            sel = np.nonzero(survive)[0]
+            lane, beta, beta_ref, depth = lane[sel], beta[sel], beta_ref[sel], depth[sel]
+            d = wi[sel]
+            o = accel.spawn(p[sel], ng[sel], d)
+
+        return LightBatch(image=image, paths=n, hit_scene=hit_scene,
+                          reached_camera=int(reached.sum()), splats=splats,
+                          splat_sum=splat_sum, splat_max=splat_max)
+
+    # -- statistics ----------------------------------------------------------
+    def record(self, b: LightBatch):
+        t = self._totals
+        t["paths"] += b.paths
+        t["hit_scene"] += b.hit_scene
+        t["reached_camera"] += b.reached_camera
+        t["splats"] += b.splats
+        t["splat_sum"] += b.splat_sum
+        t["splat_max"] = max(t["splat_max"], b.splat_max)
+
+    def summary(self) -> dict:
+        t = self._totals
+        n = max(t["paths"], 1)
+        return {
+            "light_paths": t["paths"],
+            "photon_hit_share": t["hit_scene"] / n,
+            "photon_camera_share": t["reached_camera"] / n,
+            "splat_weight_mean": t["splat_sum"] / max(t["splats"], 1),
+            "splat_weight_max": t["splat_max"],
+            "plane_domain": self.ctx.settings.plane_domain,
+            "direction_sampling": self.ctx.settings.direction_sampling,
+        }
