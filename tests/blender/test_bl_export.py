@@ -1,0 +1,428 @@
+"""Registration, settings and the exporter (depsgraph -> SceneData), under bpy."""
+import math
+import os
+
+import numpy as np
+import pytest
+
+import bpy
+from mathutils import Vector
+
+import bl_scene as S
+
+
+@pytest.fixture
+def pl(planelight_addon):
+    return planelight_addon
+
+
+def export(scene=None, **kw):
+    from planelight.engine.export import export_scene
+    scene = scene or bpy.context.scene
+    return export_scene(bpy.context.evaluated_depsgraph_get(), scene, **kw)
+
+
+def basic_scene():
+    scene = S.fresh()
+    S.add_camera(scene, (0, -6, 1), (0, 0, 0.5))
+    S.world_color(scene, (0.5, 0.5, 0.5))
+    return scene
+
+
+# ---------------------------------------------------------------------------
+# registration and settings
+
+def test_engine_registered_and_reregisters(pl):
+    scene = S.fresh()
+    scene.render.engine = "PLANELIGHT"
+    assert scene.render.engine == "PLANELIGHT"
+    engine_cls = pl.engine.render_engine.PlanelightRenderEngine
+    assert engine_cls.is_registered and engine_cls.bl_label == "Planelight"
+    assert engine_cls.bl_idname == "PLANELIGHT"
+    pl.unregister()
+    try:
+        with pytest.raises(TypeError):
+            scene.render.engine = "PLANELIGHT"
+        assert not hasattr(bpy.types.Scene, "planelight")
+        assert "PLANELIGHT" not in bpy.types.RENDER_PT_format.COMPAT_ENGINES
+        assert not engine_cls.is_registered
+        assert not pl.ui.panels.PLANELIGHT_RENDER_PT_sampling.is_registered
+    finally:
+        pl.register()
+    scene.render.engine = "PLANELIGHT"
+    assert scene.render.engine == "PLANELIGHT"
+    assert "PLANELIGHT" in bpy.types.RENDER_PT_format.COMPAT_ENGINES
+    assert "PLANELIGHT" in bpy.types.RENDER_PT_color_management.COMPAT_ENGINES
+    assert "PLANELIGHT" in bpy.types.DATA_PT_lens.COMPAT_ENGINES
+    assert engine_cls.is_registered
+    assert pl.ui.panels.PLANELIGHT_RENDER_PT_sampling.is_registered
+
+
+def test_settings_defaults_match_core(pl):
+    from planelight.engine.settings import RenderSettings
+    scene = S.fresh()
+    got = scene.planelight.to_render_settings()
+    assert got == RenderSettings()
+    # enum items keep explicit, stable indices (saved files store them)
+    prop = pl.ui.properties.PlanelightRenderSettings.bl_rna.properties
+    assert [(i.identifier, i.value) for i in prop["method"].enum_items] == [("PATH", 0), ("LIGHT", 1)]
+    assert [i.identifier for i in prop["plane_domain"].enum_items] == ["DISK", "RECT", "HULL", "BOXES"]
+    assert [i.identifier for i in prop["direction_sampling"].enum_items] == \
+        ["UNIFORM", "LUMINANCE", "PRODUCT"]
+
+
+def test_panels_poll_on_engine(pl):
+    scene = S.fresh()
+
+    class Ctx:
+        engine = "PLANELIGHT"
+    assert pl.ui.panels.PLANELIGHT_RENDER_PT_sampling.poll(Ctx)
+    Ctx.engine = "CYCLES"
+    assert not pl.ui.panels.PLANELIGHT_RENDER_PT_environment.poll(Ctx)
+    assert scene.planelight.method == "PATH"
+
+
+def test_manifest():
+    import tomllib
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    with open(os.path.join(root, "blender_manifest.toml"), "rb") as f:
+        m = tomllib.load(f)
+    assert m["schema_version"] == "1.0.0" and m["id"] == "planelight"
+    assert m["type"] == "add-on" and m["blender_version_min"] == "4.2.0"
+    assert m["license"] == ["SPDX:GPL-3.0-or-later"]
+
+
+# ---------------------------------------------------------------------------
+# geometry
+
+def _cube_scene(smooth, scale=(1, 1, 1), rotation=(0, 0, 0)):
+    scene = basic_scene()
+    cube = S.add_cube(scene, smooth=smooth)
+    cube.scale = scale
+    cube.rotation_euler = rotation
+    cube.location = (0.5, 0.25, 1.0)
+    return scene, cube
+
+
+def test_flat_cube_corner_normals(pl):
+    scene, cube = _cube_scene(smooth=False, scale=(2, 1, 0.5), rotation=(0, 0, 0.3))
+    d = export(scene)
+    assert d.num_triangles == 12 and d.normals.shape == (12, 3, 3)
+    p = d.vertices[d.triangles].astype(np.float64)
+    ng = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    ng /= np.linalg.norm(ng, axis=1, keepdims=True)
+    # flat shading: every corner normal is the (outward) face normal, in world space
+    assert np.allclose(d.normals, ng[:, None, :], atol=1e-5)
+    centre = np.array([0.5, 0.25, 1.0])
+    assert (np.einsum("ij,ij->i", ng, p.mean(1) - centre) > 0).all()
+    # world-space vertices: the object matrix is applied
+    M = np.array(cube.matrix_world)
+    corners = (M[:3, :3] @ np.array([[1, 1, 1], [-1, -1, -1]]).T).T + M[:3, 3]
+    for c in corners:
+        assert np.min(np.linalg.norm(d.vertices - c, axis=1)) < 1e-5
+
+
+def test_smooth_cube_corner_normals(pl):
+    scene, cube = _cube_scene(smooth=True, scale=(2, 1, 1))
+    d = export(scene)
+    p = d.vertices[d.triangles].astype(np.float64)
+    local = (p - np.array([0.5, 0.25, 1.0])) / np.array([2, 1, 1])   # (+-1, +-1, +-1)
+    # smooth: local normal (+-1,+-1,+-1)/sqrt3, to world by the inverse transpose
+    want = local / np.array([2, 1, 1])
+    want /= np.linalg.norm(want, axis=2, keepdims=True)
+    assert np.allclose(d.normals, want, atol=1e-5)
+    assert np.allclose(np.linalg.norm(d.normals, axis=2), 1, atol=1e-6)
+
+
+def test_modifiers_and_instances_are_exported(pl):
+    scene = basic_scene()
+    cube = S.add_cube(scene, size=0.5)
+    arr = cube.modifiers.new("Array", "ARRAY")
+    arr.count = 3
+    # a second object sharing the mesh (linked duplicate) and a collection instance
+    dup = bpy.data.objects.new("Dup", cube.data)
+    scene.collection.objects.link(dup)
+    dup.location = (0, 0, 3)
+    coll = bpy.data.collections.new("Inst")
+    ob = S.add_cube(scene, "InCollection", size=0.25)
+    scene.collection.objects.unlink(ob)
+    coll.objects.link(ob)
+    empty = bpy.data.objects.new("Instancer", None)
+    empty.instance_type = "COLLECTION"
+    empty.instance_collection = coll
+    empty.location = (-3, 0, 0)
+    scene.collection.objects.link(empty)
+    d = export(scene)
+    assert d.num_triangles == 12 * 3 + 12 + 12
+    assert len(d.object_names) == 3
+    inst = [i for i, n in enumerate(d.object_names) if n.startswith("InCollection")]
+    assert inst, d.object_names
+    pv = d.vertices[d.triangles[d.object_id == inst[0]]].reshape(-1, 3)
+    assert np.allclose(pv.mean(0), (-3, 0, 0), atol=1e-5)
+    assert d.object_bounds().shape == (3, 2, 3)
+
+
+def test_mirrored_object_keeps_normals_and_winding_consistent(pl):
+    scene = basic_scene()
+    cube = S.add_cube(scene, smooth=False)
+    cube.scale = (-1, 1, 1)
+    d = export(scene)
+    p = d.vertices[d.triangles].astype(np.float64)
+    ng = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    ng /= np.linalg.norm(ng, axis=1, keepdims=True)
+    assert np.allclose(d.normals, ng[:, None, :], atol=1e-5)
+    assert (np.einsum("ij,ij->i", ng, p.mean(1)) > 0).all()       # still outward
+
+
+# ---------------------------------------------------------------------------
+# materials
+
+def test_material_mapping(pl):
+    from planelight.engine.scene_data import DIFFUSE, GLASS, MIRROR
+    scene = basic_scene()
+    cases = [
+        ("Diff", S.material("Diff", "DIFFUSE", (0.2, 0.4, 0.6)), DIFFUSE, (0.2, 0.4, 0.6), None),
+        ("Mirr", S.material("Mirr", "GLOSSY", (0.9, 0.8, 0.7), Roughness=0.0), MIRROR,
+         (0.9, 0.8, 0.7), None),
+        ("Glass", S.material("Glass", "GLASS", (1, 1, 1), IOR=1.5, Roughness=0.0), GLASS,
+         (1, 1, 1), 1.5),
+        ("PDiff", S.material("PDiff", "PRINCIPLED", (0.3, 0.3, 0.1)), DIFFUSE, (0.3, 0.3, 0.1), None),
+        ("PMetal", S.material("PMetal", "PRINCIPLED", (0.9, 0.5, 0.2), Metallic=1.0), MIRROR,
+         (0.9, 0.5, 0.2), None),
+        ("PGlass", S.material("PGlass", "PRINCIPLED", (1, 1, 1), **{"Transmission Weight": 1.0,
+                                                                     "IOR": 1.33}),
+         GLASS, (1, 1, 1), 1.33),
+        ("Emit", S.material("Emit", "ShaderNodeEmission"), DIFFUSE, (0.8, 0.8, 0.8), None),
+    ]
+    for i, (name, mat, _, _, _) in enumerate(cases):
+        S.assign(S.add_cube(scene, "Ob" + name, location=(3 * i, 0, 0), size=0.5), mat)
+    # an object without material and a material with an empty node tree
+    S.add_cube(scene, "NoMat", location=(0, 5, 0), size=0.5)
+    empty = bpy.data.materials.new("EmptyTree")
+    empty.node_tree.nodes.clear()
+    S.assign(S.add_cube(scene, "ObEmpty", location=(0, 8, 0), size=0.5), empty)
+    d = export(scene)
+    m = d.materials
+    for name, _, kind, color, ior in cases:
+        k = m.names.index(name)
+        assert m.kind[k] == kind, name
+        assert np.allclose(m.color[k], color, atol=1e-6), name
+        if ior is not None:
+            assert m.ior[k] == pytest.approx(ior, abs=1e-6)
+    # each object's triangles point at its own material
+    for name, *_ in cases:
+        ob = d.object_names.index("Ob" + name)
+        assert set(d.material[d.object_id == ob]) == {m.names.index(name)}
+    gray = m.names.index("<default gray>")
+    assert np.allclose(m.color[gray], 0.8) and m.kind[gray] == DIFFUSE
+    assert set(d.material[d.object_id == d.object_names.index("NoMat")]) == {gray}
+    k_empty = m.names.index("EmptyTree")
+    assert np.allclose(m.color[k_empty], 0.8) and m.kind[k_empty] == DIFFUSE
+    text = "\n".join(d.warnings)
+    assert "'Emit'" in text and "ShaderNodeEmission" in text and "gray diffuse 0.8" in text
+    assert "'EmptyTree'" in text
+
+
+def test_rough_glossy_warns_and_is_a_mirror(pl):
+    from planelight.engine.scene_data import MIRROR
+    scene = basic_scene()
+    S.assign(S.add_cube(scene), S.material("Rough", "GLOSSY", Roughness=0.3))
+    d = export(scene)
+    assert d.materials.kind[d.materials.names.index("Rough")] == MIRROR
+    assert any("Rough" in w and "roughness" in w for w in d.warnings)
+
+
+def test_lamps_are_warned_about(pl):
+    scene = basic_scene()
+    lamp = bpy.data.objects.new("KeyLight", bpy.data.lights.new("KeyLight", "POINT"))
+    scene.collection.objects.link(lamp)
+    S.add_cube(scene)
+    d = export(scene)
+    assert any("'KeyLight'" in w and "ignored" in w for w in d.warnings)
+
+
+# ---------------------------------------------------------------------------
+# camera
+
+@pytest.mark.parametrize("fit,shift,pct,aspect,res", [
+    ("AUTO", (0.0, 0.0), 100, (1, 1), (48, 36)),
+    ("VERTICAL", (0.2, -0.1), 50, (1, 1), (64, 40)),
+    ("HORIZONTAL", (0.0, 0.15), 100, (2, 1), (30, 50)),
+])
+def test_camera_projection_matches_blender(pl, fit, shift, pct, aspect, res):
+    from bpy_extras.object_utils import world_to_camera_view
+    scene = basic_scene()
+    scene.render.resolution_x, scene.render.resolution_y = res
+    scene.render.resolution_percentage = pct
+    scene.render.pixel_aspect_x, scene.render.pixel_aspect_y = aspect
+    cam = scene.camera
+    cam.data.sensor_fit = fit
+    cam.data.shift_x, cam.data.shift_y = shift
+    cam.data.lens = 28
+    cam.scale = (2, 2, 2)                      # must be removed from cam_to_world
+    d = export(scene)
+    c = d.camera
+    assert (c.width, c.height) == (res[0] * pct // 100, res[1] * pct // 100)
+    assert np.allclose(c.cam_to_world[:3, :3] @ c.cam_to_world[:3, :3].T, np.eye(3), atol=1e-6)
+    rng = np.random.default_rng(1)
+    pts = rng.uniform([-3, -2, -2], [3, 3, 3], size=(20, 3))
+    w2c = np.linalg.inv(c.cam_to_world)
+    for p in pts:
+        pc = w2c @ np.append(p, 1.0)
+        if pc[2] > -0.5:
+            continue
+        clip = c.projection @ pc
+        ndc = clip[:2] / clip[3]
+        want = world_to_camera_view(scene, cam, Vector(p))
+        assert np.allclose((ndc + 1) / 2, (want.x, want.y), atol=1e-5)
+
+
+def test_orthographic_camera_is_refused(pl):
+    from planelight.engine.scene_data import SceneError
+    scene = basic_scene()
+    scene.camera.data.type = "ORTHO"
+    with pytest.raises(SceneError, match="perspective"):
+        export(scene)
+
+
+# ---------------------------------------------------------------------------
+# world
+
+def test_environment_image_orientation_and_mapping(pl):
+    scene = basic_scene()
+    img, rgb = S.synthetic_env_image()
+    S.world_image(scene, img, strength=2.0, rotation=(0, 0, math.pi / 2),
+                  interpolation="Closest")
+    env = export(scene).environment
+    assert env.image.shape == rgb.shape and env.image.dtype == np.float32
+    assert np.allclose(env.image, rgb, atol=1e-6)         # row 0 is the top row
+    assert env.strength == 2.0 and np.allclose(env.color, 1.0)
+    assert env.interpolation == "Closest"
+    # POINT mapping rotates the lookup: +X -> +Y for 90 degrees about Z
+    assert np.allclose(env.mapping @ [1, 0, 0], [0, 1, 0], atol=1e-6)
+    assert np.allclose(env.mapping @ [0, 0, 1], [0, 0, 1], atol=1e-6)
+
+
+@pytest.mark.parametrize("vtype,want", [
+    ("POINT", [0, 1, 0]), ("VECTOR", [0, 1, 0]), ("TEXTURE", [0, -1, 0]), ("NORMAL", [0, 1, 0])])
+def test_mapping_vector_types(pl, vtype, want):
+    scene = basic_scene()
+    img, _ = S.synthetic_env_image()
+    S.world_image(scene, img, rotation=(0, 0, math.pi / 2), vector_type=vtype)
+    env = export(scene).environment
+    assert np.allclose(env.mapping @ [1, 0, 0], want, atol=1e-6)
+
+
+def test_sunrise_hdri_reads(pl):
+    path = os.path.join(bpy.utils.system_resource("DATAFILES"), "studiolights", "world",
+                        "sunrise.exr")
+    scene = basic_scene()
+    S.world_image(scene, bpy.data.images.load(path))
+    env = export(scene).environment
+    assert env.image.shape == (512, 1024, 3)
+    assert np.isfinite(env.image).all() and env.image.max() > 1e4      # the sun
+    # the sun is above the horizon: its row lies in the top half
+    assert np.unravel_index(np.argmax(env.image.sum(2)), env.image.shape[:2])[0] < 256
+
+
+# ---------------------------------------------------------------------------
+# bad input: clear reports, no crash
+
+def test_no_camera_is_a_scene_error(pl):
+    from planelight.engine.scene_data import SceneError
+    scene = S.fresh()
+    S.add_cube(scene)
+    with pytest.raises(SceneError, match="no camera"):
+        export(scene)
+
+
+def test_empty_scene_is_valid(pl):
+    scene = basic_scene()
+    d = export(scene)
+    assert d.num_triangles == 0 and d.vertices.shape == (0, 3)
+    assert d.normals.shape == (0, 3, 3) and d.material.shape == (0,)
+    assert any("scene has no geometry" in w for w in d.warnings)
+
+
+def test_world_without_nodes_uses_world_color(pl):
+    scene = basic_scene()
+    scene.world.node_tree.nodes.clear()
+    scene.world.color = (0.1, 0.2, 0.3)
+    env = export(scene).environment
+    assert np.allclose(env.color, (0.1, 0.2, 0.3), atol=1e-6) and env.image is None
+    w = [x for x in export(scene).warnings if "has no nodes" in x]
+    assert w and scene.world.name in w[0]
+
+
+def test_no_world_is_black_with_warning(pl):
+    scene = basic_scene()
+    scene.world = None
+    d = export(scene)
+    assert d.environment.strength * np.max(d.environment.color) == 0
+    assert any("no world" in w for w in d.warnings)
+
+
+def test_missing_image_file_falls_back(pl, tmp_path):
+    scene = basic_scene()
+    img = bpy.data.images.new("ghost", 8, 4, float_buffer=True)
+    img.source = "FILE"
+    img.filepath = str(tmp_path / "does_not_exist.exr")
+    S.world_image(scene, img)
+    bg = next(n for n in scene.world.node_tree.nodes if n.type == "BACKGROUND")
+    bg.inputs["Color"].default_value = (0.3, 0.6, 0.9, 1)
+    d = export(scene)
+    assert d.environment.image is None
+    assert np.allclose(d.environment.color, (0.3, 0.6, 0.9), atol=1e-6)
+    w = [x for x in d.warnings if "does_not_exist.exr" in x]
+    assert w and "Background color" in w[0]
+
+
+def test_unsupported_world_node_is_named(pl):
+    scene = basic_scene()
+    nt = scene.world.node_tree
+    sky = nt.nodes.new("ShaderNodeTexSky")
+    bg = next(n for n in nt.nodes if n.type == "BACKGROUND")
+    nt.links.new(sky.outputs[0], bg.inputs["Color"])
+    d = export(scene)
+    assert any(sky.name in w and "ShaderNodeTexSky" in w for w in d.warnings)
+    assert d.environment.image is None
+
+
+def _broken_mesh_scene(points, faces):
+    scene = basic_scene()
+    S.add_cube(scene, location=(0, 0, 3), size=0.5)              # something valid too
+    S._mesh_object(scene, "Broken", points, faces)
+    return scene
+
+
+def test_nan_vertices_are_dropped(pl):
+    nan = float("nan")
+    pts = [(0, 0, 0), (1, 0, 0), (0, 1, 0), (nan, 0, 0), (2, 2, float("inf"))]
+    scene = _broken_mesh_scene(pts, [(0, 1, 2), (0, 1, 3), (1, 2, 4), (3, 4, 0)])
+    d = export(scene)
+    assert d.num_triangles == 12 + 1
+    assert np.isfinite(d.vertices).all() and np.isfinite(d.normals).all()
+    assert any("Dropped 3 triangle(s) with NaN" in w for w in d.warnings), d.warnings
+
+
+def test_degenerate_triangles_are_dropped(pl):
+    pts = [(0, 0, 0), (1, 0, 0), (0, 1, 0), (2, 0, 0), (0, 0, 0.0), (3, 3, 3)]
+    # (0,1,3): collinear; (0,4,2): repeated position; (5,5,5)-like collapse via 3 collinear
+    scene = _broken_mesh_scene(pts, [(0, 1, 2), (0, 1, 3), (0, 4, 2)])
+    d = export(scene)
+    assert d.num_triangles == 12 + 1
+    assert np.isfinite(d.normals).all()
+    assert any("Dropped 2 degenerate" in w for w in d.warnings), d.warnings
+
+
+def test_export_can_be_cancelled_and_reports_progress(pl):
+    from planelight.engine.export import ExportCancelled
+    scene = basic_scene()
+    for i in range(5):
+        S.add_cube(scene, f"C{i}", location=(i, 0, 0), size=0.3)
+    with pytest.raises(ExportCancelled):
+        export(scene, cancel=lambda: True)
+    seen = []
+    export(scene, progress=lambda f, s: seen.append((f, s)))
+    assert seen and seen[-1][0] == 1.0 and seen[-1][1].endswith("objects")
+    assert "/" in seen[-1][1]
