@@ -65,8 +65,10 @@ def fresnel_dielectric(cos_i, eta):
     sin2_t = (1.0 - cos_i * cos_i) / (eta * eta)
     tir = sin2_t >= 1.0
     cos_t = np.sqrt(np.maximum(0.0, 1.0 - sin2_t))
-    r_par = (eta * cos_i - cos_t) / (eta * cos_i + cos_t)
-    r_perp = (cos_i - eta * cos_t) / (cos_i + eta * cos_t)
+    den_par = np.maximum(eta * cos_i + cos_t, 1e-300)
+    den_perp = np.maximum(cos_i + eta * cos_t, 1e-300)
+    r_par = (eta * cos_i - cos_t) / den_par
+    r_perp = (cos_i - eta * cos_t) / den_perp
     F = np.where(tir, 1.0, 0.5 * (r_par ** 2 + r_perp ** 2))
     return F, cos_t
 

@@ -116,3 +116,81 @@ def furnace_scene(albedo=0.8, width=24, height=18):
     cam = look_at((0, -4, 0), (0, 0, 0), fov_deg=40, width=width, height=height)
     mats = materials((DIFFUSE, (albedo,) * 3))
     return assemble([(V, F, N, 0)], cam, EnvironmentData(color=np.ones(3)), mats)
+
+
+# ---------------------------------------------------------------------------
+# The LIGHT-vs-PATH scene set (issue 3).  Each is small: 24x18 pixels.
+def _env_sun(strength=1.0, sun=2000.0):
+    from envmaps import sky_with_sun
+    return EnvironmentData(image=sky_with_sun(sun_radiance=sun), strength=strength)
+
+
+def _ground(size=6.0):
+    return quad(size=size)
+
+
+def scene_sun_diffuse(width=24, height=18):
+    cam = look_at((0, -5, 2.5), (0, 0, 0.4), fov_deg=45, width=width, height=height)
+    mats = materials((DIFFUSE, (0.7, 0.7, 0.7)), (DIFFUSE, (0.8, 0.3, 0.2)), (DIFFUSE, (0.2, 0.6, 0.8)))
+    V, F, N = _ground()
+    parts = [(V, F, N, 0)]
+    parts.append((*box((-1.2, -0.4, 0), (-0.4, 0.4, 0.8)), 1))
+    parts.append((*uv_sphere((0.8, 0.2, 0.5), 0.5, 24, 12), 2))
+    return assemble(parts, cam, _env_sun(), mats)
+
+
+def scene_mirror(width=24, height=18):
+    cam = look_at((0, -4, 1.5), (0, 0, 0.6), fov_deg=40, width=width, height=height)
+    mats = materials((DIFFUSE, (0.7, 0.7, 0.7)), (MIRROR, (0.9, 0.9, 0.9)), (DIFFUSE, (0.8, 0.2, 0.2)))
+    V, F, N = _ground()
+    parts = [(V, F, N, 0), (*uv_sphere((0, 0, 0.7), 0.7, 32, 16), 1),
+             (*box((0.9, 0.5, 0), (1.5, 1.1, 0.6)), 2)]
+    return assemble(parts, cam, _env_sun(sun=300.0), mats)
+
+
+def scene_glass(width=24, height=18):
+    cam = look_at((0, -4, 2), (0, 0, 0.5), fov_deg=40, width=width, height=height)
+    mats = materials((DIFFUSE, (0.7, 0.7, 0.7)), (GLASS, (1.0, 1.0, 1.0), 1.5))
+    V, F, N = _ground()
+    parts = [(V, F, N, 0), (*uv_sphere((0, 0, 0.6), 0.6, 32, 16), 1)]
+    return assemble(parts, cam, _env_sun(sun=300.0), mats)
+
+
+def scene_flat(width=24, height=18):
+    cam = look_at((0.5, -3, 2.5), (0, 0, 0), fov_deg=45, width=width, height=height)
+    V, F, N = quad(size=2.0)
+    return assemble([(V, F, N, 0)], cam, _env_sun(sun=300.0),
+                    materials((DIFFUSE, (0.8, 0.8, 0.8))))
+
+
+def scene_sparse(width=24, height=18):
+    cam = look_at((0, -12, 1), (0, 0, 0), fov_deg=50, width=width, height=height)
+    mats = materials((DIFFUSE, (0.8, 0.8, 0.8)), (DIFFUSE, (0.8, 0.5, 0.2)))
+    parts = [(*uv_sphere((-4, 0, 0), 0.6, 24, 12), 0), (*box((3.4, -0.6, -0.6), (4.6, 0.6, 0.6)), 1)]
+    return assemble(parts, cam, _env_sun(sun=300.0), mats)
+
+
+def scene_occluder(width=24, height=18):
+    """A small cube under a roof: the cube's box lies wholly under the roof."""
+    cam = look_at((0, -3.5, 0.6), (0, 0, 0.3), fov_deg=45, width=width, height=height)
+    mats = materials((DIFFUSE, (0.8, 0.8, 0.8)), (DIFFUSE, (0.8, 0.8, 0.8)), (DIFFUSE, (0.6, 0.6, 0.6)))
+    V, F, N = quad(center=(0, 0, 1.2), size=2.4)
+    parts = [(V, F, N, 0), (*box((-0.3, -0.3, 0.0), (0.3, 0.3, 0.6)), 1)]
+    return assemble(parts, cam, _env_sun(sun=3000.0), mats)
+
+
+def scene_caustic(width=24, height=18, sun=2.0e5, sun_cos=0.99995):
+    """A glass ball lens above a diffuse plane under a small bright sun.
+
+    The sun stands 60 degrees high behind the ball, so the focused caustic
+    falls on the floor in front of it, in view; the sky is dim.  Light paths
+    that reach the caustic are easy for LIGHT and nearly impossible for PATH.
+    """
+    from envmaps import sky_with_sun
+    cam = look_at((0, -3.2, 2.0), (0, -0.3, 0.3), fov_deg=40, width=width, height=height)
+    mats = materials((DIFFUSE, (0.8, 0.8, 0.8)), (GLASS, (1.0, 1.0, 1.0), 1.5))
+    V, F, N = quad(size=5.0)
+    img = sky_with_sun(h=128, w=256, sun_dir=(0.0, 0.5, 0.866), sun_radiance=sun, sun_cos=sun_cos)
+    img = np.where(img > 100, img, img * 0.05).astype(np.float32)
+    parts = [(V, F, N, 0), (*uv_sphere((0, 0, 0.65), 0.5, 64, 32), 1)]
+    return assemble(parts, cam, EnvironmentData(image=img), mats)
