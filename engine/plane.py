@@ -38,6 +38,9 @@ Departures from DESIGN.md sec. 4, written down as that file asks:
   not constant over the region.
 - The origin plane and the BOXES exit plane use the union of the scene box and
   the object boxes, in case an object box sticks out of ``scene_box``.
+- ``pdf`` treats the regions as closed and widened by ``1e-9`` times the
+  scene size (``hit_tol``), so a sample on an edge never gets pdf 0 through
+  rounding; the pdf then integrates to ``1 + O(1e-9)``.
 - Degenerate boxes are padded: every side shorter than ``PAD_FRAC`` times the
   scene size is widened symmetrically to that length (DESIGN: "padding the box
   by a small epsilon").  A zero-size scene uses size ``max(1, max|coord|)``.
@@ -196,7 +199,7 @@ class DiskRegion(_Region):
         w, y = self._args(w, y)
         d = y - self.center
         d = d - np.einsum("ij,ij->i", w, d)[:, None] * w       # perpendicular part
-        inside = np.einsum("ij,ij->i", d, d) <= self.radius ** 2
+        inside = np.einsum("ij,ij->i", d, d) <= (self.radius + self.hit_tol) ** 2
         return np.where(inside, 1.0 / self.area(w), 0.0)
 
 
@@ -233,7 +236,8 @@ class RectRegion(_Region):
         w, y = self._args(w, y)
         ht, hb = self._half_extents(w)
         st, sb = self._plane_coords(w, y)
-        inside = (np.abs(st) <= ht) & (np.abs(sb) <= hb)
+        tol = self.hit_tol
+        inside = (np.abs(st) <= ht + tol) & (np.abs(sb) <= hb + tol)
         return np.where(inside, 1.0 / (4.0 * ht * hb), 0.0)
 
 
