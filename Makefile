@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 PIP    := $(VENV)/bin/pip
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv demo test clean
+.PHONY: venv demo test clean extension
 
 venv: $(STAMP)
 
@@ -24,3 +24,8 @@ test: $(STAMP)
 
 clean:
 	rm -rf out dist bench/out
+
+# Bundled wheels (pip download into wheels/) + dist/planelight-<version>.zip,
+# built and validated with Blender's own blender_ext.py from the bpy wheel.
+extension: $(STAMP)
+	$(PY) tools/build_extension.py
