@@ -190,7 +190,7 @@ def scene_caustic(width=24, height=18, sun=2.0e5, sun_cos=0.99995):
     cam = look_at((0, -3.2, 2.0), (0, -0.3, 0.3), fov_deg=40, width=width, height=height)
     mats = materials((DIFFUSE, (0.8, 0.8, 0.8)), (GLASS, (1.0, 1.0, 1.0), 1.5))
     V, F, N = quad(size=5.0)
-    img = sky_with_sun(h=128, w=256, sun_dir=(0.0, 0.5, 0.866), sun_radiance=sun, sun_cos=sun_cos)
+    img = sky_with_sun(h=256, w=512, sun_dir=(0.0, 0.5, 0.866), sun_radiance=sun, sun_cos=sun_cos)
     img = np.where(img > 100, img, img * 0.05).astype(np.float32)
     parts = [(V, F, N, 0), (*uv_sphere((0, 0, 0.65), 0.5, 64, 32), 1)]
     return assemble(parts, cam, EnvironmentData(image=img), mats)
