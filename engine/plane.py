@@ -53,8 +53,7 @@ KINDS = ("DISK", "RECT", "HULL", "BOXES")
 
 PAD_FRAC = 1e-4          # min box side, relative to the scene size
 _HIT_TOL = 1e-9          # slab tolerance, relative to the scene size
-_PARALLEL = 1e-12        # |w_i| below this: the line is parallel to slab i
-_CHUNK_ELEMS = 1 << 21   # bound on (rows x boxes) temporaries in BOXES
+_CHUNK_ELEMS = 1 << 16   # bound on (rows x boxes) temporaries in BOXES
 
 
 # --------------------------------------------------------------------------
@@ -258,76 +257,108 @@ class _FaceRegion(_Region):
         super().__init__(*args)
         self.face_areas = _face_areas(self.boxes)        # (K, 3)
         self._face_sum = self.face_areas.sum(axis=0)     # (3,)
+        # Separating axes of a line (direction w) and a box (centre c, half
+        # sides h): n_i = w x e_i.  The line through y misses the box iff for
+        # some i (j, k the other two axes, cyclic)
+        #     |((y - c) x w)_i| > |w_k| h_j + |w_j| h_k.
+        # Both sides are linear in w (resp. |w|): (c x w)_i = c_j w_k - c_k w_j.
+        # V and H hold those linear maps for all boxes, so one matrix product
+        # per side gives every (row, axis, box) term.
+        K = len(self.boxes)
+        c = 0.5 * (self.boxes[:, 0] + self.boxes[:, 1]) - self.center
+        h = 0.5 * (self.boxes[:, 1] - self.boxes[:, 0]) + self.hit_tol
+        V = np.zeros((3, 3, K))
+        H = np.zeros((3, 3, K))
+        for i in range(3):
+            j, k = (i + 1) % 3, (i + 2) % 3
+            V[k, i], V[j, i] = c[:, j], -c[:, k]
+            H[k, i], H[j, i] = h[:, j], h[:, k]
+        self._sat_c = V.reshape(3, 3 * K)
+        self._sat_h = H.reshape(3, 3 * K)
 
     def area(self, w):
         """``sum_k A_k(w) = sum_i |w_i| sum_k F_ki``."""
         return np.abs(_dirs(w)) @ self._face_sum
 
-    def _face_weights(self, w):
-        """(m, K, 3) unnormalised probabilities ``|w_i| F_ki`` of the faces."""
-        return np.abs(w)[:, None, :] * self.face_areas[None, :, :]
+    def _face_weights(self, w, k):
+        """(m, 3) unnormalised probabilities ``|w_i| F_ki`` of the faces of
+        the chosen boxes ``k`` (``None``: the only box)."""
+        return np.abs(w) * (self.face_areas[0] if k is None else self.face_areas[k])
 
-    def _rows(self):
-        return max(1, _CHUNK_ELEMS // (3 * len(self.boxes)))
+    @staticmethod
+    def _choose(weights, target):
+        """Per row, the index whose cumulative interval holds ``target``
+        (``0 <= target < row sum``); returns (index, cum below it).  A
+        zero-weight entry has an empty interval and is never chosen."""
+        cum = np.cumsum(weights, axis=1)
+        idx = np.count_nonzero(cum[:, :-1] <= target[:, None], axis=1)
+        rows = np.arange(len(idx))
+        chosen = weights[rows, idx]
+        bad = np.flatnonzero(chosen <= 0.0)              # rounding at u -> 1
+        if len(bad):
+            wb = weights[bad]
+            idx[bad] = wb.shape[1] - 1 - np.argmax(wb[:, ::-1] > 0.0, axis=1)
+            chosen = weights[rows, idx]
+        return idx, cum[rows, idx] - chosen
 
     def _face_points(self, w, u):
-        """Uniform points on the chosen front faces (before sliding)."""
+        """Uniform points on the chosen front faces (before sliding):
+        box k with probability A_k / sum A_j (u0), then face i of box k with
+        probability |w_i| F_ki / A_k (u0 rescaled), then the point (u1, u2)."""
         n, K = w.shape[0], len(self.boxes)
-        k = np.empty(n, np.intp)
-        i = np.empty(n, np.intp)
-        step = self._rows()
-        for s in range(0, n, step):
-            sl = slice(s, s + step)
-            wt = self._face_weights(w[sl]).reshape(-1, 3 * K)
-            cum = np.cumsum(wt, axis=1)
-            target = u[sl, 0] * cum[:, -1]
-            # index of the first entry with cum > target; zero-weight entries
-            # have an empty interval and are never chosen
-            idx = np.count_nonzero(cum[:, :-1] <= target[:, None], axis=1)
-            last = 3 * K - 1 - np.argmax(wt[:, ::-1] > 0.0, axis=1)
-            idx = np.minimum(idx, last)                  # guards rounding at u0 -> 1
-            k[sl], i[sl] = np.divmod(idx, 3)
-        rows = np.arange(n)
-        lo, hi = self.boxes[k, 0, :], self.boxes[k, 1, :]
-        U = np.empty((n, 3))
-        U[rows, (i + 1) % 3] = u[:, 1]
-        U[rows, (i + 2) % 3] = u[:, 2]
-        U[rows, i] = 0.0
-        x = lo + U * (hi - lo)
-        front = w[rows, i] >= 0.0                        # face normal sign(w_i) e_i
-        x[rows, i] = np.where(front, hi[rows, i], lo[rows, i])
+        u0 = u[:, 0]
+        if K == 1:
+            k = None
+            lo, hi = self.boxes[0, 0], self.boxes[0, 1]
+        else:
+            aw = np.abs(w)
+            k = np.empty(n, np.intp)
+            u0 = u0.copy()
+            step = max(1, _CHUNK_ELEMS // K)
+            for s in range(0, n, step):
+                sl = slice(s, s + step)
+                Ak = aw[sl] @ self.face_areas.T          # (m, K) A_k(w)
+                target = u[sl, 0] * Ak.sum(axis=1)
+                ks, below = self._choose(Ak, target)
+                k[sl] = ks
+                u0[sl] = (target - below) / Ak[np.arange(len(ks)), ks]
+            u0 = np.clip(u0, 0.0, np.nextafter(1.0, 0.0))
+            lo, hi = self.boxes[k, 0, :], self.boxes[k, 1, :]
+        wt = self._face_weights(w, k)
+        i, _ = self._choose(wt, u0 * wt.sum(axis=1))
+        lo = np.broadcast_to(lo, (n, 3))
+        hi = np.broadcast_to(hi, (n, 3))
+        x = np.empty((n, 3))
+        for a in range(3):
+            # axis a is the face normal (i == a), or the first / second
+            # in-face axis, cyclically after i
+            ua = np.where(i == (a + 2) % 3, u[:, 1], u[:, 2])
+            inface = lo[:, a] + ua * (hi[:, a] - lo[:, a])
+            onface = np.where(w[:, a] >= 0.0, hi[:, a], lo[:, a])   # normal sign(w_a) e_a
+            x[:, a] = np.where(i == a, onface, inface)
         return x
 
     def count(self, w, y):
         """(n,) ``c(y)``: how many boxes the line through ``y`` along ``w``
-        crosses (slab test, closed boxes widened by ``hit_tol``)."""
+        crosses (closed boxes widened by ``hit_tol``).  A slab test written
+        as its separating axes (see ``__init__``): no division, so lines
+        parallel to a face need no special case."""
         w, y = self._args(w, y)
-        n = w.shape[0]
-        # foot of each line on the plane through the centre: keeps the slab
-        # parameters of the order of the scene size
-        y = y - np.einsum("ij,ij->i", w, y - self.center)[:, None] * w
-        lo = self.boxes[:, 0, :] - self.hit_tol
-        hi = self.boxes[:, 1, :] + self.hit_tol
+        n, K = w.shape[0], len(self.boxes)
+        d = y - self.center
+        d = d - np.einsum("ij,ij->i", w, d)[:, None] * w  # foot on the centre plane
+        P = np.cross(d, w)                                # (y - center) x w
+        aw = np.abs(w)
         out = np.empty(n, np.int64)
-        step = max(1, _CHUNK_ELEMS // len(self.boxes))
+        step = max(1, _CHUNK_ELEMS // (3 * K))
         for s in range(0, n, step):
-            ws, ys = w[s:s + step], y[s:s + step]
-            tmin = np.full((ws.shape[0], len(self.boxes)), -np.inf)
-            tmax = np.full_like(tmin, np.inf)
-            for a in range(3):
-                wa, ya = ws[:, a:a + 1], ys[:, a:a + 1]
-                par = np.abs(wa) < _PARALLEL
-                inv = 1.0 / np.where(par, 1.0, wa)
-                t0 = (lo[None, :, a] - ya) * inv
-                t1 = (hi[None, :, a] - ya) * inv
-                near, far = np.minimum(t0, t1), np.maximum(t0, t1)
-                # a parallel line is in the slab for all s, or for none
-                inslab = (ya >= lo[None, :, a]) & (ya <= hi[None, :, a])
-                near = np.where(par, np.where(inslab, -np.inf, np.inf), near)
-                far = np.where(par, np.where(inslab, np.inf, -np.inf), far)
-                np.maximum(tmin, near, out=tmin)
-                np.minimum(tmax, far, out=tmax)
-            out[s:s + step] = np.count_nonzero(tmin <= tmax, axis=1)
+            sl = slice(s, s + step)
+            m = len(P[sl])
+            G = (w[sl] @ self._sat_c).reshape(m, 3, K)   # (c x w)_i per box
+            B = (aw[sl] @ self._sat_h).reshape(m, 3, K)  # |w_k| h_j + |w_j| h_k
+            G -= P[sl][:, :, None]
+            np.abs(G, out=G)
+            out[sl] = np.count_nonzero(np.all(G <= B, axis=1), axis=1)
         return out
 
     def sample(self, w, u):

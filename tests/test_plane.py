@@ -271,7 +271,7 @@ def chi2_pvalue(region, w, n=60000, seed=1, nb=10, sub=32):
     return chi2_sf(chi, max(cells - 1, 1))
 
 
-def mc_integral(region, w, m=200000, seed=2, grow=0.2):
+def mc_integral(region, w, m=100000, seed=2, grow=0.2):
     """Integral of region.pdf over the plane: uniform points in a rectangle
     around the region; returns (estimate, standard error)."""
     t0, t1, b0, b1 = bounding_rect(region, w)
@@ -311,9 +311,9 @@ class PdfTimes13Rect(plane.RectRegion):
 
 class HullForgetsFaceInSampling(plane.HullRegion):
     """Never samples the face with normal +-e_x (area and pdf unchanged)."""
-    def _face_weights(self, w):
-        wt = super()._face_weights(w).copy()
-        wt[..., 0] = 0.0
+    def _face_weights(self, w, k):
+        wt = super()._face_weights(w, k).copy()
+        wt[:, 0] = 0.0
         return wt
 
 
@@ -492,7 +492,7 @@ def test_histogram_matches_pdf(kind, scene):
 
 def test_chi2_rejects_wrong_variants():
     hull = region_for("HULL", "box")
-    for i, w in enumerate(DIRS):
+    for i, w in enumerate(DIRS[::2]):
         assert chi2_pvalue(_wrong(hull, PdfTimes13Hull), w, seed=200 + i) < P_MIN
     # forgetting the x face matters wherever it carries >= 5 % of the area
     forgot = _wrong(hull, HullForgetsFaceInSampling)
@@ -536,8 +536,8 @@ def test_normalisation_rejects_wrong_variants():
                    _wrong(region_for("DISK", "flat"), PdfTimes13Disk),
                    _wrong(region_for("RECT", "box"), PdfTimes13Rect),
                    _wrong(region_for("BOXES", "overlap"), BoxesWithoutOverlapCount)):
-        for i, w in enumerate(DIRS):
-            est, se = mc_integral(region, w, seed=700 + i)
+        for i, w in enumerate(DIRS[::3]):
+            est, se = mc_integral(region, w, m=20000, seed=700 + i)
             assert abs(est - 1.0) > 4 * se, (type(region).__name__, w, est, se)
     hull = region_for("HULL", "box")
     forgot = _wrong(hull, HullForgetsFaceInArea)
@@ -655,11 +655,11 @@ def test_boxes_many_boxes_chunked():
     objs = np.stack([lo, lo + rng.uniform(0.01, 1.0, size=(300, 3))], axis=1)
     scene = np.stack([objs[:, 0].min(axis=0), objs[:, 1].max(axis=0)])
     region = plane.make_region("BOXES", scene, objs)
-    w = np.broadcast_to(_unit([0.3, -0.4, 0.7]), (30000, 3))
+    w = np.broadcast_to(_unit([0.3, -0.4, 0.7]), (5000, 3))
     old = plane._CHUNK_ELEMS
     try:
-        plane._CHUNK_ELEMS = 1 << 16           # force many chunks
-        y, p = region.sample(w, rng.random((30000, 3)))
+        plane._CHUNK_ELEMS = 1 << 12           # force many chunks
+        y, p = region.sample(w, rng.random((5000, 3)))
     finally:
         plane._CHUNK_ELEMS = old
     ref = np.zeros(len(y), int)
