@@ -18,7 +18,8 @@ Steps (``make extension`` runs this with the venv python):
    ``blender_ext.py validate`` on the zip.
 
 Usage: python tools/build_extension.py [--no-download] [--output-dir dist]
-Prints the wheels with their sizes and the zip path; exit status 0 on success.
+Prints the wheels with their sizes and, as the last line, the zip path.
+Exit status 0 on success, 3 if a needed wheel could not be downloaded.
 """
 from __future__ import annotations
 
@@ -49,6 +50,9 @@ WHEEL_PLATFORM_RE = [
     (re.compile(r"^win_amd64$"), "windows-x64"),
     (re.compile(r"^macosx_\d+_\d+_arm64$"), "macos-arm64"),
 ]
+# Exit status when the wheels cannot be downloaded (e.g. no network), so
+# callers such as the install test can tell it apart from a broken build.
+EXIT_DOWNLOAD_FAILED = 3
 # Runtime dependencies Blender provides itself.
 PROVIDED_BY_BLENDER = {"numpy"}
 
@@ -182,7 +186,9 @@ def main(argv=None) -> int:
                    "--platform", PIP_PLATFORM[bp], "--python-version", py,
                    "-d", wheel_dir, *specs]
             log(" ".join(cmd[1:]))
-            subprocess.run(cmd, check=True)
+            if subprocess.run(cmd).returncode != 0:
+                log("pip download failed (offline?)")
+                return EXIT_DOWNLOAD_FAILED
         still = [n for n in listed if not os.path.exists(os.path.join(wheel_dir, n))]
         if still:
             got = sorted(os.listdir(wheel_dir))
