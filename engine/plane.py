@@ -381,6 +381,11 @@ class HullRegion(_FaceRegion):
 
     kind = "HULL"
 
+    def sample(self, w, u):
+        w, u = self._args(w, u)
+        y = self._slide(w, self._face_points(w, u))
+        return y, 1.0 / self.area(w)         # c(y) = 1 on the hexagon
+
 
 class BoxesRegion(_FaceRegion):
     """BOXES: the union of the projections of K boxes (per object or per
