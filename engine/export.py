@@ -297,7 +297,9 @@ def export_camera(depsgraph, scene) -> CameraData:
         raise SceneError(f"Scene camera '{cam_obj.name}' is a {cam_eval.type.lower()} object, "
                          f"not a camera")
     if cam_eval.data.type != "PERSP":
-        raise SceneError(f"Camera '{cam_obj.name}' is {cam_eval.data.type.lower()}; Planelight "
+        kind = {"ORTHO": "orthographic", "PANO": "panoramic"}.get(cam_eval.data.type,
+                                                                 cam_eval.data.type.lower())
+        raise SceneError(f"Camera '{cam_obj.name}' is {kind}; Planelight "
                          f"renders perspective (pinhole) cameras only")
     w, h = render_size(scene)
     r = scene.render

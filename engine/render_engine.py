@@ -4,7 +4,7 @@ One call of ``render`` renders one view layer:
 1. export the depsgraph (``export.py``), polling Esc; fatal input -> an
    {'ERROR'} report, and nothing else happens;
 2. report the exporter's and later the core's warnings as {'WARNING'};
-3. run the core with ``cancel=self.test_break`` and show each completed pass
+3. run the core with ``cancel=self.cancel_requested`` (``test_break``) and show each completed pass
    in the image editor (``update_result``), progress and stats as it goes;
 4. write the final (or, after Esc, the partial) image and the statistics
    (render metadata + stats line), then ``end_result``.
@@ -25,6 +25,7 @@ from .scene_data import SceneError
 # them in the UI; tests and scripts read them here.
 LAST_REPORTS: List[Tuple[str, str]] = []
 LAST_STATS: dict = {}
+UPDATE_INTERVAL = 0.25      # seconds between progressive updates of the image editor
 
 
 def _rgba(image: np.ndarray, width: int, height: int) -> np.ndarray:
@@ -55,6 +56,23 @@ class PlanelightRenderEngine(bpy.types.RenderEngine):
     bl_use_shading_nodes_custom = False     # materials/worlds use Blender's shader nodes
     bl_use_eevee_viewport = True            # material preview / viewport: EEVEE
 
+    def cancel_requested(self) -> bool:
+        """Esc pressed?  The one place that asks Blender, so tests can simulate Esc."""
+        return bool(self.test_break())
+
+    def _stamp(self, stats: dict):
+        """Statistics into the render metadata (EXR header, image editor Metadata).
+
+        Stamp fields must go on the engine's full render result: the one from
+        ``begin_result`` is a partial result whose stamp data is not kept.
+        """
+        full = self.get_result()
+        if full is None or not hasattr(full, "stamp_data_add_field"):
+            return
+        for k, v in stats.items():
+            full.stamp_data_add_field(f"planelight.{k}", f"{v:.6g}" if isinstance(v, float)
+                                      else str(v))
+
     def _report(self, level: str, msg: str):
         LAST_REPORTS.append((level, msg))
         self.report({level}, msg)
@@ -73,7 +91,7 @@ class PlanelightRenderEngine(bpy.types.RenderEngine):
             self.update_stats("", f"Planelight | Exporting {text}")
 
         try:
-            data = export_scene(depsgraph, scene, cancel=self.test_break,
+            data = export_scene(depsgraph, scene, cancel=self.cancel_requested,
                                 progress=export_progress)
         except ExportCancelled:
             self._report("INFO", "Planelight: render cancelled during export")
@@ -102,7 +120,14 @@ class PlanelightRenderEngine(bpy.types.RenderEngine):
         try:
             combined = result.layers[0].passes["Combined"]
 
+            last_update = [0.0]
+
             def update(image):
+                # progressive display: the first pass at once, then at most ~4 per second
+                now = time.monotonic()
+                if last_update[0] and now - last_update[0] < UPDATE_INTERVAL:
+                    return
+                last_update[0] = now
                 combined.rect.foreach_set(_rgba(image, width, height))
                 self.update_result(result)
 
@@ -111,7 +136,7 @@ class PlanelightRenderEngine(bpy.types.RenderEngine):
                 self.update_stats("", f"Planelight | {stats}")
 
             try:
-                out = core_render(data, settings, cancel=self.test_break,
+                out = core_render(data, settings, cancel=self.cancel_requested,
                                   progress=progress, update=update)
             except Exception as err:        # keep Blender alive, say what happened
                 self._report("ERROR", f"Planelight: render failed: {type(err).__name__}: {err}")
@@ -127,9 +152,7 @@ class PlanelightRenderEngine(bpy.types.RenderEngine):
             stats["passes"] = int(out.passes)
             stats["cancelled"] = bool(out.cancelled)
             LAST_STATS.update(stats)
-            if hasattr(result, "stamp_data_add_field"):
-                for k, v in stats.items():
-                    result.stamp_data_add_field(f"Planelight {k}", str(v))
+            self._stamp(stats)
             line = _stats_line(stats)
             self.update_stats("", f"Planelight | {'Cancelled | ' if out.cancelled else ''}{line}")
             if out.cancelled:

@@ -256,14 +256,18 @@ def mean_and_se(images, ny=3, nx=4):
     return r.mean(0), r.std(0, ddof=1) / np.sqrt(k)
 
 
-def agreement(a_images, b_images, ny=3, nx=4, floor=0.0):
-    """z-scores |a - b| / sqrt(se_a^2 + se_b^2 + floor^2) per region and channel.
+# Cycles and Planelight filter the environment texture in slightly different
+# float arithmetic: on the background alone (no noise to speak of) region means
+# differ by at most 0.07 % (measured).  Regions that show only background have
+# a standard error near zero, so the z-test gets an error floor of 0.2 % of the
+# region mean; the deliberately wrong estimators miss by 5 % or more.
+REL_FLOOR = 2e-3
 
-    ``floor`` is an absolute standard error added for estimators whose noise
-    is near zero (a background seen directly is almost noise free: the
-    only difference left would be texture filtering round-off).
-    """
+
+def agreement(a_images, b_images, ny=3, nx=4, rel_floor=REL_FLOOR):
+    """z-scores |a - b| / sqrt(se_a^2 + se_b^2 + (rel_floor * b)^2) per region
+    and channel (DESIGN.md sec. 8; pass when all are below 4)."""
     ma, sa = mean_and_se(a_images, ny, nx)
     mb, sb = mean_and_se(b_images, ny, nx)
-    se = np.sqrt(sa ** 2 + sb ** 2 + floor ** 2)
+    se = np.sqrt(sa ** 2 + sb ** 2 + (rel_floor * np.abs(mb)) ** 2)
     return np.abs(ma - mb) / np.maximum(se, 1e-12), ma, mb, se

@@ -1,0 +1,185 @@
+"""Rendering through Blender: ``bpy.ops.render.render()`` with the PLANELIGHT
+engine fills the Combined pass, shows progress, cancels, and survives bad input."""
+import time
+
+import numpy as np
+import pytest
+
+import bpy
+
+import bl_scene as S
+
+
+@pytest.fixture
+def pl(planelight_addon):
+    return planelight_addon
+
+
+@pytest.fixture
+def engine_module(pl):
+    return pl.engine.render_engine
+
+
+def simple_scene(width=48, height=36, pct=100):
+    scene = S.fresh(width, height)
+    scene.render.resolution_percentage = pct
+    S.add_camera(scene, (0, -6, 2), (0, 0, 0.6))
+    img, _ = S.synthetic_env_image()
+    S.world_image(scene, img)
+    S.assign(S.add_plane(scene, size=4), S.material("Ground", "DIFFUSE", (0.5, 0.5, 0.5)))
+    S.assign(S.add_uv_sphere(scene, "Ball", (0, 0, 0.8), 0.8),
+             S.material("Red", "DIFFUSE", (0.8, 0.2, 0.2)))
+    return scene
+
+
+def test_render_fills_combined(engine_module):
+    import OpenEXR
+    scene = simple_scene(60, 40, pct=50)                  # 30 x 20 pixels
+    img = S.render_planelight(scene, samples=8, seed=1)
+    assert img.shape == (20, 30, 3)
+    assert np.isfinite(img).all() and img.min() >= 0 and img.mean() > 0.05
+    # the red ball is in the middle, redder than the rest
+    mid = img[8:12, 13:17].mean((0, 1))
+    assert mid[0] > 1.5 * mid[1]
+    st = engine_module.LAST_STATS
+    assert st["passes"] == 8 and st["cancelled"] is False and st["samples_per_pixel"] == 8
+    assert not [r for r in engine_module.LAST_REPORTS if r[0] == "ERROR"]
+    # statistics go into the render metadata (stamp fields land in the EXR header)
+    _, path = S._read_render_result(scene)
+    header = OpenEXR.File(path).header()
+    assert header.get("planelight.passes") == "8", sorted(header)
+    assert "planelight.rays_per_second" in header and "planelight.embree_share" in header
+
+
+def test_progressive_updates_and_progress(engine_module, monkeypatch):
+    scene = simple_scene()
+    frames = []
+    real = engine_module._rgba
+
+    def spy(image, w, h):
+        frames.append(np.array(image, np.float32).mean())
+        return real(image, w, h)
+    monkeypatch.setattr(engine_module, "_rgba", spy)
+    monkeypatch.setattr(engine_module, "UPDATE_INTERVAL", 0.0)
+    S.render_planelight(scene, samples=4)
+    # one update per pass (running estimate) and the final write
+    assert len(frames) == 4 + 1
+    assert all(np.isfinite(frames))
+
+
+def test_same_seed_same_image_any_thread_count(pl):
+    scene = simple_scene(24, 18)
+    scene.planelight.threads = 1
+    a = S.render_planelight(scene, samples=4, seed=7)
+    scene.planelight.threads = 2
+    b = S.render_planelight(scene, samples=4, seed=7)
+    c = S.render_planelight(scene, samples=4, seed=8)
+    assert np.array_equal(a, b)
+    assert not np.array_equal(a, c)
+
+
+def test_escape_cancels_quickly_with_valid_partial_image(engine_module, monkeypatch):
+    scene = simple_scene()
+    asked = {"n": 0, "t": None}
+
+    def esc_after_half_a_second(self):
+        asked["n"] += 1
+        if asked["t"] is None:
+            asked["t"] = time.monotonic()
+        return time.monotonic() - asked["t"] > 0.5
+    monkeypatch.setattr(engine_module.PlanelightRenderEngine, "cancel_requested",
+                        esc_after_half_a_second)
+    t0 = time.monotonic()
+    img = S.render_planelight(scene, samples=100000)
+    took = time.monotonic() - t0
+    assert took < 0.5 + 1.5, took                          # Esc honoured within ~1 s
+    st = engine_module.LAST_STATS
+    assert st["cancelled"] is True and 0 < st["passes"] < 100000
+    assert np.isfinite(img).all() and img.mean() > 0.05    # the partial image is kept
+    assert any("cancelled" in m for _, m in engine_module.LAST_REPORTS)
+
+
+def test_escape_during_export_renders_nothing(engine_module, monkeypatch):
+    scene = simple_scene()
+    monkeypatch.setattr(engine_module.PlanelightRenderEngine, "cancel_requested",
+                        lambda self: True)
+    bpy.ops.render.render()
+    assert engine_module.LAST_REPORTS == [("INFO", "Planelight: render cancelled during export")]
+
+
+def test_time_limit_stops_the_render(engine_module):
+    scene = simple_scene(24, 18)
+    scene.planelight.time_limit = 1.0
+    scene.planelight.samples = 100000
+    t0 = time.monotonic()
+    bpy.ops.render.render()
+    assert time.monotonic() - t0 < 4.0
+    assert 1 <= engine_module.LAST_STATS["passes"] < 100000
+
+
+# ---------------------------------------------------------------------------
+# bad input through the whole engine: a clear report, no crash, no NaN
+
+def test_no_camera_reports_error(engine_module):
+    # Blender refuses before the engine runs; the exporter's own SceneError for
+    # a missing camera is tested in test_bl_export.py.
+    scene = S.fresh()
+    S.add_cube(scene)
+    scene.render.engine = "PLANELIGHT"
+    with pytest.raises(RuntimeError, match="no camera"):
+        bpy.ops.render.render()
+
+
+def test_unsupported_camera_reports_error_without_crash(engine_module):
+    scene = simple_scene(16, 12)
+    scene.camera.data.type = "PANO"
+    # an {'ERROR'} report makes the operator raise in bpy; Blender stays usable
+    with pytest.raises(RuntimeError, match="panoramic; Planelight renders perspective"):
+        bpy.ops.render.render()
+    errors = [m for lvl, m in engine_module.LAST_REPORTS if lvl == "ERROR"]
+    assert errors and "perspective" in errors[0]
+    scene.camera.data.type = "PERSP"
+    assert np.isfinite(S.render_planelight(scene, samples=1)).all()
+
+
+def test_empty_scene_renders_the_background(engine_module):
+    scene = S.fresh(16, 12)
+    S.add_camera(scene, (0, 0, 0), (1, 0, 0))
+    S.world_color(scene, (0.25, 0.5, 0.75), strength=2.0)
+    img = S.render_planelight(scene, samples=2)
+    assert np.allclose(img, (0.5, 1.0, 1.5), atol=1e-5)
+    assert ("WARNING", "Planelight: scene has no geometry: only the background is rendered") \
+        in engine_module.LAST_REPORTS
+
+
+@pytest.mark.parametrize("breakage", ["world_without_nodes", "missing_image", "nan_vertices",
+                                      "degenerate", "no_world"])
+def test_bad_input_renders_finite(engine_module, breakage, tmp_path):
+    scene = simple_scene(24, 18)
+    if breakage == "world_without_nodes":
+        scene.world.node_tree.nodes.clear()
+        scene.world.color = (0.2, 0.3, 0.4)
+        want = "has no nodes"
+    elif breakage == "missing_image":
+        img = bpy.data.images.new("ghost", 8, 4, float_buffer=True)
+        img.source = "FILE"
+        img.filepath = str(tmp_path / "gone.hdr")
+        S.world_image(scene, img)
+        want = "gone.hdr"
+    elif breakage == "nan_vertices":
+        nan = float("nan")
+        S._mesh_object(scene, "Bad", [(0, 0, 0), (1, 0, 0), (nan, 1, 0), (0, 0, 1)],
+                       [(0, 1, 2), (0, 1, 3)])
+        want = "NaN"
+    elif breakage == "degenerate":
+        S._mesh_object(scene, "Flat", [(0, 0, 1), (1, 0, 1), (2, 0, 1), (0, 1, 1)],
+                       [(0, 1, 2), (0, 1, 3)])
+        want = "degenerate"
+    else:
+        scene.world = None
+        want = "no world"
+    img = S.render_planelight(scene, samples=2)
+    assert np.isfinite(img).all()
+    warnings = [m for lvl, m in engine_module.LAST_REPORTS if lvl == "WARNING"]
+    assert any(want in m for m in warnings), warnings
+    assert not [m for lvl, m in engine_module.LAST_REPORTS if lvl == "ERROR"]
