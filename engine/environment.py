@@ -73,6 +73,8 @@ class Environment:
                                      "negative texels; they are clamped to 0.")
                 img = np.maximum(img, 0.0)
             self.image = np.ascontiguousarray(img, np.float32)
+            # Pre-scaled float64 texels, flat, for fast gathers in eval().
+            self._flat = (self.image.reshape(-1, 3).astype(np.float64) * self.scale)
         self._table = None
         self._samplers = {}
         if not (self.max_luminance() > 0):
@@ -89,7 +91,7 @@ class Environment:
         if self.closest:
             c = np.minimum((u * wd).astype(np.int64), wd - 1)
             r = np.minimum((t * h).astype(np.int64), h - 1)
-            return self.image[r, c].astype(np.float64) * self.scale
+            return self._flat.take(r * wd + c, axis=0)
         x = u * wd - 0.5
         y = t * h - 0.5
         x0 = np.floor(x)
@@ -99,13 +101,13 @@ class Environment:
         x0 = x0.astype(np.int64)
         y0 = y0.astype(np.int64)
         c0 = np.mod(x0, wd)
-        c1 = np.mod(x0 + 1, wd)
-        r0 = np.clip(y0, 0, h - 1)
-        r1 = np.clip(y0 + 1, 0, h - 1)
-        im = self.image
-        top = im[r0, c0] * (1 - fx) + im[r0, c1] * fx
-        bot = im[r1, c0] * (1 - fx) + im[r1, c1] * fx
-        return (top * (1 - fy) + bot * fy) * self.scale
+        c1 = np.where(c0 + 1 == wd, 0, c0 + 1)
+        r0 = np.clip(y0, 0, h - 1) * wd
+        r1 = np.clip(y0 + 1, 0, h - 1) * wd
+        im = self._flat
+        top = im.take(r0 + c0, axis=0) * (1 - fx) + im.take(r0 + c1, axis=0) * fx
+        bot = im.take(r1 + c0, axis=0) * (1 - fx) + im.take(r1 + c1, axis=0) * fx
+        return top + (bot - top) * fy
 
     def max_luminance(self) -> float:
         base = float(luminance(self.scale))
