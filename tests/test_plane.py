@@ -6,7 +6,8 @@ check must reject the wrong variant:
 
 - samples lie in the region (independent geometry) and the sampled pdf is
   ``region.pdf`` at the sample;  ray origins lie in front of the whole scene
-  box                                  <- BOXES starting at the chosen box
+  box                                  <- RECT sampling 5 % too wide,
+                                          BOXES starting at the chosen box
 - the region covers the projection of every box (pdf > 0 at random points of
   the boxes)                           <- RECT too small, DISK too small,
                                           BOXES missing a box
@@ -21,7 +22,8 @@ check must reject the wrong variant:
                                        <- HULL area forgetting a face
 - BOXES' c(y) equals an independent polygon count, 2 in an overlap
                                        <- BOXES without the overlap count
-- flat and point boxes: finite, area > 0, no floating point warnings.
+- flat and point boxes: finite, area > 0, no floating point warnings
+                                       <- the same boxes without padding
 
 All seeds are fixed, so a run is reproducible; thresholds are p > 1e-3 for
 the chi-square tests and 4 standard errors for MC integrals.
@@ -336,6 +338,13 @@ class BoxesStartAtChosenBox(plane.BoxesRegion):
         return x + self.margin * w
 
 
+class RectSamplesTooWide(plane.RectRegion):
+    """Samples 5 % beyond the rectangle that pdf() and area() describe."""
+    def sample(self, w, u):
+        u = 0.5 + 1.05 * (np.asarray(u, dtype=np.float64) - 0.5)
+        return super().sample(w, u)
+
+
 class RectTooSmall(plane.RectRegion):
     def _half_extents(self, w):
         ht, hb = super()._half_extents(w)
@@ -426,6 +435,11 @@ def test_samples_in_region_and_ahead_of_scene(kind, scene):
     region = region_for(kind, scene)
     for w, wid in zip(DIRS, DIR_IDS):
         assert check_in_region(region, w, scene) == [], (wid, w)
+
+
+def test_in_region_check_rejects_samples_outside():
+    bad = _wrong(region_for("RECT", "box"), RectSamplesTooWide)
+    assert all(check_in_region(bad, w, "box") for w in DIRS)
 
 
 def test_boxes_origin_past_whole_scene_rejects_start_at_chosen_box():
@@ -699,6 +713,27 @@ def test_degenerate_boxes_are_finite(kind, box):
             x = points_in_boxes([box], 200, rng)
             assert np.all(region.pdf(w, x) > 0)
             assert np.all(y @ w > (corners(box) @ w).max())
+
+
+def degenerate_ok(region, box):
+    """Finite positive areas and pdfs for every direction, box inside."""
+    rng = np.random.default_rng(14)
+    a = region.area(np.array(DIRS))
+    if not (np.all(np.isfinite(a)) and np.all(a > 0)):
+        return False
+    for w in DIRS:
+        y, p = region.sample(np.broadcast_to(w, (500, 3)), rng.random((500, 3)))
+        if not (np.all(np.isfinite(y)) and np.all(np.isfinite(p)) and np.all(p > 0)):
+            return False
+    return True
+
+
+def test_degenerate_check_rejects_unpadded_box(monkeypatch):
+    assert degenerate_ok(plane.make_region("HULL", FLAT), FLAT)
+    monkeypatch.setattr(plane, "_pad", lambda boxes, pad: boxes)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        assert not degenerate_ok(plane.make_region("HULL", FLAT), FLAT)
+        assert not degenerate_ok(plane.make_region("RECT", FLAT), FLAT)
 
 
 def test_flat_box_grazing_direction_area():
