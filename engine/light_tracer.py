@@ -66,7 +66,7 @@ class LightTracer:
         accel, cam, env = ctx.accel, ctx.camera, ctx.env
         npix = cam.num_pixels
         max_vertices = ctx.settings.max_bounces + 1
-        image = np.zeros((npix, 3))
+        splat_pix, splat_val = [], []                # splats of all bounces, binned at the end
 
         # 1.-2. Emission: direction, then a point on the plane region.
         w, p_w = self.directions.sample(rng.random((n, 3)))
@@ -116,9 +116,8 @@ class LightTracer:
                         dd, cc = dist[live][vis], cos_c[live][vis]
                         scale = 1.0 / (dd * dd * cam.pixel_area * cc ** 3)
                         contrib = beta[sel] * f[live][vis] * scale[:, None]
-                        px = pix[live][vis]
-                        for c in range(3):
-                            image[:, c] += np.bincount(px, weights=contrib[:, c], minlength=npix)
+                        splat_pix.append(pix[live][vis])
+                        splat_val.append(contrib)
                         reached[lane[sel]] = True
                         lum = contrib @ np.array([0.2126, 0.7152, 0.0722])
                         splats += len(lum)
@@ -142,6 +141,11 @@ class LightTracer:
             d = wi[sel]
             o = accel.spawn(p[sel], ng[sel], d)
 
+        image = np.zeros((npix, 3))
+        if splat_pix:
+            px, val = np.concatenate(splat_pix), np.concatenate(splat_val)
+            for c in range(3):
+                image[:, c] = np.bincount(px, weights=val[:, c], minlength=npix)
         return LightBatch(image=image, paths=n, hit_scene=hit_scene,
                           reached_camera=int(reached.sum()), splats=splats,
                           splat_sum=splat_sum, splat_max=splat_max)
