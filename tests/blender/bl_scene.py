@@ -229,6 +229,11 @@ def setup_cycles(scene, samples=64, seed=0, max_bounces=8):
     c.film_exposure = 1.0
     scene.render.film_transparent = False
     scene.render.threads_mode = "AUTO"
+    if scene.world is not None:
+        # Cycles builds its world importance map at this resolution on every
+        # render (2.6 s at the default 1024); the test maps are 64 x 32.
+        scene.world.cycles.sampling_method = "MANUAL"
+        scene.world.cycles.sample_map_resolution = 64
 
 
 def render_cycles(scene, samples=64, seed=0, max_bounces=8):
@@ -250,10 +255,29 @@ def region_means(img, ny=3, nx=4):
 
 
 def mean_and_se(images, ny=3, nx=4):
-    """Region means over K independent renders and their standard errors."""
-    r = np.stack([region_means(im, ny, nx) for im in images])     # (K, ny, nx, 3)
-    k = r.shape[0]
-    return r.mean(0), r.std(0, ddof=1) / np.sqrt(k)
+    """Region means over K independent renders and their standard errors.
+
+    The standard error of a region mean is pooled from the per-pixel sample
+    variances across the K renders, se^2 = sum_p s_p^2 / (N^2 K) over the N
+    pixels of the region: pixels are independent within a render (checked:
+    this agrees with the spread of the K region means, ratio 1.0-1.1), and
+    with N (K - 1) degrees of freedom instead of K - 1 the 4-sigma test does
+    not flake with K = 4..6.
+    """
+    x = np.stack([np.asarray(im, np.float64) for im in images])   # (K, H, W, 3)
+    k, H, W = x.shape[:3]
+    m, v = x.mean(0), x.var(0, ddof=1)
+    ys = np.linspace(0, H, ny + 1).astype(int)
+    xs = np.linspace(0, W, nx + 1).astype(int)
+    mean = np.empty((ny, nx, 3))
+    se = np.empty((ny, nx, 3))
+    for i in range(ny):
+        for j in range(nx):
+            blk = (slice(ys[i], ys[i + 1]), slice(xs[j], xs[j + 1]))
+            n = m[blk].shape[0] * m[blk].shape[1]
+            mean[i, j] = m[blk].reshape(-1, 3).mean(0)
+            se[i, j] = np.sqrt(v[blk].reshape(-1, 3).sum(0) / (n * n * k))
+    return mean, se
 
 
 # Cycles and Planelight filter the environment texture in slightly different
