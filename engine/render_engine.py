@@ -26,6 +26,14 @@ from .scene_data import SceneError
 LAST_REPORTS: List[Tuple[str, str]] = []
 LAST_STATS: dict = {}
 UPDATE_INTERVAL = 0.25      # seconds between progressive updates of the image editor
+# Callables (fraction, text) told about progress as well as Blender: headless
+# scripts (bench/demo.py) print it, since bpy shows update_stats nowhere.
+PROGRESS_LISTENERS: list = []
+
+
+def _tell_listeners(fraction: float, text: str):
+    for fn in list(PROGRESS_LISTENERS):
+        fn(fraction, text)
 
 
 def _rgba(image: np.ndarray, width: int, height: int) -> np.ndarray:
@@ -89,6 +97,7 @@ class PlanelightRenderEngine(bpy.types.RenderEngine):
         def export_progress(fraction, text):
             self.update_progress(0.0)
             self.update_stats("", f"Planelight | Exporting {text}")
+            _tell_listeners(0.0, f"Exporting {text}")
 
         try:
             data = export_scene(depsgraph, scene, cancel=self.cancel_requested,
@@ -132,8 +141,10 @@ class PlanelightRenderEngine(bpy.types.RenderEngine):
                 self.update_result(result)
 
             def progress(fraction, stats):
-                self.update_progress(float(min(max(fraction, 0.0), 1.0)))
+                fraction = float(min(max(fraction, 0.0), 1.0))
+                self.update_progress(fraction)
                 self.update_stats("", f"Planelight | {stats}")
+                _tell_listeners(fraction, stats)
 
             try:
                 out = core_render(data, settings, cancel=self.cancel_requested,
