@@ -1,6 +1,6 @@
 """Install the built extension zip with Blender's own installer, render, uninstall.
 
-The zip is ``dist/planelight-<version>.zip`` from ``tools/build_extension.py``
+Renders with both methods (PATH, LIGHT).  The zip is ``dist/planelight-<version>.zip`` from ``tools/build_extension.py``
 (the same as ``make extension``), built once per test session.  Everything
 that touches Blender runs in a child process (this file, run as a script), so
 the user directories can be pointed at a temporary folder *before* bpy is
@@ -20,6 +20,7 @@ import pytest
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 BUNDLED_MODULES = ("embreex", "OpenEXR", "Imath")
 PKG_ID = "planelight"
+METHODS = ("PATH", "LIGHT")
 
 
 # ---------------------------------------------------------------------------
@@ -61,13 +62,17 @@ def test_install_render_uninstall(extension_zip, tmp_path):
     for name in BUNDLED_MODULES:
         assert res["modules"][name].startswith(user), (name, res["modules"][name])
     assert res["enabled"] and res["engine_listed"]
-    assert not res["errors"], res["errors"]
-    # EXR written through Blender's output settings, finite and not trivial.
-    assert res["exr_exists"]
-    assert res["exr_shape"][0] == res["height"] and res["exr_shape"][1] == res["width"]
-    assert res["finite"]
-    assert res["mean_rgb"] > 0.01 and res["std_rgb"] > 1e-3, res
-    assert res["world_fraction_close"] > 0.2, res     # sky pixels show the world colour
+    assert "embreex calls go to" in res["embree_summary"]
+    # An EXR per method, written through Blender's output settings: finite,
+    # not trivial, and the sky shows the world colour.
+    for method in METHODS:
+        one = res["renders"][method]
+        assert not one["errors"], (method, one["errors"])
+        assert one["exr_exists"], method
+        assert one["exr_shape"][:2] == [res["height"], res["width"]], (method, one)
+        assert one["finite"], method
+        assert one["mean_rgb"] > 0.01 and one["std_rgb"] > 1e-3, (method, one)
+        assert one["world_fraction_close"] > 0.2, (method, one)
     # Uninstalled cleanly.
     assert res["installed_dir_existed"] and not res["installed_dir_after"]
     assert not res["addon_after"]
@@ -97,6 +102,7 @@ def _hide_venv_modules(allowed_root):
 
 
 def _child(zip_path, work):
+    import importlib
     user = os.environ["BLENDER_USER_RESOURCES"]
     _hide_venv_modules(user)
 
@@ -152,39 +158,45 @@ def _child(zip_path, work):
     r.resolution_x, r.resolution_y, r.resolution_percentage = 64, 48, 100
     r.image_settings.file_format = "OPEN_EXR"
     r.image_settings.color_depth = "32"
-    r.filepath = os.path.join(work, "render")
     r.use_file_extension = True
-    scene.planelight.method = "PATH"
     scene.planelight.samples = 4
     scene.planelight.seed = 1
-
-    out = bpy.ops.render.render(write_still=True)
-    print("render:", out)
-    eng = sys.modules.get(f"{module}.engine.render_engine")
-    reports = list(getattr(eng, "LAST_REPORTS", []) or [])
-    print("reports:", reports)
-    res["errors"] = [str(x) for x in reports if "ERROR" in str(x)]
-
-    exr = r.filepath + ".exr"
-    res["exr_exists"] = os.path.isfile(exr)
     res["width"], res["height"] = r.resolution_x, r.resolution_y
-    if res["exr_exists"]:
-        import OpenEXR
-        with OpenEXR.File(exr) as f:
-            ch = f.channels()
-            names = sorted(ch)
-            print("EXR channels:", names)
-            pick = lambda c: np.asarray(ch[c].pixels, np.float64)
-            if "RGBA" in ch or "RGB" in ch:
-                rgb = np.asarray(ch["RGBA" if "RGBA" in ch else "RGB"].pixels, np.float64)[..., :3]
-            else:
-                rgb = np.stack([pick(c) for c in ("R", "G", "B")], axis=-1)
-        res["exr_shape"] = list(rgb.shape)
-        res["finite"] = bool(np.isfinite(rgb).all())
-        res["mean_rgb"] = float(np.nanmean(rgb))
-        res["std_rgb"] = float(np.nanstd(rgb))
-        close = np.all(np.abs(rgb - np.array(world_rgb)) < 0.05, axis=-1)
-        res["world_fraction_close"] = float(close.mean())
+    res["renders"] = {}
+    eng_name = f"{module}.engine.render_engine"
+    for method in METHODS:
+        scene.planelight.method = method
+        r.filepath = os.path.join(work, f"render_{method}")
+        out = bpy.ops.render.render(write_still=True)
+        print(f"render {method}:", out)
+        reports = list(getattr(sys.modules.get(eng_name), "LAST_REPORTS", []) or [])
+        print("reports:", reports)
+        one = {"errors": [str(x) for x in reports if "ERROR" in str(x)]}
+        exr = r.filepath + ".exr"
+        one["exr_exists"] = os.path.isfile(exr)
+        if one["exr_exists"]:
+            import OpenEXR
+            with OpenEXR.File(exr) as f:
+                ch = f.channels()
+                print("EXR channels:", sorted(ch))
+                if "RGBA" in ch or "RGB" in ch:
+                    rgb = np.asarray(ch["RGBA" if "RGBA" in ch else "RGB"].pixels,
+                                     np.float64)[..., :3]
+                else:
+                    rgb = np.stack([np.asarray(ch[c].pixels, np.float64)
+                                    for c in ("R", "G", "B")], axis=-1)
+            one["exr_shape"] = list(rgb.shape)
+            one["finite"] = bool(np.isfinite(rgb).all())
+            one["mean_rgb"] = float(np.nanmean(rgb))
+            one["std_rgb"] = float(np.nanstd(rgb))
+            close = np.all(np.abs(rgb - np.array(world_rgb)) < 0.05, axis=-1)
+            one["world_fraction_close"] = float(close.mean())
+        res["renders"][method] = one
+
+    # The installed package's own Embree report (engine/embree_info.py).
+    info_mod = importlib.import_module(f"{module}.engine.embree_info")
+    res["embree_summary"] = info_mod.summary()
+    print("embree_info:", res["embree_summary"])
 
     # Which bundled modules (and Embree libraries) were used.  The EXR was read
     # with the bundled OpenEXR: the venv's copy is hidden.
