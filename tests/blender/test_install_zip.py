@@ -1,7 +1,8 @@
 """Install the built extension zip with Blender's own installer, render, uninstall.
 
-Renders with both methods (PATH, LIGHT).  The zip is ``dist/planelight-<version>.zip`` from ``tools/build_extension.py``
-(the same as ``make extension``), built once per test session.  Everything
+The zip is ``dist/planelight-<version>.zip`` from ``tools/build_extension.py``
+(the same as ``make extension``), built once per test session, and the scene
+is rendered with both methods (PATH, LIGHT).  Everything
 that touches Blender runs in a child process (this file, run as a script), so
 the user directories can be pointed at a temporary folder *before* bpy is
 imported and the pytest process's own bpy state is left alone.
