@@ -7,7 +7,7 @@ Each comparison is also run against a deliberately wrong Planelight variant
 that must fail the same check.  Cycles: CPU, BOX filter width 1, no
 denoising, no clamping, no adaptive sampling, bounces matching ours.
 """
-import math
+import os
 
 import numpy as np
 import pytest
@@ -20,9 +20,16 @@ Z_MAX = 4.0
 K = 4
 
 
-def _bg_scene(rotation=None, vector_type="POINT", interpolation="Linear", flip=False):
+def _bg_scene(rotation=None, vector_type="POINT", interpolation="Linear", flip=False,
+              hdri=None):
     scene = S.fresh(64, 32)
     S.add_camera(scene, (0, 0, 0), (1, 0.3, 0.4), lens=12)      # wide: sees sky and ground
+    if hdri is not None:                      # one of Blender's own studio HDRIs
+        path = os.path.join(bpy.utils.system_resource("DATAFILES"), "studiolights", "world",
+                            hdri)
+        S.world_image(scene, bpy.data.images.load(path, check_existing=True),
+                      rotation=rotation, vector_type=vector_type)
+        return scene
     img, rgb = S.synthetic_env_image()
     if flip:                                 # the classic bug: rows upside down
         flipped = np.ones((rgb.shape[0], rgb.shape[1], 4), np.float32)
@@ -61,6 +68,8 @@ BG_CASES = {
     "closest": dict(interpolation="Closest"),
     "rotation_point": dict(rotation=(0.3, 0.2, 1.0)),
     "rotation_texture": dict(rotation=(0.0, 0.4, -0.7), vector_type="TEXTURE"),
+    # the real thing: sunrise.exr, its sun (3.5e4) in view, rotated
+    "sunrise": dict(hdri="sunrise.exr", rotation=(0.0, 0.0, 0.3)),
 }
 
 
@@ -150,3 +159,17 @@ def test_small_scene_matches_cycles(cycles_small):
 def test_small_scene_check_catches_albedo_times_1_2(cycles_small):
     ours = _renders(_small_scene(albedo_scale=1.2), "planelight", 64, k=6)
     _assert_disagree(ours, cycles_small, 3, 4, "albedo x1.2")
+
+
+# ---------------------------------------------------------------------------
+# the plane-sampled light tracer (LIGHT) on the same scene, through Blender
+
+@pytest.mark.parametrize("domain,directions", [("HULL", "PRODUCT"), ("BOXES", "LUMINANCE"),
+                                               ("DISK", "UNIFORM")])
+def test_small_scene_light_tracer_matches_cycles(cycles_small, domain, directions):
+    scene = _small_scene()
+    scene.planelight.plane_domain = domain
+    scene.planelight.direction_sampling = directions
+    ours = [S.render_planelight(scene, samples=64, seed=k, method="LIGHT") for k in range(6)]
+    _assert_agree(ours, cycles_small, 3, 4, f"LIGHT {domain}/{directions}")
+    _assert_agree(ours, cycles_small, 6, 8, f"LIGHT {domain}/{directions} (fine regions)")

@@ -47,6 +47,9 @@ def test_engine_registered_and_reregisters(pl):
         assert "PLANELIGHT" not in bpy.types.RENDER_PT_format.COMPAT_ENGINES
         assert not engine_cls.is_registered
         assert not pl.ui.panels.PLANELIGHT_RENDER_PT_sampling.is_registered
+        leftovers = [n for n in dir(bpy.types)
+                     if "PLANELIGHT" in getattr(getattr(bpy.types, n), "COMPAT_ENGINES", ())]
+        assert leftovers == []
     finally:
         pl.register()
     scene.render.engine = "PLANELIGHT"
@@ -80,6 +83,43 @@ def test_panels_poll_on_engine(pl):
     Ctx.engine = "CYCLES"
     assert not pl.ui.panels.PLANELIGHT_RENDER_PT_environment.poll(Ctx)
     assert scene.planelight.method == "PATH"
+
+
+class _FakeLayout:
+    """Records what a panel's draw() asks for."""
+
+    def __init__(self, log):
+        self.log = log
+        self.active = True
+        self.use_property_split = self.use_property_decorate = False
+
+    def prop(self, data, name, **kw):
+        assert name in data.bl_rna.properties, name
+        self.log.append((name, self.active))
+
+    def column(self, **kw):
+        col = _FakeLayout(self.log)
+        col.active = self.active
+        return col
+
+    row = column
+
+
+def test_panels_draw_every_setting(pl):
+    scene = S.fresh()
+    drawn = {}
+    for method in ("PATH", "LIGHT"):
+        scene.planelight.method = method
+        log = []
+        for cls in pl.ui.panels.CLASSES:
+            fake = type("P", (), {"layout": _FakeLayout(log)})()
+            cls.draw(fake, bpy.context)
+        drawn[method] = dict(log)
+    names = set(pl.ui.properties.PlanelightRenderSettings.__annotations__)
+    assert set(drawn["PATH"]) == names
+    # plane sampling settings are greyed out unless the light tracer is chosen
+    assert drawn["PATH"]["plane_domain"] is False and drawn["LIGHT"]["plane_domain"] is True
+    assert drawn["PATH"]["samples"] is True
 
 
 def test_manifest():
