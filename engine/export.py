@@ -3,8 +3,9 @@
 Everything Blender-specific happens here; the result is plain numpy arrays.
 Decisions (each also visible as a warning to the user when it applies):
 
-- Geometry: every mesh-like object instance of the evaluated depsgraph
-  (modifiers and instancing applied), triangulated with ``loop_triangles``,
+- Geometry: every mesh instance of the evaluated depsgraph (modifiers and
+  instancing applied; curves, surfaces, text and metaballs arrive as the
+  mesh instances Blender evaluates them to), triangulated with ``loop_triangles``,
   with Blender's corner normals (flat and smooth shading, custom normals,
   "auto smooth" all come out right), moved to world space by the instance
   matrix; normals by the inverse transpose, renormalised.  A mirroring
@@ -12,6 +13,7 @@ Decisions (each also visible as a warning to the user when it applies):
   keeps pointing to the same side as the shading normals.
 - Triangles with a non-finite vertex or zero area are dropped (counted in a
   warning); an empty scene is valid (background only, warning).
+- Hair curves, point clouds and volumes: warned about and ignored.
 - Lamps are not light sources here (the environment is the only light):
   warned about and ignored.
 - Cameras: perspective only.  Orthographic and panoramic cameras raise
@@ -45,7 +47,10 @@ import bpy
 from .scene_data import (DIFFUSE, GLASS, MIRROR, CameraData, EnvironmentData, Materials,
                          SceneData, SceneError)
 
-MESH_LIKE = {"MESH", "CURVE", "SURFACE", "META", "FONT", "CURVES", "POINTCLOUD", "VOLUME"}
+# Curve, surface, text and metaball objects appear in ``object_instances``
+# twice: as themselves and as an instance of type MESH holding their
+# evaluated mesh, so only MESH entries are read.  These have no mesh at all:
+UNSUPPORTED_GEOMETRY = {"CURVES": "hair curves", "POINTCLOUD": "point cloud", "VOLUME": "volume"}
 DEFAULT_GRAY = (0.8, 0.8, 0.8)
 DEFAULT_IOR = 1.45
 
@@ -518,6 +523,7 @@ def export_scene(depsgraph, scene=None, cancel: Optional[Callable[[], bool]] = N
     names: List[str] = []
     cache: Dict[tuple, object] = {}      # (object, data) names -> local arrays (instancing)
     lamps: List[str] = []
+    unsupported: List[str] = []
     n_nonfinite = n_degenerate = 0
     n_vert = 0
     total = max(1, len(depsgraph.objects))
@@ -537,7 +543,10 @@ def export_scene(depsgraph, scene=None, cancel: Optional[Callable[[], bool]] = N
         if obj.type == "LIGHT":
             lamps.append(obj.name)
             continue
-        if obj.type not in MESH_LIKE or not inst.show_self:
+        if obj.type in UNSUPPORTED_GEOMETRY:
+            unsupported.append(f"'{obj.name}' ({UNSUPPORTED_GEOMETRY[obj.type]})")
+            continue
+        if obj.type != "MESH" or not inst.show_self:
             continue
         key = (obj.name_full, obj.data.name_full if obj.data is not None else "")
         if key not in cache:
@@ -561,8 +570,8 @@ def export_scene(depsgraph, scene=None, cancel: Optional[Callable[[], bool]] = N
         else:
             mid = np.full(len(t), mats.default(), np.int32)
         co = np.where(np.isfinite(co), co, 0.0)         # unreferenced bad vertices
-        name = obj.name if not inst.is_instance else (
-            f"{obj.name} (instance of {inst.parent.name if inst.parent else '?'})")
+        parent = inst.parent.name if inst.is_instance and inst.parent else obj.name
+        name = obj.name if parent == obj.name else f"{obj.name} (instance of {parent})"
         verts.append(co.astype(np.float32))
         tris.append((t + n_vert).astype(np.int32))
         norms.append(n.astype(np.float32))
@@ -577,6 +586,10 @@ def export_scene(depsgraph, scene=None, cancel: Optional[Callable[[], bool]] = N
         shown = ", ".join(f"'{n}'" for n in lamps[:5]) + (" ..." if len(lamps) > 5 else "")
         warn.add(f"{len(lamps)} lamp(s) ignored ({shown}): Planelight lights the scene with "
                  f"the world only")
+    if unsupported:
+        shown = ", ".join(unsupported[:5]) + (" ..." if len(unsupported) > 5 else "")
+        warn.add(f"{len(unsupported)} object(s) ignored, their geometry type is not "
+                 f"supported: {shown}")
     if n_nonfinite:
         warn.add(f"Dropped {n_nonfinite} triangle(s) with NaN or infinite vertices")
     if n_degenerate:

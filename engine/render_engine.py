@@ -47,6 +47,23 @@ def _rgba(image: np.ndarray, width: int, height: int) -> np.ndarray:
     return out.reshape(-1)
 
 
+def border_rect(scene, width: int, height: int):
+    """(x0, y0, x1, y1) pixels of the region Blender wants, y from the bottom.
+
+    With Render Region (``use_border``) the render result covers only that
+    region (as Blender computes it: border fraction x size, truncated), and
+    ``begin_result`` coordinates are relative to it.  The core renders the
+    whole frame; the region is cut out of it.
+    """
+    r = scene.render
+    if not r.use_border:
+        return 0, 0, width, height
+    x0, x1 = int(r.border_min_x * width), int(r.border_max_x * width)
+    y0, y1 = int(r.border_min_y * height), int(r.border_max_y * height)
+    x0, y0 = min(max(x0, 0), width - 1), min(max(y0, 0), height - 1)
+    return x0, y0, max(x1, x0 + 1), max(y1, y0 + 1)
+
+
 def _stats_line(stats: dict) -> str:
     parts = []
     for k, v in stats.items():
@@ -125,7 +142,16 @@ class PlanelightRenderEngine(bpy.types.RenderEngine):
             return
 
         width, height = render_size(scene)
-        result = self.begin_result(0, 0, width, height, layer=depsgraph.view_layer.name)
+        x0, y0, x1, y1 = border_rect(scene, width, height)
+
+        def region_rgba(image):
+            img = np.asarray(image)
+            if img.shape[:2] != (height, width):
+                raise ValueError(f"core returned a {img.shape[1]}x{img.shape[0]} image for "
+                                 f"a {width}x{height} render")
+            return _rgba(img[y0:y1, x0:x1], x1 - x0, y1 - y0)
+
+        result = self.begin_result(0, 0, x1 - x0, y1 - y0, layer=depsgraph.view_layer.name)
         try:
             combined = result.layers[0].passes["Combined"]
 
@@ -137,7 +163,7 @@ class PlanelightRenderEngine(bpy.types.RenderEngine):
                 if last_update[0] and now - last_update[0] < UPDATE_INTERVAL:
                     return
                 last_update[0] = now
-                combined.rect.foreach_set(_rgba(image, width, height))
+                combined.rect.foreach_set(region_rgba(image))
                 self.update_result(result)
 
             def progress(fraction, stats):
@@ -153,7 +179,7 @@ class PlanelightRenderEngine(bpy.types.RenderEngine):
                 self._report("ERROR", f"Planelight: render failed: {type(err).__name__}: {err}")
                 return
 
-            combined.rect.foreach_set(_rgba(out.image, width, height))
+            combined.rect.foreach_set(region_rgba(out.image))
             for w in getattr(out, "warnings", []) or []:
                 self._report("WARNING", f"Planelight: {w}")
 

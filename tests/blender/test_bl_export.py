@@ -202,6 +202,35 @@ def test_modifiers_and_instances_are_exported(pl):
     assert d.object_bounds().shape == (3, 2, 3)
 
 
+def test_curves_text_metaballs_export_once_and_others_warn(pl):
+    scene = basic_scene()
+    txt = bpy.data.objects.new("Txt", bpy.data.curves.new("Txt", "FONT"))
+    cu = bpy.data.curves.new("Tube", "CURVE")
+    cu.bevel_depth = 0.1
+    sp = cu.splines.new("POLY")
+    sp.points.add(2)
+    for i, p in enumerate(sp.points):
+        p.co = (i, 0, 0, 1)
+    tube = bpy.data.objects.new("Tube", cu)
+    mb = bpy.data.metaballs.new("Blob")
+    mb.elements.new()
+    blob = bpy.data.objects.new("Blob", mb)
+    hair = bpy.data.objects.new("Hair", bpy.data.hair_curves.new("Hair"))
+    for ob in (txt, tube, blob, hair):
+        scene.collection.objects.link(ob)
+    d = export(scene)
+    assert sorted(d.object_names) == ["Blob", "Tube", "Txt"]          # each exactly once
+    dg = bpy.context.evaluated_depsgraph_get()
+    for ob in (txt, tube, blob):
+        me = ob.evaluated_get(dg).to_mesh()
+        me.calc_loop_triangles()
+        n = len(me.loop_triangles)
+        ob.evaluated_get(dg).to_mesh_clear()
+        got = int((d.object_id == d.object_names.index(ob.name)).sum())
+        assert 0 < got <= n and got >= n - 8, (ob.name, got, n)       # minus degenerate ones
+    assert any("'Hair' (hair curves)" in w for w in d.warnings)
+
+
 def test_mirrored_object_keeps_normals_and_winding_consistent(pl):
     scene = basic_scene()
     cube = S.add_cube(scene, smooth=False)

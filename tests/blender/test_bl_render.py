@@ -67,6 +67,26 @@ def test_progressive_updates_and_progress(engine_module, monkeypatch):
     assert all(np.isfinite(frames))
 
 
+@pytest.mark.parametrize("crop", [True, False])
+def test_render_region_is_cut_from_the_frame(pl, crop):
+    scene = simple_scene(48, 36)
+    full = S.render_planelight(scene, samples=2, seed=3)
+    r = scene.render
+    r.use_border, r.use_crop_to_border = True, crop
+    r.border_min_x, r.border_max_x, r.border_min_y, r.border_max_y = 0.25, 0.75, 0.12, 0.6
+    part = S.render_planelight(scene, samples=2, seed=3)
+    x0, x1, y0, y1 = 12, 36, 4, 21          # Blender truncates fraction x size
+    if crop:
+        assert part.shape == (y1 - y0, x1 - x0, 3)
+        assert np.array_equal(part, full[y0:y1, x0:x1])
+    else:
+        assert part.shape == full.shape
+        assert np.array_equal(part[y0:y1, x0:x1], full[y0:y1, x0:x1])
+        outside = part.copy()
+        outside[y0:y1, x0:x1] = 0
+        assert outside.max() == 0
+
+
 def test_same_seed_same_image_any_thread_count(pl):
     scene = simple_scene(24, 18)
     scene.planelight.threads = 1
