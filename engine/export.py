@@ -521,7 +521,7 @@ def export_scene(depsgraph, scene=None, cancel: Optional[Callable[[], bool]] = N
     mat_ids: List[np.ndarray] = []
     obj_ids: List[np.ndarray] = []
     names: List[str] = []
-    cache: Dict[tuple, object] = {}      # (object, data) names -> local arrays (instancing)
+    cache: Dict[tuple, object] = {}      # (object, mesh) -> local arrays, for instancing
     lamps: List[str] = []
     unsupported: List[str] = []
     n_nonfinite = n_degenerate = 0
@@ -548,7 +548,10 @@ def export_scene(depsgraph, scene=None, cancel: Optional[Callable[[], bool]] = N
             continue
         if obj.type != "MESH" or not inst.show_self:
             continue
-        key = (obj.name_full, obj.data.name_full if obj.data is not None else "")
+        # Geometry-nodes instances share the object and even the mesh *name*
+        # ("Mesh"), but not the evaluated mesh itself: key on its address, which
+        # is stable while the depsgraph is being iterated.
+        key = (obj.name_full, obj.data.as_pointer())
         if key not in cache:
             local = _read_mesh(obj)
             slots = [s.material for s in obj.material_slots]

@@ -202,6 +202,33 @@ def test_modifiers_and_instances_are_exported(pl):
     assert d.object_bounds().shape == (3, 2, 3)
 
 
+def test_geometry_nodes_instances_of_different_meshes(pl):
+    scene = basic_scene()
+    base = S._mesh_object(scene, "GN", [(0, 0, 0), (1, 0, 0), (0, 1, 0)], [(0, 1, 2)])
+    ng = bpy.data.node_groups.new("Scatter", "GeometryNodeTree")
+    ng.interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
+    ng.interface.new_socket("Geometry", in_out="INPUT", socket_type="NodeSocketGeometry")
+    n = ng.nodes
+    gi, go = n.new("NodeGroupInput"), n.new("NodeGroupOutput")
+    line = n.new("GeometryNodeMeshLine")
+    line.inputs["Count"].default_value = 3
+    cube, ico = n.new("GeometryNodeMeshCube"), n.new("GeometryNodeMeshIcoSphere")
+    a, b = n.new("GeometryNodeInstanceOnPoints"), n.new("GeometryNodeInstanceOnPoints")
+    join = n.new("GeometryNodeJoinGeometry")
+    for iop, shape in ((a, cube), (b, ico)):
+        ng.links.new(line.outputs[0], iop.inputs["Points"])
+        ng.links.new(shape.outputs[0], iop.inputs["Instance"])
+        ng.links.new(iop.outputs[0], join.inputs[0])
+    ng.links.new(gi.outputs[0], join.inputs[0])
+    ng.links.new(join.outputs[0], go.inputs[0])
+    base.modifiers.new("GN", "NODES").node_group = ng
+    d = export(scene)
+    # the base triangle, 3 cubes (12 triangles) and 3 icospheres (20)
+    assert d.num_triangles == 1 + 3 * 12 + 3 * 20
+    sizes = sorted(int((d.object_id == i).sum()) for i in range(len(d.object_names)))
+    assert sizes == [1, 12, 12, 12, 20, 20, 20]
+
+
 def test_curves_text_metaballs_export_once_and_others_warn(pl):
     scene = basic_scene()
     txt = bpy.data.objects.new("Txt", bpy.data.curves.new("Txt", "FONT"))
