@@ -8,6 +8,7 @@ that must fail the same check.  Cycles: CPU, BOX filter width 1, no
 denoising, no clamping, no adaptive sampling, bounces matching ours.
 """
 import os
+import tempfile
 
 import numpy as np
 import pytest
@@ -20,10 +21,32 @@ Z_MAX = 4.0
 K = 4
 
 
+_PNG_DIR = tempfile.mkdtemp(prefix="pl_env_png_")
+
+
+def _png_env(rgb):
+    """The synthetic map as an 8-bit sRGB PNG file, loaded back from disk."""
+    path = os.path.join(_PNG_DIR, "env.png")
+    if not os.path.exists(path):
+        h, w = rgb.shape[:2]
+        img = bpy.data.images.new("env_png_src", w, h, alpha=True, float_buffer=False)
+        rgba = np.ones((h, w, 4), np.float32)
+        rgba[..., :3] = np.clip(rgb[::-1] / rgb.max(), 0, 1)
+        img.pixels.foreach_set(rgba.reshape(-1))
+        img.filepath_raw, img.file_format = path, "PNG"
+        img.save()
+    return bpy.data.images.load(path, check_existing=True)
+
+
 def _bg_scene(rotation=None, vector_type="POINT", interpolation="Linear", flip=False,
-              hdri=None):
+              hdri=None, png=False):
     scene = S.fresh(64, 32)
     S.add_camera(scene, (0, 0, 0), (1, 0.3, 0.4), lens=12)      # wide: sees sky and ground
+    if png:
+        img = _png_env(S.synthetic_env_image()[1])
+        assert not img.is_float and img.colorspace_settings.name == "sRGB"
+        S.world_image(scene, img, interpolation=interpolation)
+        return scene
     if hdri is not None:                      # one of Blender's own studio HDRIs
         path = os.path.join(bpy.utils.system_resource("DATAFILES"), "studiolights", "world",
                             hdri)
@@ -68,6 +91,11 @@ BG_CASES = {
     "closest": dict(interpolation="Closest"),
     "rotation_point": dict(rotation=(0.3, 0.2, 1.0)),
     "rotation_texture": dict(rotation=(0.0, 0.4, -0.7), vector_type="TEXTURE"),
+    # 8-bit sRGB file: decoded to linear by the exporter.  Closest only: for
+    # 8-bit sRGB textures Cycles interpolates the encoded values and decodes
+    # afterwards (we interpolate linear values), which differs by ~2 % on
+    # gradients with Linear interpolation.
+    "png_srgb_closest": dict(png=True, interpolation="Closest"),
     # the real thing: sunrise.exr, its sun (3.5e4) in view, rotated
     "sunrise": dict(hdri="sunrise.exr", rotation=(0.0, 0.0, 0.3)),
 }
