@@ -1,0 +1,358 @@
+"""Robustness of the core (issue 5), without bpy: cancellation, memory of the
+environment's sampling tables, bad environment texels, degenerate geometry, a
+camera inside an object, and scene bounds far larger than the view.
+
+Each case must end in a finite image and a clear warning (or error), never a
+crash.  Timings are printed (``pytest -s``) for the record, never asserted:
+the cancellation bounds count the work done after the flag was raised.
+Lines starting with ``[robustness]`` are the measurements quoted in reports.
+"""
+from __future__ import annotations
+
+import threading
+import time
+import tracemalloc
+
+import numpy as np
+import pytest
+
+import scenes
+from engine import accel as accel_mod
+from engine import plane
+from engine import renderer as renderer_mod
+from engine.environment import Environment
+from engine.renderer import render
+from engine.scene_data import DIFFUSE, EnvironmentData
+from engine.settings import RenderSettings
+
+
+def say(msg):
+    print(f"[robustness] {msg}", flush=True)
+
+
+def grid(n, half=4.0, z=0.0):
+    """An n x n quad grid in the plane z (2 (n-1)^2 triangles), normals +Z."""
+    x, y = np.meshgrid(np.linspace(-half, half, n), np.linspace(-half, half, n))
+    V = np.stack([x.ravel(), y.ravel(), np.full(n * n, z)], 1).astype(np.float32)
+    i = np.arange(n - 1)
+    I, J = np.meshgrid(i, i)
+    a = (I * n + J).ravel()
+    F = np.concatenate([np.stack([a, a + 1, a + n + 1], 1),
+                        np.stack([a, a + n + 1, a + n], 1)]).astype(np.int32)
+    N = np.broadcast_to(np.float32([0, 0, 1]), (len(F), 3, 3)).copy()
+    return V, F, N
+
+
+def two_object_scene(width=64, height=48, env=None):
+    """A ground quad and a red box on it, under a uniform (or given) sky."""
+    cam = scenes.look_at((0, -4, 2.5), (0, 0, 0.3), fov_deg=40, width=width, height=height)
+    mats = scenes.materials((DIFFUSE, (0.8, 0.8, 0.8)), (DIFFUSE, (0.8, 0.3, 0.2)))
+    parts = [(*scenes.quad(size=6.0), 0), (*scenes.box((-0.5, -0.5, 0), (0.5, 0.5, 1)), 1)]
+    return scenes.assemble(parts, cam, env if env is not None else EnvironmentData(), mats)
+
+
+# ---------------------------------------------------------------------------
+# 1. cancellation: work done after the flag is raised, and its latency
+
+class CancelProbe:
+    """A cancel callback that starts returning True at a chosen poll, and
+    counters of the work that starts or ends after that moment."""
+
+    def __init__(self, flip_at_poll=None, flip_after_passes=None):
+        self.flip_at_poll = flip_at_poll
+        self.flip_after_passes = flip_after_passes
+        self.lock = threading.Lock()
+        self.polls = 0
+        self.polls_after = 0
+        self.passes = 0
+        self.t_flip = None
+        self.batches_after = 0          # batches that finished after the flip
+        self.queries_after = 0          # Embree intersect calls started after the flip
+        self.queries = 0                # all Embree intersect calls
+
+    @property
+    def flipped(self):
+        return self.t_flip is not None
+
+    def __call__(self):
+        with self.lock:
+            self.polls += 1
+            if self.flipped:
+                self.polls_after += 1
+                return True
+            if ((self.flip_at_poll is not None and self.polls >= self.flip_at_poll) or
+                    (self.flip_after_passes is not None and self.passes >= self.flip_after_passes)):
+                self.t_flip = time.perf_counter()
+                return True
+            return False
+
+    def update(self, image):
+        self.passes += 1
+
+    def install(self, monkeypatch, renderer, accel):
+        """Count batches and Embree queries of ``renderer``/``accel`` modules."""
+        real_batch = renderer._run_batch
+        real_intersect = accel.Accel.intersect
+        probe = self
+
+        def run_batch(*a, **k):
+            out = real_batch(*a, **k)
+            if probe.flipped:
+                with probe.lock:
+                    probe.batches_after += 1
+            return out
+
+        def intersect(self_, o, d):
+            with probe.lock:
+                probe.queries += 1
+                if probe.flipped:
+                    probe.queries_after += 1
+            return real_intersect(self_, o, d)
+        monkeypatch.setattr(renderer, "_run_batch", run_batch)
+        monkeypatch.setattr(accel.Accel, "intersect", intersect)
+
+
+WHEN = {"first_batch": dict(flip_at_poll=1),        # the very first bounce of pass 0
+        "mid_first_pass": dict(flip_at_poll=6),     # a few bounces / batches into pass 0
+        "later_pass": dict(flip_after_passes=3)}    # after three complete passes
+
+
+@pytest.mark.parametrize("method", ["PATH", "LIGHT"])
+@pytest.mark.parametrize("when", list(WHEN))
+def test_cancel_stops_within_a_bounce(monkeypatch, method, when):
+    scene = two_object_scene(64, 48)                  # 3072 pixels, 3 batches of 1024 per pass
+    settings = RenderSettings(method=method, samples=10000, seed=3, threads=2)
+    probe = CancelProbe(**WHEN[when])
+    probe.install(monkeypatch, renderer_mod, accel_mod)
+    out = render(scene, settings, cancel=probe, update=probe.update, batch_pixels=1024)
+    t_return = time.perf_counter()
+    assert probe.flipped and out.cancelled
+    if when != "first_batch":
+        assert probe.queries > 0                  # the counters see the real queries
+    assert np.isfinite(out.image).all() and out.image.shape == (48, 64, 3)
+    workers = settings.worker_count()
+    # After the flag: each running worker may finish the bounce it is in (one
+    # Embree query started), and at most the 2 x workers batches in flight end.
+    assert probe.queries_after <= workers, probe.queries_after
+    assert probe.batches_after <= 2 * workers, probe.batches_after
+    if when == "later_pass":
+        assert out.passes == 3 and out.image.mean() > 0.05     # the partial image is kept
+    else:
+        assert out.passes == 0
+    say(f"core cancel {method} {when}: latency {1e3 * (t_return - probe.t_flip):.1f} ms, "
+        f"Embree queries started after the flag {probe.queries_after}, batches ended after "
+        f"{probe.batches_after}, polls after {probe.polls_after}, passes {out.passes}")
+
+
+@pytest.mark.xfail(strict=True, reason="renderer.render() first polls cancel inside a batch: "
+                   "RenderContext (Accel cleaning + Embree build, environment tables) and "
+                   "LightTracer (PRODUCT table) run without a poll, 3-4 s for 2M triangles")
+def test_cancel_is_polled_before_the_embree_build(monkeypatch):
+    from embreex import mesh_construction
+    V, F, N = grid(201)                                             # 80k triangles
+    cam = scenes.look_at((0, -6, 3), (0, 0, 0), width=32, height=24)
+    scene = scenes.assemble([(V, F, N, 0)], cam)
+    events = []
+    real = mesh_construction.TriangleMesh
+
+    def build(*a, **k):
+        events.append("embree build")
+        return real(*a, **k)
+    monkeypatch.setattr(mesh_construction, "TriangleMesh", build)
+
+    def esc():
+        events.append("poll")
+        return True
+    out = render(scene, RenderSettings(method="LIGHT", samples=4), cancel=esc)
+    assert out.cancelled and out.passes == 0 and np.isfinite(out.image).all()
+    assert events and events[0] == "poll", events
+
+
+# ---------------------------------------------------------------------------
+# 4. a 4k x 2k environment map: sampling tables in bounded memory
+
+ENV_H, ENV_W = 2048, 4096
+ENV_BOUND = 10.0            # peak traced memory over the float32 RGB image size
+
+
+@pytest.fixture(scope="module")
+def env_4k_peaks():
+    """Peak traced memory (tracemalloc, numpy buffers included) while building
+    the Environment and its LUMINANCE and PRODUCT samplers, in units of the
+    float32 RGB image size (96 MiB).  The input image is not counted."""
+    rng = np.random.default_rng(0)
+    img = rng.random((ENV_H, ENV_W, 3), dtype=np.float32) * 2.0
+    img[100:110, 200:220] = 5e4                                  # a sun
+    size = img.nbytes
+    region = plane.make_region("HULL", np.array([[-1.0, -1.0, 0.0], [1.0, 1.0, 1.0]]))
+    out = {}
+    tracemalloc.start()
+    try:
+        t0 = time.perf_counter()
+        env = Environment(EnvironmentData(image=img))
+        lum = env.sampler("LUMINANCE")
+        t1 = time.perf_counter()
+        out["luminance_peak"] = tracemalloc.get_traced_memory()[1] / size
+        out["luminance_s"] = t1 - t0
+        prod = env.sampler("PRODUCT", area=region.area)
+        out["product_s"] = time.perf_counter() - t1
+        cur, peak = tracemalloc.get_traced_memory()
+        out["product_peak"] = peak / size
+        out["retained"] = cur / size
+    finally:
+        tracemalloc.stop()
+    # the tables work: a sample and its pdf agree, and the sun is found
+    u = np.random.default_rng(1).random((20000, 3))
+    for s in (lum, prod):
+        w, pdf = s.sample(u)
+        assert np.isfinite(pdf).all() and (pdf > 0).all()
+        assert np.allclose(s.pdf(w), pdf, rtol=1e-6)
+    out["image_mib"] = size / 2 ** 20
+    say(f"4k x 2k environment ({out['image_mib']:.0f} MiB float32 RGB): Environment + "
+        f"LUMINANCE peak {out['luminance_peak']:.2f}x in {out['luminance_s']:.2f} s; + PRODUCT "
+        f"peak {out['product_peak']:.2f}x in {out['product_s']:.2f} s; retained "
+        f"{out['retained']:.2f}x (tracemalloc, image size units)")
+    return out
+
+
+def test_env_4k_luminance_tables_bounded_memory(env_4k_peaks):
+    assert env_4k_peaks["luminance_peak"] < ENV_BOUND, env_4k_peaks
+
+
+@pytest.mark.xfail(strict=True, reason="Environment.texel_directions() builds float64 "
+                   "meshgrids and (h, w, 3) direction arrays for the whole map: the PRODUCT "
+                   "build peaks at ~11.3x the image size (1.1 GB for a 96 MiB map)")
+def test_env_4k_product_tables_bounded_memory(env_4k_peaks):
+    assert env_4k_peaks["product_peak"] < ENV_BOUND, env_4k_peaks
+
+
+# ---------------------------------------------------------------------------
+# 5. bad input
+
+def _bad_texel_env():
+    img = np.full((32, 64, 3), 0.5, np.float32)
+    img[3, 5] = np.nan
+    img[4, 6, 1] = np.inf
+    img[5, 7, 2] = -np.inf
+    img[20:22, 10:14] = -3.0
+    return EnvironmentData(image=img)
+
+
+@pytest.mark.parametrize("method", ["PATH", "LIGHT"])
+def test_nan_inf_negative_texels_warn_and_render_finite(method):
+    out = render(two_object_scene(32, 24, env=_bad_texel_env()),
+                 RenderSettings(method=method, samples=4, seed=1))
+    assert np.isfinite(out.image).all() and out.image.min() >= 0 and out.image.mean() > 0.05
+    text = " | ".join(out.warnings)
+    assert "3 NaN/Inf texels" in text, out.warnings
+    assert "8 negative texels" in text, out.warnings
+
+
+@pytest.mark.parametrize("method", ["PATH", "LIGHT"])
+@pytest.mark.parametrize("black", ["color", "image"])
+def test_black_environment_warns_and_renders_black(method, black):
+    env = (EnvironmentData(color=np.zeros(3)) if black == "color"
+           else EnvironmentData(image=np.zeros((16, 32, 3), np.float32)))
+    out = render(two_object_scene(32, 24, env=env), RenderSettings(method=method, samples=2))
+    assert np.isfinite(out.image).all() and not out.image.any()
+    assert any("environment is black" in w for w in out.warnings), out.warnings
+
+
+def test_millions_of_degenerate_triangles(monkeypatch):
+    """2M zero-area triangles (repeated and collinear vertices) next to a box."""
+    n = 1_000_000
+    Vd = np.stack([np.linspace(-1, 1, n + 2), np.zeros(n + 2), np.full(n + 2, 0.5)], 1)
+    i = np.arange(n)
+    F_rep = np.stack([i, i, i], 1)                                   # a point
+    F_col = np.stack([i, i + 1, i + 2], 1)                           # collinear
+    Fd = np.concatenate([F_rep, F_col]).astype(np.int32)
+    Nd = np.broadcast_to(np.float32([0, 0, 1]), (len(Fd), 3, 3))
+    cam = scenes.look_at((0, -4, 2.5), (0, 0, 0.3), fov_deg=40, width=32, height=24)
+    mats = scenes.materials((DIFFUSE, (0.8, 0.8, 0.8)), (DIFFUSE, (0.8, 0.3, 0.2)))
+    parts = [(Vd.astype(np.float32), Fd, Nd, 0),
+             (*scenes.box((-0.5, -0.5, 0), (0.5, 0.5, 1)), 1)]
+    scene = scenes.assemble(parts, cam, EnvironmentData(), mats)
+    t0 = time.perf_counter()
+    out = render(scene, RenderSettings(method="LIGHT", samples=2, seed=1))
+    took = time.perf_counter() - t0
+    assert np.isfinite(out.image).all()
+    assert any("2000000 degenerate" in w for w in out.warnings), out.warnings
+    # the box is there: its pixels are redder than the background (white sky)
+    centre = out.image[10:14, 14:18].mean((0, 1))
+    assert centre[0] > 1.5 * centre[2], centre
+    say(f"2M degenerate + 12 good triangles, LIGHT 32x24 2 spp: {took:.2f} s "
+        f"(setup {out.stats['setup_seconds']:.2f} s)")
+
+
+def _camera_in_box(method, samples=2):
+    mats = scenes.materials((DIFFUSE, (0.8, 0.8, 0.8)), (DIFFUSE, (0.2, 0.8, 0.2)))
+    cam = scenes.look_at((0, 0, 0.5), (0, 3, 0.5), fov_deg=60, width=32, height=24)
+    parts = [(*scenes.box((-1, -1, -0.5), (1, 1, 1.5)), 0),          # the camera is in here
+             (*scenes.box((-0.3, 2.7, 0.2), (0.3, 3.3, 0.8)), 1)]     # what it would look at
+    return render(scenes.assemble(parts, cam, EnvironmentData(), mats),
+                  RenderSettings(method=method, samples=samples, seed=2))
+
+
+@pytest.mark.parametrize("method", ["PATH", "LIGHT"])
+def test_camera_inside_object_renders_finite(method):
+    out = _camera_in_box(method)
+    # a closed box: no light gets in, and nothing breaks
+    assert np.isfinite(out.image).all() and out.image.max() == 0.0
+
+
+@pytest.mark.xfail(strict=True, reason="no warning when the camera is inside a closed object "
+                   "(the image is black without a word); see the report for a condition")
+def test_camera_inside_object_warns():
+    out = _camera_in_box("PATH")
+    assert any("inside" in w or "black" in w for w in out.warnings), out.warnings
+
+
+def _huge_ground(half, method, samples, seed=1, width=32, height=24, domain="HULL"):
+    """A ground quad of half-size ``half`` with a unit box on it; the camera
+    sees only a few units around the box."""
+    V = np.array([[-half, -half, 0], [half, -half, 0], [half, half, 0], [-half, half, 0]],
+                 np.float32)
+    F = np.array([[0, 1, 2], [0, 2, 3]], np.int32)
+    N = np.broadcast_to(np.float32([0, 0, 1]), (2, 3, 3))
+    cam = scenes.look_at((0, -4, 2.5), (0, 0, 0.3), fov_deg=40, width=width, height=height)
+    mats = scenes.materials((DIFFUSE, (0.8, 0.8, 0.8)), (DIFFUSE, (0.8, 0.3, 0.2)))
+    parts = [(V, F, N, 0), (*scenes.box((-0.5, -0.5, 0), (0.5, 0.5, 1)), 1)]
+    scene = scenes.assemble(parts, cam, EnvironmentData(), mats)
+    return render(scene, RenderSettings(method=method, samples=samples, seed=seed,
+                                        plane_domain=domain))
+
+
+@pytest.mark.parametrize("domain", ["HULL", "BOXES"])
+def test_huge_bounds_light_renders_finite(domain, monkeypatch):
+    out = _huge_ground(5e5, "LIGHT", samples=8, domain=domain)
+    assert np.isfinite(out.image).all() and out.image.min() >= 0
+    assert out.stats["photon_hit_share"] > 0.9        # the ground catches nearly every path
+    small = _huge_ground(5.0, "LIGHT", samples=8, domain=domain)
+    say(f"1e6-wide ground, LIGHT {domain} 32x24 8 spp: photons reaching the camera "
+        f"{out.stats['photon_camera_share']:.2e} (a 10-wide ground: "
+        f"{small.stats['photon_camera_share']:.2e}); image mean {out.image.mean():.3f} "
+        f"(10-wide: {small.image.mean():.3f}); warnings {out.warnings}")
+
+
+@pytest.mark.xfail(strict=True, reason="the core says nothing when plane sampling wastes "
+                   "nearly all light paths (scene bounds >> what the camera sees)")
+def test_huge_bounds_light_warns_inefficient():
+    out = _huge_ground(5e5, "LIGHT", samples=8)
+    assert any("plane" in w.lower() or "camera" in w.lower() for w in out.warnings), out.warnings
+
+
+@pytest.mark.xfail(strict=True, reason="accel.py:62 Accel.eps = 1e-5 * scene extent: a 1e6-wide "
+                   "ground offsets every spawned ray by 10 units, so the unit box casts no "
+                   "shadow / ambient occlusion on the ground next to it")
+def test_huge_bounds_keep_contact_shadows():
+    """PATH on the ground next to the box: a 1e6-wide ground must give the same
+    image in view as a 100-wide one (the extra ground is out of sight)."""
+    def shadow_band(half):
+        vals = [_huge_ground(half, "PATH", samples=16, seed=s).image[3:6, 9:23].mean()
+                for s in range(4)]
+        return np.mean(vals), np.std(vals, ddof=1) / np.sqrt(len(vals))
+    a, sa = shadow_band(50.0)
+    b, sb = shadow_band(5e5)
+    say(f"ground by the box, PATH: 100-wide ground {a:.4f} +- {sa:.4f}, "
+        f"1e6-wide {b:.4f} +- {sb:.4f}")
+    assert abs(a - b) < 4 * np.hypot(sa, sb) + 1e-3, (a, sa, b, sb)
