@@ -29,3 +29,17 @@ clean:
 # built and validated with Blender's own blender_ext.py from the bpy wheel.
 extension: $(STAMP)
 	$(PY) tools/build_extension.py
+
+# Speed against accuracy (bench/, issue 4).  references: re-render the committed
+# bench/references (a few minutes); chart: quick chart (< 10 min on 2 cores);
+# chart-full: every LIGHT variant on a longer ladder.  Output in bench/out/.
+.PHONY: chart chart-full references
+
+references: $(STAMP)
+	$(PY) bench/references.py
+
+chart: $(STAMP)
+	$(PY) bench/chart.py
+
+chart-full: $(STAMP)
+	$(PY) bench/chart.py --full

@@ -46,7 +46,7 @@ SUITE = [
               "any bias or lost energy shows as a plateau", False),
     SceneSpec("sky_sun", "baseline (diffuse objects, sky + sun ~1e3): every method converges; "
               "measures plain speed", False),
-    SceneSpec("caustic", "glass sphere focusing a small bright sun on a plane (E D S S L): "
+    SceneSpec("caustic", "glass ball focusing a small bright sun on a plate (E D S S L): "
               "breaks PATH", True),
     SceneSpec("mirror", "a mirror seen by the camera (E S D paths): breaks pure light tracing "
               "(LIGHT must cover it with camera rays)", False),
@@ -125,8 +125,10 @@ def _write_map(name: str, img: np.ndarray) -> str:
 
 MAPS = {
     "sky_sun": lambda: sky_map(sun_ratio=1e3, sun_radius_deg=1.5),
-    "caustic": lambda: sky_map(w=1024, h=512, sun_dir=(0.3, -0.2, 0.93), sun_ratio=1e4,
-                               sun_radius_deg=0.6),
+    # sun radius 2 deg: smaller makes its glint on the ball a sub-pixel speck
+    # whose aliasing noise (same for every method) would dominate the MSE
+    "caustic": lambda: sky_map(w=1024, h=512, sun_dir=(0.25, 0.35, 0.9), sun_ratio=1500.0,
+                               sun_radius_deg=2.0),
     "soft": lambda: sky_map(sun_ratio=0.0, glow_deg=12.0, glow_ratio=8.0,
                             sun_dir=(-0.4, -0.6, 0.7)),
     "hdr": lambda: sky_map(w=1024, h=512, sun_dir=(0.4, -0.5, 0.77), sun_ratio=1e5,
@@ -136,7 +138,7 @@ MAPS = {
 
 
 def map_path(key: str) -> str:
-    return _write_map(f"bench_{key}_v1", MAPS[key]())
+    return _write_map(f"bench_{key}_v3", MAPS[key]())
 
 
 def blender_map(filename: str) -> str:
@@ -287,9 +289,12 @@ def _sky_sun(scene):
 
 def _caustic(scene):
     _world_map(scene, map_path("caustic"))
-    _quad(scene, "Ground", 4.0, _material("ground", "DIFFUSE", (0.7, 0.7, 0.7)))
-    _sphere(scene, "Glass", (0, 0, 0.6), 0.6, _material("glass", "GLASS", (1, 1, 1), 1.5))
-    _camera(scene, (0.0, -4.0, 2.6), (0, 0.2, 0.2))
+    # a 3 x 3 m plate; the ball lens (IOR 1.5, focal length 1.5 R from its
+    # centre) floats so that the sun's image falls on the plate: a small,
+    # very bright caustic that a camera path only finds by chance
+    _quad(scene, "Ground", 1.5, _material("ground", "DIFFUSE", (0.7, 0.7, 0.7)))
+    _sphere(scene, "Glass", (0, 0, 0.8), 0.5, _material("glass", "GLASS", (1, 1, 1), 1.5))
+    _camera(scene, (0.0, -3.6, 2.6), (0, 0.1, 0.25))
 
 
 def _mirror(scene):

@@ -1,0 +1,393 @@
+"""Speed against accuracy: ``make chart`` / ``make chart-full`` (issue 4).
+
+Renders every method on every suite scene at a ladder of time budgets and
+measures each image against the committed reference (bench/references,
+made by ``make references``).
+
+Decisions (also written into results.json under "config"):
+- Resolution: the chart renders at the reference resolution divided by
+  ``--factor`` (2: 80x60 from 160x120) and compares with the reference
+  box-averaged by the same factor.  With a one-pixel box filter a coarse
+  pixel is exactly the mean of its fine pixels (same camera), and the
+  reference's noise variance drops by factor^2.
+- Planelight budgets: RenderSettings(time_limit=budget, samples=10^6); the
+  x axis ("time") is the wall time of the whole ``render()`` call, its setup
+  (BVH, direction tables) included.  The renderer always finishes its first
+  pass, so a tiny budget can overrun.
+- Cycles budgets: Cycles cannot stop on time from bpy in a comparable way,
+  so per scene it is calibrated with two runs (1 and 16 samples); wall time
+  = overhead + samples x per-sample time is fitted by least squares over all
+  its runs, a budget B gets round(B / per-sample time) samples, and its
+  "time" is wall minus the fitted fixed overhead (scene sync, kernel and
+  world-map setup in Blender, ~1-2 s here, which a long render amortises).
+  The raw wall time is kept as "wall".
+- Errors: RMSE, relMSE, NaN/Inf pixels, firefly share as defined in
+  bench/metrics.py.  Planelight's film turns NaN/Inf into 0 before it hands
+  out an image, so the bench counts non-finite pixels in the film's raw
+  accumulators (an instrumented ``Film.image``) instead of in the image.
+- Stability: per method x scene, bench.metrics.assess on (time, MSE) with
+  the reference's own noise variance as the floor.
+
+Outputs in bench/out/: results.json, results.csv, chart_<scene>.png (log-log
+relMSE against time, one line per method), overview.png, strip_<scene>.png
+(equal-time images at the largest budget; display tonemap only).
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import platform
+import sys
+import time
+
+import numpy as np
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+if REPO not in sys.path:
+    sys.path.insert(0, REPO)
+
+from bench import metrics  # noqa: E402
+
+OUT = os.path.join(REPO, "bench", "out")
+DOMAINS = ("DISK", "RECT", "HULL", "BOXES")
+DIRECTIONS = ("UNIFORM", "LUMINANCE", "PRODUCT")
+QUICK_LIGHT = [("HULL", "PRODUCT"), ("DISK", "LUMINANCE"), ("HULL", "UNIFORM"),
+               ("BOXES", "PRODUCT")]
+MODES = {
+    # name: (light variants, budgets in seconds, downsample factor)
+    "quick": (QUICK_LIGHT, [0.25, 0.5, 1.0, 2.0], 2),
+    "full": ([(d, s) for d in DOMAINS for s in DIRECTIONS], [0.5, 1.0, 2.0, 4.0, 8.0], 2),
+    "tiny": ([("HULL", "PRODUCT"), ("DISK", "UNIFORM"), ("RECT", "LUMINANCE"),
+              ("BOXES", "PRODUCT")], [0.05, 0.1], 10),
+}
+
+
+def method_name(method, domain=None, direction=None):
+    if method == "LIGHT":
+        return f"LIGHT {domain}+{direction}"
+    return method
+
+
+# ---------------------------------------------------------------------------
+# NaN/Inf detection behind the film's nan_to_num
+
+_NONFINITE = {"last": 0}
+
+
+def _instrument_film():
+    from engine import film as film_mod
+    if getattr(film_mod.Film, "_bench_instrumented", False):
+        return
+    original = film_mod.Film.image
+
+    def image(self):
+        bad = ~np.isfinite(self.camera_sum).all(axis=1) | ~np.isfinite(self.light_sum).all(axis=1)
+        _NONFINITE["last"] = int(bad.sum())
+        return original(self)
+
+    film_mod.Film.image = image
+    film_mod.Film._bench_instrumented = True
+
+
+# ---------------------------------------------------------------------------
+# one run
+
+def run_planelight(sd, method, domain, direction, budget, seed):
+    from engine.renderer import render
+    from engine.settings import RenderSettings
+    s = RenderSettings(method=method, samples=1_000_000, time_limit=budget, seed=seed,
+                       plane_domain=domain or "HULL", direction_sampling=direction or "PRODUCT")
+    _NONFINITE["last"] = 0
+    t0 = time.perf_counter()
+    r = render(sd, s)
+    wall = time.perf_counter() - t0
+    return r.image.astype(np.float64), dict(wall=wall, time=wall,
+                                            samples=float(r.stats["samples_per_pixel"]),
+                                            setup=float(r.stats.get("setup_seconds", 0.0)),
+                                            raw_nonfinite=_NONFINITE["last"])
+
+
+class CyclesTimer:
+    """wall = overhead + samples * per_sample, least squares over the runs so far."""
+
+    def __init__(self):
+        self.n, self.t = [], []
+
+    def add(self, samples, wall):
+        self.n.append(float(samples))
+        self.t.append(float(wall))
+
+    def fit(self):
+        n, t = np.array(self.n), np.array(self.t)
+        if len(n) < 2 or np.ptp(n) == 0:
+            return (t.min() if len(t) else 0.0), 1e-3
+        A = np.stack([np.ones_like(n), n], 1)
+        (a, b), *_ = np.linalg.lstsq(A, t, rcond=None)
+        b = max(b, 1e-4)
+        a = float(np.clip(a, 0.0, t.min()))
+        return a, float(b)
+
+    def samples_for(self, budget):
+        _, b = self.fit()
+        return int(max(1, round(budget / b)))
+
+
+# ---------------------------------------------------------------------------
+
+def _machine():
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    load = os.getloadavg() if hasattr(os, "getloadavg") else None
+    return {"cpu": cpu, "cores": os.cpu_count(), "platform": platform.platform(),
+            "python": platform.python_version(), "loadavg_at_start": load}
+
+
+def _fmt_s(s):
+    return f"{int(s // 60)}m{int(s % 60):02d}s" if s >= 60 else f"{s:.0f}s"
+
+
+def run(mode="quick", scene_names=None, out=OUT, cycles=True, log=print):
+    from bench import scenes
+    from bench.references import cycles_render, load_reference
+
+    _instrument_film()
+    light_variants, budgets, factor = MODES[mode]
+    names = scene_names or list(scenes.NAMES)
+    methods = [("PATH", None, None)] + [("LIGHT", d, s) for d, s in light_variants]
+    if cycles:
+        methods.append(("CYCLES", None, None))
+    os.makedirs(out, exist_ok=True)
+
+    total_budget = len(names) * len(methods) * sum(budgets)
+    spent_budget = 0.0
+    t_start = time.perf_counter()
+    runs, strips = [], {}
+    refs = {}
+    cells = len(names) * len(methods) * len(budgets)
+    k = 0
+    for name in names:
+        ref_full, rec = load_reference(name)
+        ref = metrics.downsample(ref_full, factor)
+        H, W = ref.shape[:2]
+        floor = float(rec.get("used", {}).get("mean_noise_mse", rec.get("mean_noise_mse", 0.0)))
+        floor /= factor ** 2
+        refs[name] = dict(ref=ref, floor=floor)
+        sd = None
+        strips[name] = {}
+        for method, dom, dirn in methods:
+            mname = method_name(method, dom, dirn)
+            timer = None
+            if method == "CYCLES":
+                bscene = scenes.build(name, W, H)
+                timer = CyclesTimer()
+                if mode != "tiny":
+                    for n_cal in (1, 16):
+                        _, wall = cycles_render(bscene, n_cal, seed=777 + n_cal)
+                        timer.add(n_cal, wall)
+            elif sd is None:
+                sd = scenes.export(name, W, H)
+            cyc_runs = []
+            for bi, budget in enumerate(budgets):
+                k += 1
+                seed = 100 + bi
+                if method == "CYCLES":
+                    n = timer.samples_for(budget) if mode != "tiny" else bi + 1
+                    img, wall = cycles_render(bscene, n, seed=seed)
+                    timer.add(n, wall)
+                    info = dict(wall=wall, time=None, samples=float(n), setup=None,
+                                raw_nonfinite=None)
+                    cyc_runs.append(len(runs))
+                else:
+                    img, info = run_planelight(sd, method, dom, dirn, budget, seed)
+                nonfinite = metrics.nonfinite_count(img)
+                if info["raw_nonfinite"]:
+                    nonfinite = max(nonfinite, info["raw_nonfinite"])
+                row = dict(scene=name, method=mname, budget=budget, seed=seed,
+                           width=W, height=H, **info,
+                           mse=metrics.mse(img, ref), rmse=metrics.rmse(img, ref),
+                           rel_mse=metrics.rel_mse(img, ref), nonfinite=nonfinite,
+                           firefly_share=metrics.firefly_share(img, ref))
+                runs.append(row)
+                if bi == len(budgets) - 1:
+                    strips[name][mname] = img
+                spent_budget += budget
+                el = time.perf_counter() - t_start
+                left = max(0.0, el / max(spent_budget, 1e-9) * (total_budget - spent_budget))
+                shown_t = f"{info['wall']:.2f}s wall"
+                log(f"[{k}/{cells}] {name:9s} {mname:22s} budget {budget:5.2f}s -> {shown_t}, "
+                    f"{row['samples']:.0f} spp, relMSE {row['rel_mse']:.3g}, "
+                    f"fireflies {row['firefly_share']:.2%} | elapsed {_fmt_s(el)}, "
+                    f"~{_fmt_s(left)} left")
+            if timer is not None:
+                a, b = timer.fit()
+                for i in cyc_runs:
+                    runs[i]["time"] = max(runs[i]["wall"] - a, 0.5 * b * runs[i]["samples"], 1e-3)
+                    runs[i]["setup"] = a
+
+    # stability
+    stability = {}
+    method_names = [method_name(*m) for m in methods]
+    for name in names:
+        stability[name] = {}
+        for mname in method_names:
+            rs = [r for r in runs if r["scene"] == name and r["method"] == mname]
+            stability[name][mname] = metrics.assess(
+                [r["time"] for r in rs], [r["mse"] for r in rs], [r["nonfinite"] for r in rs],
+                [r["firefly_share"] for r in rs], floor=refs[name]["floor"])
+    table = stability_table(stability, names, method_names)
+    machine = _machine()
+    machine["loadavg_at_end"] = os.getloadavg() if hasattr(os, "getloadavg") else None
+    result = {
+        "mode": mode, "made": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        "seconds": time.perf_counter() - t_start, "machine": machine,
+        "config": {"budgets": budgets, "downsample": factor, "resolution": [W, H],
+                   "methods": method_names, "scenes": names,
+                   "breaks": {n: scenes.SPECS[n].breaks for n in names},
+                   "reference_floor_mse": {n: refs[n]["floor"] for n in names},
+                   "time_axis": "Planelight: wall of render() incl. setup; Cycles: wall minus "
+                                "fitted fixed overhead",
+                   "metrics": metrics.__doc__},
+        "runs": runs, "stability": stability, "stability_table": table,
+    }
+    with open(os.path.join(out, "results.json"), "w") as f:
+        json.dump(result, f, indent=1, default=float)
+    keys = ["scene", "method", "budget", "seed", "width", "height", "wall", "time", "setup",
+            "samples", "mse", "rmse", "rel_mse", "nonfinite", "firefly_share"]
+    with open(os.path.join(out, "results.csv"), "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(runs)
+    plots(result, refs, strips, out)
+    log("")
+    log(table)
+    log(f"\nchart ({mode}) done in {_fmt_s(result['seconds'])} -> {out}")
+    return result
+
+
+def stability_table(stability, names, method_names) -> str:
+    short = {"stable": "stable", "plateau (bias?)": "PLATEAU", "fireflies": "FIREFLIES",
+             "NaN/Inf": "NAN", "slow (slope > -0.6)": "slow", "unsettled (slope < -1.4)": "unsettled",
+             "n/a": "n/a"}
+    col = max(len(m) for m in method_names) + 1
+    cw = 17
+    lines = ["stability (verdict, slope of log MSE vs log time)",
+             " " * col + "".join(f"{n[:cw - 1]:>{cw}}" for n in names)]
+    for m in method_names:
+        cells = []
+        for n in names:
+            a = stability[n][m]
+            s = "nan" if not np.isfinite(a["slope"]) else f"{a['slope']:+.2f}"
+            cells.append(f"{short.get(a['verdict'], a['verdict'])} {s}"[:cw - 1].rjust(cw))
+        lines.append(f"{m:<{col}}" + "".join(cells))
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------
+# pictures
+
+def plots(result, refs, strips, out):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs = result["runs"]
+    names = result["config"]["scenes"]
+    mnames = result["config"]["methods"]
+    cmap = plt.get_cmap("tab20")
+    colors = {m: cmap(i % 20) for i, m in enumerate(mnames)}
+    style = {m: ("-" if m in ("PATH", "CYCLES", "LIGHT HULL+PRODUCT") else "--") for m in mnames}
+
+    def draw(ax, name, legend=False, small=False):
+        for m in mnames:
+            rs = sorted((r for r in runs if r["scene"] == name and r["method"] == m),
+                        key=lambda r: r["time"])
+            if not rs:
+                continue
+            t = [r["time"] for r in rs]
+            e = [max(r["rel_mse"], 1e-12) for r in rs]
+            v = result["stability"][name][m]["verdict"]
+            ax.loglog(t, e, style[m], marker="o", ms=3, color=colors[m], lw=1.5 if style[m] == "-" else 1,
+                      label=m if small else f"{m} ({v})")
+        tt = np.array([min(r["time"] for r in runs), max(r["time"] for r in runs)])
+        e0 = np.median([r["rel_mse"] for r in runs if r["scene"] == name])
+        ax.loglog(tt, e0 * (tt / tt.mean()) ** -1, ":", color="gray", lw=1, label="slope -1")
+        ax.set_title(name if small else f"{name}: {result['config']['breaks'][name]}",
+                     fontsize=8 if small else 9, wrap=True)
+        ax.set_xlabel("time [s]", fontsize=8)
+        ax.set_ylabel("relMSE", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.grid(True, which="both", alpha=0.3)
+        if legend:
+            ax.legend(fontsize=7)
+
+    for name in names:
+        fig, ax = plt.subplots(figsize=(7, 4.8))
+        draw(ax, name, legend=True)
+        fig.tight_layout()
+        fig.savefig(os.path.join(out, f"chart_{name}.png"), dpi=100)
+        plt.close(fig)
+
+    ncol = min(5, len(names))
+    nrow = (len(names) + ncol - 1) // ncol
+    fig, axs = plt.subplots(nrow, ncol, figsize=(3.3 * ncol, 2.9 * nrow + 0.9), squeeze=False)
+    for ax, name in zip(axs.ravel(), names):
+        draw(ax, name, small=True)
+    for ax in axs.ravel()[len(names):]:
+        ax.axis("off")
+    h, l = axs.ravel()[0].get_legend_handles_labels()
+    m = result["machine"]
+    fig.legend(h, l, loc="lower center", ncol=min(len(l), 8), fontsize=8)
+    fig.suptitle(f"relMSE against time ({result['mode']}, {result['config']['resolution'][0]}x"
+                 f"{result['config']['resolution'][1]}; {m['cpu']}, {m['cores']} cores, "
+                 f"{result['made']})", fontsize=9)
+    fig.tight_layout(rect=(0, 0.07, 1, 0.97))
+    fig.savefig(os.path.join(out, "overview.png"), dpi=100)
+    plt.close(fig)
+
+    B = result["config"]["budgets"][-1]
+    for name in names:
+        ref = refs[name]["ref"]
+        ex = metrics.display_exposure(ref)
+        items = [("reference", ref, None)] + [(m, strips[name][m], next(
+            r for r in runs if r["scene"] == name and r["method"] == m and r["budget"] == B))
+            for m in mnames if m in strips[name]]
+        fig, axs = plt.subplots(1, len(items), figsize=(2.0 * len(items), 2.0), squeeze=False)
+        for ax, (label, img, r) in zip(axs[0], items):
+            ax.imshow(metrics.tonemap(img, ex), interpolation="nearest")
+            ax.set_xticks([])
+            ax.set_yticks([])
+            sub = "" if r is None else f"\n{r['time']:.2f}s relMSE {r['rel_mse']:.2g}"
+            ax.set_title(label + sub, fontsize=6)
+        fig.suptitle(f"{name}: equal time ({B:g} s budget)", fontsize=8)
+        fig.tight_layout()
+        fig.savefig(os.path.join(out, f"strip_{name}.png"), dpi=110)
+        plt.close(fig)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description="speed against accuracy chart")
+    g = ap.add_mutually_exclusive_group()
+    g.add_argument("--full", action="store_true", help="all 12 LIGHT variants, longer ladder")
+    g.add_argument("--tiny", action="store_true", help="2 scenes, 2 budgets, 16x12 (tests)")
+    ap.add_argument("--scenes", default="", help="comma-separated subset")
+    ap.add_argument("--out", default=OUT)
+    ap.add_argument("--no-cycles", action="store_true")
+    a = ap.parse_args(argv)
+    mode = "full" if a.full else "tiny" if a.tiny else "quick"
+    names = [n for n in a.scenes.split(",") if n] or None
+    if a.tiny and names is None:
+        names = ["furnace", "flat"]
+    run(mode, names, a.out, cycles=not a.no_cycles, log=lambda s: print(s, flush=True))
+
+
+if __name__ == "__main__":
+    main()
