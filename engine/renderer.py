@@ -76,7 +76,7 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
 
     def stats_line():
         el = time.perf_counter() - t_render
-        line = f"Pass {passes}/{s.samples} | {el:.1f} s"
+        line = f"Pass {done // len(starts)}/{s.samples} | {el:.1f} s"
         if s.time_limit > 0:
             line += f" of {s.time_limit:.0f} s"
         return line
