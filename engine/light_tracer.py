@@ -23,6 +23,29 @@ from .path_tracer import RR_START
 from .scene_data import DIFFUSE
 
 
+MAX_BOXES = 32      # BOXES tests every photon's line against each box: keep K small
+
+
+def cluster_boxes(boxes: np.ndarray, k: int) -> np.ndarray:
+    """Merge (K, 2, 3) boxes into at most k by median splits of their centres.
+
+    The cluster box is the union of its members, so the union of the result
+    still covers every object (BOXES stays unbiased); only looser.
+    """
+    groups = [np.arange(len(boxes))]
+    while len(groups) < k:
+        i = max(range(len(groups)), key=lambda j: len(groups[j]))
+        if len(groups[i]) < 2:
+            break
+        g = groups.pop(i)
+        c = boxes[g].mean(axis=1)
+        axis = int(np.argmax(np.ptp(c, axis=0)))
+        order = g[np.argsort(c[:, axis], kind="stable")]
+        half = len(order) // 2
+        groups += [order[:half], order[half:]]
+    return np.stack([np.stack([boxes[g, 0].min(axis=0), boxes[g, 1].max(axis=0)]) for g in groups])
+
+
 @dataclass
 class LightBatch:
     image: np.ndarray          # (pixels, 3) summed splats (divide by N later)
@@ -58,7 +81,7 @@ class LightTracer:
         for a in range(3):
             np.minimum.at(blo[:, a], inv, lo[:, a])
             np.maximum.at(bhi[:, a], inv, hi[:, a])
-        return np.stack([blo, bhi], axis=1)
+        return cluster_boxes(np.stack([blo, bhi], axis=1), MAX_BOXES)
 
     # -- one batch ----------------------------------------------------------
     def trace(self, n: int, rng: np.random.Generator) -> LightBatch:

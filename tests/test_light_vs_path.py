@@ -94,3 +94,15 @@ def test_rejects_boxes_start_inside_the_wrong_box(monkeypatch):
     monkeypatch.setattr(plane_mod.BoxesRegion, "_slide", lambda self, w, x: x + 1e-6 * w)
     b = light_regions("scene_occluder", "BOXES", "PRODUCT")
     assert not agree(path_regions("scene_occluder"), b)
+
+
+def test_boxes_are_clustered_and_still_cover_every_object():
+    rng = np.random.default_rng(0)
+    lo = rng.uniform(-10, 10, (300, 3))
+    boxes = np.stack([lo, lo + rng.uniform(0.1, 1, (300, 3))], axis=1)
+    merged = light_mod.cluster_boxes(boxes, 32)
+    assert len(merged) == 32
+    inside = ((boxes[:, None, 0] >= merged[None, :, 0] - 1e-12) &
+              (boxes[:, None, 1] <= merged[None, :, 1] + 1e-12)).all(axis=2)
+    assert inside.any(axis=1).all()          # every object box lies in some cluster box
+    assert len(light_mod.cluster_boxes(boxes[:5], 32)) == 5
