@@ -43,3 +43,12 @@ chart: $(STAMP)
 
 chart-full: $(STAMP)
 	$(PY) bench/chart.py --full
+
+# A real Blender binary, headless (issue 5): Debian 13's blender package in a
+# debootstrap chroot cached in .chroot/ (root; ~3 min the first time), the
+# zip installed with `blender --command extension install-file`, renders with
+# -E PLANELIGHT for PATH and LIGHT compared with bpy.  See tools/test_blender.sh.
+.PHONY: test-blender
+
+test-blender: extension
+	tools/test_blender.sh

@@ -19,6 +19,10 @@ known cause of crashes in other render add-ons, so we report it.
 - ``embree_version(path)``: the version a given, already loaded, library
   reports through ``rtcGetDeviceProperty``.
 - ``report()`` / ``summary()``: all of it as a dict / one log line.
+- ``known_answer_checks()``: a few ray queries with exact answers through
+  whatever Embree embreex's calls are bound to (needs numpy and embreex), for
+  places without the test suite, e.g. inside a real Blender executable
+  (``make test-blender``).
 
 Only ``embreex`` is imported (by ``embreex_bindings`` and ``report``); nothing
 here changes what is loaded, except that ``embree_version`` creates and
@@ -247,3 +251,50 @@ def summary(info: dict | None = None) -> str:
     if info["foreign_embree"]:
         line += " (NOT the copy bundled with embreex)"
     return line
+
+
+# ---------------------------------------------------------------------------
+# ray queries with exact answers (for a real Blender, where pytest is absent)
+
+def known_answer_checks(tol: float = 1e-5) -> dict:
+    """Intersect, miss and occlusion queries on a known triangle pair.
+
+    Geometry: the square [0, 2] x [0, 2] at z = 1, triangles (0, 1, 2) and
+    (0, 2, 3) of (0,0,1) (2,0,1) (2,2,1) (0,2,1).  Returns ``{"ok", "n",
+    "failures"}``; a wrong t, u, v or primID, a hit where none is, or a wrong
+    occlusion answer is a failure (a foreign or ABI-incompatible Embree shows
+    up here).  Imports numpy and embreex.
+    """
+    import numpy as np
+    from embreex import mesh_construction, rtcore_scene
+
+    scene = rtcore_scene.EmbreeScene()
+    verts = np.array([[0, 0, 1], [2, 0, 1], [2, 2, 1], [0, 2, 1]], np.float32)
+    tris = np.array([[0, 1, 2], [0, 2, 3]], np.int32)
+    mesh_construction.TriangleMesh(scene, verts, tris)
+    arr = lambda a: np.ascontiguousarray(np.array(a, np.float32))  # noqa: E731
+    # (origin, direction, primID, t, u, v); u, v barycentrics of vertices 1 and 2
+    hits = [((1.5, 0.5, 3.0), (0, 0, -1), 0, 2.0, 0.5, 0.25),
+            ((0.5, 1.5, -1.0), (0, 0, 1), 1, 2.0, 0.25, 0.5),
+            ((-0.5, 0.2, 3.0), (0.6, 0.0, -0.8), 0, 2.5, 0.4, 0.1)]
+    misses = [((3.0, 3.0, 2.0), (0, 0, -1)), ((1.0, 1.0, 2.0), (0, 0, 1)),
+              ((-1.0, 1.0, 1.5), (1, 0, 0))]
+    occl = [((1.5, 0.5, 3.0), (0, 0, -1), 5.0, True),
+            ((1.5, 0.5, 3.0), (0, 0, -1), 1.5, False),
+            ((3.0, 3.0, 2.0), (0, 0, -1), 9.0, False)]
+    failures = []
+    r = scene.run(arr([h[0] for h in hits]), arr([h[1] for h in hits]), output=True)
+    for k, (_o, _d, prim, t, u, v) in enumerate(hits):
+        got = (int(r["primID"][k]), float(r["tfar"][k]), float(r["u"][k]), float(r["v"][k]))
+        if got[0] != prim or max(abs(got[1] - t), abs(got[2] - u), abs(got[3] - v)) > tol:
+            failures.append(f"hit {k}: got {got}, expected {(prim, t, u, v)}")
+    r = scene.run(arr([m[0] for m in misses]), arr([m[1] for m in misses]), output=True)
+    for k in range(len(misses)):
+        if int(r["primID"][k]) != -1:
+            failures.append(f"miss {k}: got primID {int(r['primID'][k])}")
+    o = scene.run(arr([c[0] for c in occl]), arr([c[1] for c in occl]),
+                  dists=arr([c[2] for c in occl]), query="OCCLUDED")
+    for k, c in enumerate(occl):
+        if (int(o[k]) != -1) != c[3]:
+            failures.append(f"occlusion {k}: got {int(o[k])}, expected occluded={c[3]}")
+    return {"ok": not failures, "n": len(hits) + len(misses) + len(occl), "failures": failures}

@@ -1,0 +1,232 @@
+#!/usr/bin/env bash
+# make test-blender: Planelight in a real Blender binary, headless.
+#
+# Debian 13 (trixie)'s own `blender` package (4.3.x, Python 3.13, numpy 2)
+# in a chroot made with debootstrap, cached in .chroot/ (git-ignored) and
+# reused while its stamp file matches.  Inside it, with a fresh HOME:
+#
+#   1. blender --command extension install-file -r user_default -e planelight-<v>.zip
+#   2. blender --background --python bl_embree_check.py -- --render
+#      which Embree the installed extension's embreex calls really go to
+#      (engine/embree_info.py, cross-checked with LD_DEBUG=bindings) and
+#      known-answer ray queries through it; a tiny render in that process
+#   3. blender --background --python bl_make_scene.py -- scene.blend --seeds K
+#      the test scene, saved by this very Blender (one file per method/seed)
+#   4. blender --background scene_<M>_s<k>.blend -E PLANELIGHT -o //out_<M>_s<k>_ -F OPEN_EXR -f 1
+#      for M in PATH LIGHT and k < K (-E, -o, -F after the file, before -f:
+#      Blender runs its arguments in order and -f renders at once)
+#
+# then, on the host, tools/compare_blender.py (venv, bpy module) checks each
+# EXR (size, finite, not trivial, rendered by Planelight with the right
+# method) and compares region means with K renders of the same scene.blend
+# under bpy (other seeds): |difference| < 4 combined standard errors.
+#
+# Needs root (debootstrap, chroot, mount namespaces via unshare) and, for a
+# new chroot, the Debian mirror this machine's apt uses (read from
+# /etc/apt/sources.list*; PLANELIGHT_DEBIAN_MIRROR overrides it).  Any failure,
+# including a failed debootstrap, exits non-zero.
+#
+# Environment: PLANELIGHT_CHROOT (default .chroot/trixie-blender),
+# PLANELIGHT_SEEDS (6), PLANELIGHT_SAMPLES (32), PY (.venv/bin/python).
+# Results: out/test-blender/ (logs, embree.json, compare.json).
+set -euo pipefail
+
+ROOT="$(cd "$(dirname "$0")/.." && pwd)"
+PY="${PY:-$ROOT/.venv/bin/python}"
+SUITE=trixie
+PACKAGES=blender,python3-numpy      # Debian's blender does not depend on numpy
+CHROOT="${PLANELIGHT_CHROOT:-$ROOT/.chroot/trixie-blender}"
+STAMP_NAME=.planelight-chroot
+STAMP_TEXT="debootstrap --variant=minbase --include=$PACKAGES $SUITE (v1)"
+SEEDS="${PLANELIGHT_SEEDS:-6}"
+SAMPLES="${PLANELIGHT_SAMPLES:-32}"
+WIDTH=96 HEIGHT=72
+METHODS="PATH LIGHT"
+STEP_TIMEOUT=600                    # seconds for any one Blender run
+OUT="$ROOT/out/test-blender"
+RUN_IN=/plrun                       # the run folder as seen inside the chroot
+RUN="$CHROOT$RUN_IN"
+
+T0=$SECONDS
+say() { printf '[test-blender %4ds] %s\n' "$((SECONDS - T0))" "$*"; }
+fail() { say "FAIL: $*" >&2; exit 1; }
+
+[ "$(id -u)" = 0 ] || fail "needs root (debootstrap, chroot, mount namespaces)"
+for tool in unshare chroot flock timeout; do
+    command -v "$tool" >/dev/null || fail "$tool not found"
+done
+[ -x "$PY" ] || fail "$PY missing: run make venv"
+
+VERSION="$(sed -n 's/^version *= *"\(.*\)"/\1/p' "$ROOT/blender_manifest.toml")"
+ZIP="$ROOT/dist/planelight-$VERSION.zip"
+[ -f "$ZIP" ] || fail "$ZIP missing: run make extension"
+
+# One run at a time per chroot (the run folder lives inside it).
+mkdir -p "$(dirname "$CHROOT")"
+exec 9>"$CHROOT.lock"
+flock -w 1800 9 || fail "another test-blender holds $CHROOT.lock"
+
+# ---------------------------------------------------------------------------
+# the chroot
+
+debian_mirror() {
+    # First Debian archive URI of the apt sources (deb822 "URIs:" and one-line
+    # "deb [opts] URI suite"), security archives left out.
+    local files=() f
+    for f in /etc/apt/sources.list /etc/apt/sources.list.d/*.list /etc/apt/sources.list.d/*.sources; do
+        [ -f "$f" ] && files+=("$f")
+    done
+    [ ${#files[@]} -gt 0 ] || return 0
+    sed -n -e 's/^[[:space:]]*URIs:[[:space:]]*//p' \
+           -e 's/^[[:space:]]*deb[[:space:]]\{1,\}\(\[[^]]*\][[:space:]]\{1,\}\)\{0,1\}\([^[:space:]]\{1,\}\).*/\2/p' \
+           "${files[@]}" | tr ' \t' '\n\n' | grep -E '^https?://' | grep -v -e '-security' \
+        | grep -E '/debian/?$' | head -n 1
+}
+
+mounted_under() {                    # is anything mounted at or below $1?
+    awk -v p="$1" '$2 == p || index($2, p "/") == 1 { found = 1 } END { exit !found }' /proc/self/mounts
+}
+
+make_chroot() {
+    local mirror tmp="$CHROOT.tmp"
+    mirror="${PLANELIGHT_DEBIAN_MIRROR:-$(debian_mirror)}"
+    [ -n "$mirror" ] || fail "no Debian mirror found in /etc/apt/sources.list*; set PLANELIGHT_DEBIAN_MIRROR"
+    if ! command -v debootstrap >/dev/null; then
+        say "installing debootstrap on the host (apt-get)"
+        { apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q debootstrap; } \
+            >"$OUT/logs/apt-debootstrap.log" 2>&1 \
+            || { tail -n 30 "$OUT/logs/apt-debootstrap.log" >&2; fail "could not install debootstrap"; }
+    fi
+    for d in "$tmp" "$CHROOT"; do
+        mounted_under "$d" && fail "something is mounted under $d; not deleting it"
+    done
+    rm -rf "$tmp" "$CHROOT"
+    say "debootstrap $SUITE (minbase, --include=$PACKAGES) from $mirror into $tmp (2-3 min)"
+    local t=$SECONDS
+    if ! timeout 1800 debootstrap --variant=minbase --include="$PACKAGES" "$SUITE" "$tmp" "$mirror" \
+            >"$OUT/logs/debootstrap.log" 2>&1; then
+        tail -n 40 "$OUT/logs/debootstrap.log" >&2
+        [ -f "$tmp/debootstrap/debootstrap.log" ] && tail -n 40 "$tmp/debootstrap/debootstrap.log" >&2
+        fail "debootstrap failed (log: $OUT/logs/debootstrap.log)"
+    fi
+    [ -x "$tmp/usr/bin/blender" ] || fail "debootstrap finished but $tmp/usr/bin/blender is missing"
+    chroot "$tmp" apt-get clean
+    ln -sf ../proc/self/mounts "$tmp/etc/mtab"          # Blender asks for the mount table
+    {
+        echo "$STAMP_TEXT"
+        echo "mirror $mirror"
+        echo "created $(date -u +%Y-%m-%dT%H:%M:%SZ) in $((SECONDS - t)) s"
+        chroot "$tmp" dpkg-query -W blender python3 python3-numpy libembree4-4
+    } >"$tmp/$STAMP_NAME"
+    mv "$tmp" "$CHROOT"
+    say "chroot ready in $((SECONDS - t)) s ($(du -sh "$CHROOT" | cut -f1))"
+}
+
+# Run a command in the chroot, in a private mount namespace (the /proc and /dev
+# mounts vanish with it), with a clean environment and HOME in the run folder.
+# Extra NAME=VALUE words before the command are passed to env.
+inchroot() {
+    timeout "$STEP_TIMEOUT" unshare --mount --propagation private sh -c '
+        r=$1; shift
+        mount -t proc proc "$r/proc" && mount --rbind /dev "$r/dev" || exit 97
+        exec chroot "$r" /usr/bin/env -i HOME='"$RUN_IN"'/home PATH=/usr/bin:/bin \
+            LANG=C.UTF-8 TMPDIR=/tmp "$@"' sh "$CHROOT" "$@"
+}
+
+# step NAME CMD...: run, log to out/test-blender/logs/NAME.log, fail loudly.
+step() {
+    local name=$1; shift
+    local log="$OUT/logs/$name.log" t=$SECONDS rc=0
+    "$@" >"$log" 2>&1 || rc=$?
+    if [ $rc -ne 0 ] || grep -q '^Traceback' "$log"; then
+        tail -n 40 "$log" >&2
+        fail "$name (exit $rc; log $log)"
+    fi
+    say "$name: ok in $((SECONDS - t)) s"
+}
+
+rm -rf "$OUT"
+mkdir -p "$OUT/logs"
+
+if [ -f "$CHROOT/$STAMP_NAME" ] && [ "$(head -n 1 "$CHROOT/$STAMP_NAME")" = "$STAMP_TEXT" ] \
+        && [ -x "$CHROOT/usr/bin/blender" ]; then
+    say "reusing $CHROOT ($(sed -n 's/^created //p' "$CHROOT/$STAMP_NAME"))"
+else
+    make_chroot
+fi
+sed -n '2,$p' "$CHROOT/$STAMP_NAME" | sed 's/^/    /'
+
+# ---------------------------------------------------------------------------
+# inside the real Blender
+
+mounted_under "$RUN" && fail "something is mounted under $RUN"
+rm -rf "$RUN"
+mkdir -p "$RUN/home" "$RUN/scene"
+cp "$ZIP" "$ROOT/tools/bl_make_scene.py" "$ROOT/tools/bl_embree_check.py" "$RUN/"
+ZIP_IN="$RUN_IN/$(basename "$ZIP")"
+
+step blender-version inchroot blender --version
+say "$(head -n 1 "$OUT/logs/blender-version.log")"
+
+step install inchroot blender --command extension install-file -r user_default -e "$ZIP_IN"
+grep -q 'Installed "planelight"' "$OUT/logs/install.log" || fail "install-file did not report the install"
+SITE="$(ls -d "$RUN"/home/.config/blender/*/extensions/.local/lib/python3*/site-packages)"
+[ -d "$SITE/embreex" ] && [ -d "$SITE/embreex.libs" ] || fail "bundled embreex wheel not unpacked into $SITE"
+say "installed; wheels unpacked into ${SITE#"$CHROOT"}: $(ls "$SITE" | tr '\n' ' ')"
+
+step embree inchroot LD_DEBUG=bindings LD_DEBUG_OUTPUT="$RUN_IN/ld" \
+    blender --background --python "$RUN_IN/bl_embree_check.py" -- --render
+grep '^EMBREE ' "$OUT/logs/embree.log" | tail -n 1 | cut -c 8- >"$OUT/embree.json"
+"$PY" - "$OUT/embree.json" "$RUN" "$CHROOT" <<'EOF' || fail "Embree check (see $OUT/embree.json)"
+# Compare embree_info's account with the dynamic linker's (LD_DEBUG=bindings).
+import glob, json, os, re, sys
+path, run, chroot = sys.argv[1:]
+info = json.load(open(path))
+bind = re.compile(r"binding file (\S+) \[\d+\] to (\S+) \[\d+\]: normal symbol `(rtc\w+)'")
+linker = {}
+for fn in glob.glob(os.path.join(run, "ld.*")):
+    for line in open(fn, errors="replace"):
+        m = bind.search(line)
+        # embreex's own extension modules (not its bundled library, whose path
+        # also runs through embreex/../embreex.libs)
+        if m and os.path.basename(os.path.dirname(os.path.normpath(m.group(1)))) == "embreex":
+            linker.setdefault(m.group(2), set()).add(m.group(3))
+rep = info["report"]
+real = lambda p: os.path.realpath(chroot + p)[len(os.path.realpath(chroot)):]
+linker_targets = sorted({real(t) for t in linker})
+info["ld_debug_targets"] = {real(t): sorted(s) for t, s in linker.items()}
+info["ld_debug_agrees"] = linker_targets == sorted(rep["embreex_uses"])
+json.dump(info, open(path, "w"), indent=1)
+for lib in rep["libraries"]:
+    print(f"    mapped: {lib['path']} (Embree {lib['version']})")
+print(f"    embreex's rtc* calls go to: {', '.join(rep['embreex_uses'])}"
+      f"{'  <- Blender/system Embree, not embreex own copy' if rep['foreign_embree'] else ''}")
+print(f"    LD_DEBUG=bindings: {linker_targets} -> agrees: {info['ld_debug_agrees']}")
+print(f"    known-answer ray queries: {info['checks']['n']} run, "
+      f"{'all correct' if info['checks']['ok'] else 'FAILURES ' + str(info['checks']['failures'])}")
+print(f"    tiny render in the same process: {info.get('render')}")
+sys.exit(0 if info["checks"]["ok"] and info["ld_debug_agrees"] and info["render"]["ok"] else 1)
+EOF
+rm -f "$RUN"/ld.*
+
+step scene inchroot blender --background --python "$RUN_IN/bl_make_scene.py" -- \
+    "$RUN_IN/scene/scene.blend" --seeds "$SEEDS" --samples "$SAMPLES" --size "$WIDTH" "$HEIGHT"
+grep '^SCENE ' "$OUT/logs/scene.log" | tail -n 1 | cut -c 7- >"$RUN/scene/scene.json"
+[ -s "$RUN/scene/scene.json" ] || fail "bl_make_scene.py printed no SCENE line"
+
+for method in $METHODS; do
+    for ((k = 0; k < SEEDS; k++)); do
+        blend="$RUN_IN/scene/scene_${method}_s$k.blend"
+        step "render-${method}-s$k" inchroot blender --background "$blend" \
+            -E PLANELIGHT -o "//out_${method}_s${k}_" -F OPEN_EXR -f 1
+        [ -f "$RUN/scene/out_${method}_s${k}_0001.exr" ] || fail "no out_${method}_s${k}_0001.exr"
+    done
+done
+
+# ---------------------------------------------------------------------------
+# on the host: sanity of every EXR, and the statistical comparison with bpy
+
+step compare "$PY" "$ROOT/tools/compare_blender.py" "$RUN/scene" --json "$OUT/compare.json"
+grep -E '\] (FAIL|ok  |PATH|LIGHT)' "$OUT/logs/compare.log" | sed 's/^\[compare_blender\]/   /'
+cp "$RUN/scene/scene.json" "$OUT/"
+say "PASS (logs and reports in ${OUT#"$ROOT/"}/)"
