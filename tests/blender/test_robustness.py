@@ -220,6 +220,35 @@ def test_escape_at_any_point(pl, core, eng, monkeypatch, capfd, method, when):
         f"{st['passes']}, render {t_op - t0:.2f} s")
 
 
+@pytest.mark.xfail(strict=True, reason="export_scene polls cancel only between object instances "
+                   "(engine/export.py:534): Esc pressed while one big mesh is read is seen only "
+                   "after _read_mesh, _to_world and _clean_triangles (2.1-5.3 s for 2M triangles)")
+def test_escape_while_a_big_mesh_is_converted(pl, core, eng, monkeypatch):
+    """Esc pressed while the exporter reads a mesh: the triangle cleaning (the
+    costliest stage, ~55% of the export of a 2M-triangle grid) should not run."""
+    export = pl.engine.export
+    scene = base_scene(16, 12)
+    pressed = {"esc": False, "cleaned_after": 0}
+    real_read, real_clean = export._read_mesh, export._clean_triangles
+
+    def read_mesh(obj):
+        out = real_read(obj)
+        pressed["esc"] = True                     # Esc arrives during the conversion
+        return out
+
+    def clean(*a, **k):
+        if pressed["esc"]:
+            pressed["cleaned_after"] += 1
+        return real_clean(*a, **k)
+    monkeypatch.setattr(export, "_read_mesh", read_mesh)
+    monkeypatch.setattr(export, "_clean_triangles", clean)
+    monkeypatch.setattr(eng.PlanelightRenderEngine, "cancel_requested",
+                        lambda self_: pressed["esc"])
+    bpy.ops.render.render()
+    assert eng.LAST_REPORTS == [("INFO", "Planelight: render cancelled during export")]
+    assert pressed["cleaned_after"] == 0, pressed
+
+
 # ---------------------------------------------------------------------------
 # 2. twenty renders in a row: memory and Embree scenes
 
