@@ -356,3 +356,15 @@ def test_huge_bounds_keep_contact_shadows():
     say(f"ground by the box, PATH: 100-wide ground {a:.4f} +- {sa:.4f}, "
         f"1e6-wide {b:.4f} +- {sb:.4f}")
     assert abs(a - b) < 4 * np.hypot(sa, sb) + 1e-3, (a, sa, b, sb)
+
+
+@pytest.mark.xfail(strict=True, reason="film.py:34 Film.image() removes NaN/Inf in float64 and "
+                   "then casts to float32, so radiance above 3.4e38 becomes +Inf (render_engine "
+                   "then writes those pixels as 0, black) and nothing warns")
+@pytest.mark.parametrize("method", ["PATH", "LIGHT"])
+def test_radiance_beyond_float32_range_stays_finite(method):
+    """Finite but extreme texels (3e38, float32's top) times a strength of 100."""
+    env = EnvironmentData(image=np.full((8, 16, 3), 3e38, np.float32), strength=100.0)
+    with np.errstate(over="ignore"):
+        out = render(two_object_scene(16, 12, env=env), RenderSettings(method=method, samples=1))
+    assert np.isfinite(out.image).all(), int(np.isinf(out.image).sum())
