@@ -18,7 +18,8 @@ and that Blender's renders ``out_<METHOD>_s<k>_0001.exr``.
    tests/blender/bl_scene.py; pass when every |difference| is below Z = 4
    combined standard errors (plus a tiny relative floor for regions that
    show only the smooth background, where both errors are ~0).
-4. Negative control: K more bpy renders with the world 3 % brighter must
+4. For information: bpy with the binary's seed 0, pixel by pixel.
+5. Negative control: K more bpy renders with the world 3 % brighter must
    FAIL that comparison (at least one region beyond Z), so a pass means
    something.
 
@@ -215,6 +216,16 @@ def main(argv=None):
                 f"median rel se {rep['rel_se_median']:.2%} -> "
                 f"{'PASS' if rep['passed'] else 'FAIL'} (Z < {Z_MAX})")
             ok &= rep["passed"]
+            # Information, not a pass criterion: bpy with the binary's own seed 0.
+            # Planelight is deterministic per seed, so with equal inputs the two
+            # Blenders (and their Embree builds) may well agree to the bit.
+            same = read_exr(render_with_bpy(os.path.join(run, "scene.blend"), method, [0],
+                                            out_dir, tag="sameseed")[0])[0]
+            d = np.abs(same - bin_imgs[0])
+            rep["same_seed"] = {"seed": 0, "max_abs_diff": float(d.max()),
+                                "identical_pixel_share": float((d.max(axis=2) == 0).mean())}
+            log(f"{method}: same seed 0 under bpy vs the real Blender: max |diff| "
+                f"{d.max():.3g}, {rep['same_seed']['identical_pixel_share']:.1%} of pixels identical")
             if CONTROL_SCALE:
                 # Negative control: the same bpy renders with the world 3 % brighter
                 # must be told apart, or the comparison proves nothing.
