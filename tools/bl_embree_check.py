@@ -78,16 +78,18 @@ def tiny_render():
     scene.render.engine = "PLANELIGHT"
     scene.render.resolution_x = scene.render.resolution_y = 16
     scene.render.resolution_percentage = 100
-    scene.planelight.samples = 4
+    scene.planelight.samples = 64
     bpy.ops.render.render()
     path = bpy.app.tempdir + "embree_check.exr"
     scene.render.image_settings.file_format = "OPEN_EXR"
     bpy.data.images["Render Result"].save_render(path, scene=scene)
     img = bpy.data.images.load(path)
     px = np.array(img.pixels[:], np.float32).reshape(16, 16, 4)
-    c = px[6:10, 6:10, :3].mean()
-    # a default-grey diffuse triangle under a uniform 0.5 sky: lit, darker than the sky
-    return {"ok": bool(np.isfinite(px).all() and 0.3 < c < 0.5), "centre": float(c)}
+    c = px[4:12, 4:12, :3].mean()
+    # default grey (albedo 0.8) diffuse plane under a uniform 0.5 sky: 0.4; the
+    # 64-pixel mean at 64 samples is within about 0.01 of it (256 samples: 0.3997)
+    return {"ok": bool(np.isfinite(px).all() and abs(c - 0.4) < 0.03), "centre": float(c),
+            "expected": 0.4}
 
 
 if __name__ == "__main__":
