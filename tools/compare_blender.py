@@ -2,7 +2,8 @@
 """`make test-blender`, host side: check a real Blender's renders against bpy.
 
 Runs in the venv (bpy module, the extension registered as package
-``planelight`` the way tests/conftest.py does it).  Input: the run folder of
+``planelight`` the way tests/conftest.py does it, from the same zip the real
+Blender installed when ``--zip`` is given).  Input: the run folder of
 ``tools/test_blender.sh`` holding ``scene.blend`` (made by the real Blender)
 and that Blender's renders ``out_<METHOD>_s<k>_0001.exr``.
 
@@ -23,7 +24,7 @@ and that Blender's renders ``out_<METHOD>_s<k>_0001.exr``.
    FAIL that comparison (at least one region beyond Z), so a pass means
    something.
 
-Usage: compare_blender.py RUN_DIR [--seeds K] [--seed-offset 1000] [--json OUT]
+Usage: compare_blender.py RUN_DIR [--zip ZIP] [--seeds K] [--seed-offset 1000] [--json OUT]
 Exit status 0 when everything passes, 1 otherwise.
 """
 from __future__ import annotations
@@ -49,10 +50,25 @@ def log(msg):
     print(f"[compare_blender] {msg}", flush=True)
 
 
-def register_extension():
-    """Import the repository as package ``planelight`` and register it."""
+def register_extension(zip_path=None):
+    """Import the extension as package ``planelight`` and register it.
+
+    From ``zip_path`` (its Python files unpacked, wheels left out: the venv
+    has embreex and OpenEXR) so bpy runs the very code the real Blender
+    installed, even while the working tree changes; else the repository.
+    """
     pkg_dir = tempfile.mkdtemp(prefix="planelight_pkg_")
-    os.symlink(REPO, os.path.join(pkg_dir, "planelight"))
+    if zip_path:
+        import zipfile
+        dest = os.path.join(pkg_dir, "planelight")
+        with zipfile.ZipFile(zip_path) as z:
+            for name in z.namelist():
+                if not name.startswith("wheels/"):
+                    z.extract(name, dest)
+        if not os.path.isfile(os.path.join(dest, "__init__.py")):
+            raise SystemExit(f"{zip_path}: no __init__.py at the top of the zip")
+    else:
+        os.symlink(REPO, os.path.join(pkg_dir, "planelight"))
     sys.path.insert(0, pkg_dir)
     import planelight
     planelight.register()
@@ -151,13 +167,16 @@ def main(argv=None):
     ap.add_argument("--seed-offset", type=int, default=1000,
                     help="bpy seeds are offset+k, so they are independent of the binary's k")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--zip", default=None, help="the extension zip the real Blender installed "
+                    "(default: import the repository itself)")
     args = ap.parse_args(argv)
 
     run = os.path.abspath(args.run_dir)
     with open(os.path.join(run, "scene.json")) as f:
         scene_info = json.load(f)
     size = scene_info["size"]
-    register_extension()
+    pkg = register_extension(args.zip)
+    log(f"extension code from {args.zip or REPO} ({os.path.dirname(pkg.__file__)})")
     import bpy
     report = {"binary_blender": scene_info["blender"], "bpy": bpy.app.version_string,
               "z_max": Z_MAX, "rel_floor": REL_FLOOR, "grid": list(GRID), "methods": {}}

@@ -226,7 +226,8 @@ done
 # ---------------------------------------------------------------------------
 # on the host: sanity of every EXR, and the statistical comparison with bpy
 
-step compare "$PY" "$ROOT/tools/compare_blender.py" "$RUN/scene" --json "$OUT/compare.json"
+step compare "$PY" "$ROOT/tools/compare_blender.py" "$RUN/scene" --zip "$RUN/$(basename "$ZIP")" \
+    --json "$OUT/compare.json"
 grep -E '\] (FAIL|ok  |PATH|LIGHT)' "$OUT/logs/compare.log" | sed 's/^\[compare_blender\]/   /'
 cp "$RUN/scene/scene.json" "$OUT/"
 say "PASS (logs and reports in ${OUT#"$ROOT/"}/)"
