@@ -1,8 +1,17 @@
 """The Embree scene: batched, thread-safe ray queries and surface records.
 
 ``embreex`` releases the GIL inside ``EmbreeScene.run``, so worker threads
-query one committed scene concurrently.  Rays start at tnear = 0: callers
-offset origins with ``spawn`` (DESIGN.md sec. 5).
+query one committed scene concurrently.
+
+Self-intersection (DESIGN.md sec. 5: embreex starts rays at tnear = 0) is
+handled twice over:
+- ``spawn`` moves the origin off the surface along the geometric normal, on
+  the side the ray leaves towards, by a few float32 ulps of the position;
+- queries take ``skip``, the triangle the ray leaves: a straight ray leaving
+  a plane cannot meet that plane again, so a hit on it is round-off and the
+  ray is continued past it.  This keeps offsets tiny even on huge
+  triangles, where Embree's own round-off grows with the vertex magnitudes,
+  so contact shadows survive in scenes with enormous bounds.
 """
 from __future__ import annotations
 
@@ -14,6 +23,7 @@ import numpy as np
 from .scene_data import SceneData
 
 _MISS_T = 1e30
+SKIP_ROUNDS = 2     # self-hits stepped over per query
 
 
 class Hits:
@@ -59,7 +69,8 @@ class Accel:
             if len(F) else (np.zeros(3), np.zeros(3))
         self.box = np.stack([lo, hi])
         self.extent = float(max(np.max(hi - lo), 1e-6))
-        self.eps = 1e-5 * max(self.extent, float(np.max(np.abs(self.box))) if len(F) else 1.0)
+        # Absolute floor of the spawn offset: float32 resolution of the scene's size.
+        self.eps = 1e-7 * max(self.extent, float(np.max(np.abs(self.box))) if len(F) else 1.0)
         self._scene = None
         if len(F):
             from embreex import rtcore_scene, mesh_construction
@@ -71,35 +82,62 @@ class Accel:
         self.embree_seconds = 0.0
         self.rays = 0
 
+    def commit(self):
+        """Build the BVH now (embreex builds it lazily on the first query)."""
+        if self._scene is not None:
+            self.intersect(self.p0[:1] + 1.0, np.array([[0.0, 0.0, 1.0]]))
+
     def _account(self, dt, n):
         with self._lock:
             self.embree_seconds += dt
             self.rays += n
 
-    def intersect(self, o: np.ndarray, d: np.ndarray) -> Hits:
+    def _run(self, o, d, **kw):
+        t0 = time.perf_counter()
+        r = self._scene.run(np.ascontiguousarray(o, np.float32),
+                            np.ascontiguousarray(d, np.float32), **kw)
+        self._account(time.perf_counter() - t0, len(o))
+        return r
+
+    def intersect(self, o: np.ndarray, d: np.ndarray, skip=None) -> Hits:
+        """Closest hits; ``skip`` (n,) is the triangle each ray leaves, or None.
+
+        ``t`` is measured from ``o`` also when a self-hit was stepped over.
+        """
         n = len(o)
         if self._scene is None or n == 0:
             z = np.zeros(n)
             return Hits(np.zeros(n, bool), z + _MISS_T, np.zeros(n, np.int64), z, z)
-        t0 = time.perf_counter()
-        r = self._scene.run(np.ascontiguousarray(o, np.float32),
-                            np.ascontiguousarray(d, np.float32), output=True)
-        self._account(time.perf_counter() - t0, n)
+        r = self._run(o, d, output=True)
         prim = r["primID"].astype(np.int64)
+        t = r["tfar"].astype(np.float64)
+        u = r["u"].astype(np.float64)
+        v = r["v"].astype(np.float64)
+        if skip is not None:
+            for _ in range(SKIP_ROUNDS):
+                again = np.nonzero((prim >= 0) & (prim == skip))[0]
+                if not len(again):
+                    break
+                step = t[again] + self.eps + 1e-6 * np.abs(o[again]).max(axis=1)
+                r2 = self._run(o[again] + d[again] * step[:, None], d[again], output=True)
+                p2 = r2["primID"].astype(np.int64)
+                prim[again] = p2
+                t[again] = np.where(p2 >= 0, step + r2["tfar"], _MISS_T)
+                u[again] = r2["u"]
+                v[again] = r2["v"]
         hit = prim >= 0
-        return Hits(hit, r["tfar"].astype(np.float64), np.where(hit, prim, 0),
-                    r["u"].astype(np.float64), r["v"].astype(np.float64))
+        return Hits(hit, np.where(hit, t, _MISS_T), np.where(hit, prim, 0), u, v)
 
-    def occluded(self, o: np.ndarray, d: np.ndarray, tmax: np.ndarray) -> np.ndarray:
+    def occluded(self, o: np.ndarray, d: np.ndarray, tmax: np.ndarray, skip=None) -> np.ndarray:
+        """Is anything closer than ``tmax`` along each ray?  (``skip`` as in intersect.)"""
         n = len(o)
         if self._scene is None or n == 0:
             return np.zeros(n, bool)
-        t0 = time.perf_counter()
-        r = self._scene.run(np.ascontiguousarray(o, np.float32),
-                            np.ascontiguousarray(d, np.float32),
-                            dists=np.ascontiguousarray(np.minimum(tmax, 1e37), np.float32),
-                            query="OCCLUDED")
-        self._account(time.perf_counter() - t0, n)
+        if skip is not None:
+            h = self.intersect(o, d, skip)
+            return h.hit & (h.t < tmax)
+        r = self._run(o, d, dists=np.ascontiguousarray(np.minimum(tmax, 1e37), np.float32),
+                      query="OCCLUDED")
         return r != -1
 
     def surface(self, h: Hits, idx=None):
@@ -119,5 +157,5 @@ class Accel:
         """Ray origin just off the surface on the side that d leaves towards."""
         side = np.sign(np.einsum("ij,ij->i", d, ng))
         side = np.where(side == 0, 1.0, side)
-        scale = self.eps + 1e-6 * np.abs(p).max(axis=1, keepdims=True)
+        scale = self.eps + 4e-7 * np.abs(p).max(axis=1, keepdims=True)
         return p + ng * (side[:, None] * scale)

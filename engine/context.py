@@ -1,26 +1,36 @@
-"""Everything a render needs, built once from SceneData: BVH, camera, world."""
+"""Everything a render needs, built once from SceneData: BVH, camera, world.
+
+Building can take seconds on big inputs (the Embree BVH of millions of
+triangles, the tables of a 4k map), so Esc is polled between the stages.
+"""
 from __future__ import annotations
 
 import numpy as np
 
 from .accel import Accel
 from .camera import Camera
-from .environment import Environment
+from .environment import Environment, sample_uniform_sphere
 from .scene_data import SceneData
 from .settings import RenderSettings
 
 
 class Cancelled(Exception):
-    """Raised inside a batch when the user cancelled the render."""
+    """Raised when the user cancelled the render."""
 
 
 class RenderContext:
     def __init__(self, scene: SceneData, settings: RenderSettings, cancel=None):
+        self._cancel = cancel
         self.settings = settings.validated()
         self.scene = scene
-        self.accel = Accel(scene)
+        self.check_cancel()
         self.camera = Camera(scene.camera)
+        self.accel = Accel(scene)
+        self.check_cancel()
+        self.accel.commit()                  # the BVH build, which holds the GIL
+        self.check_cancel()
         self.env = Environment(scene.environment)
+        self.check_cancel()
         mats = scene.materials
         self.mat_kind = np.asarray(mats.kind, np.int64)
         self.mat_color = np.clip(np.nan_to_num(np.asarray(mats.color, np.float64)), 0.0, 1.0)
@@ -28,8 +38,29 @@ class RenderContext:
         self.mat_ior = np.where(np.isfinite(self.mat_ior) & (self.mat_ior > 1e-3), self.mat_ior, 1.45)
         self.warnings = list(self.accel.warnings) + list(self.env.warnings)
         self.env_sampler = self.env.sampler("LUMINANCE")
-        self._cancel = cancel
+        self.check_cancel()
+        inside = self._camera_enclosed()
+        if inside is not None:
+            self.warnings.append(f"The camera is inside object '{inside}': every ray from it "
+                                 "hits that object's back faces, so no light can reach it.")
 
     def check_cancel(self):
         if self._cancel is not None and self._cancel():
             raise Cancelled()
+
+    def _camera_enclosed(self, n=64):
+        """Name of the object around the camera, if all camera-centred rays hit its back faces."""
+        if not self.accel.num_prims:
+            return None
+        d = sample_uniform_sphere(*np.random.default_rng(0).random((2, n)))
+        o = np.broadcast_to(self.camera.origin, d.shape)
+        h = self.accel.intersect(o, d)
+        if not h.hit.all():
+            return None
+        _, ng, _, _ = self.accel.surface(h)
+        obj = self.accel.object_id[h.prim]
+        if (np.einsum("ij,ij->i", d, ng) > 0).all() and (obj == obj[0]).all():
+            names = self.scene.object_names
+            k = int(obj[0])
+            return names[k] if k < len(names) else str(k)
+        return None

@@ -126,7 +126,7 @@ class Environment:
             if self.image is None:
                 self._table = np.full(CONSTANT_TABLE, float(luminance(self.scale)))
             else:
-                Y = luminance(self.image.astype(np.float64) * self.scale)
+                Y = luminance(self._flat).reshape(self.image.shape[:2])
                 if not self.closest:
                     Y = np.maximum.reduce([np.roll(Y, s, axis=1) for s in (-1, 0, 1)])
                     up = np.vstack([Y[:1], Y[:-1]])
@@ -135,14 +135,19 @@ class Environment:
                 self._table = Y
         return self._table
 
-    def texel_directions(self):
-        """World directions of the table's texel centres and their sin(theta)."""
+    def _texel_areas(self, area, band_texels=1 << 18):
+        """area(w) at every texel centre, a band of rows at a time (bounded memory)."""
         h, w = self.luminance_table().shape
-        t = (np.arange(h) + 0.5) / h
+        out = np.empty((h, w))
         u = (np.arange(w) + 0.5) / w
-        uu, tt = np.meshgrid(u, t)
-        d = ut_to_dir(uu.ravel(), tt.ravel())
-        return (d @ self.M).reshape(h, w, 3), np.sin(np.pi * t)
+        rows = max(1, band_texels // w)
+        for r0 in range(0, h, rows):
+            r1 = min(h, r0 + rows)
+            t = (np.arange(r0, r1) + 0.5) / h
+            uu, tt = np.meshgrid(u, t)
+            d = ut_to_dir(uu.ravel(), tt.ravel()) @ self.M
+            out[r0:r1] = area(d).reshape(r1 - r0, w)
+        return out
 
     def sampler(self, kind: str, area=None):
         """Direction sampler 'UNIFORM', 'LUMINANCE' or 'PRODUCT' (needs ``area(w)``)."""
@@ -155,9 +160,7 @@ class Environment:
             elif kind == "PRODUCT":
                 if area is None:
                     raise ValueError("PRODUCT sampling needs the plane region's area(w)")
-                dirs, _ = self.texel_directions()
-                A = area(dirs.reshape(-1, 3)).reshape(dirs.shape[:2])
-                s = TableSampler(self, self.luminance_table() * A)
+                s = TableSampler(self, self.luminance_table() * self._texel_areas(area))
             else:
                 raise ValueError(f"unknown direction sampling {kind!r}")
             self._samplers[key] = s

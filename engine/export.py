@@ -354,8 +354,17 @@ def read_image(image, warn: _Warnings) -> Optional[np.ndarray]:
         elif space not in ("Non-Color", "Linear Rec.709", "Linear", "Raw"):
             warn.add(f"Environment image {label}: color space '{space}' is read as sRGB")
             rgb = _srgb_to_linear(rgb.astype(np.float64))
-    rgb = np.nan_to_num(np.asarray(rgb, np.float32), nan=0.0, posinf=0.0, neginf=0.0)
-    rgb = np.maximum(rgb, 0.0)
+    rgb = np.asarray(rgb, np.float32)
+    bad = ~np.isfinite(rgb).all(axis=2)
+    if bad.any():
+        warn.add(f"Environment image {label}: {int(bad.sum())} NaN/Inf texel(s) are "
+                 f"treated as black")
+        rgb = np.nan_to_num(rgb, nan=0.0, posinf=0.0, neginf=0.0)
+    neg = (rgb < 0.0).any(axis=2)
+    if neg.any():
+        warn.add(f"Environment image {label}: {int(neg.sum())} negative texel(s) are "
+                 f"clamped to 0")
+        rgb = np.maximum(rgb, 0.0)
     return np.ascontiguousarray(rgb[::-1])                # bottom-up -> row 0 at the top
 
 
@@ -560,7 +569,11 @@ def export_scene(depsgraph, scene=None, cancel: Optional[Callable[[], bool]] = N
         if entry is None:
             continue
         local, slot_mats = entry
+        if cancel is not None and cancel():         # a big mesh: Esc between stages
+            raise ExportCancelled()
         co, t, n, slot = _to_world(local, _matrix_np(inst.matrix_world))
+        if cancel is not None and cancel():
+            raise ExportCancelled()
         keep, bad_f, bad_d, n = _clean_triangles(co, t, n)
         n_nonfinite += bad_f
         n_degenerate += bad_d

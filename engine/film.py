@@ -17,6 +17,7 @@ class Film:
         self.camera_count = np.zeros(n)
         self.light_sum = np.zeros((n, 3))
         self.light_paths = 0
+        self.overflowed = False          # some pixel beyond float32: clipped on output
 
     def add_camera(self, pixels: np.ndarray, radiance: np.ndarray):
         self.camera_sum[pixels] += radiance
@@ -31,4 +32,8 @@ class Film:
         if self.light_paths:
             img = img + self.light_sum / self.light_paths
         img = np.nan_to_num(img, nan=0.0, posinf=0.0, neginf=0.0)
+        top = float(np.finfo(np.float32).max)
+        if (np.abs(img) > top).any():
+            self.overflowed = True
+            img = np.clip(img, -top, top)
         return img.reshape(self.height, self.width, 3).astype(np.float32)

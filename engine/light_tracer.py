@@ -23,6 +23,8 @@ from .path_tracer import RR_START
 from .scene_data import DIFFUSE
 
 
+LOW_SHARE = 1e-3    # warn when fewer light paths than this share reach the camera ...
+LOW_SHARE_MIN_PATHS = 4096     # ... out of at least this many
 MAX_BOXES = 32      # BOXES tests every photon's line against each box: keep K small
 
 
@@ -105,13 +107,14 @@ class LightTracer:
         beta = beta0[lane]                           # flux carried
         beta_ref = beta.max(axis=1)                  # emitted flux, for roulette
         depth = np.zeros(len(lane), np.int64)        # surface vertices so far
+        prim = None                                  # triangle each ray leaves (None: the plane)
         reached = np.zeros(n, bool)
         hit_scene = 0
         splats, splat_sum, splat_max = 0, 0.0, 0.0
 
         while len(lane):
             ctx.check_cancel()
-            h = accel.intersect(o, d)
+            h = accel.intersect(o, d, prim)
             if not depth.any():
                 hit_scene = int(h.hit.sum())
             idx = np.nonzero(h.hit)[0]
@@ -119,6 +122,7 @@ class LightTracer:
                 break
             lane, d, beta, beta_ref, depth = lane[idx], d[idx], beta[idx], beta_ref[idx], depth[idx] + 1
             p, ng, ns, mid = accel.surface(h, idx)
+            prim = h.prim[idx]
             kind = ctx.mat_kind[mid]
             color = ctx.mat_color[mid]
             wo = -d                                   # towards the light
@@ -133,7 +137,7 @@ class LightTracer:
                     mm = m[live]
                     origin = accel.spawn(p[mm], ng[mm], wc[live])
                     tmax = np.linalg.norm(cam.origin - origin, axis=1) * (1.0 - 1e-6)
-                    vis = ~accel.occluded(origin, wc[live], tmax)
+                    vis = ~accel.occluded(origin, wc[live], tmax, prim[mm])
                     if vis.any():
                         sel = mm[vis]
                         dd, cc = dist[live][vis], cos_c[live][vis]
@@ -163,6 +167,7 @@ class LightTracer:
             lane, beta, beta_ref, depth = lane[sel], beta[sel], beta_ref[sel], depth[sel]
             d = wi[sel]
             o = accel.spawn(p[sel], ng[sel], d)
+            prim = prim[sel]
 
         image = np.zeros((npix, 3))
         if splat_pix:
@@ -182,6 +187,18 @@ class LightTracer:
         t["splats"] += b.splats
         t["splat_sum"] += b.splat_sum
         t["splat_max"] = max(t["splat_max"], b.splat_max)
+
+    def warnings(self) -> list:
+        """Say so when plane sampling wastes nearly every light path."""
+        t = self._totals
+        if t["paths"] >= LOW_SHARE_MIN_PATHS and t["reached_camera"] < LOW_SHARE * t["paths"]:
+            size = float(np.max(self.region.box[1] - self.region.box[0]))
+            return [f"Only {t['reached_camera']} of {t['paths']} light paths reached the camera "
+                    f"({t['reached_camera'] / t['paths']:.1e}), so the light-traced part of the "
+                    f"image is very noisy. If the scene bounds ({size:.3g} across) are much "
+                    f"larger than what the camera sees, try the BOXES plane region or the "
+                    f"PATH method."]
+        return []
 
     def summary(self) -> dict:
         t = self._totals

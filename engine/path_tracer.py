@@ -40,10 +40,11 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
     depth = np.zeros(n, np.int64)                # surface vertices so far
     specular = np.ones(n, bool)                  # last scattering was delta (or the camera)
     pdf_prev = np.zeros(n)                       # solid-angle pdf of the last BSDF sample
+    prim = None                                  # triangle each ray leaves (None: the camera)
 
     while len(lane):
         ctx.check_cancel()
-        h = accel.intersect(o, d)
+        h = accel.intersect(o, d, prim)
 
         # 1. Escaped rays see the environment, MIS-weighted after a diffuse bounce.
         miss = ~h.hit
@@ -63,6 +64,7 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
         lane, o, d, beta, depth = lane[idx], o[idx], d[idx], beta[idx], depth[idx] + 1
         specular, pdf_prev = specular[idx], pdf_prev[idx]
         p, ng, ns, mid = accel.surface(h, idx)
+        prim = h.prim[idx]
         kind = ctx.mat_kind[mid]
         color = ctx.mat_color[mid]
         wo = -d
@@ -74,7 +76,7 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
                 sel = np.nonzero(ok)[0]
                 lane, beta, depth, specular, pdf_prev = lane[sel], beta[sel], depth[sel], specular[sel], pdf_prev[sel]
                 p, ng, ns, kind, color, wo = p[sel], ng[sel], ns[sel], kind[sel], color[sel], wo[sel]
-                mid = mid[sel]
+                mid, prim = mid[sel], prim[sel]
                 if not len(lane):
                     break
 
@@ -88,7 +90,7 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
             if live.any():
                 mm = m[live]
                 origin = accel.spawn(p[mm], ng[mm], wl[live])
-                blocked = accel.occluded(origin, wl[live], np.full(len(mm), np.inf))
+                blocked = accel.occluded(origin, wl[live], np.full(len(mm), np.inf), prim[mm])
                 vis = ~blocked
                 if vis.any():
                     sel = mm[vis]
@@ -113,4 +115,5 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
         specular, pdf_prev = delta[sel], pdf[sel]
         d = wi[sel]
         o = accel.spawn(p[sel], ng[sel], d)
+        prim = prim[sel]
     return L

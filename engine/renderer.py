@@ -52,14 +52,20 @@ def _run_batch(ctx, tracer, pass_index, batch, pixels):
 def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=None,
            update=None, batch_pixels: int = BATCH_PIXELS) -> RenderResult:
     t_start = time.perf_counter()
-    ctx = RenderContext(scene, settings, cancel)
+    try:
+        ctx = RenderContext(scene, settings, cancel)
+        tracer = None
+        if ctx.settings.method == "LIGHT":
+            from .light_tracer import LightTracer
+            tracer = LightTracer(ctx)
+            ctx.check_cancel()
+    except Cancelled:
+        cam = scene.camera
+        return RenderResult(image=np.zeros((cam.height, cam.width, 3), np.float32), passes=0,
+                            cancelled=True, stats={"setup_seconds": time.perf_counter() - t_start})
     s = ctx.settings
     cam = ctx.camera
     film = Film(cam.width, cam.height)
-    tracer = None
-    if s.method == "LIGHT":
-        from .light_tracer import LightTracer
-        tracer = LightTracer(ctx)
     npix = cam.num_pixels
     starts = list(range(0, npix, batch_pixels))
     total_batches = s.samples * len(starts)
@@ -139,7 +145,12 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         "rays_per_second": ctx.accel.rays / wall if wall > 0 else 0.0,
         "embree_share": ctx.accel.embree_seconds / busy if busy > 0 else 0.0,
     }
+    warnings = list(ctx.warnings)
+    if film.overflowed:
+        warnings.append("Some pixels exceed the float32 range and were clipped to 3.4e38; "
+                        "check the world strength and the environment image.")
     if tracer is not None:
         stats.update(tracer.summary())
+        warnings += tracer.warnings()
     return RenderResult(image=image, passes=passes, cancelled=cancelled, stats=stats,
-                        warnings=list(ctx.warnings))
+                        warnings=warnings)

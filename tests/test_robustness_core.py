@@ -102,12 +102,12 @@ class CancelProbe:
                     probe.batches_after += 1
             return out
 
-        def intersect(self_, o, d):
+        def intersect(self_, o, d, *rest):
             with probe.lock:
                 probe.queries += 1
                 if probe.flipped:
                     probe.queries_after += 1
-            return real_intersect(self_, o, d)
+            return real_intersect(self_, o, d, *rest)
         monkeypatch.setattr(renderer, "_run_batch", run_batch)
         monkeypatch.setattr(accel.Accel, "intersect", intersect)
 
@@ -144,9 +144,6 @@ def test_cancel_stops_within_a_bounce(monkeypatch, method, when):
         f"{probe.batches_after}, polls after {probe.polls_after}, passes {out.passes}")
 
 
-@pytest.mark.xfail(strict=True, reason="renderer.render() first polls cancel inside a batch: "
-                   "RenderContext (Accel cleaning + Embree build, environment tables) and "
-                   "LightTracer (PRODUCT table) run without a poll, 3-4 s for 2M triangles")
 def test_cancel_is_polled_before_the_embree_build(monkeypatch):
     from embreex import mesh_construction
     V, F, N = grid(201)                                             # 80k triangles
@@ -219,9 +216,6 @@ def test_env_4k_luminance_tables_bounded_memory(env_4k_peaks):
     assert env_4k_peaks["luminance_peak"] < ENV_BOUND, env_4k_peaks
 
 
-@pytest.mark.xfail(strict=True, reason="Environment.texel_directions() builds float64 "
-                   "meshgrids and (h, w, 3) direction arrays for the whole map: the PRODUCT "
-                   "build peaks at ~11.3x the image size (1.1 GB for a 96 MiB map)")
 def test_env_4k_product_tables_bounded_memory(env_4k_peaks):
     assert env_4k_peaks["product_peak"] < ENV_BOUND, env_4k_peaks
 
@@ -300,8 +294,6 @@ def test_camera_inside_object_renders_finite(method):
     assert np.isfinite(out.image).all() and out.image.max() == 0.0
 
 
-@pytest.mark.xfail(strict=True, reason="no warning when the camera is inside a closed object "
-                   "(the image is black without a word); see the report for a condition")
 def test_camera_inside_object_warns():
     out = _camera_in_box("PATH")
     assert any("inside" in w or "black" in w for w in out.warnings), out.warnings
@@ -334,16 +326,11 @@ def test_huge_bounds_light_renders_finite(domain, monkeypatch):
         f"(10-wide: {small.image.mean():.3f}); warnings {out.warnings}")
 
 
-@pytest.mark.xfail(strict=True, reason="the core says nothing when plane sampling wastes "
-                   "nearly all light paths (scene bounds >> what the camera sees)")
 def test_huge_bounds_light_warns_inefficient():
     out = _huge_ground(5e5, "LIGHT", samples=8)
     assert any("plane" in w.lower() or "camera" in w.lower() for w in out.warnings), out.warnings
 
 
-@pytest.mark.xfail(strict=True, reason="accel.py:62 Accel.eps = 1e-5 * scene extent: a 1e6-wide "
-                   "ground offsets every spawned ray by 10 units, so the unit box casts no "
-                   "shadow / ambient occlusion on the ground next to it")
 def test_huge_bounds_keep_contact_shadows():
     """PATH on the ground next to the box: a 1e6-wide ground must give the same
     image in view as a 100-wide one (the extra ground is out of sight)."""
@@ -358,9 +345,6 @@ def test_huge_bounds_keep_contact_shadows():
     assert abs(a - b) < 4 * np.hypot(sa, sb) + 1e-3, (a, sa, b, sb)
 
 
-@pytest.mark.xfail(strict=True, reason="film.py:34 Film.image() removes NaN/Inf in float64 and "
-                   "then casts to float32, so radiance above 3.4e38 becomes +Inf (render_engine "
-                   "then writes those pixels as 0, black) and nothing warns")
 @pytest.mark.parametrize("method", ["PATH", "LIGHT"])
 def test_radiance_beyond_float32_range_stays_finite(method):
     """Finite but extreme texels (3e38, float32's top) times a strength of 100."""

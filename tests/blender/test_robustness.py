@@ -157,12 +157,12 @@ class EscProbe:
                     probe.batches_after += 1
             return out
 
-        def intersect(self_, o, d):
+        def intersect(self_, o, d, *rest):
             with probe.lock:
                 probe.queries += 1
                 if probe.flipped:
                     probe.queries_after += 1
-            return real_intersect(self_, o, d)
+            return real_intersect(self_, o, d, *rest)
         monkeypatch.setattr(renderer, "render", core_render)
         monkeypatch.setattr(renderer, "_run_batch", run_batch)
         monkeypatch.setattr(accel.Accel, "intersect", intersect)
@@ -220,9 +220,6 @@ def test_escape_at_any_point(pl, core, eng, monkeypatch, capfd, method, when):
         f"{st['passes']}, render {t_op - t0:.2f} s")
 
 
-@pytest.mark.xfail(strict=True, reason="export_scene polls cancel only between object instances "
-                   "(engine/export.py:534): Esc pressed while one big mesh is read is seen only "
-                   "after _read_mesh, _to_world and _clean_triangles (2.1-5.3 s for 2M triangles)")
 def test_escape_while_a_big_mesh_is_converted(pl, core, eng, monkeypatch):
     """Esc pressed while the exporter reads a mesh: the triangle cleaning (the
     costliest stage, ~55% of the export of a 2M-triangle grid) should not run."""
@@ -459,9 +456,6 @@ def test_nan_inf_negative_texels_render_finite(eng, method):
     assert not errors_of(eng), eng.LAST_REPORTS
 
 
-@pytest.mark.xfail(strict=True, reason="export.read_image (engine/export.py:357-358) turns "
-                   "NaN/Inf texels into 0 and clamps negative ones without a warning, so "
-                   "the core's own warnings never fire under Blender")
 def test_nan_inf_negative_texels_are_reported(eng):
     scene = base_scene(24, 18)
     S.world_image(scene, bad_texel_image())
@@ -496,8 +490,6 @@ def test_camera_inside_object_renders_finite(eng, method):
     assert not errors_of(eng), eng.LAST_REPORTS
 
 
-@pytest.mark.xfail(strict=True, reason="nothing warns that the camera is inside a closed "
-                   "object; the image is black without a word")
 def test_camera_inside_object_is_reported(eng):
     S.render_planelight(camera_in_cube_scene(), samples=1)
     assert any("inside" in m for m in warnings_of(eng)), eng.LAST_REPORTS
@@ -531,15 +523,15 @@ def test_zero_scale_objects(eng, capfd, how):
 
 
 def test_huge_ground_plane_light_is_finite(eng):
-    """A 1e6 x 1e6 ground and a small ball in view.  LIGHT gives a finite
-    image; the missing "plane sampling is inefficient" warning is a core gap
-    (xfail in tests/test_robustness_core.py)."""
+    """A 1e6 x 1e6 ground and a small ball in view: finite images.  (This
+    camera sees the ground up to the horizon, so enough light paths reach it;
+    the warning for wasted light paths is tested in test_robustness_core.py.)"""
     scene = base_scene(24, 18, ground=5e5, env="color")
     for method in ("LIGHT", "PATH"):
-        img = S.render_planelight(scene, samples=4, method=method)
+        img = S.render_planelight(scene, samples=16, method=method)
         assert np.isfinite(img).all() and img.min() >= 0
         assert not errors_of(eng), eng.LAST_REPORTS
         st = eng.LAST_STATS
-        say(f"1e6-wide ground, bpy {method} 24x18 4 spp: image mean {img.mean():.3f}, "
+        say(f"1e6-wide ground, bpy {method} 24x18 16 spp: image mean {img.mean():.3f}, "
             f"photons reaching the camera {st.get('photon_camera_share', float('nan')):.2e}, "
             f"reports {eng.LAST_REPORTS}")
