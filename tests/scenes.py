@@ -194,3 +194,31 @@ def scene_caustic(width=24, height=18, sun=2.0e5, sun_cos=0.99995):
     img = np.where(img > 100, img, img * 0.05).astype(np.float32)
     parts = [(V, F, N, 0), (*uv_sphere((0, 0, 0.65), 0.5, 64, 32), 1)]
     return assemble(parts, cam, EnvironmentData(image=img), mats)
+
+
+def scene_shading_normals(width=24, height=18):
+    """A coarse ball (5 x 3 facets) with smooth normals filling the view:
+    shading and geometric normals differ by up to ~40 degrees."""
+    cam = look_at((0, -3, 1.2), (0, 0, 0.6), fov_deg=40, width=width, height=height)
+    mats = materials((DIFFUSE, (0.7, 0.7, 0.7)), (DIFFUSE, (0.9, 0.9, 0.9)))
+    V, F, N = quad(size=6.0)
+    parts = [(V, F, N, 0), (*uv_sphere((0, 0, 0.8), 0.8, 5, 3), 1)]
+    return assemble(parts, cam, EnvironmentData(image=_soft_sky()), mats)
+
+
+def _soft_sky(h=32, w=64):
+    from envmaps import sky_with_sun
+    img = sky_with_sun(h=h, w=w, sun_radiance=1.0, sun_cos=1.1)      # no sun disk
+    return (img * np.float32(2.0)).astype(np.float32)
+
+
+def scene_under_water(width=24, height=18, ior=1.33):
+    """The camera inside a glass (water) block, looking down at a diffuse floor
+    inside it; light enters through the block's faces.  Radiance inside is eta^2
+    times the radiance outside; a light tracer gets that from the photon
+    density alone, a path tracer from the 1/eta^2 factor of refraction."""
+    cam = look_at((0, -1.2, 1.2), (0, 0.3, 0), fov_deg=50, width=width, height=height)
+    mats = materials((DIFFUSE, (0.8, 0.8, 0.8)), (GLASS, (1.0, 1.0, 1.0), ior))
+    V, F, N = quad(center=(0, 0, 0.02), size=3.6)
+    parts = [(V, F, N, 0), (*box((-2, -2, 0), (2, 2, 1.6)), 1)]
+    return assemble(parts, cam, EnvironmentData(image=_soft_sky()), mats)
