@@ -14,11 +14,11 @@ and that Blender's renders ``out_<METHOD>_s<k>_0001.exr``.
    file) and rendered here with K other seeds per method, written through
    Blender's output settings to EXR as well.
 3. Per method: region means (3 x 4 grid, per channel) of the K real-Blender
-   renders against the K bpy renders; the standard error of a region mean is
-   pooled from the per-pixel variances across the K renders, as in
-   tests/blender/bl_scene.py; pass when every |difference| is below Z = 4
+   renders against the K bpy renders; pass when every |difference| is below Z = 4
    combined standard errors (plus a tiny relative floor for regions that
-   show only the smooth background, where both errors are ~0).
+   show only the smooth background, where both errors are ~0); each error
+   is the larger of the pooled one and the spread of the K region means
+   (see mean_and_se).
 4. For information: bpy with the binary's seed 0, pixel by pixel.
 5. Negative control: K more bpy renders with the world 3 % brighter must
    FAIL that comparison (at least one region beyond Z), so a pass means
@@ -107,7 +107,17 @@ def sanity(img, header, size, method):
 
 
 def mean_and_se(images):
-    """Region means over K renders and their pooled standard errors, (gy, gx, 3)."""
+    """Region means over K renders and their standard errors, (gy, gx, 3).
+
+    The standard error is the larger of two estimates: pooled from the
+    per-pixel variances across the K renders (many degrees of freedom; it
+    assumes independent pixels), and the spread of the K region means
+    themselves (only K - 1 degrees of freedom, but no assumption).  Measured
+    over 36 seeds of this scene, the spread of single-render region means is
+    0.75 - 1.65 x the pooled estimate (mean about 1.05; the same with pixels
+    grouped in 2x2 to 8x8 tiles, so no short-range correlation, rather heavy
+    tails near the mirror and glass), hence the guard.
+    """
     x = np.stack(images)                                   # (K, H, W, 3)
     k, H, W = x.shape[:3]
     m, v = x.mean(0), x.var(0, ddof=1)
@@ -121,7 +131,9 @@ def mean_and_se(images):
             blk = (slice(ys[i], ys[i + 1]), slice(xs[j], xs[j + 1]))
             n = (ys[i + 1] - ys[i]) * (xs[j + 1] - xs[j])
             mean[i, j] = m[blk].reshape(-1, 3).mean(0)
-            se[i, j] = np.sqrt(v[blk].reshape(-1, 3).sum(0) / (n * n * k))
+            pooled = np.sqrt(v[blk].reshape(-1, 3).sum(0) / (n * n * k))
+            spread = x[:, blk[0], blk[1]].reshape(k, -1, 3).mean(1).std(0, ddof=1) / np.sqrt(k)
+            se[i, j] = np.maximum(pooled, spread)
     return mean, se
 
 
