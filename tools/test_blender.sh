@@ -169,7 +169,12 @@ step blender-version inchroot blender --version
 say "$(head -n 1 "$OUT/logs/blender-version.log")"
 
 step install inchroot blender --command extension install-file -r user_default -e "$ZIP_IN"
-grep -q 'Installed "planelight"' "$OUT/logs/install.log" || fail "install-file did not report the install"
+# Judge the install by its files: the "STATUS Installed" line of install-file
+# is sometimes missing from a redirected stdout (seen once in ~10 runs).
+# That it is enabled shows in the next step, which needs the add-on.
+EXT_DIR="$(ls -d "$RUN"/home/.config/blender/*/extensions/user_default/planelight 2>/dev/null || true)"
+[ -n "$EXT_DIR" ] && [ -f "$EXT_DIR/blender_manifest.toml" ] \
+    || fail "install-file left no user_default/planelight (log: $OUT/logs/install.log)"
 SITE="$(ls -d "$RUN"/home/.config/blender/*/extensions/.local/lib/python3*/site-packages)"
 [ -d "$SITE/embreex" ] && [ -d "$SITE/embreex.libs" ] || fail "bundled embreex wheel not unpacked into $SITE"
 say "installed; wheels unpacked into ${SITE#"$CHROOT"}: $(ls "$SITE" | tr '\n' ' ')"
