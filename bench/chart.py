@@ -10,17 +10,26 @@ Decisions (also written into results.json under "config"):
   box-averaged by the same factor.  With a one-pixel box filter a coarse
   pixel is exactly the mean of its fine pixels (same camera), and the
   reference's noise variance drops by factor^2.
-- Planelight budgets: RenderSettings(time_limit=budget, samples=10^6); the
-  x axis ("time") is the wall time of the whole ``render()`` call, its setup
-  (BVH, direction tables) included.  The renderer always finishes its first
-  pass, so a tiny budget can overrun.
-- Cycles budgets: Cycles cannot stop on time from bpy in a comparable way,
-  so per scene it is calibrated with two runs (1 and 16 samples); wall time
-  = overhead + samples x per-sample time is fitted by least squares over all
-  its runs, a budget B gets round(B / per-sample time) samples, and its
-  "time" is wall minus the fitted fixed overhead (scene sync, kernel and
-  world-map setup in Blender, ~1-2 s here, which a long render amortises).
-  The raw wall time is kept as "wall".
+- Time axis: process CPU seconds (all threads), not wall time.  These
+  machines are shared: under a load average of 4-5 on 2 cores a render got
+  0.4-0.7 CPU-seconds per wall second, varying from run to run, which made
+  wall-time slopes meaningless.  CPU time measures the work a method needs;
+  on an idle machine with both cores busy, wall = CPU / 2.  (At 80x60 a
+  Planelight pass is a single batch, so it would keep only one core busy;
+  CPU time does not charge for that idle core.)  Wall time is kept as "wall".
+- Planelight budgets: RenderSettings(time_limit=budget, samples=10^6), a
+  wall-clock limit; "time" is the CPU time of the whole ``render()`` call,
+  its setup (BVH, direction tables) included.  The renderer always finishes
+  its first pass, so a tiny budget can overrun.
+- Cycles budgets: Cycles gets a sample count, not a time limit.  Per scene
+  its CPU time = overhead + samples x per-sample cost is calibrated
+  (``CyclesTimer``); a budget B stands for the median CPU time C_B the
+  Planelight methods used at B in that scene (Cycles runs last), gets
+  round(C_B / per-sample cost) samples, and
+  its "time" is samples x the per-sample cost refitted on all its runs:
+  Blender's fixed cost per render (scene sync, world importance map; ~1 s
+  at 80x60 here, amortised in a real render) is left out.  The raw wall and
+  CPU times are kept as "wall" and "cpu", the fitted overhead as "setup".
 - Errors: RMSE, relMSE, NaN/Inf pixels, firefly share as defined in
   bench/metrics.py.  Planelight's film turns NaN/Inf into 0 before it hands
   out an image, so the bench counts non-finite pixels in the film's raw
@@ -100,38 +109,63 @@ def run_planelight(sd, method, domain, direction, budget, seed):
     s = RenderSettings(method=method, samples=1_000_000, time_limit=budget, seed=seed,
                        plane_domain=domain or "HULL", direction_sampling=direction or "PRODUCT")
     _NONFINITE["last"] = 0
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     r = render(sd, s)
-    wall = time.perf_counter() - t0
-    return r.image.astype(np.float64), dict(wall=wall, time=wall,
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return r.image.astype(np.float64), dict(wall=wall, cpu=cpu, time=cpu,
                                             samples=float(r.stats["samples_per_pixel"]),
                                             setup=float(r.stats.get("setup_seconds", 0.0)),
                                             raw_nonfinite=_NONFINITE["last"])
 
 
 class CyclesTimer:
-    """wall = overhead + samples * per_sample, least squares over the runs so far."""
+    """Cycles' CPU time per render = overhead + samples x per-sample cost.
+
+    ``calibrate`` renders 1 sample, then 32, 256, ... samples until the
+    sampling part is clearly above the overhead's jitter (0.4 s), and takes
+    the per-sample cost from the last two points.  Budgets get
+    round(budget / per_sample) samples (strictly increasing along the
+    ladder).  ``fit`` refits overhead and per-sample cost on all runs by
+    least squares, the per-sample cost kept >= half the calibrated one.
+    """
 
     def __init__(self):
         self.n, self.t = [], []
+        self.b_cal = None
 
     def add(self, samples, wall):
         self.n.append(float(samples))
         self.t.append(float(wall))
 
+    def calibrate(self, render_n, max_samples=20000):
+        t1 = render_n(1)
+        self.add(1, t1)
+        n, tn = 32, render_n(32)
+        self.add(n, tn)
+        while tn - t1 < 0.4 and n < max_samples:
+            n *= 8
+            tn = render_n(n)
+            self.add(n, tn)
+        self.b_cal = max((tn - t1) / (n - 1), 1e-6)
+
     def fit(self):
         n, t = np.array(self.n), np.array(self.t)
+        b_cal = self.b_cal or 1e-3
         if len(n) < 2 or np.ptp(n) == 0:
-            return (t.min() if len(t) else 0.0), 1e-3
+            return float(max(t.min() - b_cal, 0.0)) if len(t) else 0.0, b_cal
         A = np.stack([np.ones_like(n), n], 1)
         (a, b), *_ = np.linalg.lstsq(A, t, rcond=None)
-        b = max(b, 1e-4)
-        a = float(np.clip(a, 0.0, t.min()))
-        return a, float(b)
+        b = max(float(b), 0.5 * b_cal)
+        a = float(np.clip(np.median(t - b * n), 0.0, t.min()))
+        return a, b
 
-    def samples_for(self, budget):
-        _, b = self.fit()
-        return int(max(1, round(budget / b)))
+    def ladder(self, budgets):
+        b = self.b_cal or 1e-3
+        out, last = [], 0
+        for B in budgets:
+            last = max(last + 1, int(round(B / b)))
+            out.append(last)
+        return out
 
 
 # ---------------------------------------------------------------------------
@@ -180,7 +214,8 @@ def run(mode="quick", scene_names=None, out=OUT, cycles=True, log=print):
         H, W = ref.shape[:2]
         floor = float(rec.get("used", {}).get("mean_noise_mse", rec.get("mean_noise_mse", 0.0)))
         floor /= factor ** 2
-        refs[name] = dict(ref=ref, floor=floor)
+        floor_rel = floor * float(np.mean(1.0 / (ref * ref + metrics.REL_EPS)))
+        refs[name] = dict(ref=ref, floor=floor, floor_rel=floor_rel)
         sd = None
         strips[name] = {}
         for method, dom, dirn in methods:
@@ -189,10 +224,20 @@ def run(mode="quick", scene_names=None, out=OUT, cycles=True, log=print):
             if method == "CYCLES":
                 bscene = scenes.build(name, W, H)
                 timer = CyclesTimer()
-                if mode != "tiny":
-                    for n_cal in (1, 16):
-                        _, wall = cycles_render(bscene, n_cal, seed=777 + n_cal)
-                        timer.add(n_cal, wall)
+                if mode == "tiny":
+                    cyc_samples = list(range(1, len(budgets) + 1))
+                else:
+                    def _cpu(n):
+                        tm = {}
+                        cycles_render(bscene, n, seed=777, times=tm)
+                        return tm["cpu"]
+                    timer.calibrate(_cpu)
+                    # equal CPU time: each rung gets the median CPU time the
+                    # Planelight methods used at that budget in this scene
+                    cpu_at = [float(np.median([r["cpu"] for r in runs if r["scene"] == name
+                                               and r["budget"] == B and r["method"] != "CYCLES"]
+                                              or [B])) for B in budgets]
+                    cyc_samples = timer.ladder(cpu_at)
             elif sd is None:
                 sd = scenes.export(name, W, H)
             cyc_runs = []
@@ -200,10 +245,11 @@ def run(mode="quick", scene_names=None, out=OUT, cycles=True, log=print):
                 k += 1
                 seed = 100 + bi
                 if method == "CYCLES":
-                    n = timer.samples_for(budget) if mode != "tiny" else bi + 1
-                    img, wall = cycles_render(bscene, n, seed=seed)
-                    timer.add(n, wall)
-                    info = dict(wall=wall, time=None, samples=float(n), setup=None,
+                    n = cyc_samples[bi]
+                    tm = {}
+                    img, wall = cycles_render(bscene, n, seed=seed, times=tm)
+                    timer.add(n, tm["cpu"])
+                    info = dict(wall=wall, cpu=tm["cpu"], time=None, samples=float(n), setup=None,
                                 raw_nonfinite=None)
                     cyc_runs.append(len(runs))
                 else:
@@ -222,7 +268,7 @@ def run(mode="quick", scene_names=None, out=OUT, cycles=True, log=print):
                 spent_budget += budget
                 el = time.perf_counter() - t_start
                 left = max(0.0, el / max(spent_budget, 1e-9) * (total_budget - spent_budget))
-                shown_t = f"{info['wall']:.2f}s wall"
+                shown_t = f"{info['wall']:.2f}s wall/{info['cpu']:.2f}s cpu"
                 log(f"[{k}/{cells}] {name:9s} {mname:22s} budget {budget:5.2f}s -> {shown_t}, "
                     f"{row['samples']:.0f} spp, relMSE {row['rel_mse']:.3g}, "
                     f"fireflies {row['firefly_share']:.2%} | elapsed {_fmt_s(el)}, "
@@ -230,7 +276,7 @@ def run(mode="quick", scene_names=None, out=OUT, cycles=True, log=print):
             if timer is not None:
                 a, b = timer.fit()
                 for i in cyc_runs:
-                    runs[i]["time"] = max(runs[i]["wall"] - a, 0.5 * b * runs[i]["samples"], 1e-3)
+                    runs[i]["time"] = b * runs[i]["samples"]
                     runs[i]["setup"] = a
 
     # stability
@@ -253,14 +299,16 @@ def run(mode="quick", scene_names=None, out=OUT, cycles=True, log=print):
                    "methods": method_names, "scenes": names,
                    "breaks": {n: scenes.SPECS[n].breaks for n in names},
                    "reference_floor_mse": {n: refs[n]["floor"] for n in names},
-                   "time_axis": "Planelight: wall of render() incl. setup; Cycles: wall minus "
-                                "fitted fixed overhead",
+                   "reference_floor_rel_mse": {n: refs[n]["floor_rel"] for n in names},
+                   "time_axis": "process CPU seconds, all threads. Planelight: CPU of render() "
+                                "incl. setup; Cycles: samples x fitted per-sample CPU cost (fixed "
+                                "per-render overhead left out)",
                    "metrics": metrics.__doc__},
         "runs": runs, "stability": stability, "stability_table": table,
     }
     with open(os.path.join(out, "results.json"), "w") as f:
         json.dump(result, f, indent=1, default=float)
-    keys = ["scene", "method", "budget", "seed", "width", "height", "wall", "time", "setup",
+    keys = ["scene", "method", "budget", "seed", "width", "height", "wall", "cpu", "time", "setup",
             "samples", "mse", "rmse", "rel_mse", "nonfinite", "firefly_share"]
     with open(os.path.join(out, "results.csv"), "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
@@ -298,6 +346,7 @@ def plots(result, refs, strips, out):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib import ticker
 
     runs = result["runs"]
     names = result["config"]["scenes"]
@@ -320,9 +369,16 @@ def plots(result, refs, strips, out):
         tt = np.array([min(r["time"] for r in runs), max(r["time"] for r in runs)])
         e0 = np.median([r["rel_mse"] for r in runs if r["scene"] == name])
         ax.loglog(tt, e0 * (tt / tt.mean()) ** -1, ":", color="gray", lw=1, label="slope -1")
+        fl = result["config"].get("reference_floor_rel_mse", {}).get(name)
+        if fl:
+            ax.axhline(fl, color="black", lw=0.8, alpha=0.5, ls="-.",
+                       label="reference noise (relMSE)")
         ax.set_title(name if small else f"{name}: {result['config']['breaks'][name]}",
                      fontsize=8 if small else 9, wrap=True)
-        ax.set_xlabel("time [s]", fontsize=8)
+        ax.xaxis.set_major_locator(ticker.LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+        ax.xaxis.set_major_formatter(ticker.FuncFormatter(lambda v, _: f"{v:g}"))
+        ax.xaxis.set_minor_formatter(ticker.NullFormatter())
+        ax.set_xlabel("CPU time [s]", fontsize=8)
         ax.set_ylabel("relMSE", fontsize=8)
         ax.tick_params(labelsize=7)
         ax.grid(True, which="both", alpha=0.3)
@@ -346,7 +402,7 @@ def plots(result, refs, strips, out):
     h, l = axs.ravel()[0].get_legend_handles_labels()
     m = result["machine"]
     fig.legend(h, l, loc="lower center", ncol=min(len(l), 8), fontsize=8)
-    fig.suptitle(f"relMSE against time ({result['mode']}, {result['config']['resolution'][0]}x"
+    fig.suptitle(f"relMSE against CPU time ({result['mode']}, {result['config']['resolution'][0]}x"
                  f"{result['config']['resolution'][1]}; {m['cpu']}, {m['cores']} cores, "
                  f"{result['made']})", fontsize=9)
     fig.tight_layout(rect=(0, 0.07, 1, 0.97))
@@ -365,9 +421,10 @@ def plots(result, refs, strips, out):
             ax.imshow(metrics.tonemap(img, ex), interpolation="nearest")
             ax.set_xticks([])
             ax.set_yticks([])
-            sub = "" if r is None else f"\n{r['time']:.2f}s relMSE {r['rel_mse']:.2g}"
+            sub = "" if r is None else f"\n{r['time']:.2f} cpu-s, relMSE {r['rel_mse']:.2g}"
             ax.set_title(label + sub, fontsize=6)
-        fig.suptitle(f"{name}: equal time ({B:g} s budget)", fontsize=8)
+        fig.suptitle(f"{name}: equal budget ({B:g} s time limit; Cycles: samples for the same "
+                     f"median CPU time)", fontsize=8)
         fig.tight_layout()
         fig.savefig(os.path.join(out, f"strip_{name}.png"), dpi=110)
         plt.close(fig)

@@ -21,7 +21,9 @@ exactly this):
   from making a converging method look like a plateau.  An unbiased,
   well-behaved Monte Carlo method has slope about -1.
 - ``verdict(...)``: 'NaN/Inf' if any run had non-finite pixels; else
-  'plateau (bias?)' if slope > -0.3; else 'fireflies' if the firefly share at
+  'plateau (bias?)' if slope > -0.3, or if, with 4 or more budgets, the
+  slope over the longer half of the ladder (n//2 + 1 runs) is > -0.2 (the
+  error stopped falling at the end); else 'fireflies' if the firefly share at
   the largest budget is above FIREFLY_LIMIT or the MSE jumps up (more than
   JUMP_FACTOR x) from one budget to the next; else 'stable' if
   -1.4 <= slope <= -0.6; else 'slow (slope > -0.6)' or
@@ -42,6 +44,7 @@ FIREFLY_LIMIT = 1e-3
 JUMP_FACTOR = 1.5
 STABLE_SLOPE = (-1.4, -0.6)
 PLATEAU_SLOPE = -0.3
+TAIL_PLATEAU_SLOPE = -0.2
 LUMA = np.array([0.2126, 0.7152, 0.0722])
 
 
@@ -131,12 +134,13 @@ def has_jump(times: Sequence[float], mses: Sequence[float], factor: float = JUMP
     return bool(np.any(m[1:] > factor * m[:-1]))
 
 
-def verdict(slope: float, nonfinite: int, firefly_last: float, jump: bool = False) -> str:
+def verdict(slope: float, nonfinite: int, firefly_last: float, jump: bool = False,
+            tail_slope: float = float("nan")) -> str:
     if nonfinite > 0:
         return "NaN/Inf"
     if not np.isfinite(slope):
         return "n/a"
-    if slope > PLATEAU_SLOPE:
+    if slope > PLATEAU_SLOPE or (np.isfinite(tail_slope) and tail_slope > TAIL_PLATEAU_SLOPE):
         return "plateau (bias?)"
     if firefly_last > FIREFLY_LIMIT or jump:
         return "fireflies"
@@ -156,9 +160,15 @@ def assess(times, mses, nonfinite_counts, firefly_shares, floor: float = 0.0) ->
     ff_last = float(firefly_shares[last]) if len(firefly_shares) else 0.0
     nf = int(sum(int(n) for n in nonfinite_counts))
     jump = has_jump(times, mses) if len(times) > 1 else False
-    return {"slope": slope, "intercept": icpt, "r2": r2, "nonfinite": nf,
+    tail = float("nan")
+    if len(times) >= 4:
+        order = np.argsort(times)
+        k = len(times) // 2 + 1                       # the longer half of the ladder, >= 3 runs
+        idx = order[-k:]
+        tail = loglog_slope(np.asarray(times)[idx], np.asarray(mses)[idx], floor)[0]
+    return {"slope": slope, "intercept": icpt, "r2": r2, "tail_slope": tail, "nonfinite": nf,
             "firefly_last": ff_last, "jump": jump,
-            "verdict": verdict(slope, nf, ff_last, jump)}
+            "verdict": verdict(slope, nf, ff_last, jump, tail)}
 
 
 def tonemap(img, exposure: float = 1.0) -> np.ndarray:

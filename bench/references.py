@@ -112,14 +112,18 @@ def cycles_setup(scene, samples: int, seed: int = 0, max_bounces: int = MAX_BOUN
     scene.view_settings.look = "None"
 
 
-def cycles_render(scene, samples: int, seed: int = 0):
-    """(image (H, W, 3) float32 linear row 0 bottom, wall seconds of the render call)."""
+def cycles_render(scene, samples: int, seed: int = 0, times: dict | None = None):
+    """(image (H, W, 3) float32 linear row 0 bottom, wall seconds of the render
+    call); ``times``, if given, also receives 'wall' and 'cpu' (process CPU
+    seconds, all threads)."""
     import bpy
     from engine.exr_io import read_exr
     cycles_setup(scene, samples, seed)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     bpy.ops.render.render()
     wall = time.perf_counter() - t0
+    if times is not None:
+        times.update(wall=wall, cpu=time.process_time() - c0)
     path = os.path.join(tempfile.gettempdir(), f"planelight_bench_cycles_{os.getpid()}.exr")
     bpy.data.images["Render Result"].save_render(path, scene=scene)
     img = read_exr(path)

@@ -140,3 +140,13 @@ def test_tonemap_display_only():
     assert out.shape == img.shape and np.isfinite(out).all()
     assert out.min() >= 0 and out.max() <= 1
     assert out[-1, 0, 0] > 0.99                 # rows flipped: image row 0 is the bottom
+
+
+def test_plateau_at_the_end_is_flagged():
+    t = [0.25, 0.5, 1, 2, 4]
+    mses = [1.0, 0.5, 0.25, 0.24, 0.245]        # fell, then stopped: bias shows late
+    a = M.assess(t, mses, [0] * 5, [0] * 5)
+    assert a["slope"] < -0.3 and a["tail_slope"] > -0.2
+    assert a["verdict"] == "plateau (bias?)"
+    ok = M.assess(t, [1.0 / x for x in t], [0] * 5, [0] * 5)
+    assert ok["tail_slope"] == pytest.approx(-1.0) and ok["verdict"] == "stable"
