@@ -289,9 +289,13 @@ def run(mode="quick", scene_names=None, out=OUT, cycles=True, log=print):
             stability[name][mname] = metrics.assess(
                 [r["time"] for r in rs], [r["mse"] for r in rs], [r["nonfinite"] for r in rs],
                 [r["firefly_share"] for r in rs], floor=refs[name]["floor"])
-    table = stability_table(stability, names, method_names)
     machine = _machine()
     machine["loadavg_at_end"] = os.getloadavg() if hasattr(os, "getloadavg") else None
+    la = machine["loadavg_at_start"]
+    table = stability_table(stability, names, method_names) + (
+        f"\n({mode} mode, {W}x{H}, budgets {budgets} s; {machine['cpu']}, {machine['cores']} "
+        f"cores, load average {la[0]:.1f} at start; "
+        f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())})" if la else "")
     result = {
         "mode": mode, "made": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
         "seconds": time.perf_counter() - t_start, "machine": machine,
@@ -327,7 +331,9 @@ def stability_table(stability, names, method_names) -> str:
              "n/a": "n/a"}
     col = max(len(m) for m in method_names) + 1
     cw = 17
-    lines = ["stability (verdict, slope of log MSE vs log time)",
+    lines = ["stability: verdict and slope of log(MSE) against log(CPU time)",
+             "(PLATEAU = plateau (bias?); FIREFLIES = >0.1% pixels above 10x the reference, or "
+             "the error jumped up; unsettled = slope < -1.4; slow = slope > -0.6)",
              " " * col + "".join(f"{n[:cw - 1]:>{cw}}" for n in names)]
     for m in method_names:
         cells = []

@@ -21,11 +21,12 @@ exactly this):
   from making a converging method look like a plateau.  An unbiased,
   well-behaved Monte Carlo method has slope about -1.
 - ``verdict(...)``: 'NaN/Inf' if any run had non-finite pixels; else
-  'plateau (bias?)' if slope > -0.3, or if, with 4 or more budgets, the
-  slope over the longer half of the ladder (n//2 + 1 runs) is > -0.2 (the
-  error stopped falling at the end); else 'fireflies' if the firefly share at
-  the largest budget is above FIREFLY_LIMIT or the MSE jumps up (more than
-  JUMP_FACTOR x) from one budget to the next; else 'stable' if
+  'plateau (bias?)' if slope > -0.3; else 'fireflies' if the firefly share
+  at the largest budget is above FIREFLY_LIMIT (0.1% of the pixels) or the
+  MSE jumps up (more than JUMP_FACTOR x) from one budget to the next; else
+  'plateau (bias?)' if, with 4 or more budgets, the slope over the longer
+  half of the ladder (n//2 + 1 runs) is > -0.2 (the error stopped falling
+  at the end, with no outliers to blame); else 'stable' if
   -1.4 <= slope <= -0.6; else 'slow (slope > -0.6)' or
   'unsettled (slope < -1.4)' (a steep fall: an estimator whose early
   samples miss the light, e.g. UNIFORM directions against a small sun).
@@ -140,10 +141,12 @@ def verdict(slope: float, nonfinite: int, firefly_last: float, jump: bool = Fals
         return "NaN/Inf"
     if not np.isfinite(slope):
         return "n/a"
-    if slope > PLATEAU_SLOPE or (np.isfinite(tail_slope) and tail_slope > TAIL_PLATEAU_SLOPE):
+    if slope > PLATEAU_SLOPE:
         return "plateau (bias?)"
     if firefly_last > FIREFLY_LIMIT or jump:
         return "fireflies"
+    if np.isfinite(tail_slope) and tail_slope > TAIL_PLATEAU_SLOPE:
+        return "plateau (bias?)"
     lo, hi = STABLE_SLOPE
     if lo <= slope <= hi:
         return "stable"

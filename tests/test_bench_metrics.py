@@ -150,3 +150,10 @@ def test_plateau_at_the_end_is_flagged():
     assert a["verdict"] == "plateau (bias?)"
     ok = M.assess(t, [1.0 / x for x in t], [0] * 5, [0] * 5)
     assert ok["tail_slope"] == pytest.approx(-1.0) and ok["verdict"] == "stable"
+
+
+def test_fireflies_take_precedence_over_a_late_plateau():
+    t = [0.25, 0.5, 1, 2]
+    mses = [5.9, 0.62, 0.86, 0.52]              # PATH on the caustic: falls, then outliers
+    a = M.assess(t, mses, [0] * 4, [0.0012, 0.0006, 0.0008, 0.0012])
+    assert a["tail_slope"] > -0.2 and a["verdict"] == "fireflies"
