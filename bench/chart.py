@@ -214,8 +214,7 @@ def run(mode="quick", scene_names=None, out=OUT, cycles=True, log=print):
         H, W = ref.shape[:2]
         floor = float(rec.get("used", {}).get("mean_noise_mse", rec.get("mean_noise_mse", 0.0)))
         floor /= factor ** 2
-        floor_rel = floor * float(np.mean(1.0 / (ref * ref + metrics.REL_EPS)))
-        refs[name] = dict(ref=ref, floor=floor, floor_rel=floor_rel)
+        refs[name] = dict(ref=ref, floor=floor)
         sd = None
         strips[name] = {}
         for method, dom, dirn in methods:
@@ -303,7 +302,6 @@ def run(mode="quick", scene_names=None, out=OUT, cycles=True, log=print):
                    "methods": method_names, "scenes": names,
                    "breaks": {n: scenes.SPECS[n].breaks for n in names},
                    "reference_floor_mse": {n: refs[n]["floor"] for n in names},
-                   "reference_floor_rel_mse": {n: refs[n]["floor_rel"] for n in names},
                    "time_axis": "process CPU seconds, all threads. Planelight: CPU of render() "
                                 "incl. setup; Cycles: samples x fitted per-sample CPU cost (fixed "
                                 "per-render overhead left out)",
@@ -375,10 +373,6 @@ def plots(result, refs, strips, out):
         tt = np.array([min(r["time"] for r in runs), max(r["time"] for r in runs)])
         e0 = np.median([r["rel_mse"] for r in runs if r["scene"] == name])
         ax.loglog(tt, e0 * (tt / tt.mean()) ** -1, ":", color="gray", lw=1, label="slope -1")
-        fl = result["config"].get("reference_floor_rel_mse", {}).get(name)
-        if fl:
-            ax.axhline(fl, color="black", lw=0.8, alpha=0.5, ls="-.",
-                       label="reference noise (relMSE)")
         ax.set_title(name if small else f"{name}: {result['config']['breaks'][name]}",
                      fontsize=8 if small else 9, wrap=True)
         ax.xaxis.set_major_locator(ticker.LogLocator(base=10, subs=(1.0, 2.0, 5.0)))

@@ -47,7 +47,7 @@ REF_DIR = os.path.join(REPO, "bench", "references")
 REF_JSON = os.path.join(REF_DIR, "references.json")
 REF_W, REF_H = 160, 120
 # Extra time for scenes whose reference method converges slowly.
-TIME_FACTOR = {"interior": 2.5, "caustic": 2.5}
+TIME_FACTOR = {"interior": 2.5, "caustic": 6.0}
 CYCLES_FACTOR = {"interior": 0.5}          # Cycles is slow per sample there
 AGREE_FACTOR = 1.25
 LIGHT_REF = dict(plane_domain="HULL", direction_sampling="PRODUCT")

@@ -157,3 +157,15 @@ def test_fireflies_take_precedence_over_a_late_plateau():
     mses = [5.9, 0.62, 0.86, 0.52]              # PATH on the caustic: falls, then outliers
     a = M.assess(t, mses, [0] * 4, [0.0012, 0.0006, 0.0008, 0.0012])
     assert a["tail_slope"] > -0.2 and a["verdict"] == "fireflies"
+
+
+def test_chart_sees_nan_behind_the_films_nan_to_num():
+    from bench import chart
+    from engine.film import Film
+    chart._instrument_film()
+    f = Film(2, 2)
+    f.add_camera(np.array([0, 1]), np.array([[np.nan, 0, 0], [1, 1, 1]]))
+    f.add_light(np.array([[0, 0, 0], [0, 0, 0], [np.inf, 0, 0], [0, 0, 0]]), 4)
+    img = f.image()
+    assert np.isfinite(img).all()               # the film hides them ...
+    assert chart._NONFINITE["last"] == 2        # ... the bench still counts them
