@@ -21,7 +21,11 @@ class RenderSettings:
     time_limit: float = 0.0      # seconds, 0 = no limit
     seed: int = 0
     max_bounces: int = 8
-    plane_domain: str = "HULL"
+    # Default LIGHT variant: the best measured by inefficiency (MSE x time) over
+    # the sparse, flat and caustic scenes of bench/bench_light.py (geometric mean
+    # 0.45 of DISK + LUMINANCE; HULL + PRODUCT 0.77): BOXES wins ~8x on sparse
+    # scenes and stays within a few per cent of HULL where the scene is one box.
+    plane_domain: str = "BOXES"
     direction_sampling: str = "PRODUCT"
     threads: int = 0             # 0 = all cores
 
