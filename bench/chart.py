@@ -288,6 +288,10 @@ def run(mode="quick", scene_names=None, out=OUT, cycles=True, log=print):
             stability[name][mname] = metrics.assess(
                 [r["time"] for r in rs], [r["mse"] for r in rs], [r["nonfinite"] for r in rs],
                 [r["firefly_share"] for r in rs], floor=refs[name]["floor"])
+            # the charts show relMSE, which weighs bright pixels (caustic focus,
+            # glints) less than MSE: its slope (no floor removed) for comparison
+            stability[name][mname]["slope_rel_mse"] = metrics.loglog_slope(
+                [r["time"] for r in rs], [r["rel_mse"] for r in rs])[0]
     machine = _machine()
     machine["loadavg_at_end"] = os.getloadavg() if hasattr(os, "getloadavg") else None
     la = machine["loadavg_at_start"]
