@@ -89,9 +89,10 @@ def _texel_directions(w: int, h: int) -> np.ndarray:
 
 def sky_map(w=512, h=256, sun_dir=(0.5, -0.4, 0.75), sun_radius_deg=1.5, sun_ratio=1e3,
             glow_deg=0.0, glow_ratio=0.0) -> np.ndarray:
-    """A blue-ish sky gradient (radiance ~0.4-1), a darker ground below the
-    horizon, and a uniform disc sun ``sun_ratio`` times the sky's mean zenith
-    radiance; an optional broad glow (a soft, big "sun")."""
+    """A blue-ish sky gradient (luminance ~0.5 at the horizon to ~0.8 at the
+    zenith), a darker ground (0.22) below the horizon, and a uniform disc sun
+    of radiance ``sun_ratio`` x (1, 0.92, 0.8), i.e. about ``sun_ratio``
+    times the sky; an optional broad glow (a soft, big "sun")."""
     d = _texel_directions(w, h)
     z = d[..., 2]
     zc = np.clip(z, 0.0, 1.0)
