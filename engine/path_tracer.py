@@ -55,7 +55,7 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
             if ns_.any():
                 p_env = ctx.env_sampler.pdf(d[miss][ns_])
                 w[ns_] = power_heuristic(pdf_prev[miss][ns_], p_env)
-            np.add.at(L, lane[miss], beta[miss] * Le * w[:, None])
+            L[lane[miss]] += beta[miss] * Le * w[:, None]     # lanes are distinct
 
         keep = h.hit & (depth < max_vertices)
         idx = np.nonzero(keep)[0]
@@ -98,7 +98,7 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
                     p_bsdf = bsdf.diffuse_pdf(wo[sel], wv, ng[sel], ns[sel])
                     w = power_heuristic(pe, p_bsdf)
                     contrib = beta[sel] * f[live][vis] * env.eval(wv) * (w / pe)[:, None]
-                    np.add.at(L, lane[sel], contrib)
+                    L[lane[sel]] += contrib
 
         # 4. Sample the BSDF for the next direction.
         u = rng.random((len(lane), 3))
