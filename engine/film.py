@@ -18,6 +18,7 @@ class Film:
         self.light_sum = np.zeros((n, 3))
         self.light_paths = 0
         self.overflowed = False          # some pixel beyond float32: clipped on output
+        self.nonfinite = 0               # pixels whose estimate was NaN or Inf
 
     def add_camera(self, pixels: np.ndarray, radiance: np.ndarray):
         self.camera_sum[pixels] += radiance
@@ -31,6 +32,8 @@ class Film:
         img = self.camera_sum / np.maximum(self.camera_count, 1)[:, None]
         if self.light_paths:
             img = img + self.light_sum / self.light_paths
+        bad = ~np.isfinite(img).all(axis=1)
+        self.nonfinite = int(bad.sum())      # reported in the stats, then zeroed for display
         img = np.nan_to_num(img, nan=0.0, posinf=0.0, neginf=0.0)
         top = float(np.finfo(np.float32).max)
         if (np.abs(img) > top).any():

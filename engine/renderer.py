@@ -20,7 +20,9 @@ from .path_tracer import trace_camera_paths
 from .scene_data import SceneData
 from .settings import RenderSettings
 
-BATCH_PIXELS = 1 << 14
+BATCH_PIXELS = 1 << 14      # largest batch: bounds memory and the time to notice Esc
+MIN_BATCHES = 8             # split small passes too, so small images use every core ...
+MIN_BATCH_PIXELS = 1024     # ... but not into batches where numpy overhead dominates
 
 
 @dataclass
@@ -67,7 +69,9 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
     cam = ctx.camera
     film = Film(cam.width, cam.height)
     npix = cam.num_pixels
-    starts = list(range(0, npix, batch_pixels))
+    # The split depends on the image only, never on the thread count (determinism).
+    size = min(batch_pixels, max(MIN_BATCH_PIXELS, -(-npix // MIN_BATCHES)))
+    starts = list(range(0, npix, size))
     total_batches = s.samples * len(starts)
     done = 0
     passes = 0
@@ -96,7 +100,7 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
             while nxt < len(starts) or pending:
                 while nxt < len(starts) and len(pending) < 2 * workers and not (cancelled or timed_out):
                     a = starts[nxt]
-                    pix = np.arange(a, min(a + batch_pixels, npix))
+                    pix = np.arange(a, min(a + size, npix))
                     pending.append((pix, pool.submit(_run_batch, ctx, tracer, pass_index, nxt, pix)))
                     nxt += 1
                 if not pending:
@@ -144,6 +148,7 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         "rays": ctx.accel.rays,
         "rays_per_second": ctx.accel.rays / wall if wall > 0 else 0.0,
         "embree_share": ctx.accel.embree_seconds / busy if busy > 0 else 0.0,
+        "nonfinite_pixels": film.nonfinite,
     }
     warnings = list(ctx.warnings)
     if film.overflowed:
