@@ -91,48 +91,51 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
             line += f" of {s.time_limit:.0f} s"
         return line
 
+    # Jobs (pass, batch) in order; up to 2 x workers run ahead, across pass
+    # boundaries, so no worker idles while a pass finishes.  Results are
+    # accumulated in job order (deterministic sums).
+    per_pass = len(starts)
     with ThreadPoolExecutor(max_workers=workers) as pool:
-        for pass_index in range(s.samples):
-            if cancelled or timed_out:
+        pending = []
+        nxt = 0                                   # next job to submit
+        while nxt < total_batches or pending:
+            while (nxt < total_batches and len(pending) < 2 * workers
+                   and not (cancelled or timed_out)):
+                pass_index, b = divmod(nxt, per_pass)
+                pix = np.arange(starts[b], min(starts[b] + size, npix))
+                pending.append((pix, pool.submit(_run_batch, ctx, tracer, pass_index, b, pix)))
+                nxt += 1
+            if not pending:
                 break
-            pending = []
-            nxt = 0
-            while nxt < len(starts) or pending:
-                while nxt < len(starts) and len(pending) < 2 * workers and not (cancelled or timed_out):
-                    a = starts[nxt]
-                    pix = np.arange(a, min(a + size, npix))
-                    pending.append((pix, pool.submit(_run_batch, ctx, tracer, pass_index, nxt, pix)))
-                    nxt += 1
-                if not pending:
-                    break
-                pix, fut = pending.pop(0)
-                try:
-                    (radiance, light), dt = fut.result()
-                except Cancelled:
-                    cancelled = True
-                    continue
-                busy += dt
-                film.add_camera(pix, radiance)
-                if light is not None:
-                    film.add_light(light.image, light.paths)
-                    tracer.record(light)
-                done += 1
-                if cancel is not None and not cancelled and cancel():
-                    cancelled = True
-                    ctx._cancel = lambda: True
-                if not cancelled and out_of_time() and pass_index > 0:
-                    timed_out = True
-                if progress is not None:
-                    frac = done / total_batches
-                    if s.time_limit > 0:
-                        frac = max(frac, min(1.0, (time.perf_counter() - t_render) / s.time_limit))
-                    progress(frac, stats_line())
-            if not cancelled and nxt == len(starts) and not pending:
-                passes += 1
-            if update is not None:
-                update(film.image())
-            if out_of_time():
+            pix, fut = pending.pop(0)
+            try:
+                (radiance, light), dt = fut.result()
+            except Cancelled:
+                cancelled = True
+                continue
+            busy += dt
+            film.add_camera(pix, radiance)
+            if light is not None:
+                film.add_light(light.image, light.paths)
+                tracer.record(light)
+            done += 1
+            if cancel is not None and not cancelled and cancel():
+                cancelled = True
+                ctx._cancel = lambda: True
+            # The first pass always completes, so every pixel has a sample.
+            if not cancelled and done >= per_pass and out_of_time():
                 timed_out = True
+            if progress is not None:
+                frac = done / total_batches
+                if s.time_limit > 0:
+                    frac = max(frac, min(1.0, (time.perf_counter() - t_render) / s.time_limit))
+                progress(frac, stats_line())
+            if done % per_pass == 0 and not cancelled:
+                passes += 1
+                if update is not None:
+                    update(film.image())
+        if (cancelled or timed_out) and update is not None:
+            update(film.image())
 
     wall = time.perf_counter() - t_render
     image = film.image()
