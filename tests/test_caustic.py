@@ -2,8 +2,11 @@
 
 Error is the mean squared error against a long LIGHT reference made of two
 independent halves; the reference's own noise (a quarter of the halves'
-mean squared difference) is subtracted, so both errors are those of the
-renders alone.  The assertion is on error at equal samples, never on time.
+squared difference) is subtracted, so both errors are those of the renders
+alone.  It is taken over the pixels that see the floor (with its caustic) or
+the sky directly: the view through the ball (E S+ D paths) is path traced by
+both methods, so it says nothing about light tracing.  The assertion is on
+error at equal samples, never on time.
 """
 import functools
 
@@ -12,11 +15,25 @@ import numpy as np
 import scenes
 from engine import light_tracer as light_mod
 from engine.renderer import render
-from engine.scene_data import GLASS
+from engine.context import RenderContext
+from engine.scene_data import DIFFUSE
 from engine.settings import RenderSettings
 
-SAMPLES = 128
+SAMPLES = 256
 REF_SAMPLES = 1024
+
+
+@functools.lru_cache(maxsize=None)
+def direct_view_mask():
+    """Pixels whose centre sees a diffuse surface or the sky first."""
+    sc = scenes.scene_caustic()
+    ctx = RenderContext(sc, RenderSettings())
+    cam = ctx.camera
+    pix = np.arange(cam.num_pixels)
+    o, d = cam.generate_rays(pix % cam.width + 0.5, pix // cam.width + 0.5)
+    h = ctx.accel.intersect(o, d)
+    kind = ctx.mat_kind[ctx.accel.material[h.prim]]
+    return ((~h.hit) | (kind == DIFFUSE)).reshape(cam.height, cam.width)
 
 
 @functools.lru_cache(maxsize=None)
@@ -24,31 +41,35 @@ def reference():
     sc = scenes.scene_caustic()
     a = render(sc, RenderSettings(method="LIGHT", samples=REF_SAMPLES, seed=901)).image.astype(np.float64)
     b = render(sc, RenderSettings(method="LIGHT", samples=REF_SAMPLES, seed=902)).image.astype(np.float64)
-    return 0.5 * (a + b), float(((a - b) ** 2).mean() / 4.0)
+    m = direct_view_mask()
+    return 0.5 * (a + b), float(((a - b) ** 2)[m].mean() / 4.0)
 
 
 def mse(method):
     ref, ref_var = reference()
     img = render(scenes.scene_caustic(), RenderSettings(method=method, samples=SAMPLES, seed=3)).image
-    return float(((img - ref) ** 2).mean()) - ref_var
+    return float(((img - ref) ** 2)[direct_view_mask()].mean()) - ref_var
 
 
 def test_light_has_ten_times_lower_error_on_the_caustic():
     e_path, e_light = mse("PATH"), mse("LIGHT")
     print(f"caustic MSE at {SAMPLES} spp: PATH {e_path:.4g}, LIGHT {e_light:.4g}, "
           f"ratio {e_path / e_light:.1f}")
+    assert direct_view_mask().mean() > 0.5
     assert e_light > 0 and e_path / e_light >= 10.0
 
 
-def test_the_ratio_check_rejects_a_light_tracer_without_caustics(monkeypatch):
-    """Light paths that die at glass miss the caustic: the same check fails."""
-    real = light_mod.bsdf.sample
+def test_the_ratio_check_rejects_a_light_tracer_with_a_wrong_pdf(monkeypatch):
+    """Directions drawn with a pdf reported 2x too small (flux 2x too high)."""
+    orig = light_mod.LightTracer.__init__
 
-    def no_glass(kind, *args):
-        wi, weight, pdf, delta, valid = real(kind, *args)
-        return wi, weight, pdf, delta, valid & (kind != GLASS)
+    def init(self, ctx):
+        orig(self, ctx)
+        inner = self.directions.sample
+        self.directions.sample = lambda u: (lambda w, p: (w, p * 0.5))(*inner(u))
 
     e_path = mse("PATH")
-    monkeypatch.setattr(light_mod.bsdf, "sample", no_glass)
+    monkeypatch.setattr(light_mod.LightTracer, "__init__", init)
     e_light = mse("LIGHT")
+    print(f"wrong-pdf LIGHT MSE {e_light:.4g}, ratio {e_path / e_light:.1f}")
     assert e_path / e_light < 10.0
