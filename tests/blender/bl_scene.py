@@ -207,28 +207,10 @@ def render_planelight(scene, samples=16, seed=0, max_bounces=8, method="PATH"):
 
 
 def setup_cycles(scene, samples=64, seed=0, max_bounces=8):
-    scene.render.engine = "CYCLES"
-    c = scene.cycles
-    c.device = "CPU"
-    c.samples = samples
-    c.seed = seed
-    c.use_animated_seed = False
-    c.use_adaptive_sampling = False
-    c.use_denoising = False
-    c.sample_clamp_direct = 0.0
-    c.sample_clamp_indirect = 0.0
-    c.blur_glossy = 0.0
-    c.caustics_reflective = True
-    c.caustics_refractive = True
-    c.max_bounces = max_bounces
-    c.diffuse_bounces = c.glossy_bounces = c.transmission_bounces = max_bounces
-    c.transparent_max_bounces = max_bounces
-    c.min_light_bounces = 0
-    c.pixel_filter_type = "BOX"
-    c.filter_width = 1.0
-    c.film_exposure = 1.0
-    scene.render.film_transparent = False
-    scene.render.threads_mode = "AUTO"
+    """Cycles as the bench compares with it (one definition, bench/references.py),
+    plus a small world importance map for the tiny test maps."""
+    from bench.references import cycles_setup
+    cycles_setup(scene, samples, seed, max_bounces)
     if scene.world is not None:
         # Cycles builds its world importance map at this resolution on every
         # render (2.6 s at the default 1024); the test maps are 64 x 32.
