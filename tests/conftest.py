@@ -12,8 +12,10 @@ import tempfile
 import pytest
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-if REPO not in sys.path:
-    sys.path.insert(0, REPO)
+TESTS = os.path.dirname(os.path.abspath(__file__))
+for _p in (REPO, TESTS):          # the core as ``engine``; shared test helpers by name
+    if _p not in sys.path:
+        sys.path.insert(0, _p)
 
 _PKG_DIR = None
 

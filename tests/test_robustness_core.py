@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 import scenes
+from probes import count_work_after_flag
 from engine import accel as accel_mod
 from engine import plane
 from engine import renderer as renderer_mod
@@ -91,25 +92,7 @@ class CancelProbe:
 
     def install(self, monkeypatch, renderer, accel):
         """Count batches and Embree queries of ``renderer``/``accel`` modules."""
-        real_batch = renderer._run_batch
-        real_intersect = accel.Accel.intersect
-        probe = self
-
-        def run_batch(*a, **k):
-            out = real_batch(*a, **k)
-            if probe.flipped:
-                with probe.lock:
-                    probe.batches_after += 1
-            return out
-
-        def intersect(self_, o, d, *rest):
-            with probe.lock:
-                probe.queries += 1
-                if probe.flipped:
-                    probe.queries_after += 1
-            return real_intersect(self_, o, d, *rest)
-        monkeypatch.setattr(renderer, "_run_batch", run_batch)
-        monkeypatch.setattr(accel.Accel, "intersect", intersect)
+        count_work_after_flag(monkeypatch, self, renderer, accel)
 
 
 WHEN = {"first_batch": dict(flip_at_poll=1),        # the very first bounce of pass 0

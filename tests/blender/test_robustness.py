@@ -21,6 +21,7 @@ import pytest
 import bpy
 
 import bl_scene as S
+from probes import count_work_after_flag
 
 
 def say(msg):
@@ -133,8 +134,7 @@ class EscProbe:
         probe = self
         monkeypatch.setattr(eng.PlanelightRenderEngine, "cancel_requested",
                             lambda self_: probe.poll())
-        real_render, real_batch, real_intersect = (renderer.render, renderer._run_batch,
-                                                   accel.Accel.intersect)
+        real_render = renderer.render
 
         def core_render(*a, **k):
             probe.phase, probe.core_started = "core", True
@@ -150,22 +150,8 @@ class EscProbe:
             finally:
                 probe.t_core_return = time.perf_counter()
 
-        def run_batch(*a, **k):
-            out = real_batch(*a, **k)
-            if probe.flipped:
-                with probe.lock:
-                    probe.batches_after += 1
-            return out
-
-        def intersect(self_, o, d, *rest):
-            with probe.lock:
-                probe.queries += 1
-                if probe.flipped:
-                    probe.queries_after += 1
-            return real_intersect(self_, o, d, *rest)
         monkeypatch.setattr(renderer, "render", core_render)
-        monkeypatch.setattr(renderer, "_run_batch", run_batch)
-        monkeypatch.setattr(accel.Accel, "intersect", intersect)
+        count_work_after_flag(monkeypatch, probe, renderer, accel)
 
 
 ESC_AT = {"export": ("export", 10), "first_pass": ("core", 1),
