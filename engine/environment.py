@@ -18,6 +18,11 @@ from .scene_data import EnvironmentData
 LUMA = np.array([0.2126, 0.7152, 0.0722])       # Rec.709, Blender's default
 INV_4PI = 1.0 / (4.0 * np.pi)
 CONSTANT_TABLE = (64, 128)                      # lat-long grid for a constant world
+# Negative texels of magnitude below this share of the map's mean luminance are
+# compression noise (Blender's bundled HDRIs carry values down to -1.4% of it,
+# night.exr the worst): clamped to 0 without a word.  Larger ones are radiance
+# the renderer cannot represent, and the user is told how much is lost.
+NEGATIVE_NOISE_SHARE = 0.05
 
 
 def luminance(rgb: np.ndarray) -> np.ndarray:
@@ -44,6 +49,35 @@ def sample_uniform_sphere(u1, u2):
     return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=-1)
 
 
+def clamp_negative_texels(rgb: np.ndarray, noise_share: float = NEGATIVE_NOISE_SHARE):
+    """(rgb clamped to >= 0, warning text or None) for an (h, w, 3) lat-long map.
+
+    Values above ``-noise_share`` x the map's mean luminance are
+    noise and are clamped silently.  Below that, the warning gives the texel
+    count and the share of the map's radiant power (luminance over solid
+    angle, sin(theta)-weighted rows) that the clamp removes.
+    """
+    rgb = np.asarray(rgb)
+    neg = rgb < 0
+    if not neg.any():
+        return rgb, None
+    h = rgb.shape[0]
+    sin_t = np.sin(np.pi * (np.arange(h) + 0.5) / h)[:, None]
+    pos_lum = luminance(np.maximum(rgb, 0.0).astype(np.float64))
+    mean = float((pos_lum * sin_t).sum() / max(float(sin_t.sum()) * rgb.shape[1], 1e-300))
+    worst = rgb.min(axis=2)
+    real = worst < -noise_share * mean
+    msg = None
+    if real.any():
+        neg_lum = luminance(np.minimum(rgb, 0.0).astype(np.float64))
+        lost = float(-(neg_lum * sin_t)[real].sum())
+        total = float((pos_lum * sin_t).sum())
+        share = f"{100.0 * lost / total:.3g}% of the map's power" if total > 0 else "all of its power"
+        msg = (f"{int(real.sum())} negative texels (down to {float(worst.min()):.3g}, "
+               f"mean luminance {mean:.3g}) are clamped to 0, which changes {share}")
+    return np.maximum(rgb, 0.0), msg
+
+
 class Environment:
     def __init__(self, data: EnvironmentData):
         self.warnings = []
@@ -67,11 +101,9 @@ class Environment:
                 self.warnings.append(f"Environment image has {int(bad.any(axis=2).sum())} "
                                      "NaN/Inf texels; they are treated as black.")
                 img = np.where(bad, 0.0, img)
-            neg = img < 0
-            if neg.any():
-                self.warnings.append(f"Environment image has {int(neg.any(axis=2).sum())} "
-                                     "negative texels; they are clamped to 0.")
-                img = np.maximum(img, 0.0)
+            img, msg = clamp_negative_texels(img)
+            if msg:
+                self.warnings.append(f"Environment image has {msg}.")
             self.image = np.ascontiguousarray(img, np.float32)
             # Pre-scaled float64 texels, flat, for fast gathers in eval().
             self._flat = (self.image.reshape(-1, 3).astype(np.float64) * self.scale)

@@ -44,6 +44,7 @@ import numpy as np
 
 import bpy
 
+from .environment import clamp_negative_texels
 from .scene_data import (DIFFUSE, GLASS, MIRROR, CameraData, EnvironmentData, Materials,
                          SceneData, SceneError)
 
@@ -360,11 +361,9 @@ def read_image(image, warn: _Warnings) -> Optional[np.ndarray]:
         warn.add(f"Environment image {label}: {int(bad.sum())} NaN/Inf texel(s) are "
                  f"treated as black")
         rgb = np.nan_to_num(rgb, nan=0.0, posinf=0.0, neginf=0.0)
-    neg = (rgb < 0.0).any(axis=2)
-    if neg.any():
-        warn.add(f"Environment image {label}: {int(neg.sum())} negative texel(s) are "
-                 f"clamped to 0")
-        rgb = np.maximum(rgb, 0.0)
+    rgb, msg = clamp_negative_texels(rgb)
+    if msg:
+        warn.add(f"Environment image {label}: {msg}")
     return np.ascontiguousarray(rgb[::-1])                # bottom-up -> row 0 at the top
 
 

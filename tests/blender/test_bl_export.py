@@ -414,9 +414,13 @@ def test_sunrise_hdri_reads(pl):
                         "sunrise.exr")
     scene = basic_scene()
     S.world_image(scene, bpy.data.images.load(path))
-    env = export(scene).environment
+    data = export(scene)
+    env = data.environment
     assert env.image.shape == (512, 1024, 3)
     assert np.isfinite(env.image).all() and env.image.max() > 1e4      # the sun
+    # Its 358 texels of compression noise (down to -7e-4) are clamped silently.
+    assert env.image.min() >= 0.0
+    assert not [w for w in data.warnings if "negative" in w], data.warnings
     # the sun is above the horizon: its row lies in the top half
     assert np.unravel_index(np.argmax(env.image.sum(2)), env.image.shape[:2])[0] < 256
 
