@@ -9,7 +9,6 @@ Lines starting with ``[robustness]`` are the measurements quoted in reports.
 """
 from __future__ import annotations
 
-import threading
 import time
 import tracemalloc
 
@@ -17,7 +16,7 @@ import numpy as np
 import pytest
 
 import scenes
-from probes import count_work_after_flag
+from probes import STAGES, check_stage, count_work_after_flag, reset_counters, snapshot
 from engine import accel as accel_mod
 from engine import plane
 from engine import renderer as renderer_mod
@@ -56,20 +55,17 @@ def two_object_scene(width=64, height=48, env=None):
 # 1. cancellation: work done after the flag is raised, and its latency
 
 class CancelProbe:
-    """A cancel callback that starts returning True at a chosen poll, and
-    counters of the work that starts or ends after that moment."""
+    """A cancel callback that starts returning True at the first poll of a
+    named render stage (``probes.STAGES``) or after a number of complete
+    passes, with counters of the work done before and after that moment."""
 
-    def __init__(self, flip_at_poll=None, flip_after_passes=None):
-        self.flip_at_poll = flip_at_poll
+    def __init__(self, stage=None, flip_after_passes=None):
+        self.stage = stage
         self.flip_after_passes = flip_after_passes
-        self.lock = threading.Lock()
         self.polls = 0
         self.polls_after = 0
         self.passes = 0
-        self.t_flip = None
-        self.batches_after = 0          # batches that finished after the flip
-        self.queries_after = 0          # Embree intersect calls started after the flip
-        self.queries = 0                # all Embree intersect calls
+        reset_counters(self)
 
     @property
     def flipped(self):
@@ -81,9 +77,10 @@ class CancelProbe:
             if self.flipped:
                 self.polls_after += 1
                 return True
-            if ((self.flip_at_poll is not None and self.polls >= self.flip_at_poll) or
+            if ((self.stage is not None and STAGES[self.stage](self)) or
                     (self.flip_after_passes is not None and self.passes >= self.flip_after_passes)):
                 self.t_flip = time.perf_counter()
+                self.at_flip = snapshot(self)
                 return True
             return False
 
@@ -95,9 +92,11 @@ class CancelProbe:
         count_work_after_flag(monkeypatch, self, renderer, accel)
 
 
-WHEN = {"first_batch": dict(flip_at_poll=1),        # the very first bounce of pass 0
-        "mid_first_pass": dict(flip_at_poll=6),     # a few bounces / batches into pass 0
-        "later_pass": dict(flip_after_passes=3)}    # after three complete passes
+WHEN = {"setup": dict(stage="setup"),                    # inside RenderContext.__init__
+        "first_bounce": dict(stage="first_bounce"),      # a batch of pass 0, after its first query
+        "mid_first_pass": dict(stage="mid_first_pass"),  # one of the 3 batches of pass 0 done
+        "later_pass": dict(flip_after_passes=3)}         # after three complete passes
+PER_PASS = 3                                             # 3072 pixels in batches of 1024
 
 
 @pytest.mark.parametrize("method", ["PATH", "LIGHT"])
@@ -110,21 +109,41 @@ def test_cancel_stops_within_a_bounce(monkeypatch, method, when):
     out = render(scene, settings, cancel=probe, update=probe.update, batch_pixels=1024)
     t_return = time.perf_counter()
     assert probe.flipped and out.cancelled
-    if when != "first_batch":
-        assert probe.queries > 0                  # the counters see the real queries
+    # Esc came where the case's name says (the counters at the flipping poll)
+    if when == "later_pass":
+        assert probe.at_flip["passes"] == 3 and probe.at_flip["batches_done"] >= 3 * PER_PASS
+    else:
+        check_stage(when, probe.at_flip, PER_PASS)
     assert np.isfinite(out.image).all() and out.image.shape == (48, 64, 3)
     workers = settings.worker_count()
     # After the flag: each running worker may finish the bounce it is in (one
     # Embree query started), and at most the 2 x workers batches in flight end.
     assert probe.queries_after <= workers, probe.queries_after
     assert probe.batches_after <= 2 * workers, probe.batches_after
+    if when == "setup":
+        assert probe.batches_started == 0           # nothing was traced at all
     if when == "later_pass":
         assert out.passes == 3 and out.image.mean() > 0.05     # the partial image is kept
     else:
         assert out.passes == 0
     say(f"core cancel {method} {when}: latency {1e3 * (t_return - probe.t_flip):.1f} ms, "
-        f"Embree queries started after the flag {probe.queries_after}, batches ended after "
-        f"{probe.batches_after}, polls after {probe.polls_after}, passes {out.passes}")
+        f"at the flag {probe.at_flip}, Embree queries started after the flag "
+        f"{probe.queries_after}, batches ended after {probe.batches_after}, polls after "
+        f"{probe.polls_after}, passes {out.passes}")
+
+
+def test_cancel_stage_probe_tells_setup_from_first_bounce(monkeypatch):
+    """The stage check is not vacuous: a cancel in RenderContext.__init__ (the
+    old 'first batch' case, Esc at the first poll) fails the first-bounce and
+    mid-first-pass checks."""
+    probe = CancelProbe(stage="setup")
+    probe.install(monkeypatch, renderer_mod, accel_mod)
+    render(two_object_scene(64, 48), RenderSettings(samples=100, threads=2), cancel=probe,
+           update=probe.update, batch_pixels=1024)
+    check_stage("setup", probe.at_flip)
+    for stage in ("first_bounce", "mid_first_pass"):
+        with pytest.raises(AssertionError):
+            check_stage(stage, probe.at_flip, PER_PASS)
 
 
 def test_cancel_is_polled_before_the_embree_build(monkeypatch):
