@@ -11,7 +11,6 @@ wall-clock time; lines starting with ``[robustness]`` are the measurements.
 See also tests/test_robustness_core.py.
 """
 import gc
-import threading
 import time
 import weakref
 
@@ -21,7 +20,7 @@ import pytest
 import bpy
 
 import bl_scene as S
-from probes import count_work_after_flag
+from probes import STAGES, check_stage, count_work_after_flag, reset_counters, snapshot
 
 
 def say(msg):
@@ -92,24 +91,21 @@ class EscProbe:
     starts returning True at a chosen moment, and counts the work that is
     done after that moment.
 
-    flip: ('export', k) at the k-th poll of the exporter; ('core', k) at the
-    k-th poll inside the core; ('passes', k) at the first poll after k
+    flip: ('export', k) at the k-th poll of the exporter; ('stage', name) at
+    the first poll of the core in that stage (``probes.STAGES``: setup,
+    first_bounce, mid_first_pass); ('passes', k) at the first poll after k
     complete passes.
     """
 
     def __init__(self, flip):
         self.flip = flip
-        self.lock = threading.Lock()
         self.phase = "export"
         self.polls = {"export": 0, "core": 0}
         self.polls_after = 0
         self.passes = 0
-        self.t_flip = None
         self.t_core_return = None
         self.core_started = False
-        self.batches_after = 0
-        self.queries = 0
-        self.queries_after = 0
+        reset_counters(self)
 
     @property
     def flipped(self):
@@ -123,9 +119,10 @@ class EscProbe:
                 return True
             kind, k = self.flip
             if ((kind == "export" and self.phase == "export" and self.polls["export"] >= k) or
-                    (kind == "core" and self.phase == "core" and self.polls["core"] >= k) or
+                    (kind == "stage" and self.phase == "core" and STAGES[k](self)) or
                     (kind == "passes" and self.phase == "core" and self.passes >= k)):
                 self.t_flip = time.perf_counter()
+                self.at_flip = snapshot(self)
                 return True
             return False
 
@@ -154,8 +151,10 @@ class EscProbe:
         count_work_after_flag(monkeypatch, probe, renderer, accel)
 
 
-ESC_AT = {"export": ("export", 10), "first_pass": ("core", 1),
-          "mid_first_pass": ("core", 4), "later_pass": ("passes", 2)}
+ESC_AT = {"export": ("export", 10), "setup": ("stage", "setup"),
+          "first_bounce": ("stage", "first_bounce"),
+          "mid_first_pass": ("stage", "mid_first_pass"), "later_pass": ("passes", 2)}
+PER_PASS = 8                # 19200 pixels in batches of 2400 (renderer.MIN_BATCHES)
 
 
 @pytest.mark.parametrize("method", ["PATH", "LIGHT"])
@@ -186,6 +185,13 @@ def test_escape_at_any_point(pl, core, eng, monkeypatch, capfd, method, when):
     workers = pls.to_render_settings().worker_count()
     st = eng.LAST_STATS
     assert st["cancelled"] is True
+    # Esc came where the case's name says (the counters at the flipping poll)
+    if when == "later_pass":
+        assert probe.at_flip["passes"] == 2 and probe.at_flip["batches_done"] >= 2 * PER_PASS
+    else:
+        check_stage(when, probe.at_flip, PER_PASS)
+    if when == "setup":
+        assert probe.batches_started == 0
     # after Esc: each running worker may finish the bounce it is in (one
     # Embree query started), and at most the 2 x workers batches in flight end
     assert probe.queries_after <= workers, probe.queries_after
@@ -203,7 +209,7 @@ def test_escape_at_any_point(pl, core, eng, monkeypatch, capfd, method, when):
     say(f"Esc {method} {when}: core returned {1e3 * (probe.t_core_return - probe.t_flip):.1f} ms "
         f"after the flag, operator {1e3 * (t_op - probe.t_flip):.1f} ms; Embree queries started "
         f"after {probe.queries_after}, batches ended after {probe.batches_after}, passes "
-        f"{st['passes']}, render {t_op - t0:.2f} s")
+        f"{st['passes']}, render {t_op - t0:.2f} s, at the flag {probe.at_flip}")
 
 
 def test_escape_while_a_big_mesh_is_converted(pl, core, eng, monkeypatch):
