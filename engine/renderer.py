@@ -52,8 +52,11 @@ def _run_batch(ctx, tracer, pass_index, batch, pixels):
 
 
 def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=None,
-           update=None, batch_pixels: int = BATCH_PIXELS) -> RenderResult:
-    t_start = time.perf_counter()
+           update=None, batch_pixels: int = BATCH_PIXELS,
+           clock=time.perf_counter) -> RenderResult:
+    """``clock() -> seconds`` measures the time limit and the wall time (tests
+    pass a fake clock so the time limit is checked without real time)."""
+    t_start = clock()
     try:
         ctx = RenderContext(scene, settings, cancel)
         tracer = None
@@ -64,7 +67,7 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
     except Cancelled:
         cam = scene.camera
         return RenderResult(image=np.zeros((cam.height, cam.width, 3), np.float32), passes=0,
-                            cancelled=True, stats={"setup_seconds": time.perf_counter() - t_start})
+                            cancelled=True, stats={"setup_seconds": clock() - t_start})
     s = ctx.settings
     cam = ctx.camera
     film = Film(cam.width, cam.height)
@@ -79,13 +82,13 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
     cancelled = False
     timed_out = False
     workers = s.worker_count()
-    t_render = time.perf_counter()
+    t_render = clock()
 
     def out_of_time():
-        return s.time_limit > 0 and time.perf_counter() - t_render >= s.time_limit
+        return s.time_limit > 0 and clock() - t_render >= s.time_limit
 
     def stats_line():
-        el = time.perf_counter() - t_render
+        el = clock() - t_render
         line = f"Pass {done // len(starts)}/{s.samples} | {el:.1f} s"
         if s.time_limit > 0:
             line += f" of {s.time_limit:.0f} s"
@@ -128,7 +131,7 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
             if progress is not None:
                 frac = done / total_batches
                 if s.time_limit > 0:
-                    frac = max(frac, min(1.0, (time.perf_counter() - t_render) / s.time_limit))
+                    frac = max(frac, min(1.0, (clock() - t_render) / s.time_limit))
                 progress(frac, stats_line())
             if done % per_pass == 0 and not cancelled:
                 passes += 1
@@ -137,7 +140,7 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         if (cancelled or timed_out) and update is not None:
             update(film.image())
 
-    wall = time.perf_counter() - t_render
+    wall = clock() - t_render
     image = film.image()
     samples_done = float(film.camera_count.sum())
     stats = {

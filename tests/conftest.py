@@ -20,6 +20,19 @@ for _p in (REPO, TESTS):          # the core as ``engine``; shared test helpers 
 _PKG_DIR = None
 
 
+def pytest_addoption(parser, pluginmanager):
+    """Keep tests/pytest.ini's ``timeout`` and the ``timeout`` mark valid when
+    pytest-timeout is not installed (then they have no effect)."""
+    if not pluginmanager.hasplugin("timeout"):
+        parser.addini("timeout", "per-test timeout (needs pytest-timeout)", default="0")
+
+
+def pytest_configure(config):
+    if not config.pluginmanager.hasplugin("timeout"):
+        config.addinivalue_line("markers", "timeout(seconds): per-test timeout "
+                                "(active with pytest-timeout)")
+
+
 def extension_package_dir():
     """A folder holding a ``planelight`` symlink to the repository."""
     global _PKG_DIR

@@ -18,6 +18,12 @@ def test_same_seed_same_image_any_thread_count(method):
     d = render(sc, RenderSettings(threads=2, **dict(kw, seed=6)), batch_pixels=256).image
     assert np.array_equal(a, b) and np.array_equal(b, c)
     assert not np.array_equal(a, d)
+    # more workers than cores and than batches in flight at 2 threads: 1200
+    # pixels are 5 batches a pass, so 3, 4 and 7 threads interleave them differently
+    for threads in (3, 4, 7):
+        r = render(sc, RenderSettings(threads=threads, **kw), batch_pixels=256)
+        assert r.stats["threads"] == threads and r.passes == 3 and not r.cancelled
+        assert np.array_equal(r.image, a), threads
 
 
 @pytest.mark.parametrize("method", ["PATH", "LIGHT"])
@@ -31,11 +37,62 @@ def test_cancel_leaves_a_valid_partial_image(method):
     assert np.isfinite(r.image).all() and r.image.max() > 0
 
 
-def test_time_limit_stops_the_render():
+class BatchClock:
+    """A fake clock for ``render(clock=...)``: it reads ``t`` and advances by
+    ``step`` seconds each time a batch is accumulated (the progress callback),
+    so a time limit is reached after a known number of batches."""
+
+    def __init__(self, step):
+        self.t, self.step, self.batches = 0.0, step, 0
+
+    def __call__(self):
+        return self.t
+
+    def progress(self, fraction, line):
+        self.batches += 1
+        self.t += self.step
+
+
+# 32 x 24 = 768 pixels in batches of 256: 3 batches a pass
+TL_PER_PASS = 3
+
+
+def _time_limited(clock, time_limit, samples, threads=2):
     sc = scenes.scene_sun_diffuse(width=32, height=24)
-    r = render(sc, RenderSettings(samples=100000, time_limit=0.5))
-    assert not r.cancelled and 1 <= r.passes < 100000
-    assert r.stats["wall_seconds"] < 30       # a stop, not a speed claim
+    return render(sc, RenderSettings(samples=samples, time_limit=time_limit, threads=threads),
+                  progress=clock.progress, batch_pixels=256, clock=clock)
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("threads", [1, 2, 3])
+def test_time_limit_stops_the_render(threads):
+    """1 fake second a batch and a 10.5 s limit: the limit is seen after the
+    11th batch; at most the 2 x threads batches already in flight finish."""
+    clock = BatchClock(step=1.0)
+    r = _time_limited(clock, time_limit=10.5, samples=100000, threads=threads)
+    assert not r.cancelled
+    limit_batch = 11
+    assert limit_batch <= clock.batches <= limit_batch + 2 * threads, clock.batches
+    assert r.passes == clock.batches // TL_PER_PASS, (r.passes, clock.batches)
+    assert r.stats["wall_seconds"] == clock.batches * 1.0      # measured on the given clock
+
+
+@pytest.mark.timeout(120)
+def test_time_limit_never_cuts_the_first_pass():
+    clock = BatchClock(step=100.0)                 # the limit is over after one batch
+    r = _time_limited(clock, time_limit=1.0, samples=100000)
+    assert not r.cancelled and r.passes >= 1
+    assert np.isfinite(r.image).all() and r.image.min() > 0  # every pixel has a sample
+
+
+@pytest.mark.timeout(120)
+def test_time_limit_check_needs_the_clock_to_run():
+    """The variant that must not stop early: a frozen clock never reaches the
+    limit (all samples are rendered), and without a limit the clock is ignored."""
+    frozen = BatchClock(step=0.0)
+    assert _time_limited(frozen, time_limit=10.5, samples=12).passes == 12
+    running = BatchClock(step=1.0)
+    assert _time_limited(running, time_limit=0.0, samples=12).passes == 12
 
 
 def test_progress_and_updates_are_reported():
