@@ -1,7 +1,5 @@
 """Rendering through Blender: ``bpy.ops.render.render()`` with the PLANELIGHT
 engine fills the Combined pass, shows progress, cancels, and survives bad input."""
-import time
-
 import numpy as np
 import pytest
 
@@ -96,25 +94,66 @@ def test_same_seed_same_image_any_thread_count(pl):
     c = S.render_planelight(scene, samples=4, seed=8)
     assert np.array_equal(a, b)
     assert not np.array_equal(a, c)
+    for threads in (3, 4):                       # more workers than this machine's 2 cores
+        scene.planelight.threads = threads
+        d = S.render_planelight(scene, samples=4, seed=7)
+        st = pl.engine.render_engine.LAST_STATS
+        assert st["threads"] == threads and st["passes"] == 4 and st["cancelled"] is False
+        assert np.array_equal(a, d), threads
 
 
-def test_escape_cancels_quickly_with_valid_partial_image(engine_module, monkeypatch):
+class FakeClock:
+    """Replaces the core's clock in a render through Blender: ``t`` advances by
+    ``step`` fake seconds each time the core accumulates a batch (its progress
+    callback), so time limits and "Esc after half a second" are counted in
+    batches, not measured on a shared machine."""
+
+    def __init__(self, monkeypatch, pl, step):
+        self.t, self.step, self.batches = 0.0, step, 0
+        renderer = pl.engine.renderer
+        real_render = renderer.render
+        clock = self
+
+        def core_render(*a, **k):
+            user_progress = k.get("progress")
+
+            def progress(fraction, line):
+                clock.batches += 1
+                clock.t += clock.step
+                if user_progress is not None:
+                    user_progress(fraction, line)
+            k["progress"], k["clock"] = progress, clock
+            return real_render(*a, **k)
+        monkeypatch.setattr(renderer, "render", core_render)
+
+    def __call__(self):
+        return self.t
+
+
+# simple_scene(): 48 x 36 = 1728 pixels in batches of 1024: 2 batches a pass
+PER_PASS = 2
+
+
+@pytest.mark.timeout(300)
+def test_escape_cancels_quickly_with_valid_partial_image(pl, engine_module, monkeypatch):
     scene = simple_scene()
-    asked = {"n": 0, "t": None}
+    clock = FakeClock(monkeypatch, pl, step=0.125)             # Esc once 4 batches are in
+    asked = {"n": 0, "batches_at_esc": None}
 
     def esc_after_half_a_second(self):
         asked["n"] += 1
-        if asked["t"] is None:
-            asked["t"] = time.monotonic()
-        return time.monotonic() - asked["t"] > 0.5
+        if clock.t >= 0.5 and asked["batches_at_esc"] is None:
+            asked["batches_at_esc"] = clock.batches
+        return clock.t >= 0.5
     monkeypatch.setattr(engine_module.PlanelightRenderEngine, "cancel_requested",
                         esc_after_half_a_second)
-    t0 = time.monotonic()
     img = S.render_planelight(scene, samples=100000)
-    took = time.monotonic() - t0
-    assert took < 0.5 + 1.5, took                          # Esc honoured within ~1 s
+    workers = scene.planelight.to_render_settings().worker_count()
     st = engine_module.LAST_STATS
-    assert st["cancelled"] is True and 0 < st["passes"] < 100000
+    assert st["cancelled"] is True and asked["batches_at_esc"] == 4
+    # Esc honoured: only the batches already in flight (2 x workers) end after it
+    assert clock.batches - asked["batches_at_esc"] <= 2 * workers, (clock.batches, asked)
+    assert st["passes"] == 4 // PER_PASS                    # passes completed before Esc
     assert np.isfinite(img).all() and img.mean() > 0.05    # the partial image is kept
     assert any("cancelled" in m for _, m in engine_module.LAST_REPORTS)
 
@@ -127,14 +166,22 @@ def test_escape_during_export_renders_nothing(engine_module, monkeypatch):
     assert engine_module.LAST_REPORTS == [("INFO", "Planelight: render cancelled during export")]
 
 
-def test_time_limit_stops_the_render(engine_module):
-    scene = simple_scene(24, 18)
+@pytest.mark.timeout(300)
+def test_time_limit_stops_the_render(pl, engine_module, monkeypatch):
+    """1/8 fake second a batch and a 1 s limit: the limit is seen at the check
+    after the 9th batch (the clock counted 8); only the 2 x workers - 1 other
+    batches in flight end after it."""
+    scene = simple_scene(48, 36)
+    clock = FakeClock(monkeypatch, pl, step=0.125)
     scene.planelight.time_limit = 1.0
     scene.planelight.samples = 100000
-    t0 = time.monotonic()
     bpy.ops.render.render()
-    assert time.monotonic() - t0 < 4.0
-    assert 1 <= engine_module.LAST_STATS["passes"] < 100000
+    workers = scene.planelight.to_render_settings().worker_count()
+    st = engine_module.LAST_STATS
+    assert st["cancelled"] is False
+    assert 9 <= clock.batches <= 9 + 2 * workers - 1, clock.batches
+    assert st["passes"] == clock.batches // PER_PASS, (st["passes"], clock.batches)
+    assert st["wall_seconds"] == 0.125 * clock.batches          # on the fake clock
 
 
 # ---------------------------------------------------------------------------
