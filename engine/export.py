@@ -18,7 +18,7 @@ Decisions (each also visible as a warning to the user when it applies):
   warned about and ignored.
 - Cameras: perspective only.  Orthographic and panoramic cameras raise
   ``SceneError``; rendering them as a pinhole would silently give a
-  different picture.
+  different picture.  Depth of field is ignored (pinhole), with a warning.
 - Materials: Diffuse BSDF -> DIFFUSE(color); Glossy BSDF -> MIRROR(color)
   (roughness > 0 warned, rendered as a perfect mirror); Glass BSDF ->
   GLASS(color, IOR) (roughness > 0 warned, smooth); Principled BSDF:
@@ -293,7 +293,7 @@ def render_size(scene) -> Tuple[int, int]:
             max(1, r.resolution_y * r.resolution_percentage // 100))
 
 
-def export_camera(depsgraph, scene) -> CameraData:
+def export_camera(depsgraph, scene, warn: Optional[_Warnings] = None) -> CameraData:
     cam_obj = scene.camera
     if cam_obj is None:
         raise SceneError("Scene has no camera: add a camera and make it the active scene camera")
@@ -306,6 +306,11 @@ def export_camera(depsgraph, scene) -> CameraData:
                                                                  cam_eval.data.type.lower())
         raise SceneError(f"Camera '{cam_obj.name}' is {kind}; Planelight "
                          f"renders perspective (pinhole) cameras only")
+    dof = getattr(cam_eval.data, "dof", None)
+    if warn is not None and dof is not None and dof.use_dof:
+        warn.add(f"Camera '{cam_obj.name}' has depth of field enabled (f-stop "
+                 f"{dof.aperture_fstop:.3g}); ignored: Planelight renders a pinhole camera, "
+                 f"everything in focus")
     w, h = render_size(scene)
     r = scene.render
     proj = cam_eval.calc_matrix_camera(depsgraph, x=w, y=h,
@@ -520,7 +525,7 @@ def export_scene(depsgraph, scene=None, cancel: Optional[Callable[[], bool]] = N
     """
     scene = scene if scene is not None else depsgraph.scene
     warn = _Warnings()
-    camera = export_camera(depsgraph, scene)
+    camera = export_camera(depsgraph, scene, warn)
     environment = export_environment(scene, warn)
 
     mats = _MaterialTable(warn)

@@ -66,13 +66,14 @@ def _time_limited(clock, time_limit, samples, threads=2):
 @pytest.mark.timeout(120)
 @pytest.mark.parametrize("threads", [1, 2, 3])
 def test_time_limit_stops_the_render(threads):
-    """1 fake second a batch and a 10.5 s limit: the limit is seen after the
-    11th batch; at most the 2 x threads batches already in flight finish."""
+    """1 fake second a batch and a 10.5 s limit: the limit is seen at the check
+    after the 12th batch (the clock has counted 11 when it runs); then only
+    the 2 x threads - 1 other batches already in flight finish."""
     clock = BatchClock(step=1.0)
     r = _time_limited(clock, time_limit=10.5, samples=100000, threads=threads)
     assert not r.cancelled
-    limit_batch = 11
-    assert limit_batch <= clock.batches <= limit_batch + 2 * threads, clock.batches
+    limit_batch = 12
+    assert limit_batch <= clock.batches <= limit_batch + 2 * threads - 1, clock.batches
     assert r.passes == clock.batches // TL_PER_PASS, (r.passes, clock.batches)
     assert r.stats["wall_seconds"] == clock.batches * 1.0      # measured on the given clock
 

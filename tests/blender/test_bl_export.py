@@ -522,3 +522,157 @@ def test_export_can_be_cancelled_and_reports_progress(pl):
     export(scene, progress=lambda f, s: seen.append((f, s)))
     assert seen and seen[-1][0] == 1.0 and seen[-1][1].endswith("objects")
     assert "/" in seen[-1][1]
+
+
+# ---------------------------------------------------------------------------
+# per-polygon material slots, hidden objects, textured inputs, depth of field
+
+def test_per_polygon_material_slots(pl):
+    """A cube with four slots: two mesh-linked, one empty, one linked to the
+    object (overriding the mesh's); faces pick their slot by material_index,
+    and an index past the last slot uses the last one (as Cycles clamps)."""
+    from planelight.engine.scene_data import DIFFUSE
+    scene = basic_scene()
+    cube = S.add_cube(scene, "Slotted")
+    red = S.material("Red", "DIFFUSE", (0.8, 0.1, 0.1))
+    green = S.material("Green", "DIFFUSE", (0.1, 0.8, 0.1))
+    blue = S.material("Blue", "DIFFUSE", (0.1, 0.1, 0.8))
+    on_mesh = S.material("OnMesh", "DIFFUSE", (0.5, 0.5, 0.0))
+    me = cube.data
+    me.materials.append(red)
+    me.materials.append(green)
+    me.materials.append(None)              # an empty slot
+    me.materials.append(on_mesh)
+    cube.material_slots[3].link = "OBJECT"
+    cube.material_slots[3].material = blue  # the object's material wins in slot 3
+    # faces of add_cube: -Z, +Z, -Y, +X, +Y, -X
+    index = [0, 1, 1, 2, 3, 9]             # 9: past the last slot
+    for poly, k in zip(me.polygons, index):
+        poly.material_index = k
+    d = export(scene)
+    m = d.materials
+    want = {(0, 0, -1): "Red", (0, 0, 1): "Green", (0, -1, 0): "Green",
+            (1, 0, 0): "<default gray>", (0, 1, 0): "Blue", (-1, 0, 0): "Blue"}
+    assert d.num_triangles == 12
+    ng = np.cross(d.vertices[d.triangles[:, 1]] - d.vertices[d.triangles[:, 0]],
+                  d.vertices[d.triangles[:, 2]] - d.vertices[d.triangles[:, 0]])
+    ng = np.round(ng / np.linalg.norm(ng, axis=1, keepdims=True)).astype(int)
+    for n, mid in zip(map(tuple, ng), d.material):
+        assert m.names[mid] == want[n], (n, m.names[mid])
+    assert "OnMesh" not in m.names                    # overridden in its only slot
+    gray = m.names.index("<default gray>")
+    assert m.kind[gray] == DIFFUSE and np.allclose(m.color[gray], 0.8)
+    assert np.allclose(m.color[m.names.index("Blue")], (0.1, 0.1, 0.8))
+
+
+def test_per_polygon_slots_check_sees_a_swap(pl):
+    """The face-by-face check above is not vacuous: swapping two faces'
+    material_index changes what it reads."""
+    scene = basic_scene()
+    cube = S.add_cube(scene, "Slotted")
+    for mat in (S.material("A", "DIFFUSE"), S.material("B", "DIFFUSE")):
+        cube.data.materials.append(mat)
+    cube.data.polygons[0].material_index = 1
+    d = export(scene)
+    names = [d.materials.names[k] for k in d.material]
+    assert names.count("B") == 2 and names.count("A") == 10
+
+
+def _rendered_scene_data(pl, monkeypatch, scene):
+    """The SceneData the exporter builds inside a real render (the render
+    depsgraph: hide_render and view-layer visibility as a render sees them)."""
+    eng = pl.engine.render_engine
+    seen = []
+    real = eng.export_scene
+
+    def spy(*a, **k):
+        seen.append(real(*a, **k))
+        return seen[-1]
+    monkeypatch.setattr(eng, "export_scene", spy)
+    S.render_planelight(scene, samples=1)
+    assert len(seen) == 1
+    return seen[0]
+
+
+def test_hidden_objects_follow_render_visibility(pl, monkeypatch):
+    scene = basic_scene()
+    scene.render.resolution_x, scene.render.resolution_y = 16, 12
+    shown = ["Plain", "ViewportDisabled", "EyeHidden", "InViewportHiddenCollection"]
+    hidden = ["RenderDisabled", "InRenderDisabledCollection", "InExcludedCollection"]
+    obs = {}
+    for i, name in enumerate(shown + hidden):
+        obs[name] = S.add_cube(scene, name, location=(2 * i - 6, 3, 0), size=0.3)
+    obs["ViewportDisabled"].hide_viewport = True          # monitor icon: still rendered
+    obs["EyeHidden"].hide_set(True)                       # eye icon: still rendered
+    obs["RenderDisabled"].hide_render = True              # camera icon: not rendered
+    for cname, obname in (("ViewportOff", "InViewportHiddenCollection"),
+                          ("RenderOff", "InRenderDisabledCollection"),
+                          ("Excluded", "InExcludedCollection")):
+        coll = bpy.data.collections.new(cname)
+        scene.collection.children.link(coll)
+        scene.collection.objects.unlink(obs[obname])
+        coll.objects.link(obs[obname])
+    bpy.data.collections["ViewportOff"].hide_viewport = True
+    bpy.data.collections["RenderOff"].hide_render = True
+    bpy.context.view_layer.layer_collection.children["Excluded"].exclude = True
+    d = _rendered_scene_data(pl, monkeypatch, scene)
+    assert sorted(d.object_names) == sorted(shown), d.object_names
+    assert d.num_triangles == 12 * len(shown)
+    # the check tells the depsgraphs apart: the viewport's shows another set
+    viewport = export(scene).object_names
+    assert "ViewportDisabled" not in viewport and "RenderDisabled" in viewport, viewport
+
+
+def test_textured_inputs_warn_and_use_the_socket_value(pl):
+    """An Image Texture into a BSDF color input: the exporter warns (naming the
+    material, the input and the node) and uses the socket's own constant."""
+    from planelight.engine.scene_data import DIFFUSE
+    scene = basic_scene()
+    img = bpy.data.images.new("Checker", 8, 8)
+    cases = (("TexDiffuse", "DIFFUSE", "Color", (0.2, 0.5, 0.7)),
+             ("TexPrincipled", "PRINCIPLED", "Base Color", (0.6, 0.3, 0.1)))
+    for i, (name, kind, sock, color) in enumerate(cases):
+        mat = S.material(name, kind, color)
+        nt = mat.node_tree
+        bsdf = next(n for n in nt.nodes if n.type.startswith("BSDF"))
+        tex = nt.nodes.new("ShaderNodeTexImage")
+        tex.name = f"Image {name}"
+        tex.image = img
+        nt.links.new(tex.outputs["Color"], bsdf.inputs[sock])
+        S.assign(S.add_cube(scene, "Ob" + name, location=(3 * i, 0, 0), size=0.5), mat)
+    d = export(scene)
+    m = d.materials
+    for (name, _, sock, color), bsdf_name in zip(cases, ("Diffuse BSDF", "Principled BSDF")):
+        k = m.names.index(name)
+        assert m.kind[k] == DIFFUSE and np.allclose(m.color[k], color, atol=1e-6), name
+        w = [x for x in d.warnings if f"'{name}'" in x]
+        assert len(w) == 1, d.warnings
+        assert f"input '{sock}' of node '{bsdf_name}' is linked" in w[0], w[0]
+        assert "socket's own value" in w[0], w[0]
+
+
+def test_untextured_material_does_not_warn(pl):
+    """The textured-input warning is not raised for constant inputs."""
+    scene = basic_scene()
+    S.assign(S.add_cube(scene), S.material("Plain", "PRINCIPLED", (0.6, 0.3, 0.1)))
+    d = export(scene)
+    assert not [w for w in d.warnings if "linked" in w], d.warnings
+
+
+@pytest.mark.parametrize("use_dof", [True, False])
+def test_camera_depth_of_field_is_warned_as_ignored(pl, monkeypatch, use_dof):
+    scene = basic_scene()
+    scene.render.resolution_x, scene.render.resolution_y = 16, 12
+    S.add_cube(scene)
+    cam = scene.camera.data
+    cam.dof.use_dof = use_dof
+    cam.dof.aperture_fstop = 1.4
+    cam.dof.focus_distance = 3.0
+    d = _rendered_scene_data(pl, monkeypatch, scene)
+    dof = [w for w in d.warnings if "depth of field" in w]
+    if use_dof:
+        assert len(dof) == 1 and "'Camera'" in dof[0] and "pinhole" in dof[0], d.warnings
+        reports = pl.engine.render_engine.LAST_REPORTS
+        assert ("WARNING", f"Planelight: {dof[0]}") in reports, reports
+    else:
+        assert not dof, d.warnings
