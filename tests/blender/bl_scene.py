@@ -92,6 +92,20 @@ def add_cube(scene, name="Cube", location=(0, 0, 0), size=1.0, smooth=False):
     return ob
 
 
+def add_open_box(scene, name="Room", half=1.0):
+    """A cube of half-size ``half`` around the origin without its top (+Z)
+    face: a room open to the sky, where light bounces between the walls."""
+    ob = add_cube(scene, name, size=half)
+    me = ob.data
+    # drop the +Z face (index 1 in add_cube's face order)
+    verts = [tuple(v.co) for v in me.vertices]
+    faces = [tuple(p.vertices) for p in me.polygons if p.index != 1]
+    me.clear_geometry()
+    me.from_pydata(verts, [], faces)
+    me.update()
+    return ob
+
+
 def add_plane(scene, name="Ground", size=10.0, z=0.0):
     s = size
     return _mesh_object(scene, name, [(-s, -s, z), (s, -s, z), (s, s, z), (-s, s, z)],

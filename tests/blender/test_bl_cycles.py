@@ -4,7 +4,7 @@ Both render K independent seeds; region means are compared with their
 combined standard error, |a - b| < 4 sqrt(se_a^2 + se_b^2) (DESIGN.md sec. 8,
 plus the small texture-filtering floor explained in ``bl_scene.REL_FLOOR``).
 Each comparison is also run against a deliberately wrong Planelight variant
-that must fail the same check.  Cycles: CPU, BOX filter width 1, no
+that must fail the same check (for max_bounces: Planelight one bounce off).  Cycles: CPU, BOX filter width 1, no
 denoising, no clamping, no adaptive sampling, bounces matching ours.
 """
 import os
@@ -201,3 +201,54 @@ def test_small_scene_light_tracer_matches_cycles(cycles_small, domain, direction
     ours = [S.render_planelight(scene, samples=64, seed=k, method="LIGHT") for k in range(6)]
     _assert_agree(ours, cycles_small, 3, 4, f"LIGHT {domain}/{directions}")
     _assert_agree(ours, cycles_small, 6, 8, f"LIGHT {domain}/{directions} (fine regions)")
+
+
+# ---------------------------------------------------------------------------
+# (d) max_bounces with Cycles' meaning (0 = direct light only): a room open to
+# the sky, where each bounce between the walls adds light
+
+BOUNCES = (0, 1, 3)
+
+
+def _room_scene():
+    scene = S.fresh(32, 24)
+    S.add_camera(scene, (-0.5, -0.6, 0.8), (0.6, 0.7, -0.8), lens=20)
+    S.world_color(scene, (1.0, 0.9, 0.8))
+    room = S.add_open_box(scene, "Room", half=1.0)
+    S.assign(room, S.material("Wall", "DIFFUSE", (0.8, 0.8, 0.8)))
+    room.data.materials.append(S.material("RedWall", "DIFFUSE", (0.8, 0.3, 0.2)))
+    room.data.polygons[2].material_index = 1           # one wall red: colour bleeding
+    return scene
+
+
+def _room_renders(engine, max_bounces, k=K, samples=64):
+    scene = _room_scene()
+    fn = S.render_planelight if engine == "planelight" else S.render_cycles
+    return [fn(scene, samples=samples, seed=i, max_bounces=max_bounces) for i in range(k)]
+
+
+@pytest.fixture(scope="module")
+def cycles_room(planelight_addon):
+    return {b: _room_renders("cycles", b) for b in BOUNCES}
+
+
+@pytest.fixture(scope="module")
+def planelight_room(planelight_addon):
+    return {b: _room_renders("planelight", b) for b in range(max(BOUNCES) + 2)}
+
+
+@pytest.mark.parametrize("max_bounces", BOUNCES)
+def test_max_bounces_matches_cycles(cycles_room, planelight_room, max_bounces):
+    z = _assert_agree(planelight_room[max_bounces], cycles_room[max_bounces], 3, 4,
+                      f"open room, max_bounces {max_bounces}")
+    print(f"[cycles] room max_bounces {max_bounces}: z max {z.max():.2f}")
+
+
+@pytest.mark.parametrize("max_bounces,off", [(b, o) for b in BOUNCES for o in (-1, 1)
+                                              if b + o >= 0])
+def test_max_bounces_check_catches_off_by_one(cycles_room, planelight_room, max_bounces, off):
+    """Planelight at max_bounces B + off against Cycles at B must fail the check
+    (the smallest error: B = 3 rendered with 4 bounces)."""
+    z, *_ = S.agreement(planelight_room[max_bounces + off], cycles_room[max_bounces], 3, 4)
+    print(f"[cycles] room Cycles {max_bounces} vs ours {max_bounces + off}: z max {z.max():.1f}")
+    assert z.max() > Z_MAX, f"bounce count off by {off} not detected (z {z.max():.1f})"
