@@ -33,7 +33,8 @@ def test_cancel_leaves_a_valid_partial_image(method):
 
     r = render(sc, RenderSettings(method=method, samples=1000), cancel=lambda: len(done) >= 3,
                progress=lambda f, s: done.append(f), batch_pixels=512)
-    assert r.cancelled and r.passes < 1000
+    # 3072 pixels in batches of 512: Esc comes inside the first of 1000 passes
+    assert r.cancelled and r.passes == 0, (r.passes, len(done))
     assert np.isfinite(r.image).all() and r.image.max() > 0
 
 
