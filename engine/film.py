@@ -3,6 +3,14 @@
 The image is the sum of two unbiased estimates (DESIGN.md sec. 6):
 camera samples averaged per pixel, and splats divided by the number of light
 paths emitted (the N of sec. 5).  Rows run bottom to top.
+
+Non-finite estimates are counted where they enter, never silently hidden: a
+camera sample that is NaN or Inf is dropped (it adds nothing, but still counts
+as a sample, like a path that found no light), and the light tracer drops its
+non-finite splats before binning and passes their count to ``add_light``.
+The final guard in ``image()`` counts the pixels that still end up non-finite
+(overflow of finite sums).  ``warnings()`` turns the counts into a message for
+the user; the renderer puts the counts in its stats.
 """
 from __future__ import annotations
 
@@ -19,14 +27,39 @@ class Film:
         self.light_paths = 0
         self.overflowed = False          # some pixel beyond float32: clipped on output
         self.nonfinite = 0               # pixels whose estimate was NaN or Inf
+        self.nonfinite_samples = 0       # camera samples that were NaN or Inf (dropped)
+        self.nonfinite_splats = 0        # light splats that were NaN or Inf (dropped)
 
     def add_camera(self, pixels: np.ndarray, radiance: np.ndarray):
+        bad = ~np.isfinite(radiance).all(axis=1)
+        if bad.any():
+            self.nonfinite_samples += int(bad.sum())
+            radiance = np.where(bad[:, None], 0.0, radiance)
         self.camera_sum[pixels] += radiance
         self.camera_count[pixels] += 1
 
-    def add_light(self, splats: np.ndarray, paths: int):
+    def add_light(self, splats: np.ndarray, paths: int, nonfinite: int = 0):
+        """``nonfinite``: splats of these paths the tracer dropped as NaN or Inf."""
         self.light_sum += splats
         self.light_paths += int(paths)
+        self.nonfinite_splats += int(nonfinite)
+
+    def warnings(self) -> list:
+        """Say how many estimates were NaN or Inf (each one is a bug somewhere)."""
+        out = []
+        if self.nonfinite_samples or self.nonfinite_splats:
+            parts = []
+            if self.nonfinite_samples:
+                parts.append(f"{self.nonfinite_samples} of {int(self.camera_count.sum())} "
+                             f"camera samples")
+            if self.nonfinite_splats:
+                parts.append(f"{self.nonfinite_splats} light-path splats")
+            out.append(f"{' and '.join(parts)} were NaN or infinite and were dropped, so "
+                       f"the image is too dark where they fell. This is a bug in the "
+                       f"renderer or its input: please report it with the scene.")
+        if self.nonfinite:
+            out.append(f"{self.nonfinite} pixels were NaN or infinite and were set to black.")
+        return out
 
     def image(self) -> np.ndarray:
         img = self.camera_sum / np.maximum(self.camera_count, 1)[:, None]

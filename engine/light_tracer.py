@@ -57,6 +57,7 @@ class LightBatch:
     splats: int
     splat_sum: float           # sum of splat luminances (before / N)
     splat_max: float
+    nonfinite: int = 0         # splats dropped because they were NaN or Inf (not in splats)
 
 
 class LightTracer:
@@ -111,6 +112,7 @@ class LightTracer:
         reached = np.zeros(n, bool)
         hit_scene = 0
         splats, splat_sum, splat_max = 0, 0.0, 0.0
+        nonfinite = 0                                # NaN/Inf splats, dropped before binning
 
         while len(lane):
             ctx.check_cancel()
@@ -143,13 +145,18 @@ class LightTracer:
                         dd, cc = dist[live][vis], cos_c[live][vis]
                         scale = 1.0 / (dd * dd * cam.pixel_area * cc ** 3)
                         contrib = beta[sel] * f[live][vis] * scale[:, None]
-                        splat_pix.append(pix[live][vis])
+                        spix = pix[live][vis]
+                        fin = np.isfinite(contrib).all(axis=1)
+                        if not fin.all():                 # dropped, counted (film.py)
+                            nonfinite += int((~fin).sum())
+                            sel, spix, contrib = sel[fin], spix[fin], contrib[fin]
+                        splat_pix.append(spix)
                         splat_val.append(contrib)
                         reached[lane[sel]] = True
                         lum = contrib @ np.array([0.2126, 0.7152, 0.0722])
                         splats += len(lum)
                         splat_sum += float(lum.sum())
-                        splat_max = max(splat_max, float(lum.max()))
+                        splat_max = max(splat_max, float(lum.max(initial=0.0)))
 
             # 4. Continue the light path (adjoint BSDF sampling).
             go = depth < max_vertices
@@ -176,7 +183,7 @@ class LightTracer:
                 image[:, c] = np.bincount(px, weights=val[:, c], minlength=npix)
         return LightBatch(image=image, paths=n, hit_scene=hit_scene,
                           reached_camera=int(reached.sum()), splats=splats,
-                          splat_sum=splat_sum, splat_max=splat_max)
+                          splat_sum=splat_sum, splat_max=splat_max, nonfinite=nonfinite)
 
     # -- statistics ----------------------------------------------------------
     def record(self, b: LightBatch):

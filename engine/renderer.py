@@ -52,7 +52,11 @@ def _run_batch(ctx, tracer, pass_index, batch, pixels):
 
 
 def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=None,
-           update=None, batch_pixels: int = BATCH_PIXELS) -> RenderResult:
+           update=None, batch_pixels: int = BATCH_PIXELS, prepare=None) -> RenderResult:
+    """``prepare(ctx, tracer)``, if given, is called once the context (and in
+    LIGHT mode the light tracer, else None) is built, before the first pass:
+    tests instrument one render's own instances through it (a deliberately
+    wrong estimator), never a shared module."""
     t_start = time.perf_counter()
     try:
         ctx = RenderContext(scene, settings, cancel)
@@ -61,10 +65,14 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
             from .light_tracer import LightTracer
             tracer = LightTracer(ctx)
             ctx.check_cancel()
+        if prepare is not None:
+            prepare(ctx, tracer)
     except Cancelled:
         cam = scene.camera
         return RenderResult(image=np.zeros((cam.height, cam.width, 3), np.float32), passes=0,
-                            cancelled=True, stats={"setup_seconds": time.perf_counter() - t_start})
+                            cancelled=True, stats={"setup_seconds": time.perf_counter() - t_start,
+                                                   "nonfinite_pixels": 0, "nonfinite_samples": 0,
+                                                   "nonfinite_splats": 0})
     s = ctx.settings
     cam = ctx.camera
     film = Film(cam.width, cam.height)
@@ -116,7 +124,7 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
             busy += dt
             film.add_camera(pix, radiance)
             if light is not None:
-                film.add_light(light.image, light.paths)
+                film.add_light(light.image, light.paths, light.nonfinite)
                 tracer.record(light)
             done += 1
             if cancel is not None and not cancelled and cancel():
@@ -152,8 +160,10 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         "rays_per_second": ctx.accel.rays / wall if wall > 0 else 0.0,
         "embree_share": ctx.accel.embree_seconds / busy if busy > 0 else 0.0,
         "nonfinite_pixels": film.nonfinite,
+        "nonfinite_samples": film.nonfinite_samples,     # dropped camera samples
+        "nonfinite_splats": film.nonfinite_splats,       # dropped light splats
     }
-    warnings = list(ctx.warnings)
+    warnings = list(ctx.warnings) + film.warnings()
     if film.overflowed:
         warnings.append("Some pixels exceed the float32 range and were clipped to 3.4e38; "
                         "check the world strength and the environment image.")

@@ -7,13 +7,38 @@ from engine.renderer import render
 from engine.settings import RenderSettings
 
 
+# Counts the renderer keeps of NaN/Inf estimates (engine/film.py): camera samples
+# and light splats dropped where they arise, and pixels the film's last guard zeroed.
+NONFINITE_STATS = ("nonfinite_samples", "nonfinite_splats", "nonfinite_pixels")
+
+
+def nonfinite_counts(result) -> dict:
+    """{name: count} from a RenderResult or a stats dict (Blender's LAST_STATS);
+    a missing count is None, so that it fails ``assert_clean``."""
+    stats = result.stats if hasattr(result, "stats") else result
+    return {k: stats.get(k) for k in NONFINITE_STATS}
+
+
+def assert_clean(result, image=None):
+    """No estimate of this render was NaN or Inf, and its image is finite.
+
+    ``np.isfinite(image)`` alone proves nothing: the film drops non-finite
+    estimates, so a renderer returning NaN for every sample gives a black,
+    finite image.  The counts are what show it."""
+    counts = nonfinite_counts(result)
+    assert all(isinstance(v, int) and v == 0 for v in counts.values()), counts
+    img = result.image if image is None and hasattr(result, "image") else image
+    if img is not None:
+        assert np.isfinite(img).all()
+
+
 def render_seeds(scene, K=8, **settings):
     """K independent renders -> (K, H, W, 3)."""
     base = settings.pop("seed", 0)
     out = []
     for k in range(K):
         r = render(scene, RenderSettings(seed=base * 1000 + k, **settings))
-        assert np.isfinite(r.image).all()
+        assert_clean(r)
         out.append(r.image.astype(np.float64))
     return np.stack(out)
 
