@@ -25,6 +25,7 @@ from .scene_data import DIFFUSE
 
 LOW_SHARE = 1e-3    # warn when fewer light paths than this share reach the camera ...
 LOW_SHARE_MIN_PATHS = 4096     # ... out of at least this many
+VIEW_PROBE = 64     # at most VIEW_PROBE^2 pixel-centre rays find what the light tracer covers
 MAX_BOXES = 32      # BOXES tests every photon's line against each box: keep K small
 
 
@@ -70,6 +71,25 @@ class LightTracer:
         self.directions = ctx.env.sampler(s.direction_sampling, area=self.region.area)
         self._totals = dict(paths=0, hit_scene=0, reached_camera=0, splats=0,
                             splat_sum=0.0, splat_max=0.0)
+        self.diffuse_view_share = self._diffuse_view_share(ctx)
+
+    @staticmethod
+    def _diffuse_view_share(ctx) -> float:
+        """Share of the image whose first camera vertex is diffuse: the part only
+        the light tracer renders (DESIGN.md sec. 6), from pixel-centre rays on a
+        grid of at most VIEW_PROBE x VIEW_PROBE pixels."""
+        cam, accel = ctx.camera, ctx.accel
+        if not accel.num_prims:
+            return 0.0
+        xs = np.unique(np.linspace(0, cam.width - 1, min(cam.width, VIEW_PROBE)).astype(int))
+        ys = np.unique(np.linspace(0, cam.height - 1, min(cam.height, VIEW_PROBE)).astype(int))
+        X, Y = np.meshgrid(xs + 0.5, ys + 0.5)
+        o, d = cam.generate_rays(X.ravel(), Y.ravel())
+        h = accel.intersect(o, d)
+        if not h.hit.any():
+            return 0.0
+        kind = ctx.mat_kind[accel.material[h.prim[h.hit]]]
+        return float((kind == DIFFUSE).sum()) / len(d)
 
     @staticmethod
     def _object_boxes(accel):
@@ -198,14 +218,25 @@ class LightTracer:
     def warnings(self) -> list:
         """Say so when plane sampling wastes nearly every light path."""
         t = self._totals
+        if t["paths"] and not t["reached_camera"] and self.diffuse_view_share > 0:
+            # However few paths were traced: this part of the image is black, not noisy.
+            return [f"None of the {t['paths']} light paths reached the camera, so the surfaces "
+                    f"it sees directly ({self.diffuse_view_share:.0%} of the image, rendered by "
+                    f"the light tracer alone) are black. If the scene bounds "
+                    f"({self._bounds_size():.3g} across) are much larger than what the camera "
+                    f"sees, render with the PATH method (BOXES helps only when the bounds come "
+                    f"from many separate objects)."]
         if t["paths"] >= LOW_SHARE_MIN_PATHS and t["reached_camera"] < LOW_SHARE * t["paths"]:
-            size = float(np.max(self.region.box[1] - self.region.box[0]))
+            size = self._bounds_size()
             return [f"Only {t['reached_camera']} of {t['paths']} light paths reached the camera "
                     f"({t['reached_camera'] / t['paths']:.1e}), so the light-traced part of the "
                     f"image is very noisy. If the scene bounds ({size:.3g} across) are much "
                     f"larger than what the camera sees, try the BOXES plane region or the "
                     f"PATH method."]
         return []
+
+    def _bounds_size(self) -> float:
+        return float(np.max(self.region.box[1] - self.region.box[0]))
 
     def summary(self) -> dict:
         t = self._totals
@@ -214,6 +245,7 @@ class LightTracer:
             "light_paths": t["paths"],
             "photon_hit_share": t["hit_scene"] / n,
             "photon_camera_share": t["reached_camera"] / n,
+            "diffuse_view_share": self.diffuse_view_share,
             "splat_weight_mean": t["splat_sum"] / max(t["splats"], 1),
             "splat_weight_max": t["splat_max"],
             "plane_domain": self.ctx.settings.plane_domain,

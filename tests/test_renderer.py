@@ -6,6 +6,7 @@ import scenes
 from engine.renderer import render
 from engine.scene_data import EnvironmentData, SceneError
 from engine.settings import RenderSettings
+from stats import assert_clean
 
 
 @pytest.mark.parametrize("method", ["PATH", "LIGHT"])
@@ -28,7 +29,8 @@ def test_cancel_leaves_a_valid_partial_image(method):
     r = render(sc, RenderSettings(method=method, samples=1000), cancel=lambda: len(done) >= 3,
                progress=lambda f, s: done.append(f), batch_pixels=512)
     assert r.cancelled and r.passes < 1000
-    assert np.isfinite(r.image).all() and r.image.max() > 0
+    assert_clean(r)
+    assert r.image.max() > 0
 
 
 def test_time_limit_stops_the_render():
@@ -66,7 +68,8 @@ def test_nan_and_degenerate_triangles_give_a_finite_image(method):
     sc.material = np.concatenate([sc.material, [0, 0, 0]]).astype(np.int32)
     sc.object_id = np.concatenate([sc.object_id, [0, 0, 0]]).astype(np.int32)
     r = render(sc, RenderSettings(method=method, samples=2))
-    assert np.isfinite(r.image).all() and r.image.max() > 0
+    assert_clean(r)
+    assert r.image.max() > 0
     assert any("degenerate" in w for w in r.warnings)
 
 
@@ -83,4 +86,4 @@ def test_camera_inside_an_object_is_finite():
     sc.camera = scenes.look_at((0, 0, 0), (0, 1, 0), width=16, height=12)
     for method in ("PATH", "LIGHT"):
         r = render(sc, RenderSettings(method=method, samples=2))
-        assert np.isfinite(r.image).all()
+        assert_clean(r)

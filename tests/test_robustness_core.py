@@ -9,6 +9,7 @@ Lines starting with ``[robustness]`` are the measurements quoted in reports.
 """
 from __future__ import annotations
 
+import functools
 import threading
 import time
 import tracemalloc
@@ -25,6 +26,8 @@ from engine.environment import Environment
 from engine.renderer import render
 from engine.scene_data import DIFFUSE, EnvironmentData
 from engine.settings import RenderSettings
+from stats import assert_clean, region_means, z_scores
+from engine.light_tracer import LOW_SHARE_MIN_PATHS
 
 
 def say(msg):
@@ -112,7 +115,8 @@ def test_cancel_stops_within_a_bounce(monkeypatch, method, when):
     assert probe.flipped and out.cancelled
     if when != "first_batch":
         assert probe.queries > 0                  # the counters see the real queries
-    assert np.isfinite(out.image).all() and out.image.shape == (48, 64, 3)
+    assert_clean(out)
+    assert out.image.shape == (48, 64, 3)
     workers = settings.worker_count()
     # After the flag: each running worker may finish the bounce it is in (one
     # Embree query started), and at most the 2 x workers batches in flight end.
@@ -144,7 +148,8 @@ def test_cancel_is_polled_before_the_embree_build(monkeypatch):
         events.append("poll")
         return True
     out = render(scene, RenderSettings(method="LIGHT", samples=4), cancel=esc)
-    assert out.cancelled and out.passes == 0 and np.isfinite(out.image).all()
+    assert out.cancelled and out.passes == 0
+    assert_clean(out)
     assert events and events[0] == "poll", events
 
 
@@ -219,7 +224,8 @@ def _bad_texel_env():
 def test_nan_inf_negative_texels_warn_and_render_finite(method):
     out = render(two_object_scene(32, 24, env=_bad_texel_env()),
                  RenderSettings(method=method, samples=4, seed=1))
-    assert np.isfinite(out.image).all() and out.image.min() >= 0 and out.image.mean() > 0.05
+    assert_clean(out)
+    assert out.image.min() >= 0 and out.image.mean() > 0.05
     text = " | ".join(out.warnings)
     assert "3 NaN/Inf texels" in text, out.warnings
     assert "8 negative texels" in text, out.warnings
@@ -231,7 +237,8 @@ def test_black_environment_warns_and_renders_black(method, black):
     env = (EnvironmentData(color=np.zeros(3)) if black == "color"
            else EnvironmentData(image=np.zeros((16, 32, 3), np.float32)))
     out = render(two_object_scene(32, 24, env=env), RenderSettings(method=method, samples=2))
-    assert np.isfinite(out.image).all() and not out.image.any()
+    assert_clean(out)
+    assert not out.image.any()
     assert any("environment is black" in w for w in out.warnings), out.warnings
 
 
@@ -252,7 +259,7 @@ def test_millions_of_degenerate_triangles(monkeypatch):
     t0 = time.perf_counter()
     out = render(scene, RenderSettings(method="LIGHT", samples=2, seed=1))
     took = time.perf_counter() - t0
-    assert np.isfinite(out.image).all()
+    assert_clean(out)
     assert any("2000000 degenerate" in w for w in out.warnings), out.warnings
     # the box is there: its pixels are redder than the background (white sky)
     centre = out.image[10:14, 14:18].mean((0, 1))
@@ -274,7 +281,8 @@ def _camera_in_box(method, samples=2):
 def test_camera_inside_object_renders_finite(method):
     out = _camera_in_box(method)
     # a closed box: no light gets in, and nothing breaks
-    assert np.isfinite(out.image).all() and out.image.max() == 0.0
+    assert_clean(out)
+    assert out.image.max() == 0.0
 
 
 def test_camera_inside_object_warns():
@@ -282,36 +290,89 @@ def test_camera_inside_object_warns():
     assert any("inside" in w or "black" in w for w in out.warnings), out.warnings
 
 
-def _huge_ground(half, method, samples, seed=1, width=32, height=24, domain="HULL"):
-    """A ground quad of half-size ``half`` with a unit box on it; the camera
-    sees only a few units around the box."""
+def _huge_ground(half, method, samples, seed=1, width=32, height=24, domain="HULL",
+                 box=True, prepare=None):
+    """A ground quad of half-size ``half`` with a unit box on it (or none); the
+    camera sees only a few units around the box, and only the ground and box."""
     V = np.array([[-half, -half, 0], [half, -half, 0], [half, half, 0], [-half, half, 0]],
                  np.float32)
     F = np.array([[0, 1, 2], [0, 2, 3]], np.int32)
     N = np.broadcast_to(np.float32([0, 0, 1]), (2, 3, 3))
     cam = scenes.look_at((0, -4, 2.5), (0, 0, 0.3), fov_deg=40, width=width, height=height)
     mats = scenes.materials((DIFFUSE, (0.8, 0.8, 0.8)), (DIFFUSE, (0.8, 0.3, 0.2)))
-    parts = [(V, F, N, 0), (*scenes.box((-0.5, -0.5, 0), (0.5, 0.5, 1)), 1)]
+    parts = [(V, F, N, 0)] + ([(*scenes.box((-0.5, -0.5, 0), (0.5, 0.5, 1)), 1)] if box else [])
     scene = scenes.assemble(parts, cam, EnvironmentData(), mats)
     return render(scene, RenderSettings(method=method, samples=samples, seed=seed,
-                                        plane_domain=domain))
+                                        plane_domain=domain), prepare=prepare)
+
+
+# K seeds of 32x24 at 4 spp: 3072 light paths per render, fewer than
+# LOW_SHARE_MIN_PATHS, so the share-based warning alone would stay silent.
+HUGE_K, HUGE_SPP, HUGE_GRID = 8, 4, (2, 2)
+NONE_REACHED = "None of the"          # light_tracer.LightTracer.warnings
+
+
+def _ground_runs(half, method, domain="HULL", box=True, prepare=None):
+    """(results, region means (K, 4)) of HUGE_K seeds."""
+    outs = [_huge_ground(half, method, HUGE_SPP, seed=100 + k, domain=domain, box=box,
+                         prepare=prepare) for k in range(HUGE_K)]
+    for o in outs:
+        assert_clean(o)
+    return outs, region_means(np.stack([o.image.astype(np.float64) for o in outs]), HUGE_GRID)
+
+
+_path_on_huge_ground = functools.lru_cache(maxsize=None)(
+    lambda half: _ground_runs(half, "PATH")[1])
+
+
+def _albedo_scaled(factor):
+    def prepare(ctx, tracer):            # this render's context only
+        ctx.mat_color = ctx.mat_color * factor
+    return prepare
+
+
+def test_huge_ground_path_gives_the_known_answer():
+    """No box: every pixel sees the unoccluded diffuse ground (albedo 0.8)
+    under a uniform sky of radiance 1, so PATH must give 0.8 (DESIGN.md sec. 8);
+    a PATH with the albedo 3% low must fail the same check."""
+    _, path = _ground_runs(5e5, "PATH", box=False)
+    z = z_scores(path, 0.8)
+    _, low = _ground_runs(5e5, "PATH", box=False, prepare=_albedo_scaled(0.97))
+    z_low = z_scores(low, 0.8)
+    say(f"1e6-wide ground, no box, PATH region means {np.round(path.mean(0), 4)} vs 0.8: "
+        f"max z {z.max():.2f}; albedo 3% low: z {np.round(z_low, 1)}")
+    assert (z < 4).all(), z
+    assert not (z_low < 4).all(), z_low
 
 
 @pytest.mark.parametrize("domain", ["HULL", "BOXES"])
-def test_huge_bounds_light_renders_finite(domain, monkeypatch):
-    out = _huge_ground(5e5, "LIGHT", samples=8, domain=domain)
-    assert np.isfinite(out.image).all() and out.image.min() >= 0
-    assert out.stats["photon_hit_share"] > 0.9        # the ground catches nearly every path
-    small = _huge_ground(5.0, "LIGHT", samples=8, domain=domain)
-    say(f"1e6-wide ground, LIGHT {domain} 32x24 8 spp: photons reaching the camera "
-        f"{out.stats['photon_camera_share']:.2e} (a 10-wide ground: "
-        f"{small.stats['photon_camera_share']:.2e}); image mean {out.image.mean():.3f} "
-        f"(10-wide: {small.image.mean():.3f}); warnings {out.warnings}")
+def test_huge_ground_light_is_black_and_says_so(domain):
+    """LIGHT cannot render a 1e6-wide ground seen over a few units: no light path
+    reaches the camera, the image is black where PATH is right.  The test
+    asserts the disagreement and that the user is told (BIDIR will fix it)."""
+    outs, light = _ground_runs(5e5, "LIGHT", domain=domain)
+    path = _path_on_huge_ground(5e5)
+    z = z_scores(light, path)
+    say(f"1e6-wide ground, LIGHT {domain} 32x24 {HUGE_SPP} spp x {HUGE_K}: region means "
+        f"{np.round(light.mean(0), 3)} vs PATH {np.round(path.mean(0), 3)} (min z "
+        f"{z.min():.0f}); photons reaching the camera "
+        f"{max(o.stats['photon_camera_share'] for o in outs):.1e}; warning {outs[0].warnings}")
+    assert (z > 4).all(), z                           # wrong in every region ...
+    for o in outs:
+        assert o.stats["photon_hit_share"] > 0.9      # the ground catches nearly every path
+        assert o.stats["light_paths"] < LOW_SHARE_MIN_PATHS
+        assert any(w.startswith(NONE_REACHED) and "black" in w for w in o.warnings), o.warnings
 
 
-def test_huge_bounds_light_warns_inefficient():
-    out = _huge_ground(5e5, "LIGHT", samples=8)
-    assert any("plane" in w.lower() or "camera" in w.lower() for w in out.warnings), out.warnings
+def test_small_ground_light_agrees_with_path_and_does_not_warn():
+    """The same check on a 10-wide ground: LIGHT agrees with PATH, no warning."""
+    outs, light = _ground_runs(5.0, "LIGHT")
+    path = _path_on_huge_ground(5.0)
+    z = z_scores(light, path)
+    say(f"10-wide ground, LIGHT vs PATH region means: max z {z.max():.2f}; photons reaching "
+        f"the camera {np.mean([o.stats['photon_camera_share'] for o in outs]):.2e}")
+    assert (z < 4).all(), z
+    assert not any(w.startswith(NONE_REACHED) for o in outs for w in o.warnings)
 
 
 def test_huge_bounds_keep_contact_shadows():
@@ -334,4 +395,4 @@ def test_radiance_beyond_float32_range_stays_finite(method):
     env = EnvironmentData(image=np.full((8, 16, 3), 3e38, np.float32), strength=100.0)
     with np.errstate(over="ignore"):
         out = render(two_object_scene(16, 12, env=env), RenderSettings(method=method, samples=1))
-    assert np.isfinite(out.image).all(), int(np.isinf(out.image).sum())
+    assert_clean(out)
