@@ -93,7 +93,10 @@ def _instrument_film():
 
     def image(self):
         bad = ~np.isfinite(self.camera_sum).all(axis=1) | ~np.isfinite(self.light_sum).all(axis=1)
-        _NONFINITE["last"] = int(bad.sum())
+        # + the estimates the film and the light tracer dropped (RenderResult.stats
+        # has the same counts): any of them > 0 is a NaN/Inf the image hides.
+        _NONFINITE["last"] = (int(bad.sum()) + getattr(self, "nonfinite_samples", 0)
+                              + getattr(self, "nonfinite_splats", 0))
         return original(self)
 
     film_mod.Film.image = image

@@ -277,3 +277,12 @@ def agreement(a_images, b_images, ny=3, nx=4, rel_floor=REL_FLOOR):
     mb, sb = mean_and_se(b_images, ny, nx)
     se = np.sqrt(sa ** 2 + sb ** 2 + (rel_floor * np.abs(mb)) ** 2)
     return np.abs(ma - mb) / np.maximum(se, 1e-12), ma, mb, se
+
+
+def assert_clean_render(img=None):
+    """The last Planelight render counted no NaN/Inf camera sample, light splat
+    or pixel (``render_engine.LAST_STATS``), and ``img`` is finite.  A finite
+    image alone proves nothing: the core drops non-finite estimates."""
+    from planelight.engine.render_engine import LAST_STATS
+    from stats import assert_clean
+    assert_clean(dict(LAST_STATS), image=img)

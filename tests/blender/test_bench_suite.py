@@ -30,6 +30,7 @@ def test_suite_names_and_statements():
 def test_scene_builds_and_renders_without_nan(name):
     from engine.renderer import render
     from engine.settings import RenderSettings
+    from stats import assert_clean
     chart._instrument_film()
     scene = scenes.build(name, W, H)
     assert scene.camera is not None and scene.world is not None
@@ -47,7 +48,7 @@ def test_scene_builds_and_renders_without_nan(name):
                                       direction_sampling=dirn))
         label = f"{name} {method} {dom}+{dirn}"
         assert r.image.shape == (H, W, 3), label
-        assert np.isfinite(r.image).all(), label
+        assert_clean(r)
         assert chart._NONFINITE["last"] == 0, f"{label}: NaN/Inf in the film accumulators"
         assert r.image.mean() > 0, label
 

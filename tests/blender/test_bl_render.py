@@ -37,7 +37,8 @@ def test_render_fills_combined(engine_module):
     scene = simple_scene(60, 40, pct=50)                  # 30 x 20 pixels
     img = S.render_planelight(scene, samples=8, seed=1)
     assert img.shape == (20, 30, 3)
-    assert np.isfinite(img).all() and img.min() >= 0 and img.mean() > 0.05
+    S.assert_clean_render(img)
+    assert img.min() >= 0 and img.mean() > 0.05
     # the red ball is in the middle, redder than the rest
     mid = img[8:12, 13:17].mean((0, 1))
     assert mid[0] > 1.5 * mid[1]
@@ -115,7 +116,8 @@ def test_escape_cancels_quickly_with_valid_partial_image(engine_module, monkeypa
     assert took < 0.5 + 1.5, took                          # Esc honoured within ~1 s
     st = engine_module.LAST_STATS
     assert st["cancelled"] is True and 0 < st["passes"] < 100000
-    assert np.isfinite(img).all() and img.mean() > 0.05    # the partial image is kept
+    S.assert_clean_render(img)
+    assert img.mean() > 0.05    # the partial image is kept
     assert any("cancelled" in m for _, m in engine_module.LAST_REPORTS)
 
 
@@ -159,7 +161,7 @@ def test_unsupported_camera_reports_error_without_crash(engine_module):
     errors = [m for lvl, m in engine_module.LAST_REPORTS if lvl == "ERROR"]
     assert errors and "perspective" in errors[0]
     scene.camera.data.type = "PERSP"
-    assert np.isfinite(S.render_planelight(scene, samples=1)).all()
+    S.assert_clean_render(S.render_planelight(scene, samples=1))
 
 
 def test_empty_scene_renders_the_background(engine_module):
@@ -199,7 +201,7 @@ def test_bad_input_renders_finite(engine_module, breakage, tmp_path):
         scene.world = None
         want = "no world"
     img = S.render_planelight(scene, samples=2)
-    assert np.isfinite(img).all()
+    S.assert_clean_render(img)
     warnings = [m for lvl, m in engine_module.LAST_REPORTS if lvl == "WARNING"]
     assert any(want in m for m in warnings), warnings
     assert not [m for lvl, m in engine_module.LAST_REPORTS if lvl == "ERROR"]

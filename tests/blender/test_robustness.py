@@ -22,6 +22,7 @@ import bpy
 
 import bl_scene as S
 from probes import count_work_after_flag
+from stats import assert_clean
 
 
 def say(msg):
@@ -197,7 +198,8 @@ def test_escape_at_any_point(pl, core, eng, monkeypatch, capfd, method, when):
     assert any(m.startswith("Planelight: cancelled after") for _, m in eng.LAST_REPORTS)
     assert "Planelight: cancelled after" in out
     img, _ = S._read_render_result(scene)
-    assert img.shape == (120, 160, 3) and np.isfinite(img).all()
+    assert img.shape == (120, 160, 3)
+    S.assert_clean_render(img)
     if when == "later_pass":
         assert img.mean() > 0.05                            # the partial image is kept
     say(f"Esc {method} {when}: core returned {1e3 * (probe.t_core_return - probe.t_flip):.1f} ms "
@@ -292,7 +294,8 @@ def test_twenty_renders_no_memory_growth_no_embree_leak(pl, core, eng, monkeypat
     footprint = per_render_footprint(tris, verts) / 2 ** 20
     growth = rss[20] - rss[5]
     img, _ = S._read_render_result(scene)
-    assert np.isfinite(img).all() and img.mean() > 0.05
+    S.assert_clean_render(img)
+    assert img.mean() > 0.05
     # every render's context, Accel and Embree scene are gone
     assert len(refs) == 20
     assert all(c() is None and a() is None for c, a in refs)
@@ -387,7 +390,8 @@ def test_two_million_triangles_bounded_memory(pl, core, eng):
                           cancel=cancel)
     t_render = time.perf_counter() - t
     hwm = status_mib("VmHWM")
-    assert np.isfinite(out.image).all() and out.image.mean() > 0.05 and out.passes == 1
+    assert_clean(out)
+    assert out.image.mean() > 0.05 and out.passes == 1
     bound = base + BYTES_PER_TRIANGLE_BOUND * T / 2 ** 20
     assert hwm < bound, (base, hwm_export, hwm, bound)
     # the longest stretch in which Esc would not be noticed (see the report)
@@ -412,7 +416,8 @@ def test_two_million_triangles_bounded_memory(pl, core, eng):
         eng.LAST_REPORTS
     assert not errors_of(eng)
     img, _ = S._read_render_result(scene)
-    assert np.isfinite(img).all() and img.mean() > 0.05
+    S.assert_clean_render(img)
+    assert img.mean() > 0.05
     say(f"2M degenerate triangles (grid scaled to zero in Y) + a cube, bpy render LIGHT 1 spp: "
         f"{t_degenerate:.2f} s, reports {eng.LAST_REPORTS}")
 
@@ -438,7 +443,8 @@ def test_nan_inf_negative_texels_render_finite(eng, method):
     scene = base_scene(24, 18)
     S.world_image(scene, bad_texel_image())
     img = S.render_planelight(scene, samples=2, method=method)
-    assert np.isfinite(img).all() and img.min() >= 0 and img.mean() > 0.05
+    S.assert_clean_render(img)
+    assert img.min() >= 0 and img.mean() > 0.05
     assert not errors_of(eng), eng.LAST_REPORTS
 
 
@@ -455,7 +461,8 @@ def test_black_world_warns_and_renders_black(eng, capfd, method):
     scene = base_scene(24, 18)
     S.world_color(scene, (0.0, 0.0, 0.0))
     img = S.render_planelight(scene, samples=2, method=method)
-    assert np.isfinite(img).all() and img.max() == 0.0
+    S.assert_clean_render(img)
+    assert img.max() == 0.0
     msg = "Planelight: The environment is black: the image will be black."
     assert msg in warnings_of(eng), eng.LAST_REPORTS
     assert msg in capfd.readouterr().out                  # it reached Blender's report
@@ -472,7 +479,8 @@ def camera_in_cube_scene():
 @pytest.mark.parametrize("method", ["PATH", "LIGHT"])
 def test_camera_inside_object_renders_finite(eng, method):
     img = S.render_planelight(camera_in_cube_scene(), samples=2, method=method)
-    assert np.isfinite(img).all() and img.max() == 0.0       # closed: no light gets in
+    S.assert_clean_render(img)
+    assert img.max() == 0.0       # closed: no light gets in
     assert not errors_of(eng), eng.LAST_REPORTS
 
 
@@ -502,7 +510,8 @@ def test_zero_scale_objects(eng, capfd, how):
         want = "Planelight: scene has no geometry: only the background is rendered"
     for method in ("PATH", "LIGHT"):
         img = S.render_planelight(scene, samples=2, method=method)
-        assert np.isfinite(img).all() and img.mean() > 0.05
+        S.assert_clean_render(img)
+        assert img.mean() > 0.05
         assert any(want in m for m in warnings_of(eng)), eng.LAST_REPORTS
         assert not errors_of(eng), eng.LAST_REPORTS
     assert want in capfd.readouterr().out
@@ -515,7 +524,8 @@ def test_huge_ground_plane_light_is_finite(eng):
     scene = base_scene(24, 18, ground=5e5, env="color")
     for method in ("LIGHT", "PATH"):
         img = S.render_planelight(scene, samples=16, method=method)
-        assert np.isfinite(img).all() and img.min() >= 0
+        S.assert_clean_render(img)
+        assert img.min() >= 0
         assert not errors_of(eng), eng.LAST_REPORTS
         st = eng.LAST_STATS
         say(f"1e6-wide ground, bpy {method} 24x18 16 spp: image mean {img.mean():.3f}, "
