@@ -19,6 +19,7 @@ from engine.film import Film
 from engine.renderer import render
 from engine.scene_data import DIFFUSE, EnvironmentData
 from engine.settings import RenderSettings
+from probes import BadEnvironment, nan_camera_paths
 from stats import assert_clean, nonfinite_counts
 
 W, H, SPP = 16, 12, 2
@@ -31,30 +32,6 @@ def small_scene():
     mats = scenes.materials((DIFFUSE, (0.8, 0.8, 0.8)), (DIFFUSE, (0.8, 0.3, 0.2)))
     parts = [(*scenes.quad(size=6.0), 0), (*scenes.box((-0.5, -0.5, 0), (0.5, 0.5, 1)), 1)]
     return scenes.assemble(parts, cam, EnvironmentData(), mats)
-
-
-class BadEnvironment:
-    """Wraps one render's Environment: ``value`` (NaN or Inf) instead of the
-    radiance for directions with z >= ``z_min`` (all of them by default)."""
-
-    def __init__(self, env, value, z_min=-2.0):
-        self._env, self._value, self._z_min = env, value, z_min
-
-    def __getattr__(self, name):
-        return getattr(self._env, name)
-
-    def eval(self, w):
-        L = self._env.eval(w)
-        return np.where((w[:, 2] >= self._z_min)[:, None], self._value, L)
-
-
-def nan_camera_paths(value=np.nan, z_min=-2.0):
-    """prepare(): this render's camera paths see ``value`` in the sky."""
-    def prepare(ctx, tracer):
-        if tracer is not None:              # the light tracer keeps the true sky
-            tracer.ctx = copy.copy(ctx)
-        ctx.env = BadEnvironment(ctx.env, value, z_min)
-    return prepare
 
 
 def inf_light_paths(ctx, tracer):

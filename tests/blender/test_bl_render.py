@@ -205,3 +205,31 @@ def test_bad_input_renders_finite(engine_module, breakage, tmp_path):
     warnings = [m for lvl, m in engine_module.LAST_REPORTS if lvl == "WARNING"]
     assert any(want in m for m in warnings), warnings
     assert not [m for lvl, m in engine_module.LAST_REPORTS if lvl == "ERROR"]
+
+
+def test_nan_estimates_reach_the_user(pl, engine_module, monkeypatch):
+    """NaN camera estimates through Blender: the image stays finite, but the user
+    gets a WARNING naming the count, and the count is in the stats and in the
+    render metadata.  NaN comes from one render's own environment instance,
+    through the core's ``prepare`` hook (the renderer entry is wrapped for this
+    test only)."""
+    import OpenEXR
+    from probes import nan_camera_paths
+    renderer = pl.engine.renderer
+    real = renderer.render
+
+    def core_render(*a, **k):
+        return real(*a, prepare=nan_camera_paths(z_min=0.9), **k)
+    monkeypatch.setattr(renderer, "render", core_render)
+    scene = simple_scene(24, 18)
+    img = S.render_planelight(scene, samples=2)
+    st = engine_module.LAST_STATS
+    n = st["nonfinite_samples"]
+    assert np.isfinite(img).all() and 0 < n < 24 * 18 * 2
+    warn = [m for lvl, m in engine_module.LAST_REPORTS if lvl == "WARNING"]
+    assert any(f"{n} of {24 * 18 * 2} camera samples" in m for m in warn), warn
+    with pytest.raises(AssertionError):
+        S.assert_clean_render(img)
+    _, path = S._read_render_result(scene)
+    header = OpenEXR.File(path).header()
+    assert header.get("planelight.nonfinite_samples") == str(n), sorted(header)
