@@ -124,7 +124,7 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
             busy += dt
             film.add_camera(pix, radiance)
             if light is not None:
-                film.add_light(light.image, light.paths, light.nonfinite)
+                film.add_light(light.image, light.paths, getattr(light, "nonfinite", 0))
                 tracer.record(light)
             done += 1
             if cancel is not None and not cancelled and cancel():
