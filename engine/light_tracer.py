@@ -218,8 +218,9 @@ class LightTracer:
     def warnings(self) -> list:
         """Say so when plane sampling wastes nearly every light path."""
         t = self._totals
-        if t["paths"] and not t["reached_camera"] and self.diffuse_view_share > 0:
+        if t["hit_scene"] and not t["reached_camera"] and self.diffuse_view_share > 0:
             # However few paths were traced: this part of the image is black, not noisy.
+            # (Paths that carried light hit the scene; a black world is reported apart.)
             return [f"None of the {t['paths']} light paths reached the camera, so the surfaces "
                     f"it sees directly ({self.diffuse_view_share:.0%} of the image, rendered by "
                     f"the light tracer alone) are black. If the scene bounds "

@@ -240,6 +240,7 @@ def test_black_environment_warns_and_renders_black(method, black):
     assert_clean(out)
     assert not out.image.any()
     assert any("environment is black" in w for w in out.warnings), out.warnings
+    assert not any(w.startswith(NONE_REACHED) for w in out.warnings), out.warnings
 
 
 def test_millions_of_degenerate_triangles(monkeypatch):
