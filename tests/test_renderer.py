@@ -6,6 +6,7 @@ import scenes
 from engine.renderer import render
 from engine.scene_data import EnvironmentData, SceneError
 from engine.settings import RenderSettings
+from stats import assert_clean
 
 
 @pytest.mark.parametrize("method", ["PATH", "LIGHT"])
@@ -35,7 +36,8 @@ def test_cancel_leaves_a_valid_partial_image(method):
                progress=lambda f, s: done.append(f), batch_pixels=512)
     # 3072 pixels in batches of 512: Esc comes inside the first of 1000 passes
     assert r.cancelled and r.passes == 0, (r.passes, len(done))
-    assert np.isfinite(r.image).all() and r.image.max() > 0
+    assert_clean(r)
+    assert r.image.max() > 0
 
 
 class BatchClock:
@@ -84,7 +86,8 @@ def test_time_limit_never_cuts_the_first_pass():
     clock = BatchClock(step=100.0)                 # the limit is over after one batch
     r = _time_limited(clock, time_limit=1.0, samples=100000)
     assert not r.cancelled and r.passes >= 1
-    assert np.isfinite(r.image).all() and r.image.min() > 0  # every pixel has a sample
+    assert_clean(r)
+    assert r.image.min() > 0                       # every pixel has a sample
 
 
 @pytest.mark.timeout(120)
@@ -125,7 +128,8 @@ def test_nan_and_degenerate_triangles_give_a_finite_image(method):
     sc.material = np.concatenate([sc.material, [0, 0, 0]]).astype(np.int32)
     sc.object_id = np.concatenate([sc.object_id, [0, 0, 0]]).astype(np.int32)
     r = render(sc, RenderSettings(method=method, samples=2))
-    assert np.isfinite(r.image).all() and r.image.max() > 0
+    assert_clean(r)
+    assert r.image.max() > 0
     assert any("degenerate" in w for w in r.warnings)
 
 
@@ -142,4 +146,4 @@ def test_camera_inside_an_object_is_finite():
     sc.camera = scenes.look_at((0, 0, 0), (0, 1, 0), width=16, height=12)
     for method in ("PATH", "LIGHT"):
         r = render(sc, RenderSettings(method=method, samples=2))
-        assert np.isfinite(r.image).all()
+        assert_clean(r)

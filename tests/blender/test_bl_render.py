@@ -35,7 +35,8 @@ def test_render_fills_combined(engine_module):
     scene = simple_scene(60, 40, pct=50)                  # 30 x 20 pixels
     img = S.render_planelight(scene, samples=8, seed=1)
     assert img.shape == (20, 30, 3)
-    assert np.isfinite(img).all() and img.min() >= 0 and img.mean() > 0.05
+    S.assert_clean_render(img)
+    assert img.min() >= 0 and img.mean() > 0.05
     # the red ball is in the middle, redder than the rest
     mid = img[8:12, 13:17].mean((0, 1))
     assert mid[0] > 1.5 * mid[1]
@@ -154,7 +155,8 @@ def test_escape_cancels_quickly_with_valid_partial_image(pl, engine_module, monk
     # Esc honoured: only the batches already in flight (2 x workers) end after it
     assert clock.batches - asked["batches_at_esc"] <= 2 * workers, (clock.batches, asked)
     assert st["passes"] == 4 // PER_PASS                    # passes completed before Esc
-    assert np.isfinite(img).all() and img.mean() > 0.05    # the partial image is kept
+    S.assert_clean_render(img)
+    assert img.mean() > 0.05                                # the partial image is kept
     assert any("cancelled" in m for _, m in engine_module.LAST_REPORTS)
 
 
@@ -206,7 +208,7 @@ def test_unsupported_camera_reports_error_without_crash(engine_module):
     errors = [m for lvl, m in engine_module.LAST_REPORTS if lvl == "ERROR"]
     assert errors and "perspective" in errors[0]
     scene.camera.data.type = "PERSP"
-    assert np.isfinite(S.render_planelight(scene, samples=1)).all()
+    S.assert_clean_render(S.render_planelight(scene, samples=1))
 
 
 def test_empty_scene_renders_the_background(engine_module):
@@ -246,7 +248,35 @@ def test_bad_input_renders_finite(engine_module, breakage, tmp_path):
         scene.world = None
         want = "no world"
     img = S.render_planelight(scene, samples=2)
-    assert np.isfinite(img).all()
+    S.assert_clean_render(img)
     warnings = [m for lvl, m in engine_module.LAST_REPORTS if lvl == "WARNING"]
     assert any(want in m for m in warnings), warnings
     assert not [m for lvl, m in engine_module.LAST_REPORTS if lvl == "ERROR"]
+
+
+def test_nan_estimates_reach_the_user(pl, engine_module, monkeypatch):
+    """NaN camera estimates through Blender: the image stays finite, but the user
+    gets a WARNING naming the count, and the count is in the stats and in the
+    render metadata.  NaN comes from one render's own environment instance,
+    through the core's ``prepare`` hook (the renderer entry is wrapped for this
+    test only)."""
+    import OpenEXR
+    from probes import nan_camera_paths
+    renderer = pl.engine.renderer
+    real = renderer.render
+
+    def core_render(*a, **k):
+        return real(*a, prepare=nan_camera_paths(z_min=0.9), **k)
+    monkeypatch.setattr(renderer, "render", core_render)
+    scene = simple_scene(24, 18)
+    img = S.render_planelight(scene, samples=2)
+    st = engine_module.LAST_STATS
+    n = st["nonfinite_samples"]
+    assert np.isfinite(img).all() and 0 < n < 24 * 18 * 2
+    warn = [m for lvl, m in engine_module.LAST_REPORTS if lvl == "WARNING"]
+    assert any(f"{n} of {24 * 18 * 2} camera samples" in m for m in warn), warn
+    with pytest.raises(AssertionError):
+        S.assert_clean_render(img)
+    _, path = S._read_render_result(scene)
+    header = OpenEXR.File(path).header()
+    assert header.get("planelight.nonfinite_samples") == str(n), sorted(header)
