@@ -1,0 +1,214 @@
+"""Whole scenes, each a function that fills a scene (objects, materials, camera,
+world); the caller makes the empty file and the render settings
+(``primitives.new_scene``, or ``clear_file`` + ``set_resolution``).
+
+- ``BENCH``: the ten scenes of the bench suite (``bench/scenes.py`` says
+  what each is meant to break).  The committed references in
+  ``bench/references/`` were rendered from exactly these scenes: a change of
+  geometry, material, camera or map here makes them stale;
+- ``demo``: the default scene of ``make demo``;
+- ``blender_check``: the scene of ``make test-blender``.
+"""
+from __future__ import annotations
+
+import os
+
+import bpy
+
+from . import maps
+from . import primitives as P
+
+
+# ---------------------------------------------------------------------------
+# the bench suite
+
+def _diffuse_set(scene, ground_half=6.0):
+    """Ground + a sphere + a cube: the shared 'diffuse objects' set."""
+    P.plane(scene, "Ground", ground_half, P.material("ground", "DIFFUSE", (0.5, 0.5, 0.5)))
+    _ball(scene, "Sphere", (-0.7, 0.3, 0.6), 0.6, P.material("red", "DIFFUSE", (0.8, 0.25, 0.2)))
+    P.box(scene, "Cube", (0.8, -0.1, 0.45), 0.45, P.material("green", "DIFFUSE", (0.3, 0.7, 0.3)))
+
+
+def _ball(scene, name, center, radius, mat):
+    """The bench's sphere: 48 segments, 24 rings, smooth."""
+    return P.uv_sphere(scene, name, center, radius, segments=48, rings=24, material=mat)
+
+
+def _glass(name, ior=1.5):
+    return P.material(name, "GLASS", (1.0, 1.0, 1.0), Roughness=0.0, IOR=ior)
+
+
+def bench_furnace(scene):
+    P.world_color(scene, (1.0, 1.0, 1.0), 1.0)
+    _ball(scene, "Sphere", (0, 0, 0), 1.0, P.material("albedo08", "DIFFUSE", (0.8, 0.8, 0.8)))
+    P.camera(scene, (0, -4.5, 0.0), (0, 0, 0), lens=50)
+
+
+def bench_sky_sun(scene):
+    P.world_image(scene, maps.bench_map_path("sky_sun"))
+    _diffuse_set(scene)
+    P.camera(scene, (0.5, -5.5, 2.4), (0, 0, 0.4))
+
+
+def bench_caustic(scene):
+    P.world_image(scene, maps.bench_map_path("caustic"))
+    # a 3 x 3 m plate; the ball lens (IOR 1.5, focal length 1.5 R from its
+    # centre) floats so that the sun's image falls on the plate: a small,
+    # very bright caustic that a camera path only finds by chance
+    P.plane(scene, "Ground", 1.5, P.material("ground", "DIFFUSE", (0.7, 0.7, 0.7)))
+    _ball(scene, "Glass", (0, 0, 0.8), 0.5, _glass("glass", 1.5))
+    P.camera(scene, (0.0, -3.6, 2.6), (0, 0.1, 0.25))
+
+
+def bench_mirror(scene):
+    P.world_image(scene, maps.bench_map_path("soft"))
+    P.plane(scene, "Ground", 6.0, P.material("ground", "DIFFUSE", (0.5, 0.5, 0.5)))
+    # a vertical mirror behind the objects, facing the camera (-Y)
+    m = P.material("mirror", "MIRROR", (0.9, 0.9, 0.9))
+    P.mesh(scene, "Mirror", [(-1.8, 1.2, 0.02), (1.8, 1.2, 0.02), (1.8, 1.2, 2.0),
+                             (-1.8, 1.2, 2.0)], [(0, 3, 2, 1)], m)
+    _ball(scene, "Sphere", (-0.5, 0.0, 0.5), 0.5, P.material("red", "DIFFUSE", (0.8, 0.25, 0.2)))
+    P.box(scene, "Cube", (0.7, -0.4, 0.35), 0.35, P.material("green", "DIFFUSE", (0.3, 0.7, 0.3)))
+    P.camera(scene, (0.8, -4.5, 1.4), (0, 0.8, 0.7))
+
+
+def bench_sparse(scene):
+    P.world_image(scene, maps.bench_map_path("sky_sun"))
+    g = P.material("tile", "DIFFUSE", (0.6, 0.6, 0.6))
+    for k, x in enumerate((-5.0, 5.0)):
+        P.plane(scene, f"Tile{k}", 0.7, g, z=0.0, center=(x, 0.0))
+        _ball(scene, f"Ball{k}", (x, 0.0, 0.35), 0.35,
+              P.material(f"ball{k}", "DIFFUSE", ((0.8, 0.3, 0.2), (0.2, 0.4, 0.8))[k]))
+    P.camera(scene, (0.0, -11.0, 3.0), (0, 0, 0.3), lens=35)
+
+
+def bench_flat(scene):
+    P.world_image(scene, maps.bench_map_path("sky_sun"))
+    P.plane(scene, "Quad", 1.5, P.material("quad", "DIFFUSE", (0.7, 0.6, 0.5)))
+    P.camera(scene, (0.6, -4.0, 2.5), (0, 0, 0), lens=35)
+
+
+def bench_hdr(scene):
+    P.world_image(scene, maps.bench_map_path("hdr"), strength=0.1)   # sky ~0.05-0.1, sun ~1e4
+    _diffuse_set(scene)
+    P.camera(scene, (0.5, -5.5, 2.4), (0, 0, 0.4))
+
+
+def bench_interior(scene):
+    P.world_image(scene, maps.bench_map_path("window"), strength=4.0)
+    wall = P.material("wall", "DIFFUSE", (0.7, 0.7, 0.7))
+    hx, hy, hz = 2.0, 2.0, 1.25          # room 4 x 4 x 2.5, centred at z = hz
+    # floor, ceiling and three walls (normals point inwards)
+    P.mesh(scene, "Floor", [(-hx, -hy, 0), (hx, -hy, 0), (hx, hy, 0), (-hx, hy, 0)],
+           [(0, 1, 2, 3)], P.material("floor", "DIFFUSE", (0.6, 0.5, 0.4)))
+    P.mesh(scene, "Ceiling", [(-hx, -hy, 2 * hz), (-hx, hy, 2 * hz), (hx, hy, 2 * hz),
+                              (hx, -hy, 2 * hz)], [(0, 1, 2, 3)], wall)
+    P.mesh(scene, "WallPosY", [(-hx, hy, 0), (hx, hy, 0), (hx, hy, 2 * hz), (-hx, hy, 2 * hz)],
+           [(0, 1, 2, 3)], wall)
+    P.mesh(scene, "WallPosX", [(hx, -hy, 0), (hx, -hy, 2 * hz), (hx, hy, 2 * hz), (hx, hy, 0)],
+           [(0, 1, 2, 3)], wall)
+    P.mesh(scene, "WallNegX", [(-hx, -hy, 0), (-hx, hy, 0), (-hx, hy, 2 * hz),
+                               (-hx, -hy, 2 * hz)], [(0, 1, 2, 3)], wall)
+    # the -Y wall with a 1.6 x 1.2 m window (x in [-0.8, 0.8], z in [0.8, 2.0]), faces the sun
+    xs, zs = (-hx, -0.8, 0.8, hx), (0.0, 0.8, 2.0, 2 * hz)
+    verts = [(x, -hy, z) for z in zs for x in xs]
+    faces = []
+    for i in range(3):
+        for j in range(3):
+            if i == 1 and j == 1:
+                continue                                   # the window
+            a = i * 4 + j
+            faces.append((a, a + 4, a + 5, a + 1))
+    P.mesh(scene, "WallNegY", verts, faces, wall)
+    P.box(scene, "Block", (0.3, 0.6, 0.4), (0.4, 0.4, 0.4),
+          P.material("block", "DIFFUSE", (0.3, 0.5, 0.8)))
+    P.camera(scene, (-1.6, -1.7, 1.6), (0.3, 0.6, 0.3), lens=20)
+
+
+def bench_sunrise(scene):
+    P.world_image(scene, P.shipped_world_map("sunrise.exr"))
+    _diffuse_set(scene)
+    P.camera(scene, (0.5, -5.5, 2.4), (0, 0, 0.4))
+
+
+def bench_courtyard(scene):
+    P.world_image(scene, P.shipped_world_map("courtyard.exr"))
+    P.plane(scene, "Ground", 6.0, P.material("ground", "DIFFUSE", (0.5, 0.5, 0.5)))
+    _ball(scene, "Sphere", (-0.7, 0.3, 0.6), 0.6, P.material("red", "DIFFUSE", (0.8, 0.25, 0.2)))
+    _ball(scene, "Chrome", (0.8, 0.0, 0.5), 0.5, P.material("chrome", "MIRROR", (0.9, 0.9, 0.9)))
+    P.camera(scene, (0.5, -5.5, 2.4), (0, 0, 0.4))
+
+
+BENCH = {"furnace": bench_furnace, "sky_sun": bench_sky_sun, "caustic": bench_caustic,
+         "mirror": bench_mirror, "sparse": bench_sparse, "flat": bench_flat, "hdr": bench_hdr,
+         "interior": bench_interior, "sunrise": bench_sunrise, "courtyard": bench_courtyard}
+
+
+# ---------------------------------------------------------------------------
+# the demo
+
+DEMO_MAP = "sunrise.exr"
+
+
+def demo(scene):
+    """The default Planelight scene: a few diffuse objects, a mirror sphere and
+    a glass sphere on a ground plane, lit only by ``sunrise.exr``, one of the
+    CC0 Poly Haven HDRIs that Blender ships.  Its sun (about 3.5e4) stands
+    low in the east-south-east (azimuth -36 deg, elevation 8 deg in Blender's
+    world frame), so the camera looks along +Y with the sun in front-right:
+    long shadows to the back left, and the glass sphere's caustic lies on the
+    ground inside its shadow.  The view transform is left as the factory
+    file has it (AgX), for the PNG."""
+    P.plane(scene, "Ground", 15.0, P.material("Ground", "DIFFUSE", (0.55, 0.55, 0.5)))
+    P.box(scene, "Cube", (-2.4, 0.9, 0.6), 0.6, rotation_z=0.5,
+          material=P.material("Terracotta", "PRINCIPLED", (0.7, 0.25, 0.12)))
+    P.uv_sphere(scene, "Ball", (-1.0, -1.1, 0.55), 0.55, segments=48, rings=24,
+                material=P.material("Blue", "DIFFUSE", (0.1, 0.25, 0.7)))
+    P.cylinder(scene, "Pillar", (2.9, 1.8, 0.9), 0.45, 1.8,
+               material=P.material("Yellow", "DIFFUSE", (0.8, 0.65, 0.15)))
+    P.ico_sphere(scene, "Ico", (-3.4, -0.9, 0.4), 0.45,
+                 material=P.material("White", "DIFFUSE", (0.8, 0.8, 0.8)))
+    P.uv_sphere(scene, "Mirror", (0.4, 1.4, 1.0), 1.0, segments=48, rings=24,
+                material=P.material("Chrome", "MIRROR", (0.9, 0.9, 0.9)))
+    P.uv_sphere(scene, "Glass", (1.6, -0.9, 0.7), 0.7, segments=48, rings=24,
+                material=_glass("Glass", 1.5))
+    P.camera(scene, (0.0, -9.0, 3.2), (0.0, 0.0, 0.6), lens=36.0)
+    P.world_image(scene, P.shipped_world_map(DEMO_MAP), name="Sunrise")
+    return scene
+
+
+# ---------------------------------------------------------------------------
+# the real-Blender test (make test-blender)
+
+CHECK_MAP_SIZE = (128, 64)
+
+
+def check_env_image(folder: str):
+    """``maps.check_map`` saved by this Blender as ``folder/env.exr`` and loaded
+    back with the relative path ``//env.exr`` (the .blend files go into
+    ``folder`` too, so the renders and bpy read the very same file)."""
+    path = os.path.join(folder, "env.exr")
+    img = P.image_from_pixels("env_build", maps.check_map(*CHECK_MAP_SIZE), pack=False)
+    img.filepath_raw = path
+    img.file_format = "OPEN_EXR"
+    img.save()
+    bpy.data.images.remove(img)
+    img = P.load_image(path)
+    img.name = "env"
+    img.filepath = "//env.exr"
+    return img
+
+
+def blender_check(scene, folder: str):
+    """Camera, a diffuse ground and cube, a mirror sphere (Glossy, roughness 0),
+    a glass sphere (Glass, IOR 1.5), world = Background(Environment
+    Texture(//env.exr)) written into ``folder`` (see ``check_env_image``)."""
+    P.camera(scene, (0.0, -7.0, 2.6), (0, 0, 0.7), lens=32.0)
+    P.plane(scene, "Ground", 6.0, P.material("Ground", "DIFFUSE", (0.6, 0.6, 0.55)))
+    P.box(scene, "Cube", (-2.1, 0.6, 0.7), 0.7, rotation_z=0.5,
+          material=P.material("Red", "DIFFUSE", (0.75, 0.2, 0.15)))
+    P.uv_sphere(scene, "Mirror", (0.1, 0.9, 1.0), 1.0,
+                material=P.material("Mirror", "MIRROR", (0.9, 0.9, 0.9)))
+    P.uv_sphere(scene, "Glass", (2.0, -0.6, 0.8), 0.8, material=_glass("Glass", 1.5))
+    P.world_image(scene, check_env_image(folder))
+    return scene
