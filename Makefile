@@ -17,7 +17,7 @@ $(STAMP): requirements.txt
 
 demo: $(STAMP)
 	mkdir -p out
-	$(PY) bench/demo.py --exr out/demo.exr --png out/demo.png
+	$(PY) demo/demo.py --exr out/demo.exr --png out/demo.png
 
 test: $(STAMP)
 	$(PY) -m pytest -q tests

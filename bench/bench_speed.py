@@ -14,7 +14,9 @@ import sys
 import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, HERE)
+REPO = os.path.dirname(HERE)
+sys.path.insert(0, REPO)                           # scenekit
+sys.path.insert(0, os.path.join(REPO, "demo"))     # demo.py (before REPO: not the folder)
 
 
 def main():
@@ -28,15 +30,13 @@ def main():
 
     import bpy
     import demo
-    import demo_scene
+    from scenekit import primitives, recipes
     demo.import_extension()
     from planelight.engine.export import export_scene
     from planelight.engine.renderer import render
     from planelight.engine.settings import RenderSettings
 
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    scene = bpy.context.scene
-    demo_scene.build_demo_scene(scene, W, H)
+    scene = recipes.demo(primitives.new_scene(W, H, linear=False))
     data = export_scene(bpy.context.evaluated_depsgraph_get(), scene)
     print(f"default scene: {len(data.triangles)} triangles, {W}x{H}, {args.samples} spp, "
           f"median of {args.repeats}, {os.cpu_count()} cores")

@@ -27,7 +27,7 @@ LAST_REPORTS: List[Tuple[str, str]] = []
 LAST_STATS: dict = {}
 UPDATE_INTERVAL = 0.25      # seconds between progressive updates of the image editor
 # Callables (fraction, text) told about progress as well as Blender: headless
-# scripts (bench/demo.py) print it, since bpy shows update_stats nowhere.
+# scripts (demo/demo.py) print it, since bpy shows update_stats nowhere.
 PROGRESS_LISTENERS: list = []
 
 

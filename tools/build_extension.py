@@ -226,7 +226,8 @@ def main(argv=None) -> int:
     with zipfile.ZipFile(zip_path) as z:
         names = z.namelist()
     bad = [n for n in names if n.split("/", 1)[0] in
-           {".venv", ".git", "tests", "bench", "tools", "out", "dist", ".chroot"}]
+           {".venv", ".git", "tests", "bench", "demo", "scenekit", "tools", "out", "dist",
+            ".chroot"}]
     if bad:
         raise SystemExit(f"zip contains development files: {bad[:5]}")
     absent = [n for n in listed if f"wheels/{n}" not in names]

@@ -11,7 +11,8 @@
 #      (engine/embree_info.py, cross-checked with LD_DEBUG=bindings) and
 #      known-answer ray queries through it; a tiny render in that process
 #   3. blender --background --python bl_make_scene.py -- scene.blend --seeds K
-#      the test scene, saved by this very Blender (one file per method/seed)
+#      the test scene (scenekit.recipes.blender_check; scenekit/ is copied
+#      beside the script), saved by this very Blender (one file per method/seed)
 #   4. blender --background scene_<M>_s<k>.blend -E PLANELIGHT -o //out_<M>_s<k>_ -F OPEN_EXR -f 1
 #      for M in PATH LIGHT and k < K (-E, -o, -F after the file, before -f:
 #      Blender runs its arguments in order and -f renders at once)
@@ -161,8 +162,9 @@ sed -n '2,$p' "$CHROOT/$STAMP_NAME" | sed 's/^/    /'
 
 mounted_under "$RUN" && fail "something is mounted under $RUN"
 rm -rf "$RUN"
-mkdir -p "$RUN/home" "$RUN/scene"
+mkdir -p "$RUN/home" "$RUN/scene" "$RUN/scenekit"
 cp "$ZIP" "$ROOT/tools/bl_make_scene.py" "$ROOT/tools/bl_embree_check.py" "$RUN/"
+cp "$ROOT"/scenekit/*.py "$RUN/scenekit/"     # the scene builder bl_make_scene.py imports
 ZIP_IN="$RUN_IN/$(basename "$ZIP")"
 
 step blender-version inchroot blender --version

@@ -1,189 +1,55 @@
 """Scene builders and render helpers shared by the Blender tests (bpy module).
 
 Every test starts from an empty factory file (``fresh()``), builds exactly
-what it needs by code, and reads renders back through an EXR file, the way a
-user would get them out of Blender.
+what it needs by code (``scenekit``, the repository's one scene builder), and
+reads renders back through an EXR file, the way a user would get them out of
+Blender.
 """
-import math
 import os
 import tempfile
 
 import numpy as np
 
 import bpy
-from mathutils import Euler, Vector
+
+from scenekit import maps
+from scenekit import primitives as P
 
 ENV_W, ENV_H = 64, 32
 
+# The scene builder of the whole repository, under the names the tests use.
+add_camera = P.camera
+add_uv_sphere = P.uv_sphere
+_mesh_object = P.mesh
+material = P.material
+assign = P.assign
+world_color = P.world_color
+world_image = P.world_image
+
 
 def fresh(width=48, height=36, engine="PLANELIGHT"):
-    """An empty scene with a render size; the add-on stays registered."""
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    scene = bpy.context.scene
-    r = scene.render
-    r.engine = engine
-    r.resolution_x, r.resolution_y, r.resolution_percentage = width, height, 100
-    r.pixel_aspect_x = r.pixel_aspect_y = 1.0
-    r.image_settings.file_format = "OPEN_EXR"
-    r.image_settings.color_depth = "32"
-    scene.view_settings.view_transform = "Standard"
-    scene.view_settings.look = "None"
-    scene.view_settings.exposure = 0.0
-    scene.view_settings.gamma = 1.0
-    return scene
-
-
-def add_camera(scene, location, target=(0, 0, 0), lens=35.0, name="Camera"):
-    cam = bpy.data.objects.new(name, bpy.data.cameras.new(name))
-    scene.collection.objects.link(cam)
-    cam.location = location
-    direction = Vector(target) - Vector(location)
-    cam.rotation_euler = direction.to_track_quat("-Z", "Y").to_euler()
-    cam.data.lens = lens
-    scene.camera = cam
-    return cam
-
-
-def _mesh_object(scene, name, verts, faces, smooth=False):
-    me = bpy.data.meshes.new(name)
-    me.from_pydata(verts, [], faces)
-    me.update()
-    for p in me.polygons:
-        p.use_smooth = smooth
-    ob = bpy.data.objects.new(name, me)
-    scene.collection.objects.link(ob)
-    return ob
-
-
-def add_uv_sphere(scene, name, location=(0, 0, 0), radius=1.0, segments=32, rings=16,
-                  smooth=True):
-    verts = [(0.0, 0.0, radius)]
-    for i in range(1, rings):
-        th = math.pi * i / rings
-        for j in range(segments):
-            ph = 2 * math.pi * j / segments
-            verts.append((radius * math.sin(th) * math.cos(ph),
-                          radius * math.sin(th) * math.sin(ph), radius * math.cos(th)))
-    verts.append((0.0, 0.0, -radius))
-    faces = []
-    for j in range(segments):
-        faces.append((0, 1 + j, 1 + (j + 1) % segments))
-    for i in range(rings - 2):
-        a, b = 1 + i * segments, 1 + (i + 1) * segments
-        for j in range(segments):
-            k = (j + 1) % segments
-            faces.append((a + j, b + j, b + k, a + k))
-    last = len(verts) - 1
-    base = 1 + (rings - 2) * segments
-    for j in range(segments):
-        faces.append((base + j, last, base + (j + 1) % segments))
-    ob = _mesh_object(scene, name, verts, faces, smooth)
-    ob.location = location
-    return ob
+    """An empty scene with a render size and linear EXR output; the add-on stays registered."""
+    return P.new_scene(width, height, engine=engine)
 
 
 def add_cube(scene, name="Cube", location=(0, 0, 0), size=1.0, smooth=False):
-    s = size
-    verts = [(-s, -s, -s), (s, -s, -s), (s, s, -s), (-s, s, -s),
-             (-s, -s, s), (s, -s, s), (s, s, s), (-s, s, s)]
-    faces = [(0, 3, 2, 1), (4, 5, 6, 7), (0, 1, 5, 4), (1, 2, 6, 5), (2, 3, 7, 6), (3, 0, 4, 7)]
-    ob = _mesh_object(scene, name, verts, faces, smooth)
-    ob.location = location
-    return ob
+    """A cube of half side ``size``."""
+    return P.box(scene, name, location, half=size, smooth=smooth)
 
 
 def add_plane(scene, name="Ground", size=10.0, z=0.0):
-    s = size
-    return _mesh_object(scene, name, [(-s, -s, z), (s, -s, z), (s, s, z), (-s, s, z)],
-                        [(0, 1, 2, 3)])
-
-
-def material(name, kind, color=(0.8, 0.8, 0.8), **inputs):
-    """A node material whose surface is a single BSDF node of ``kind``
-    ('DIFFUSE', 'GLOSSY', 'GLASS', 'PRINCIPLED', or a node idname)."""
-    mat = bpy.data.materials.new(name)
-    nt = mat.node_tree
-    nt.nodes.clear()
-    out = nt.nodes.new("ShaderNodeOutputMaterial")
-    idname = {"DIFFUSE": "ShaderNodeBsdfDiffuse", "GLOSSY": "ShaderNodeBsdfGlossy",
-              "GLASS": "ShaderNodeBsdfGlass", "PRINCIPLED": "ShaderNodeBsdfPrincipled"}.get(kind, kind)
-    bsdf = nt.nodes.new(idname)
-    col = "Base Color" if bsdf.type == "BSDF_PRINCIPLED" else "Color"
-    if col in bsdf.inputs:
-        bsdf.inputs[col].default_value = (*color, 1.0)
-    for k, v in inputs.items():
-        bsdf.inputs[k].default_value = v
-    nt.links.new(bsdf.outputs[0], out.inputs["Surface"])
-    return mat
-
-
-def assign(ob, mat):
-    ob.data.materials.clear()
-    ob.data.materials.append(mat)
-    return ob
+    """A horizontal square of half side ``size``."""
+    return P.plane(scene, name, half=size, z=z)
 
 
 def synthetic_env_image(name="env", w=ENV_W, h=ENV_H):
-    """An asymmetric, smooth-ish equirect map made in memory (no file).
-
-    Red grows left to right, green from the bottom row to the top row, blue is
-    a bump around the +Y direction: any flip or rotation shows.
+    """``scenekit.maps.asymmetric_map`` as a packed image (no file): red grows
+    left to right, green from the bottom row to the top row, blue is a bump
+    around the +Y direction, so any flip or rotation shows.
     Returns (image, pixels (h, w, 3) with row 0 at the TOP).
     """
-    u = (np.arange(w) + 0.5) / w
-    t = (np.arange(h) + 0.5) / h                         # from the top row
-    U, T = np.meshgrid(u, t)
-    phi = (0.5 - U) * 2 * np.pi                           # atan2(y, x)
-    theta = T * np.pi
-    d = np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)], -1)
-    rgb = np.empty((h, w, 3), np.float32)
-    rgb[..., 0] = 0.2 + 0.8 * U
-    rgb[..., 1] = 0.2 + 0.8 * (1 - T)
-    rgb[..., 2] = 0.1 + 1.5 * np.maximum(d[..., 1], 0) ** 4
-    img = bpy.data.images.new(name, w, h, alpha=True, float_buffer=True)
-    img.colorspace_settings.name = "Linear Rec.709"
-    rgba = np.ones((h, w, 4), np.float32)
-    rgba[..., :3] = rgb[::-1]                             # image.pixels: bottom row first
-    img.pixels.foreach_set(rgba.reshape(-1))
-    img.pack()
-    return img, rgb
-
-
-def world_color(scene, color=(0.5, 0.5, 0.5), strength=1.0):
-    w = bpy.data.worlds.new("World")
-    nt = w.node_tree
-    nt.nodes.clear()
-    out = nt.nodes.new("ShaderNodeOutputWorld")
-    bg = nt.nodes.new("ShaderNodeBackground")
-    bg.inputs["Color"].default_value = (*color, 1.0)
-    bg.inputs["Strength"].default_value = strength
-    nt.links.new(bg.outputs[0], out.inputs["Surface"])
-    scene.world = w
-    return w
-
-
-def world_image(scene, image, strength=1.0, rotation=None, vector_type="POINT",
-                scale=None, interpolation="Linear"):
-    """World = Background(Environment Texture(image)); optional Mapping node fed
-    by Texture Coordinate Generated."""
-    w = world_color(scene, (1, 1, 1), strength)
-    nt = w.node_tree
-    bg = next(n for n in nt.nodes if n.type == "BACKGROUND")
-    tex = nt.nodes.new("ShaderNodeTexEnvironment")
-    tex.image = image
-    tex.interpolation = interpolation
-    nt.links.new(tex.outputs["Color"], bg.inputs["Color"])
-    if rotation is not None or scale is not None:
-        mp = nt.nodes.new("ShaderNodeMapping")
-        mp.vector_type = vector_type
-        if rotation is not None:
-            mp.inputs["Rotation"].default_value = rotation
-        if scale is not None:
-            mp.inputs["Scale"].default_value = scale
-        tc = nt.nodes.new("ShaderNodeTexCoord")
-        nt.links.new(tc.outputs["Generated"], mp.inputs["Vector"])
-        nt.links.new(mp.outputs["Vector"], tex.inputs["Vector"])
-    return w
+    rgb = maps.asymmetric_map(w, h)
+    return P.image_from_pixels(name, rgb), rgb
 
 
 # ---------------------------------------------------------------------------

@@ -1,4 +1,4 @@
-"""``bench/demo.py`` end to end, tiny: the same script ``make demo`` runs."""
+"""``demo/demo.py`` end to end, tiny: the same script ``make demo`` runs."""
 import os
 import subprocess
 import sys
@@ -11,7 +11,7 @@ REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 def test_demo_writes_exr_and_png(tmp_path):
     exr, png = tmp_path / "demo.exr", tmp_path / "demo.png"
     proc = subprocess.run(
-        [sys.executable, os.path.join(REPO, "bench", "demo.py"), "--exr", str(exr),
+        [sys.executable, os.path.join(REPO, "demo", "demo.py"), "--exr", str(exr),
          "--png", str(png), "--samples", "2", "--resolution", "64x36"],
         capture_output=True, text=True, timeout=300, cwd=str(tmp_path))
     assert proc.returncode == 0, proc.stdout + proc.stderr

@@ -1,9 +1,9 @@
 """Render the default scene with Planelight, headless (``make demo``).
 
-    .venv/bin/python bench/demo.py --exr out/demo.exr --png out/demo.png
+    .venv/bin/python demo/demo.py --exr out/demo.exr --png out/demo.png
         [--samples 128] [--resolution 480x270] [--seed 0] [--method PATH]
 
-Builds the scene by code (bench/demo_scene.py), registers the extension the
+Builds the scene by code (``scenekit.recipes.demo``), registers the extension the
 way Blender imports an installed one (the repository as package
 ``planelight`` through a symlink in a temporary folder), renders with
 ``bpy.ops.render.render()`` while printing progress, then writes
@@ -19,6 +19,8 @@ import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.dirname(HERE)
+if REPO not in sys.path:
+    sys.path.insert(0, REPO)                 # scenekit
 
 
 def import_extension():
@@ -54,8 +56,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
 
     import bpy
-    sys.path.insert(0, HERE)
-    import demo_scene
+    from scenekit import primitives, recipes
 
     planelight = import_extension()
     planelight.register()
@@ -63,13 +64,14 @@ def main(argv=None):
         from planelight.engine import render_engine
         from planelight.engine.exr_io import write_exr
 
-        scene = demo_scene.new_demo_scene(*args.resolution)
+        scene = recipes.demo(primitives.new_scene(*args.resolution, linear=False))
         scene.render.engine = "PLANELIGHT"
         pl = scene.planelight
         pl.samples, pl.seed, pl.method, pl.threads = args.samples, args.seed, args.method, \
             args.threads
         print(f"Planelight demo: {args.resolution[0]}x{args.resolution[1]}, {args.samples} "
-              f"samples/pixel, method {args.method}, HDRI {demo_scene.sunrise_path()}",
+              f"samples/pixel, method {args.method}, "
+              f"HDRI {primitives.shipped_world_map(recipes.DEMO_MAP)}",
               flush=True)
 
         t0 = time.monotonic()
