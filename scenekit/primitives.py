@@ -100,6 +100,15 @@ def camera(scene, location, target=(0.0, 0.0, 0.0), lens: float = 35.0, name: st
     return cam
 
 
+def _link(scene, name, me, material, location):
+    ob = bpy.data.objects.new(name, me)
+    ob.location = location
+    scene.collection.objects.link(ob)
+    if material is not None:
+        me.materials.append(material)
+    return ob
+
+
 def mesh(scene, name, verts, faces, material=None, smooth=False, location=(0.0, 0.0, 0.0)):
     """A mesh object from a vertex list and faces (index tuples), linked to the scene."""
     me = bpy.data.meshes.new(name)
@@ -107,12 +116,7 @@ def mesh(scene, name, verts, faces, material=None, smooth=False, location=(0.0, 
     me.update()
     for p in me.polygons:
         p.use_smooth = smooth
-    ob = bpy.data.objects.new(name, me)
-    ob.location = location
-    scene.collection.objects.link(ob)
-    if material is not None:
-        me.materials.append(material)
-    return ob
+    return _link(scene, name, me, material, location)
 
 
 def uv_sphere(scene, name, location=(0.0, 0.0, 0.0), radius=1.0, segments=32, rings=16,
@@ -163,12 +167,7 @@ def _from_bmesh(scene, name, bm, material, location):
     me = bpy.data.meshes.new(name)
     bm.to_mesh(me)
     bm.free()
-    ob = bpy.data.objects.new(name, me)
-    ob.location = location
-    scene.collection.objects.link(ob)
-    if material is not None:
-        me.materials.append(material)
-    return ob
+    return _link(scene, name, me, material, location)
 
 
 def ico_sphere(scene, name, location, radius, subdivisions=1, material=None):

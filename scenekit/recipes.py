@@ -22,11 +22,22 @@ from . import primitives as P
 # ---------------------------------------------------------------------------
 # the bench suite
 
-def _diffuse_set(scene, ground_half=6.0):
-    """Ground + a sphere + a cube: the shared 'diffuse objects' set."""
-    P.plane(scene, "Ground", ground_half, P.material("ground", "DIFFUSE", (0.5, 0.5, 0.5)))
+def _ground_and_red_ball(scene):
+    P.plane(scene, "Ground", 6.0, P.material("ground", "DIFFUSE", (0.5, 0.5, 0.5)))
     _ball(scene, "Sphere", (-0.7, 0.3, 0.6), 0.6, P.material("red", "DIFFUSE", (0.8, 0.25, 0.2)))
+
+
+def _diffuse_objects(scene, world_map, strength=1.0):
+    """The shared 'diffuse objects' scene under ``world_map``: ground, a
+    sphere and a cube, seen from the usual view."""
+    P.world_image(scene, world_map, strength=strength)
+    _ground_and_red_ball(scene)
     P.box(scene, "Cube", (0.8, -0.1, 0.45), 0.45, P.material("green", "DIFFUSE", (0.3, 0.7, 0.3)))
+    _usual_view(scene)
+
+
+def _usual_view(scene):
+    P.camera(scene, (0.5, -5.5, 2.4), (0, 0, 0.4))
 
 
 def _ball(scene, name, center, radius, mat):
@@ -45,9 +56,7 @@ def bench_furnace(scene):
 
 
 def bench_sky_sun(scene):
-    P.world_image(scene, maps.bench_map_path("sky_sun"))
-    _diffuse_set(scene)
-    P.camera(scene, (0.5, -5.5, 2.4), (0, 0, 0.4))
+    _diffuse_objects(scene, maps.bench_map_path("sky_sun"))
 
 
 def bench_caustic(scene):
@@ -89,9 +98,7 @@ def bench_flat(scene):
 
 
 def bench_hdr(scene):
-    P.world_image(scene, maps.bench_map_path("hdr"), strength=0.1)   # sky ~0.05-0.1, sun ~1e4
-    _diffuse_set(scene)
-    P.camera(scene, (0.5, -5.5, 2.4), (0, 0, 0.4))
+    _diffuse_objects(scene, maps.bench_map_path("hdr"), strength=0.1)   # sky ~0.05-0.1, sun ~1e4
 
 
 def bench_interior(scene):
@@ -126,17 +133,14 @@ def bench_interior(scene):
 
 
 def bench_sunrise(scene):
-    P.world_image(scene, P.shipped_world_map("sunrise.exr"))
-    _diffuse_set(scene)
-    P.camera(scene, (0.5, -5.5, 2.4), (0, 0, 0.4))
+    _diffuse_objects(scene, P.shipped_world_map("sunrise.exr"))
 
 
 def bench_courtyard(scene):
     P.world_image(scene, P.shipped_world_map("courtyard.exr"))
-    P.plane(scene, "Ground", 6.0, P.material("ground", "DIFFUSE", (0.5, 0.5, 0.5)))
-    _ball(scene, "Sphere", (-0.7, 0.3, 0.6), 0.6, P.material("red", "DIFFUSE", (0.8, 0.25, 0.2)))
+    _ground_and_red_ball(scene)
     _ball(scene, "Chrome", (0.8, 0.0, 0.5), 0.5, P.material("chrome", "MIRROR", (0.9, 0.9, 0.9)))
-    P.camera(scene, (0.5, -5.5, 2.4), (0, 0, 0.4))
+    _usual_view(scene)
 
 
 BENCH = {"furnace": bench_furnace, "sky_sun": bench_sky_sun, "caustic": bench_caustic,

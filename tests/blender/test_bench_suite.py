@@ -10,6 +10,7 @@ import bpy  # noqa: F401
 
 from bench import scenes
 from bench import chart
+from scenekit import recipes
 
 W, H = 16, 12
 # every plane region at least once, every direction density at least once
@@ -24,6 +25,7 @@ def test_suite_names_and_statements():
     assert scenes.SPECS["caustic"].caustics
     assert {"furnace", "sky_sun", "caustic", "mirror", "sparse", "flat", "hdr", "interior",
             "sunrise", "courtyard"} <= set(scenes.NAMES)
+    assert set(scenes.NAMES) == set(recipes.BENCH)              # a recipe for every statement
 
 
 @pytest.mark.parametrize("name", scenes.NAMES)
