@@ -32,6 +32,7 @@ class RenderResult:
     cancelled: bool
     stats: dict = field(default_factory=dict)
     warnings: list = field(default_factory=list)
+    strategies: dict = field(default_factory=dict)    # BIDIR per-strategy images, if asked
 
 
 def _batch_rng(seed: int, pass_index: int, batch: int) -> np.random.Generator:
@@ -45,6 +46,9 @@ def _run_batch(ctx, tracer, pass_index, batch, pixels):
     if tracer is None:
         radiance = trace_camera_paths(ctx, pixels, rng)
         out = (radiance, None)
+    elif ctx.settings.method == "BIDIR":
+        b = tracer.trace(pixels, rng)
+        out = (b.radiance, b)
     else:
         radiance = trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=True)
         out = (radiance, tracer.trace(len(pixels), rng))
@@ -61,6 +65,10 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
             from .light_tracer import LightTracer
             tracer = LightTracer(ctx)
             ctx.check_cancel()
+        elif ctx.settings.method == "BIDIR":
+            from .bidir import BidirTracer
+            tracer = BidirTracer(ctx)
+            ctx.check_cancel()
     except Cancelled:
         cam = scene.camera
         return RenderResult(image=np.zeros((cam.height, cam.width, 3), np.float32), passes=0,
@@ -69,6 +77,10 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
     cam = ctx.camera
     film = Film(cam.width, cam.height)
     npix = cam.num_pixels
+    strategy_film = None
+    if s.method == "BIDIR" and s.bidir_strategy_images:
+        from .bidir import StrategyFilm
+        strategy_film = StrategyFilm(npix)
     # The split depends on the image only, never on the thread count (determinism).
     size = min(batch_pixels, max(MIN_BATCH_PIXELS, -(-npix // MIN_BATCHES)))
     starts = list(range(0, npix, size))
@@ -118,6 +130,8 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
             if light is not None:
                 film.add_light(light.image, light.paths)
                 tracer.record(light)
+            if strategy_film is not None:
+                strategy_film.add(pix, light)
             done += 1
             if cancel is not None and not cancelled and cancel():
                 cancelled = True
@@ -160,5 +174,6 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
     if tracer is not None:
         stats.update(tracer.summary())
         warnings += tracer.warnings()
+    strategies = strategy_film.images(cam.width, cam.height) if strategy_film is not None else {}
     return RenderResult(image=image, passes=passes, cancelled=cancelled, stats=stats,
-                        warnings=warnings)
+                        warnings=warnings, strategies=strategies)

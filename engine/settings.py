@@ -9,7 +9,8 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
-METHODS = ("PATH", "LIGHT")
+METHODS = ("PATH", "LIGHT", "BIDIR")
+MIS_HEURISTICS = ("POWER", "BALANCE")
 PLANE_DOMAINS = ("DISK", "RECT", "HULL", "BOXES")
 DIRECTION_SAMPLINGS = ("UNIFORM", "LUMINANCE", "PRODUCT")
 
@@ -28,6 +29,10 @@ class RenderSettings:
     plane_domain: str = "BOXES"
     direction_sampling: str = "PRODUCT"
     threads: int = 0             # 0 = all cores
+    # BIDIR developer options (engine/bidir.py): the MIS heuristic, and the
+    # per-strategy (s, t) images of path depths 0-4 in RenderResult.strategies.
+    bidir_heuristic: str = "POWER"
+    bidir_strategy_images: bool = False
 
     def validated(self) -> "RenderSettings":
         if self.method not in METHODS:
@@ -36,6 +41,8 @@ class RenderSettings:
             raise ValueError(f"unknown plane_domain {self.plane_domain!r}")
         if self.direction_sampling not in DIRECTION_SAMPLINGS:
             raise ValueError(f"unknown direction_sampling {self.direction_sampling!r}")
+        if self.bidir_heuristic not in MIS_HEURISTICS:
+            raise ValueError(f"unknown bidir_heuristic {self.bidir_heuristic!r}")
         if self.samples < 1:
             raise ValueError("samples must be at least 1")
         if self.max_bounces < 0:

@@ -1,0 +1,551 @@
+"""BIDIR: bidirectional path tracing with plane-sampled emission (DESIGN.md sec. 11).
+
+Per pass, one camera subpath per pixel sample and one light subpath per
+pixel; the light subpath of lane ``l`` is the one every vertex of camera
+lane ``l`` connects to (one light subpath per camera path, as in SmallVCM).
+Strategies, counted like pbrt's BDPT (s light vertices including the
+environment, t camera vertices including the pinhole, path depth
+k = s + t - 2 surface vertices):
+
+- s = 0: the camera path escapes to the environment;
+- s = 1: next event estimation to the environment (LUMINANCE) at every
+  diffuse camera vertex;
+- s >= 2, t >= 2: a diffuse light vertex connected to a diffuse camera vertex
+  (geometry term, both BSDFs, adjoint shading-normal factor on the light side);
+- t = 1: every diffuse light vertex connected to the pinhole and splatted
+  (DESIGN.md sec. 5; N = light subpaths per pass = pixels).
+
+Weights: the power heuristic (or the balance heuristic, ``mis_exponent``)
+through the recursive quantities of Georgiev et al., "Implementing Vertex
+Connection and Merging" (2012): every subpath vertex carries
+
+    dVCM  the reverse-pdf partial sum that ends at this vertex,
+    dVC   the partial sum of all strategies further back along the subpath,
+
+(each already raised to the heuristic's exponent), updated in O(1) per
+vertex.  The environment is SmallVCM's background light with the disk
+replaced by the plane region:
+
+    emission pdf   p_e(w, x) = p(w) p(y|w),  y the projection of x along w,
+    direct pdf     p_nee(w)  (LUMINANCE, solid angle),
+    first light vertex area density  p_e |cos theta_x|  (no distance term).
+
+Delta vertices (MIRROR, GLASS) are never connected; at them dVCM becomes 0
+and dVC only picks up the outgoing cosine (their pdf ratios cancel).
+
+Decisions written down here (DESIGN.md asks for it):
+- Measure conversions (solid angle <-> area) use geometric normals; BSDF
+  values and BSDF pdfs use the shading normals, as the other integrators do.
+- Russian roulette does not enter the weights.  Any weights that sum to one
+  over the strategies that can produce a path, and are 0 where a strategy
+  cannot, give an unbiased sum; the weights here are functions of the path
+  alone, so every strategy computes the same values for the same path.
+- Path length: every strategy stops at k <= max_bounces + 1 surface vertices,
+  the limit of PATH and LIGHT, so for each k all k + 2 strategies exist.
+- The plane pdf p(y|w) used by the camera-side weights (s = 0, s = 1) comes
+  from ``self.pdf_region.pdf(w, x)``; the light side uses the pdf returned by
+  ``region.sample``.  Both are the same region object; the tests swap
+  ``pdf_region`` to show that a mismatch is caught.
+
+Random numbers come from the per-batch generator through the ``_draw_*``
+helpers below, one per kind of draw, so a different sampler can replace them
+in one place.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import bsdf, plane
+from .path_tracer import RR_START
+from .scene_data import DIFFUSE
+
+LUMA = np.array([0.2126, 0.7152, 0.0722])
+MAX_STRATEGY_DEPTH = 4          # per-strategy images for path depths k = 0 .. 4
+_TINY = 1e-12
+
+
+# --------------------------------------------------------------------------
+# random draws: one helper per kind (the only places that touch ``rng``)
+# --------------------------------------------------------------------------
+
+def _draw_pixel(rng, n):
+    """Jitter inside the pixel (box filter): (n, 2)."""
+    return rng.random((n, 2))
+
+
+def _draw_emission(rng, n):
+    """Light subpath start: 3 numbers for the direction, 3 for the plane point."""
+    u = rng.random((n, 6))
+    return u[:, :3], u[:, 3:]
+
+
+def _draw_nee(rng, n):
+    """Next event estimation: a direction on the environment (3 numbers)."""
+    return rng.random((n, 3))
+
+
+def _draw_bsdf(rng, n):
+    """BSDF sampling: 2 for the direction, 1 for the lobe (glass)."""
+    return rng.random((n, 3))
+
+
+def _draw_rr(rng, n):
+    """Russian roulette."""
+    return rng.random(n)
+
+
+# --------------------------------------------------------------------------
+# strategies for the per-strategy images (pbrt's (s, t) naming)
+# --------------------------------------------------------------------------
+
+def strategy_list(max_depth=MAX_STRATEGY_DEPTH):
+    """[(s, t)] for depth k = s + t - 2 = 0 .. max_depth; k = 0 is (0, 2) only."""
+    out = [(0, 2)]
+    for k in range(1, max_depth + 1):
+        out += [(s, k + 2 - s) for s in range(0, k + 2)]
+    return out
+
+
+STRATEGIES = strategy_list()
+_SID = {st: i for i, st in enumerate(STRATEGIES)}
+REST = len(STRATEGIES)          # bucket for depths above MAX_STRATEGY_DEPTH
+
+
+def _sid(s, t):
+    """Strategy index array for (s, t) arrays (REST beyond the listed depths)."""
+    s = np.asarray(s)
+    t = np.asarray(t)
+    k = s + t - 2
+    # index of (s, t) in STRATEGIES: depths before k hold 1 + sum_{j<k} (j + 2)
+    base = np.where(k == 0, 0, 1 + (k - 1) * (k + 4) // 2)
+    return np.where(k <= MAX_STRATEGY_DEPTH, base + s, REST)
+
+
+@dataclass
+class BidirBatch:
+    radiance: np.ndarray       # (n, 3) camera-side estimate per lane (s = 0, s = 1, inner)
+    image: np.ndarray          # (pixels, 3) summed t = 1 splats (divide by N later)
+    paths: int                 # light subpaths traced
+    reached_camera: int        # light subpaths with an unoccluded splat
+    strategy_camera: np.ndarray = None     # (n, S + 1, 3) per-strategy radiance, or None
+    strategy_splat: np.ndarray = None      # (pixels, S + 1, 3) per-strategy splats, or None
+    counts: dict = field(default_factory=dict)
+
+
+class StrategyFilm:
+    """Accumulates the per-strategy images like ``Film`` does the full one."""
+
+    def __init__(self, npix):
+        self.camera_sum = np.zeros((npix, REST + 1, 3))
+        self.camera_count = np.zeros(npix)
+        self.light_sum = np.zeros((npix, REST + 1, 3))
+        self.light_paths = 0
+
+    def add(self, pixels, b: BidirBatch):
+        self.camera_sum[pixels] += b.strategy_camera
+        self.camera_count[pixels] += 1
+        self.light_sum += b.strategy_splat
+        self.light_paths += b.paths
+
+    def images(self, width, height):
+        """{(s, t): (H, W, 3) float64}, plus 'rest' for depths above 4."""
+        img = self.camera_sum / np.maximum(self.camera_count, 1)[:, None, None]
+        if self.light_paths:
+            img = img + self.light_sum / self.light_paths
+        img = np.nan_to_num(img, nan=0.0, posinf=0.0, neginf=0.0)
+        out = {st: img[:, i].reshape(height, width, 3) for i, st in enumerate(STRATEGIES)}
+        out["rest"] = img[:, REST].reshape(height, width, 3)
+        return out
+
+
+class BidirTracer:
+    """One pass-batch of BIDIR: ``trace(pixels, rng) -> BidirBatch``."""
+
+    def __init__(self, ctx):
+        from .light_tracer import LightTracer
+        self.ctx = ctx
+        s = ctx.settings
+        boxes = LightTracer._object_boxes(ctx.accel)
+        self.region = plane.make_region(s.plane_domain, ctx.accel.box, boxes)
+        self.pdf_region = self.region          # evaluates p(y|w) for the s = 0, 1 weights
+        self.directions = ctx.env.sampler(s.direction_sampling, area=self.region.area)
+        self.mis_exponent = 1.0 if s.bidir_heuristic == "BALANCE" else 2.0
+        self.keep_strategies = bool(s.bidir_strategy_images)
+        # Test hooks for deliberately wrong weights (tests/test_bidir.py):
+        self.drop_nee_from_weights = False     # s = 1 left out of the other strategies' weights
+        self.cos_x_in_weights = True           # |cos theta_x| of the first light vertex (s = 1)
+        self._totals = dict(paths=0, reached_camera=0)
+
+    # -- MIS helpers -----------------------------------------------------------
+    def _mis(self, x):
+        return x * x if self.mis_exponent == 2.0 else x ** self.mis_exponent
+
+    def _emission_pdf(self, w, x):
+        """p_e(w, x) = p(w) p(y|w) at the projection of x along w (camera side)."""
+        return self.directions.pdf(w) * self.pdf_region.pdf(w, x)
+
+    # -- one batch ---------------------------------------------------------------
+    def trace(self, pixels, rng) -> BidirBatch:
+        ctx = self.ctx
+        n = len(pixels)
+        npix = ctx.camera.num_pixels
+        acc = _Accum(n, npix, self.keep_strategies)
+        verts = self._trace_light(n, rng, acc)
+        self._trace_camera(pixels, rng, verts, acc)
+        return acc.batch(n)
+
+    # -- light subpaths ------------------------------------------------------------
+    def _trace_light(self, n, rng, acc):
+        ctx = self.ctx
+        accel, cam, env = ctx.accel, ctx.camera, ctx.env
+        max_vertices = ctx.settings.max_bounces + 1
+        mis = self._mis
+        N = float(cam.num_pixels)                      # light subpaths per pass
+        verts = _LightVertices(n, max_vertices)
+
+        # 1. Emission: direction w ~ p(w), point y ~ p(y|w); flux L / (p(w) p(y|w)).
+        u_dir, u_pos = _draw_emission(rng, n)
+        w, p_w = self.directions.sample(u_dir)
+        y, p_y = self.region.sample(w, u_pos)
+        Le = env.eval(w)
+        p_e = p_w * p_y
+        ok = (p_e > 0) & (Le.max(axis=1) > 0)
+        lane = np.nonzero(ok)[0]
+        p_e = p_e[lane]
+        # Loop state, one entry per live light subpath.
+        o = y[lane]                                    # ray origin
+        d = -w[lane]                                   # ray direction
+        beta = Le[lane] / p_e[:, None]                 # flux carried
+        beta_ref = beta.max(axis=1)                    # emitted flux, for roulette
+        p_nee = ctx.env_sampler.pdf(w[lane])
+        dvcm = mis(p_nee / p_e)                        # background light: cos at light = 1
+        if self.drop_nee_from_weights:
+            dvcm = np.zeros_like(dvcm)
+        dvc = mis(1.0 / p_e)
+        depth = np.zeros(len(lane), np.int64)          # surface vertices so far
+        prim = None
+
+        while len(lane):
+            ctx.check_cancel()
+            h = accel.intersect(o, d, prim)
+            idx = np.nonzero(h.hit)[0]
+            if not len(idx):
+                break
+            lane, d, beta, beta_ref, depth = lane[idx], d[idx], beta[idx], beta_ref[idx], depth[idx] + 1
+            dvcm, dvc = dvcm[idx], dvc[idx]
+            dist = h.t[idx]
+            p, ng, ns, mid = accel.surface(h, idx)
+            prim = h.prim[idx]
+            kind, color = ctx.mat_kind[mid], ctx.mat_color[mid]
+            wo = -d
+            # 2. Arrive at x: area measure (the first vertex has no distance term).
+            cos_in = np.maximum(np.abs(bsdf.dot(ng, d)), _TINY)
+            dvcm = np.where(depth > 1, dvcm * mis(dist * dist), dvcm) / mis(cos_in)
+            dvc = dvc / mis(cos_in)
+
+            m = np.nonzero(kind == DIFFUSE)[0]
+            if len(m):
+                verts.store(lane[m], depth[m], p[m], ng[m], ns[m], color[m], wo[m], beta[m],
+                            dvcm[m], dvc[m], prim[m])
+                # 3. t = 1: connect to the pinhole.
+                self._splat(acc, lane[m], depth[m], p[m], ng[m], ns[m], color[m], wo[m],
+                            beta[m], dvcm[m], dvc[m], prim[m], N)
+
+            # 4. Continue (adjoint BSDF sampling), Russian roulette on the emitted flux.
+            go = depth < max_vertices
+            wi, weight, pdf, delta, valid = bsdf.sample(kind, color, ctx.mat_ior[mid], wo, ng, ns,
+                                                        _draw_bsdf(rng, len(lane)), bsdf.IMPORTANCE)
+            beta = beta * weight
+            rel = beta.max(axis=1) / np.maximum(beta_ref, 1e-300)
+            q = np.where(depth >= RR_START, np.minimum(rel, 0.95), 1.0)
+            survive = go & valid & (rel > 0) & (_draw_rr(rng, len(lane)) < q)
+            beta = beta / np.where(q > 0, q, 1.0)[:, None]
+            dvcm, dvc = self._scatter_update(dvcm, dvc, wo, wi, ng, ns, pdf, delta)
+            sel = np.nonzero(survive)[0]
+            lane, beta, beta_ref, depth = lane[sel], beta[sel], beta_ref[sel], depth[sel]
+            dvcm, dvc = dvcm[sel], dvc[sel]
+            d = wi[sel]
+            o = accel.spawn(p[sel], ng[sel], d)
+            prim = prim[sel]
+        return verts
+
+    def _scatter_update(self, dvcm, dvc, wo, wi, ng, ns, pdf, delta):
+        """MIS quantities after sampling wi at a vertex reached along -wo."""
+        mis = self._mis
+        cos_out = np.abs(bsdf.dot(ng, wi))
+        safe = np.where(pdf > 0, pdf, 1.0)
+        rev = bsdf.diffuse_pdf(wi, wo, ng, ns)           # pdf of wo given wi (diffuse)
+        new_dvc = np.where(delta, dvc * mis(cos_out),
+                           mis(cos_out / safe) * (dvc * mis(rev) + dvcm))
+        new_dvcm = np.where(delta, 0.0, mis(1.0 / safe))
+        return new_dvcm, new_dvc
+
+    def _splat(self, acc, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim, N):
+        ctx = self.ctx
+        accel, cam = ctx.accel, ctx.camera
+        mis = self._mis
+        pix, inside, cos_c, dist, wc = cam.project(p)
+        f = bsdf.diffuse_eval(color, wo, wc, ng, ns, bsdf.IMPORTANCE)
+        live = inside & (f.max(axis=1) > 0) & (cos_c > 0)
+        if not live.any():
+            return
+        sel = np.nonzero(live)[0]
+        origin = accel.spawn(p[sel], ng[sel], wc[sel])
+        tmax = np.linalg.norm(cam.origin - origin, axis=1) * (1.0 - 1e-6)
+        vis = ~accel.occluded(origin, wc[sel], tmax, prim[sel])
+        sel = sel[vis]
+        if not len(sel):
+            return
+        dd, cc, wcs = dist[sel], cos_c[sel], wc[sel]
+        # Camera pdf of choosing x (per unit area at x) for one sample per pixel.
+        cam_pdf_a = np.abs(bsdf.dot(ng[sel], wcs)) / (cam.pixel_area * cc ** 3 * dd * dd)
+        rev = bsdf.diffuse_pdf(wcs, wo[sel], ng[sel], ns[sel])
+        w_light = mis(cam_pdf_a / N) * (dvcm[sel] + dvc[sel] * mis(rev))
+        weight = 1.0 / (1.0 + w_light)
+        scale = weight / (dd * dd * cam.pixel_area * cc ** 3)
+        contrib = beta[sel] * f[sel] * scale[:, None]
+        acc.splat(pix[sel], contrib, depth[sel], lane[sel])
+
+    # -- camera subpaths -------------------------------------------------------------
+    def _trace_camera(self, pixels, rng, verts, acc):
+        ctx = self.ctx
+        cam, accel, env = ctx.camera, ctx.accel, ctx.env
+        max_vertices = ctx.settings.max_bounces + 1
+        mis = self._mis
+        N = float(cam.num_pixels)
+        n = len(pixels)
+
+        # Loop state, one entry per live camera lane.
+        lane = np.arange(n)                            # index into the batch (= light subpath)
+        jit = _draw_pixel(rng, n)
+        o, d = cam.generate_rays((pixels % cam.width) + jit[:, 0], (pixels // cam.width) + jit[:, 1])
+        beta = np.ones((n, 3))                         # path throughput
+        depth = np.zeros(n, np.int64)                  # surface vertices so far
+        cos_cam = np.abs(d @ cam.forward)
+        dvcm = mis(N * cam.pixel_area * cos_cam ** 3)  # N / (camera pdf per solid angle)
+        dvc = np.zeros(n)
+        x_prev = np.zeros((n, 3))                      # last vertex (for p(y|w) on escape)
+        prim = None
+
+        while len(lane):
+            ctx.check_cancel()
+            h = accel.intersect(o, d, prim)
+
+            # 1. s = 0: escaped rays see the environment.
+            miss = np.nonzero(~h.hit)[0]
+            if len(miss):
+                wm = d[miss]
+                Le = env.eval(wm)
+                weight = np.ones(len(miss))
+                deep = depth[miss] > 0
+                if deep.any():
+                    k = miss[deep]
+                    w_cam = (mis(ctx.env_sampler.pdf(wm[deep])) * dvcm[k] * (not self.drop_nee_from_weights)
+                             + mis(self._emission_pdf(wm[deep], x_prev[k])) * dvc[k])
+                    weight[deep] = 1.0 / (1.0 + w_cam)
+                jd = depth[miss]
+                acc.camera(lane[miss], beta[miss] * Le * weight[:, None], 0, jd + 2)
+
+            keep = h.hit & (depth < max_vertices)
+            idx = np.nonzero(keep)[0]
+            if not len(idx):
+                break
+            lane, d, beta, depth = lane[idx], d[idx], beta[idx], depth[idx] + 1
+            dvcm, dvc = dvcm[idx], dvc[idx]
+            dist = h.t[idx]
+            p, ng, ns, mid = accel.surface(h, idx)
+            prim = h.prim[idx]
+            kind, color = ctx.mat_kind[mid], ctx.mat_color[mid]
+            wo = -d
+            cos_in = np.maximum(np.abs(bsdf.dot(ng, d)), _TINY)
+            dvcm = dvcm * mis(dist * dist) / mis(cos_in)
+            dvc = dvc / mis(cos_in)
+
+            m = np.nonzero(kind == DIFFUSE)[0]
+            if len(m):
+                # 2. s = 1: next event estimation to the environment.
+                self._nee(acc, rng, lane[m], depth[m], p[m], ng[m], ns[m], color[m], wo[m],
+                          beta[m], dvcm[m], dvc[m], prim[m])
+                # 3. s >= 2, t >= 2: connect to the light subpath of the same lane.
+                self._connect(acc, verts, lane[m], depth[m], p[m], ng[m], ns[m], color[m],
+                              wo[m], beta[m], dvcm[m], dvc[m], prim[m], max_vertices)
+
+            # 4. Continue: BSDF sampling, Russian roulette as in PATH.
+            wi, weight, pdf, delta, valid = bsdf.sample(kind, color, ctx.mat_ior[mid], wo, ng, ns,
+                                                        _draw_bsdf(rng, len(lane)), bsdf.RADIANCE)
+            beta = beta * weight
+            q = np.where(depth >= RR_START, np.minimum(beta.max(axis=1), 0.95), 1.0)
+            survive = valid & (beta.max(axis=1) > 0) & (_draw_rr(rng, len(lane)) < q)
+            beta = beta / np.where(q > 0, q, 1.0)[:, None]
+            dvcm, dvc = self._scatter_update(dvcm, dvc, wo, wi, ng, ns, pdf, delta)
+            sel = np.nonzero(survive)[0]
+            lane, beta, depth = lane[sel], beta[sel], depth[sel]
+            dvcm, dvc = dvcm[sel], dvc[sel]
+            x_prev = p[sel]
+            d = wi[sel]
+            o = accel.spawn(p[sel], ng[sel], d)
+            prim = prim[sel]
+
+    def _nee(self, acc, rng, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim):
+        ctx = self.ctx
+        accel, env = ctx.accel, ctx.env
+        mis = self._mis
+        wl, p_nee = ctx.env_sampler.sample(_draw_nee(rng, len(lane)))
+        f = bsdf.diffuse_eval(color, wo, wl, ng, ns)
+        live = np.nonzero((p_nee > 0) & (f.max(axis=1) > 0))[0]
+        if not len(live):
+            return
+        origin = accel.spawn(p[live], ng[live], wl[live])
+        vis = ~accel.occluded(origin, wl[live], np.full(len(live), np.inf), prim[live])
+        sel = live[vis]
+        if not len(sel):
+            return
+        wv, pn = wl[sel], p_nee[sel]
+        p_dir = bsdf.diffuse_pdf(wo[sel], wv, ng[sel], ns[sel])      # camera samples wv
+        p_rev = bsdf.diffuse_pdf(wv, wo[sel], ng[sel], ns[sel])      # ... and wo given wv
+        cos_x = np.abs(bsdf.dot(ng[sel], wv)) if self.cos_x_in_weights else 1.0
+        w_light = mis(p_dir / pn)
+        w_cam = mis(self._emission_pdf(wv, p[sel]) * cos_x / pn) * (dvcm[sel] + dvc[sel] * mis(p_rev))
+        weight = 1.0 / (w_light + 1.0 + w_cam)
+        contrib = beta[sel] * f[sel] * env.eval(wv) * (weight / pn)[:, None]
+        acc.camera(lane[sel], contrib, 1, depth[sel] + 1)
+
+    def _connect(self, acc, verts, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim,
+                 max_vertices):
+        """Connect each diffuse camera vertex to every stored vertex i of its
+        lane's light subpath with i + depth <= max_vertices."""
+        ctx = self.ctx
+        accel = ctx.accel
+        mis = self._mis
+        for i in range(1, max_vertices):
+            cand = np.nonzero((depth + i <= max_vertices) & verts.valid[lane, i - 1])[0]
+            if not len(cand):
+                continue
+            L = lane[cand]
+            xl = verts.p[L, i - 1]
+            ngl, nsl, wol = verts.ng[L, i - 1], verts.ns[L, i - 1], verts.wo[L, i - 1]
+            xc, ngc, nsc, woc = p[cand], ng[cand], ns[cand], wo[cand]
+            v = xl - xc
+            dist2 = np.einsum("ij,ij->i", v, v)
+            dist = np.sqrt(dist2)
+            ok = dist > _TINY * ctx.accel.extent
+            dirn = v / np.where(ok, dist, 1.0)[:, None]          # camera vertex -> light vertex
+            f_c = bsdf.diffuse_eval(color[cand], woc, dirn, ngc, nsc)
+            f_l = bsdf.diffuse_eval(verts.color[L, i - 1], wol, -dirn, ngl, nsl, bsdf.IMPORTANCE)
+            ok &= (f_c.max(axis=1) > 0) & (f_l.max(axis=1) > 0)
+            sel = np.nonzero(ok)[0]
+            if not len(sel):
+                continue
+            # Visibility between the two vertices, each end moved off its surface.
+            a = accel.spawn(xc[sel], ngc[sel], dirn[sel])
+            b = accel.spawn(xl[sel], ngl[sel], -dirn[sel])
+            seg = b - a
+            tmax = np.linalg.norm(seg, axis=1) * (1.0 - 1e-5)
+            vis = ~accel.occluded(a, dirn[sel], tmax, prim[cand][sel])
+            sel = sel[vis]
+            if not len(sel):
+                continue
+            c = cand[sel]
+            L = lane[c]
+            dn, d2 = dirn[sel], dist2[sel]
+            cos_c = np.abs(bsdf.dot(ngc[sel], dn))
+            cos_l = np.abs(bsdf.dot(ngl[sel], dn))
+            pc_dir = bsdf.diffuse_pdf(woc[sel], dn, ngc[sel], nsc[sel])
+            pc_rev = bsdf.diffuse_pdf(dn, woc[sel], ngc[sel], nsc[sel])
+            pl_dir = bsdf.diffuse_pdf(wol[sel], -dn, ngl[sel], nsl[sel])
+            pl_rev = bsdf.diffuse_pdf(-dn, wol[sel], ngl[sel], nsl[sel])
+            w_light = mis(pc_dir * cos_l / d2) * (verts.dvcm[L, i - 1] + verts.dvc[L, i - 1] * mis(pl_rev))
+            w_cam = mis(pl_dir * cos_c / d2) * (dvcm[c] + dvc[c] * mis(pc_rev))
+            weight = 1.0 / (w_light + 1.0 + w_cam)
+            contrib = (beta[c] * f_c[sel] * f_l[sel] * verts.beta[L, i - 1]
+                       * (weight / d2)[:, None])
+            acc.camera(lane[c], contrib, i + 1, depth[c] + 1)
+
+    # -- statistics (the renderer's interface) ---------------------------------------------
+    def record(self, b: BidirBatch):
+        self._totals["paths"] += b.paths
+        self._totals["reached_camera"] += b.reached_camera
+
+    def warnings(self) -> list:
+        return []
+
+    def summary(self) -> dict:
+        t = self._totals
+        return {
+            "light_paths": t["paths"],
+            "photon_camera_share": t["reached_camera"] / max(t["paths"], 1),
+            "plane_domain": self.ctx.settings.plane_domain,
+            "direction_sampling": self.ctx.settings.direction_sampling,
+            "mis": "BALANCE" if self.mis_exponent == 1.0 else "POWER",
+        }
+
+
+class _LightVertices:
+    """Structure of arrays of the diffuse light vertices, slot [path, depth - 1]."""
+
+    def __init__(self, n, max_vertices):
+        V = max(max_vertices, 1)
+        self.valid = np.zeros((n, V), bool)
+        self.p = np.zeros((n, V, 3))         # position
+        self.ng = np.zeros((n, V, 3))        # geometric normal
+        self.ns = np.zeros((n, V, 3))        # shading normal
+        self.color = np.zeros((n, V, 3))     # diffuse albedo
+        self.wo = np.zeros((n, V, 3))        # towards the previous light vertex
+        self.beta = np.zeros((n, V, 3))      # flux arriving at the vertex
+        self.dvcm = np.zeros((n, V))         # MIS quantities at arrival
+        self.dvc = np.zeros((n, V))
+        self.prim = np.zeros((n, V), np.int64)
+
+    def store(self, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim):
+        j = depth - 1
+        self.valid[lane, j] = True
+        self.p[lane, j], self.ng[lane, j], self.ns[lane, j] = p, ng, ns
+        self.color[lane, j], self.wo[lane, j], self.beta[lane, j] = color, wo, beta
+        self.dvcm[lane, j], self.dvc[lane, j], self.prim[lane, j] = dvcm, dvc, prim
+
+
+class _Accum:
+    """Sums of one batch: camera-side radiance per lane, splats per pixel,
+    and (optionally) the same split by strategy (s, t)."""
+
+    def __init__(self, n, npix, keep_strategies):
+        self.n, self.npix = n, npix
+        self.radiance = np.zeros((n, 3))
+        self.splat_pix, self.splat_val, self.splat_sid = [], [], []
+        self.reached = np.zeros(n, bool)
+        self.keep = keep_strategies
+        self.strat = np.zeros((n, REST + 1, 3)) if keep_strategies else None
+
+    def camera(self, lane, value, s, t):
+        np.add.at(self.radiance, lane, value)
+        if self.keep:
+            sid = _sid(np.broadcast_to(s, lane.shape), t)
+            np.add.at(self.strat, (lane, sid), value)
+
+    def splat(self, pix, value, depth_light, lane):
+        self.splat_pix.append(pix)
+        self.splat_val.append(value)
+        self.reached[lane] = True
+        if self.keep:
+            self.splat_sid.append(_sid(depth_light + 1, np.ones_like(depth_light)))
+
+    def batch(self, n):
+        image = np.zeros((self.npix, 3))
+        strat_splat = None
+        if self.keep:
+            strat_splat = np.zeros((self.npix, REST + 1, 3))
+        if self.splat_pix:
+            px, val = np.concatenate(self.splat_pix), np.concatenate(self.splat_val)
+            for c in range(3):
+                image[:, c] = np.bincount(px, weights=val[:, c], minlength=self.npix)
+            if self.keep:
+                sid = np.concatenate(self.splat_sid)
+                key = px * (REST + 1) + sid
+                for c in range(3):
+                    strat_splat[:, :, c] = np.bincount(
+                        key, weights=val[:, c], minlength=self.npix * (REST + 1)).reshape(self.npix, REST + 1)
+        return BidirBatch(radiance=self.radiance, image=image, paths=n,
+                          reached_camera=int(self.reached.sum()),
+                          strategy_camera=self.strat, strategy_splat=strat_splat)
