@@ -175,7 +175,7 @@ class BidirTracer:
         self.keep_strategies = bool(s.bidir_strategy_images)
         # Test hooks for deliberately wrong weights (tests/test_bidir.py):
         self.drop_nee_from_weights = False     # s = 1 left out of the other strategies' weights
-        self.cos_x_in_weights = True           # |cos theta_x| of the first light vertex (s = 1)
+        self.cos_x_in_weights = True           # |cos theta_x| in the first light vertex's density
         self._totals = dict(paths=0, reached_camera=0)
 
     # -- MIS helpers -----------------------------------------------------------
@@ -242,6 +242,8 @@ class BidirTracer:
             wo = -d
             # 2. Arrive at x: area measure (the first vertex has no distance term).
             cos_in = np.maximum(np.abs(bsdf.dot(ng, d)), _TINY)
+            if not self.cos_x_in_weights:                 # wrong variant (tests only)
+                cos_in = np.where(depth > 1, cos_in, 1.0)
             dvcm = np.where(depth > 1, dvcm * mis(dist * dist), dvcm) / mis(cos_in)
             dvc = dvc / mis(cos_in)
 
