@@ -57,8 +57,8 @@ class PLANELIGHT_RENDER_PT_environment(PlanelightPanel, bpy.types.Panel):
         layout.use_property_split = True
         layout.use_property_decorate = False
         pl = context.scene.planelight
-        # Plane sampling only drives the light tracer.
-        layout.active = pl.method == "LIGHT"
+        # Plane sampling drives the light paths of LIGHT and BIDIR.
+        layout.active = pl.method in {"LIGHT", "BIDIR"}
         col = layout.column()
         col.prop(pl, "plane_domain")
         col.prop(pl, "direction_sampling")

@@ -6,7 +6,7 @@ the index in .blend files, so reordering or inserting items later must keep
 these numbers (append new items with new numbers).
 """
 import bpy
-from bpy.props import EnumProperty, FloatProperty, IntProperty, PointerProperty
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty
 
 from ..engine.settings import RenderSettings
 
@@ -19,6 +19,14 @@ METHOD_ITEMS = [
     ("LIGHT", "Light Tracing",
      "Light tracer whose paths start on the environment by plane sampling; "
      "camera rays cover what a light tracer cannot reach", 1),
+    ("BIDIR", "Bidirectional",
+     "Camera paths and plane-sampled light paths, every connection strategy "
+     "combined by multiple importance sampling", 2),
+]
+
+MIS_HEURISTIC_ITEMS = [
+    ("POWER", "Power", "Power heuristic (exponent 2)", 0),
+    ("BALANCE", "Balance", "Balance heuristic", 1),
 ]
 
 PLANE_DOMAIN_ITEMS = [
@@ -75,6 +83,16 @@ class PlanelightRenderSettings(bpy.types.PropertyGroup):
     threads: IntProperty(
         name="Threads", description="Worker threads (0 = all cores)",
         default=_DEFAULTS.threads, min=0, soft_max=256)
+    # Developer settings (Python API only, not drawn on the panels).
+    bidir_heuristic: EnumProperty(
+        name="BIDIR MIS Heuristic", description="Developer: weighting of the BIDIR strategies",
+        items=MIS_HEURISTIC_ITEMS,
+        default=_enum_default(MIS_HEURISTIC_ITEMS, _DEFAULTS.bidir_heuristic))
+    bidir_strategy_images: BoolProperty(
+        name="BIDIR Strategy Images",
+        description="Developer: also keep the weighted contribution of every strategy (s, t) "
+                    "of path depths 0-4 as separate images",
+        default=_DEFAULTS.bidir_strategy_images)
 
     def to_render_settings(self) -> RenderSettings:
         """The core's plain settings object (no bpy types inside)."""
@@ -82,7 +100,8 @@ class PlanelightRenderSettings(bpy.types.PropertyGroup):
             method=self.method, samples=int(self.samples), time_limit=float(self.time_limit),
             seed=int(self.seed), max_bounces=int(self.max_bounces),
             plane_domain=self.plane_domain, direction_sampling=self.direction_sampling,
-            threads=int(self.threads))
+            threads=int(self.threads), bidir_heuristic=self.bidir_heuristic,
+            bidir_strategy_images=bool(self.bidir_strategy_images))
 
 
 def register():
