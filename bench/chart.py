@@ -73,7 +73,12 @@ MODES = {
 }
 
 
+BIDIR_VARIANT = ("BIDIR", "BOXES", "PRODUCT")     # the settings' default region and density
+
+
 def method_name(method, domain=None, direction=None):
+    if method == "BIDIR":
+        return "BIDIR" if (domain, direction) == BIDIR_VARIANT[1:] else f"BIDIR {domain}+{direction}"
     if method == "LIGHT":
         return f"LIGHT {domain}+{direction}"
     return method
@@ -196,7 +201,7 @@ def run(mode="quick", scene_names=None, out=OUT, cycles=True, log=print):
     _instrument_film()
     light_variants, budgets, factor = MODES[mode]
     names = scene_names or list(scenes.NAMES)
-    methods = [("PATH", None, None)] + [("LIGHT", d, s) for d, s in light_variants]
+    methods = [("PATH", None, None)] + [("LIGHT", d, s) for d, s in light_variants] + [BIDIR_VARIANT]
     if cycles:
         methods.append(("CYCLES", None, None))
     os.makedirs(out, exist_ok=True)
@@ -295,7 +300,8 @@ def run(mode="quick", scene_names=None, out=OUT, cycles=True, log=print):
     machine = _machine()
     machine["loadavg_at_end"] = os.getloadavg() if hasattr(os, "getloadavg") else None
     la = machine["loadavg_at_start"]
-    table = stability_table(stability, names, method_names) + (
+    targets = bidir_targets(runs, names, method_names)
+    table = stability_table(stability, names, method_names) + "\n\n" + targets["table"] + (
         f"\n({mode} mode, {W}x{H}, budgets {budgets} s; {machine['cpu']}, {machine['cores']} "
         f"cores, load average {la[0]:.1f} at start; "
         f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())})" if la else "")
@@ -311,6 +317,7 @@ def run(mode="quick", scene_names=None, out=OUT, cycles=True, log=print):
                                 "per-render overhead left out)",
                    "metrics": metrics.__doc__},
         "runs": runs, "stability": stability, "stability_table": table,
+        "bidir_targets": targets["rows"],
     }
     with open(os.path.join(out, "results.json"), "w") as f:
         json.dump(result, f, indent=1, default=float)
@@ -325,6 +332,52 @@ def run(mode="quick", scene_names=None, out=OUT, cycles=True, log=print):
     log(table)
     log(f"\nchart ({mode}) done in {_fmt_s(result['seconds'])} -> {out}")
     return result
+
+
+def _log_error_at(rs, T):
+    """log relMSE at CPU time T, interpolated in log-log along one method's
+    ladder (beyond its ends: slope -1 from the nearest rung)."""
+    rs = sorted(rs, key=lambda r: r["time"])
+    lt = np.log([max(r["time"], 1e-9) for r in rs])
+    le = np.log([max(r["rel_mse"], 1e-300) for r in rs])
+    x = np.log(T)
+    if x <= lt[0]:
+        return le[0] - (x - lt[0])
+    if x >= lt[-1]:
+        return le[-1] - (x - lt[-1])
+    return float(np.interp(x, lt, le))
+
+
+def bidir_targets(runs, names, method_names) -> dict:
+    """Issue 10's targets at equal CPU time: per scene, BIDIR's relMSE over
+    that of the better of PATH and the best LIGHT variant (<= 1.3 wanted), and
+    over each of them (caustic: <= 0.5 wanted), at the median CPU time of
+    all Planelight runs at the largest budget in that scene."""
+    lights = [m for m in method_names if m.startswith("LIGHT")]
+    rows = []
+    if "BIDIR" not in method_names:
+        return dict(rows=rows, table="")
+    for n in names:
+        rn = [r for r in runs if r["scene"] == n and r["method"] != "CYCLES"]
+        B = max(r["budget"] for r in rn)
+        T = float(np.median([r["time"] for r in rn if r["budget"] == B]))
+        err = {m: float(np.exp(_log_error_at([r for r in rn if r["method"] == m], T)))
+               for m in ["PATH", "BIDIR"] + lights if any(r["method"] == m for r in rn)}
+        best_light = min(lights, key=lambda m: err[m]) if lights else None
+        e_l = err[best_light] if best_light else np.inf
+        better = min(err["PATH"], e_l)
+        rows.append(dict(scene=n, time=T, path=err["PATH"], light=e_l, light_variant=best_light,
+                         bidir=err["BIDIR"], ratio_to_better=err["BIDIR"] / better,
+                         ratio_to_path=err["BIDIR"] / err["PATH"], ratio_to_light=err["BIDIR"] / e_l))
+    lines = ["BIDIR targets at equal CPU time T (relMSE, log-log interpolated; "
+             "target: BIDIR / better <= 1.3 everywhere, caustic: BIDIR / each <= 0.5)",
+             f"{'scene':<10}{'T [s]':>7}{'PATH':>10}{'best LIGHT':>11}{'(variant)':>18}{'BIDIR':>10}"
+             f"{'/better':>9}{'/PATH':>8}{'/LIGHT':>8}"]
+    for r in rows:
+        lines.append(f"{r['scene']:<10}{r['time']:>7.2f}{r['path']:>10.3g}{r['light']:>11.3g}"
+                     f"{(r['light_variant'] or '')[6:]:>18}{r['bidir']:>10.3g}"
+                     f"{r['ratio_to_better']:>9.2f}{r['ratio_to_path']:>8.2f}{r['ratio_to_light']:>8.2f}")
+    return dict(rows=rows, table="\n".join(lines))
 
 
 def stability_table(stability, names, method_names) -> str:
@@ -361,7 +414,7 @@ def plots(result, refs, strips, out):
     mnames = result["config"]["methods"]
     cmap = plt.get_cmap("tab20")
     colors = {m: cmap(i % 20) for i, m in enumerate(mnames)}
-    style = {m: ("-" if m in ("PATH", "CYCLES", "LIGHT HULL+PRODUCT") else "--") for m in mnames}
+    style = {m: ("-" if m in ("PATH", "CYCLES", "LIGHT HULL+PRODUCT", "BIDIR") else "--") for m in mnames}
 
     def draw(ax, name, legend=False, small=False):
         for m in mnames:

@@ -417,53 +417,54 @@ class BidirTracer:
     def _connect(self, acc, verts, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim,
                  max_vertices):
         """Connect each diffuse camera vertex to every stored vertex i of its
-        lane's light subpath with i + depth <= max_vertices."""
+        lane's light subpath with i + depth <= max_vertices: all pairs of the
+        bounce at once (one visibility query)."""
         ctx = self.ctx
         accel = ctx.accel
         mis = self._mis
-        for i in range(1, max_vertices):
-            cand = np.nonzero((depth + i <= max_vertices) & verts.valid[lane, i - 1])[0]
-            if not len(cand):
-                continue
-            L = lane[cand]
-            xl = verts.p[L, i - 1]
-            ngl, nsl, wol = verts.ng[L, i - 1], verts.ns[L, i - 1], verts.wo[L, i - 1]
-            xc, ngc, nsc, woc = p[cand], ng[cand], ns[cand], wo[cand]
-            v = xl - xc
-            dist2 = np.einsum("ij,ij->i", v, v)
-            dist = np.sqrt(dist2)
-            ok = dist > _TINY * ctx.accel.extent
-            dirn = v / np.where(ok, dist, 1.0)[:, None]          # camera vertex -> light vertex
-            f_c = bsdf.diffuse_eval(color[cand], woc, dirn, ngc, nsc)
-            f_l = bsdf.diffuse_eval(verts.color[L, i - 1], wol, -dirn, ngl, nsl, bsdf.IMPORTANCE)
-            ok &= (f_c.max(axis=1) > 0) & (f_l.max(axis=1) > 0)
-            sel = np.nonzero(ok)[0]
-            if not len(sel):
-                continue
-            # Visibility between the two vertices, each end moved off its surface.
-            a = accel.spawn(xc[sel], ngc[sel], dirn[sel])
-            b = accel.spawn(xl[sel], ngl[sel], -dirn[sel])
-            seg = b - a
-            tmax = np.linalg.norm(seg, axis=1) * (1.0 - 1e-5)
-            vis = ~accel.occluded(a, dirn[sel], tmax, prim[cand][sel])
-            sel = sel[vis]
-            if not len(sel):
-                continue
-            c = cand[sel]
-            L = lane[c]
-            dn, d2 = dirn[sel], dist2[sel]
-            cos_c = np.abs(bsdf.dot(ngc[sel], dn))
-            cos_l = np.abs(bsdf.dot(ngl[sel], dn))
-            pc_dir = bsdf.diffuse_pdf(woc[sel], dn, ngc[sel], nsc[sel])
-            pc_rev = bsdf.diffuse_pdf(dn, woc[sel], ngc[sel], nsc[sel])
-            pl_dir = bsdf.diffuse_pdf(wol[sel], -dn, ngl[sel], nsl[sel])
-            pl_rev = bsdf.diffuse_pdf(-dn, wol[sel], ngl[sel], nsl[sel])
-            w_light = mis(pc_dir * cos_l / d2) * (verts.dvcm[L, i - 1] + verts.dvc[L, i - 1] * mis(pl_rev))
-            w_cam = mis(pl_dir * cos_c / d2) * (dvcm[c] + dvc[c] * mis(pc_rev))
-            weight = 1.0 / (w_light + 1.0 + w_cam)
-            contrib = (beta[c] * f_c[sel] * f_l[sel] * verts.beta[L, i - 1]
-                       * (weight / d2)[:, None])
-            acc.camera(lane[c], contrib, i + 1, depth[c] + 1)
+        V = verts.valid.shape[1]
+        slots = np.arange(1, V + 1)
+        pair = verts.valid[lane] & (depth[:, None] + slots[None, :] <= max_vertices)
+        c, j = np.nonzero(pair)                     # camera vertex, light slot (i - 1)
+        if not len(c):
+            return
+        L = lane[c]
+        xl, ngl, nsl, wol = verts.p[L, j], verts.ng[L, j], verts.ns[L, j], verts.wo[L, j]
+        xc, ngc, nsc, woc = p[c], ng[c], ns[c], wo[c]
+        v = xl - xc
+        dist2 = np.einsum("ij,ij->i", v, v)
+        dist = np.sqrt(dist2)
+        ok = dist > _TINY * accel.extent
+        dirn = v / np.where(ok, dist, 1.0)[:, None]              # camera vertex -> light vertex
+        f_c = bsdf.diffuse_eval(color[c], woc, dirn, ngc, nsc)
+        f_l = bsdf.diffuse_eval(verts.color[L, j], wol, -dirn, ngl, nsl, bsdf.IMPORTANCE)
+        ok &= (f_c.max(axis=1) > 0) & (f_l.max(axis=1) > 0)
+        sel = np.nonzero(ok)[0]
+        if not len(sel):
+            return
+        # Visibility between the two vertices, each end moved off its surface.
+        a = accel.spawn(xc[sel], ngc[sel], dirn[sel])
+        b = accel.spawn(xl[sel], ngl[sel], -dirn[sel])
+        tmax = np.linalg.norm(b - a, axis=1) * (1.0 - 1e-5)
+        vis = ~accel.occluded(a, dirn[sel], tmax, prim[c[sel]])
+        sel = sel[vis]
+        if not len(sel):
+            return
+        c, j, L = c[sel], j[sel], L[sel]
+        dn, d2 = dirn[sel], dist2[sel]
+        ngc, nsc, woc = ngc[sel], nsc[sel], woc[sel]
+        ngl, nsl, wol = ngl[sel], nsl[sel], wol[sel]
+        cos_c = np.abs(bsdf.dot(ngc, dn))
+        cos_l = np.abs(bsdf.dot(ngl, dn))
+        pc_dir = bsdf.diffuse_pdf(woc, dn, ngc, nsc)          # camera vertex samples dn
+        pc_rev = bsdf.diffuse_pdf(dn, woc, ngc, nsc)
+        pl_dir = bsdf.diffuse_pdf(wol, -dn, ngl, nsl)         # light vertex samples -dn
+        pl_rev = bsdf.diffuse_pdf(-dn, wol, ngl, nsl)
+        w_light = mis(pc_dir * cos_l / d2) * (verts.dvcm[L, j] + verts.dvc[L, j] * mis(pl_rev))
+        w_cam = mis(pl_dir * cos_c / d2) * (dvcm[c] + dvc[c] * mis(pc_rev))
+        weight = 1.0 / (w_light + 1.0 + w_cam)
+        contrib = beta[c] * f_c[sel] * f_l[sel] * verts.beta[L, j] * (weight / d2)[:, None]
+        acc.camera(L, contrib, j + 2, depth[c] + 1)
 
     # -- statistics (the renderer's interface) ---------------------------------------------
     def record(self, b: BidirBatch):
@@ -489,16 +490,16 @@ class _LightVertices:
 
     def __init__(self, n, max_vertices):
         V = max(max_vertices, 1)
-        self.valid = np.zeros((n, V), bool)
-        self.p = np.zeros((n, V, 3))         # position
-        self.ng = np.zeros((n, V, 3))        # geometric normal
-        self.ns = np.zeros((n, V, 3))        # shading normal
-        self.color = np.zeros((n, V, 3))     # diffuse albedo
-        self.wo = np.zeros((n, V, 3))        # towards the previous light vertex
-        self.beta = np.zeros((n, V, 3))      # flux arriving at the vertex
-        self.dvcm = np.zeros((n, V))         # MIS quantities at arrival
-        self.dvc = np.zeros((n, V))
-        self.prim = np.zeros((n, V), np.int64)
+        self.valid = np.zeros((n, V), bool)  # slots never written are invalid (np.empty below)
+        self.p = np.empty((n, V, 3))         # position
+        self.ng = np.empty((n, V, 3))        # geometric normal
+        self.ns = np.empty((n, V, 3))        # shading normal
+        self.color = np.empty((n, V, 3))     # diffuse albedo
+        self.wo = np.empty((n, V, 3))        # towards the previous light vertex
+        self.beta = np.empty((n, V, 3))      # flux arriving at the vertex
+        self.dvcm = np.empty((n, V))         # MIS quantities at arrival
+        self.dvc = np.empty((n, V))
+        self.prim = np.empty((n, V), np.int64)
 
     def store(self, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim):
         j = depth - 1
