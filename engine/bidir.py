@@ -15,7 +15,9 @@ k = s + t - 2 surface vertices):
 - t = 1: every diffuse light vertex connected to the pinhole and splatted
   (DESIGN.md sec. 5; N = light subpaths per pass = pixels).
 
-Weights: the power heuristic (or the balance heuristic, ``mis_exponent``)
+Weights: the balance heuristic by default, or the power heuristic
+(``settings.bidir_heuristic``; balance measured 5-14 % lower relMSE at equal
+samples on five bench scenes, see settings.py),
 through the recursive quantities of Georgiev et al., "Implementing Vertex
 Connection and Merging" (2012): every subpath vertex carries
 

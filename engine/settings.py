@@ -31,7 +31,10 @@ class RenderSettings:
     threads: int = 0             # 0 = all cores
     # BIDIR developer options (engine/bidir.py): the MIS heuristic, and the
     # per-strategy (s, t) images of path depths 0-4 in RenderResult.strategies.
-    bidir_heuristic: str = "POWER"
+    # BALANCE: 5-14 % lower relMSE than POWER at equal samples (same seeds) on
+    # sky_sun, caustic, mirror, interior and courtyard of bench/scenes.py at
+    # 80x60, 8 spp, 6 seeds; equal on sparse (measured 2026-12-15).
+    bidir_heuristic: str = "BALANCE"
     bidir_strategy_images: bool = False
 
     def validated(self) -> "RenderSettings":

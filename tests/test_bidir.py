@@ -92,10 +92,10 @@ def test_agrees_with_light(name, plane):
     assert agree(light, b), z_scores(light, b)
 
 
-def _furnace(**kw):
+def _furnace(samples=8, **kw):
     """Sphere rings (centre, middle, rim; the sphere is ~8.5 pixels in radius)
     and a background corner."""
-    imgs = render_seeds(scenes.furnace_scene(), K=K, method="BIDIR", samples=8, seed=21, **kw)
+    imgs = render_seeds(scenes.furnace_scene(), K=K, method="BIDIR", samples=samples, seed=21, **kw)
     H, W = imgs.shape[1:3]
     yy, xx = np.mgrid[0:H, 0:W]
     r = np.hypot(yy + 0.5 - H / 2, xx + 0.5 - W / 2)
@@ -112,7 +112,7 @@ def test_furnace():
 
 def test_furnace_rejects_missing_cosine(wrong_bidir):
     wrong_bidir("no_cos")
-    sphere, _ = _furnace()
+    sphere, _ = _furnace(samples=32)          # 4x the samples: a margin over z = 4
     print(f"furnace, no |cos theta_x|: max z {z_scores(sphere, 0.8).max():.1f}")
     assert not agree(sphere, 0.8), z_scores(sphere, 0.8)
 
@@ -128,7 +128,7 @@ def test_rejects_nee_dropped_from_weights(wrong_bidir):
 @pytest.mark.parametrize("name,plane", [("scene_sun_diffuse", "HULL"), ("scene_sparse", "BOXES")])
 def test_rejects_disk_pdf_in_weights(wrong_bidir, name, plane):
     wrong_bidir("disk_pdf")
-    a, b = path_regions(name), bidir_regions(name, plane)
+    a, b = path_regions(name), bidir_regions(name, plane, samples=24)
     print(f"{name}, DISK pdf in weights, photons from {plane}: max z {z_scores(a, b).max():.1f}")
     assert not agree(a, b)
 
