@@ -162,6 +162,24 @@ class StrategyFilm:
         return out
 
 
+def _diffuse_terms(color, wo, wi, ng, ns, mode=bsdf.RADIANCE):
+    """Diffuse f |cos| (as ``bsdf.diffuse_eval``), the pdf of sampling wi from
+    wo and the reverse pdf of wo from wi (as ``bsdf.diffuse_pdf``), from one
+    normal flip.  Where wi is on the other geometric side all three are 0."""
+    ngf, nsf = bsdf.facing(wo, ng, ns)
+    same = bsdf.dot(wi, ngf) > 0
+    ci = np.maximum(bsdf.dot(wi, nsf), 0.0)
+    pdf_fwd = np.where(same, ci * bsdf.INV_PI, 0.0)
+    pdf_rev = np.where(same, np.maximum(bsdf.dot(wo, nsf), 0.0) * bsdf.INV_PI, 0.0)
+    if mode == bsdf.RADIANCE:
+        c = np.where(same, ci, 0.0)
+    else:
+        den = np.abs(bsdf.dot(wo, ng))
+        c = np.where(same & (den > 1e-12),
+                     np.abs(bsdf.dot(wo, ns)) * np.abs(bsdf.dot(wi, ng)) / np.maximum(den, 1e-300), 0.0)
+    return color * (bsdf.INV_PI * c)[:, None], pdf_fwd, pdf_rev
+
+
 class BidirTracer:
     """One pass-batch of BIDIR: ``trace(pixels, rng) -> BidirBatch``."""
 
@@ -291,7 +309,7 @@ class BidirTracer:
         accel, cam = ctx.accel, ctx.camera
         mis = self._mis
         pix, inside, cos_c, dist, wc = cam.project(p)
-        f = bsdf.diffuse_eval(color, wo, wc, ng, ns, bsdf.IMPORTANCE)
+        f, _, rev_all = _diffuse_terms(color, wo, wc, ng, ns, bsdf.IMPORTANCE)
         live = inside & (f.max(axis=1) > 0) & (cos_c > 0)
         if not live.any():
             return
@@ -305,7 +323,7 @@ class BidirTracer:
         dd, cc, wcs = dist[sel], cos_c[sel], wc[sel]
         # Camera pdf of choosing x (per unit area at x) for one sample per pixel.
         cam_pdf_a = np.abs(bsdf.dot(ng[sel], wcs)) / (cam.pixel_area * cc ** 3 * dd * dd)
-        rev = bsdf.diffuse_pdf(wcs, wo[sel], ng[sel], ns[sel])
+        rev = rev_all[sel]                                    # pdf of wo given the camera direction
         w_light = mis(cam_pdf_a / N) * (dvcm[sel] + dvc[sel] * mis(rev))
         weight = 1.0 / (1.0 + w_light)
         scale = weight / (dd * dd * cam.pixel_area * cc ** 3)
@@ -397,7 +415,7 @@ class BidirTracer:
         accel, env = ctx.accel, ctx.env
         mis = self._mis
         wl, p_nee = ctx.env_sampler.sample(_draw_nee(rng, len(lane)))
-        f = bsdf.diffuse_eval(color, wo, wl, ng, ns)
+        f, p_dir, p_rev = _diffuse_terms(color, wo, wl, ng, ns)     # camera samples wl; wo given wl
         live = np.nonzero((p_nee > 0) & (f.max(axis=1) > 0))[0]
         if not len(live):
             return
@@ -407,8 +425,7 @@ class BidirTracer:
         if not len(sel):
             return
         wv, pn = wl[sel], p_nee[sel]
-        p_dir = bsdf.diffuse_pdf(wo[sel], wv, ng[sel], ns[sel])      # camera samples wv
-        p_rev = bsdf.diffuse_pdf(wv, wo[sel], ng[sel], ns[sel])      # ... and wo given wv
+        p_dir, p_rev = p_dir[sel], p_rev[sel]
         cos_x = np.abs(bsdf.dot(ng[sel], wv)) if self.cos_x_in_weights else 1.0
         w_light = mis(p_dir / pn)
         w_cam = mis(self._emission_pdf(wv, p[sel]) * cos_x / pn) * (dvcm[sel] + dvc[sel] * mis(p_rev))
@@ -438,8 +455,9 @@ class BidirTracer:
         dist = np.sqrt(dist2)
         ok = dist > _TINY * accel.extent
         dirn = v / np.where(ok, dist, 1.0)[:, None]              # camera vertex -> light vertex
-        f_c = bsdf.diffuse_eval(color[c], woc, dirn, ngc, nsc)
-        f_l = bsdf.diffuse_eval(verts.color[L, j], wol, -dirn, ngl, nsl, bsdf.IMPORTANCE)
+        f_c, pc_dir, pc_rev = _diffuse_terms(color[c], woc, dirn, ngc, nsc)      # camera vertex
+        f_l, pl_dir, pl_rev = _diffuse_terms(verts.color[L, j], wol, -dirn, ngl, nsl,
+                                             bsdf.IMPORTANCE)                      # light vertex
         ok &= (f_c.max(axis=1) > 0) & (f_l.max(axis=1) > 0)
         sel = np.nonzero(ok)[0]
         if not len(sel):
@@ -454,19 +472,14 @@ class BidirTracer:
             return
         c, j, L = c[sel], j[sel], L[sel]
         dn, d2 = dirn[sel], dist2[sel]
-        ngc, nsc, woc = ngc[sel], nsc[sel], woc[sel]
-        ngl, nsl, wol = ngl[sel], nsl[sel], wol[sel]
-        cos_c = np.abs(bsdf.dot(ngc, dn))
-        cos_l = np.abs(bsdf.dot(ngl, dn))
-        pc_dir = bsdf.diffuse_pdf(woc, dn, ngc, nsc)          # camera vertex samples dn
-        pc_rev = bsdf.diffuse_pdf(dn, woc, ngc, nsc)
-        pl_dir = bsdf.diffuse_pdf(wol, -dn, ngl, nsl)         # light vertex samples -dn
-        pl_rev = bsdf.diffuse_pdf(-dn, wol, ngl, nsl)
+        cos_c = np.abs(bsdf.dot(ngc[sel], dn))
+        cos_l = np.abs(bsdf.dot(ngl[sel], dn))
+        pc_dir, pc_rev, pl_dir, pl_rev = pc_dir[sel], pc_rev[sel], pl_dir[sel], pl_rev[sel]
         w_light = mis(pc_dir * cos_l / d2) * (verts.dvcm[L, j] + verts.dvc[L, j] * mis(pl_rev))
         w_cam = mis(pl_dir * cos_c / d2) * (dvcm[c] + dvc[c] * mis(pc_rev))
         weight = 1.0 / (w_light + 1.0 + w_cam)
         contrib = beta[c] * f_c[sel] * f_l[sel] * verts.beta[L, j] * (weight / d2)[:, None]
-        acc.camera(L, contrib, j + 2, depth[c] + 1)
+        acc.camera(L, contrib, j + 2, depth[c] + 1, distinct=False)
 
     # -- statistics (the renderer's interface) ---------------------------------------------
     def record(self, b: BidirBatch):
@@ -523,8 +536,12 @@ class _Accum:
         self.keep = keep_strategies
         self.strat = np.zeros((n, REST + 1, 3)) if keep_strategies else None
 
-    def camera(self, lane, value, s, t):
-        np.add.at(self.radiance, lane, value)
+    def camera(self, lane, value, s, t, distinct=True):
+        if distinct:
+            self.radiance[lane] += value
+        else:
+            for c in range(3):
+                self.radiance[:, c] += np.bincount(lane, weights=value[:, c], minlength=self.n)
         if self.keep:
             sid = _sid(np.broadcast_to(s, lane.shape), t)
             np.add.at(self.strat, (lane, sid), value)
