@@ -75,11 +75,28 @@ class PLANELIGHT_RENDER_PT_performance(PlanelightPanel, bpy.types.Panel):
         layout.prop(context.scene.planelight, "threads")
 
 
+class PLANELIGHT_RENDER_PT_developer(PlanelightPanel, bpy.types.Panel):
+    """Developer settings, closed by default and apart from the main panel."""
+    bl_label = "Developer"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        pl = context.scene.planelight
+        layout.active = pl.method == "BIDIR"
+        col = layout.column()
+        col.prop(pl, "bidir_heuristic")
+        col.prop(pl, "bidir_strategy_images")
+
+
 CLASSES = (
     PLANELIGHT_RENDER_PT_sampling,
     PLANELIGHT_RENDER_PT_light_paths,
     PLANELIGHT_RENDER_PT_environment,
     PLANELIGHT_RENDER_PT_performance,
+    PLANELIGHT_RENDER_PT_developer,
 )
 
 # Blender panels shown for every "generic" engine (they list BLENDER_RENDER),

@@ -68,7 +68,8 @@ def test_settings_defaults_match_core(pl):
     assert got == RenderSettings()
     # enum items keep explicit, stable indices (saved files store them)
     prop = pl.ui.properties.PlanelightRenderSettings.bl_rna.properties
-    assert [(i.identifier, i.value) for i in prop["method"].enum_items] == [("PATH", 0), ("LIGHT", 1)]
+    assert [(i.identifier, i.value) for i in prop["method"].enum_items] == \
+        [("PATH", 0), ("LIGHT", 1), ("BIDIR", 2)]
     assert [i.identifier for i in prop["plane_domain"].enum_items] == ["DISK", "RECT", "HULL", "BOXES"]
     assert [i.identifier for i in prop["direction_sampling"].enum_items] == \
         ["UNIFORM", "LUMINANCE", "PRODUCT"]
@@ -108,7 +109,7 @@ class _FakeLayout:
 def test_panels_draw_every_setting(pl):
     scene = S.fresh()
     drawn = {}
-    for method in ("PATH", "LIGHT"):
+    for method in ("PATH", "LIGHT", "BIDIR"):
         scene.planelight.method = method
         log = []
         for cls in pl.ui.panels.CLASSES:
@@ -119,6 +120,10 @@ def test_panels_draw_every_setting(pl):
     assert set(drawn["PATH"]) == names
     # plane sampling settings are greyed out unless the light tracer is chosen
     assert drawn["PATH"]["plane_domain"] is False and drawn["LIGHT"]["plane_domain"] is True
+    assert drawn["BIDIR"]["plane_domain"] is True
+    # BIDIR's developer settings sit in their own closed panel, active only for BIDIR
+    assert drawn["BIDIR"]["bidir_strategy_images"] is True
+    assert drawn["LIGHT"]["bidir_strategy_images"] is False
     assert drawn["PATH"]["samples"] is True
 
 
