@@ -248,3 +248,31 @@ def test_same_seed_same_image_at_any_thread_count():
     imgs = [render(sc, RenderSettings(method="BIDIR", samples=2, seed=9, threads=t)).image
             for t in (1, 3)]
     assert np.array_equal(imgs[0], imgs[1])
+
+
+# --- bad input renders finite, as PATH and LIGHT do ---------------------------------
+def test_bad_input_renders_finite():
+    from test_robustness_core import _bad_texel_env, two_object_scene
+    out = render(two_object_scene(32, 24, env=_bad_texel_env()),
+                 RenderSettings(method="BIDIR", samples=4, seed=1))
+    assert np.isfinite(out.image).all() and out.image.min() >= 0 and out.image.mean() > 0.05
+    black = render(two_object_scene(32, 24, env=EnvironmentData(color=np.zeros(3))),
+                   RenderSettings(method="BIDIR", samples=2))
+    assert np.isfinite(black.image).all() and not black.image.any()
+    with np.errstate(over="ignore"):
+        huge = render(two_object_scene(16, 12, env=EnvironmentData(
+            image=np.full((8, 16, 3), 3e38, np.float32), strength=100.0)),
+            RenderSettings(method="BIDIR", samples=1))
+    assert np.isfinite(huge.image).all()
+
+
+def test_empty_scene_and_no_bounces():
+    cam = scenes.look_at((0, -4, 1), (0, 0, 0), width=16, height=12)
+    empty = scenes.assemble([], cam, EnvironmentData(color=np.full(3, 0.7)))
+    out = render(empty, RenderSettings(method="BIDIR", samples=2))
+    assert np.allclose(out.image, 0.7)
+    # max_bounces = 0: direct light only; s = 0, s = 1 and t = 1 share it
+    sc = scenes.scene_sun_diffuse()
+    a = region_means(render_seeds(sc, K=K, method="PATH", samples=8, max_bounces=0, seed=51), GRID)
+    b = region_means(render_seeds(sc, K=K, method="BIDIR", samples=8, max_bounces=0, seed=53), GRID)
+    assert agree(a, b), z_scores(a, b)
