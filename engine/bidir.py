@@ -200,6 +200,9 @@ class BidirTracer:
 
     # -- MIS helpers -----------------------------------------------------------
     def _mis(self, x):
+        """A pdf ratio raised to the heuristic's exponent (1: balance, 2: power)."""
+        if self.mis_exponent == 1.0:
+            return x
         return x * x if self.mis_exponent == 2.0 else x ** self.mis_exponent
 
     def _emission_pdf(self, w, x):
