@@ -16,8 +16,7 @@ k = s + t - 2 surface vertices):
   (DESIGN.md sec. 5; N = light subpaths per pass = pixels).
 
 Weights: the balance heuristic by default, or the power heuristic
-(``settings.bidir_heuristic``; balance measured 5-14 % lower relMSE at equal
-samples on five bench scenes, see settings.py),
+(``settings.bidir_heuristic``; measured a tie overall, see settings.py),
 through the recursive quantities of Georgiev et al., "Implementing Vertex
 Connection and Merging" (2012): every subpath vertex carries
 

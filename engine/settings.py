@@ -31,9 +31,10 @@ class RenderSettings:
     threads: int = 0             # 0 = all cores
     # BIDIR developer options (engine/bidir.py): the MIS heuristic, and the
     # per-strategy (s, t) images of path depths 0-4 in RenderResult.strategies.
-    # BALANCE: 5-14 % lower relMSE than POWER at equal samples (same seeds) on
-    # sky_sun, caustic, mirror, interior and courtyard of bench/scenes.py at
-    # 80x60, 8 spp, 6 seeds; equal on sparse (measured 2026-12-15).
+    # BALANCE vs POWER at equal samples (same seeds, 80x60, 8 spp, 4-6 seeds;
+    # bench/bench_bidir.py --heuristics, 2026-12-15): balance 2-15 % lower
+    # relMSE on 8 of the 10 bench scenes, equal on sparse, but 1.7x higher on
+    # the furnace; geometric mean of the ratios 0.99.  A tie; BALANCE kept.
     bidir_heuristic: str = "BALANCE"
     bidir_strategy_images: bool = False
 
