@@ -276,3 +276,30 @@ def test_empty_scene_and_no_bounces():
     a = region_means(render_seeds(sc, K=K, method="PATH", samples=8, max_bounces=0, seed=51), GRID)
     b = region_means(render_seeds(sc, K=K, method="BIDIR", samples=8, max_bounces=0, seed=53), GRID)
     assert agree(a, b), z_scores(a, b)
+
+
+# --- cancellation ---------------------------------------------------------------------
+@pytest.mark.parametrize("when", ["first_batch", "later_pass"])
+def test_cancel_stops_within_a_bounce(monkeypatch, when):
+    """As for PATH and LIGHT (tests/test_robustness_core.py), except that a
+    BIDIR bounce holds up to three queries after its cancel poll (the
+    intersection, then NEE or splat visibility, then connection visibility)."""
+    import test_robustness_core as rc
+    from engine import accel as accel_mod
+    from engine import renderer as renderer_mod
+    scene = rc.two_object_scene(64, 48)
+    settings = RenderSettings(method="BIDIR", samples=10000, seed=3, threads=2)
+    probe = rc.CancelProbe(**rc.WHEN[when])
+    probe.install(monkeypatch, renderer_mod, accel_mod)
+    out = render(scene, settings, cancel=probe, update=probe.update, batch_pixels=1024)
+    assert probe.flipped and out.cancelled
+    assert np.isfinite(out.image).all() and out.image.shape == (48, 64, 3)
+    workers = settings.worker_count()
+    print(f"BIDIR cancel {when}: queries after the flag {probe.queries_after}, "
+          f"batches after {probe.batches_after}")
+    assert probe.queries_after <= 3 * workers, probe.queries_after
+    assert probe.batches_after <= 2 * workers, probe.batches_after
+    if when == "later_pass":
+        assert out.passes == 3 and out.image.mean() > 0.05
+    else:
+        assert out.passes == 0
