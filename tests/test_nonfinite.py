@@ -53,7 +53,7 @@ def test_film_drops_and_counts_nonfinite_camera_samples():
     assert "2 of 8 camera samples and 3 light-path splats" in f.warnings()[0]
 
 
-@pytest.mark.parametrize("method", ["PATH", "LIGHT"])
+@pytest.mark.parametrize("method", ["PATH", "LIGHT", "BIDIR"])
 def test_clean_render_has_zero_nonfinite_counts(method):
     r = render(small_scene(), RenderSettings(method=method, samples=SPP, seed=1))
     assert_clean(r)
@@ -117,6 +117,22 @@ def test_infinite_light_splats_are_counted_and_dropped():
     assert np.isfinite(r.image).all()                       # hidden from isfinite ...
     n = counts["nonfinite_splats"]
     assert any(f"{n} light-path splats" in w for w in r.warnings), r.warnings   # ... not from the user
+    with pytest.raises(AssertionError):
+        assert_clean(r)
+
+
+@pytest.mark.filterwarnings("ignore:invalid value:RuntimeWarning")
+def test_bidir_infinite_splats_are_counted_and_dropped():
+    """BIDIR's own splats (t = 1) from an infinite upper sky are dropped and
+    counted, like LIGHT's (its camera side sees the same sky and counts too)."""
+    r = render(small_scene(), RenderSettings(method="BIDIR", samples=SPP, seed=1),
+               prepare=inf_light_paths)
+    counts = nonfinite_counts(r)
+    print(f"BIDIR with infinite flux from the upper sky: {counts}")
+    assert counts["nonfinite_splats"] > 0
+    assert np.isfinite(r.image).all()
+    n = counts["nonfinite_splats"]
+    assert any(f"{n} light-path splats" in w for w in r.warnings), r.warnings
     with pytest.raises(AssertionError):
         assert_clean(r)
 
