@@ -136,12 +136,12 @@ class LightTracer:
                 if live.any():
                     mm = m[live]
                     origin = accel.spawn(p[mm], ng[mm], wc[live])
-                    tmax = np.linalg.norm(cam.origin - origin, axis=1) * (1.0 - 1e-6)
+                    tmax = cam.connection_tmax(origin, dist[live])
                     vis = ~accel.occluded(origin, wc[live], tmax, prim[mm])
                     if vis.any():
                         sel = mm[vis]
                         dd, cc = dist[live][vis], cos_c[live][vis]
-                        scale = 1.0 / (dd * dd * cam.pixel_area * cc ** 3)
+                        scale = cam.importance(dd, cc)
                         contrib = beta[sel] * f[live][vis] * scale[:, None]
                         splat_pix.append(pix[live][vis])
                         splat_val.append(contrib)
