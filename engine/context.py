@@ -19,13 +19,15 @@ class Cancelled(Exception):
 
 
 class RenderContext:
-    def __init__(self, scene: SceneData, settings: RenderSettings, cancel=None):
+    def __init__(self, scene: SceneData, settings: RenderSettings, cancel=None, accel=None):
+        """accel: an ``Accel`` already built from this scene's triangles (the
+        viewport keeps one across restarts that do not change geometry)."""
         self._cancel = cancel
         self.settings = settings.validated()
         self.scene = scene
         self.check_cancel()
         self.camera = Camera(scene.camera)
-        self.accel = Accel(scene)
+        self.accel = accel if accel is not None else Accel(scene)
         self.check_cancel()
         self.accel.commit()                  # the BVH build, which holds the GIL
         self.check_cancel()

@@ -16,9 +16,10 @@ Decisions (each also visible as a warning to the user when it applies):
 - Hair curves, point clouds and volumes: warned about and ignored.
 - Lamps are not light sources here (the environment is the only light):
   warned about and ignored.
-- Cameras: perspective only.  Orthographic and panoramic cameras raise
+- Cameras: perspective and orthographic (``calc_matrix_camera`` gives either
+  projection; the core's camera handles both).  Panoramic cameras raise
   ``SceneError``; rendering them as a pinhole would silently give a
-  different picture.
+  different picture.  The viewport passes a camera of its own (``camera=``).
 - Materials: Diffuse BSDF -> DIFFUSE(color); Glossy BSDF -> MIRROR(color)
   (roughness > 0 warned, rendered as a perfect mirror); Glass BSDF ->
   GLASS(color, IOR) (roughness > 0 warned, smooth); Principled BSDF:
@@ -302,11 +303,10 @@ def export_camera(depsgraph, scene) -> CameraData:
     if cam_eval.type != "CAMERA":
         raise SceneError(f"Scene camera '{cam_obj.name}' is a {cam_eval.type.lower()} object, "
                          f"not a camera")
-    if cam_eval.data.type != "PERSP":
-        kind = {"ORTHO": "orthographic", "PANO": "panoramic"}.get(cam_eval.data.type,
-                                                                 cam_eval.data.type.lower())
+    if cam_eval.data.type not in ("PERSP", "ORTHO"):
+        kind = {"PANO": "panoramic"}.get(cam_eval.data.type, cam_eval.data.type.lower())
         raise SceneError(f"Camera '{cam_obj.name}' is {kind}; Planelight "
-                         f"renders perspective (pinhole) cameras only")
+                         f"renders perspective and orthographic cameras only")
     w, h = render_size(scene)
     r = scene.render
     proj = cam_eval.calc_matrix_camera(depsgraph, x=w, y=h,
@@ -510,16 +510,19 @@ def _linked_output(node, to_socket) -> Optional[str]:
 # the scene
 
 def export_scene(depsgraph, scene=None, cancel: Optional[Callable[[], bool]] = None,
-                 progress: Optional[Callable[[float, str], None]] = None) -> SceneData:
+                 progress: Optional[Callable[[float, str], None]] = None,
+                 camera: Optional[CameraData] = None) -> SceneData:
     """Read the evaluated scene into a ``SceneData``.
 
     cancel() -> bool is polled between objects (raises ``ExportCancelled``);
     progress(fraction, "4/23 objects") is called as objects are converted.
     Raises ``SceneError`` for input that cannot be rendered at all.
+    camera: use this camera instead of the scene's (the 3D viewport's view).
     """
     scene = scene if scene is not None else depsgraph.scene
     warn = _Warnings()
-    camera = export_camera(depsgraph, scene)
+    if camera is None:
+        camera = export_camera(depsgraph, scene)
     environment = export_environment(scene, warn)
 
     mats = _MaterialTable(warn)

@@ -18,8 +18,10 @@ import numpy as np
 
 import bpy
 
+from . import viewport
 from .export import ExportCancelled, export_scene, render_size
 from .scene_data import SceneError
+from .viewport import ViewportMixin
 
 # Reports of the last render, newest last: (level, message).  Blender shows
 # them in the UI; tests and scripts read them here.
@@ -74,12 +76,14 @@ def _stats_line(stats: dict) -> str:
     return " | ".join(parts)
 
 
-class PlanelightRenderEngine(bpy.types.RenderEngine):
+class PlanelightRenderEngine(ViewportMixin, bpy.types.RenderEngine):
+    """F12 renders (``render``) and Rendered viewport shading (``view_update`` /
+    ``view_draw`` from ``viewport.ViewportMixin``)."""
     bl_idname = "PLANELIGHT"
     bl_label = "Planelight"
     bl_use_preview = False
     bl_use_shading_nodes_custom = False     # materials/worlds use Blender's shader nodes
-    bl_use_eevee_viewport = True            # material preview / viewport: EEVEE
+    bl_use_eevee_viewport = True            # Material Preview: EEVEE; Rendered: view_draw
 
     def cancel_requested(self) -> bool:
         """Esc pressed?  The one place that asks Blender, so tests can simulate Esc."""
@@ -200,7 +204,9 @@ class PlanelightRenderEngine(bpy.types.RenderEngine):
 
 def register():
     bpy.utils.register_class(PlanelightRenderEngine)
+    viewport.register()
 
 
 def unregister():
+    viewport.unregister()            # stops every viewport render first
     bpy.utils.unregister_class(PlanelightRenderEngine)

@@ -52,10 +52,11 @@ def _run_batch(ctx, tracer, pass_index, batch, pixels):
 
 
 def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=None,
-           update=None, batch_pixels: int = BATCH_PIXELS) -> RenderResult:
+           update=None, batch_pixels: int = BATCH_PIXELS, accel=None) -> RenderResult:
+    """accel: optional prebuilt ``Accel`` of ``scene`` (reused by the viewport)."""
     t_start = time.perf_counter()
     try:
-        ctx = RenderContext(scene, settings, cancel)
+        ctx = RenderContext(scene, settings, cancel, accel=accel)
         tracer = None
         if ctx.settings.method == "LIGHT":
             from .light_tracer import LightTracer

@@ -70,9 +70,10 @@ def test_nan_and_degenerate_triangles_give_a_finite_image(method):
     assert any("degenerate" in w for w in r.warnings)
 
 
-def test_orthographic_camera_is_refused_clearly():
+def test_unknown_projection_is_refused_clearly():
     sc = scenes.scene_flat()
     P = np.eye(4)
+    P[3] = (0.0, 0.0, -0.5, 0.5)            # neither pinhole nor orthographic
     sc.camera.projection = P
     with pytest.raises(SceneError, match="perspective"):
         render(sc, RenderSettings(samples=1))

@@ -32,7 +32,8 @@ class PLANELIGHT_RENDER_PT_sampling(PlanelightPanel, bpy.types.Panel):
         pl = context.scene.planelight
         layout.prop(pl, "method")
         col = layout.column(align=True)
-        col.prop(pl, "samples")
+        col.prop(pl, "samples", text="Render")
+        col.prop(pl, "preview_samples")
         col.prop(pl, "time_limit")
         layout.prop(pl, "seed")
 

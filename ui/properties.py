@@ -50,6 +50,11 @@ class PlanelightRenderSettings(bpy.types.PropertyGroup):
         name="Samples",
         description="Camera samples per pixel; the light tracer emits samples x pixels paths",
         default=_DEFAULTS.samples, min=1, soft_max=4096)
+    preview_samples: IntProperty(
+        name="Viewport",
+        description="Samples per pixel of Rendered viewport shading (it starts at reduced "
+                    "resolution and refines up to this many samples at full resolution)",
+        default=32, min=1, soft_max=4096)
     time_limit: FloatProperty(
         name="Time Limit",
         description="Stop after this many seconds, or when all samples are done, "

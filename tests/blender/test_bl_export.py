@@ -373,11 +373,31 @@ def test_camera_projection_matches_blender(pl, fit, shift, pct, aspect, res):
         assert np.allclose((ndc + 1) / 2, (want.x, want.y), atol=1e-5)
 
 
-def test_orthographic_camera_is_refused(pl):
-    from planelight.engine.scene_data import SceneError
+def test_orthographic_camera_projection_matches_blender(pl):
+    from bpy_extras.object_utils import world_to_camera_view
+    from mathutils import Vector
+    from planelight.engine.camera import Camera
     scene = basic_scene()
     scene.camera.data.type = "ORTHO"
-    with pytest.raises(SceneError, match="perspective"):
+    scene.camera.data.ortho_scale = 5.0
+    scene.camera.data.shift_x = 0.1
+    c = export(scene).camera
+    cam = Camera(c)
+    assert cam.orthographic
+    pts = np.random.default_rng(2).uniform([-2, -2, -1], [2, 2, 2], size=(20, 3))
+    pix, ok, _, _, _ = cam.project(pts)
+    for p, k, inside in zip(pts, pix, ok):
+        want = world_to_camera_view(scene, scene.camera, Vector(p))
+        fx, fy = want.x * c.width, want.y * c.height
+        if 0 < fx < c.width and 0 < fy < c.height:
+            assert inside and k == int(fy) * c.width + int(fx)
+
+
+def test_panoramic_camera_is_refused(pl):
+    from planelight.engine.scene_data import SceneError
+    scene = basic_scene()
+    scene.camera.data.type = "PANO"
+    with pytest.raises(SceneError, match="panoramic"):
         export(scene)
 
 
