@@ -30,6 +30,7 @@ the scene, the BVH and the frames.
 """
 from __future__ import annotations
 
+import collections
 import dataclasses
 import os
 import threading
@@ -220,6 +221,7 @@ class ViewportSession:
         self.jobs_finished = 0                # ran to the last sample
         self.busy = False                     # a job is rendering now
         self.events: list = []                # (time, text): first image, stage ends, stops
+        self.draws = collections.deque(maxlen=1024)   # (time, frame serial) of view_draw calls
         self._accel = None                    # (geometry generation, Accel, key arrays)
         self._last_redraw = 0.0
         self._thread = threading.Thread(target=self._run, name="planelight-viewport",
@@ -444,6 +446,7 @@ class ViewportMixin:
                               f"{res} | {frame.time:.1f} s" if s.settings else "")
         if frame is None or frame.generation != s.generation and frame.rect != rect:
             return                  # nothing yet, or an image of another region layout
+        s.draws.append((time.monotonic(), frame.serial))
         self._vp_draw_frame(scene, frame)
 
     def _vp_draw_frame(self, scene, frame: Frame):

@@ -1,0 +1,200 @@
+#!/usr/bin/env bash
+# make test-blender-gui: Planelight in a real Blender *window* (issue 14).
+#
+# Debian 13's blender 4.3 under Xvfb (Mesa llvmpipe OpenGL) in a debootstrap
+# chroot of its own, .chroot/trixie-blender-gui (git-ignored, reused while its
+# stamp matches; the package list adds xvfb, xauth, Mesa's DRI drivers,
+# ImageMagick and xdotool to make test-blender's).  Inside it, with a fresh HOME:
+#
+#   1. blender --command extension install-file -r user_default -e planelight-<v>.zip
+#      and the preferences saved without the splash screen (one background run)
+#   2. Xvfb, then `blender -p 0 0 W H --python bl_gui_drive.py` on the default
+#      startup scene; the script sequences the GUI with bpy.app.timers and asks
+#      this shell (files in ipc/) for screenshots (ImageMagick `import -window
+#      root`; bpy.ops.screen.screenshot is black under llvmpipe) and for the Esc
+#      key (xdotool), all from outside Blender's process
+#
+# then, on the host, tools/check_blender_gui.py judges the run: no Python
+# traceback in the console, F12 mid-way/finished/Esc seen, the viewport's
+# screenshot inside the camera frame matches the F12 render of the same view
+# within a tolerance derived from the measured noise (and the orbited view
+# does not), leaving Rendered ended the worker and the CPU went idle.
+#
+# Needs root (debootstrap, chroot, unshare).  Environment: PLANELIGHT_GUI_CHROOT
+# (default .chroot/trixie-blender-gui), PY (.venv/bin/python).
+# Results: out/test-blender-gui/ (screenshots, logs, gui.json, check.json).
+set -euo pipefail
+
+ROOT="$(cd "$(dirname "$0")/.." && pwd)"
+PY="${PY:-$ROOT/.venv/bin/python}"
+SUITE=trixie
+PACKAGES=blender,python3-numpy,xvfb,xauth,libgl1-mesa-dri,imagemagick,xdotool
+CHROOT="${PLANELIGHT_GUI_CHROOT:-$ROOT/.chroot/trixie-blender-gui}"
+STAMP_NAME=.planelight-chroot
+STAMP_TEXT="debootstrap --variant=minbase --include=$PACKAGES $SUITE (gui v1)"
+SCREEN_W=1280 SCREEN_H=800
+STEP_TIMEOUT=900                    # seconds for any one step
+OUT="$ROOT/out/test-blender-gui"
+RUN_IN=/plrun-gui
+RUN="$CHROOT$RUN_IN"
+
+T0=$SECONDS
+say() { printf '[test-blender-gui %4ds] %s\n' "$((SECONDS - T0))" "$*"; }
+fail() { say "FAIL: $*" >&2; exit 1; }
+
+[ "$(id -u)" = 0 ] || fail "needs root (debootstrap, chroot, mount namespaces)"
+for tool in unshare chroot flock timeout; do
+    command -v "$tool" >/dev/null || fail "$tool not found"
+done
+[ -x "$PY" ] || fail "$PY missing: run make venv"
+VERSION="$(sed -n 's/^version *= *"\(.*\)"/\1/p' "$ROOT/blender_manifest.toml")"
+ZIP="$ROOT/dist/planelight-$VERSION.zip"
+[ -f "$ZIP" ] || fail "$ZIP missing: run make extension"
+
+mkdir -p "$(dirname "$CHROOT")"
+exec 9>"$CHROOT.lock"
+flock -w 1800 9 || fail "another test-blender-gui holds $CHROOT.lock"
+
+debian_mirror() {          # as tools/test_blender.sh: the first Debian URI of apt's sources
+    local files=() f
+    for f in /etc/apt/sources.list /etc/apt/sources.list.d/*.list /etc/apt/sources.list.d/*.sources; do
+        [ -f "$f" ] && files+=("$f")
+    done
+    [ ${#files[@]} -gt 0 ] || return 0
+    sed -n -e 's/^[[:space:]]*URIs:[[:space:]]*//p' \
+           -e 's/^[[:space:]]*deb[[:space:]]\{1,\}\(\[[^]]*\][[:space:]]\{1,\}\)\{0,1\}\([^[:space:]]\{1,\}\).*/\2/p' \
+           "${files[@]}" | tr ' \t' '\n\n' | grep -E '^https?://' | grep -v -e '-security' \
+        | grep -E '/debian/?$' | head -n 1
+}
+
+mounted_under() {
+    awk -v p="$1" '$2 == p || index($2, p "/") == 1 { found = 1 } END { exit !found }' /proc/self/mounts
+}
+
+make_chroot() {
+    local mirror tmp="$CHROOT.tmp" t=$SECONDS
+    mirror="${PLANELIGHT_DEBIAN_MIRROR:-$(debian_mirror)}"
+    [ -n "$mirror" ] || fail "no Debian mirror found in /etc/apt/sources.list*; set PLANELIGHT_DEBIAN_MIRROR"
+    if ! command -v debootstrap >/dev/null; then
+        say "installing debootstrap on the host (apt-get)"
+        { apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q debootstrap; } \
+            >"$OUT/logs/apt-debootstrap.log" 2>&1 || fail "could not install debootstrap"
+    fi
+    for d in "$tmp" "$CHROOT"; do
+        mounted_under "$d" && fail "something is mounted under $d; not deleting it"
+    done
+    rm -rf "$tmp" "$CHROOT"
+    say "debootstrap $SUITE (minbase, --include=$PACKAGES) from $mirror into $tmp (~7 min)"
+    if ! timeout 1800 debootstrap --variant=minbase --include="$PACKAGES" "$SUITE" "$tmp" "$mirror" \
+            >"$OUT/logs/debootstrap.log" 2>&1; then
+        tail -n 40 "$OUT/logs/debootstrap.log" >&2
+        fail "debootstrap failed (log: $OUT/logs/debootstrap.log)"
+    fi
+    for b in blender Xvfb xdotool import; do
+        [ -x "$tmp/usr/bin/$b" ] || fail "debootstrap finished but $tmp/usr/bin/$b is missing"
+    done
+    chroot "$tmp" apt-get clean
+    ln -sf ../proc/self/mounts "$tmp/etc/mtab"
+    {
+        echo "$STAMP_TEXT"
+        echo "mirror $mirror"
+        echo "created $(date -u +%Y-%m-%dT%H:%M:%SZ) in $((SECONDS - t)) s"
+        chroot "$tmp" dpkg-query -W blender python3 python3-numpy libembree4-4 xvfb \
+            libgl1-mesa-dri imagemagick xdotool
+    } >"$tmp/$STAMP_NAME"
+    mv "$tmp" "$CHROOT"
+    say "chroot ready in $((SECONDS - t)) s ($(du -sh "$CHROOT" | cut -f1))"
+}
+
+inchroot() {
+    timeout "$STEP_TIMEOUT" unshare --mount --propagation private sh -c '
+        r=$1; shift
+        mount -t proc proc "$r/proc" && mount --rbind /dev "$r/dev" || exit 97
+        exec chroot "$r" /usr/bin/env -i HOME='"$RUN_IN"'/home PATH=/usr/bin:/bin \
+            LANG=C.UTF-8 TMPDIR=/tmp "$@"' sh "$CHROOT" "$@"
+}
+
+step() {
+    local name=$1; shift
+    local log="$OUT/logs/$name.log" t=$SECONDS rc=0
+    "$@" >"$log" 2>&1 || rc=$?
+    if [ $rc -ne 0 ] || grep -q '^Traceback' "$log"; then
+        tail -n 60 "$log" >&2
+        fail "$name (exit $rc; log $log)"
+    fi
+    say "$name: ok in $((SECONDS - t)) s"
+}
+
+rm -rf "$OUT"
+mkdir -p "$OUT/logs" "$OUT/shots"
+
+if [ -f "$CHROOT/$STAMP_NAME" ] && [ "$(head -n 1 "$CHROOT/$STAMP_NAME")" = "$STAMP_TEXT" ] \
+        && [ -x "$CHROOT/usr/bin/blender" ] && [ -x "$CHROOT/usr/bin/Xvfb" ]; then
+    say "reusing $CHROOT ($(sed -n 's/^created //p' "$CHROOT/$STAMP_NAME"))"
+else
+    make_chroot
+fi
+sed -n '2,$p' "$CHROOT/$STAMP_NAME" | sed 's/^/    /'
+
+mounted_under "$RUN" && fail "something is mounted under $RUN"
+rm -rf "$RUN"
+mkdir -p "$RUN/home" "$RUN/ipc" "$RUN/shots"
+cp "$ZIP" "$ROOT/tools/bl_gui_drive.py" "$RUN/"
+
+# The GUI session, run inside the chroot: Xvfb, Blender in a window, and this
+# loop serving the driver's requests (screenshots, keys) from outside Blender.
+cat >"$RUN/gui_session.sh" <<'EOS'
+#!/bin/sh
+RUN=$1 W=$2 H=$3
+export DISPLAY=:99
+rm -f /tmp/.X11-unix/X99 /tmp/.X99-lock
+Xvfb :99 -screen 0 "${W}x${H}x24" -nolisten tcp +extension GLX >"$RUN/xvfb.log" 2>&1 &
+XPID=$!
+i=0
+while [ ! -S /tmp/.X11-unix/X99 ] && [ $i -lt 100 ]; do sleep 0.1; i=$((i + 1)); done
+[ -S /tmp/.X11-unix/X99 ] || { echo "Xvfb did not start"; cat "$RUN/xvfb.log"; exit 3; }
+PLANELIGHT_VIEWPORT_LOG=1 blender -p 0 0 "$W" "$H" --python "$RUN/bl_gui_drive.py" -- "$RUN" \
+    >"$RUN/blender.log" 2>&1 &
+BPID=$!
+n=1
+while kill -0 $BPID 2>/dev/null; do
+    req=$(printf '%s/ipc/req_%03d' "$RUN" $n)
+    if [ -f "$req" ]; then
+        set -- $(cat "$req")
+        rc=0
+        case $1 in
+            shot) import -window root "$RUN/shots/$2.png" || rc=$? ;;
+            key) { xdotool mousemove "$3" "$4" && xdotool key "$2"; } || rc=$? ;;
+            *) rc=2 ;;
+        esac
+        echo "$(date +%s.%N) $* -> $rc"
+        echo $rc >"$(printf '%s/ipc/done_%03d' "$RUN" $n)"
+        n=$((n + 1))
+    else
+        sleep 0.05
+    fi
+done
+wait $BPID
+rc=$?
+kill $XPID 2>/dev/null
+wait $XPID 2>/dev/null
+exit $rc
+EOS
+chmod +x "$RUN/gui_session.sh"
+
+step blender-version inchroot blender --version
+say "$(head -n 1 "$OUT/logs/blender-version.log")"
+step install inchroot blender --command extension install-file -r user_default -e "$RUN_IN/$(basename "$ZIP")"
+step prefs inchroot blender --background --python-expr \
+    "import bpy; bpy.context.preferences.view.show_splash = False; bpy.ops.wm.save_userpref()"
+t_gui=$SECONDS
+rc=0
+inchroot "$RUN_IN/gui_session.sh" "$RUN_IN" "$SCREEN_W" "$SCREEN_H" >"$OUT/logs/session.log" 2>&1 || rc=$?
+cp "$RUN/blender.log" "$RUN/xvfb.log" "$OUT/logs/" 2>/dev/null || true
+cp "$RUN"/shots/*.png "$OUT/shots/" 2>/dev/null || true
+cp "$RUN/gui.json" "$RUN"/f12_s*.exr "$OUT/" 2>/dev/null || true
+[ $rc -eq 0 ] || { tail -n 60 "$OUT/logs/blender.log" >&2; fail "GUI session (exit $rc; logs in $OUT/logs)"; }
+say "GUI session: $((SECONDS - t_gui)) s, $(ls "$OUT/shots" | wc -l) screenshots"
+step check "$PY" "$ROOT/tools/check_blender_gui.py" "$OUT"
+sed -n 's/^\[check_blender_gui\] /    /p' "$OUT/logs/check.log"
+say "PASS (screenshots and reports in ${OUT#"$ROOT/"}/)"
