@@ -89,8 +89,10 @@ def test_orthographic_path_tracer_matches_the_plane_under_a_uniform_sky():
     imgs = render_seeds(plane_under_sky(0.6), K=6, method="PATH", samples=4, seed=3)
     z = z_scores(region_means(imgs, (2, 2)), 0.6)
     assert (z < 4).all(), z
-    # an albedo 5 % off is rejected by the same check
-    assert (z_scores(region_means(imgs, (2, 2)), 0.63) > 4).any()
+    # an answer 5 % off is rejected by the same check
+    zw = z_scores(region_means(imgs, (2, 2)), 0.63)
+    print(f"ortho PATH vs albedo 0.6: max z {z.max():.2f}; vs 0.63: min z {zw.min():.1f}")
+    assert (zw > 4).any()
 
 
 K = 10
