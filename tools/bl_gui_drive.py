@@ -190,6 +190,10 @@ def script():
     space = v3d.spaces.active
     space.overlay.show_overlays = False
     space.show_gizmo = False
+    # nothing drawn over the image: the toolbar and tool settings overlap the region
+    space.show_region_toolbar = False
+    space.show_region_tool_header = False
+    space.show_region_ui = False
     rv3d = space.region_3d
     rv3d.view_perspective = "CAMERA"
     region = region_of(v3d)

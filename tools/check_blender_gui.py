@@ -10,12 +10,13 @@ the camera frame (inset by 4 pixels), against the two F12 renders of the same
 camera at the viewport's sample count, both under the Standard view
 transform (sRGB), over a 2 x 3 grid of regions and per channel:
 
-    |screen - f12| < 4 sqrt(se_f12^2 + se_view^2) + 1/255
+    |screen - f12| < 4 sqrt(se_f12^2 + se_view^2) + 0.5/255
 
 where se_f12 is the standard error of the F12 region mean, from the
 per-pixel noise measured as var(f12_s1 - f12_s2) / 2 (the two seeds), and
 se_view the same noise over the viewport's own pixel count (same samples
-per pixel); 1/255 allows for the display's 8-bit quantisation.  The
+per pixel); half an 8-bit step allows for the display's quantisation (measured:
+regions of plain background agree to 0.01/255, so the display rounds).  The
 screenshot after the view was orbited must fail the same check (the check
 can tell a wrong view).
 """
@@ -113,7 +114,7 @@ def main():
     shot = screen_frame("05_viewport_rendered.png")
     nvp = shot.shape[0] * shot.shape[1] / np.prod(GRID)
     se = np.sqrt(noise_var / (2 * n12) + noise_var / nvp)        # F12 mean of 2 seeds; viewport
-    tol = 4 * se + 1 / 255
+    tol = 4 * se + 0.5 / 255
     got = grid_means(shot)
     err = np.abs(got - ref)
     report["viewport_vs_f12"] = {"max_abs": float(err.max()), "tolerance": tol.tolist(),
@@ -124,7 +125,7 @@ def main():
                      f"(tolerance {tol.min():.4f}..{tol.max():.4f})")
     say(f"viewport vs F12 (sRGB, {GRID[0]}x{GRID[1]} regions of the camera frame "
         f"{fw:.0f}x{fh:.0f}): max |diff| {err.max():.4f}, tolerance {tol.max():.4f} "
-        f"(4 se {4 * se.max():.4f} + 1/255)")
+        f"(4 se {4 * se.max():.4f} + 0.5/255)")
     orbit = grid_means(screen_frame("07_viewport_after_view_change_refined.png"))
     werr = np.abs(orbit - ref)
     report["orbited_vs_f12_max_abs"] = float(werr.max())
@@ -145,6 +146,12 @@ def main():
         "timer_gap_max_s": float(gaps.max()),
     }
     w, h = vp["rect"][2] - vp["rect"][0], vp["rect"][3] - vp["rect"][1]
+    worker_first = next((t for t, e in vp["events"] if e.startswith("first image")), None)
+    report["viewport_timing"]["worker_first_image_s"] = worker_first
+    if worker_first is not None:
+        say(f"the worker's first image (reduced resolution) was ready "
+            f"{worker_first:.2f} s after switching; the driver saw it at "
+            f"{vp['first_image_s']:.2f} s (main-thread stalls meanwhile)")
     say(f"viewport {w}x{h}: first image {vp['first_image_s']:.2f} s, {vp['samples']} spp "
         f"{vp['final_s']:.1f} s; redraws every {np.median(draws):.3f} s (median), main-thread "
         f"timer gaps median {np.median(gaps):.3f} s, p95 {np.percentile(gaps, 95):.3f} s, "
