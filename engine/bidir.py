@@ -318,18 +318,21 @@ class BidirTracer:
             return
         sel = np.nonzero(live)[0]
         origin = accel.spawn(p[sel], ng[sel], wc[sel])
-        tmax = np.linalg.norm(cam.origin - origin, axis=1) * (1.0 - 1e-6)
+        tmax = cam.connection_tmax(origin, dist[sel])
         vis = ~accel.occluded(origin, wc[sel], tmax, prim[sel])
         sel = sel[vis]
         if not len(sel):
             return
         dd, cc, wcs = dist[sel], cos_c[sel], wc[sel]
-        # Camera pdf of choosing x (per unit area at x) for one sample per pixel.
-        cam_pdf_a = np.abs(bsdf.dot(ng[sel], wcs)) / (cam.pixel_area * cc ** 3 * dd * dd)
+        # Camera pdf of choosing x (per unit area at x) for one sample per pixel:
+        # the importance times the cosine at x (pinhole 1/(A_pix cos^3 d^2),
+        # orthographic 1/A_pix).
+        importance = cam.importance(dd, cc)
+        cam_pdf_a = np.abs(bsdf.dot(ng[sel], wcs)) * importance
         rev = rev_all[sel]                                    # pdf of wo given the camera direction
         w_light = mis(cam_pdf_a / N) * (dvcm[sel] + dvc[sel] * mis(rev))
         weight = 1.0 / (1.0 + w_light)
-        scale = weight / (dd * dd * cam.pixel_area * cc ** 3)
+        scale = weight * importance
         contrib = beta[sel] * f[sel] * scale[:, None]
         acc.splat(pix[sel], contrib, depth[sel], lane[sel])
 
@@ -348,8 +351,14 @@ class BidirTracer:
         o, d = cam.generate_rays((pixels % cam.width) + jit[:, 0], (pixels // cam.width) + jit[:, 1])
         beta = np.ones((n, 3))                         # path throughput
         depth = np.zeros(n, np.int64)                  # surface vertices so far
-        cos_cam = np.abs(d @ cam.forward)
-        dvcm = mis(N * cam.pixel_area * cos_cam ** 3)  # N / (camera pdf per solid angle)
+        if cam.orthographic:
+            # Parallel rays: the camera's density is 1/A_pix per unit area
+            # perpendicular to them, so the first hit's area pdf is cos/A_pix
+            # (no distance term: see the first-hit update below).
+            dvcm = np.full(n, mis(N * cam.pixel_area))
+        else:
+            cos_cam = np.abs(d @ cam.forward)
+            dvcm = mis(N * cam.pixel_area * cos_cam ** 3)  # N / (camera pdf per solid angle)
         dvc = np.zeros(n)
         x_prev = np.zeros((n, 3))                      # last vertex (for p(y|w) on escape)
         prim = None
@@ -385,7 +394,10 @@ class BidirTracer:
             kind, color = ctx.mat_kind[mid], ctx.mat_color[mid]
             wo = -d
             cos_in = np.maximum(np.abs(bsdf.dot(ng, d)), _TINY)
-            dvcm = dvcm * mis(dist * dist) / mis(cos_in)
+            if cam.orthographic:
+                dvcm = dvcm * np.where(depth == 1, 1.0, mis(dist * dist)) / mis(cos_in)
+            else:
+                dvcm = dvcm * mis(dist * dist) / mis(cos_in)
             dvc = dvc / mis(cos_in)
 
             m = np.nonzero(kind == DIFFUSE)[0]

@@ -57,16 +57,17 @@ def _run_batch(ctx, tracer, pass_index, batch, pixels):
 
 def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=None,
            update=None, batch_pixels: int = BATCH_PIXELS, prepare=None,
-           clock=time.perf_counter) -> RenderResult:
+           clock=time.perf_counter, accel=None) -> RenderResult:
     """``prepare(ctx, tracer)``, if given, is called once the context (and in
     LIGHT mode the light tracer, else None) is built, before the first pass:
     tests instrument one render's own instances through it (a deliberately
     wrong estimator), never a shared module.  ``clock() -> seconds`` measures
     the time limit and the wall time (tests pass a fake clock so the time
-    limit is checked without real time)."""
+    limit is checked without real time).  ``accel``: optional prebuilt
+    ``Accel`` of ``scene`` (reused by the viewport)."""
     t_start = clock()
     try:
-        ctx = RenderContext(scene, settings, cancel)
+        ctx = RenderContext(scene, settings, cancel, accel=accel)
         tracer = None
         if ctx.settings.method == "LIGHT":
             from .light_tracer import LightTracer

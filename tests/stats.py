@@ -35,9 +35,10 @@ def assert_clean(result, image=None):
 def render_seeds(scene, K=8, **settings):
     """K independent renders -> (K, H, W, 3)."""
     base = settings.pop("seed", 0)
+    prepare = settings.pop("prepare", None)        # render(prepare=): one render's instances
     out = []
     for k in range(K):
-        r = render(scene, RenderSettings(seed=base * 1000 + k, **settings))
+        r = render(scene, RenderSettings(seed=base * 1000 + k, **settings), prepare=prepare)
         assert_clean(r)
         out.append(r.image.astype(np.float64))
     return np.stack(out)
