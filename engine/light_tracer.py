@@ -19,7 +19,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import bsdf, plane
+from . import sampler as smp
 from .path_tracer import RR_START
+from .environment import UniformSphere
 from .scene_data import DIFFUSE
 
 
@@ -67,6 +69,7 @@ class LightTracer:
         obj_boxes = self._object_boxes(accel)
         self.region = plane.make_region(s.plane_domain, accel.box, obj_boxes)
         self.directions = ctx.env.sampler(s.direction_sampling, area=self.region.area)
+        self._face_region = isinstance(self.region, plane._FaceRegion)   # u[:, 0] chooses
         self._totals = dict(paths=0, hit_scene=0, reached_camera=0, splats=0,
                             splat_sum=0.0, splat_max=0.0)
 
@@ -86,16 +89,26 @@ class LightTracer:
         return cluster_boxes(np.stack([blo, bhi], axis=1), MAX_BOXES)
 
     # -- one batch ----------------------------------------------------------
-    def trace(self, n: int, rng: np.random.Generator) -> LightBatch:
+    def trace(self, n: int, rng) -> LightBatch:
+        """Trace ``n`` light paths; ``rng`` is a ``sampler.Stream`` over the
+        photons (lane 0, index = photon number in the render) or a Generator."""
         ctx = self.ctx
+        rng = smp.as_stream(rng, n)
         accel, cam, env = ctx.accel, ctx.camera, ctx.env
         npix = cam.num_pixels
         max_vertices = ctx.settings.max_bounces + 1
         splat_pix, splat_val = [], []                # splats of all bounces, binned at the end
 
         # 1.-2. Emission: direction, then a point on the plane region.
-        w, p_w = self.directions.sample(rng.random((n, 3)))
-        y, p_y = self.region.sample(w, rng.random((n, 3)))
+        # The stratified pair (columns 0-1) goes to the in-texel / sphere point
+        # and to the plane point; column 2 chooses the texel, or the box and
+        # face (DISK and RECT use only the pair).
+        rows = np.arange(n)
+        u_dir = rng.draw(smp.EMIT_DIRECTION, 3, rows)
+        w, p_w = self.directions.sample(u_dir if isinstance(self.directions, UniformSphere)
+                                        else u_dir[:, [2, 0, 1]])
+        u_pt = rng.draw(smp.EMIT_POINT, 3, rows)
+        y, p_y = self.region.sample(w, u_pt[:, [2, 0, 1]] if self._face_region else u_pt)
         Le = env.eval(w)
         ok = (p_w > 0) & (p_y > 0) & (Le.max(axis=1) > 0)
         beta0 = np.where(ok[:, None], Le / np.where(ok, p_w * p_y, 1.0)[:, None], 0.0)
@@ -153,12 +166,12 @@ class LightTracer:
 
             # 4. Continue the light path (adjoint BSDF sampling).
             go = depth < max_vertices
-            u = rng.random((len(lane), 3))
+            u = rng.draw(smp.bsdf_dims(int(depth[0])), 4, lane)
             wi, weight, _, _, valid = bsdf.sample(kind, color, ctx.mat_ior[mid], wo, ng, ns, u,
                                                  bsdf.IMPORTANCE)
             beta = beta * weight
             # 5. Russian roulette relative to the emitted flux.
-            u_rr = rng.random(len(lane))
+            u_rr = u[:, 3]
             rel = beta.max(axis=1) / np.maximum(beta_ref, 1e-300)
             q = np.where(depth >= RR_START, np.minimum(rel, 0.95), 1.0)
             survive = go & valid & (rel > 0) & (u_rr < q)

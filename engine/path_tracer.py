@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import bsdf
+from . import sampler as smp
 from .scene_data import DIFFUSE
 
 RR_START = 3        # vertices before Russian roulette may end a path
@@ -25,16 +26,23 @@ def power_heuristic(a, b):
 
 
 def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
-    """Radiance estimates (n, 3) for one jittered camera ray per entry of ``pixels``."""
+    """Radiance estimates (n, 3) for one jittered camera ray per entry of ``pixels``.
+
+    ``rng``: a ``sampler.Stream`` over the batch's lanes (dimensions laid out
+    as in ``sampler``: film, then per vertex NEE and BSDF), or a
+    ``numpy.random.Generator``.
+    """
     cam, accel, env = ctx.camera, ctx.accel, ctx.env
     max_vertices = ctx.settings.max_bounces + 1
     n = len(pixels)
     L = np.zeros((n, 3))
+    rng = smp.as_stream(rng, n)
 
     # Loop state, one entry per live lane.
-    lane = np.arange(n)                          # index into L
-    px = (pixels % cam.width) + rng.random(n)
-    py = (pixels // cam.width) + rng.random(n)
+    lane = np.arange(n)                          # index into L (and the stream's rows)
+    jitter = rng.draw(smp.CAMERA_FILM, 2, lane)
+    px = (pixels % cam.width) + jitter[:, 0]
+    py = (pixels // cam.width) + jitter[:, 1]
     o, d = cam.generate_rays(px, py)             # ray origin, direction
     beta = np.ones((n, 3))                       # path throughput
     depth = np.zeros(n, np.int64)                # surface vertices so far
@@ -81,10 +89,13 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
                     break
 
         # 3. Next event estimation to the environment at diffuse vertices.
+        v = int(depth[0])                        # vertex number, the same on every lane
         m = np.nonzero(kind == DIFFUSE)[0]
-        u_light = rng.random((len(m), 3))
         if len(m):
-            wl, p_env = ctx.env_sampler.sample(u_light)
+            u_light = rng.draw(smp.camera_nee(v), 3, lane[m])
+            # columns 0-1 (the stratified pair) place the point in the texel,
+            # column 2 chooses the texel
+            wl, p_env = ctx.env_sampler.sample(u_light[:, [2, 0, 1]])
             f = bsdf.diffuse_eval(color[m], wo[m], wl, ng[m], ns[m])
             live = (p_env > 0) & (f.max(axis=1) > 0)
             if live.any():
@@ -100,13 +111,13 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
                     contrib = beta[sel] * f[live][vis] * env.eval(wv) * (w / pe)[:, None]
                     L[lane[sel]] += contrib
 
-        # 4. Sample the BSDF for the next direction.
-        u = rng.random((len(lane), 3))
+        # 4. Sample the BSDF for the next direction (direction pair, lobe choice).
+        u = rng.draw(smp.bsdf_dims(v), 4, lane)
         wi, weight, pdf, delta, valid = bsdf.sample(kind, color, ctx.mat_ior[mid], wo, ng, ns, u,
                                                    bsdf.RADIANCE)
         beta = beta * weight
-        # 5. Russian roulette.
-        u_rr = rng.random(len(lane))
+        # 5. Russian roulette (the BSDF draw's fourth column).
+        u_rr = u[:, 3]
         q = np.where(depth >= RR_START, np.minimum(beta.max(axis=1), 0.95), 1.0)
         survive = valid & (beta.max(axis=1) > 0) & (u_rr < q)
         beta = beta / np.where(q > 0, q, 1.0)[:, None]

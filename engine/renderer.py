@@ -1,10 +1,12 @@
 """Drives a render: passes of batches on a thread pool, progress and cancel.
 
 A pass is one camera sample per pixel (and, in LIGHT mode, as many light
-paths as pixels).  A pass is split into fixed batches; batch (pass, b) draws
-its random numbers from ``SeedSequence(seed, spawn_key=(pass, b))`` and
-results are accumulated in batch order, so a seed gives the same image at
-any thread count (DESIGN.md sec. 7).
+paths as pixels).  A pass is split into fixed batches; every uniform a batch
+draws is a function of (seed, pixel or photon, sample, dimension) only
+(``sampler``: camera lanes are pixels with sample index = pass, light paths
+are photon number pass x pixels + pixel of one sequence), and results are
+accumulated in batch order, so a seed gives the same image at any thread
+count and batch size (DESIGN.md sec. 7 and 10).
 """
 from __future__ import annotations
 
@@ -17,6 +19,7 @@ import numpy as np
 from .context import Cancelled, RenderContext
 from .film import Film
 from .path_tracer import trace_camera_paths
+from .sampler import make_sampler
 from .scene_data import SceneData
 from .settings import RenderSettings
 
@@ -34,28 +37,29 @@ class RenderResult:
     warnings: list = field(default_factory=list)
 
 
-def _batch_rng(seed: int, pass_index: int, batch: int) -> np.random.Generator:
-    return np.random.default_rng(np.random.SeedSequence(int(seed) & 0xFFFFFFFF,
-                                                        spawn_key=(pass_index, batch)))
-
-
 def _run_batch(ctx, tracer, pass_index, batch, pixels):
     t0 = time.perf_counter()
-    rng = _batch_rng(ctx.settings.seed, pass_index, batch)
+    camera = ctx.sampler.stream(pixels, pass_index)
     if tracer is None:
-        radiance = trace_camera_paths(ctx, pixels, rng)
+        radiance = trace_camera_paths(ctx, pixels, camera)
         out = (radiance, None)
     else:
-        radiance = trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=True)
-        out = (radiance, tracer.trace(len(pixels), rng))
+        radiance = trace_camera_paths(ctx, pixels, camera, first_diffuse_ends=True)
+        photons = pass_index * ctx.camera.num_pixels + pixels      # one sequence (lane 0)
+        light = ctx.sampler.stream(np.zeros(len(pixels), np.int64), photons)
+        out = (radiance, tracer.trace(len(pixels), light))
     return out, time.perf_counter() - t0
 
 
 def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=None,
-           update=None, batch_pixels: int = BATCH_PIXELS) -> RenderResult:
+           update=None, batch_pixels: int = BATCH_PIXELS, sampler=None) -> RenderResult:
+    """``sampler``: a ``sampler`` instance to use instead of the one
+    ``settings.sampler`` and ``settings.seed`` name (tests and benchmarks)."""
     t_start = time.perf_counter()
     try:
         ctx = RenderContext(scene, settings, cancel)
+        ctx.sampler = sampler if sampler is not None else make_sampler(ctx.settings.sampler,
+                                                                       ctx.settings.seed)
         tracer = None
         if ctx.settings.method == "LIGHT":
             from .light_tracer import LightTracer
@@ -142,6 +146,7 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
     samples_done = float(film.camera_count.sum())
     stats = {
         "method": s.method,
+        "sampler": getattr(ctx.sampler, "kind", type(ctx.sampler).__name__),
         "passes": passes,
         "samples_per_pixel": samples_done / npix,
         "wall_seconds": wall,

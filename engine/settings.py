@@ -12,6 +12,7 @@ from dataclasses import dataclass
 METHODS = ("PATH", "LIGHT")
 PLANE_DOMAINS = ("DISK", "RECT", "HULL", "BOXES")
 DIRECTION_SAMPLINGS = ("UNIFORM", "LUMINANCE", "PRODUCT")
+SAMPLERS = ("SOBOL", "RANDOM")          # engine/sampler.py
 
 
 @dataclass
@@ -28,6 +29,8 @@ class RenderSettings:
     plane_domain: str = "BOXES"
     direction_sampling: str = "PRODUCT"
     threads: int = 0             # 0 = all cores
+    # Owen-scrambled Sobol (DESIGN.md sec. 10); RANDOM: independent uniforms.
+    sampler: str = "SOBOL"
 
     def validated(self) -> "RenderSettings":
         if self.method not in METHODS:
@@ -36,6 +39,8 @@ class RenderSettings:
             raise ValueError(f"unknown plane_domain {self.plane_domain!r}")
         if self.direction_sampling not in DIRECTION_SAMPLINGS:
             raise ValueError(f"unknown direction_sampling {self.direction_sampling!r}")
+        if self.sampler not in SAMPLERS:
+            raise ValueError(f"unknown sampler {self.sampler!r}; expected one of {SAMPLERS}")
         if self.samples < 1:
             raise ValueError("samples must be at least 1")
         if self.max_bounces < 0:

@@ -35,6 +35,7 @@ class PLANELIGHT_RENDER_PT_sampling(PlanelightPanel, bpy.types.Panel):
         col.prop(pl, "samples")
         col.prop(pl, "time_limit")
         layout.prop(pl, "seed")
+        layout.prop(pl, "sampler")
 
 
 class PLANELIGHT_RENDER_PT_light_paths(PlanelightPanel, bpy.types.Panel):

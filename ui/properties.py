@@ -35,6 +35,13 @@ DIRECTION_SAMPLING_ITEMS = [
      "Luminance times the area of the plane region, so photons carry nearly equal flux", 2),
 ]
 
+SAMPLER_ITEMS = [
+    ("SOBOL", "Sobol",
+     "Owen-scrambled Sobol sequence (randomized quasi-Monte Carlo): samples of a pixel, "
+     "and the light paths of a render, are stratified; unbiased", 0),
+    ("RANDOM", "Random", "Independent uniform random numbers (for comparison)", 1),
+]
+
 
 def _enum_default(items, name):
     if name not in {i[0] for i in items}:
@@ -75,6 +82,9 @@ class PlanelightRenderSettings(bpy.types.PropertyGroup):
     threads: IntProperty(
         name="Threads", description="Worker threads (0 = all cores)",
         default=_DEFAULTS.threads, min=0, soft_max=256)
+    sampler: EnumProperty(
+        name="Pattern", description="How the random numbers of the samples are drawn",
+        items=SAMPLER_ITEMS, default=_enum_default(SAMPLER_ITEMS, _DEFAULTS.sampler))
 
     def to_render_settings(self) -> RenderSettings:
         """The core's plain settings object (no bpy types inside)."""
@@ -82,7 +92,7 @@ class PlanelightRenderSettings(bpy.types.PropertyGroup):
             method=self.method, samples=int(self.samples), time_limit=float(self.time_limit),
             seed=int(self.seed), max_bounces=int(self.max_bounces),
             plane_domain=self.plane_domain, direction_sampling=self.direction_sampling,
-            threads=int(self.threads))
+            threads=int(self.threads), sampler=self.sampler)
 
 
 def register():

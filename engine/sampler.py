@@ -1,0 +1,329 @@
+"""Sample generators: Owen-scrambled Sobol (SOBOL) and hashed uniforms (RANDOM).
+
+Every uniform is a pure function of (seed, lane, sample index, dimension), so
+an image does not depend on threads, batches or workers (DESIGN.md sec. 10).
+
+Interface (what an integrator sees)
+-----------------------------------
+``make_sampler(kind, seed)`` gives a per-render sampler; per batch,
+``sampler.stream(lanes, index)`` binds the batch's lane ids (uint32: pixel
+index for camera paths, 0 for light paths) and sample indices (the pass for
+camera paths, the global photon index for light paths).  Then
+``stream.draw(dim, n, rows)`` returns (len(rows), n) float64 uniforms in
+[0, 1): dimensions dim .. dim + n - 1 (n <= 4) of the lanes ``rows`` (indices
+into the batch).  A ``draw`` is one *group*: Sobol's dimensions 0 .. n-1,
+with an index shuffle and a value scramble keyed on (seed, lane, dim), so the
+first two columns of a group are a (0,2)-sequence and different groups are
+independent ("padding", Burley 2020).  Callers put the pair that matters most
+in columns 0 and 1.  A ``numpy.random.Generator`` is accepted wherever a
+stream is (``as_stream``): it ignores the dimension and draws fresh numbers.
+
+SOBOL, sample i of group dimension j (Burley 2020, "Practical Hash-based
+Owen Scrambling", JCGT 9(4)):
+    g = hash(seed_lane, dim)                   group seed
+    i' = owen(i, g)                            per-lane shuffle of the index
+    u_j = owen(sobol_j(i'), hash(g, j)) / 2^32
+``owen(x, s)`` is a nested uniform scramble of the bits of x (most
+significant first), made as Laine-Karras-style mixing of the bit-reversed
+value: every step (add, multiply by an odd number, xor with a multiple of
+an even number) changes a bit as a function of the bits below it only.  The
+shuffle of the index keeps aligned blocks of 2^k sample indices on aligned
+blocks of the Sobol sequence, so any 2^k consecutive samples from an
+aligned start are a (0,k,2)-net in columns 0 and 1.
+
+Dimension layout (``dim`` of each draw; slots of 4)
+---------------------------------------------------
+Camera paths (lane = pixel, index = pass):
+    0            film: pixel jitter (x, y); 2-3 reserved (lens, time)
+    8v + 0..2    vertex v >= 1, next event estimation: in-texel (x, y),
+                 texel choice (column 2)
+    8v + 4..7    vertex v, BSDF: direction (x, y), lobe choice (glass
+                 reflect/refract), Russian roulette
+Light paths (lane 0, index = photon number over the whole render,
+pass x photons per pass + i):
+    0..2         emission direction: in-texel / sphere (x, y), texel choice
+    4..6         plane point (x, y), region choice (BOXES box, HULL face)
+    8v + 0..3    vertex v >= 1: reserved for a connection (BIDIR)
+    8v + 4..7    vertex v, BSDF: direction (x, y), lobe choice, roulette
+A bidirectional integrator uses the camera layout for its camera subpath
+and the light layout for its light subpath; a connection at camera vertex v
+can take the reserved camera slot ``8v + 2..3`` and light slot ``8v``.
+
+Past ``QMC_VERTICES`` the SOBOL sampler falls back to hashed uniforms
+(``dim >= QMC_DIMS``): from vertex 5 on, paths have passed Russian roulette
+(vertex 4 on) and a dozen earlier decisions, the integrand is high
+dimensional and carries a small share of the image, so stratifying one more
+pair buys nothing measurable while the shuffle + scramble costs about twice
+a hash (bench/bench_sampler.py measures both).
+
+RANDOM: u = hash(seed_lane, index, dim + j) / 2^32, independent uniforms
+(statistically what ``Generator.random`` gives; not the same bits).
+
+All arithmetic is uint32 numpy (wrap-around is the intent), valid under
+numpy 1.26 and 2.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+SAMPLERS = ("SOBOL", "RANDOM")
+
+U32 = np.uint32
+MASK = 0xFFFFFFFF
+INV_2_32 = 1.0 / 4294967296.0
+
+# -- dimension layout (see the module docstring) ------------------------------
+SLOT = 4
+CAMERA_FILM = 0
+EMIT_DIRECTION = 0
+EMIT_POINT = 4
+QMC_VERTICES = 4
+QMC_DIMS = 8 * (QMC_VERTICES + 1)
+
+
+def camera_nee(v: int) -> int:
+    """First dimension of the NEE draw at camera vertex v >= 1."""
+    return 8 * v
+
+
+def bsdf_dims(v: int) -> int:
+    """First dimension of the BSDF draw (direction, lobe, roulette) at vertex v >= 1."""
+    return 8 * v + 4
+
+
+def light_connect(v: int) -> int:
+    """Reserved for a connection at light vertex v >= 1 (BIDIR)."""
+    return 8 * v
+
+
+# -- uint32 helpers --------------------------------------------------------------
+def _u32(x) -> np.ndarray:
+    return np.asarray(x, dtype=np.uint64).astype(U32) if not (
+        isinstance(x, np.ndarray) and x.dtype == U32) else x
+
+
+def reverse_bits(x: np.ndarray) -> np.ndarray:
+    """Reverse the 32 bits of every element (uint32 in, uint32 out)."""
+    x = ((x >> U32(1)) & U32(0x55555555)) | ((x & U32(0x55555555)) << U32(1))
+    x = ((x >> U32(2)) & U32(0x33333333)) | ((x & U32(0x33333333)) << U32(2))
+    x = ((x >> U32(4)) & U32(0x0F0F0F0F)) | ((x & U32(0x0F0F0F0F)) << U32(4))
+    x = ((x >> U32(8)) & U32(0x00FF00FF)) | ((x & U32(0x00FF00FF)) << U32(8))
+    return (x >> U32(16)) | (x << U32(16))
+
+
+def mix32(x: np.ndarray) -> np.ndarray:
+    """A full-avalanche bijection of uint32 (xor-shift-multiply finalizer)."""
+    x = x ^ (x >> U32(16))
+    x = x * U32(0x85EBCA6B)
+    x = x ^ (x >> U32(13))
+    x = x * U32(0xC2B2AE35)
+    return x ^ (x >> U32(16))
+
+
+def mix_int(x: int) -> int:
+    """``mix32`` of a Python int (used for scalar keys; no numpy overflow warnings)."""
+    x &= MASK
+    x ^= x >> 16
+    x = (x * 0x85EBCA6B) & MASK
+    x ^= x >> 13
+    x = (x * 0xC2B2AE35) & MASK
+    return x ^ (x >> 16)
+
+
+def lane_seeds(seed: int, lanes: np.ndarray) -> np.ndarray:
+    """Per-lane uint32 seed from the render seed and the lane id."""
+    key = U32(mix_int((int(seed) & MASK) ^ 0x3C6EF372))
+    return mix32(mix32(_u32(lanes) ^ key) + U32(0x9E3779B9))
+
+
+def owen_reversed(x: np.ndarray, seed: np.ndarray) -> np.ndarray:
+    """Nested uniform scramble in the bit-reversed domain: each bit of x is
+    flipped by a hash of (seed, the bits below it), so reversing before and
+    after scrambles a value from its most significant bit down.  Every step
+    is an add, a multiply by an odd number, or an xor with x times an even
+    number (Laine and Karras 2011; Burley 2020, sec. 3)."""
+    s2 = mix32(seed ^ U32(0x5BD1E995))
+    x = x + seed
+    x = x ^ (x * U32(0x6A09E666))
+    x = x * (s2 | U32(1))
+    x = x ^ (x * (mix32(s2) & U32(0xFFFFFFFE)))
+    x = x ^ (x * U32(0xBB67AE84))
+    x = x + s2
+    return x ^ (x * U32(0x3C6EF370))
+
+
+# -- Sobol dimensions 0..3 -----------------------------------------------------
+# Primitive polynomials (degree s, inner coefficients a) and initial direction
+# integers m_1..m_s, the first four dimensions of Joe and Kuo's table.
+_SOBOL_PARAMS = [None, (1, 0, (1,)), (2, 1, (1, 3)), (3, 1, (1, 3, 1))]
+
+
+def _direction_numbers(d: int) -> list:
+    """32 direction numbers v_k (v_1 = the top bit) of Sobol dimension d."""
+    if d == 0:
+        return [1 << (31 - k) for k in range(32)]
+    s, a, m0 = _SOBOL_PARAMS[d]
+    m = list(m0)
+    for k in range(s, 32):
+        new = m[k - s] ^ (m[k - s] << s)
+        for j in range(1, s):
+            if (a >> (s - 1 - j)) & 1:
+                new ^= m[k - j] << j
+        m.append(new)
+    return [(m[k] << (31 - k)) & MASK for k in range(32)]
+
+
+def _byte_tables() -> np.ndarray:
+    """(4 dims, 4 index bytes, 256) uint32: the bit-reversed Sobol value of
+    every byte of the index (Sobol is linear over GF(2), so the value of an
+    index is the xor of its bytes' values)."""
+    out = np.zeros((4, 4, 256), U32)
+    byte = np.arange(256, dtype=np.int64)
+    for d in range(4):
+        v = reverse_bits(np.array(_direction_numbers(d), U32))
+        for b in range(4):
+            t = np.zeros(256, U32)
+            for bit in range(8):
+                t ^= np.where((byte >> bit) & 1, v[8 * b + bit], U32(0)).astype(U32)
+            out[d, b] = t
+    return out
+
+
+_TABLES = _byte_tables()
+
+
+def sobol_reversed(index: np.ndarray, d: int) -> np.ndarray:
+    """Bit-reversed value of Sobol dimension d (0..3) at uint32 ``index``."""
+    t = _TABLES[d]
+    x = t[0].take(index & U32(255))
+    x ^= t[1].take((index >> U32(8)) & U32(255))
+    x ^= t[2].take((index >> U32(16)) & U32(255))
+    x ^= t[3].take(index >> U32(24))
+    return x
+
+
+def sobol(index, d: int) -> np.ndarray:
+    """Unscrambled Sobol dimension d as uint32 (value / 2^32 in [0, 1))."""
+    return reverse_bits(sobol_reversed(_u32(index), d))
+
+
+# -- samplers ---------------------------------------------------------------------
+class _Sampler:
+    kind = ""
+
+    def __init__(self, seed: int = 0):
+        self.seed = int(seed)
+
+    def stream(self, lanes, index) -> "Stream":
+        return Stream(self, lanes, index)
+
+    def uniforms(self, lane_seed, index, dim, n) -> np.ndarray:
+        raise NotImplementedError
+
+
+class RandomSampler(_Sampler):
+    """Independent uniforms: u = hash(seed_lane, index, dim) / 2^32."""
+
+    kind = "RANDOM"
+
+    def uniforms(self, lane_seed, index, dim, n):
+        base = mix32(lane_seed ^ mix32(index + U32(0x7F4A7C15)))
+        out = np.empty((len(lane_seed), n))
+        for j in range(n):
+            key = U32(mix_int((dim + j) * 0x2545F491 + 0x632BE5AB))
+            out[:, j] = mix32(base ^ key) * INV_2_32
+        return out
+
+
+class SobolSampler(_Sampler):
+    """Shuffled, Owen-scrambled Sobol with padding (module docstring).
+
+    The steps are methods so a test can break one of them on an instance
+    (``_group_seed``, ``_shuffle``, ``_scramble``)."""
+
+    kind = "SOBOL"
+
+    def __init__(self, seed: int = 0, qmc_dims: int = QMC_DIMS):
+        super().__init__(seed)
+        self.qmc_dims = int(qmc_dims)
+        self._fallback = RandomSampler(seed)
+
+    def _group_seed(self, lane_seed, dim):
+        return mix32(lane_seed ^ U32(mix_int(dim * 0x68E31DA4 + 0x1B56C4E9)))
+
+    def _shuffle(self, index, g):
+        return reverse_bits(owen_reversed(reverse_bits(index), g))
+
+    def _scramble(self, x_reversed, seed):
+        return reverse_bits(owen_reversed(x_reversed, seed))
+
+    def uniforms(self, lane_seed, index, dim, n):
+        if n > 4:
+            raise ValueError("a draw holds at most 4 dimensions (Sobol 0..3)")
+        if dim >= self.qmc_dims:
+            return self._fallback.uniforms(lane_seed, index, dim, n)
+        g = self._group_seed(lane_seed, dim)
+        i = self._shuffle(index, g)
+        out = np.empty((len(lane_seed), n))
+        for j in range(n):
+            s = mix32(g + U32(mix_int(0x2C1B3C6D + j)))
+            out[:, j] = self._scramble(sobol_reversed(i, j), s) * INV_2_32
+        return out
+
+
+class Stream:
+    """The uniforms of one batch: lanes (n,) and sample indices (n,) or scalar."""
+
+    def __init__(self, sampler: _Sampler, lanes, index):
+        self.sampler = sampler
+        lanes = _u32(np.atleast_1d(lanes))
+        self.lane_seed = lane_seeds(sampler.seed, lanes)
+        idx = _u32(np.asarray(index))
+        self.index = np.broadcast_to(idx, lanes.shape) if idx.ndim == 0 else idx
+        if self.index.shape != lanes.shape:
+            raise ValueError("lanes and index must have the same length")
+
+    def __len__(self):
+        return len(self.lane_seed)
+
+    def draw(self, dim: int, n: int, rows=None) -> np.ndarray:
+        """(len(rows), n) uniforms of dimensions dim .. dim + n - 1 for ``rows``."""
+        if rows is None:
+            ls, idx = self.lane_seed, self.index
+        else:
+            ls, idx = self.lane_seed.take(rows), self.index.take(rows)
+        if not len(ls):
+            return np.zeros((0, n))
+        return self.sampler.uniforms(ls, idx, int(dim), int(n))
+
+
+class GeneratorStream:
+    """A ``numpy.random.Generator`` behind the stream interface (dimension
+    ignored; fresh independent numbers per call), for callers that still
+    pass a Generator."""
+
+    def __init__(self, rng: np.random.Generator, n_lanes: int = 0):
+        self.rng = rng
+        self.n_lanes = int(n_lanes)
+
+    def __len__(self):
+        return self.n_lanes
+
+    def draw(self, dim: int, n: int, rows=None) -> np.ndarray:
+        m = len(rows) if rows is not None else self.n_lanes
+        return self.rng.random((m, n))
+
+
+def as_stream(rng_or_stream, n_lanes: int = 0):
+    """A stream as is; a ``numpy.random.Generator`` wrapped in ``GeneratorStream``."""
+    if isinstance(rng_or_stream, np.random.Generator):
+        return GeneratorStream(rng_or_stream, n_lanes)
+    return rng_or_stream
+
+
+def make_sampler(kind: str, seed: int = 0) -> _Sampler:
+    if kind == "SOBOL":
+        return SobolSampler(seed)
+    if kind == "RANDOM":
+        return RandomSampler(seed)
+    raise ValueError(f"unknown sampler {kind!r}; expected one of {SAMPLERS}")
