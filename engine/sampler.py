@@ -190,15 +190,24 @@ def _byte_tables() -> np.ndarray:
 
 
 _TABLES = _byte_tables()
+# Flat copy: entry (d, byte position b, byte) at d * 1024 + b * 256 + byte.
+_FLAT = np.ascontiguousarray(_TABLES.reshape(-1))
 
 
 def sobol_reversed(index: np.ndarray, d: int) -> np.ndarray:
     """Bit-reversed value of Sobol dimension d (0..3) at uint32 ``index``."""
-    t = _TABLES[d]
-    x = t[0].take(index & U32(255))
-    x ^= t[1].take((index >> U32(8)) & U32(255))
-    x ^= t[2].take((index >> U32(16)) & U32(255))
-    x ^= t[3].take(index >> U32(24))
+    return sobol_reversed_dims(index, d + 1)[d]
+
+
+def sobol_reversed_dims(index: np.ndarray, n: int) -> np.ndarray:
+    """(n, len(index)): bit-reversed values of Sobol dimensions 0..n-1 (one
+    table lookup per index byte for all n dimensions at once)."""
+    index = np.asarray(index, U32)
+    offs = (np.arange(n, dtype=U32) * U32(1024))[:, None]
+    x = _FLAT.take(offs + (index & U32(255)))
+    x ^= _FLAT.take(offs + (((index >> U32(8)) & U32(255)) + U32(256)))
+    x ^= _FLAT.take(offs + (((index >> U32(16)) & U32(255)) + U32(512)))
+    x ^= _FLAT.take(offs + ((index >> U32(24)) + U32(768)))
     return x
 
 
@@ -228,11 +237,8 @@ class RandomSampler(_Sampler):
 
     def uniforms(self, lane_seed, index, dim, n):
         base = mix32(lane_seed ^ mix32(index + U32(0x7F4A7C15)))
-        out = np.empty((len(lane_seed), n))
-        for j in range(n):
-            key = U32(mix_int((dim + j) * 0x2545F491 + 0x632BE5AB))
-            out[:, j] = mix32(base ^ key) * INV_2_32
-        return out
+        keys = np.array([mix_int((dim + j) * 0x2545F491 + 0x632BE5AB) for j in range(n)], U32)
+        return mix32(base[:, None] ^ keys[None, :]) * INV_2_32
 
 
 class SobolSampler(_Sampler):
@@ -264,11 +270,11 @@ class SobolSampler(_Sampler):
             return self._fallback.uniforms(lane_seed, index, dim, n)
         g = self._group_seed(lane_seed, dim)
         i = self._shuffle(index, g)
-        out = np.empty((len(lane_seed), n))
-        for j in range(n):
-            s = mix32(g + U32(mix_int(0x2C1B3C6D + j)))
-            out[:, j] = self._scramble(sobol_reversed(i, j), s) * INV_2_32
-        return out
+        # all n dimensions of the group as one (n, m) array: one scramble seed each
+        keys = np.array([mix_int(0x2C1B3C6D + j) for j in range(n)], U32)[:, None]
+        s = mix32(g[None, :] + keys)
+        x = self._scramble(sobol_reversed_dims(i, n), s)
+        return (x * INV_2_32).T
 
 
 class Stream:
