@@ -1,0 +1,120 @@
+"""SOBOL renders agree with RANDOM renders; a seed gives one image (issue 9).
+
+SOBOL and RANDOM estimate the same integral: per scene and method, K seeds
+of each, region means within 4 combined standard errors (DESIGN.md sec. 8;
+the scrambles of different seeds are independent, so the K SOBOL renders
+are independent estimates).  Broken SOBOL samplers are passed to
+``render(sampler=...)`` (the RANDOM side is untouched) and must fail the
+same check:
+- PATH: the unscrambled sequence (no shuffle, no scramble: every seed and
+  every bounce sees the same points);
+- LIGHT: the plane point drawn with the direction's scramble (the padding
+  forgotten between two emission pairs, so the HULL face / BOXES box choice
+  follows the texel choice).
+Determinism: identical images at 1 and 2 threads and for any batch size.
+"""
+import functools
+
+import numpy as np
+import pytest
+
+import scenes
+from engine import sampler as S
+from engine.renderer import render
+from engine.settings import RenderSettings
+from stats import agree, region_means, z_scores
+
+K = 8
+SAMPLES = 16
+GRID = (2, 3)
+SCENES = ["furnace_scene", "scene_sun_diffuse", "scene_glass"]
+METHODS = ["PATH", "LIGHT"]
+
+
+def _regions(name, method, make_sampler, seed0, samples=SAMPLES):
+    sc = getattr(scenes, name)()
+    imgs = []
+    for k in range(K):
+        seed = seed0 + k
+        r = render(sc, RenderSettings(method=method, samples=samples, seed=seed),
+                   sampler=make_sampler(seed))
+        assert np.isfinite(r.image).all()
+        imgs.append(r.image.astype(np.float64))
+    return region_means(np.stack(imgs), GRID)
+
+
+@functools.lru_cache(maxsize=None)
+def random_regions(name, method):
+    return _regions(name, method, S.RandomSampler, 5000)
+
+
+@functools.lru_cache(maxsize=None)
+def sobol_regions(name, method):
+    return _regions(name, method, S.SobolSampler, 0)
+
+
+@pytest.mark.parametrize("name", SCENES)
+@pytest.mark.parametrize("method", METHODS)
+def test_sobol_and_random_agree(name, method):
+    a, b = sobol_regions(name, method), random_regions(name, method)
+    assert agree(a, b), z_scores(a, b)
+
+
+def test_render_uses_the_setting():
+    sc = scenes.furnace_scene()
+    for kind in S.SAMPLERS:
+        r = render(sc, RenderSettings(samples=1, sampler=kind))
+        assert r.stats["sampler"] == kind
+
+
+# --- the same check rejects broken SOBOL samplers -------------------------------
+def unscrambled(seed):
+    s = S.SobolSampler(seed)
+    s._shuffle = lambda index, g: index
+    s._scramble = lambda x, seed_: S.reverse_bits(x)
+    return s
+
+
+def point_with_the_directions_scramble(seed):
+    s = S.SobolSampler(seed)
+    orig = s._group_seed
+    s._group_seed = lambda lane_seed, dim: orig(
+        lane_seed, S.EMIT_DIRECTION if dim == S.EMIT_POINT else dim)
+    return s
+
+
+@pytest.mark.parametrize("name", ["furnace_scene", "scene_glass"])
+def test_agreement_rejects_the_unscrambled_sequence_in_path(name):
+    bad = _regions(name, "PATH", unscrambled, 0)
+    assert not agree(bad, random_regions(name, "PATH"))
+
+
+def test_agreement_rejects_a_plane_point_sharing_the_directions_scramble():
+    # z 4-9 at 16 spp (too close to the threshold), 8-10 at 32 spp
+    bad = _regions("furnace_scene", "LIGHT", point_with_the_directions_scramble, 0, samples=32)
+    ref = _regions("furnace_scene", "LIGHT", S.RandomSampler, 7000, samples=32)
+    assert not agree(bad, ref), z_scores(bad, ref)
+
+
+# --- determinism -----------------------------------------------------------------
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("kind", S.SAMPLERS)
+def test_same_seed_same_image_at_any_thread_count_and_batch_size(method, kind):
+    sc = scenes.scene_glass(width=40, height=30)       # 1200 pixels: 2 batches by default
+
+    def img(threads, batch_pixels=1 << 14):
+        s = RenderSettings(method=method, samples=3, seed=42, threads=threads, sampler=kind)
+        return render(sc, s, batch_pixels=batch_pixels).image
+
+    ref = img(1)
+    assert np.array_equal(ref, img(2))
+    for bp in (97, 300):
+        other = img(2, bp)
+        if method == "PATH":
+            assert np.array_equal(ref, other), bp
+        else:
+            # light splats are summed per batch: only the order of float64
+            # additions changes with the batch size
+            np.testing.assert_allclose(other, ref, rtol=1e-6, atol=1e-9)
+    s = RenderSettings(method=method, samples=3, seed=43, threads=1, sampler=kind)
+    assert not np.array_equal(ref, render(sc, s).image)
