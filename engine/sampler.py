@@ -102,8 +102,7 @@ def _u32(x) -> np.ndarray:
         isinstance(x, np.ndarray) and x.dtype == U32) else x
 
 
-def reverse_bits(x: np.ndarray) -> np.ndarray:
-    """Reverse the 32 bits of every element (uint32 in, uint32 out)."""
+def _reverse_slow(x: np.ndarray) -> np.ndarray:
     x = ((x >> U32(1)) & U32(0x55555555)) | ((x & U32(0x55555555)) << U32(1))
     x = ((x >> U32(2)) & U32(0x33333333)) | ((x & U32(0x33333333)) << U32(2))
     x = ((x >> U32(4)) & U32(0x0F0F0F0F)) | ((x & U32(0x0F0F0F0F)) << U32(4))
@@ -111,13 +110,27 @@ def reverse_bits(x: np.ndarray) -> np.ndarray:
     return (x >> U32(16)) | (x << U32(16))
 
 
+_REV16 = _reverse_slow(np.arange(1 << 16, dtype=U32)) >> U32(16)
+
+
+def reverse_bits(x: np.ndarray) -> np.ndarray:
+    """Reverse the 32 bits of every element (uint32 in, uint32 out), by two
+    lookups in a 16-bit table (fewer numpy calls than shifts and masks)."""
+    x = np.asarray(x, U32)
+    out = _REV16.take(x & U32(0xFFFF))
+    out <<= U32(16)
+    out |= _REV16.take(x >> U32(16))
+    return out
+
+
 def mix32(x: np.ndarray) -> np.ndarray:
     """A full-avalanche bijection of uint32 (xor-shift-multiply finalizer)."""
     x = x ^ (x >> U32(16))
-    x = x * U32(0x85EBCA6B)
-    x = x ^ (x >> U32(13))
-    x = x * U32(0xC2B2AE35)
-    return x ^ (x >> U32(16))
+    x *= U32(0x85EBCA6B)
+    x ^= x >> U32(13)
+    x *= U32(0xC2B2AE35)
+    x ^= x >> U32(16)
+    return x
 
 
 def mix_int(x: int) -> int:
@@ -142,14 +155,13 @@ def owen_reversed(x: np.ndarray, seed: np.ndarray) -> np.ndarray:
     after scrambles a value from its most significant bit down.  Every step
     is an add, a multiply by an odd number, or an xor with x times an even
     number (Laine and Karras 2011; Burley 2020, sec. 3)."""
-    s2 = mix32(seed ^ U32(0x5BD1E995))
     x = x + seed
-    x = x ^ (x * U32(0x6A09E666))
-    x = x * (s2 | U32(1))
-    x = x ^ (x * (mix32(s2) & U32(0xFFFFFFFE)))
-    x = x ^ (x * U32(0xBB67AE84))
-    x = x + s2
-    return x ^ (x * U32(0x3C6EF370))
+    x ^= x * U32(0x6A09E666)
+    x *= seed | U32(1)
+    x ^= x * U32(0xBB67AE84)
+    x += seed >> U32(7)
+    x ^= x * U32(0x3C6EF370)
+    return x
 
 
 # -- Sobol dimensions 0..3 -----------------------------------------------------
@@ -174,49 +186,54 @@ def _direction_numbers(d: int) -> list:
 
 
 def _byte_tables() -> np.ndarray:
-    """(4 dims, 4 index bytes, 256) uint32: the bit-reversed Sobol value of
-    every byte of the index (Sobol is linear over GF(2), so the value of an
-    index is the xor of its bytes' values)."""
+    """(4 dims x 4 bytes x 256) uint32, flat: entry d * 1024 + b * 256 + byte
+    is the bit-reversed Sobol value of dimension d for the index whose
+    *bit-reversed* form has ``byte`` in byte b and zeros elsewhere.  Sobol is
+    linear over GF(2), so the value of any index is the xor of its four
+    bytes' entries, and the shuffle's output (bit-reversed) needs no
+    reversal before the lookup."""
     out = np.zeros((4, 4, 256), U32)
     byte = np.arange(256, dtype=np.int64)
     for d in range(4):
-        v = reverse_bits(np.array(_direction_numbers(d), U32))
+        v = _reverse_slow(np.array(_direction_numbers(d), U32))   # v[k]: index bit k
         for b in range(4):
             t = np.zeros(256, U32)
             for bit in range(8):
-                t ^= np.where((byte >> bit) & 1, v[8 * b + bit], U32(0)).astype(U32)
+                k = 31 - (8 * b + bit)               # reversed bit 8b + bit is index bit k
+                t ^= np.where((byte >> bit) & 1, v[k], U32(0)).astype(U32)
             out[d, b] = t
-    return out
+    return np.ascontiguousarray(out.reshape(-1))
 
 
-_TABLES = _byte_tables()
-# Flat copy: entry (d, byte position b, byte) at d * 1024 + b * 256 + byte.
-_FLAT = np.ascontiguousarray(_TABLES.reshape(-1))
+_FLAT = _byte_tables()
 
 
-def sobol_reversed(index: np.ndarray, d: int) -> np.ndarray:
-    """Bit-reversed value of Sobol dimension d (0..3) at uint32 ``index``."""
-    return sobol_reversed_dims(index, d + 1)[d]
-
-
-def sobol_reversed_dims(index: np.ndarray, n: int) -> np.ndarray:
-    """(n, len(index)): bit-reversed values of Sobol dimensions 0..n-1 (one
-    table lookup per index byte for all n dimensions at once)."""
-    index = np.asarray(index, U32)
+def sobol_reversed_dims(rev_index: np.ndarray, n: int) -> np.ndarray:
+    """(n, len(rev_index)): bit-reversed values of Sobol dimensions 0..n-1 at
+    the indices whose bit-reversed forms are ``rev_index``."""
+    r = np.asarray(rev_index, U32)
     offs = (np.arange(n, dtype=U32) * U32(1024))[:, None]
-    x = _FLAT.take(offs + (index & U32(255)))
-    x ^= _FLAT.take(offs + (((index >> U32(8)) & U32(255)) + U32(256)))
-    x ^= _FLAT.take(offs + (((index >> U32(16)) & U32(255)) + U32(512)))
-    x ^= _FLAT.take(offs + ((index >> U32(24)) + U32(768)))
+    x = _FLAT.take(offs + (r & U32(255)))
+    x ^= _FLAT.take(offs + (((r >> U32(8)) & U32(255)) | U32(256)))
+    x ^= _FLAT.take(offs + (((r >> U32(16)) & U32(255)) | U32(512)))
+    x ^= _FLAT.take(offs + ((r >> U32(24)) | U32(768)))
     return x
 
 
 def sobol(index, d: int) -> np.ndarray:
     """Unscrambled Sobol dimension d as uint32 (value / 2^32 in [0, 1))."""
-    return reverse_bits(sobol_reversed(_u32(index), d))
+    return reverse_bits(sobol_reversed_dims(reverse_bits(_u32(index)), d + 1)[d])
 
 
 # -- samplers ---------------------------------------------------------------------
+def _keys(n, a, b):
+    return np.array([mix_int(a * j + b) for j in range(n)], U32)[:, None]
+
+
+_COL_MUL = (_keys(4, 0x2C1B3C6D, 0x297A2D39) | U32(1))
+_COL_ADD = _keys(4, 0x68E31DA4, 0xB5297A4D)
+
+
 class _Sampler:
     kind = ""
 
@@ -226,7 +243,7 @@ class _Sampler:
     def stream(self, lanes, index) -> "Stream":
         return Stream(self, lanes, index)
 
-    def uniforms(self, lane_seed, index, dim, n) -> np.ndarray:
+    def uniforms(self, lane_seed, index, rev_index, dim, n) -> np.ndarray:
         raise NotImplementedError
 
 
@@ -235,7 +252,7 @@ class RandomSampler(_Sampler):
 
     kind = "RANDOM"
 
-    def uniforms(self, lane_seed, index, dim, n):
+    def uniforms(self, lane_seed, index, rev_index, dim, n):
         base = mix32(lane_seed ^ mix32(index + U32(0x7F4A7C15)))
         keys = np.array([mix_int((dim + j) * 0x2545F491 + 0x632BE5AB) for j in range(n)], U32)
         return mix32(base[:, None] ^ keys[None, :]) * INV_2_32
@@ -245,7 +262,7 @@ class SobolSampler(_Sampler):
     """Shuffled, Owen-scrambled Sobol with padding (module docstring).
 
     The steps are methods so a test can break one of them on an instance
-    (``_group_seed``, ``_shuffle``, ``_scramble``)."""
+    (``_group_seed``, ``_shuffle_reversed``, ``_scramble``)."""
 
     kind = "SOBOL"
 
@@ -257,23 +274,24 @@ class SobolSampler(_Sampler):
     def _group_seed(self, lane_seed, dim):
         return mix32(lane_seed ^ U32(mix_int(dim * 0x68E31DA4 + 0x1B56C4E9)))
 
-    def _shuffle(self, index, g):
-        return reverse_bits(owen_reversed(reverse_bits(index), g))
+    def _shuffle_reversed(self, rev_index, g):
+        """Owen scramble of the index, in (and out of) the bit-reversed domain."""
+        return owen_reversed(rev_index, g)
 
     def _scramble(self, x_reversed, seed):
         return reverse_bits(owen_reversed(x_reversed, seed))
 
-    def uniforms(self, lane_seed, index, dim, n):
+    def uniforms(self, lane_seed, index, rev_index, dim, n):
         if n > 4:
             raise ValueError("a draw holds at most 4 dimensions (Sobol 0..3)")
         if dim >= self.qmc_dims:
-            return self._fallback.uniforms(lane_seed, index, dim, n)
+            return self._fallback.uniforms(lane_seed, index, rev_index, dim, n)
         g = self._group_seed(lane_seed, dim)
-        i = self._shuffle(index, g)
-        # all n dimensions of the group as one (n, m) array: one scramble seed each
-        keys = np.array([mix_int(0x2C1B3C6D + j) for j in range(n)], U32)[:, None]
-        s = mix32(g[None, :] + keys)
-        x = self._scramble(sobol_reversed_dims(i, n), s)
+        r = self._shuffle_reversed(rev_index, g)
+        # all n dimensions of the group as one (n, m) array, a scramble seed each
+        s = g[None, :] * _COL_MUL[:n] + _COL_ADD[:n]
+        s ^= s >> U32(16)
+        x = self._scramble(sobol_reversed_dims(r, n), s)
         return (x * INV_2_32).T
 
 
@@ -285,9 +303,12 @@ class Stream:
         lanes = _u32(np.atleast_1d(lanes))
         self.lane_seed = lane_seeds(sampler.seed, lanes)
         idx = _u32(np.asarray(index))
-        self.index = np.broadcast_to(idx, lanes.shape) if idx.ndim == 0 else idx
-        if self.index.shape != lanes.shape:
+        rev = reverse_bits(idx.reshape(-1)).reshape(idx.shape)
+        if idx.ndim == 0:
+            idx, rev = np.broadcast_to(idx, lanes.shape), np.broadcast_to(rev, lanes.shape)
+        if idx.shape != lanes.shape:
             raise ValueError("lanes and index must have the same length")
+        self.index, self.rev_index = idx, rev
 
     def __len__(self):
         return len(self.lane_seed)
@@ -295,12 +316,12 @@ class Stream:
     def draw(self, dim: int, n: int, rows=None) -> np.ndarray:
         """(len(rows), n) uniforms of dimensions dim .. dim + n - 1 for ``rows``."""
         if rows is None:
-            ls, idx = self.lane_seed, self.index
+            ls, idx, rev = self.lane_seed, self.index, self.rev_index
         else:
-            ls, idx = self.lane_seed.take(rows), self.index.take(rows)
+            ls, idx, rev = (a.take(rows) for a in (self.lane_seed, self.index, self.rev_index))
         if not len(ls):
             return np.zeros((0, n))
-        return self.sampler.uniforms(ls, idx, int(dim), int(n))
+        return self.sampler.uniforms(ls, idx, rev, int(dim), int(n))
 
 
 class GeneratorStream:

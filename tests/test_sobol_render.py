@@ -70,7 +70,7 @@ def test_render_uses_the_setting():
 # --- the same check rejects broken SOBOL samplers -------------------------------
 def unscrambled(seed):
     s = S.SobolSampler(seed)
-    s._shuffle = lambda index, g: index
+    s._shuffle_reversed = lambda rev_index, g: rev_index
     s._scramble = lambda x, seed_: S.reverse_bits(x)
     return s
 
