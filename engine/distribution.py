@@ -24,6 +24,16 @@ class Distribution2D:
         self.cdf = np.cumsum(flat) / self.total
         self.cdf[-1] = 1.0
         self.texel_pdf = w / self.total * (self.rows * self.cols)
+        # Marginal over rows and conditional over columns, for ``sample_2d``.
+        row_w = w.sum(axis=1)
+        self.row_cdf = np.cumsum(row_w) / self.total
+        self.row_cdf[-1] = 1.0
+        cond = np.cumsum(w, axis=1)
+        cond = np.where(row_w[:, None] > 0, cond / np.where(row_w > 0, row_w, 1.0)[:, None],
+                        (np.arange(self.cols) + 1.0) / self.cols)
+        cond[:, -1] = 1.0
+        # one increasing array: row r's conditional cdf shifted by r
+        self._cond_flat = (cond + np.arange(self.rows)[:, None]).ravel()
 
     def sample(self, u_select: np.ndarray, u_x: np.ndarray, u_y: np.ndarray):
         """Returns (u, v, pdf, row, col) for three arrays of uniforms in [0, 1)."""
@@ -32,6 +42,31 @@ class Distribution2D:
         r, c = np.divmod(k, self.cols)
         u = (c + u_x) / self.cols
         v = (r + u_y) / self.rows
+        return u, v, self.texel_pdf[r, c], r, c
+
+    def sample_2d(self, u_row: np.ndarray, u_col: np.ndarray):
+        """Returns (u, v, pdf, row, col) like ``sample`` from two uniforms by
+        inversion of the row marginal (u_row) and the row's column
+        conditional (u_col); the position inside the texel is what is left of
+        each uniform.  The map is monotone in each coordinate, so a stratified
+        pair stays stratified over the texels (randomized QMC), and the
+        density is the same piecewise-constant ``pdf``."""
+        u_row = np.asarray(u_row, np.float64)
+        u_col = np.asarray(u_col, np.float64)
+        r = np.minimum(np.searchsorted(self.row_cdf, u_row, side="right"), self.rows - 1)
+        lo = np.where(r > 0, self.row_cdf[np.maximum(r - 1, 0)], 0.0)
+        fy = (u_row - lo) / np.maximum(self.row_cdf[r] - lo, 1e-300)
+        k = np.searchsorted(self._cond_flat, r + u_col, side="right")
+        c = np.clip(k - r * self.cols, 0, self.cols - 1)
+        flat = self._cond_flat
+        lo_c = np.where(c > 0, flat[r * self.cols + np.maximum(c - 1, 0)] - r, 0.0)
+        hi_c = flat[r * self.cols + c] - r
+        fx = (u_col - lo_c) / np.maximum(hi_c - lo_c, 1e-300)
+        below1 = np.nextafter(1.0, 0.0)
+        fx = np.clip(fx, 0.0, below1)
+        fy = np.clip(fy, 0.0, below1)
+        u = (c + fx) / self.cols
+        v = (r + fy) / self.rows
         return u, v, self.texel_pdf[r, c], r, c
 
     def pdf(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:

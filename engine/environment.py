@@ -4,8 +4,9 @@ Blender's equirectangular mapping (DESIGN.md sec. 3): for a lookup direction
 d = (x, y, z), u = 0.5 - atan2(y, x) / (2 pi) (mod 1) and t = acos(z) / pi,
 with t counted from the top row.  The lookup direction is ``mapping @ w``.
 
-Direction samplers share one interface, ``sample(u3) -> (w, pdf)`` and
-``pdf(w)``, with pdfs per unit solid angle.  A piecewise-constant table over
+Direction samplers share one interface, ``sample(u) -> (w, pdf)`` and
+``pdf(w)``, with pdfs per unit solid angle; they use the first two columns
+of ``u`` (n, >= 2), a pair that a stratified sampler keeps stratified.  A piecewise-constant table over
 (u, t) has the solid-angle density p(w) = p_uv / (2 pi^2 sin theta).
 """
 from __future__ import annotations
@@ -186,7 +187,9 @@ class TableSampler:
         self.dist = Distribution2D(weights * sin_t[:, None])
 
     def sample(self, u: np.ndarray):
-        uu, tt, p_uv, _, _ = self.dist.sample(u[:, 0], u[:, 1], u[:, 2])
+        # rows (t) by u[:, 0], the column by u[:, 1], the rest of each for the
+        # point in the texel: a stratified pair stays stratified (sampler.py)
+        uu, tt, p_uv, _, _ = self.dist.sample_2d(u[:, 0], u[:, 1])
         d = ut_to_dir(uu, tt)
         sin_t = np.sqrt(np.maximum(0.0, 1.0 - d[:, 2] ** 2))
         pdf = np.where(sin_t > 0, p_uv / (2.0 * np.pi ** 2 * np.maximum(sin_t, 1e-300)), 0.0)

@@ -21,7 +21,6 @@ import numpy as np
 from . import bsdf, plane
 from . import sampler as smp
 from .path_tracer import RR_START
-from .environment import UniformSphere
 from .scene_data import DIFFUSE
 
 
@@ -100,13 +99,11 @@ class LightTracer:
         splat_pix, splat_val = [], []                # splats of all bounces, binned at the end
 
         # 1.-2. Emission: direction, then a point on the plane region.
-        # The stratified pair (columns 0-1) goes to the in-texel / sphere point
-        # and to the plane point; column 2 chooses the texel, or the box and
-        # face (DISK and RECT use only the pair).
+        # Stratified pairs (columns 0-1 of a draw) for the direction and the
+        # plane point; column 2 of the point draw chooses the BOXES box and
+        # HULL face (DISK and RECT use only the pair).
         rows = np.arange(n)
-        u_dir = rng.draw(smp.EMIT_DIRECTION, 3, rows)
-        w, p_w = self.directions.sample(u_dir if isinstance(self.directions, UniformSphere)
-                                        else u_dir[:, [2, 0, 1]])
+        w, p_w = self.directions.sample(rng.draw(smp.EMIT_DIRECTION, 2, rows))
         u_pt = rng.draw(smp.EMIT_POINT, 3, rows)
         y, p_y = self.region.sample(w, u_pt[:, [2, 0, 1]] if self._face_region else u_pt)
         Le = env.eval(w)

@@ -92,10 +92,8 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
         v = int(depth[0])                        # vertex number, the same on every lane
         m = np.nonzero(kind == DIFFUSE)[0]
         if len(m):
-            u_light = rng.draw(smp.camera_nee(v), 3, lane[m])
-            # columns 0-1 (the stratified pair) place the point in the texel,
-            # column 2 chooses the texel
-            wl, p_env = ctx.env_sampler.sample(u_light[:, [2, 0, 1]])
+            u_light = rng.draw(smp.camera_nee(v), 2, lane[m])     # the direction pair
+            wl, p_env = ctx.env_sampler.sample(u_light)
             f = bsdf.diffuse_eval(color[m], wo[m], wl, ng[m], ns[m])
             live = (p_env > 0) & (f.max(axis=1) > 0)
             if live.any():

@@ -35,13 +35,14 @@ Dimension layout (``dim`` of each draw; slots of 4)
 ---------------------------------------------------
 Camera paths (lane = pixel, index = pass):
     0            film: pixel jitter (x, y); 2-3 reserved (lens, time)
-    8v + 0..2    vertex v >= 1, next event estimation: in-texel (x, y),
-                 texel choice (column 2)
+    8v + 0..1    vertex v >= 1, next event estimation: the direction pair
+                 (environment rows by the marginal, the column by the
+                 conditional, ``Distribution2D.sample_2d``); 2-3 reserved
     8v + 4..7    vertex v, BSDF: direction (x, y), lobe choice (glass
                  reflect/refract), Russian roulette
 Light paths (lane 0, index = photon number over the whole render,
 pass x photons per pass + i):
-    0..2         emission direction: in-texel / sphere (x, y), texel choice
+    0..1         emission direction pair (as NEE); 2-3 reserved
     4..6         plane point (x, y), region choice (BOXES box, HULL face)
     8v + 0..3    vertex v >= 1: reserved for a connection (BIDIR)
     8v + 4..7    vertex v, BSDF: direction (x, y), lobe choice, roulette
