@@ -68,7 +68,6 @@ class LightTracer:
         obj_boxes = self._object_boxes(accel)
         self.region = plane.make_region(s.plane_domain, accel.box, obj_boxes)
         self.directions = ctx.env.sampler(s.direction_sampling, area=self.region.area)
-        self._face_region = isinstance(self.region, plane._FaceRegion)   # u[:, 0] chooses
         self._totals = dict(paths=0, hit_scene=0, reached_camera=0, splats=0,
                             splat_sum=0.0, splat_max=0.0)
 
@@ -99,13 +98,14 @@ class LightTracer:
         splat_pix, splat_val = [], []                # splats of all bounces, binned at the end
 
         # 1.-2. Emission: direction, then a point on the plane region.
-        # Stratified pairs (columns 0-1 of a draw) for the direction and the
-        # plane point; column 2 of the point draw chooses the BOXES box and
-        # HULL face (DISK and RECT use only the pair).
-        rows = np.arange(n)
-        w, p_w = self.directions.sample(rng.draw(smp.EMIT_DIRECTION, 2, rows))
-        u_pt = rng.draw(smp.EMIT_POINT, 3, rows)
-        y, p_y = self.region.sample(w, u_pt[:, [2, 0, 1]] if self._face_region else u_pt)
+        # One 4D draw per photon, so the photons of a pass (and of all
+        # passes so far) are stratified jointly over the plane point and the
+        # direction (sampler.py): columns 0-1 are the plane point, with the
+        # BOXES box / HULL face chosen by column 0 and what is left of it
+        # reused in the face (plane._FaceRegion); columns 2-3 the direction.
+        u = rng.draw(smp.EMISSION, 4, np.arange(n))
+        w, p_w = self.directions.sample(u[:, 2:4])
+        y, p_y = self.region.sample(w, u[:, 0:2])
         Le = env.eval(w)
         ok = (p_w > 0) & (p_y > 0) & (Le.max(axis=1) > 0)
         beta0 = np.where(ok[:, None], Le / np.where(ok, p_w * p_y, 1.0)[:, None], 0.0)

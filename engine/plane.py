@@ -159,9 +159,9 @@ class _Region:
         raise NotImplementedError
 
     @staticmethod
-    def _args(w, u_or_y):
+    def _args(w, u_or_y, pair_ok=False):
         a = np.atleast_2d(np.asarray(u_or_y, dtype=np.float64))
-        if a.ndim != 2 or a.shape[1] != 3:
+        if a.ndim != 2 or a.shape[1] not in ((2, 3) if pair_ok else (3,)):
             raise ValueError(f"expected (n, 3), got {a.shape}")
         return _dirs(w, a.shape[0]), a
 
@@ -187,7 +187,7 @@ class DiskRegion(_Region):
         return np.full(w.shape[0], np.pi * self.radius ** 2)
 
     def sample(self, w, u):
-        w, u = self._args(w, u)
+        w, u = self._args(w, u, pair_ok=True)
         t, b = frame(w)
         r = self.radius * np.sqrt(u[:, 0])
         phi = 2.0 * np.pi * u[:, 1]
@@ -223,7 +223,7 @@ class RectRegion(_Region):
         return 4.0 * ht * hb
 
     def sample(self, w, u):
-        w, u = self._args(w, u)
+        w, u = self._args(w, u, pair_ok=True)
         t, b = frame(w)
         ht, hb = self._half_extents(w)
         st = (2.0 * u[:, 0] - 1.0) * ht
@@ -304,7 +304,8 @@ class _FaceRegion(_Region):
     def _face_points(self, w, u):
         """Uniform points on the chosen front faces (before sliding):
         box k with probability A_k / sum A_j (u0), then face i of box k with
-        probability |w_i| F_ki / A_k (u0 rescaled), then the point (u1, u2)."""
+        probability |w_i| F_ki / A_k (u0 rescaled), then the point (u1, u2);
+        with two columns, the point is (u0 rescaled once more, u1)."""
         n, K = w.shape[0], len(self.boxes)
         u0 = u[:, 0]
         if K == 1:
@@ -325,14 +326,26 @@ class _FaceRegion(_Region):
             u0 = np.clip(u0, 0.0, np.nextafter(1.0, 0.0))
             lo, hi = self.boxes[k, 0, :], self.boxes[k, 1, :]
         wt = self._face_weights(w, k)
-        i, _ = self._choose(wt, u0 * wt.sum(axis=1))
+        ws = wt.sum(axis=1)
+        target = u0 * ws
+        i, below = self._choose(wt, target)
+        if u.shape[1] == 2:
+            # two columns: the choices are folded into u0, and what is left of
+            # it (uniform on [0, 1), independent of the choice) is the first
+            # in-face coordinate, so a stratified pair stays stratified
+            chosen = wt[np.arange(n), i]
+            first = np.clip((target - below) / np.maximum(chosen, 1e-300), 0.0,
+                            np.nextafter(1.0, 0.0))
+            second = u[:, 1]
+        else:
+            first, second = u[:, 1], u[:, 2]
         lo = np.broadcast_to(lo, (n, 3))
         hi = np.broadcast_to(hi, (n, 3))
         x = np.empty((n, 3))
         for a in range(3):
             # axis a is the face normal (i == a), or the first / second
             # in-face axis, cyclically after i
-            ua = np.where(i == (a + 2) % 3, u[:, 1], u[:, 2])
+            ua = np.where(i == (a + 2) % 3, first, second)
             inface = lo[:, a] + ua * (hi[:, a] - lo[:, a])
             onface = np.where(w[:, a] >= 0.0, hi[:, a], lo[:, a])   # normal sign(w_a) e_a
             x[:, a] = np.where(i == a, onface, inface)
@@ -362,7 +375,7 @@ class _FaceRegion(_Region):
         return out
 
     def sample(self, w, u):
-        w, u = self._args(w, u)
+        w, u = self._args(w, u, pair_ok=True)
         y = self._slide(w, self._face_points(w, u))
         return y, self.count(w, y) / self.area(w)
 
@@ -382,7 +395,7 @@ class HullRegion(_FaceRegion):
     kind = "HULL"
 
     def sample(self, w, u):
-        w, u = self._args(w, u)
+        w, u = self._args(w, u, pair_ok=True)
         y = self._slide(w, self._face_points(w, u))
         return y, 1.0 / self.area(w)         # c(y) = 1 on the hexagon
 

@@ -42,8 +42,10 @@ Camera paths (lane = pixel, index = pass):
                  reflect/refract), Russian roulette
 Light paths (lane 0, index = photon number over the whole render,
 pass x photons per pass + i):
-    0..1         emission direction pair (as NEE); 2-3 reserved
-    4..6         plane point (x, y), region choice (BOXES box, HULL face)
+    0..3         emission, one 4D draw so point and direction are stratified
+                 jointly: plane point (x, y) with the region choice (BOXES
+                 box, HULL face) folded into x, direction pair (as NEE);
+                 4-7 reserved
     8v + 0..3    vertex v >= 1: reserved for a connection (BIDIR)
     8v + 4..7    vertex v, BSDF: direction (x, y), lobe choice, roulette
 A bidirectional integrator uses the camera layout for its camera subpath
@@ -76,8 +78,7 @@ INV_2_32 = 1.0 / 4294967296.0
 # -- dimension layout (see the module docstring) ------------------------------
 SLOT = 4
 CAMERA_FILM = 0
-EMIT_DIRECTION = 0
-EMIT_POINT = 4
+EMISSION = 0
 QMC_VERTICES = 4
 QMC_DIMS = 8 * (QMC_VERTICES + 1)
 

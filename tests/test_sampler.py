@@ -232,17 +232,19 @@ def test_every_pair_is_a_02_net_for_sobol():
 
 def test_photon_sequence_of_a_pass_is_stratified():
     """Light paths: one sequence over the photon number (lane 0); a pass of
-    2^k photons starting at pass x 2^k is a net in direction and plane point."""
+    2^k photons starting at pass x 2^k is a net in the plane point (columns
+    0-1 of the emission draw), and every column is stratified in 1D (the
+    direction pair, Sobol 2-3, is a (t, 2)-net with t > 0, not checked)."""
     s = S.SobolSampler(2)
+    k = 10
     for pass_index in (0, 1, 6):
-        k = 10
         photons = pass_index * (1 << k) + np.arange(1 << k)
-        for dim in (S.EMIT_DIRECTION, S.EMIT_POINT):
-            u = s.stream(np.zeros(len(photons), np.int64), photons).draw(dim, 3, np.arange(1 << k))
-            assert net_violations(u[:, 0], u[:, 1], k) == 0
-            # the third column (texel / region choice) is stratified in 1D
-            c = np.bincount((u[:, 2] * (1 << k)).astype(int), minlength=1 << k)
-            assert (c == 1).all()
+        u = s.stream(np.zeros(len(photons), np.int64), photons).draw(S.EMISSION, 4,
+                                                                     np.arange(1 << k))
+        assert net_violations(u[:, 0], u[:, 1], k) == 0
+        for j in range(4):
+            c = np.bincount((u[:, j] * (1 << k)).astype(int), minlength=1 << k)
+            assert (c == 1).all(), j
 
 
 def test_stratification_check_rejects_a_badly_hashed_scramble():

@@ -8,9 +8,9 @@ are independent estimates).  Broken SOBOL samplers are passed to
 same check:
 - PATH: the unscrambled sequence (no shuffle, no scramble: every seed and
   every bounce sees the same points);
-- LIGHT: the plane point drawn with the direction's scramble (the padding
-  forgotten between two emission pairs, so the HULL face / BOXES box choice
-  follows the texel choice).
+- LIGHT: the direction drawn from the plane point's columns (a dimension
+  collision: the environment row then follows the BOXES box / HULL face
+  choice).
 Determinism: identical images at 1 and 2 threads and for any batch size.
 """
 import functools
@@ -75,12 +75,16 @@ def unscrambled(seed):
     return s
 
 
-def point_with_the_directions_scramble(seed):
-    s = S.SobolSampler(seed)
-    orig = s._group_seed
-    s._group_seed = lambda lane_seed, dim: orig(
-        lane_seed, S.EMIT_DIRECTION if dim == S.EMIT_POINT else dim)
-    return s
+class DirectionFromThePointsColumns(S.SobolSampler):
+    """A dimension collision: the emission draw hands out its first pair
+    twice, so the direction (rows by column 2) follows the region choice
+    (column 0)."""
+
+    def uniforms(self, lane_seed, index, rev_index, dim, n):
+        u = super().uniforms(lane_seed, index, rev_index, dim, n)
+        if dim == S.EMISSION and n == 4:
+            u = u[:, [0, 1, 0, 1]]
+        return u
 
 
 @pytest.mark.parametrize("name", ["furnace_scene", "scene_glass"])
@@ -89,9 +93,8 @@ def test_agreement_rejects_the_unscrambled_sequence_in_path(name):
     assert not agree(bad, random_regions(name, "PATH"))
 
 
-def test_agreement_rejects_a_plane_point_sharing_the_directions_scramble():
-    # z 4-9 at 16 spp (too close to the threshold), 8-10 at 32 spp
-    bad = _regions("furnace_scene", "LIGHT", point_with_the_directions_scramble, 0, samples=32)
+def test_agreement_rejects_a_direction_drawn_from_the_points_columns():
+    bad = _regions("furnace_scene", "LIGHT", DirectionFromThePointsColumns, 0, samples=32)
     ref = _regions("furnace_scene", "LIGHT", S.RandomSampler, 7000, samples=32)
     assert not agree(bad, ref), z_scores(bad, ref)
 
