@@ -121,11 +121,11 @@ class Environment:
         """(h, w) luminance whose support covers that of ``eval`` over each texel.
 
         With bilinear lookup a texel's footprint mixes its neighbours, so the
-        table holds the texel's mean of the interpolated luminance (a 3x3
-        filter, (1/8, 3/4, 1/8) per axis): its support is that of the 3x3
-        neighbourhood, and unlike the neighbourhood maximum (used before
-        issue 9) it does not give a bright sun's dark neighbours the sun's
-        weight, which spent about half of the sun's samples on them.
+        table holds the 3x3 neighbourhood maximum (u wraps, t clamps).
+        (The texel mean of the interpolant has the same support and wastes
+        fewer samples on a sun's dark neighbours: measured in issue 9, it
+        lowers LIGHT's variance by ~40 % but raises PATH + SOBOL's 2.6x on
+        bench sky_sun, through the larger L / p inside those texels.)
         """
         if self._table is None:
             if self.image is None:
@@ -133,11 +133,10 @@ class Environment:
             else:
                 Y = luminance(self._flat).reshape(self.image.shape[:2])
                 if not self.closest:
-                    # the mean of the bilinear interpolant over each texel:
-                    # weights 1/8, 3/4, 1/8 per axis (u wraps, t clamps like
-                    # eval); positive wherever eval can be
-                    Y = 0.75 * Y + 0.125 * (np.roll(Y, 1, axis=1) + np.roll(Y, -1, axis=1))
-                    Y = 0.75 * Y + 0.125 * (np.vstack([Y[:1], Y[:-1]]) + np.vstack([Y[1:], Y[-1:]]))
+                    Y = np.maximum.reduce([np.roll(Y, s, axis=1) for s in (-1, 0, 1)])
+                    up = np.vstack([Y[:1], Y[:-1]])
+                    dn = np.vstack([Y[1:], Y[-1:]])
+                    Y = np.maximum(np.maximum(up, dn), Y)
                 self._table = Y
         return self._table
 
