@@ -34,6 +34,10 @@ Decisions (also written into results.json under "config"):
   bench/metrics.py.  Planelight's film turns NaN/Inf into 0 before it hands
   out an image, so the bench counts non-finite pixels in the film's raw
   accumulators (an instrumented ``Film.image``) instead of in the image.
+- Samplers: every row uses the default SOBOL sampler (engine/sampler.py)
+  except those named "... RANDOM" (PATH and LIGHT BOXES+PRODUCT, independent
+  uniforms, issue 9), rendered side by side with the same budgets and seeds;
+  ``--no-random`` leaves them out.
 - Stability: per method x scene, bench.metrics.assess on (time, MSE) with
   the reference's own noise variance as the floor.
 
@@ -73,10 +77,14 @@ MODES = {
 }
 
 
-def method_name(method, domain=None, direction=None):
-    if method == "LIGHT":
-        return f"LIGHT {domain}+{direction}"
-    return method
+# RANDOM rows (issue 9): the default sampler is SOBOL (unnamed rows); these
+# methods also run with independent random numbers, side by side.
+RANDOM_ROWS = [("PATH", None, None), ("LIGHT", "BOXES", "PRODUCT")]
+
+
+def method_name(method, domain=None, direction=None, sampler="SOBOL"):
+    name = f"LIGHT {domain}+{direction}" if method == "LIGHT" else method
+    return name + " RANDOM" if sampler == "RANDOM" else name
 
 
 # ---------------------------------------------------------------------------
@@ -103,11 +111,12 @@ def _instrument_film():
 # ---------------------------------------------------------------------------
 # one run
 
-def run_planelight(sd, method, domain, direction, budget, seed):
+def run_planelight(sd, method, domain, direction, budget, seed, sampler="SOBOL"):
     from engine.renderer import render
     from engine.settings import RenderSettings
     s = RenderSettings(method=method, samples=1_000_000, time_limit=budget, seed=seed,
-                       plane_domain=domain or "HULL", direction_sampling=direction or "PRODUCT")
+                       plane_domain=domain or "HULL", direction_sampling=direction or "PRODUCT",
+                       sampler=sampler)
     _NONFINITE["last"] = 0
     t0, c0 = time.perf_counter(), time.process_time()
     r = render(sd, s)
@@ -189,16 +198,20 @@ def _fmt_s(s):
     return f"{int(s // 60)}m{int(s % 60):02d}s" if s >= 60 else f"{s:.0f}s"
 
 
-def run(mode="quick", scene_names=None, out=OUT, cycles=True, log=print):
+def run(mode="quick", scene_names=None, out=OUT, cycles=True, log=print, random_rows=True):
     from bench import scenes
     from bench.references import cycles_render, load_reference
 
     _instrument_film()
     light_variants, budgets, factor = MODES[mode]
     names = scene_names or list(scenes.NAMES)
-    methods = [("PATH", None, None)] + [("LIGHT", d, s) for d, s in light_variants]
+    methods = [("PATH", None, None, "SOBOL")] + [("LIGHT", d, s, "SOBOL")
+                                                 for d, s in light_variants]
+    if random_rows:
+        methods += [(m, d, s, "RANDOM") for m, d, s in RANDOM_ROWS
+                    if m == "PATH" or (d, s) in light_variants]
     if cycles:
-        methods.append(("CYCLES", None, None))
+        methods.append(("CYCLES", None, None, None))
     os.makedirs(out, exist_ok=True)
 
     total_budget = len(names) * len(methods) * sum(budgets)
@@ -217,8 +230,8 @@ def run(mode="quick", scene_names=None, out=OUT, cycles=True, log=print):
         refs[name] = dict(ref=ref, floor=floor)
         sd = None
         strips[name] = {}
-        for method, dom, dirn in methods:
-            mname = method_name(method, dom, dirn)
+        for method, dom, dirn, smp in methods:
+            mname = method_name(method, dom, dirn, smp)
             timer = None
             if method == "CYCLES":
                 bscene = scenes.build(name, W, H)
@@ -252,7 +265,7 @@ def run(mode="quick", scene_names=None, out=OUT, cycles=True, log=print):
                                 raw_nonfinite=None)
                     cyc_runs.append(len(runs))
                 else:
-                    img, info = run_planelight(sd, method, dom, dirn, budget, seed)
+                    img, info = run_planelight(sd, method, dom, dirn, budget, seed, smp)
                 nonfinite = metrics.nonfinite_count(img)
                 if info["raw_nonfinite"]:
                     nonfinite = max(nonfinite, info["raw_nonfinite"])
@@ -361,7 +374,8 @@ def plots(result, refs, strips, out):
     mnames = result["config"]["methods"]
     cmap = plt.get_cmap("tab20")
     colors = {m: cmap(i % 20) for i, m in enumerate(mnames)}
-    style = {m: ("-" if m in ("PATH", "CYCLES", "LIGHT HULL+PRODUCT") else "--") for m in mnames}
+    style = {m: (":" if m.endswith(" RANDOM") else "-" if m in ("PATH", "CYCLES", "LIGHT HULL+PRODUCT")
+                 else "--") for m in mnames}
 
     def draw(ax, name, legend=False, small=False):
         for m in mnames:
@@ -442,12 +456,15 @@ def main(argv=None):
     ap.add_argument("--scenes", default="", help="comma-separated subset")
     ap.add_argument("--out", default=OUT)
     ap.add_argument("--no-cycles", action="store_true")
+    ap.add_argument("--no-random", action="store_true",
+                    help="skip the RANDOM-sampler rows (PATH, LIGHT BOXES+PRODUCT)")
     a = ap.parse_args(argv)
     mode = "full" if a.full else "tiny" if a.tiny else "quick"
     names = [n for n in a.scenes.split(",") if n] or None
     if a.tiny and names is None:
         names = ["furnace", "flat"]
-    run(mode, names, a.out, cycles=not a.no_cycles, log=lambda s: print(s, flush=True))
+    run(mode, names, a.out, cycles=not a.no_cycles, log=lambda s: print(s, flush=True),
+        random_rows=not a.no_random)
 
 
 if __name__ == "__main__":

@@ -53,11 +53,12 @@ and the light layout for its light subpath; a connection at camera vertex v
 can take the reserved camera slot ``8v + 2..3`` and light slot ``8v``.
 
 Past ``QMC_VERTICES`` the SOBOL sampler falls back to hashed uniforms
-(``dim >= QMC_DIMS``): from vertex 5 on, paths have passed Russian roulette
-(vertex 4 on) and a dozen earlier decisions, the integrand is high
-dimensional and carries a small share of the image, so stratifying one more
-pair buys nothing measurable while the shuffle + scramble costs about twice
-a hash (bench/bench_sampler.py measures both).
+(``dim >= QMC_DIMS``, vertex 5 on): there the path has made a dozen earlier
+decisions and passed Russian roulette, and stratifying one more pair buys
+nothing measurable (bench/bench_qmc_depth.py, 48x36, 32 spp, 4 seeds: PATH
+sun-and-sky 13.45 with the fallback against 13.49 all QMC, glass 25.32
+against 25.24; QMC on the film only: 99.4 and 47.3), while the shuffle and
+scramble cost about twice a hash.
 
 RANDOM: u = hash(seed_lane, index, dim + j) / 2^32, independent uniforms
 (statistically what ``Generator.random`` gives; not the same bits).
