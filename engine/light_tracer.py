@@ -27,6 +27,7 @@ from .scene_data import DIFFUSE
 LOW_SHARE = 1e-3    # warn when fewer light paths than this share reach the camera ...
 LOW_SHARE_MIN_PATHS = 4096     # ... out of at least this many
 MAX_BOXES = 32      # BOXES tests every photon's line against each box: keep K small
+EMISSION_LAYOUT = "4D"   # "4D": point and direction from one Sobol draw; "PAIRS": padded pairs
 
 
 def cluster_boxes(boxes: np.ndarray, k: int) -> np.ndarray:
@@ -68,6 +69,7 @@ class LightTracer:
         obj_boxes = self._object_boxes(accel)
         self.region = plane.make_region(s.plane_domain, accel.box, obj_boxes)
         self.directions = ctx.env.sampler(s.direction_sampling, area=self.region.area)
+        self.emission = EMISSION_LAYOUT
         self._totals = dict(paths=0, hit_scene=0, reached_camera=0, splats=0,
                             splat_sum=0.0, splat_max=0.0)
 
@@ -103,9 +105,14 @@ class LightTracer:
         # direction (sampler.py): columns 0-1 are the plane point, with the
         # BOXES box / HULL face chosen by column 0 and what is left of it
         # reused in the face (plane._FaceRegion); columns 2-3 the direction.
-        u = rng.draw(smp.EMISSION, 4, np.arange(n))
-        w, p_w = self.directions.sample(u[:, 2:4])
-        y, p_y = self.region.sample(w, u[:, 0:2])
+        rows = np.arange(n)
+        if self.emission == "4D":
+            u = rng.draw(smp.EMISSION, 4, rows)
+            w, p_w = self.directions.sample(u[:, 2:4])
+            y, p_y = self.region.sample(w, u[:, 0:2])
+        else:                                      # two padded pairs
+            w, p_w = self.directions.sample(rng.draw(smp.EMISSION, 2, rows))
+            y, p_y = self.region.sample(w, rng.draw(smp.EMISSION + 4, 2, rows))
         Le = env.eval(w)
         ok = (p_w > 0) & (p_y > 0) & (Le.max(axis=1) > 0)
         beta0 = np.where(ok[:, None], Le / np.where(ok, p_w * p_y, 1.0)[:, None], 0.0)
