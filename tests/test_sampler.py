@@ -45,10 +45,10 @@ def badly_hashed():
     return s
 
 
-def one_scramble_for_all_groups():
+def one_scramble_for_all_groups(seed=5):
     """Every draw reuses the scramble and shuffle of dimension 0 (the
     padding forgotten): two groups are the same points."""
-    s = S.SobolSampler(5)
+    s = S.SobolSampler(seed)
     orig = s._group_seed
     s._group_seed = lambda lane_seed, dim: orig(lane_seed, 0)
     return s
@@ -272,6 +272,48 @@ def cross_pair_z(sampler, k=10, lanes=64):
             r = 12.0 * ((A[..., i] - 0.5) * (B[..., j] - 0.5)).mean(axis=1)
             zs.append(abs(r.mean()) / max(r.std(ddof=1) / np.sqrt(lanes), 1e-15))
     return max(zs)
+
+
+def within_lane_correlation(sampler, k=10, lanes=64):
+    """Max over column pairs of the lane average of N r^2, r the sample
+    correlation of two groups within one lane over N = 2^k samples: about 1
+    for independent samples (chi-square(1)), ~1.5 for padded Sobol (the
+    per-block xor structure), N when the groups are the same points."""
+    idx = np.tile(np.arange(1 << k), lanes)
+    ln = np.repeat(np.arange(lanes), 1 << k)
+    A = draw(sampler, ln, idx, 8, 2).reshape(lanes, -1, 2)
+    B = draw(sampler, ln, idx, 12, 2).reshape(lanes, -1, 2)
+    out = []
+    for i in range(2):
+        for j in range(2):
+            r = 12.0 * ((A[..., i] - 0.5) * (B[..., j] - 0.5)).mean(axis=1)
+            out.append(float(((1 << k) * r ** 2).mean()))
+    return max(out)
+
+
+class PixelOnlyShuffle(S.SobolSampler):
+    """DESIGN.md sec. 10 read literally: the index shuffled per pixel only
+    (every decision of a pixel visits the Sobol points in one order), each
+    decision scrambled with a seed of its own.  Unbiased over lanes, but
+    within a pixel the top bits of two decisions are the same bit flipped."""
+
+    def uniforms(self, lane_seed, index, rev_index, dim, n):
+        g = self._group_seed(lane_seed, dim)
+        r = S.owen_reversed(rev_index, S.mix32(lane_seed))
+        s = g[None, :] * S._COL_MUL[:n] + S._COL_ADD[:n]
+        s ^= s >> U32(16)
+        return (self._scramble(S.sobol_reversed_dims(r, n), s) * S.INV_2_32).T
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_groups_are_uncorrelated_within_a_lane(seed):
+    assert within_lane_correlation(S.SobolSampler(seed)) < 5.0
+    assert within_lane_correlation(S.RandomSampler(seed)) < 5.0
+
+
+@pytest.mark.parametrize("broken", [one_scramble_for_all_groups, PixelOnlyShuffle])
+def test_within_lane_check_rejects_shared_orders(broken):
+    assert within_lane_correlation(broken(5)) > 50.0
 
 
 @pytest.mark.parametrize("seed", [1, 2])
