@@ -7,10 +7,11 @@ import numpy as np
 class Distribution2D:
     """Sample (u, v) in [0,1)^2 proportionally to a nonnegative (rows, cols) table.
 
-    Row index runs along v, column along u.  A texel is chosen from one
-    cumulative table over all texels, then a point uniformly inside it, so
-    ``pdf(u, v)`` (density per unit (u, v) area) is exactly what ``sample``
-    draws.  An all-zero or non-finite table falls back to uniform.
+    Row index runs along v, column along u.  A texel is chosen by the row
+    marginal, then the column conditional on the row, then a point uniformly
+    inside it, so ``pdf(u, v)`` (density per unit (u, v) area) is exactly
+    what ``sample`` and ``sample_2d`` draw.  An all-zero or non-finite table
+    falls back to uniform.
     """
 
     def __init__(self, weights: np.ndarray):
@@ -19,30 +20,47 @@ class Distribution2D:
         if not w.sum() > 0:
             w = np.ones_like(w)
         self.rows, self.cols = w.shape
-        flat = w.ravel()
-        self.total = flat.sum()
-        self.cdf = np.cumsum(flat) / self.total
-        self.cdf[-1] = 1.0
+        self.total = w.sum()
         self.texel_pdf = w / self.total * (self.rows * self.cols)
-        # Marginal over rows and conditional over columns, for ``sample_2d``.
         row_w = w.sum(axis=1)
         self.row_cdf = np.cumsum(row_w) / self.total
         self.row_cdf[-1] = 1.0
+        # Column cdfs per row, shifted by the row index into one increasing
+        # array (one searchsorted for all rows); built in place (4k maps).
         cond = np.cumsum(w, axis=1)
-        cond = np.where(row_w[:, None] > 0, cond / np.where(row_w > 0, row_w, 1.0)[:, None],
-                        (np.arange(self.cols) + 1.0) / self.cols)
+        del w
+        cond /= np.where(row_w > 0, row_w, 1.0)[:, None]
+        empty = row_w <= 0
+        if empty.any():
+            cond[empty] = (np.arange(self.cols) + 1.0) / self.cols
         cond[:, -1] = 1.0
-        # one increasing array: row r's conditional cdf shifted by r
-        self._cond_flat = (cond + np.arange(self.rows)[:, None]).ravel()
+        cond += np.arange(self.rows, dtype=np.float64)[:, None]
+        self._cond_flat = cond.reshape(-1)
 
     def sample(self, u_select: np.ndarray, u_x: np.ndarray, u_y: np.ndarray):
-        """Returns (u, v, pdf, row, col) for three arrays of uniforms in [0, 1)."""
-        k = np.searchsorted(self.cdf, u_select, side="right")
-        k = np.minimum(k, self.cdf.size - 1)
-        r, c = np.divmod(k, self.cols)
+        """Returns (u, v, pdf, row, col) for three arrays of uniforms in [0, 1):
+        the texel by ``u_select`` (row, then what is left of it for the
+        column: the row-major cumulative table), the point by (u_x, u_y)."""
+        u_select = np.asarray(u_select, np.float64)
+        r = np.minimum(np.searchsorted(self.row_cdf, u_select, side="right"), self.rows - 1)
+        lo = np.where(r > 0, self.row_cdf[np.maximum(r - 1, 0)], 0.0)
+        rest = np.clip((u_select - lo) / np.maximum(self.row_cdf[r] - lo, 1e-300), 0.0,
+                       np.nextafter(1.0, 0.0))
+        c, _ = self._column(r, rest)
         u = (c + u_x) / self.cols
         v = (r + u_y) / self.rows
         return u, v, self.texel_pdf[r, c], r, c
+
+    def _column(self, r, u_col):
+        """Column of row ``r`` chosen by ``u_col``, and what is left of
+        ``u_col`` inside it (uniform on [0, 1))."""
+        k = np.searchsorted(self._cond_flat, r + u_col, side="right")
+        c = np.clip(k - r * self.cols, 0, self.cols - 1)
+        flat = self._cond_flat
+        lo_c = np.where(c > 0, flat[r * self.cols + np.maximum(c - 1, 0)] - r, 0.0)
+        hi_c = flat[r * self.cols + c] - r
+        fx = np.clip((u_col - lo_c) / np.maximum(hi_c - lo_c, 1e-300), 0.0, np.nextafter(1.0, 0.0))
+        return c, fx
 
     def sample_2d(self, u_row: np.ndarray, u_col: np.ndarray):
         """Returns (u, v, pdf, row, col) like ``sample`` from two uniforms by
@@ -55,16 +73,9 @@ class Distribution2D:
         u_col = np.asarray(u_col, np.float64)
         r = np.minimum(np.searchsorted(self.row_cdf, u_row, side="right"), self.rows - 1)
         lo = np.where(r > 0, self.row_cdf[np.maximum(r - 1, 0)], 0.0)
-        fy = (u_row - lo) / np.maximum(self.row_cdf[r] - lo, 1e-300)
-        k = np.searchsorted(self._cond_flat, r + u_col, side="right")
-        c = np.clip(k - r * self.cols, 0, self.cols - 1)
-        flat = self._cond_flat
-        lo_c = np.where(c > 0, flat[r * self.cols + np.maximum(c - 1, 0)] - r, 0.0)
-        hi_c = flat[r * self.cols + c] - r
-        fx = (u_col - lo_c) / np.maximum(hi_c - lo_c, 1e-300)
-        below1 = np.nextafter(1.0, 0.0)
-        fx = np.clip(fx, 0.0, below1)
-        fy = np.clip(fy, 0.0, below1)
+        fy = np.clip((u_row - lo) / np.maximum(self.row_cdf[r] - lo, 1e-300), 0.0,
+                     np.nextafter(1.0, 0.0))
+        c, fx = self._column(r, u_col)
         u = (c + fx) / self.cols
         v = (r + fy) / self.rows
         return u, v, self.texel_pdf[r, c], r, c
