@@ -19,9 +19,16 @@ def sphere_and_background(images):
     return sphere[:, None], corner[:, None]
 
 
+# LIGHT at 32 spp: at 8 spp the sphere centre's standard error over K = 8
+# seeds is ~0.038, so the 20 % error of the wrong plane pdf below was only
+# ~4.2 standard errors away: about even odds (issue 9 measured it).
+LIGHT_SAMPLES = 32
+
+
 @pytest.mark.parametrize("method", ["PATH", "LIGHT"])
 def test_furnace(method):
-    imgs = render_seeds(furnace_scene(), K=8, method=method, samples=8)
+    imgs = render_seeds(furnace_scene(), K=8, method=method,
+                        samples=8 if method == "PATH" else LIGHT_SAMPLES)
     sphere, bg = sphere_and_background(imgs)
     assert agree(sphere, ALBEDO), z_scores(sphere, ALBEDO)
     assert np.allclose(bg, 1.0)
@@ -73,6 +80,6 @@ def test_furnace_check_rejects_wrong_plane_pdf(monkeypatch):
         self.region = Wrapped()
 
     monkeypatch.setattr(light_mod.LightTracer, "__init__", broken)
-    imgs = render_seeds(furnace_scene(), K=8, method="LIGHT", samples=8)
+    imgs = render_seeds(furnace_scene(), K=8, method="LIGHT", samples=LIGHT_SAMPLES)
     sphere, _ = sphere_and_background(imgs)
     assert not agree(sphere, ALBEDO)
