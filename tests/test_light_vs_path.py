@@ -29,8 +29,17 @@ def path_regions(name):
     return region_means(imgs, GRID)
 
 
+# DISK + UNIFORM under the 300x sun is heavy-tailed: over 240 renders of
+# scene_sparse, region 3 has mean 0.536 (= PATH) but median 0.509, and ~10 %
+# of renders carry the rare sun hits.  With K = 12 a quarter of the seed sets
+# holds none, and their standard error (the bulk's, small under SOBOL) makes
+# an unbiased estimator fail by 10+ (issue 9); K = 48 sees the tail.
+K_HEAVY = 48
+
+
 def light_regions(name, plane="HULL", direction="PRODUCT", samples=SAMPLES):
-    imgs = render_seeds(getattr(scenes, name)(), K=K, method="LIGHT", samples=samples,
+    k = K_HEAVY if (plane, direction) == ("DISK", "UNIFORM") else K
+    imgs = render_seeds(getattr(scenes, name)(), K=k, method="LIGHT", samples=samples,
                         plane_domain=plane, direction_sampling=direction, seed=11)
     return region_means(imgs, GRID)
 
