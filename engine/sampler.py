@@ -51,14 +51,19 @@ pass x photons per pass + i):
 A bidirectional integrator uses the camera layout for its camera subpath
 and the light layout for its light subpath; a connection at camera vertex v
 can take the reserved camera slot ``8v + 2..3`` and light slot ``8v``.
+Draws must not overlap (each ``dim`` keys its own group; a draw at 8v + 2
+is independent of the NEE draw at 8v).  A pass of P photons (P = pixels)
+is an aligned block only when P is a power of two; the photons of all
+passes so far are always a prefix of the one sequence, which is stratified.
 
 Past ``QMC_VERTICES`` the SOBOL sampler falls back to hashed uniforms
 (``dim >= QMC_DIMS``, vertex 5 on): there the path has made a dozen earlier
 decisions and passed Russian roulette, and stratifying one more pair buys
 nothing measurable (bench/bench_qmc_depth.py, 48x36, 32 spp, 4 seeds: PATH
 sun-and-sky 13.45 with the fallback against 13.49 all QMC, glass 25.32
-against 25.24; QMC on the film only: 99.4 and 47.3), while the shuffle and
-scramble cost about twice a hash.
+against 25.24; QMC on the film only: 99.4 and 47.3), while a Sobol draw
+costs about three hashed ones (3.1 against 1.0 ms for 4 dimensions of
+16384 lanes, measured once on a loaded machine).
 
 RANDOM: u = hash(seed_lane, index, dim + j) / 2^32, independent uniforms
 (statistically what ``Generator.random`` gives; not the same bits).
