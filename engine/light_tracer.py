@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import bsdf, plane
+from . import sampler as smp
 from .path_tracer import RR_START
 from .scene_data import DIFFUSE
 
@@ -27,6 +28,7 @@ LOW_SHARE = 1e-3    # warn when fewer light paths than this share reach the came
 LOW_SHARE_MIN_PATHS = 4096     # ... out of at least this many
 VIEW_PROBE = 64     # at most VIEW_PROBE^2 pixel-centre rays find what the light tracer covers
 MAX_BOXES = 32      # BOXES tests every photon's line against each box: keep K small
+EMISSION_LAYOUT = "4D"   # "4D": point and direction from one Sobol draw; "PAIRS": padded pairs
 
 
 def cluster_boxes(boxes: np.ndarray, k: int) -> np.ndarray:
@@ -69,6 +71,7 @@ class LightTracer:
         obj_boxes = self._object_boxes(accel)
         self.region = plane.make_region(s.plane_domain, accel.box, obj_boxes)
         self.directions = ctx.env.sampler(s.direction_sampling, area=self.region.area)
+        self.emission = EMISSION_LAYOUT
         self._totals = dict(paths=0, hit_scene=0, reached_camera=0, splats=0,
                             splat_sum=0.0, splat_max=0.0)
         self.diffuse_view_share = self._diffuse_view_share(ctx)
@@ -107,16 +110,30 @@ class LightTracer:
         return cluster_boxes(np.stack([blo, bhi], axis=1), MAX_BOXES)
 
     # -- one batch ----------------------------------------------------------
-    def trace(self, n: int, rng: np.random.Generator) -> LightBatch:
+    def trace(self, n: int, rng) -> LightBatch:
+        """Trace ``n`` light paths; ``rng`` is a ``sampler.Stream`` over the
+        photons (lane 0, index = photon number in the render) or a Generator."""
         ctx = self.ctx
+        rng = smp.as_stream(rng, n)
         accel, cam, env = ctx.accel, ctx.camera, ctx.env
         npix = cam.num_pixels
         max_vertices = ctx.settings.max_bounces + 1
         splat_pix, splat_val = [], []                # splats of all bounces, binned at the end
 
         # 1.-2. Emission: direction, then a point on the plane region.
-        w, p_w = self.directions.sample(rng.random((n, 3)))
-        y, p_y = self.region.sample(w, rng.random((n, 3)))
+        # One 4D draw per photon, so the photons of a pass (and of all
+        # passes so far) are stratified jointly over the plane point and the
+        # direction (sampler.py): columns 0-1 are the plane point, with the
+        # BOXES box / HULL face chosen by column 0 and what is left of it
+        # reused in the face (plane._FaceRegion); columns 2-3 the direction.
+        rows = np.arange(n)
+        if self.emission == "4D":
+            u = rng.draw(smp.EMISSION, 4, rows)
+            w, p_w = self.directions.sample(u[:, 2:4])
+            y, p_y = self.region.sample(w, u[:, 0:2])
+        else:                                      # two padded pairs
+            w, p_w = self.directions.sample(rng.draw(smp.EMISSION, 2, rows))
+            y, p_y = self.region.sample(w, rng.draw(smp.EMISSION + 4, 2, rows))
         Le = env.eval(w)
         ok = (p_w > 0) & (p_y > 0) & (Le.max(axis=1) > 0)
         beta0 = np.where(ok[:, None], Le / np.where(ok, p_w * p_y, 1.0)[:, None], 0.0)
@@ -180,12 +197,12 @@ class LightTracer:
 
             # 4. Continue the light path (adjoint BSDF sampling).
             go = depth < max_vertices
-            u = rng.random((len(lane), 3))
+            u = rng.draw(smp.bsdf_dims(int(depth[0])), 4, lane)
             wi, weight, _, _, valid = bsdf.sample(kind, color, ctx.mat_ior[mid], wo, ng, ns, u,
                                                  bsdf.IMPORTANCE)
             beta = beta * weight
             # 5. Russian roulette relative to the emitted flux.
-            u_rr = rng.random(len(lane))
+            u_rr = u[:, 3]
             rel = beta.max(axis=1) / np.maximum(beta_ref, 1e-300)
             q = np.where(depth >= RR_START, np.minimum(rel, 0.95), 1.0)
             survive = go & valid & (rel > 0) & (u_rr < q)

@@ -1,10 +1,12 @@
 """Drives a render: passes of batches on a thread pool, progress and cancel.
 
 A pass is one camera sample per pixel (and, in LIGHT mode, as many light
-paths as pixels).  A pass is split into fixed batches; batch (pass, b) draws
-its random numbers from ``SeedSequence(seed, spawn_key=(pass, b))`` and
-results are accumulated in batch order, so a seed gives the same image at
-any thread count (DESIGN.md sec. 7).
+paths as pixels).  A pass is split into fixed batches; every uniform a batch
+draws is a function of (seed, pixel or photon, sample, dimension) only
+(``sampler``: camera lanes are pixels with sample index = pass, light paths
+are photon number pass x pixels + pixel of one sequence), and results are
+accumulated in batch order, so a seed gives the same image at any thread
+count and batch size (DESIGN.md sec. 7 and 10).
 """
 from __future__ import annotations
 
@@ -17,6 +19,7 @@ import numpy as np
 from .context import Cancelled, RenderContext
 from .film import Film
 from .path_tracer import trace_camera_paths
+from .sampler import make_sampler
 from .scene_data import SceneData
 from .settings import RenderSettings
 
@@ -42,32 +45,41 @@ def _batch_rng(seed: int, pass_index: int, batch: int) -> np.random.Generator:
 
 def _run_batch(ctx, tracer, pass_index, batch, pixels):
     t0 = time.perf_counter()
-    rng = _batch_rng(ctx.settings.seed, pass_index, batch)
+    camera = ctx.sampler.stream(pixels, pass_index)
     if tracer is None:
-        radiance = trace_camera_paths(ctx, pixels, rng)
+        radiance = trace_camera_paths(ctx, pixels, camera)
         out = (radiance, None)
     elif ctx.settings.method == "BIDIR":
-        b = tracer.trace(pixels, rng)
+        # BIDIR still draws independent numbers from a generator keyed by
+        # (seed, pass, batch): deterministic at any thread count, not yet at
+        # any batch size; it does not use ctx.sampler.
+        b = tracer.trace(pixels, _batch_rng(ctx.settings.seed, pass_index, batch))
         out = (b.radiance, b)
     else:
-        radiance = trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=True)
-        out = (radiance, tracer.trace(len(pixels), rng))
+        radiance = trace_camera_paths(ctx, pixels, camera, first_diffuse_ends=True)
+        photons = pass_index * ctx.camera.num_pixels + pixels      # one sequence (lane 0)
+        light = ctx.sampler.stream(np.zeros(len(pixels), np.int64), photons)
+        out = (radiance, tracer.trace(len(pixels), light))
     return out, time.perf_counter() - t0
 
 
 def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=None,
            update=None, batch_pixels: int = BATCH_PIXELS, prepare=None,
-           clock=time.perf_counter, accel=None) -> RenderResult:
+           clock=time.perf_counter, accel=None, sampler=None) -> RenderResult:
     """``prepare(ctx, tracer)``, if given, is called once the context (and in
     LIGHT mode the light tracer, else None) is built, before the first pass:
     tests instrument one render's own instances through it (a deliberately
     wrong estimator), never a shared module.  ``clock() -> seconds`` measures
     the time limit and the wall time (tests pass a fake clock so the time
     limit is checked without real time).  ``accel``: optional prebuilt
-    ``Accel`` of ``scene`` (reused by the viewport)."""
+    ``Accel`` of ``scene`` (reused by the viewport).  ``sampler``: a
+    ``sampler`` instance to use instead of the one ``settings.sampler`` and
+    ``settings.seed`` name (tests and benchmarks)."""
     t_start = clock()
     try:
         ctx = RenderContext(scene, settings, cancel, accel=accel)
+        ctx.sampler = sampler if sampler is not None else make_sampler(ctx.settings.sampler,
+                                                                       ctx.settings.seed)
         tracer = None
         if ctx.settings.method == "LIGHT":
             from .light_tracer import LightTracer
@@ -168,6 +180,7 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
     samples_done = float(film.camera_count.sum())
     stats = {
         "method": s.method,
+        "sampler": getattr(ctx.sampler, "kind", type(ctx.sampler).__name__),
         "passes": passes,
         "samples_per_pixel": samples_done / npix,
         "wall_seconds": wall,

@@ -13,6 +13,7 @@ METHODS = ("PATH", "LIGHT", "BIDIR")
 MIS_HEURISTICS = ("POWER", "BALANCE")
 PLANE_DOMAINS = ("DISK", "RECT", "HULL", "BOXES")
 DIRECTION_SAMPLINGS = ("UNIFORM", "LUMINANCE", "PRODUCT")
+SAMPLERS = ("SOBOL", "RANDOM")          # engine/sampler.py
 
 
 @dataclass
@@ -37,6 +38,8 @@ class RenderSettings:
     # the furnace; geometric mean of the ratios 0.99.  A tie; BALANCE kept.
     bidir_heuristic: str = "BALANCE"
     bidir_strategy_images: bool = False
+    # Owen-scrambled Sobol (DESIGN.md sec. 10); RANDOM: independent uniforms.
+    sampler: str = "SOBOL"
 
     def validated(self) -> "RenderSettings":
         if self.method not in METHODS:
@@ -47,6 +50,8 @@ class RenderSettings:
             raise ValueError(f"unknown direction_sampling {self.direction_sampling!r}")
         if self.bidir_heuristic not in MIS_HEURISTICS:
             raise ValueError(f"unknown bidir_heuristic {self.bidir_heuristic!r}")
+        if self.sampler not in SAMPLERS:
+            raise ValueError(f"unknown sampler {self.sampler!r}; expected one of {SAMPLERS}")
         if self.samples < 1:
             raise ValueError("samples must be at least 1")
         if self.max_bounces < 0:

@@ -43,6 +43,13 @@ DIRECTION_SAMPLING_ITEMS = [
      "Luminance times the area of the plane region, so photons carry nearly equal flux", 2),
 ]
 
+SAMPLER_ITEMS = [
+    ("SOBOL", "Sobol",
+     "Owen-scrambled Sobol sequence (randomized quasi-Monte Carlo): samples of a pixel, "
+     "and the light paths of a render, are stratified; unbiased", 0),
+    ("RANDOM", "Random", "Independent uniform random numbers (for comparison)", 1),
+]
+
 
 def _enum_default(items, name):
     if name not in {i[0] for i in items}:
@@ -88,6 +95,9 @@ class PlanelightRenderSettings(bpy.types.PropertyGroup):
     threads: IntProperty(
         name="Threads", description="Worker threads (0 = all cores)",
         default=_DEFAULTS.threads, min=0, soft_max=256)
+    sampler: EnumProperty(
+        name="Pattern", description="How the random numbers of the samples are drawn",
+        items=SAMPLER_ITEMS, default=_enum_default(SAMPLER_ITEMS, _DEFAULTS.sampler))
     # Developer settings (Python API only, not drawn on the panels).
     bidir_heuristic: EnumProperty(
         name="BIDIR MIS Heuristic", description="Developer: weighting of the BIDIR strategies",
@@ -106,7 +116,8 @@ class PlanelightRenderSettings(bpy.types.PropertyGroup):
             seed=int(self.seed), max_bounces=int(self.max_bounces),
             plane_domain=self.plane_domain, direction_sampling=self.direction_sampling,
             threads=int(self.threads), bidir_heuristic=self.bidir_heuristic,
-            bidir_strategy_images=bool(self.bidir_strategy_images))
+            bidir_strategy_images=bool(self.bidir_strategy_images),
+            sampler=self.sampler)
 
 
 def register():

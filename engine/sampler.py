@@ -1,0 +1,364 @@
+"""Sample generators: Owen-scrambled Sobol (SOBOL) and hashed uniforms (RANDOM).
+
+Every uniform is a pure function of (seed, lane, sample index, dimension), so
+an image does not depend on threads, batches or workers (DESIGN.md sec. 10).
+
+Interface (what an integrator sees)
+-----------------------------------
+``make_sampler(kind, seed)`` gives a per-render sampler; per batch,
+``sampler.stream(lanes, index)`` binds the batch's lane ids (uint32: pixel
+index for camera paths, 0 for light paths) and sample indices (the pass for
+camera paths, the global photon index for light paths).  Then
+``stream.draw(dim, n, rows)`` returns (len(rows), n) float64 uniforms in
+[0, 1): dimensions dim .. dim + n - 1 (n <= 4) of the lanes ``rows`` (indices
+into the batch).  A ``draw`` is one *group*: Sobol's dimensions 0 .. n-1,
+with an index shuffle and a value scramble keyed on (seed, lane, dim), so the
+first two columns of a group are a (0,2)-sequence and different groups are
+independent ("padding", Burley 2020).  Callers put the pair that matters most
+in columns 0 and 1.  A ``numpy.random.Generator`` is accepted wherever a
+stream is (``as_stream``): it ignores the dimension and draws fresh numbers.
+
+SOBOL, sample i of group dimension j (Burley 2020, "Practical Hash-based
+Owen Scrambling", JCGT 9(4)):
+    g = hash(seed_lane, dim)                   group seed
+    i' = owen(i, g)                            per-lane shuffle of the index
+    u_j = owen(sobol_j(i'), hash(g, j)) / 2^32
+``owen(x, s)`` is a nested uniform scramble of the bits of x (most
+significant first), made as Laine-Karras-style mixing of the bit-reversed
+value: every step (add, multiply by an odd number, xor with a multiple of
+an even number) changes a bit as a function of the bits below it only.  The
+shuffle of the index keeps aligned blocks of 2^k sample indices on aligned
+blocks of the Sobol sequence, so any 2^k consecutive samples from an
+aligned start are a (0,k,2)-net in columns 0 and 1.
+
+Dimension layout (``dim`` of each draw; slots of 4)
+---------------------------------------------------
+Camera paths (lane = pixel, index = pass):
+    0            film: pixel jitter (x, y); 2-3 reserved (lens, time)
+    8v + 0..1    vertex v >= 1, next event estimation: the direction pair
+                 (environment rows by the marginal, the column by the
+                 conditional, ``Distribution2D.sample_2d``); 2-3 reserved
+    8v + 4..7    vertex v, BSDF: direction (x, y), lobe choice (glass
+                 reflect/refract), Russian roulette
+Light paths (lane 0, index = photon number over the whole render,
+pass x photons per pass + i):
+    0..3         emission, one 4D draw so point and direction are stratified
+                 jointly: plane point (x, y) with the region choice (BOXES
+                 box, HULL face) folded into x, direction pair (as NEE);
+                 4-7 reserved
+    8v + 0..3    vertex v >= 1: reserved for a connection (BIDIR)
+    8v + 4..7    vertex v, BSDF: direction (x, y), lobe choice, roulette
+A bidirectional integrator uses the camera layout for its camera subpath
+and the light layout for its light subpath; a connection at camera vertex v
+can take the reserved camera slot ``8v + 2..3`` and light slot ``8v``.
+Draws must not overlap (each ``dim`` keys its own group; a draw at 8v + 2
+is independent of the NEE draw at 8v).  A pass of P photons (P = pixels)
+is an aligned block only when P is a power of two; the photons of all
+passes so far are always a prefix of the one sequence, which is stratified.
+
+Past ``QMC_VERTICES`` the SOBOL sampler falls back to hashed uniforms
+(``dim >= QMC_DIMS``, vertex 5 on): there the path has made a dozen earlier
+decisions and passed Russian roulette, and stratifying one more pair buys
+nothing measurable (bench/bench_qmc_depth.py, 48x36, 32 spp, 4 seeds: PATH
+sun-and-sky 13.45 with the fallback against 13.49 all QMC, glass 25.32
+against 25.24; QMC on the film only: 99.4 and 47.3), while a Sobol draw
+costs about three hashed ones (3.1 against 1.0 ms for 4 dimensions of
+16384 lanes, measured once on a loaded machine).
+
+RANDOM: u = hash(seed_lane, index, dim + j) / 2^32, independent uniforms
+(statistically what ``Generator.random`` gives; not the same bits).
+
+All arithmetic is uint32 numpy (wrap-around is the intent), valid under
+numpy 1.26 and 2.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+SAMPLERS = ("SOBOL", "RANDOM")
+
+U32 = np.uint32
+MASK = 0xFFFFFFFF
+INV_2_32 = 1.0 / 4294967296.0
+
+# -- dimension layout (see the module docstring) ------------------------------
+SLOT = 4
+CAMERA_FILM = 0
+EMISSION = 0
+QMC_VERTICES = 4
+QMC_DIMS = 8 * (QMC_VERTICES + 1)
+
+
+def camera_nee(v: int) -> int:
+    """First dimension of the NEE draw at camera vertex v >= 1."""
+    return 8 * v
+
+
+def bsdf_dims(v: int) -> int:
+    """First dimension of the BSDF draw (direction, lobe, roulette) at vertex v >= 1."""
+    return 8 * v + 4
+
+
+def light_connect(v: int) -> int:
+    """Reserved for a connection at light vertex v >= 1 (BIDIR)."""
+    return 8 * v
+
+
+# -- uint32 helpers --------------------------------------------------------------
+def _u32(x) -> np.ndarray:
+    return np.asarray(x, dtype=np.uint64).astype(U32) if not (
+        isinstance(x, np.ndarray) and x.dtype == U32) else x
+
+
+def _reverse_slow(x: np.ndarray) -> np.ndarray:
+    x = ((x >> U32(1)) & U32(0x55555555)) | ((x & U32(0x55555555)) << U32(1))
+    x = ((x >> U32(2)) & U32(0x33333333)) | ((x & U32(0x33333333)) << U32(2))
+    x = ((x >> U32(4)) & U32(0x0F0F0F0F)) | ((x & U32(0x0F0F0F0F)) << U32(4))
+    x = ((x >> U32(8)) & U32(0x00FF00FF)) | ((x & U32(0x00FF00FF)) << U32(8))
+    return (x >> U32(16)) | (x << U32(16))
+
+
+_REV16 = _reverse_slow(np.arange(1 << 16, dtype=U32)) >> U32(16)
+
+
+def reverse_bits(x: np.ndarray) -> np.ndarray:
+    """Reverse the 32 bits of every element (uint32 in, uint32 out), by two
+    lookups in a 16-bit table (fewer numpy calls than shifts and masks)."""
+    x = np.asarray(x, U32)
+    out = _REV16.take(x & U32(0xFFFF))
+    out <<= U32(16)
+    out |= _REV16.take(x >> U32(16))
+    return out
+
+
+def mix32(x: np.ndarray) -> np.ndarray:
+    """A full-avalanche bijection of uint32 (xor-shift-multiply finalizer)."""
+    x = x ^ (x >> U32(16))
+    x *= U32(0x85EBCA6B)
+    x ^= x >> U32(13)
+    x *= U32(0xC2B2AE35)
+    x ^= x >> U32(16)
+    return x
+
+
+def mix_int(x: int) -> int:
+    """``mix32`` of a Python int (used for scalar keys; no numpy overflow warnings)."""
+    x &= MASK
+    x ^= x >> 16
+    x = (x * 0x85EBCA6B) & MASK
+    x ^= x >> 13
+    x = (x * 0xC2B2AE35) & MASK
+    return x ^ (x >> 16)
+
+
+def lane_seeds(seed: int, lanes: np.ndarray) -> np.ndarray:
+    """Per-lane uint32 seed from the render seed and the lane id."""
+    key = U32(mix_int((int(seed) & MASK) ^ 0x3C6EF372))
+    return mix32(mix32(_u32(lanes) ^ key) + U32(0x9E3779B9))
+
+
+def owen_reversed(x: np.ndarray, seed: np.ndarray) -> np.ndarray:
+    """Nested uniform scramble in the bit-reversed domain: each bit of x is
+    flipped by a hash of (seed, the bits below it), so reversing before and
+    after scrambles a value from its most significant bit down.  Every step
+    is an add, a multiply by an odd number, or an xor with x times an even
+    number (Laine and Karras 2011; Burley 2020, sec. 3)."""
+    x = x + seed
+    x ^= x * U32(0x6A09E666)
+    x *= seed | U32(1)
+    x ^= x * U32(0xBB67AE84)
+    x += seed >> U32(7)
+    x ^= x * U32(0x3C6EF370)
+    return x
+
+
+# -- Sobol dimensions 0..3 -----------------------------------------------------
+# Primitive polynomials (degree s, inner coefficients a) and initial direction
+# integers m_1..m_s, the first four dimensions of Joe and Kuo's table.
+_SOBOL_PARAMS = [None, (1, 0, (1,)), (2, 1, (1, 3)), (3, 1, (1, 3, 1))]
+
+
+def _direction_numbers(d: int) -> list:
+    """32 direction numbers v_k (v_1 = the top bit) of Sobol dimension d."""
+    if d == 0:
+        return [1 << (31 - k) for k in range(32)]
+    s, a, m0 = _SOBOL_PARAMS[d]
+    m = list(m0)
+    for k in range(s, 32):
+        new = m[k - s] ^ (m[k - s] << s)
+        for j in range(1, s):
+            if (a >> (s - 1 - j)) & 1:
+                new ^= m[k - j] << j
+        m.append(new)
+    return [(m[k] << (31 - k)) & MASK for k in range(32)]
+
+
+def _byte_tables() -> np.ndarray:
+    """(4 dims x 4 bytes x 256) uint32, flat: entry d * 1024 + b * 256 + byte
+    is the bit-reversed Sobol value of dimension d for the index whose
+    *bit-reversed* form has ``byte`` in byte b and zeros elsewhere.  Sobol is
+    linear over GF(2), so the value of any index is the xor of its four
+    bytes' entries, and the shuffle's output (bit-reversed) needs no
+    reversal before the lookup."""
+    out = np.zeros((4, 4, 256), U32)
+    byte = np.arange(256, dtype=np.int64)
+    for d in range(4):
+        v = _reverse_slow(np.array(_direction_numbers(d), U32))   # v[k]: index bit k
+        for b in range(4):
+            t = np.zeros(256, U32)
+            for bit in range(8):
+                k = 31 - (8 * b + bit)               # reversed bit 8b + bit is index bit k
+                t ^= np.where((byte >> bit) & 1, v[k], U32(0)).astype(U32)
+            out[d, b] = t
+    return np.ascontiguousarray(out.reshape(-1))
+
+
+_FLAT = _byte_tables()
+
+
+def sobol_reversed_dims(rev_index: np.ndarray, n: int) -> np.ndarray:
+    """(n, len(rev_index)): bit-reversed values of Sobol dimensions 0..n-1 at
+    the indices whose bit-reversed forms are ``rev_index``."""
+    r = np.asarray(rev_index, U32)
+    offs = (np.arange(n, dtype=U32) * U32(1024))[:, None]
+    x = _FLAT.take(offs + (r & U32(255)))
+    x ^= _FLAT.take(offs + (((r >> U32(8)) & U32(255)) | U32(256)))
+    x ^= _FLAT.take(offs + (((r >> U32(16)) & U32(255)) | U32(512)))
+    x ^= _FLAT.take(offs + ((r >> U32(24)) | U32(768)))
+    return x
+
+
+def sobol(index, d: int) -> np.ndarray:
+    """Unscrambled Sobol dimension d as uint32 (value / 2^32 in [0, 1))."""
+    return reverse_bits(sobol_reversed_dims(reverse_bits(_u32(index)), d + 1)[d])
+
+
+# -- samplers ---------------------------------------------------------------------
+def _keys(n, a, b):
+    return np.array([mix_int(a * j + b) for j in range(n)], U32)[:, None]
+
+
+_COL_MUL = (_keys(4, 0x2C1B3C6D, 0x297A2D39) | U32(1))
+_COL_ADD = _keys(4, 0x68E31DA4, 0xB5297A4D)
+
+
+class _Sampler:
+    kind = ""
+
+    def __init__(self, seed: int = 0):
+        self.seed = int(seed)
+
+    def stream(self, lanes, index) -> "Stream":
+        return Stream(self, lanes, index)
+
+    def uniforms(self, lane_seed, index, rev_index, dim, n) -> np.ndarray:
+        raise NotImplementedError
+
+
+class RandomSampler(_Sampler):
+    """Independent uniforms: u = hash(seed_lane, index, dim) / 2^32."""
+
+    kind = "RANDOM"
+
+    def uniforms(self, lane_seed, index, rev_index, dim, n):
+        base = mix32(lane_seed ^ mix32(index + U32(0x7F4A7C15)))
+        keys = np.array([mix_int((dim + j) * 0x2545F491 + 0x632BE5AB) for j in range(n)], U32)
+        return mix32(base[:, None] ^ keys[None, :]) * INV_2_32
+
+
+class SobolSampler(_Sampler):
+    """Shuffled, Owen-scrambled Sobol with padding (module docstring).
+
+    The steps are methods so a test can break one of them on an instance
+    (``_group_seed``, ``_shuffle_reversed``, ``_scramble``)."""
+
+    kind = "SOBOL"
+
+    def __init__(self, seed: int = 0, qmc_dims: int = QMC_DIMS):
+        super().__init__(seed)
+        self.qmc_dims = int(qmc_dims)
+        self._fallback = RandomSampler(seed)
+
+    def _group_seed(self, lane_seed, dim):
+        return mix32(lane_seed ^ U32(mix_int(dim * 0x68E31DA4 + 0x1B56C4E9)))
+
+    def _shuffle_reversed(self, rev_index, g):
+        """Owen scramble of the index, in (and out of) the bit-reversed domain."""
+        return owen_reversed(rev_index, g)
+
+    def _scramble(self, x_reversed, seed):
+        return reverse_bits(owen_reversed(x_reversed, seed))
+
+    def uniforms(self, lane_seed, index, rev_index, dim, n):
+        if n > 4:
+            raise ValueError("a draw holds at most 4 dimensions (Sobol 0..3)")
+        if dim >= self.qmc_dims:
+            return self._fallback.uniforms(lane_seed, index, rev_index, dim, n)
+        g = self._group_seed(lane_seed, dim)
+        r = self._shuffle_reversed(rev_index, g)
+        # all n dimensions of the group as one (n, m) array, a scramble seed each
+        s = g[None, :] * _COL_MUL[:n] + _COL_ADD[:n]
+        s ^= s >> U32(16)
+        x = self._scramble(sobol_reversed_dims(r, n), s)
+        return (x * INV_2_32).T
+
+
+class Stream:
+    """The uniforms of one batch: lanes (n,) and sample indices (n,) or scalar."""
+
+    def __init__(self, sampler: _Sampler, lanes, index):
+        self.sampler = sampler
+        lanes = _u32(np.atleast_1d(lanes))
+        self.lane_seed = lane_seeds(sampler.seed, lanes)
+        idx = _u32(np.asarray(index))
+        rev = reverse_bits(idx.reshape(-1)).reshape(idx.shape)
+        if idx.ndim == 0:
+            idx, rev = np.broadcast_to(idx, lanes.shape), np.broadcast_to(rev, lanes.shape)
+        if idx.shape != lanes.shape:
+            raise ValueError("lanes and index must have the same length")
+        self.index, self.rev_index = idx, rev
+
+    def __len__(self):
+        return len(self.lane_seed)
+
+    def draw(self, dim: int, n: int, rows=None) -> np.ndarray:
+        """(len(rows), n) uniforms of dimensions dim .. dim + n - 1 for ``rows``."""
+        if rows is None:
+            ls, idx, rev = self.lane_seed, self.index, self.rev_index
+        else:
+            ls, idx, rev = (a.take(rows) for a in (self.lane_seed, self.index, self.rev_index))
+        if not len(ls):
+            return np.zeros((0, n))
+        return self.sampler.uniforms(ls, idx, rev, int(dim), int(n))
+
+
+class GeneratorStream:
+    """A ``numpy.random.Generator`` behind the stream interface (dimension
+    ignored; fresh independent numbers per call), for callers that still
+    pass a Generator."""
+
+    def __init__(self, rng: np.random.Generator, n_lanes: int = 0):
+        self.rng = rng
+        self.n_lanes = int(n_lanes)
+
+    def __len__(self):
+        return self.n_lanes
+
+    def draw(self, dim: int, n: int, rows=None) -> np.ndarray:
+        m = len(rows) if rows is not None else self.n_lanes
+        return self.rng.random((m, n))
+
+
+def as_stream(rng_or_stream, n_lanes: int = 0):
+    """A stream as is; a ``numpy.random.Generator`` wrapped in ``GeneratorStream``."""
+    if isinstance(rng_or_stream, np.random.Generator):
+        return GeneratorStream(rng_or_stream, n_lanes)
+    return rng_or_stream
+
+
+def make_sampler(kind: str, seed: int = 0) -> _Sampler:
+    if kind == "SOBOL":
+        return SobolSampler(seed)
+    if kind == "RANDOM":
+        return RandomSampler(seed)
+    raise ValueError(f"unknown sampler {kind!r}; expected one of {SAMPLERS}")
