@@ -74,12 +74,13 @@ def region_masks():
             for k, (lo, hi) in REGIONS.items()}
 
 
-def region_stats(method, spp, seed, prepare=None):
+def region_stats(method, spp, seed, prepare=None, sampler="SOBOL"):
     """(K, regions) region means of K seeds."""
     masks = region_masks()
     out = []
     for k in range(K):
-        r = render(caustic_view(), RenderSettings(method=method, samples=spp, seed=seed + k),
+        r = render(caustic_view(), RenderSettings(method=method, samples=spp, seed=seed + k,
+                                                  sampler=sampler),
                    prepare=prepare)
         assert_clean(r)
         lum = r.image.astype(np.float64).mean(axis=2)
@@ -89,7 +90,14 @@ def region_stats(method, spp, seed, prepare=None):
 
 @functools.lru_cache(maxsize=None)
 def path_reference():
-    return region_stats("PATH", REF_SPP, seed=5000)
+    # Independent samples for the reference.  PATH reaches the caustic through
+    # the glass only by rare hits (a heavy tail); with Owen-scrambled Sobol the
+    # bulk variance nearly vanishes, so 8 seeds that happen to miss the tail
+    # report a standard error far below it (EDGE 10.14 +- 0.005 at seed 5000,
+    # 11.44 +- 0.49 at seed 7000, against LIGHT's 10.49 +- 0.04).  With RANDOM
+    # the spread over seeds carries the per-sample noise that hides the tail
+    # (10.38 +- 0.16 at seed 7000).
+    return region_stats("PATH", REF_SPP, seed=5000, sampler="RANDOM")
 
 
 def glass_dead(ctx, tracer):
