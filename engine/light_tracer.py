@@ -67,6 +67,10 @@ class LightTracer:
         obj_boxes = self._object_boxes(accel)
         self.region = plane.make_region(s.plane_domain, accel.box, obj_boxes)
         self.directions = ctx.env.sampler(s.direction_sampling, area=self.region.area)
+        # The BSDF as this tracer calls it; tests replace these on one instance
+        # to build a deliberately wrong light tracer without touching PATH.
+        self.bsdf_eval = bsdf.diffuse_eval          # camera connections
+        self.bsdf_sample = bsdf.sample              # path continuation
         self._totals = dict(paths=0, hit_scene=0, reached_camera=0, splats=0,
                             splat_sum=0.0, splat_max=0.0)
 
@@ -131,7 +135,7 @@ class LightTracer:
             m = np.nonzero(kind == DIFFUSE)[0]
             if len(m):
                 pix, inside, cos_c, dist, wc = cam.project(p[m])
-                f = bsdf.diffuse_eval(color[m], wo[m], wc, ng[m], ns[m], bsdf.IMPORTANCE)
+                f = self.bsdf_eval(color[m], wo[m], wc, ng[m], ns[m], bsdf.IMPORTANCE)
                 live = inside & (f.max(axis=1) > 0) & (cos_c > 0)
                 if live.any():
                     mm = m[live]
@@ -154,8 +158,8 @@ class LightTracer:
             # 4. Continue the light path (adjoint BSDF sampling).
             go = depth < max_vertices
             u = rng.random((len(lane), 3))
-            wi, weight, _, _, valid = bsdf.sample(kind, color, ctx.mat_ior[mid], wo, ng, ns, u,
-                                                 bsdf.IMPORTANCE)
+            wi, weight, _, _, valid = self.bsdf_sample(kind, color, ctx.mat_ior[mid], wo, ng, ns, u,
+                                                      bsdf.IMPORTANCE)
             beta = beta * weight
             # 5. Russian roulette relative to the emitted flux.
             u_rr = rng.random(len(lane))

@@ -52,14 +52,17 @@ def _run_batch(ctx, tracer, pass_index, batch, pixels):
 
 
 def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=None,
-           update=None, batch_pixels: int = BATCH_PIXELS) -> RenderResult:
+           update=None, batch_pixels: int = BATCH_PIXELS, make_context=RenderContext,
+           make_light_tracer=None) -> RenderResult:
+    """``make_context`` and ``make_light_tracer`` (ctx -> tracer) build the
+    estimators' state; tests pass deliberately wrong ones."""
     t_start = time.perf_counter()
     try:
-        ctx = RenderContext(scene, settings, cancel)
+        ctx = make_context(scene, settings, cancel)
         tracer = None
         if ctx.settings.method == "LIGHT":
             from .light_tracer import LightTracer
-            tracer = LightTracer(ctx)
+            tracer = (make_light_tracer or LightTracer)(ctx)
             ctx.check_cancel()
     except Cancelled:
         cam = scene.camera

@@ -163,20 +163,20 @@ def scene_flat(width=24, height=18):
                     materials((DIFFUSE, (0.8, 0.8, 0.8))))
 
 
-def scene_sparse(width=24, height=18):
-    cam = look_at((0, -12, 1), (0, 0, 0), fov_deg=50, width=width, height=height)
+def scene_sparse(width=24, height=18, fov_deg=50):
+    cam = look_at((0, -12, 1), (0, 0, 0), fov_deg=fov_deg, width=width, height=height)
     mats = materials((DIFFUSE, (0.8, 0.8, 0.8)), (DIFFUSE, (0.8, 0.5, 0.2)))
     parts = [(*uv_sphere((-4, 0, 0), 0.6, 24, 12), 0), (*box((3.4, -0.6, -0.6), (4.6, 0.6, 0.6)), 1)]
     return assemble(parts, cam, _env_sun(sun=300.0), mats)
 
 
-def scene_occluder(width=24, height=18):
+def scene_occluder(width=24, height=18, sun=3000.0, roof=2.4):
     """A small cube under a roof: the cube's box lies wholly under the roof."""
     cam = look_at((0, -3.5, 0.6), (0, 0, 0.3), fov_deg=45, width=width, height=height)
     mats = materials((DIFFUSE, (0.8, 0.8, 0.8)), (DIFFUSE, (0.8, 0.8, 0.8)), (DIFFUSE, (0.6, 0.6, 0.6)))
-    V, F, N = quad(center=(0, 0, 1.2), size=2.4)
+    V, F, N = quad(center=(0, 0, 1.2), size=roof)
     parts = [(V, F, N, 0), (*box((-0.3, -0.3, 0.0), (0.3, 0.3, 0.6)), 1)]
-    return assemble(parts, cam, _env_sun(sun=3000.0), mats)
+    return assemble(parts, cam, _env_sun(sun=sun), mats)
 
 
 def scene_caustic(width=24, height=18, sun=2.0e5, sun_cos=0.99995):

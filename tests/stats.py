@@ -7,12 +7,19 @@ from engine.renderer import render
 from engine.settings import RenderSettings
 
 
-def render_seeds(scene, K=8, **settings):
-    """K independent renders -> (K, H, W, 3)."""
+def render_seeds(scene, K=8, make_light_tracer=None, make_context=None, **settings):
+    """K independent renders -> (K, H, W, 3).
+
+    ``make_light_tracer`` / ``make_context`` inject a deliberately wrong
+    estimator into these renders only (engine.renderer.render).
+    """
     base = settings.pop("seed", 0)
+    hooks = {"make_light_tracer": make_light_tracer}
+    if make_context is not None:
+        hooks["make_context"] = make_context
     out = []
     for k in range(K):
-        r = render(scene, RenderSettings(seed=base * 1000 + k, **settings))
+        r = render(scene, RenderSettings(seed=base * 1000 + k, **settings), **hooks)
         assert np.isfinite(r.image).all()
         out.append(r.image.astype(np.float64))
     return np.stack(out)
@@ -51,3 +58,90 @@ def z_scores(a, b):
 
 def agree(a, b, z=4.0):
     return bool((z_scores(a, b) < z).all())
+
+
+def power_z(a, b, b_scaled, error=0.05):
+    """The z a check of ``a`` against ``b`` can expect when the light-traced
+    part of ``b`` is off by ``error``: ``b_scaled`` is ``b`` rendered with the
+    same seeds by a tracer whose flux is (1 + error) times too large, so
+    ``b_scaled - b`` is exactly ``error`` times the light-traced part.  The
+    largest over the regions (the check fails when any region does)."""
+    _, sa = mean_se(a) if np.ndim(a) == 2 else (None, 0.0)      # a may be a known answer
+    _, sb = mean_se(b)
+    shift = np.abs((b_scaled - b).mean(axis=0))
+    return float((shift / np.maximum(np.sqrt(sa ** 2 + sb ** 2), 1e-12)).max())
+
+
+# --- deliberately wrong estimators -----------------------------------------
+# Each breaks one estimator instance, never a module other estimators share,
+# so a wrong variant cannot leak into another test (any test order).
+
+class PdfScaled:
+    """A sampler (plane region or direction density) that delegates to
+    ``inner`` but reports ``factor`` times its pdf."""
+
+    def __init__(self, inner, factor):
+        self.inner, self.factor = inner, factor
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def sample(self, *args):
+        x, p = self.inner.sample(*args)
+        return x, p * self.factor
+
+    def pdf(self, *args):
+        return self.inner.pdf(*args) * self.factor
+
+
+def wrong_light_tracer(edit):
+    """A ``make_light_tracer`` for render(): a LightTracer of which
+    ``edit(tracer)`` breaks this one instance (its region, directions or
+    BSDF hooks)."""
+    from engine.light_tracer import LightTracer
+
+    def make(ctx):
+        tracer = LightTracer(ctx)
+        edit(tracer)
+        return tracer
+    return make
+
+
+def flux_scaled(factor=1.05):
+    """A light tracer whose every light path carries ``factor`` times its flux
+    (beta0, through a plane pdf divided by ``factor``): the light-traced part
+    of the image, and nothing else, is off by ``factor``."""
+    return wrong_light_tracer(lambda t: setattr(t, "region", PdfScaled(t.region, 1.0 / factor)))
+
+
+def whole_and_grid(images, grid=(2, 3)):
+    """(K, R) region means: the whole image (most power against a global
+    error), then a grid (against a local one)."""
+    return np.concatenate([region_means(images, (1, 1)), region_means(images, grid)], axis=1)
+
+
+def light_traced_pixels(scene):
+    """(H, W) mask of the pixels whose centre sees a diffuse surface first:
+    where LIGHT mode's light-traced part lives (DESIGN.md sec. 6).  A region
+    made of them leaves out the camera-side noise (a sun seen in a mirror)."""
+    from engine.context import RenderContext
+    from engine.scene_data import DIFFUSE
+    ctx = RenderContext(scene, RenderSettings())
+    cam = ctx.camera
+    pix = np.arange(cam.num_pixels)
+    o, d = cam.generate_rays(pix % cam.width + 0.5, pix // cam.width + 0.5)
+    h = ctx.accel.intersect(o, d)
+    mask = np.zeros(cam.num_pixels, bool)
+    idx = np.nonzero(h.hit)[0]
+    if len(idx):
+        mid = ctx.accel.surface(h, idx)[3]
+        mask[idx] = ctx.mat_kind[mid] == DIFFUSE
+    return mask.reshape(cam.height, cam.width)
+
+
+def check_regions(images, mask, grid=(2, 3)):
+    """(K, R) region means for the LIGHT = PATH checks: the whole image, the
+    light-traced pixels ``mask`` (most power against an error in the
+    light-traced part), then a grid (against a local error)."""
+    masked = images[:, mask].mean(axis=(1, 2))[:, None]
+    return np.concatenate([region_means(images, (1, 1)), masked, region_means(images, grid)], axis=1)

@@ -4,68 +4,89 @@
   factor |wo.ns| |wi.ng| / (|wo.ng| |wi.ns|) (Veach 1997, sec. 5.3).
 - Refraction scales radiance by (eta_t/eta_i)^2, but not flux: only camera
   paths apply it.
-Each is shown by LIGHT agreeing with PATH where it matters, and by the same
-check rejecting a light tracer that gets it wrong.
+Each is shown by LIGHT (default plane region and direction density) agreeing
+with PATH, by the same check rejecting a light tracer that gets it wrong, and
+by the check's power: a light-traced part 5% too bright fails too, with an
+expected z of at least ``MIN_POWER_Z``.  Wrong variants replace the BSDF
+hooks of one LightTracer instance, so PATH never sees them.
 """
 import functools
 
 import numpy as np
+import pytest
 
 import scenes
 from engine import bsdf as bsdf_mod
-from engine import light_tracer as light_mod
 from engine.scene_data import GLASS
-from stats import agree, region_means, render_seeds, z_scores
+from stats import (agree, flux_scaled, power_z, render_seeds, whole_and_grid,
+                   wrong_light_tracer, z_scores)
 
 K = 16
-GRID = (3, 4)
+MIN_POWER_Z = 5.0
+SAMPLES = {"scene_shading_normals": (32, 32), "scene_under_water": (16, 32)}   # PATH, LIGHT
 
 
 @functools.lru_cache(maxsize=None)
-def regions(name, method, samples=32):
-    imgs = render_seeds(getattr(scenes, name)(), K=K, method=method, samples=samples,
-                        seed=3 if method == "PATH" else 4)
-    return region_means(imgs, GRID)
+def path_regions(name):
+    imgs = render_seeds(getattr(scenes, name)(), K=K, method="PATH",
+                        samples=SAMPLES[name][0], seed=3)
+    return whole_and_grid(imgs)
 
 
-def light_regions(name, samples=32):
-    imgs = render_seeds(getattr(scenes, name)(), K=K, method="LIGHT", samples=samples, seed=4)
-    return region_means(imgs, GRID)
+def light_regions(name, make_light_tracer=None):
+    imgs = render_seeds(getattr(scenes, name)(), K=K, method="LIGHT", samples=SAMPLES[name][1],
+                        seed=4, make_light_tracer=make_light_tracer)
+    return whole_and_grid(imgs)
 
 
-def test_shading_normals_agree():
-    a, b = regions("scene_shading_normals", "PATH"), regions("scene_shading_normals", "LIGHT")
+@functools.lru_cache(maxsize=None)
+def correct_light_regions(name):
+    return light_regions(name)
+
+
+@pytest.mark.parametrize("name", list(SAMPLES))
+def test_light_agrees_with_path(name):
+    a, b = path_regions(name), correct_light_regions(name)
     assert agree(a, b), z_scores(a, b)
 
 
-def test_shading_normals_check_rejects_the_non_adjoint_bsdf(monkeypatch):
+@pytest.mark.parametrize("name", list(SAMPLES))
+def test_check_rejects_5_percent_too_much_flux(name):
+    a, b = path_regions(name), correct_light_regions(name)
+    b5 = light_regions(name, flux_scaled(1.05))
+    power = power_z(a, b, b5)
+    assert power >= MIN_POWER_Z, power
+    assert not agree(a, b5), z_scores(a, b5)
+
+
+def _radiance_form(tracer):
     """Light paths that use the camera-side (radiance) form of the BSDF."""
-    real_eval, real_sample = bsdf_mod.diffuse_eval, bsdf_mod.sample
-    monkeypatch.setattr(light_mod.bsdf, "diffuse_eval",
-                        lambda c, wo, wi, ng, ns, mode=0: real_eval(c, wo, wi, ng, ns, bsdf_mod.RADIANCE))
-    monkeypatch.setattr(light_mod.bsdf, "sample",
-                        lambda *a: real_sample(*a[:7], bsdf_mod.RADIANCE))
-    b = light_regions("scene_shading_normals")
-    assert not agree(regions("scene_shading_normals", "PATH"), b)
+    real_eval, real_sample = tracer.bsdf_eval, tracer.bsdf_sample
+    tracer.bsdf_eval = lambda c, wo, wi, ng, ns, mode: real_eval(c, wo, wi, ng, ns, bsdf_mod.RADIANCE)
+    tracer.bsdf_sample = lambda *a: real_sample(*a[:7], bsdf_mod.RADIANCE)
 
 
-def test_under_water_agrees():
-    a, b = regions("scene_under_water", "PATH", 32), regions("scene_under_water", "LIGHT", 32)
-    assert agree(a, b), z_scores(a, b)
+def test_shading_normals_check_rejects_the_non_adjoint_bsdf():
+    b = light_regions("scene_shading_normals", wrong_light_tracer(_radiance_form))
+    a = path_regions("scene_shading_normals")
+    assert not agree(a, b), z_scores(a, b)
 
 
-def test_under_water_check_rejects_flux_scaled_by_eta_squared(monkeypatch):
+def _flux_scaled_by_eta_squared(tracer):
     """A light tracer that scales flux at refraction the way radiance is scaled."""
-    real = bsdf_mod.sample
+    real = tracer.bsdf_sample
 
-    def scaled(kind, color, ior, wo, ng, ns, u, mode=bsdf_mod.RADIANCE):
+    def scaled(kind, color, ior, wo, ng, ns, u, mode):
         wi, weight, pdf, delta, valid = real(kind, color, ior, wo, ng, ns, u, mode)
         cos_o, cos_i = bsdf_mod.dot(wo, ng), bsdf_mod.dot(wi, ng)
         refr = (kind == GLASS) & (cos_o * cos_i < 0)
         eta = np.where(cos_o > 0, ior, 1.0 / ior)
         weight = weight * np.where(refr, 1.0 / eta ** 2, 1.0)[:, None]
         return wi, weight, pdf, delta, valid
+    tracer.bsdf_sample = scaled
 
-    monkeypatch.setattr(light_mod.bsdf, "sample", scaled)
-    b = light_regions("scene_under_water", 32)
-    assert not agree(regions("scene_under_water", "PATH", 32), b)
+
+def test_under_water_check_rejects_flux_scaled_by_eta_squared():
+    b = light_regions("scene_under_water", wrong_light_tracer(_flux_scaled_by_eta_squared))
+    a = path_regions("scene_under_water")
+    assert not agree(a, b), z_scores(a, b)

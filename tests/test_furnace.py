@@ -1,78 +1,80 @@
-"""Furnace: a diffuse sphere of albedo 0.8 under uniform radiance 1 is 0.8."""
+"""Furnace: a diffuse sphere of albedo 0.8 under uniform radiance 1 is 0.8.
+
+A known answer, so only the renderer's own standard error counts.  LIGHT is
+checked with the default plane region and direction density and with
+UNIFORM (the density the seed assumes; under a uniform sky it is as good as
+any, so this is where UNIFORM is checked with power).  The LIGHT cases are
+sized for power: a light tracer whose light-traced part (here the whole
+sphere) is 5% too bright must fail, with an expected z of at least
+``MIN_POWER_Z``.  Wrong variants are injected into one estimator instance.
+"""
 import numpy as np
 import pytest
 
-from engine import context as context_mod
-from engine import light_tracer as light_mod
+from engine.context import RenderContext
 from scenes import furnace_scene
-from stats import agree, region_means, render_seeds, z_scores
+from stats import (PdfScaled, agree, flux_scaled, power_z, render_seeds, wrong_light_tracer,
+                   z_scores)
 
 ALBEDO = 0.8
+MIN_POWER_Z = 5.0
+K = 16
+# method, plane region, direction density, samples
+CASES = {
+    "PATH": ("PATH", "BOXES", "PRODUCT", 8),
+    "LIGHT": ("LIGHT", "BOXES", "PRODUCT", 16),
+    "LIGHT-UNIFORM": ("LIGHT", "HULL", "UNIFORM", 16),
+}
 
 
 def sphere_and_background(images):
-    """Samples of the sphere's centre and of a background corner."""
+    """Samples of the sphere (every pixel within 7 of the image centre; the
+    sphere's image has a radius of 8.5 pixels) and of a background corner."""
     K, H, W, _ = images.shape
-    cy, cx = H // 2, W // 2
-    sphere = images[:, cy - 3:cy + 3, cx - 3:cx + 3].mean(axis=(1, 2, 3))
+    y, x = np.mgrid[:H, :W] + 0.5
+    disk = (y - H / 2) ** 2 + (x - W / 2) ** 2 < 7.0 ** 2
+    sphere = images[:, disk].mean(axis=(1, 2))
     corner = images[:, :3, :3].mean(axis=(1, 2, 3))
     return sphere[:, None], corner[:, None]
 
 
-@pytest.mark.parametrize("method", ["PATH", "LIGHT"])
-def test_furnace(method):
-    imgs = render_seeds(furnace_scene(), K=8, method=method, samples=8)
-    sphere, bg = sphere_and_background(imgs)
+def furnace(case, **hooks):
+    method, plane, direction, spp = CASES[case]
+    imgs = render_seeds(furnace_scene(), K=K, method=method, samples=spp, plane_domain=plane,
+                        direction_sampling=direction, seed=5, **hooks)
+    return sphere_and_background(imgs)
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_furnace(case):
+    sphere, bg = furnace(case)
     assert agree(sphere, ALBEDO), z_scores(sphere, ALBEDO)
     assert np.allclose(bg, 1.0)
 
 
-class _ScaledPdf:
-    """A direction sampler whose reported pdf is off by a factor."""
-
-    def __init__(self, inner, factor):
-        self.inner, self.factor = inner, factor
-
-    def sample(self, u):
-        w, p = self.inner.sample(u)
-        return w, p * self.factor
-
-    def pdf(self, w):
-        return self.inner.pdf(w) * self.factor
+@pytest.mark.parametrize("case", ["LIGHT", "LIGHT-UNIFORM"])
+def test_furnace_check_rejects_5_percent_too_much_flux(case):
+    sphere, _ = furnace(case)
+    sphere5, _ = furnace(case, make_light_tracer=flux_scaled(1.05))
+    power = power_z(ALBEDO, sphere, sphere5)
+    assert power >= MIN_POWER_Z, power
+    assert not agree(sphere5, ALBEDO), z_scores(sphere5, ALBEDO)
 
 
-def test_furnace_check_rejects_wrong_nee_pdf(monkeypatch):
-    orig = context_mod.RenderContext.__init__
+class _WrongNeeContext(RenderContext):
+    """The camera paths' environment sampler reports 0.7 times its pdf."""
 
-    def broken(self, *a, **k):
-        orig(self, *a, **k)
-        self.env_sampler = _ScaledPdf(self.env_sampler, 0.7)
-
-    monkeypatch.setattr(context_mod.RenderContext, "__init__", broken)
-    imgs = render_seeds(furnace_scene(), K=8, method="PATH", samples=8)
-    sphere, _ = sphere_and_background(imgs)
-    assert not agree(sphere, ALBEDO)
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.env_sampler = PdfScaled(self.env_sampler, 0.7)
 
 
-def test_furnace_check_rejects_wrong_plane_pdf(monkeypatch):
-    orig = light_mod.LightTracer.__init__
+def test_furnace_check_rejects_wrong_nee_pdf():
+    sphere, _ = furnace("PATH", make_context=_WrongNeeContext)
+    assert not agree(sphere, ALBEDO), z_scores(sphere, ALBEDO)
 
-    def broken(self, ctx):
-        orig(self, ctx)
-        region = self.region
-        inner = region.sample
 
-        class Wrapped:
-            def __getattr__(self, name):
-                return getattr(region, name)
-
-            def sample(self, w, u):
-                y, p = inner(w, u)
-                return y, p * 1.25
-
-        self.region = Wrapped()
-
-    monkeypatch.setattr(light_mod.LightTracer, "__init__", broken)
-    imgs = render_seeds(furnace_scene(), K=8, method="LIGHT", samples=8)
-    sphere, _ = sphere_and_background(imgs)
-    assert not agree(sphere, ALBEDO)
+def test_furnace_check_rejects_wrong_plane_pdf():
+    wrong = wrong_light_tracer(lambda t: setattr(t, "region", PdfScaled(t.region, 1.25)))
+    sphere, _ = furnace("LIGHT", make_light_tracer=wrong)
+    assert not agree(sphere, ALBEDO), z_scores(sphere, ALBEDO)
