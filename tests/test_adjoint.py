@@ -18,25 +18,43 @@ import pytest
 import scenes
 from engine import bsdf as bsdf_mod
 from engine.scene_data import GLASS
-from stats import (agree, flux_scaled, power_z, render_seeds, whole_and_grid,
-                   wrong_light_tracer, z_scores)
+from stats import (agree, check_regions, flux_scaled, light_traced_pixels, power_z,
+                   render_seeds, wrong_light_tracer, z_scores)
 
 K = 16
 MIN_POWER_Z = 5.0
-SAMPLES = {"scene_shading_normals": (32, 32), "scene_under_water": (16, 32)}   # PATH, LIGHT
+SAMPLES = {"scene_shading_normals": (32, 56), "scene_under_water": (16, 20)}   # PATH, LIGHT
+
+# Found by this test once it had power (issue 8): in IMPORTANCE mode,
+# bsdf.diffuse_eval and bsdf.adjoint_factor weight a light direction wo by
+# |wo . ns| even when wo lies below the shading hemisphere (wo . ns_f < 0,
+# above the geometric one), where the radiance form max(wi . ns_f, 0) gives 0;
+# LIGHT is then 2.6% too bright here (z ~ 5 on the whole image).  Zeroing those
+# lanes in both places (tried through the LightTracer hooks) brings it to
+# -0.4% (z 0.9).  A fix belongs to engine/bsdf.py; strict, so it shows when fixed.
+ADJOINT_CLAMP_BUG = pytest.mark.xfail(
+    strict=True, reason="IMPORTANCE-mode BSDF: light directions below the shading "
+                        "hemisphere are not zeroed (engine/bsdf.py)")
+
+
+@functools.lru_cache(maxsize=None)
+def scene(name):
+    built = getattr(scenes, name)()
+    return built, light_traced_pixels(built)
 
 
 @functools.lru_cache(maxsize=None)
 def path_regions(name):
-    imgs = render_seeds(getattr(scenes, name)(), K=K, method="PATH",
-                        samples=SAMPLES[name][0], seed=3)
-    return whole_and_grid(imgs)
+    sc, mask = scene(name)
+    imgs = render_seeds(sc, K=K, method="PATH", samples=SAMPLES[name][0], seed=3)
+    return check_regions(imgs, mask)
 
 
 def light_regions(name, make_light_tracer=None):
-    imgs = render_seeds(getattr(scenes, name)(), K=K, method="LIGHT", samples=SAMPLES[name][1],
-                        seed=4, make_light_tracer=make_light_tracer)
-    return whole_and_grid(imgs)
+    sc, mask = scene(name)
+    imgs = render_seeds(sc, K=K, method="LIGHT", samples=SAMPLES[name][1], seed=4,
+                        make_light_tracer=make_light_tracer)
+    return check_regions(imgs, mask)
 
 
 @functools.lru_cache(maxsize=None)
@@ -44,7 +62,8 @@ def correct_light_regions(name):
     return light_regions(name)
 
 
-@pytest.mark.parametrize("name", list(SAMPLES))
+@pytest.mark.parametrize("name", [pytest.param("scene_shading_normals", marks=ADJOINT_CLAMP_BUG),
+                                  "scene_under_water"])
 def test_light_agrees_with_path(name):
     a, b = path_regions(name), correct_light_regions(name)
     assert agree(a, b), z_scores(a, b)

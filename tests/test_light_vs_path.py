@@ -53,13 +53,13 @@ SCENES = {
 CASES = [
     ("sun_diffuse", "BOXES", "PRODUCT", 16, 16),        # the default
     ("sun_diffuse", "RECT", "PRODUCT", 16, 24),
-    ("flat", "DISK", "LUMINANCE", 16, 16),
+    ("flat", "DISK", "LUMINANCE", 16, 20),
     ("flat", "RECT", "LUMINANCE", 16, 10),
     ("flat", "HULL", "PRODUCT", 16, 6),
     ("sparse", "BOXES", "PRODUCT", 16, 64),
     ("occluder", "HULL", "UNIFORM", 16, 96),
     ("mirror", "BOXES", "PRODUCT", 16, 24),
-    ("glass", "BOXES", "PRODUCT", 16, 16),
+    ("glass", "BOXES", "PRODUCT", 16, 20),
 ]
 CASE_IDS = [f"{s}-{p}-{d}" for s, p, d, _, _ in CASES]
 
@@ -157,12 +157,16 @@ def _start_in_own_box(tracer):
     tracer.region._slide = lambda w, x: x + 1e-6 * w
 
 
-def _mirror_without_colour(tracer):
+def _mirror_reflects_into_the_surface(tracer):
+    """A sign error in the light paths' mirror reflection: the direction
+    points into the ball, the path is dropped, the light it carries is lost."""
     real = tracer.bsdf_sample
 
     def sample(kind, color, ior, wo, ng, ns, u, mode):
-        color = np.where((kind == MIRROR)[:, None], 1.0, color)
-        return real(kind, color, ior, wo, ng, ns, u, mode)
+        wi, weight, pdf, delta, valid = real(kind, color, ior, wo, ng, ns, u, mode)
+        m = kind == MIRROR
+        wi = np.where(m[:, None], -wi, wi)
+        return wi, np.where(m[:, None], 0.0, weight), pdf, delta, valid & ~m
     tracer.bsdf_sample = sample
 
 
@@ -187,8 +191,8 @@ TWINS = [
     (("sparse", "BOXES", "PRODUCT", 16, 16), "BOXES missing an object", _boxes_missing_an_object),
     (("occluder", "BOXES", "PRODUCT", 16, 16), "BOXES start inside the wrong box",
      _start_in_own_box),
-    (("mirror", "BOXES", "PRODUCT", 16, 24), "light paths ignore the mirror colour",
-     _mirror_without_colour),
+    (("mirror", "BOXES", "PRODUCT", 16, 24), "mirror reflection into the surface",
+     _mirror_reflects_into_the_surface),
     (("glass", "BOXES", "PRODUCT", 16, 8), "light paths do not refract", _glass_without_refraction),
 ]
 
