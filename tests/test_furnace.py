@@ -22,7 +22,7 @@ K = 16
 # method, plane region, direction density, samples
 CASES = {
     "PATH": ("PATH", "BOXES", "PRODUCT", 8),
-    "LIGHT": ("LIGHT", "BOXES", "PRODUCT", 28),
+    "LIGHT": ("LIGHT", "BOXES", "PRODUCT", 40),
     "LIGHT-UNIFORM": ("LIGHT", "HULL", "UNIFORM", 16),
 }
 

@@ -54,9 +54,9 @@ CASES = [
     ("sun_diffuse", "BOXES", "PRODUCT", 16, 16),        # the default
     ("sun_diffuse", "RECT", "PRODUCT", 16, 24),
     ("flat", "DISK", "LUMINANCE", 16, 20),
-    ("flat", "RECT", "LUMINANCE", 16, 10),
+    ("flat", "RECT", "LUMINANCE", 16, 12),
     ("flat", "HULL", "PRODUCT", 16, 6),
-    ("sparse", "BOXES", "PRODUCT", 16, 64),
+    ("sparse", "BOXES", "PRODUCT", 16, 80),
     ("occluder", "HULL", "UNIFORM", 16, 96),
     ("mirror", "BOXES", "PRODUCT", 16, 24),
     ("glass", "BOXES", "PRODUCT", 16, 20),
