@@ -60,11 +60,12 @@ def agree(a, b, z=4.0):
     return bool((z_scores(a, b) < z).all())
 
 
-def power_z(a, b, b_scaled, error=0.05):
+def power_z(a, b, b_scaled):
     """The z a check of ``a`` against ``b`` can expect when the light-traced
-    part of ``b`` is off by ``error``: ``b_scaled`` is ``b`` rendered with the
-    same seeds by a tracer whose flux is (1 + error) times too large, so
-    ``b_scaled - b`` is exactly ``error`` times the light-traced part.  The
+    part of ``b`` is off by some fraction e: ``b_scaled`` is ``b`` rendered
+    with the same seeds by a tracer whose flux is (1 + e) times too large
+    (``flux_scaled``), so ``b_scaled - b`` is exactly e times the light-traced
+    part (the same paths; roulette is relative, so it does not change).  The
     largest over the regions (the check fails when any region does)."""
     _, sa = mean_se(a) if np.ndim(a) == 2 else (None, 0.0)      # a may be a known answer
     _, sb = mean_se(b)
@@ -114,12 +115,6 @@ def flux_scaled(factor=1.05):
     return wrong_light_tracer(lambda t: setattr(t, "region", PdfScaled(t.region, 1.0 / factor)))
 
 
-def whole_and_grid(images, grid=(2, 3)):
-    """(K, R) region means: the whole image (most power against a global
-    error), then a grid (against a local one)."""
-    return np.concatenate([region_means(images, (1, 1)), region_means(images, grid)], axis=1)
-
-
 def light_traced_pixels(scene):
     """(H, W) mask of the pixels whose centre sees a diffuse surface first:
     where LIGHT mode's light-traced part lives (DESIGN.md sec. 6).  A region
@@ -144,4 +139,5 @@ def check_regions(images, mask, grid=(2, 3)):
     light-traced pixels ``mask`` (most power against an error in the
     light-traced part), then a grid (against a local error)."""
     masked = images[:, mask].mean(axis=(1, 2))[:, None]
-    return np.concatenate([region_means(images, (1, 1)), masked, region_means(images, grid)], axis=1)
+    return np.concatenate([region_means(images, (1, 1)), masked, region_means(images, grid)],
+                          axis=1)

@@ -23,15 +23,16 @@ from stats import (agree, check_regions, flux_scaled, light_traced_pixels, power
 
 K = 16
 MIN_POWER_Z = 5.0
-SAMPLES = {"scene_shading_normals": (32, 56), "scene_under_water": (16, 20)}   # PATH, LIGHT
+SAMPLES = {"scene_shading_normals": (32, 112), "scene_under_water": (16, 20)}   # PATH, LIGHT
 
 # Found by this test once it had power (issue 8): in IMPORTANCE mode,
 # bsdf.diffuse_eval and bsdf.adjoint_factor weight a light direction wo by
 # |wo . ns| even when wo lies below the shading hemisphere (wo . ns_f < 0,
-# above the geometric one), where the radiance form max(wi . ns_f, 0) gives 0;
-# LIGHT is then 2.6% too bright here (z ~ 5 on the whole image).  Zeroing those
-# lanes in both places (tried through the LightTracer hooks) brings it to
-# -0.4% (z 0.9).  A fix belongs to engine/bsdf.py; strict, so it shows when fixed.
+# above the geometric one), where the radiance form max(wi . ns_f, 0) gives 0.
+# LIGHT is then 2.6% too bright here (z 5.6 over the whole image at 56 spp;
+# 112 spp keep the failure sure).  Zeroing those lanes in both places (tried
+# through the LightTracer hooks) brings it to -0.4% (z 0.9).  The fix belongs
+# in engine/bsdf.py; the mark is strict, so the test says when it is fixed.
 ADJOINT_CLAMP_BUG = pytest.mark.xfail(
     strict=True, reason="IMPORTANCE-mode BSDF: light directions below the shading "
                         "hemisphere are not zeroed (engine/bsdf.py)")
@@ -81,7 +82,8 @@ def test_check_rejects_5_percent_too_much_flux(name):
 def _radiance_form(tracer):
     """Light paths that use the camera-side (radiance) form of the BSDF."""
     real_eval, real_sample = tracer.bsdf_eval, tracer.bsdf_sample
-    tracer.bsdf_eval = lambda c, wo, wi, ng, ns, mode: real_eval(c, wo, wi, ng, ns, bsdf_mod.RADIANCE)
+    tracer.bsdf_eval = lambda c, wo, wi, ng, ns, mode: real_eval(c, wo, wi, ng, ns,
+                                                                 bsdf_mod.RADIANCE)
     tracer.bsdf_sample = lambda *a: real_sample(*a[:7], bsdf_mod.RADIANCE)
 
 
