@@ -52,13 +52,13 @@ def _run_batch(ctx, tracer, pass_index, batch, pixels):
 
 
 def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=None,
-           update=None, batch_pixels: int = BATCH_PIXELS, make_context=RenderContext,
+           update=None, batch_pixels: int = BATCH_PIXELS, make_context=None,
            make_light_tracer=None) -> RenderResult:
-    """``make_context`` and ``make_light_tracer`` (ctx -> tracer) build the
-    estimators' state; tests pass deliberately wrong ones."""
+    """``make_context`` (like RenderContext) and ``make_light_tracer`` (ctx ->
+    tracer) build the estimators' state; tests pass deliberately wrong ones."""
     t_start = time.perf_counter()
     try:
-        ctx = make_context(scene, settings, cancel)
+        ctx = (make_context or RenderContext)(scene, settings, cancel)
         tracer = None
         if ctx.settings.method == "LIGHT":
             from .light_tracer import LightTracer
