@@ -170,11 +170,11 @@ def scene_sparse(width=24, height=18, fov_deg=50):
     return assemble(parts, cam, _env_sun(sun=300.0), mats)
 
 
-def scene_occluder(width=24, height=18, sun=3000.0, roof=2.4):
+def scene_occluder(width=24, height=18, sun=3000.0):
     """A small cube under a roof: the cube's box lies wholly under the roof."""
     cam = look_at((0, -3.5, 0.6), (0, 0, 0.3), fov_deg=45, width=width, height=height)
     mats = materials((DIFFUSE, (0.8, 0.8, 0.8)), (DIFFUSE, (0.8, 0.8, 0.8)), (DIFFUSE, (0.6, 0.6, 0.6)))
-    V, F, N = quad(center=(0, 0, 1.2), size=roof)
+    V, F, N = quad(center=(0, 0, 1.2), size=2.4)
     parts = [(V, F, N, 0), (*box((-0.3, -0.3, 0.0), (0.3, 0.3, 0.6)), 1)]
     return assemble(parts, cam, _env_sun(sun=sun), mats)
 
