@@ -19,8 +19,11 @@ demo: $(STAMP)
 	mkdir -p out
 	$(PY) demo/demo.py --exr out/demo.exr --png out/demo.png
 
+# The suite runs in a shuffled order (pytest-randomly), fixed by TEST_ORDER so
+# a run can be repeated; every order must pass (e.g. make test TEST_ORDER=7).
+TEST_ORDER ?= 20261215
 test: $(STAMP)
-	$(PY) -m pytest -q tests
+	$(PY) -m pytest -q tests --randomly-seed=$(TEST_ORDER)
 
 clean:
 	rm -rf out dist bench/out

@@ -78,6 +78,11 @@ def diffuse_eval(color, wo, wi, ng, ns, mode=RADIANCE):
 
     RADIANCE: f |wi.ns|.  IMPORTANCE (wo = towards light, wi = towards camera):
     f |wo.ns| |wi.ng| / |wo.ng|.  Zero unless wi is on wo's geometric side.
+    The light direction must lie in the shading hemisphere in both modes: in
+    RADIANCE it is wi (max(wi.ns, 0)); in IMPORTANCE it is wo, zeroed below
+    ns just as the radiance form zeroes it (without this, the adjoint form
+    lets light in from below the shading hemisphere: LIGHT was 2.6% brighter
+    than PATH on tests/scenes.py's shading-normals ball).
     """
     ngf, nsf = facing(wo, ng, ns)
     same = dot(wi, ngf) > 0
@@ -85,7 +90,8 @@ def diffuse_eval(color, wo, wi, ng, ns, mode=RADIANCE):
         c = np.maximum(dot(wi, nsf), 0.0)
     else:
         den = np.abs(dot(wo, ng))
-        c = np.where(den > 1e-12, np.abs(dot(wo, ns)) * np.abs(dot(wi, ng)) / np.maximum(den, 1e-300), 0.0)
+        c = np.where((den > 1e-12) & (dot(wo, nsf) > 0),
+                     np.abs(dot(wo, ns)) * np.abs(dot(wi, ng)) / np.maximum(den, 1e-300), 0.0)
     return color * INV_PI * np.where(same, c, 0.0)[:, None]
 
 
@@ -110,7 +116,10 @@ def sample(kind, color, ior, wo, ng, ns, u, mode=RADIANCE):
         pdf[m] = np.maximum(dot(d, nsf[m]), 0.0) * INV_PI
         w = color[m]
         if mode == IMPORTANCE:
-            w = w * adjoint_factor(wo[m], d, ng[m], ns[m])[:, None]
+            # light arriving from below the shading hemisphere carries nothing
+            # (the radiance form's clamp, seen from the light side)
+            below = dot(wo[m], nsf[m]) <= 0
+            w = w * np.where(below, 0.0, adjoint_factor(wo[m], d, ng[m], ns[m]))[:, None]
         weight[m] = w
 
     m = kind == MIRROR

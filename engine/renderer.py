@@ -65,7 +65,8 @@ def _run_batch(ctx, tracer, pass_index, batch, pixels):
 
 def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=None,
            update=None, batch_pixels: int = BATCH_PIXELS, prepare=None,
-           clock=time.perf_counter, accel=None, sampler=None) -> RenderResult:
+           clock=time.perf_counter, accel=None, sampler=None, make_context=None,
+           make_light_tracer=None) -> RenderResult:
     """``prepare(ctx, tracer)``, if given, is called once the context (and in
     LIGHT mode the light tracer, else None) is built, before the first pass:
     tests instrument one render's own instances through it (a deliberately
@@ -74,16 +75,18 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
     limit is checked without real time).  ``accel``: optional prebuilt
     ``Accel`` of ``scene`` (reused by the viewport).  ``sampler``: a
     ``sampler`` instance to use instead of the one ``settings.sampler`` and
-    ``settings.seed`` name (tests and benchmarks)."""
+    ``settings.seed`` name (tests and benchmarks).  ``make_context`` (like
+    RenderContext) and ``make_light_tracer`` (ctx -> tracer) build the
+    estimators' state; tests pass deliberately wrong ones."""
     t_start = clock()
     try:
-        ctx = RenderContext(scene, settings, cancel, accel=accel)
+        ctx = (make_context or RenderContext)(scene, settings, cancel, accel=accel)
         ctx.sampler = sampler if sampler is not None else make_sampler(ctx.settings.sampler,
                                                                        ctx.settings.seed)
         tracer = None
         if ctx.settings.method == "LIGHT":
             from .light_tracer import LightTracer
-            tracer = LightTracer(ctx)
+            tracer = (make_light_tracer or LightTracer)(ctx)
             ctx.check_cancel()
         elif ctx.settings.method == "BIDIR":
             from .bidir import BidirTracer
