@@ -48,9 +48,14 @@ Decisions written down here (DESIGN.md asks for it):
   ``region.sample``.  Both are the same region object; the tests swap
   ``pdf_region`` to show that a mismatch is caught.
 
-Random numbers come from the per-batch generator through the ``_draw_*``
-helpers below, one per kind of draw, so a different sampler can replace them
-in one place.
+Random numbers come from the project's sampler (``sampler.py``), laid out
+as its module docstring says: the camera subpath of lane l is a camera
+stream (lane = pixel, index = pass: film jitter at 0, NEE at
+``camera_nee(v)``, BSDF direction, lobe and roulette at ``bsdf_dims(v)``),
+the light subpath of lane l a light stream (lane 0, index = the photon
+number pass x pixels + pixel: the 4D emission draw at ``EMISSION`` exactly
+as LIGHT's, BSDF at ``bsdf_dims(v)``).  A ``numpy.random.Generator`` is
+still accepted for both (fresh numbers per draw).
 """
 from __future__ import annotations
 
@@ -59,42 +64,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import bsdf, plane
+from . import sampler as smp
 from .path_tracer import RR_START
 from .scene_data import DIFFUSE
 
 LUMA = np.array([0.2126, 0.7152, 0.0722])
 MAX_STRATEGY_DEPTH = 4          # per-strategy images for path depths k = 0 .. 4
 _TINY = 1e-12
-
-
-# --------------------------------------------------------------------------
-# random draws: one helper per kind (the only places that touch ``rng``)
-# --------------------------------------------------------------------------
-
-def _draw_pixel(rng, n):
-    """Jitter inside the pixel (box filter): (n, 2)."""
-    return rng.random((n, 2))
-
-
-def _draw_emission(rng, n):
-    """Light subpath start: 3 numbers for the direction, 3 for the plane point."""
-    u = rng.random((n, 6))
-    return u[:, :3], u[:, 3:]
-
-
-def _draw_nee(rng, n):
-    """Next event estimation: a direction on the environment (3 numbers)."""
-    return rng.random((n, 3))
-
-
-def _draw_bsdf(rng, n):
-    """BSDF sampling: 2 for the direction, 1 for the lobe (glass)."""
-    return rng.random((n, 3))
-
-
-def _draw_rr(rng, n):
-    """Russian roulette."""
-    return rng.random(n)
 
 
 # --------------------------------------------------------------------------
@@ -181,7 +157,7 @@ def _diffuse_terms(color, wo, wi, ng, ns, mode=bsdf.RADIANCE):
 
 
 class BidirTracer:
-    """One pass-batch of BIDIR: ``trace(pixels, rng) -> BidirBatch``."""
+    """One pass-batch of BIDIR: ``trace(pixels, camera, light) -> BidirBatch``."""
 
     def __init__(self, ctx):
         from .light_tracer import LightTracer
@@ -210,13 +186,18 @@ class BidirTracer:
         return self.directions.pdf(w) * self.pdf_region.pdf(w, x)
 
     # -- one batch ---------------------------------------------------------------
-    def trace(self, pixels, rng) -> BidirBatch:
+    def trace(self, pixels, rng, light=None) -> BidirBatch:
+        """``rng``: the camera stream of ``pixels`` (or a Generator);
+        ``light``: the light stream of the lanes' photons (None: ``rng``,
+        which must then be a Generator)."""
         ctx = self.ctx
         n = len(pixels)
         npix = ctx.camera.num_pixels
+        camera = smp.as_stream(rng, n)
+        light = camera if light is None else smp.as_stream(light, n)
         acc = _Accum(n, npix, self.keep_strategies)
-        verts = self._trace_light(n, rng, acc)
-        self._trace_camera(pixels, rng, verts, acc)
+        verts = self._trace_light(n, light, acc)
+        self._trace_camera(pixels, camera, verts, acc)
         return acc.batch(n)
 
     # -- light subpaths ------------------------------------------------------------
@@ -229,9 +210,11 @@ class BidirTracer:
         verts = _LightVertices(n, max_vertices)
 
         # 1. Emission: direction w ~ p(w), point y ~ p(y|w); flux L / (p(w) p(y|w)).
-        u_dir, u_pos = _draw_emission(rng, n)
-        w, p_w = self.directions.sample(u_dir)
-        y, p_y = self.region.sample(w, u_pos)
+        # One 4D draw, as LIGHT's: plane point (with the region choice) in
+        # columns 0-1, direction in 2-3.
+        u = rng.draw(smp.EMISSION, 4, np.arange(n))
+        w, p_w = self.directions.sample(u[:, 2:4])
+        y, p_y = self.region.sample(w, u[:, 0:2])
         Le = env.eval(w)
         p_e = p_w * p_y
         ok = (p_e > 0) & (Le.max(axis=1) > 0)
@@ -280,12 +263,13 @@ class BidirTracer:
 
             # 4. Continue (adjoint BSDF sampling), Russian roulette on the emitted flux.
             go = depth < max_vertices
+            u = rng.draw(smp.bsdf_dims(int(depth[0])), 4, lane)      # depth is the same on all lanes
             wi, weight, pdf, delta, valid = bsdf.sample(kind, color, ctx.mat_ior[mid], wo, ng, ns,
-                                                        _draw_bsdf(rng, len(lane)), bsdf.IMPORTANCE)
+                                                        u, bsdf.IMPORTANCE)
             beta = beta * weight
             rel = beta.max(axis=1) / np.maximum(beta_ref, 1e-300)
             q = np.where(depth >= RR_START, np.minimum(rel, 0.95), 1.0)
-            survive = go & valid & (rel > 0) & (_draw_rr(rng, len(lane)) < q)
+            survive = go & valid & (rel > 0) & (u[:, 3] < q)
             beta = beta / np.where(q > 0, q, 1.0)[:, None]
             dvcm, dvc = self._scatter_update(dvcm, dvc, wo, wi, ng, ns, pdf, delta)
             sel = np.nonzero(survive)[0]
@@ -347,7 +331,7 @@ class BidirTracer:
 
         # Loop state, one entry per live camera lane.
         lane = np.arange(n)                            # index into the batch (= light subpath)
-        jit = _draw_pixel(rng, n)
+        jit = rng.draw(smp.CAMERA_FILM, 2, lane)
         o, d = cam.generate_rays((pixels % cam.width) + jit[:, 0], (pixels // cam.width) + jit[:, 1])
         beta = np.ones((n, 3))                         # path throughput
         depth = np.zeros(n, np.int64)                  # surface vertices so far
@@ -410,11 +394,12 @@ class BidirTracer:
                               wo[m], beta[m], dvcm[m], dvc[m], prim[m], max_vertices)
 
             # 4. Continue: BSDF sampling, Russian roulette as in PATH.
+            u = rng.draw(smp.bsdf_dims(int(depth[0])), 4, lane)
             wi, weight, pdf, delta, valid = bsdf.sample(kind, color, ctx.mat_ior[mid], wo, ng, ns,
-                                                        _draw_bsdf(rng, len(lane)), bsdf.RADIANCE)
+                                                        u, bsdf.RADIANCE)
             beta = beta * weight
             q = np.where(depth >= RR_START, np.minimum(beta.max(axis=1), 0.95), 1.0)
-            survive = valid & (beta.max(axis=1) > 0) & (_draw_rr(rng, len(lane)) < q)
+            survive = valid & (beta.max(axis=1) > 0) & (u[:, 3] < q)
             beta = beta / np.where(q > 0, q, 1.0)[:, None]
             dvcm, dvc = self._scatter_update(dvcm, dvc, wo, wi, ng, ns, pdf, delta)
             sel = np.nonzero(survive)[0]
@@ -429,7 +414,7 @@ class BidirTracer:
         ctx = self.ctx
         accel, env = ctx.accel, ctx.env
         mis = self._mis
-        wl, p_nee = ctx.env_sampler.sample(_draw_nee(rng, len(lane)))
+        wl, p_nee = ctx.env_sampler.sample(rng.draw(smp.camera_nee(int(depth[0])), 2, lane))
         f, p_dir, p_rev = _diffuse_terms(color, wo, wl, ng, ns)     # camera samples wl; wo given wl
         live = np.nonzero((p_nee > 0) & (f.max(axis=1) > 0))[0]
         if not len(live):

@@ -38,11 +38,6 @@ class RenderResult:
     strategies: dict = field(default_factory=dict)    # BIDIR per-strategy images, if asked
 
 
-def _batch_rng(seed: int, pass_index: int, batch: int) -> np.random.Generator:
-    return np.random.default_rng(np.random.SeedSequence(int(seed) & 0xFFFFFFFF,
-                                                        spawn_key=(pass_index, batch)))
-
-
 def _run_batch(ctx, tracer, pass_index, batch, pixels):
     t0 = time.perf_counter()
     camera = ctx.sampler.stream(pixels, pass_index)
@@ -50,10 +45,11 @@ def _run_batch(ctx, tracer, pass_index, batch, pixels):
         radiance = trace_camera_paths(ctx, pixels, camera)
         out = (radiance, None)
     elif ctx.settings.method == "BIDIR":
-        # BIDIR still draws independent numbers from a generator keyed by
-        # (seed, pass, batch): deterministic at any thread count, not yet at
-        # any batch size; it does not use ctx.sampler.
-        b = tracer.trace(pixels, _batch_rng(ctx.settings.seed, pass_index, batch))
+        # camera subpaths: the camera stream; light subpaths: photon number
+        # pass x pixels + pixel of the one light sequence, as in LIGHT.
+        photons = pass_index * ctx.camera.num_pixels + pixels
+        light = ctx.sampler.stream(np.zeros(len(pixels), np.int64), photons)
+        b = tracer.trace(pixels, camera, light)
         out = (b.radiance, b)
     else:
         radiance = trace_camera_paths(ctx, pixels, camera, first_diffuse_ends=True)

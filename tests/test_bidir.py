@@ -150,7 +150,9 @@ def test_strategy_list():
 
 @pytest.mark.parametrize("name", ["scene_sun_diffuse", "scene_glass"])
 def test_strategy_images_sum_to_the_image(name):
-    r = _strategies(5, max_bounces=6, name=name)
+    # 8 samples: with 4, the rarest strategies here ((3, 3), (1, 5), (0, 6))
+    # are empty for some seeds under either sampler
+    r = _strategies(6, max_bounces=6, samples=8, name=name)
     total = sum(r.strategies.values())
     assert np.allclose(total, r.image, rtol=1e-5, atol=1e-6)
     assert r.strategies["rest"].max() > 0                 # depths 5-7 land in 'rest'

@@ -11,6 +11,8 @@ same check:
 - LIGHT: the direction drawn from the plane point's columns (a dimension
   collision: the environment row then follows the BOXES box / HULL face
   choice).
+BIDIR (camera subpaths in the camera layout, light subpaths in the light
+layout) is checked with both broken samplers.
 Determinism: identical images at 1 and 2 threads and for any batch size.
 """
 import functools
@@ -28,7 +30,7 @@ K = 8
 SAMPLES = 16
 GRID = (2, 3)
 SCENES = ["furnace_scene", "scene_sun_diffuse", "scene_glass"]
-METHODS = ["PATH", "LIGHT"]
+METHODS = ["PATH", "LIGHT", "BIDIR"]
 
 
 def _regions(name, method, make_sampler, seed0, samples=SAMPLES):
@@ -93,10 +95,20 @@ def test_agreement_rejects_the_unscrambled_sequence_in_path(name):
     assert not agree(bad, random_regions(name, "PATH"))
 
 
-def test_agreement_rejects_a_direction_drawn_from_the_points_columns():
-    bad = _regions("furnace_scene", "LIGHT", DirectionFromThePointsColumns, 0, samples=32)
-    ref = _regions("furnace_scene", "LIGHT", S.RandomSampler, 7000, samples=32)
-    assert not agree(bad, ref), z_scores(bad, ref)
+@pytest.mark.parametrize("method", ["LIGHT", "BIDIR"])
+def test_agreement_rejects_a_direction_drawn_from_the_points_columns(method):
+    bad = _regions("furnace_scene", method, DirectionFromThePointsColumns, 0, samples=32)
+    ref = _regions("furnace_scene", method, S.RandomSampler, 7000, samples=32)
+    z = z_scores(bad, ref)
+    print(f"{method} direction from the point's columns: max z {np.abs(z).max():.1f}")
+    assert not agree(bad, ref), z
+
+
+def test_agreement_rejects_the_unscrambled_sequence_in_bidir():
+    bad = _regions("scene_glass", "BIDIR", unscrambled, 0)
+    z = z_scores(bad, random_regions("scene_glass", "BIDIR"))
+    print(f"BIDIR unscrambled: max z {np.abs(z).max():.1f}")
+    assert not agree(bad, random_regions("scene_glass", "BIDIR")), z
 
 
 # --- determinism -----------------------------------------------------------------
@@ -113,7 +125,7 @@ def test_same_seed_same_image_at_any_thread_count_and_batch_size(method, kind):
     assert np.array_equal(ref, img(2))
     for bp in (97, 300):
         other = img(2, bp)
-        if method == "PATH":
+        if method == "PATH":      # BIDIR's inner connections are summed per batch too
             assert np.array_equal(ref, other), bp
         else:
             # light splats are summed per batch: only the order of float64
