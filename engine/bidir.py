@@ -108,6 +108,7 @@ class BidirBatch:
     reached_camera: int        # light subpaths with an unoccluded splat
     strategy_camera: np.ndarray = None     # (n, S + 1, 3) per-strategy radiance, or None
     strategy_splat: np.ndarray = None      # (pixels, S + 1, 3) per-strategy splats, or None
+    strategy_merge: np.ndarray = None      # (n, 3) merged radiance per lane (VCM), or None
     counts: dict = field(default_factory=dict)
     nonfinite: int = 0         # splats dropped because they were NaN or Inf
 
@@ -120,12 +121,17 @@ class StrategyFilm:
         self.camera_count = np.zeros(npix)
         self.light_sum = np.zeros((npix, REST + 1, 3))
         self.light_paths = 0
+        self.merge_sum = None
 
     def add(self, pixels, b: BidirBatch):
         self.camera_sum[pixels] += b.strategy_camera
         self.camera_count[pixels] += 1
         self.light_sum += b.strategy_splat
         self.light_paths += b.paths
+        if b.strategy_merge is not None:
+            if self.merge_sum is None:
+                self.merge_sum = np.zeros((len(self.camera_count), 3))
+            self.merge_sum[pixels] += b.strategy_merge
 
     def images(self, width, height):
         """{(s, t): (H, W, 3) float64}, plus 'rest' for depths above 4."""
@@ -135,6 +141,9 @@ class StrategyFilm:
         img = np.nan_to_num(img, nan=0.0, posinf=0.0, neginf=0.0)
         out = {st: img[:, i].reshape(height, width, 3) for i, st in enumerate(STRATEGIES)}
         out["rest"] = img[:, REST].reshape(height, width, 3)
+        if self.merge_sum is not None:                 # VCM: all merges, every depth
+            m = self.merge_sum / np.maximum(self.camera_count, 1)[:, None]
+            out["merge"] = np.nan_to_num(m, nan=0.0, posinf=0.0, neginf=0.0).reshape(height, width, 3)
         return out
 
 
@@ -172,6 +181,11 @@ class BidirTracer:
         # Test hooks for deliberately wrong weights (tests/test_bidir.py):
         self.drop_nee_from_weights = False     # s = 1 left out of the other strategies' weights
         self.cos_x_in_weights = True           # |cos theta_x| in the first light vertex's density
+        # Merging hooks (engine/vcm.py): with vm_weight = vc_weight = 0 these
+        # are BIDIR's weights exactly (x + 0.0 == x); VCM sets them per pass to
+        # mis(eta) and mis(1 / eta), eta = pi r^2 N (SmallVCM's factors).
+        self.vm_weight = 0.0                   # merging, seen from a connection's weight
+        self.vc_weight = 0.0                   # connections, seen from a merge's weight
         self._totals = dict(paths=0, reached_camera=0)
 
     # -- MIS helpers -----------------------------------------------------------
@@ -230,6 +244,7 @@ class BidirTracer:
         if self.drop_nee_from_weights:
             dvcm = np.zeros_like(dvcm)
         dvc = mis(1.0 / p_e)
+        dvm = dvc * self.vc_weight
         depth = np.zeros(len(lane), np.int64)          # surface vertices so far
         prim = None
 
@@ -240,7 +255,7 @@ class BidirTracer:
             if not len(idx):
                 break
             lane, d, beta, beta_ref, depth = lane[idx], d[idx], beta[idx], beta_ref[idx], depth[idx] + 1
-            dvcm, dvc = dvcm[idx], dvc[idx]
+            dvcm, dvc, dvm = dvcm[idx], dvc[idx], dvm[idx]
             dist = h.t[idx]
             p, ng, ns, mid = accel.surface(h, idx)
             prim = h.prim[idx]
@@ -252,11 +267,12 @@ class BidirTracer:
                 cos_in = np.where(depth > 1, cos_in, 1.0)
             dvcm = np.where(depth > 1, dvcm * mis(dist * dist), dvcm) / mis(cos_in)
             dvc = dvc / mis(cos_in)
+            dvm = dvm / mis(cos_in)
 
             m = np.nonzero(kind == DIFFUSE)[0]
             if len(m):
                 verts.store(lane[m], depth[m], p[m], ng[m], ns[m], color[m], wo[m], beta[m],
-                            dvcm[m], dvc[m], prim[m])
+                            dvcm[m], dvc[m], prim[m], dvm[m])
                 # 3. t = 1: connect to the pinhole.
                 self._splat(acc, lane[m], depth[m], p[m], ng[m], ns[m], color[m], wo[m],
                             beta[m], dvcm[m], dvc[m], prim[m], N)
@@ -271,25 +287,29 @@ class BidirTracer:
             q = np.where(depth >= RR_START, np.minimum(rel, 0.95), 1.0)
             survive = go & valid & (rel > 0) & (u[:, 3] < q)
             beta = beta / np.where(q > 0, q, 1.0)[:, None]
-            dvcm, dvc = self._scatter_update(dvcm, dvc, wo, wi, ng, ns, pdf, delta)
+            dvcm, dvc, dvm = self._scatter_update(dvcm, dvc, wo, wi, ng, ns, pdf, delta, dvm)
             sel = np.nonzero(survive)[0]
             lane, beta, beta_ref, depth = lane[sel], beta[sel], beta_ref[sel], depth[sel]
-            dvcm, dvc = dvcm[sel], dvc[sel]
+            dvcm, dvc, dvm = dvcm[sel], dvc[sel], dvm[sel]
             d = wi[sel]
             o = accel.spawn(p[sel], ng[sel], d)
             prim = prim[sel]
         return verts
 
-    def _scatter_update(self, dvcm, dvc, wo, wi, ng, ns, pdf, delta):
-        """MIS quantities after sampling wi at a vertex reached along -wo."""
+    def _scatter_update(self, dvcm, dvc, wo, wi, ng, ns, pdf, delta, dvm):
+        """MIS quantities after sampling wi at a vertex reached along -wo
+        (dVM as SmallVCM's; it only enters merge weights, so BIDIR, with
+        vc_weight = vm_weight = 0, carries it unused)."""
         mis = self._mis
         cos_out = np.abs(bsdf.dot(ng, wi))
         safe = np.where(pdf > 0, pdf, 1.0)
         rev = bsdf.diffuse_pdf(wi, wo, ng, ns)           # pdf of wo given wi (diffuse)
-        new_dvc = np.where(delta, dvc * mis(cos_out),
-                           mis(cos_out / safe) * (dvc * mis(rev) + dvcm))
+        g = mis(cos_out / safe)
+        mrev = mis(rev)
+        new_dvc = np.where(delta, dvc * mis(cos_out), g * (dvc * mrev + dvcm + self.vm_weight))
+        new_dvm = np.where(delta, dvm * mis(cos_out), g * (dvm * mrev + dvcm * self.vc_weight + 1.0))
         new_dvcm = np.where(delta, 0.0, mis(1.0 / safe))
-        return new_dvcm, new_dvc
+        return new_dvcm, new_dvc, new_dvm
 
     def _splat(self, acc, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim, N):
         ctx = self.ctx
@@ -314,7 +334,7 @@ class BidirTracer:
         importance = cam.importance(dd, cc)
         cam_pdf_a = np.abs(bsdf.dot(ng[sel], wcs)) * importance
         rev = rev_all[sel]                                    # pdf of wo given the camera direction
-        w_light = mis(cam_pdf_a / N) * (dvcm[sel] + dvc[sel] * mis(rev))
+        w_light = mis(cam_pdf_a / N) * (self.vm_weight + dvcm[sel] + dvc[sel] * mis(rev))
         weight = 1.0 / (1.0 + w_light)
         scale = weight * importance
         contrib = beta[sel] * f[sel] * scale[:, None]
@@ -344,6 +364,7 @@ class BidirTracer:
             cos_cam = np.abs(d @ cam.forward)
             dvcm = mis(N * cam.pixel_area * cos_cam ** 3)  # N / (camera pdf per solid angle)
         dvc = np.zeros(n)
+        dvm = np.zeros(n)
         x_prev = np.zeros((n, 3))                      # last vertex (for p(y|w) on escape)
         prim = None
 
@@ -371,7 +392,7 @@ class BidirTracer:
             if not len(idx):
                 break
             lane, d, beta, depth = lane[idx], d[idx], beta[idx], depth[idx] + 1
-            dvcm, dvc = dvcm[idx], dvc[idx]
+            dvcm, dvc, dvm = dvcm[idx], dvc[idx], dvm[idx]
             dist = h.t[idx]
             p, ng, ns, mid = accel.surface(h, idx)
             prim = h.prim[idx]
@@ -383,6 +404,7 @@ class BidirTracer:
             else:
                 dvcm = dvcm * mis(dist * dist) / mis(cos_in)
             dvc = dvc / mis(cos_in)
+            dvm = dvm / mis(cos_in)
 
             m = np.nonzero(kind == DIFFUSE)[0]
             if len(m):
@@ -392,6 +414,9 @@ class BidirTracer:
                 # 3. s >= 2, t >= 2: connect to the light subpath of the same lane.
                 self._connect(acc, verts, lane[m], depth[m], p[m], ng[m], ns[m], color[m],
                               wo[m], beta[m], dvcm[m], dvc[m], prim[m], max_vertices)
+                # 3b. Merging with the pass's photons (VCM only).
+                self._merge(acc, lane[m], depth[m], p[m], ng[m], ns[m], color[m], wo[m],
+                            beta[m], dvcm[m], dvm[m], max_vertices)
 
             # 4. Continue: BSDF sampling, Russian roulette as in PATH.
             u = rng.draw(smp.bsdf_dims(int(depth[0])), 4, lane)
@@ -401,10 +426,10 @@ class BidirTracer:
             q = np.where(depth >= RR_START, np.minimum(beta.max(axis=1), 0.95), 1.0)
             survive = valid & (beta.max(axis=1) > 0) & (u[:, 3] < q)
             beta = beta / np.where(q > 0, q, 1.0)[:, None]
-            dvcm, dvc = self._scatter_update(dvcm, dvc, wo, wi, ng, ns, pdf, delta)
+            dvcm, dvc, dvm = self._scatter_update(dvcm, dvc, wo, wi, ng, ns, pdf, delta, dvm)
             sel = np.nonzero(survive)[0]
             lane, beta, depth = lane[sel], beta[sel], depth[sel]
-            dvcm, dvc = dvcm[sel], dvc[sel]
+            dvcm, dvc, dvm = dvcm[sel], dvc[sel], dvm[sel]
             x_prev = p[sel]
             d = wi[sel]
             o = accel.spawn(p[sel], ng[sel], d)
@@ -428,7 +453,8 @@ class BidirTracer:
         p_dir, p_rev = p_dir[sel], p_rev[sel]
         cos_x = np.abs(bsdf.dot(ng[sel], wv)) if self.cos_x_in_weights else 1.0
         w_light = mis(p_dir / pn)
-        w_cam = mis(self._emission_pdf(wv, p[sel]) * cos_x / pn) * (dvcm[sel] + dvc[sel] * mis(p_rev))
+        w_cam = (mis(self._emission_pdf(wv, p[sel]) * cos_x / pn)
+                 * (self.vm_weight + dvcm[sel] + dvc[sel] * mis(p_rev)))
         weight = 1.0 / (w_light + 1.0 + w_cam)
         contrib = beta[sel] * f[sel] * env.eval(wv) * (weight / pn)[:, None]
         acc.camera(lane[sel], contrib, 1, depth[sel] + 1)
@@ -475,11 +501,14 @@ class BidirTracer:
         cos_c = np.abs(bsdf.dot(ngc[sel], dn))
         cos_l = np.abs(bsdf.dot(ngl[sel], dn))
         pc_dir, pc_rev, pl_dir, pl_rev = pc_dir[sel], pc_rev[sel], pl_dir[sel], pl_rev[sel]
-        w_light = mis(pc_dir * cos_l / d2) * (verts.dvcm[L, j] + verts.dvc[L, j] * mis(pl_rev))
-        w_cam = mis(pl_dir * cos_c / d2) * (dvcm[c] + dvc[c] * mis(pc_rev))
+        w_light = mis(pc_dir * cos_l / d2) * (self.vm_weight + verts.dvcm[L, j] + verts.dvc[L, j] * mis(pl_rev))
+        w_cam = mis(pl_dir * cos_c / d2) * (self.vm_weight + dvcm[c] + dvc[c] * mis(pc_rev))
         weight = 1.0 / (w_light + 1.0 + w_cam)
         contrib = beta[c] * f_c[sel] * f_l[sel] * verts.beta[L, j] * (weight / d2)[:, None]
         acc.camera(L, contrib, j + 2, depth[c] + 1, distinct=False)
+
+    def _merge(self, acc, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvm, max_vertices):
+        """Photon merging at diffuse camera vertices: none in BIDIR (engine/vcm.py)."""
 
     # -- statistics (the renderer's interface) ---------------------------------------------
     def record(self, b: BidirBatch):
@@ -514,27 +543,30 @@ class _LightVertices:
         self.beta = np.empty((n, V, 3))      # flux arriving at the vertex
         self.dvcm = np.empty((n, V))         # MIS quantities at arrival
         self.dvc = np.empty((n, V))
+        self.dvm = np.empty((n, V))
         self.prim = np.empty((n, V), np.int64)
 
-    def store(self, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim):
+    def store(self, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim, dvm):
         j = depth - 1
         self.valid[lane, j] = True
         self.p[lane, j], self.ng[lane, j], self.ns[lane, j] = p, ng, ns
         self.color[lane, j], self.wo[lane, j], self.beta[lane, j] = color, wo, beta
         self.dvcm[lane, j], self.dvc[lane, j], self.prim[lane, j] = dvcm, dvc, prim
+        self.dvm[lane, j] = dvm
 
 
 class _Accum:
     """Sums of one batch: camera-side radiance per lane, splats per pixel,
     and (optionally) the same split by strategy (s, t)."""
 
-    def __init__(self, n, npix, keep_strategies):
+    def __init__(self, n, npix, keep_strategies, merging=False):
         self.n, self.npix = n, npix
         self.radiance = np.zeros((n, 3))
         self.splat_pix, self.splat_val, self.splat_sid = [], [], []
         self.reached = np.zeros(n, bool)
         self.keep = keep_strategies
         self.strat = np.zeros((n, REST + 1, 3)) if keep_strategies else None
+        self.merged = np.zeros((n, 3)) if keep_strategies and merging else None
         self.nonfinite = 0                       # NaN/Inf splats, dropped before binning
 
     def camera(self, lane, value, s, t, distinct=True):
@@ -546,6 +578,14 @@ class _Accum:
         if self.keep:
             sid = _sid(np.broadcast_to(s, lane.shape), t)
             np.add.at(self.strat, (lane, sid), value)
+
+    def merge(self, lane, value):
+        """Merged radiance (VCM), lanes repeated."""
+        for c in range(3):
+            col = np.bincount(lane, weights=value[:, c], minlength=self.n)
+            self.radiance[:, c] += col
+            if self.merged is not None:
+                self.merged[:, c] += col
 
     def splat(self, pix, value, depth_light, lane):
         fin = np.isfinite(value).all(axis=1)
@@ -576,4 +616,4 @@ class _Accum:
         return BidirBatch(radiance=self.radiance, image=image, paths=n,
                           reached_camera=int(self.reached.sum()),
                           strategy_camera=self.strat, strategy_splat=strat_splat,
-                          nonfinite=self.nonfinite)
+                          strategy_merge=self.merged, nonfinite=self.nonfinite)

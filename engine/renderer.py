@@ -51,6 +51,11 @@ def _run_batch(ctx, tracer, pass_index, batch, pixels):
         light = ctx.sampler.stream(np.zeros(len(pixels), np.int64), photons)
         b = tracer.trace(pixels, camera, light)
         out = (b.radiance, b)
+    elif ctx.settings.method == "VCM":
+        # the light subpaths of the whole pass (and its photon grid) are
+        # traced once by the tracer, from the same photon numbers as BIDIR's
+        b = tracer.trace(pixels, camera, None, pass_index)
+        out = (b.radiance, b)
     else:
         radiance = trace_camera_paths(ctx, pixels, camera, first_diffuse_ends=True)
         photons = pass_index * ctx.camera.num_pixels + pixels      # one sequence (lane 0)
@@ -85,6 +90,10 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
             from .bidir import BidirTracer
             tracer = BidirTracer(ctx)
             ctx.check_cancel()
+        elif ctx.settings.method == "VCM":
+            from .vcm import VcmTracer
+            tracer = VcmTracer(ctx)
+            ctx.check_cancel()
         if prepare is not None:
             prepare(ctx, tracer)
     except Cancelled:
@@ -98,7 +107,7 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
     film = Film(cam.width, cam.height)
     npix = cam.num_pixels
     strategy_film = None
-    if s.method == "BIDIR" and s.bidir_strategy_images:
+    if s.method in ("BIDIR", "VCM") and s.bidir_strategy_images:
         from .bidir import StrategyFilm
         strategy_film = StrategyFilm(npix)
     # The split depends on the image only, never on the thread count (determinism).

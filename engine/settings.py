@@ -6,10 +6,11 @@ benchmarks never need ``bpy``.
 """
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass
 
-METHODS = ("PATH", "LIGHT", "BIDIR")
+METHODS = ("PATH", "LIGHT", "BIDIR", "VCM")
 MIS_HEURISTICS = ("POWER", "BALANCE")
 PLANE_DOMAINS = ("DISK", "RECT", "HULL", "BOXES")
 DIRECTION_SAMPLINGS = ("UNIFORM", "LUMINANCE", "PRODUCT")
@@ -40,6 +41,10 @@ class RenderSettings:
     bidir_strategy_images: bool = False
     # Owen-scrambled Sobol (DESIGN.md sec. 10); RANDOM: independent uniforms.
     sampler: str = "SOBOL"
+    # VCM (engine/vcm.py): initial merge radius in scene units (0 = automatic,
+    # a few pixel footprints) and its shrink rate, r_i = r_0 (i + 1)^((alpha - 1) / 2).
+    vcm_radius: float = 0.0
+    vcm_alpha: float = 0.75
 
     def validated(self) -> "RenderSettings":
         if self.method not in METHODS:
@@ -52,6 +57,10 @@ class RenderSettings:
             raise ValueError(f"unknown bidir_heuristic {self.bidir_heuristic!r}")
         if self.sampler not in SAMPLERS:
             raise ValueError(f"unknown sampler {self.sampler!r}; expected one of {SAMPLERS}")
+        if not (self.vcm_radius >= 0 and math.isfinite(self.vcm_radius)):
+            raise ValueError(f"vcm_radius must be >= 0 (0 = automatic), got {self.vcm_radius!r}")
+        if not (0 < self.vcm_alpha <= 1):
+            raise ValueError(f"vcm_alpha must be in (0, 1], got {self.vcm_alpha!r}")
         if self.samples < 1:
             raise ValueError("samples must be at least 1")
         if self.max_bounces < 0:

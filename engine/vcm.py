@@ -1,0 +1,246 @@
+"""VCM: vertex connection and merging on top of BIDIR (DESIGN.md sec. 12).
+
+Georgiev et al. 2012 ("Light transport simulation with vertex connection
+and merging"; Hachisuka et al. 2012 for the path-space view), in the
+recursive bookkeeping of SmallVCM: every subpath vertex carries dVCM, dVC
+and dVM; with eta = pi r^2 N (N light subpaths per pass, r the pass's
+radius) the connections' weights gain the term mis(eta) (``vm_weight``) and
+merges are weighted against the connections with mis(1 / eta)
+(``vc_weight``).  The hooks live in ``bidir.BidirTracer``; with both
+factors 0 that class is BIDIR exactly.
+
+A pass has two phases:
+1. the light subpaths of all N = pixels lanes (photon number pass x pixels
+   + pixel, as LIGHT and BIDIR), traced in chunks of the batch size; their
+   t = 1 splats are summed into the pass's image, their diffuse vertices
+   kept as flat arrays (at most the pass's own light vertices) and put in a
+   ``hashgrid.HashGrid`` of the pass's radius;
+2. camera batches: BIDIR's strategies (connections to the light subpath of
+   the same lane, gathered from the flat arrays), plus a merge at every
+   diffuse camera vertex with the photons within r, in bounded batches of
+   (camera vertex, photon) pairs.
+The first camera batch of a pass to run builds phase 1 (under a lock; the
+other batches of the pass wait for it); a pass's photons are dropped when
+all its pixels have been traced.
+
+Merge estimate at camera vertex x (throughput beta_c, towards the camera wo),
+photon j (flux beta_j arriving from w_j):
+    beta_c f(x, wo, w_j) beta_j w_merge / (pi r^2 N)
+with f the diffuse BSDF without a cosine (the photon density is per unit
+area).  Radius of pass i (0-based): r_i = r_0 (i + 1)^((alpha - 1) / 2)
+(Knaus and Zwicker 2011), so the bias vanishes as passes accumulate.
+Automatic r_0: ``RADIUS_PIXELS`` pixel footprints at the distance from the
+camera to the centre of the scene's bounds (orthographic: the pixel's side).
+"""
+from __future__ import annotations
+
+import copy
+import threading
+
+import numpy as np
+
+from . import bsdf
+from .bidir import BidirBatch, BidirTracer, _Accum, _LightVertices
+from .hashgrid import HashGrid
+
+RADIUS_PIXELS = 2.0          # automatic r_0, in pixel footprints
+MAX_PAIRS = 1 << 17          # (camera vertex, photon) candidates per merge batch
+
+
+def automatic_radius(camera, box) -> float:
+    lo, hi = np.asarray(box[0], float), np.asarray(box[1], float)
+    side = float(np.sqrt(camera.pixel_area))
+    if camera.orthographic:
+        r = RADIUS_PIXELS * side
+    else:
+        dist = float(np.linalg.norm(0.5 * (lo + hi) - camera.origin))
+        r = RADIUS_PIXELS * side * max(dist, 1e-6)
+    extent = float(np.linalg.norm(hi - lo))
+    return float(np.clip(r, 1e-6 * max(extent, 1e-9), 0.1 * max(extent, 1e-9)))
+
+
+def pass_radius(r0: float, alpha: float, pass_index: int) -> float:
+    return float(r0) * float(pass_index + 1) ** ((float(alpha) - 1.0) / 2.0)
+
+
+class _Photons:
+    """The diffuse light vertices of one pass as flat arrays, plus the slot
+    table (lane, depth - 1) -> flat index (-1: none) for connections."""
+
+    FIELDS = ("p", "ng", "ns", "color", "wo", "beta", "dvcm", "dvc", "dvm", "prim")
+
+    def __init__(self, npix, V):
+        self.slot = np.full((npix, V), -1, np.int64)
+        self.parts = {f: [] for f in self.FIELDS}
+        self.depth_parts = []
+        self.count = 0
+
+    def add(self, verts: _LightVertices, lanes: np.ndarray):
+        lane, j = np.nonzero(verts.valid)
+        self.slot[lanes[lane], j] = self.count + np.arange(len(lane))
+        self.count += len(lane)
+        for f in self.FIELDS:
+            self.parts[f].append(getattr(verts, f)[lane, j])
+        self.depth_parts.append(j + 1)
+
+    def finish(self, radius):
+        for f in self.FIELDS:
+            setattr(self, f, np.concatenate(self.parts[f]) if self.parts[f] else None)
+        self.depth = np.concatenate(self.depth_parts) if self.depth_parts else np.zeros(0, np.int64)
+        del self.parts, self.depth_parts
+        self.grid = HashGrid(self.p if self.count else np.zeros((0, 3)), radius)
+
+    def lane_view(self, lanes) -> _LightVertices:
+        """BIDIR's per-lane slot arrays for the camera batch ``lanes``."""
+        idx = self.slot[lanes]
+        V = idx.shape[1]
+        v = _LightVertices.__new__(_LightVertices)
+        v.valid = idx >= 0
+        k = np.where(v.valid, idx, 0)
+        for f in self.FIELDS:
+            a = getattr(self, f)
+            if a is None:
+                shape = (len(lanes), V) + ((3,) if f in ("p", "ng", "ns", "color", "wo", "beta") else ())
+                setattr(v, f, np.zeros(shape, np.int64 if f == "prim" else float))
+            else:
+                setattr(v, f, a[k])
+        return v
+
+
+class _Pass:
+    def __init__(self):
+        self.lock = threading.Lock()
+        self.ready = False
+        self.done_pixels = 0
+
+
+class VcmTracer(BidirTracer):
+    """BIDIR plus merging; ``trace(pixels, camera, light, pass_index)``."""
+
+    def __init__(self, ctx):
+        super().__init__(ctx)
+        s = ctx.settings
+        self.alpha = float(s.vcm_alpha)
+        self.r0 = float(s.vcm_radius) if s.vcm_radius > 0 else automatic_radius(ctx.camera, ctx.accel.box)
+        # Test hooks for deliberately wrong estimators (tests/test_vcm.py):
+        self.kernel_area_scale = 1.0            # merge normalized by scale x pi r^2 (wrong if != 1)
+        self.merge_weighted = True              # False: merges counted with weight 1
+        self._passes = {}
+        self._passes_lock = threading.Lock()
+        self._radius_last = self.r0
+
+    # -- per pass ------------------------------------------------------------------
+    def radius(self, pass_index):
+        return pass_radius(self.r0, self.alpha, pass_index)
+
+    def _for_pass(self, pass_index):
+        """A shallow copy carrying the pass's MIS factors (batches of two
+        passes may run at once on different threads)."""
+        r = self.radius(pass_index)
+        eta = np.pi * r * r * float(self.ctx.camera.num_pixels)
+        t = copy.copy(self)
+        t.pass_r = r
+        t.vm_weight = self._mis(eta)
+        t.vc_weight = self._mis(1.0 / eta)
+        return t
+
+    def _pass_data(self, t, pass_index, chunk):
+        with self._passes_lock:
+            pd = self._passes.setdefault(pass_index, _Pass())
+        with pd.lock:
+            if not pd.ready:
+                t._build_pass(pd, pass_index, chunk)
+                pd.ready = True
+        return pd
+
+    def _build_pass(self, pd, pass_index, chunk):
+        ctx = self.ctx
+        npix = ctx.camera.num_pixels
+        photons = _Photons(npix, max(ctx.settings.max_bounces + 1, 1))
+        image = np.zeros((npix, 3))
+        strat = None
+        reached, nonfinite = 0, 0
+        for a in range(0, npix, chunk):
+            lanes = np.arange(a, min(a + chunk, npix))
+            stream = ctx.sampler.stream(np.zeros(len(lanes), np.int64), pass_index * npix + lanes)
+            acc = _Accum(len(lanes), npix, self.keep_strategies)
+            verts = self._trace_light(len(lanes), stream, acc)
+            b = acc.batch(len(lanes))
+            image += b.image
+            if b.strategy_splat is not None:
+                strat = b.strategy_splat if strat is None else strat + b.strategy_splat
+            reached += b.reached_camera
+            nonfinite += b.nonfinite
+            photons.add(verts, lanes)
+        photons.finish(self.pass_r)
+        pd.photons, pd.image, pd.strat = photons, image, strat
+        pd.reached, pd.nonfinite = reached, nonfinite
+
+    # -- one batch ---------------------------------------------------------------------
+    def trace(self, pixels, rng, light=None, pass_index=0) -> BidirBatch:
+        """``rng``: the camera stream of ``pixels``; the light subpaths come
+        from ``ctx.sampler`` (the pass's photons), so ``light`` is unused."""
+        ctx = self.ctx
+        n = len(pixels)
+        npix = ctx.camera.num_pixels
+        t = self._for_pass(pass_index)
+        pd = self._pass_data(t, pass_index, max(n, 1024))
+        t._photons = pd.photons
+        acc = _Accum(n, npix, self.keep_strategies, merging=True)
+        t._trace_camera(pixels, rng, pd.photons.lane_view(pixels), acc)
+        b = acc.batch(n)
+        with self._passes_lock:
+            pd.done_pixels += n
+            first = not getattr(pd, "claimed", False)
+            pd.claimed = True
+            if pd.done_pixels >= npix:
+                self._passes.pop(pass_index, None)
+        # The pass's splats and light-path count travel with one batch only.
+        if first:
+            b.image, b.paths, b.reached_camera, b.nonfinite = pd.image, npix, pd.reached, pd.nonfinite
+            b.strategy_splat = pd.strat
+        else:
+            b.image = np.zeros((npix, 3))
+            b.paths, b.reached_camera, b.nonfinite = 0, 0, 0
+            if self.keep_strategies:
+                b.strategy_splat = np.zeros_like(b.strategy_splat)
+        self._radius_last = t.pass_r
+        return b
+
+    # -- the merge ---------------------------------------------------------------------
+    def _merge(self, acc, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvm, max_vertices):
+        ph = self._photons
+        if not ph.count:
+            return
+        mis = self._mis
+        r = self.pass_r
+        norm = 1.0 / (self.kernel_area_scale * np.pi * r * r * float(self.ctx.camera.num_pixels))
+        for c, j in ph.grid.pairs(p, MAX_PAIRS):
+            ok = depth[c] + ph.depth[j] - 1 <= max_vertices
+            if not ok.all():
+                c, j = c[ok], j[ok]
+            if not len(c):
+                continue
+            wi = ph.wo[j]                                   # the photon came from wi
+            ngf, nsf = bsdf.facing(wo[c], ng[c], ns[c])
+            same = bsdf.dot(wi, ngf) > 0
+            pdf_dir = np.where(same, np.maximum(bsdf.dot(wi, nsf), 0.0) * bsdf.INV_PI, 0.0)
+            pdf_rev = np.where(same, np.maximum(bsdf.dot(wo[c], nsf), 0.0) * bsdf.INV_PI, 0.0)
+            keep = np.nonzero(same)[0]
+            if not len(keep):
+                continue
+            c, j, pdf_dir, pdf_rev = c[keep], j[keep], pdf_dir[keep], pdf_rev[keep]
+            if self.merge_weighted:
+                w_light = ph.dvcm[j] * self.vc_weight + ph.dvm[j] * mis(pdf_dir)
+                w_cam = dvcm[c] * self.vc_weight + dvm[c] * mis(pdf_rev)
+                weight = 1.0 / (w_light + 1.0 + w_cam)
+            else:                                           # wrong variant (tests only)
+                weight = np.ones(len(c))
+            f = color[c] * bsdf.INV_PI
+            value = beta[c] * f * ph.beta[j] * (weight * norm)[:, None]
+            acc.merge(lane[c], value)
+
+    def summary(self) -> dict:
+        out = super().summary()
+        out.update(vcm_radius0=self.r0, vcm_alpha=self.alpha, vcm_radius_last=self._radius_last)
+        return out

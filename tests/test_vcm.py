@@ -1,0 +1,169 @@
+"""VCM (engine/vcm.py): BIDIR plus merging, weighted by the VCM weights.
+
+Statistical checks follow DESIGN.md sec. 8 (K seeds, region means, 4
+combined standard errors).  Wrong variants are set on one render's own
+tracer through ``render(prepare=...)``:
+- ``kernel_area_scale``: merges normalized by 1.25 x pi r^2 instead of pi r^2;
+- ``merge_weighted = False``: merges added with weight 1 (no VCM weight).
+The furnace is the sharp test for merging: on a sphere the photons within
+a ball of radius r lie on a cap of area exactly pi r^2, so merging there is
+unbiased at any radius and a large radius gives merges a large share.
+"""
+import functools
+
+import numpy as np
+import pytest
+
+import scenes
+from engine import vcm
+from engine.renderer import render
+from engine.settings import RenderSettings
+from stats import agree, assert_clean, region_means, render_seeds, z_scores
+
+K = 8
+GRID = (2, 3)
+SMALL_RADIUS = 0.05          # scene units; the scenes are 2-6 units wide
+
+
+def _set(**attrs):
+    def prepare(ctx, tracer):
+        for k, v in attrs.items():
+            setattr(tracer, k, v)
+    return prepare
+
+
+@functools.lru_cache(maxsize=None)
+def bidir_regions(name, samples=4, seed=1):
+    return region_means(render_seeds(getattr(scenes, name)(), K=K, method="BIDIR",
+                                     samples=samples, seed=seed), GRID)
+
+
+def vcm_regions(name, samples=4, seed=2, prepare=None, **kw):
+    return region_means(render_seeds(getattr(scenes, name)(), K=K, method="VCM", samples=samples,
+                                     seed=seed, prepare=prepare, **kw), GRID)
+
+
+# --- agreement with BIDIR where there are no S D S paths ----------------------------
+@pytest.mark.parametrize("name", ["furnace_scene", "scene_sun_diffuse", "scene_mirror", "scene_glass",
+                                  "scene_flat", "scene_sparse", "scene_occluder"])
+def test_agrees_with_bidir_at_a_small_radius(name):
+    a, b = vcm_regions(name, vcm_radius=SMALL_RADIUS), bidir_regions(name)
+    assert agree(a, b), z_scores(a, b)
+
+
+@functools.lru_cache(maxsize=None)
+def furnace_bidir():
+    return bidir_regions("furnace_scene", samples=8)
+
+
+def _furnace_vcm(**attrs):
+    return vcm_regions("furnace_scene", samples=8, vcm_radius=0.3,
+                       prepare=_set(**attrs) if attrs else None)
+
+
+def test_furnace_at_a_large_radius_agrees():
+    a, b = _furnace_vcm(), furnace_bidir()
+    assert agree(a, b), z_scores(a, b)
+
+
+@pytest.mark.parametrize("attrs", [dict(kernel_area_scale=1.25), dict(merge_weighted=False)],
+                         ids=["kernel_area_x1.25", "unweighted_merge"])
+def test_furnace_check_rejects_wrong_merges(attrs):
+    a, b = _furnace_vcm(**attrs), furnace_bidir()
+    print(f"furnace VCM {attrs}: max z {np.abs(z_scores(a, b)).max():.1f}")
+    assert not agree(a, b)
+
+
+# --- the weights sum to one: per-strategy images ------------------------------------
+def test_strategy_images_with_merges_sum_to_the_image():
+    r = render(scenes.scene_sun_diffuse(), RenderSettings(
+        method="VCM", samples=4, seed=3, max_bounces=6, bidir_strategy_images=True))
+    assert_clean(r)
+    total = sum(r.strategies.values())
+    assert np.allclose(total, r.image, rtol=1e-5, atol=1e-6)
+    merge = r.strategies["merge"]
+    assert merge.mean() > 0.05 * r.image.mean()            # merges carry a real share here
+    assert not np.allclose(total - merge, r.image, rtol=1e-5, atol=1e-6)
+
+
+# --- consistency on the caustic seen through glass ----------------------------------
+@functools.lru_cache(maxsize=None)
+def caustic_reference():
+    imgs = render_seeds(scenes.scene_caustic(), K=K, method="BIDIR", samples=16, seed=1)
+    return imgs
+
+
+def test_bias_at_a_fixed_radius_falls_as_the_radius_shrinks():
+    ref = region_means(caustic_reference(), GRID)
+    big = vcm_regions("scene_caustic", samples=8, vcm_radius=0.4, vcm_alpha=1.0)
+    small = vcm_regions("scene_caustic", samples=8, vcm_radius=0.1, vcm_alpha=1.0)
+    zb, zs = np.abs(z_scores(big, ref)), np.abs(z_scores(small, ref))
+    bias_big = np.abs(big.mean(0) - ref.mean(0)).max()
+    bias_small = np.abs(small.mean(0) - ref.mean(0)).max()
+    print(f"caustic, fixed radius 0.4: max z {zb.max():.1f}, bias {bias_big:.3f}; "
+          f"0.1: max z {zs.max():.1f}, bias {bias_small:.3f}")
+    assert not agree(big, ref)
+    assert agree(small, ref)
+    assert bias_small < 0.5 * bias_big
+
+
+def _mse_vs_passes(passes, alpha, r0, seeds=2):
+    ref_imgs = caustic_reference()
+    ref = ref_imgs.mean(axis=0)
+    ref_var = ref_imgs.var(axis=0, ddof=1).mean() / len(ref_imgs)   # the reference's own noise
+    out = []
+    for p in passes:
+        imgs = render_seeds(scenes.scene_caustic(), K=seeds, method="VCM", samples=p, seed=50 + p,
+                            vcm_radius=r0, vcm_alpha=alpha)
+        out.append(max(((imgs - ref) ** 2).mean() - ref_var, 1e-12))
+    return np.array(out)
+
+
+PASSES = (2, 8, 32)
+
+
+def _slope(passes, mse):
+    return np.polyfit(np.log(passes), np.log(mse), 1)[0]
+
+
+def test_error_falls_with_the_passes():
+    mse = _mse_vs_passes(PASSES, 0.75, 0.0)
+    s = _slope(PASSES, mse)
+    print(f"caustic VCM (automatic radius, alpha 0.75): MSE {np.round(mse, 4)} at passes {PASSES}, "
+          f"log-log slope {s:.2f}")
+    assert s < -0.5
+
+
+# --- settings, schedule, determinism -------------------------------------------------
+def test_radius_schedule_and_automatic_radius():
+    assert vcm.pass_radius(0.2, 0.75, 0) == pytest.approx(0.2)
+    assert vcm.pass_radius(0.2, 0.75, 15) == pytest.approx(0.2 * 16 ** -0.125)
+    assert vcm.pass_radius(0.2, 1.0, 99) == pytest.approx(0.2)
+    r = render(scenes.scene_caustic(), RenderSettings(method="VCM", samples=3, seed=1))
+    assert_clean(r)
+    r0 = r.stats["vcm_radius0"]
+    assert 0 < r0 < 0.5
+    assert r.stats["vcm_radius_last"] == pytest.approx(vcm.pass_radius(r0, 0.75, 2))
+    r = render(scenes.scene_caustic(), RenderSettings(method="VCM", samples=1, vcm_radius=0.07))
+    assert r.stats["vcm_radius0"] == pytest.approx(0.07)
+
+
+@pytest.mark.parametrize("bad", [dict(vcm_radius=-1.0), dict(vcm_radius=float("nan")),
+                                 dict(vcm_alpha=0.0), dict(vcm_alpha=1.5)])
+def test_bad_settings_are_refused_with_a_message(bad):
+    with pytest.raises(ValueError, match="vcm_"):
+        RenderSettings(method="VCM", **bad).validated()
+
+
+def test_same_seed_same_image_at_any_thread_count_and_batch_size():
+    sc = scenes.scene_glass(width=40, height=30)
+
+    def img(threads, batch_pixels=1 << 14, seed=42):
+        s = RenderSettings(method="VCM", samples=3, seed=seed, threads=threads)
+        return render(sc, s, batch_pixels=batch_pixels).image
+
+    ref = img(1)
+    assert np.array_equal(ref, img(2))
+    for bp in (97, 300):
+        np.testing.assert_allclose(img(2, bp), ref, rtol=1e-6, atol=1e-9)
+    assert not np.array_equal(ref, img(1, seed=43))
