@@ -126,12 +126,22 @@ def _slope(passes, mse):
     return np.polyfit(np.log(passes), np.log(mse), 1)[0]
 
 
-def test_error_falls_with_the_passes():
-    mse = _mse_vs_passes(PASSES, 0.75, 0.0)
+SLOPE = -0.4       # measured -0.51 with the shrinking radius, -0.25 with a fixed one
+
+
+@pytest.mark.parametrize("alpha", [0.75, 1.0], ids=["shrinking", "wrong_fixed_radius"])
+def test_error_falls_with_the_passes(alpha):
+    """MSE against the BIDIR reference (its own noise subtracted) at 2, 8 and
+    32 passes: the log-log slope.  A fixed radius (alpha = 1, the same
+    seeds) must fail: its error stalls at the merging bias."""
+    mse = _mse_vs_passes(PASSES, alpha, 0.0)
     s = _slope(PASSES, mse)
-    print(f"caustic VCM (automatic radius, alpha 0.75): MSE {np.round(mse, 4)} at passes {PASSES}, "
+    print(f"caustic VCM (automatic radius, alpha {alpha}): MSE {np.round(mse, 2)} at passes {PASSES}, "
           f"log-log slope {s:.2f}")
-    assert s < -0.5
+    if alpha < 1:
+        assert s < SLOPE
+    else:
+        assert not s < SLOPE
 
 
 # --- settings, schedule, determinism -------------------------------------------------

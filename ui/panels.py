@@ -47,7 +47,12 @@ class PLANELIGHT_RENDER_PT_light_paths(PlanelightPanel, bpy.types.Panel):
         layout = self.layout
         layout.use_property_split = True
         layout.use_property_decorate = False
-        layout.prop(context.scene.planelight, "max_bounces")
+        pl = context.scene.planelight
+        layout.prop(pl, "max_bounces")
+        col = layout.column(align=True)
+        col.active = pl.method == "VCM"                  # photon merging (engine/vcm.py)
+        col.prop(pl, "vcm_radius")
+        col.prop(pl, "vcm_alpha")
 
 
 class PLANELIGHT_RENDER_PT_environment(PlanelightPanel, bpy.types.Panel):
@@ -59,8 +64,8 @@ class PLANELIGHT_RENDER_PT_environment(PlanelightPanel, bpy.types.Panel):
         layout.use_property_split = True
         layout.use_property_decorate = False
         pl = context.scene.planelight
-        # Plane sampling drives the light paths of LIGHT and BIDIR.
-        layout.active = pl.method in {"LIGHT", "BIDIR"}
+        # Plane sampling drives the light paths of LIGHT, BIDIR and VCM.
+        layout.active = pl.method in {"LIGHT", "BIDIR", "VCM"}
         col = layout.column()
         col.prop(pl, "plane_domain")
         col.prop(pl, "direction_sampling")
@@ -87,7 +92,7 @@ class PLANELIGHT_RENDER_PT_developer(PlanelightPanel, bpy.types.Panel):
         layout.use_property_split = True
         layout.use_property_decorate = False
         pl = context.scene.planelight
-        layout.active = pl.method == "BIDIR"
+        layout.active = pl.method in {"BIDIR", "VCM"}
         col = layout.column()
         col.prop(pl, "bidir_heuristic")
         col.prop(pl, "bidir_strategy_images")

@@ -22,6 +22,9 @@ METHOD_ITEMS = [
     ("BIDIR", "Bidirectional",
      "Camera paths and plane-sampled light paths, every connection strategy "
      "combined by multiple importance sampling", 2),
+    ("VCM", "Connection and Merging",
+     "Bidirectional plus photon merging (vertex connection and merging): for caustics "
+     "seen through glass or in mirrors, which no connection reaches", 3),
 ]
 
 MIS_HEURISTIC_ITEMS = [
@@ -98,6 +101,16 @@ class PlanelightRenderSettings(bpy.types.PropertyGroup):
     sampler: EnumProperty(
         name="Pattern", description="How the random numbers of the samples are drawn",
         items=SAMPLER_ITEMS, default=_enum_default(SAMPLER_ITEMS, _DEFAULTS.sampler))
+    vcm_radius: FloatProperty(
+        name="Merge Radius",
+        description="Initial photon merging radius in scene units; it shrinks with every pass "
+                    "(0 = automatic, a few pixel footprints at the scene's distance)",
+        default=_DEFAULTS.vcm_radius, min=0.0, soft_max=1.0, subtype='DISTANCE', unit='LENGTH')
+    vcm_alpha: FloatProperty(
+        name="Radius Shrink",
+        description="Progressive radius exponent alpha: r_i = r_0 i^((alpha - 1) / 2); "
+                    "below 1 the estimate converges (1 = fixed radius, biased)",
+        default=_DEFAULTS.vcm_alpha, min=0.01, max=1.0)
     # Developer settings (Python API only, not drawn on the panels).
     bidir_heuristic: EnumProperty(
         name="BIDIR MIS Heuristic", description="Developer: weighting of the BIDIR strategies",
@@ -117,7 +130,8 @@ class PlanelightRenderSettings(bpy.types.PropertyGroup):
             plane_domain=self.plane_domain, direction_sampling=self.direction_sampling,
             threads=int(self.threads), bidir_heuristic=self.bidir_heuristic,
             bidir_strategy_images=bool(self.bidir_strategy_images),
-            sampler=self.sampler)
+            sampler=self.sampler, vcm_radius=float(self.vcm_radius),
+            vcm_alpha=float(self.vcm_alpha))
 
 
 def register():

@@ -69,7 +69,7 @@ def test_settings_defaults_match_core(pl):
     # enum items keep explicit, stable indices (saved files store them)
     prop = pl.ui.properties.PlanelightRenderSettings.bl_rna.properties
     assert [(i.identifier, i.value) for i in prop["method"].enum_items] == \
-        [("PATH", 0), ("LIGHT", 1), ("BIDIR", 2)]
+        [("PATH", 0), ("LIGHT", 1), ("BIDIR", 2), ("VCM", 3)]
     assert [i.identifier for i in prop["plane_domain"].enum_items] == ["DISK", "RECT", "HULL", "BOXES"]
     assert [i.identifier for i in prop["direction_sampling"].enum_items] == \
         ["UNIFORM", "LUMINANCE", "PRODUCT"]
@@ -109,7 +109,7 @@ class _FakeLayout:
 def test_panels_draw_every_setting(pl):
     scene = S.fresh()
     drawn = {}
-    for method in ("PATH", "LIGHT", "BIDIR"):
+    for method in ("PATH", "LIGHT", "BIDIR", "VCM"):
         scene.planelight.method = method
         log = []
         for cls in pl.ui.panels.CLASSES:
@@ -125,6 +125,10 @@ def test_panels_draw_every_setting(pl):
     assert drawn["BIDIR"]["bidir_strategy_images"] is True
     assert drawn["LIGHT"]["bidir_strategy_images"] is False
     assert drawn["PATH"]["samples"] is True
+    # the merge radius and its shrink rate are active for VCM only
+    assert drawn["VCM"]["vcm_radius"] is True and drawn["VCM"]["vcm_alpha"] is True
+    assert drawn["BIDIR"]["vcm_radius"] is False
+    assert drawn["VCM"]["plane_domain"] is True
 
 
 def test_manifest():
