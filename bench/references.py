@@ -47,7 +47,7 @@ REF_DIR = os.path.join(REPO, "bench", "references")
 REF_JSON = os.path.join(REF_DIR, "references.json")
 REF_W, REF_H = 160, 120
 # Extra time for scenes whose reference method converges slowly.
-TIME_FACTOR = {"interior": 2.5, "caustic": 6.0}
+TIME_FACTOR = {"interior": 2.5, "caustic": 6.0, "caustic_glass": 6.0}
 CYCLES_FACTOR = {"interior": 0.5}          # Cycles is slow per sample there
 AGREE_FACTOR = 1.25
 LIGHT_REF = dict(plane_domain="HULL", direction_sampling="PRODUCT")
@@ -56,6 +56,10 @@ MAX_BOUNCES = 8
 
 def reference_method(name: str) -> dict:
     from bench.scenes import SPECS
+    if SPECS[name].reference == "VCM":
+        # S D S paths: only merging converges (consistent; automatic radius
+        # shrinking with alpha 0.75 over the reference's many passes)
+        return dict(method="VCM", plane_domain="BOXES", direction_sampling="PRODUCT")
     if SPECS[name].caustics:
         return dict(method="LIGHT", **LIGHT_REF)
     return dict(method="PATH", plane_domain="HULL", direction_sampling="PRODUCT")

@@ -37,6 +37,7 @@ class SceneSpec:
     name: str
     breaks: str          # the one-line statement: which method it is meant to break
     caustics: bool       # True: reference by LIGHT, no Cycles reference
+    reference: str = ""  # reference method if not the default (LIGHT / PATH)
 
 
 SUITE = [
@@ -60,6 +61,8 @@ SUITE = [
               "UNIFORM, tests the importance samplers on real data", False),
     SceneSpec("courtyard", "Blender's courtyard.exr (soft, no dominant sun) with a mirror "
               "sphere: LIGHT's advantage vanishes, PATH should win", False),
+    SceneSpec("caustic_glass", "the caustic scene seen partly through a second glass ball "
+              "(E S D S L): no connection reaches it; breaks every method but VCM", True, "VCM"),
 ]
 SPECS = {s.name: s for s in SUITE}
 NAMES = [s.name for s in SUITE]

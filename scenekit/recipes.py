@@ -2,7 +2,7 @@
 world); the caller makes the empty file and the render settings
 (``primitives.new_scene``, or ``clear_file`` + ``set_resolution``).
 
-- ``BENCH``: the ten scenes of the bench suite (``bench/scenes.py`` says
+- ``BENCH``: the eleven scenes of the bench suite (``bench/scenes.py`` says
   what each is meant to break).  The committed references in
   ``bench/references/`` were rendered from exactly these scenes: a change of
   geometry, material, camera or map here makes them stale;
@@ -67,6 +67,14 @@ def bench_caustic(scene):
     P.plane(scene, "Ground", 1.5, P.material("ground", "DIFFUSE", (0.7, 0.7, 0.7)))
     _ball(scene, "Glass", (0, 0, 0.8), 0.5, _glass("glass", 1.5))
     P.camera(scene, (0.0, -3.6, 2.6), (0, 0.1, 0.25))
+
+
+def bench_caustic_glass(scene):
+    """bench_caustic's plate, ball lens and sun, plus a second glass ball
+    between the camera and the caustic: the caustic is seen through glass
+    (camera, glass, plate, glass, sun: S D S paths, issue 13)."""
+    bench_caustic(scene)
+    _ball(scene, "Viewer", (-0.15, -2.3, 1.05), 0.45, _glass("viewer", 1.5))
 
 
 def bench_mirror(scene):
@@ -145,7 +153,8 @@ def bench_courtyard(scene):
 
 BENCH = {"furnace": bench_furnace, "sky_sun": bench_sky_sun, "caustic": bench_caustic,
          "mirror": bench_mirror, "sparse": bench_sparse, "flat": bench_flat, "hdr": bench_hdr,
-         "interior": bench_interior, "sunrise": bench_sunrise, "courtyard": bench_courtyard}
+         "interior": bench_interior, "sunrise": bench_sunrise, "courtyard": bench_courtyard,
+         "caustic_glass": bench_caustic_glass}
 
 
 # ---------------------------------------------------------------------------
