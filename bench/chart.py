@@ -78,6 +78,7 @@ MODES = {
 
 
 BIDIR_VARIANT = ("BIDIR", "BOXES", "PRODUCT")     # the settings' default region and density
+VCM_VARIANT = ("VCM", "BOXES", "PRODUCT")         # automatic radius, alpha 0.75
 # RANDOM rows (issue 9): the default sampler is SOBOL (unnamed rows); these
 # methods also run with independent random numbers, side by side.
 RANDOM_ROWS = [("PATH", None, None), ("LIGHT", "BOXES", "PRODUCT")]
@@ -86,6 +87,8 @@ RANDOM_ROWS = [("PATH", None, None), ("LIGHT", "BOXES", "PRODUCT")]
 def method_name(method, domain=None, direction=None, sampler="SOBOL"):
     if method == "BIDIR":
         name = "BIDIR" if (domain, direction) == BIDIR_VARIANT[1:] else f"BIDIR {domain}+{direction}"
+    elif method == "VCM":
+        name = "VCM" if (domain, direction) == VCM_VARIANT[1:] else f"VCM {domain}+{direction}"
     elif method == "LIGHT":
         name = f"LIGHT {domain}+{direction}"
     else:
@@ -215,7 +218,7 @@ def run(mode="quick", scene_names=None, out=OUT, cycles=True, log=print, random_
     light_variants, budgets, factor = MODES[mode]
     names = scene_names or list(scenes.NAMES)
     methods = ([("PATH", None, None, "SOBOL")] + [("LIGHT", d, s, "SOBOL") for d, s in light_variants]
-               + [BIDIR_VARIANT + ("SOBOL",)])
+               + [BIDIR_VARIANT + ("SOBOL",), VCM_VARIANT + ("SOBOL",)])
     if random_rows:
         methods += [(m, d, s, "RANDOM") for m, d, s in RANDOM_ROWS
                     if m == "PATH" or (d, s) in light_variants]
@@ -318,7 +321,9 @@ def run(mode="quick", scene_names=None, out=OUT, cycles=True, log=print, random_
     machine["loadavg_at_end"] = os.getloadavg() if hasattr(os, "getloadavg") else None
     la = machine["loadavg_at_start"]
     targets = bidir_targets(runs, names, method_names)
-    table = stability_table(stability, names, method_names) + "\n\n" + targets["table"] + (
+    vtargets = vcm_targets(runs, names, method_names)
+    table = (stability_table(stability, names, method_names) + "\n\n" + targets["table"]
+             + "\n\n" + vtargets["table"]) + (
         f"\n({mode} mode, {W}x{H}, budgets {budgets} s; {machine['cpu']}, {machine['cores']} "
         f"cores, load average {la[0]:.1f} at start; "
         f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())})" if la else "")
@@ -334,7 +339,7 @@ def run(mode="quick", scene_names=None, out=OUT, cycles=True, log=print, random_
                                 "per-render overhead left out)",
                    "metrics": metrics.__doc__},
         "runs": runs, "stability": stability, "stability_table": table,
-        "bidir_targets": targets["rows"],
+        "bidir_targets": targets["rows"], "vcm_targets": vtargets["rows"],
     }
     with open(os.path.join(out, "results.json"), "w") as f:
         json.dump(result, f, indent=1, default=float)
@@ -388,12 +393,62 @@ def bidir_targets(runs, names, method_names) -> dict:
                          ratio_to_path=err["BIDIR"] / err["PATH"], ratio_to_light=err["BIDIR"] / e_l))
     lines = ["BIDIR targets at equal CPU time T (relMSE, log-log interpolated; "
              "target: BIDIR / better <= 1.3 everywhere, caustic: BIDIR / each <= 0.5)",
-             f"{'scene':<10}{'T [s]':>7}{'PATH':>10}{'best LIGHT':>11}{'(variant)':>18}{'BIDIR':>10}"
+             f"{'scene':<14}{'T [s]':>7}{'PATH':>10}{'best LIGHT':>11}{'(variant)':>18}{'BIDIR':>10}"
              f"{'/better':>9}{'/PATH':>8}{'/LIGHT':>8}"]
     for r in rows:
-        lines.append(f"{r['scene']:<10}{r['time']:>7.2f}{r['path']:>10.3g}{r['light']:>11.3g}"
+        lines.append(f"{r['scene']:<14}{r['time']:>7.2f}{r['path']:>10.3g}{r['light']:>11.3g}"
                      f"{(r['light_variant'] or '')[6:]:>18}{r['bidir']:>10.3g}"
                      f"{r['ratio_to_better']:>9.2f}{r['ratio_to_path']:>8.2f}{r['ratio_to_light']:>8.2f}")
+    return dict(rows=rows, table="\n".join(lines))
+
+
+def _time_to_reach(rs, log_err):
+    """CPU time at which one method's log-log interpolated relMSE falls to
+    exp(log_err) (beyond its ends: slope -1 from the nearest rung)."""
+    rs = sorted(rs, key=lambda r: r["time"])
+    lt = np.log([max(r["time"], 1e-9) for r in rs])
+    le = np.log([max(r["rel_mse"], 1e-300) for r in rs])
+    if log_err >= le[0]:
+        return float(np.exp(lt[0] - (log_err - le[0])))
+    if log_err <= le[-1]:
+        return float(np.exp(lt[-1] - (log_err - le[-1])))
+    for i in range(len(le) - 1):                      # first crossing along the ladder
+        if (le[i] - log_err) * (le[i + 1] - log_err) <= 0 and le[i] != le[i + 1]:
+            f = (le[i] - log_err) / (le[i] - le[i + 1])
+            return float(np.exp(lt[i] + f * (lt[i + 1] - lt[i])))
+    return float(np.exp(lt[-1]))
+
+
+VCM_SCENE = "caustic_glass"
+
+
+def vcm_targets(runs, names, method_names) -> dict:
+    """Issue 13's targets: on the caustic seen through glass, the CPU time
+    VCM needs to reach BIDIR's relMSE at T (BIDIR's time at the largest
+    budget) over T (<= 0.2 wanted); elsewhere VCM / BIDIR relMSE at equal
+    CPU time T (<= 1.5 wanted)."""
+    rows = []
+    if "VCM" not in method_names or "BIDIR" not in method_names:
+        return dict(rows=rows, table="")
+    for n in names:
+        rn = [r for r in runs if r["scene"] == n and r["method"] != "CYCLES"]
+        B = max(r["budget"] for r in rn)
+        T = float(np.median([r["time"] for r in rn if r["budget"] == B]))
+        rb = [r for r in rn if r["method"] == "BIDIR"]
+        rv = [r for r in rn if r["method"] == "VCM"]
+        eb, ev = _log_error_at(rb, T), _log_error_at(rv, T)
+        Tb = float(np.median([r["time"] for r in rb if r["budget"] == B]))
+        t_reach = _time_to_reach(rv, _log_error_at(rb, Tb))
+        rows.append(dict(scene=n, time=T, bidir=float(np.exp(eb)), vcm=float(np.exp(ev)),
+                         ratio=float(np.exp(ev - eb)), bidir_time=Tb, vcm_time_to_bidir=t_reach,
+                         time_ratio=t_reach / Tb))
+    lines = ["VCM targets (relMSE, log-log interpolated): VCM / BIDIR at equal CPU time T "
+             f"(<= 1.5 wanted, except {VCM_SCENE}); time VCM needs for BIDIR's error at "
+             f"BIDIR's largest budget / that time ({VCM_SCENE}: <= 0.2 wanted)",
+             f"{'scene':<14}{'T [s]':>7}{'BIDIR':>10}{'VCM':>10}{'VCM/BIDIR':>10}{'time ratio':>11}"]
+    for r in rows:
+        lines.append(f"{r['scene']:<14}{r['time']:>7.2f}{r['bidir']:>10.3g}{r['vcm']:>10.3g}"
+                     f"{r['ratio']:>10.2f}{r['time_ratio']:>11.3f}")
     return dict(rows=rows, table="\n".join(lines))
 
 
@@ -431,7 +486,7 @@ def plots(result, refs, strips, out):
     mnames = result["config"]["methods"]
     cmap = plt.get_cmap("tab20")
     colors = {m: cmap(i % 20) for i, m in enumerate(mnames)}
-    style = {m: (":" if m.endswith(" RANDOM") else "-" if m in ("PATH", "CYCLES", "LIGHT HULL+PRODUCT", "BIDIR")
+    style = {m: (":" if m.endswith(" RANDOM") else "-" if m in ("PATH", "CYCLES", "LIGHT HULL+PRODUCT", "BIDIR", "VCM")
                  else "--") for m in mnames}
 
     def draw(ax, name, legend=False, small=False):

@@ -103,7 +103,7 @@ WHEN = {"setup": dict(stage="setup"),                    # inside RenderContext.
 PER_PASS = 3                                             # 3072 pixels in batches of 1024
 
 
-@pytest.mark.parametrize("method", ["PATH", "LIGHT", "BIDIR"])
+@pytest.mark.parametrize("method", ["PATH", "LIGHT", "BIDIR", "VCM"])
 @pytest.mark.parametrize("when", list(WHEN))
 def test_cancel_stops_within_a_bounce(monkeypatch, method, when):
     scene = two_object_scene(64, 48)                  # 3072 pixels, 3 batches of 1024 per pass
@@ -125,7 +125,7 @@ def test_cancel_stops_within_a_bounce(monkeypatch, method, when):
     # Embree query started; a BIDIR bounce holds three after its poll: the
     # intersection, NEE or splat visibility, connection visibility), and at
     # most the 2 x workers batches in flight end.
-    per_bounce = 3 if method == "BIDIR" else 1
+    per_bounce = 3 if method in ("BIDIR", "VCM") else 1
     assert probe.queries_after <= per_bounce * workers, probe.queries_after
     assert probe.batches_after <= 2 * workers, probe.batches_after
     if when == "setup":
