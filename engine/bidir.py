@@ -48,9 +48,14 @@ Decisions written down here (DESIGN.md asks for it):
   ``region.sample``.  Both are the same region object; the tests swap
   ``pdf_region`` to show that a mismatch is caught.
 
-Random numbers come from the per-batch generator through the ``_draw_*``
-helpers below, one per kind of draw, so a different sampler can replace them
-in one place.
+Random numbers come from the project's sampler (``sampler.py``), laid out
+as its module docstring says: the camera subpath of lane l is a camera
+stream (lane = pixel, index = pass: film jitter at 0, NEE at
+``camera_nee(v)``, BSDF direction, lobe and roulette at ``bsdf_dims(v)``),
+the light subpath of lane l a light stream (lane 0, index = the photon
+number pass x pixels + pixel: the 4D emission draw at ``EMISSION`` exactly
+as LIGHT's, BSDF at ``bsdf_dims(v)``).  A ``numpy.random.Generator`` is
+still accepted for both (fresh numbers per draw).
 """
 from __future__ import annotations
 
@@ -59,42 +64,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import bsdf, plane
+from . import sampler as smp
 from .path_tracer import RR_START
 from .scene_data import DIFFUSE
 
 LUMA = np.array([0.2126, 0.7152, 0.0722])
 MAX_STRATEGY_DEPTH = 4          # per-strategy images for path depths k = 0 .. 4
 _TINY = 1e-12
-
-
-# --------------------------------------------------------------------------
-# random draws: one helper per kind (the only places that touch ``rng``)
-# --------------------------------------------------------------------------
-
-def _draw_pixel(rng, n):
-    """Jitter inside the pixel (box filter): (n, 2)."""
-    return rng.random((n, 2))
-
-
-def _draw_emission(rng, n):
-    """Light subpath start: 3 numbers for the direction, 3 for the plane point."""
-    u = rng.random((n, 6))
-    return u[:, :3], u[:, 3:]
-
-
-def _draw_nee(rng, n):
-    """Next event estimation: a direction on the environment (3 numbers)."""
-    return rng.random((n, 3))
-
-
-def _draw_bsdf(rng, n):
-    """BSDF sampling: 2 for the direction, 1 for the lobe (glass)."""
-    return rng.random((n, 3))
-
-
-def _draw_rr(rng, n):
-    """Russian roulette."""
-    return rng.random(n)
 
 
 # --------------------------------------------------------------------------
@@ -132,6 +108,7 @@ class BidirBatch:
     reached_camera: int        # light subpaths with an unoccluded splat
     strategy_camera: np.ndarray = None     # (n, S + 1, 3) per-strategy radiance, or None
     strategy_splat: np.ndarray = None      # (pixels, S + 1, 3) per-strategy splats, or None
+    strategy_merge: np.ndarray = None      # (n, 3) merged radiance per lane (VCM), or None
     counts: dict = field(default_factory=dict)
     nonfinite: int = 0         # splats dropped because they were NaN or Inf
 
@@ -144,12 +121,17 @@ class StrategyFilm:
         self.camera_count = np.zeros(npix)
         self.light_sum = np.zeros((npix, REST + 1, 3))
         self.light_paths = 0
+        self.merge_sum = None
 
     def add(self, pixels, b: BidirBatch):
         self.camera_sum[pixels] += b.strategy_camera
         self.camera_count[pixels] += 1
         self.light_sum += b.strategy_splat
         self.light_paths += b.paths
+        if b.strategy_merge is not None:
+            if self.merge_sum is None:
+                self.merge_sum = np.zeros((len(self.camera_count), 3))
+            self.merge_sum[pixels] += b.strategy_merge
 
     def images(self, width, height):
         """{(s, t): (H, W, 3) float64}, plus 'rest' for depths above 4."""
@@ -159,6 +141,9 @@ class StrategyFilm:
         img = np.nan_to_num(img, nan=0.0, posinf=0.0, neginf=0.0)
         out = {st: img[:, i].reshape(height, width, 3) for i, st in enumerate(STRATEGIES)}
         out["rest"] = img[:, REST].reshape(height, width, 3)
+        if self.merge_sum is not None:                 # VCM: all merges, every depth
+            m = self.merge_sum / np.maximum(self.camera_count, 1)[:, None]
+            out["merge"] = np.nan_to_num(m, nan=0.0, posinf=0.0, neginf=0.0).reshape(height, width, 3)
         return out
 
 
@@ -181,7 +166,7 @@ def _diffuse_terms(color, wo, wi, ng, ns, mode=bsdf.RADIANCE):
 
 
 class BidirTracer:
-    """One pass-batch of BIDIR: ``trace(pixels, rng) -> BidirBatch``."""
+    """One pass-batch of BIDIR: ``trace(pixels, camera, light) -> BidirBatch``."""
 
     def __init__(self, ctx):
         from .light_tracer import LightTracer
@@ -196,6 +181,11 @@ class BidirTracer:
         # Test hooks for deliberately wrong weights (tests/test_bidir.py):
         self.drop_nee_from_weights = False     # s = 1 left out of the other strategies' weights
         self.cos_x_in_weights = True           # |cos theta_x| in the first light vertex's density
+        # Merging hooks (engine/vcm.py): with vm_weight = vc_weight = 0 these
+        # are BIDIR's weights exactly (x + 0.0 == x); VCM sets them per pass to
+        # mis(eta) and mis(1 / eta), eta = pi r^2 N (SmallVCM's factors).
+        self.vm_weight = 0.0                   # merging, seen from a connection's weight
+        self.vc_weight = 0.0                   # connections, seen from a merge's weight
         self._totals = dict(paths=0, reached_camera=0)
 
     # -- MIS helpers -----------------------------------------------------------
@@ -210,13 +200,18 @@ class BidirTracer:
         return self.directions.pdf(w) * self.pdf_region.pdf(w, x)
 
     # -- one batch ---------------------------------------------------------------
-    def trace(self, pixels, rng) -> BidirBatch:
+    def trace(self, pixels, rng, light=None) -> BidirBatch:
+        """``rng``: the camera stream of ``pixels`` (or a Generator);
+        ``light``: the light stream of the lanes' photons (None: ``rng``,
+        which must then be a Generator)."""
         ctx = self.ctx
         n = len(pixels)
         npix = ctx.camera.num_pixels
+        camera = smp.as_stream(rng, n)
+        light = camera if light is None else smp.as_stream(light, n)
         acc = _Accum(n, npix, self.keep_strategies)
-        verts = self._trace_light(n, rng, acc)
-        self._trace_camera(pixels, rng, verts, acc)
+        verts = self._trace_light(n, light, acc)
+        self._trace_camera(pixels, camera, verts, acc)
         return acc.batch(n)
 
     # -- light subpaths ------------------------------------------------------------
@@ -229,9 +224,11 @@ class BidirTracer:
         verts = _LightVertices(n, max_vertices)
 
         # 1. Emission: direction w ~ p(w), point y ~ p(y|w); flux L / (p(w) p(y|w)).
-        u_dir, u_pos = _draw_emission(rng, n)
-        w, p_w = self.directions.sample(u_dir)
-        y, p_y = self.region.sample(w, u_pos)
+        # One 4D draw, as LIGHT's: plane point (with the region choice) in
+        # columns 0-1, direction in 2-3.
+        u = rng.draw(smp.EMISSION, 4, np.arange(n))
+        w, p_w = self.directions.sample(u[:, 2:4])
+        y, p_y = self.region.sample(w, u[:, 0:2])
         Le = env.eval(w)
         p_e = p_w * p_y
         ok = (p_e > 0) & (Le.max(axis=1) > 0)
@@ -247,6 +244,7 @@ class BidirTracer:
         if self.drop_nee_from_weights:
             dvcm = np.zeros_like(dvcm)
         dvc = mis(1.0 / p_e)
+        dvm = dvc * self.vc_weight
         depth = np.zeros(len(lane), np.int64)          # surface vertices so far
         prim = None
 
@@ -257,7 +255,7 @@ class BidirTracer:
             if not len(idx):
                 break
             lane, d, beta, beta_ref, depth = lane[idx], d[idx], beta[idx], beta_ref[idx], depth[idx] + 1
-            dvcm, dvc = dvcm[idx], dvc[idx]
+            dvcm, dvc, dvm = dvcm[idx], dvc[idx], dvm[idx]
             dist = h.t[idx]
             p, ng, ns, mid = accel.surface(h, idx)
             prim = h.prim[idx]
@@ -269,43 +267,49 @@ class BidirTracer:
                 cos_in = np.where(depth > 1, cos_in, 1.0)
             dvcm = np.where(depth > 1, dvcm * mis(dist * dist), dvcm) / mis(cos_in)
             dvc = dvc / mis(cos_in)
+            dvm = dvm / mis(cos_in)
 
             m = np.nonzero(kind == DIFFUSE)[0]
             if len(m):
                 verts.store(lane[m], depth[m], p[m], ng[m], ns[m], color[m], wo[m], beta[m],
-                            dvcm[m], dvc[m], prim[m])
+                            dvcm[m], dvc[m], prim[m], dvm[m])
                 # 3. t = 1: connect to the pinhole.
                 self._splat(acc, lane[m], depth[m], p[m], ng[m], ns[m], color[m], wo[m],
                             beta[m], dvcm[m], dvc[m], prim[m], N)
 
             # 4. Continue (adjoint BSDF sampling), Russian roulette on the emitted flux.
             go = depth < max_vertices
+            u = rng.draw(smp.bsdf_dims(int(depth[0])), 4, lane)      # depth is the same on all lanes
             wi, weight, pdf, delta, valid = bsdf.sample(kind, color, ctx.mat_ior[mid], wo, ng, ns,
-                                                        _draw_bsdf(rng, len(lane)), bsdf.IMPORTANCE)
+                                                        u, bsdf.IMPORTANCE)
             beta = beta * weight
             rel = beta.max(axis=1) / np.maximum(beta_ref, 1e-300)
             q = np.where(depth >= RR_START, np.minimum(rel, 0.95), 1.0)
-            survive = go & valid & (rel > 0) & (_draw_rr(rng, len(lane)) < q)
+            survive = go & valid & (rel > 0) & (u[:, 3] < q)
             beta = beta / np.where(q > 0, q, 1.0)[:, None]
-            dvcm, dvc = self._scatter_update(dvcm, dvc, wo, wi, ng, ns, pdf, delta)
+            dvcm, dvc, dvm = self._scatter_update(dvcm, dvc, wo, wi, ng, ns, pdf, delta, dvm)
             sel = np.nonzero(survive)[0]
             lane, beta, beta_ref, depth = lane[sel], beta[sel], beta_ref[sel], depth[sel]
-            dvcm, dvc = dvcm[sel], dvc[sel]
+            dvcm, dvc, dvm = dvcm[sel], dvc[sel], dvm[sel]
             d = wi[sel]
             o = accel.spawn(p[sel], ng[sel], d)
             prim = prim[sel]
         return verts
 
-    def _scatter_update(self, dvcm, dvc, wo, wi, ng, ns, pdf, delta):
-        """MIS quantities after sampling wi at a vertex reached along -wo."""
+    def _scatter_update(self, dvcm, dvc, wo, wi, ng, ns, pdf, delta, dvm):
+        """MIS quantities after sampling wi at a vertex reached along -wo
+        (dVM as SmallVCM's; it only enters merge weights, so BIDIR, with
+        vc_weight = vm_weight = 0, carries it unused)."""
         mis = self._mis
         cos_out = np.abs(bsdf.dot(ng, wi))
         safe = np.where(pdf > 0, pdf, 1.0)
         rev = bsdf.diffuse_pdf(wi, wo, ng, ns)           # pdf of wo given wi (diffuse)
-        new_dvc = np.where(delta, dvc * mis(cos_out),
-                           mis(cos_out / safe) * (dvc * mis(rev) + dvcm))
+        g = mis(cos_out / safe)
+        mrev = mis(rev)
+        new_dvc = np.where(delta, dvc * mis(cos_out), g * (dvc * mrev + dvcm + self.vm_weight))
+        new_dvm = np.where(delta, dvm * mis(cos_out), g * (dvm * mrev + dvcm * self.vc_weight + 1.0))
         new_dvcm = np.where(delta, 0.0, mis(1.0 / safe))
-        return new_dvcm, new_dvc
+        return new_dvcm, new_dvc, new_dvm
 
     def _splat(self, acc, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim, N):
         ctx = self.ctx
@@ -330,7 +334,7 @@ class BidirTracer:
         importance = cam.importance(dd, cc)
         cam_pdf_a = np.abs(bsdf.dot(ng[sel], wcs)) * importance
         rev = rev_all[sel]                                    # pdf of wo given the camera direction
-        w_light = mis(cam_pdf_a / N) * (dvcm[sel] + dvc[sel] * mis(rev))
+        w_light = mis(cam_pdf_a / N) * (self.vm_weight + dvcm[sel] + dvc[sel] * mis(rev))
         weight = 1.0 / (1.0 + w_light)
         scale = weight * importance
         contrib = beta[sel] * f[sel] * scale[:, None]
@@ -347,7 +351,7 @@ class BidirTracer:
 
         # Loop state, one entry per live camera lane.
         lane = np.arange(n)                            # index into the batch (= light subpath)
-        jit = _draw_pixel(rng, n)
+        jit = rng.draw(smp.CAMERA_FILM, 2, lane)
         o, d = cam.generate_rays((pixels % cam.width) + jit[:, 0], (pixels // cam.width) + jit[:, 1])
         beta = np.ones((n, 3))                         # path throughput
         depth = np.zeros(n, np.int64)                  # surface vertices so far
@@ -360,6 +364,7 @@ class BidirTracer:
             cos_cam = np.abs(d @ cam.forward)
             dvcm = mis(N * cam.pixel_area * cos_cam ** 3)  # N / (camera pdf per solid angle)
         dvc = np.zeros(n)
+        dvm = np.zeros(n)
         x_prev = np.zeros((n, 3))                      # last vertex (for p(y|w) on escape)
         prim = None
 
@@ -387,7 +392,7 @@ class BidirTracer:
             if not len(idx):
                 break
             lane, d, beta, depth = lane[idx], d[idx], beta[idx], depth[idx] + 1
-            dvcm, dvc = dvcm[idx], dvc[idx]
+            dvcm, dvc, dvm = dvcm[idx], dvc[idx], dvm[idx]
             dist = h.t[idx]
             p, ng, ns, mid = accel.surface(h, idx)
             prim = h.prim[idx]
@@ -399,6 +404,7 @@ class BidirTracer:
             else:
                 dvcm = dvcm * mis(dist * dist) / mis(cos_in)
             dvc = dvc / mis(cos_in)
+            dvm = dvm / mis(cos_in)
 
             m = np.nonzero(kind == DIFFUSE)[0]
             if len(m):
@@ -408,18 +414,22 @@ class BidirTracer:
                 # 3. s >= 2, t >= 2: connect to the light subpath of the same lane.
                 self._connect(acc, verts, lane[m], depth[m], p[m], ng[m], ns[m], color[m],
                               wo[m], beta[m], dvcm[m], dvc[m], prim[m], max_vertices)
+                # 3b. Merging with the pass's photons (VCM only).
+                self._merge(acc, lane[m], depth[m], p[m], ng[m], ns[m], color[m], wo[m],
+                            beta[m], dvcm[m], dvm[m], max_vertices)
 
             # 4. Continue: BSDF sampling, Russian roulette as in PATH.
+            u = rng.draw(smp.bsdf_dims(int(depth[0])), 4, lane)
             wi, weight, pdf, delta, valid = bsdf.sample(kind, color, ctx.mat_ior[mid], wo, ng, ns,
-                                                        _draw_bsdf(rng, len(lane)), bsdf.RADIANCE)
+                                                        u, bsdf.RADIANCE)
             beta = beta * weight
             q = np.where(depth >= RR_START, np.minimum(beta.max(axis=1), 0.95), 1.0)
-            survive = valid & (beta.max(axis=1) > 0) & (_draw_rr(rng, len(lane)) < q)
+            survive = valid & (beta.max(axis=1) > 0) & (u[:, 3] < q)
             beta = beta / np.where(q > 0, q, 1.0)[:, None]
-            dvcm, dvc = self._scatter_update(dvcm, dvc, wo, wi, ng, ns, pdf, delta)
+            dvcm, dvc, dvm = self._scatter_update(dvcm, dvc, wo, wi, ng, ns, pdf, delta, dvm)
             sel = np.nonzero(survive)[0]
             lane, beta, depth = lane[sel], beta[sel], depth[sel]
-            dvcm, dvc = dvcm[sel], dvc[sel]
+            dvcm, dvc, dvm = dvcm[sel], dvc[sel], dvm[sel]
             x_prev = p[sel]
             d = wi[sel]
             o = accel.spawn(p[sel], ng[sel], d)
@@ -429,7 +439,7 @@ class BidirTracer:
         ctx = self.ctx
         accel, env = ctx.accel, ctx.env
         mis = self._mis
-        wl, p_nee = ctx.env_sampler.sample(_draw_nee(rng, len(lane)))
+        wl, p_nee = ctx.env_sampler.sample(rng.draw(smp.camera_nee(int(depth[0])), 2, lane))
         f, p_dir, p_rev = _diffuse_terms(color, wo, wl, ng, ns)     # camera samples wl; wo given wl
         live = np.nonzero((p_nee > 0) & (f.max(axis=1) > 0))[0]
         if not len(live):
@@ -443,7 +453,8 @@ class BidirTracer:
         p_dir, p_rev = p_dir[sel], p_rev[sel]
         cos_x = np.abs(bsdf.dot(ng[sel], wv)) if self.cos_x_in_weights else 1.0
         w_light = mis(p_dir / pn)
-        w_cam = mis(self._emission_pdf(wv, p[sel]) * cos_x / pn) * (dvcm[sel] + dvc[sel] * mis(p_rev))
+        w_cam = (mis(self._emission_pdf(wv, p[sel]) * cos_x / pn)
+                 * (self.vm_weight + dvcm[sel] + dvc[sel] * mis(p_rev)))
         weight = 1.0 / (w_light + 1.0 + w_cam)
         contrib = beta[sel] * f[sel] * env.eval(wv) * (weight / pn)[:, None]
         acc.camera(lane[sel], contrib, 1, depth[sel] + 1)
@@ -490,11 +501,14 @@ class BidirTracer:
         cos_c = np.abs(bsdf.dot(ngc[sel], dn))
         cos_l = np.abs(bsdf.dot(ngl[sel], dn))
         pc_dir, pc_rev, pl_dir, pl_rev = pc_dir[sel], pc_rev[sel], pl_dir[sel], pl_rev[sel]
-        w_light = mis(pc_dir * cos_l / d2) * (verts.dvcm[L, j] + verts.dvc[L, j] * mis(pl_rev))
-        w_cam = mis(pl_dir * cos_c / d2) * (dvcm[c] + dvc[c] * mis(pc_rev))
+        w_light = mis(pc_dir * cos_l / d2) * (self.vm_weight + verts.dvcm[L, j] + verts.dvc[L, j] * mis(pl_rev))
+        w_cam = mis(pl_dir * cos_c / d2) * (self.vm_weight + dvcm[c] + dvc[c] * mis(pc_rev))
         weight = 1.0 / (w_light + 1.0 + w_cam)
         contrib = beta[c] * f_c[sel] * f_l[sel] * verts.beta[L, j] * (weight / d2)[:, None]
         acc.camera(L, contrib, j + 2, depth[c] + 1, distinct=False)
+
+    def _merge(self, acc, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvm, max_vertices):
+        """Photon merging at diffuse camera vertices: none in BIDIR (engine/vcm.py)."""
 
     # -- statistics (the renderer's interface) ---------------------------------------------
     def record(self, b: BidirBatch):
@@ -529,27 +543,30 @@ class _LightVertices:
         self.beta = np.empty((n, V, 3))      # flux arriving at the vertex
         self.dvcm = np.empty((n, V))         # MIS quantities at arrival
         self.dvc = np.empty((n, V))
+        self.dvm = np.empty((n, V))
         self.prim = np.empty((n, V), np.int64)
 
-    def store(self, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim):
+    def store(self, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim, dvm):
         j = depth - 1
         self.valid[lane, j] = True
         self.p[lane, j], self.ng[lane, j], self.ns[lane, j] = p, ng, ns
         self.color[lane, j], self.wo[lane, j], self.beta[lane, j] = color, wo, beta
         self.dvcm[lane, j], self.dvc[lane, j], self.prim[lane, j] = dvcm, dvc, prim
+        self.dvm[lane, j] = dvm
 
 
 class _Accum:
     """Sums of one batch: camera-side radiance per lane, splats per pixel,
     and (optionally) the same split by strategy (s, t)."""
 
-    def __init__(self, n, npix, keep_strategies):
+    def __init__(self, n, npix, keep_strategies, merging=False):
         self.n, self.npix = n, npix
         self.radiance = np.zeros((n, 3))
         self.splat_pix, self.splat_val, self.splat_sid = [], [], []
         self.reached = np.zeros(n, bool)
         self.keep = keep_strategies
         self.strat = np.zeros((n, REST + 1, 3)) if keep_strategies else None
+        self.merged = np.zeros((n, 3)) if keep_strategies and merging else None
         self.nonfinite = 0                       # NaN/Inf splats, dropped before binning
 
     def camera(self, lane, value, s, t, distinct=True):
@@ -561,6 +578,14 @@ class _Accum:
         if self.keep:
             sid = _sid(np.broadcast_to(s, lane.shape), t)
             np.add.at(self.strat, (lane, sid), value)
+
+    def merge(self, lane, value):
+        """Merged radiance (VCM), lanes repeated."""
+        for c in range(3):
+            col = np.bincount(lane, weights=value[:, c], minlength=self.n)
+            self.radiance[:, c] += col
+            if self.merged is not None:
+                self.merged[:, c] += col
 
     def splat(self, pix, value, depth_light, lane):
         fin = np.isfinite(value).all(axis=1)
@@ -591,4 +616,4 @@ class _Accum:
         return BidirBatch(radiance=self.radiance, image=image, paths=n,
                           reached_camera=int(self.reached.sum()),
                           strategy_camera=self.strat, strategy_splat=strat_splat,
-                          nonfinite=self.nonfinite)
+                          strategy_merge=self.merged, nonfinite=self.nonfinite)
