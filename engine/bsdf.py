@@ -1,4 +1,11 @@
-"""Vectorized BSDFs: DIFFUSE (two-sided Lambert), MIRROR, GLASS.
+"""Vectorized BSDFs: DIFFUSE (two-sided Lambert), MIRROR, GLASS, GLOSSY.
+
+GLOSSY is a rough conductor: single-scattering GGX (Trowbridge-Reitz) with
+the height-correlated Smith masking-shadowing term, alpha = roughness^2
+(Blender's convention) and the colour as a plain multiplier with no Fresnel
+(Cycles' Glossy BSDF).  It is sampled by visible normals (Heitz 2018), so
+the solid-angle pdf of wi given wo is G1(wo) D(h) / (4 |wo.n|) and the
+sample weight is G2 / G1(wo).  All microfacet terms use the shading normal.
 
 All functions take per-lane arrays: outgoing direction ``wo`` (towards where
 the path came from), unit geometric normal ``ng`` and shading normal ``ns``.
@@ -15,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .scene_data import DIFFUSE, MIRROR, GLASS
+from .scene_data import DIFFUSE, MIRROR, GLASS, GLOSSY, NON_DELTA
 
 RADIANCE = 0
 IMPORTANCE = 1
@@ -94,14 +101,118 @@ def diffuse_pdf(wo, wi, ng, ns):
     return np.where(dot(wi, ngf) > 0, np.maximum(dot(wi, nsf), 0.0) * INV_PI, 0.0)
 
 
-def sample(kind, color, ior, wo, ng, ns, u, mode=RADIANCE):
-    """Sample all lanes by their material kind; returns (wi, weight, pdf, delta, valid)."""
+# -- GGX (GLOSSY) ---------------------------------------------------------------
+
+def ggx_lambda(cos_t, alpha):
+    """Smith Lambda for GGX at a direction with cos theta = cos_t > 0."""
+    c2 = np.clip(cos_t * cos_t, 1e-300, 1.0)
+    tan2 = np.maximum(1.0 - c2, 0.0) / c2
+    return 0.5 * (np.sqrt(1.0 + alpha * alpha * tan2) - 1.0)
+
+
+def ggx_d(cos_h, alpha):
+    """GGX normal distribution D(h), normalised so that int D cos_h dh = 1."""
+    a2 = alpha * alpha
+    c2 = cos_h * cos_h
+    den = c2 * (a2 - 1.0) + 1.0
+    return np.where(cos_h > 0, a2 / (np.pi * np.maximum(den * den, 1e-300)), 0.0)
+
+
+def glossy_terms(color, alpha, wo, wi, ng, ns, mode=RADIANCE):
+    """GGX f |wi.ns| (with the adjoint factor in IMPORTANCE mode), the pdf of
+    sampling wi from wo and the reverse pdf of wo from wi (visible normals).
+    Zero unless both directions are above the shading and geometric surface
+    on wo's side."""
+    ngf, nsf = facing(wo, ng, ns)
+    co = dot(wo, nsf)
+    ci = dot(wi, nsf)
+    ok = (dot(wi, ngf) > 0) & (co > 1e-9) & (ci > 1e-9)
+    h = wo + wi
+    h = h / np.maximum(np.linalg.norm(h, axis=1, keepdims=True), 1e-300)
+    D = ggx_d(dot(h, nsf), alpha)
+    lo = ggx_lambda(np.maximum(co, 1e-9), alpha)
+    li = ggx_lambda(np.maximum(ci, 1e-9), alpha)
+    co_s, ci_s = np.maximum(co, 1e-9), np.maximum(ci, 1e-9)
+    fc = np.where(ok, D / (1.0 + lo + li) / (4.0 * co_s), 0.0)
+    pdf_fwd = np.where(ok, D / (1.0 + lo) / (4.0 * co_s), 0.0)
+    pdf_rev = np.where(ok, D / (1.0 + li) / (4.0 * ci_s), 0.0)
+    if mode == IMPORTANCE:
+        fc = fc * adjoint_factor(wo, wi, ng, ns)
+    return color * fc[:, None], pdf_fwd, pdf_rev
+
+
+def ggx_sample_vndf(wo_l, alpha, u1, u2):
+    """Visible normal in the local frame (z = normal) for local wo (Heitz 2018)."""
+    vh = np.stack([alpha * wo_l[:, 0], alpha * wo_l[:, 1], wo_l[:, 2]], axis=-1)
+    vh /= np.maximum(np.linalg.norm(vh, axis=1, keepdims=True), 1e-300)
+    lensq = vh[:, 0] ** 2 + vh[:, 1] ** 2
+    inv = np.where(lensq > 1e-20, 1.0 / np.sqrt(np.maximum(lensq, 1e-300)), 0.0)
+    t1 = np.where((lensq > 1e-20)[:, None],
+                  np.stack([-vh[:, 1] * inv, vh[:, 0] * inv, np.zeros_like(inv)], axis=-1),
+                  np.array([1.0, 0.0, 0.0]))
+    t2 = np.cross(vh, t1)
+    r = np.sqrt(u1)
+    phi = 2.0 * np.pi * u2
+    p1 = r * np.cos(phi)
+    p2 = r * np.sin(phi)
+    s = 0.5 * (1.0 + vh[:, 2])
+    p2 = (1.0 - s) * np.sqrt(np.maximum(1.0 - p1 * p1, 0.0)) + s * p2
+    p3 = np.sqrt(np.maximum(1.0 - p1 * p1 - p2 * p2, 0.0))
+    nh = p1[:, None] * t1 + p2[:, None] * t2 + p3[:, None] * vh
+    ne = np.stack([alpha * nh[:, 0], alpha * nh[:, 1], np.maximum(nh[:, 2], 1e-9)], axis=-1)
+    return ne / np.linalg.norm(ne, axis=1, keepdims=True)
+
+
+def glossy_sample(alpha, wo, nsf, u1, u2):
+    """Reflected direction wi about a visible GGX normal; the frame is nsf."""
+    t, b = frame(nsf)
+    wo_l = np.stack([dot(wo, t), dot(wo, b), dot(wo, nsf)], axis=-1)
+    hl = ggx_sample_vndf(wo_l, alpha, u1, u2)
+    h = t * hl[:, 0:1] + b * hl[:, 1:2] + nsf * hl[:, 2:3]
+    return 2.0 * dot(wo, h)[:, None] * h - wo
+
+
+def eval_terms(kind, color, alpha, wo, wi, ng, ns, mode=RADIANCE):
+    """f |cos| and the forward and reverse pdfs for the non-delta kinds
+    (DIFFUSE, GLOSSY) lane by lane; zero for delta kinds."""
+    n = len(wo)
+    f = np.zeros((n, 3))
+    pf = np.zeros(n)
+    pr = np.zeros(n)
+    m = kind == DIFFUSE
+    if m.any():
+        f[m] = diffuse_eval(color[m], wo[m], wi[m], ng[m], ns[m], mode)
+        pf[m] = diffuse_pdf(wo[m], wi[m], ng[m], ns[m])
+        pr[m] = diffuse_pdf(wi[m], wo[m], ng[m], ns[m])
+    m = kind == GLOSSY
+    if m.any():
+        f[m], pf[m], pr[m] = glossy_terms(color[m], alpha[m], wo[m], wi[m], ng[m], ns[m], mode)
+    return f, pf, pr
+
+
+def is_delta(kind):
+    return ~np.isin(kind, NON_DELTA)
+
+
+def sample(kind, color, ior, wo, ng, ns, u, mode=RADIANCE, alpha=None):
+    """Sample all lanes by their material kind; returns (wi, weight, pdf, delta, valid).
+
+    ``alpha`` (n,): GGX alpha of GLOSSY lanes (required when any lane is GLOSSY)."""
     n = len(wo)
     wi = np.zeros((n, 3))
     weight = np.zeros((n, 3))
     pdf = np.zeros(n)
-    delta = kind != DIFFUSE
+    delta = is_delta(kind)
     ngf, nsf = facing(wo, ng, ns)
+
+    m = kind == GLOSSY
+    if m.any():
+        a = alpha[m]
+        d = glossy_sample(a, wo[m], nsf[m], u[m, 0], u[m, 1])
+        wi[m] = d
+        f, p, _ = glossy_terms(np.ones((len(d), 3)), a, wo[m], d, ng[m], ns[m], mode)
+        pdf[m] = p
+        weight[m] = color[m] * np.where(p > 0, f[:, 0] / np.maximum(p, 1e-300), 0.0)[:, None]
 
     m = kind == DIFFUSE
     if m.any():
@@ -148,6 +259,6 @@ def sample(kind, color, ior, wo, ng, ns, u, mode=RADIANCE):
     side = dot(wi, ngf)
     transmit = (kind == GLASS) & (side < 0)
     valid = np.where(transmit, True, side > 0) & np.isfinite(weight).all(axis=1)
-    valid &= (kind != DIFFUSE) | (pdf > 0)
+    valid &= delta | (pdf > 0)
     weight[~valid] = 0.0
     return wi, weight, pdf, delta, valid

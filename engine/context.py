@@ -10,7 +10,7 @@ import numpy as np
 from .accel import Accel
 from .camera import Camera
 from .environment import Environment, sample_uniform_sphere
-from .scene_data import SceneData
+from .scene_data import GLOSSY, SceneData
 from .settings import RenderSettings
 
 
@@ -38,6 +38,10 @@ class RenderContext:
         self.mat_color = np.clip(np.nan_to_num(np.asarray(mats.color, np.float64)), 0.0, 1.0)
         self.mat_ior = np.asarray(mats.ior, np.float64)
         self.mat_ior = np.where(np.isfinite(self.mat_ior) & (self.mat_ior > 1e-3), self.mat_ior, 1.45)
+        rough = np.nan_to_num(mats.roughness_or_zero(), nan=0.0)
+        # GGX alpha = roughness^2 (Blender), kept away from 0 where a delta lobe takes over.
+        self.mat_alpha = np.clip(rough, 0.0, 1.0) ** 2
+        self.mat_alpha = np.where(self.mat_kind == GLOSSY, np.maximum(self.mat_alpha, 1e-4), self.mat_alpha)
         self.warnings = list(self.accel.warnings) + list(self.env.warnings)
         self.env_sampler = self.env.sampler("LUMINANCE")
         self.check_cancel()

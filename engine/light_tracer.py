@@ -4,8 +4,8 @@
 2. Sample a start point y on the plane region P(w) (DISK, RECT, HULL, BOXES),
    p(y|w) per unit perpendicular area; the ray is (y, -w) and its flux is
    beta0 = L_env(w) / (p(w) p(y|w))               (seed, Eq. 4).
-3. Trace through the scene with Russian roulette; at every diffuse vertex
-   connect to the pinhole (DESIGN.md sec. 5):
+3. Trace through the scene with Russian roulette; at every non-delta vertex
+   connect to the pinhole (DESIGN.md sec. 5; glossy vertices connect too):
    I_j += beta f* |wc.n| / (d^2 A_pix cos^3 theta_c) / N,
    with the adjoint BSDF f* for shading normals (Veach 1997, sec. 5.3).
 
@@ -21,7 +21,7 @@ import numpy as np
 from . import bsdf, plane
 from . import sampler as smp
 from .path_tracer import RR_START
-from .scene_data import DIFFUSE
+from .scene_data import NON_DELTA
 
 
 LOW_SHARE = 1e-3    # warn when fewer light paths than this share reach the camera ...
@@ -92,7 +92,7 @@ class LightTracer:
         if not h.hit.any():
             return 0.0
         kind = ctx.mat_kind[accel.material[h.prim[h.hit]]]
-        return float((kind == DIFFUSE).sum()) / len(d)
+        return float(np.isin(kind, NON_DELTA).sum()) / len(d)
 
     @staticmethod
     def _object_boxes(accel):
@@ -166,11 +166,13 @@ class LightTracer:
             color = ctx.mat_color[mid]
             wo = -d                                   # towards the light
 
-            # 3. Connect diffuse vertices to the camera.
-            m = np.nonzero(kind == DIFFUSE)[0]
+            # 3. Connect non-delta (diffuse, glossy) vertices to the camera.
+            alpha = ctx.mat_alpha[mid]
+            m = np.nonzero(np.isin(kind, NON_DELTA))[0]
             if len(m):
                 pix, inside, cos_c, dist, wc = cam.project(p[m])
-                f = bsdf.diffuse_eval(color[m], wo[m], wc, ng[m], ns[m], bsdf.IMPORTANCE)
+                f, _, _ = bsdf.eval_terms(kind[m], color[m], alpha[m], wo[m], wc, ng[m], ns[m],
+                                          bsdf.IMPORTANCE)
                 live = inside & (f.max(axis=1) > 0) & (cos_c > 0)
                 if live.any():
                     mm = m[live]
@@ -199,7 +201,7 @@ class LightTracer:
             go = depth < max_vertices
             u = rng.draw(smp.bsdf_dims(int(depth[0])), 4, lane)
             wi, weight, _, _, valid = bsdf.sample(kind, color, ctx.mat_ior[mid], wo, ng, ns, u,
-                                                 bsdf.IMPORTANCE)
+                                                 bsdf.IMPORTANCE, alpha=alpha)
             beta = beta * weight
             # 5. Russian roulette relative to the emitted flux.
             u_rr = u[:, 3]

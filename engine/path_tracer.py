@@ -1,7 +1,7 @@
 """Camera paths: the PATH integrator, and the camera half of LIGHT mode.
 
 A wavefront loop (intersect, shade, compact) over the live lanes.  Next event
-estimation samples the environment by luminance; BSDF sampling catches it
+estimation (at DIFFUSE and GLOSSY vertices) samples the environment by luminance; BSDF sampling catches it
 when a ray escapes; both are weighted by the power heuristic (Veach 1997,
 sec. 9.2).  Russian roulette from the fourth vertex on.
 
@@ -15,7 +15,7 @@ import numpy as np
 
 from . import bsdf
 from . import sampler as smp
-from .scene_data import DIFFUSE
+from .scene_data import NON_DELTA
 
 RR_START = 3        # vertices before Russian roulette may end a path
 
@@ -79,7 +79,7 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
 
         if first_diffuse_ends:
             # 2. E D... paths are the light tracer's: end them here.
-            ok = ~((depth == 1) & (kind == DIFFUSE))
+            ok = ~((depth == 1) & np.isin(kind, NON_DELTA))
             if not ok.all():
                 sel = np.nonzero(ok)[0]
                 lane, beta, depth, specular, pdf_prev = lane[sel], beta[sel], depth[sel], specular[sel], pdf_prev[sel]
@@ -88,13 +88,14 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
                 if not len(lane):
                     break
 
-        # 3. Next event estimation to the environment at diffuse vertices.
+        # 3. Next event estimation to the environment at non-delta vertices.
         v = int(depth[0])                        # vertex number, the same on every lane
-        m = np.nonzero(kind == DIFFUSE)[0]
+        alpha = ctx.mat_alpha[mid]
+        m = np.nonzero(np.isin(kind, NON_DELTA))[0]
         if len(m):
             u_light = rng.draw(smp.camera_nee(v), 2, lane[m])     # the direction pair
             wl, p_env = ctx.env_sampler.sample(u_light)
-            f = bsdf.diffuse_eval(color[m], wo[m], wl, ng[m], ns[m])
+            f, p_bsdf_all, _ = bsdf.eval_terms(kind[m], color[m], alpha[m], wo[m], wl, ng[m], ns[m])
             live = (p_env > 0) & (f.max(axis=1) > 0)
             if live.any():
                 mm = m[live]
@@ -104,7 +105,7 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
                 if vis.any():
                     sel = mm[vis]
                     wv, pe = wl[live][vis], p_env[live][vis]
-                    p_bsdf = bsdf.diffuse_pdf(wo[sel], wv, ng[sel], ns[sel])
+                    p_bsdf = p_bsdf_all[live][vis]
                     w = power_heuristic(pe, p_bsdf)
                     contrib = beta[sel] * f[live][vis] * env.eval(wv) * (w / pe)[:, None]
                     L[lane[sel]] += contrib
@@ -112,7 +113,7 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
         # 4. Sample the BSDF for the next direction (direction pair, lobe choice).
         u = rng.draw(smp.bsdf_dims(v), 4, lane)
         wi, weight, pdf, delta, valid = bsdf.sample(kind, color, ctx.mat_ior[mid], wo, ng, ns, u,
-                                                   bsdf.RADIANCE)
+                                                   bsdf.RADIANCE, alpha=alpha)
         beta = beta * weight
         # 5. Russian roulette (the BSDF draw's fourth column).
         u_rr = u[:, 3]

@@ -22,7 +22,9 @@ import numpy as np
 DIFFUSE = 0
 MIRROR = 1
 GLASS = 2
-KIND_NAMES = {DIFFUSE: "DIFFUSE", MIRROR: "MIRROR", GLASS: "GLASS"}
+GLOSSY = 3          # rough conductor: GGX, colour as a plain reflectance multiplier
+KIND_NAMES = {DIFFUSE: "DIFFUSE", MIRROR: "MIRROR", GLASS: "GLASS", GLOSSY: "GLOSSY"}
+NON_DELTA = (DIFFUSE, GLOSSY)   # kinds with a pdf: NEE, camera connections
 
 
 class SceneError(Exception):
@@ -35,6 +37,12 @@ class Materials:
     color: np.ndarray           # (M, 3) float64, albedo / reflectance / transmittance tint
     ior: np.ndarray             # (M,) float64, used by GLASS
     names: List[str] = field(default_factory=list)
+    roughness: Optional[np.ndarray] = None   # (M,) float64, used by GLOSSY (alpha = r^2)
+
+    def roughness_or_zero(self) -> np.ndarray:
+        if self.roughness is None:
+            return np.zeros(len(self.kind))
+        return np.asarray(self.roughness, np.float64)
 
     @staticmethod
     def default_gray() -> "Materials":
