@@ -60,7 +60,7 @@ import numpy as np
 
 from . import bsdf, plane
 from .path_tracer import RR_START
-from .scene_data import DIFFUSE
+from .scene_data import NON_DELTA
 
 LUMA = np.array([0.2126, 0.7152, 0.0722])
 MAX_STRATEGY_DEPTH = 4          # per-strategy images for path depths k = 0 .. 4
@@ -162,22 +162,28 @@ class StrategyFilm:
         return out
 
 
-def _diffuse_terms(color, wo, wi, ng, ns, mode=bsdf.RADIANCE):
-    """Diffuse f |cos| (as ``bsdf.diffuse_eval``), the pdf of sampling wi from
-    wo and the reverse pdf of wo from wi (as ``bsdf.diffuse_pdf``), from one
-    normal flip.  Where wi is on the other geometric side all three are 0."""
-    ngf, nsf = bsdf.facing(wo, ng, ns)
-    same = bsdf.dot(wi, ngf) > 0
-    ci = np.maximum(bsdf.dot(wi, nsf), 0.0)
-    pdf_fwd = np.where(same, ci * bsdf.INV_PI, 0.0)
-    pdf_rev = np.where(same, np.maximum(bsdf.dot(wo, nsf), 0.0) * bsdf.INV_PI, 0.0)
-    if mode == bsdf.RADIANCE:
-        c = np.where(same, ci, 0.0)
-    else:
-        den = np.abs(bsdf.dot(wo, ng))
-        c = np.where(same & (den > 1e-12),
-                     np.abs(bsdf.dot(wo, ns)) * np.abs(bsdf.dot(wi, ng)) / np.maximum(den, 1e-300), 0.0)
-    return color * (bsdf.INV_PI * c)[:, None], pdf_fwd, pdf_rev
+def material_records(ctx):
+    """(M, 5) per material: rgb, kind, GGX alpha.  BIDIR carries this record
+    where it carries a colour, so the BSDF-term helpers see the material."""
+    return np.column_stack([ctx.mat_color, ctx.mat_kind.astype(np.float64), ctx.mat_alpha])
+
+
+def _split(rec):
+    return rec[:, :3], rec[:, 3].astype(np.int64), rec[:, 4]
+
+
+def _diffuse_terms(rec, wo, wi, ng, ns, mode=bsdf.RADIANCE):
+    """f |cos| (as ``bsdf.eval_terms``), the pdf of sampling wi from wo and the
+    reverse pdf of wo from wi, for the non-delta kinds (DIFFUSE, GLOSSY) of
+    the material records ``rec``.  Where wi is on the other geometric side
+    all three are 0."""
+    color, kind, alpha = _split(rec)
+    return bsdf.eval_terms(kind, color, alpha, wo, wi, ng, ns, mode)
+
+
+def _sample(rec, ior, wo, ng, ns, u, mode):
+    color, kind, alpha = _split(rec)
+    return bsdf.sample(kind, color, ior, wo, ng, ns, u, mode, alpha=alpha)
 
 
 class BidirTracer:
@@ -193,6 +199,7 @@ class BidirTracer:
         self.directions = ctx.env.sampler(s.direction_sampling, area=self.region.area)
         self.mis_exponent = 1.0 if s.bidir_heuristic == "BALANCE" else 2.0
         self.keep_strategies = bool(s.bidir_strategy_images)
+        self.mat_rec = material_records(ctx)
         # Test hooks for deliberately wrong weights (tests/test_bidir.py):
         self.drop_nee_from_weights = False     # s = 1 left out of the other strategies' weights
         self.cos_x_in_weights = True           # |cos theta_x| in the first light vertex's density
@@ -261,7 +268,7 @@ class BidirTracer:
             dist = h.t[idx]
             p, ng, ns, mid = accel.surface(h, idx)
             prim = h.prim[idx]
-            kind, color = ctx.mat_kind[mid], ctx.mat_color[mid]
+            kind, color = ctx.mat_kind[mid], self.mat_rec[mid]
             wo = -d
             # 2. Arrive at x: area measure (the first vertex has no distance term).
             cos_in = np.maximum(np.abs(bsdf.dot(ng, d)), _TINY)
@@ -270,7 +277,7 @@ class BidirTracer:
             dvcm = np.where(depth > 1, dvcm * mis(dist * dist), dvcm) / mis(cos_in)
             dvc = dvc / mis(cos_in)
 
-            m = np.nonzero(kind == DIFFUSE)[0]
+            m = np.nonzero(np.isin(kind, NON_DELTA))[0]
             if len(m):
                 verts.store(lane[m], depth[m], p[m], ng[m], ns[m], color[m], wo[m], beta[m],
                             dvcm[m], dvc[m], prim[m])
@@ -280,14 +287,14 @@ class BidirTracer:
 
             # 4. Continue (adjoint BSDF sampling), Russian roulette on the emitted flux.
             go = depth < max_vertices
-            wi, weight, pdf, delta, valid = bsdf.sample(kind, color, ctx.mat_ior[mid], wo, ng, ns,
-                                                        _draw_bsdf(rng, len(lane)), bsdf.IMPORTANCE)
+            wi, weight, pdf, delta, valid = _sample(color, ctx.mat_ior[mid], wo, ng, ns,
+                                                    _draw_bsdf(rng, len(lane)), bsdf.IMPORTANCE)
             beta = beta * weight
             rel = beta.max(axis=1) / np.maximum(beta_ref, 1e-300)
             q = np.where(depth >= RR_START, np.minimum(rel, 0.95), 1.0)
             survive = go & valid & (rel > 0) & (_draw_rr(rng, len(lane)) < q)
             beta = beta / np.where(q > 0, q, 1.0)[:, None]
-            dvcm, dvc = self._scatter_update(dvcm, dvc, wo, wi, ng, ns, pdf, delta)
+            dvcm, dvc = self._scatter_update(dvcm, dvc, wo, wi, ng, ns, pdf, delta, color)
             sel = np.nonzero(survive)[0]
             lane, beta, beta_ref, depth = lane[sel], beta[sel], beta_ref[sel], depth[sel]
             dvcm, dvc = dvcm[sel], dvc[sel]
@@ -296,12 +303,13 @@ class BidirTracer:
             prim = prim[sel]
         return verts
 
-    def _scatter_update(self, dvcm, dvc, wo, wi, ng, ns, pdf, delta):
-        """MIS quantities after sampling wi at a vertex reached along -wo."""
+    def _scatter_update(self, dvcm, dvc, wo, wi, ng, ns, pdf, delta, rec):
+        """MIS quantities after sampling wi at a vertex reached along -wo
+        (``rec``: the vertex's material records)."""
         mis = self._mis
         cos_out = np.abs(bsdf.dot(ng, wi))
         safe = np.where(pdf > 0, pdf, 1.0)
-        rev = bsdf.diffuse_pdf(wi, wo, ng, ns)           # pdf of wo given wi (diffuse)
+        _, _, rev = _diffuse_terms(rec, wo, wi, ng, ns)    # pdf of wo given wi
         new_dvc = np.where(delta, dvc * mis(cos_out),
                            mis(cos_out / safe) * (dvc * mis(rev) + dvcm))
         new_dvcm = np.where(delta, 0.0, mis(1.0 / safe))
@@ -391,7 +399,7 @@ class BidirTracer:
             dist = h.t[idx]
             p, ng, ns, mid = accel.surface(h, idx)
             prim = h.prim[idx]
-            kind, color = ctx.mat_kind[mid], ctx.mat_color[mid]
+            kind, color = ctx.mat_kind[mid], self.mat_rec[mid]
             wo = -d
             cos_in = np.maximum(np.abs(bsdf.dot(ng, d)), _TINY)
             if cam.orthographic:
@@ -400,7 +408,7 @@ class BidirTracer:
                 dvcm = dvcm * mis(dist * dist) / mis(cos_in)
             dvc = dvc / mis(cos_in)
 
-            m = np.nonzero(kind == DIFFUSE)[0]
+            m = np.nonzero(np.isin(kind, NON_DELTA))[0]
             if len(m):
                 # 2. s = 1: next event estimation to the environment.
                 self._nee(acc, rng, lane[m], depth[m], p[m], ng[m], ns[m], color[m], wo[m],
@@ -410,13 +418,13 @@ class BidirTracer:
                               wo[m], beta[m], dvcm[m], dvc[m], prim[m], max_vertices)
 
             # 4. Continue: BSDF sampling, Russian roulette as in PATH.
-            wi, weight, pdf, delta, valid = bsdf.sample(kind, color, ctx.mat_ior[mid], wo, ng, ns,
-                                                        _draw_bsdf(rng, len(lane)), bsdf.RADIANCE)
+            wi, weight, pdf, delta, valid = _sample(color, ctx.mat_ior[mid], wo, ng, ns,
+                                                    _draw_bsdf(rng, len(lane)), bsdf.RADIANCE)
             beta = beta * weight
             q = np.where(depth >= RR_START, np.minimum(beta.max(axis=1), 0.95), 1.0)
             survive = valid & (beta.max(axis=1) > 0) & (_draw_rr(rng, len(lane)) < q)
             beta = beta / np.where(q > 0, q, 1.0)[:, None]
-            dvcm, dvc = self._scatter_update(dvcm, dvc, wo, wi, ng, ns, pdf, delta)
+            dvcm, dvc = self._scatter_update(dvcm, dvc, wo, wi, ng, ns, pdf, delta, color)
             sel = np.nonzero(survive)[0]
             lane, beta, depth = lane[sel], beta[sel], depth[sel]
             dvcm, dvc = dvcm[sel], dvc[sel]
@@ -516,7 +524,7 @@ class BidirTracer:
 
 
 class _LightVertices:
-    """Structure of arrays of the diffuse light vertices, slot [path, depth - 1]."""
+    """Structure of arrays of the non-delta light vertices, slot [path, depth - 1]."""
 
     def __init__(self, n, max_vertices):
         V = max(max_vertices, 1)
@@ -524,7 +532,7 @@ class _LightVertices:
         self.p = np.empty((n, V, 3))         # position
         self.ng = np.empty((n, V, 3))        # geometric normal
         self.ns = np.empty((n, V, 3))        # shading normal
-        self.color = np.empty((n, V, 3))     # diffuse albedo
+        self.color = np.empty((n, V, 5))     # material record (rgb, kind, alpha)
         self.wo = np.empty((n, V, 3))        # towards the previous light vertex
         self.beta = np.empty((n, V, 3))      # flux arriving at the vertex
         self.dvcm = np.empty((n, V))         # MIS quantities at arrival

@@ -22,10 +22,14 @@ Decisions (each also visible as a warning to the user when it applies):
   different picture.  Depth of field is ignored (pinhole), with a warning.
   The viewport passes a camera of its own (``camera=``).
 - Materials: Diffuse BSDF -> DIFFUSE(color); Glossy BSDF -> MIRROR(color)
-  (roughness > 0 warned, rendered as a perfect mirror); Glass BSDF ->
-  GLASS(color, IOR) (roughness > 0 warned, smooth); Principled BSDF:
-  Transmission Weight > 0.5 -> GLASS(base color, IOR), Metallic > 0.5 ->
-  MIRROR(base color), else DIFFUSE(base color).  Linked (textured) inputs use
+  at roughness < MIN_ROUGHNESS, else GLOSSY(color, roughness): single-scattering
+  GGX, the colour a plain multiplier as in Cycles' Glossy BSDF (Beckmann and
+  Ashikhmin-Shirley warned, rendered as GGX; Multiscatter GGX warned, rendered
+  single-scattering); Glass BSDF -> GLASS(color, IOR) (roughness > 0 warned,
+  smooth); Principled BSDF: Transmission Weight > 0.5 -> GLASS(base color, IOR),
+  Metallic > 0.5 -> MIRROR / GLOSSY(base color, roughness) as the Glossy BSDF
+  (Cycles' F82-tint Fresnel of the metal is not modelled: the base colour is
+  the reflectance at every angle), else DIFFUSE(base color).  Linked (textured) inputs use
   the socket's own value, with a warning.  Anything else: warning + gray 0.8.
 - World: Background (or Emission) into the active World Output, with an
   optional Environment Texture fed by an optional Mapping node.  The
@@ -47,7 +51,7 @@ import numpy as np
 import bpy
 
 from .environment import clamp_negative_texels
-from .scene_data import (DIFFUSE, GLASS, MIRROR, CameraData, EnvironmentData, Materials,
+from .scene_data import (DIFFUSE, GLASS, GLOSSY, MIRROR, CameraData, EnvironmentData, Materials,
                          SceneData, SceneError)
 
 # Curve, surface, text and metaball objects appear in ``object_instances``
@@ -56,6 +60,7 @@ from .scene_data import (DIFFUSE, GLASS, MIRROR, CameraData, EnvironmentData, Ma
 UNSUPPORTED_GEOMETRY = {"CURVES": "hair curves", "POINTCLOUD": "point cloud", "VOLUME": "volume"}
 DEFAULT_GRAY = (0.8, 0.8, 0.8)
 DEFAULT_IOR = 1.45
+MIN_ROUGHNESS = 0.01     # below: alpha < 1e-4, a perfect mirror (GGX would be a spike)
 
 
 class ExportCancelled(Exception):
@@ -125,12 +130,14 @@ class _MaterialTable:
         self.kind: List[int] = []
         self.color: List[Tuple[float, float, float]] = []
         self.ior: List[float] = []
+        self.roughness: List[float] = []
         self.names: List[str] = []
         self._index: Dict[object, int] = {}
 
-    def _add(self, key, name, kind, color, ior):
+    def _add(self, key, name, kind, color, ior, roughness=0.0):
         self._index[key] = len(self.kind)
         self.kind.append(int(kind))
+        self.roughness.append(float(roughness))
         self.color.append(tuple(float(c) for c in np.clip(color, 0.0, None)))
         self.ior.append(float(ior))
         self.names.append(name)
@@ -147,8 +154,8 @@ class _MaterialTable:
             return self.default()
         key = material.name_full
         if key not in self._index:
-            kind, color, ior = self._convert(material)
-            self._add(key, material.name, kind, color, ior)
+            kind, color, ior, *rough = self._convert(material)
+            self._add(key, material.name, kind, color, ior, *rough)
         return self._index[key]
 
     def _socket_value(self, mat, node, name):
@@ -175,11 +182,7 @@ class _MaterialTable:
         if node.type == "BSDF_DIFFUSE":
             return DIFFUSE, self._socket_value(mat, node, "Color"), DEFAULT_IOR
         if node.type == "BSDF_GLOSSY":
-            rough = self._socket_value(mat, node, "Roughness")
-            if rough > 0.0:
-                self.warn.add(f"Material '{mat.name}': Glossy BSDF '{node.name}' has roughness "
-                              f"{rough:.3g}; rendered as a perfect mirror")
-            return MIRROR, self._socket_value(mat, node, "Color"), DEFAULT_IOR
+            return self._metal(mat, node, self._socket_value(mat, node, "Color"))
         if node.type == "BSDF_GLASS":
             rough = self._socket_value(mat, node, "Roughness")
             if rough > 0.0:
@@ -192,18 +195,33 @@ class _MaterialTable:
             if self._socket_value(mat, node, "Transmission Weight") > 0.5:
                 return GLASS, base, self._socket_value(mat, node, "IOR")
             if self._socket_value(mat, node, "Metallic") > 0.5:
-                return MIRROR, base, DEFAULT_IOR
+                return self._metal(mat, node, base)
             return DIFFUSE, base, DEFAULT_IOR
         self.warn.add(f"Material '{mat.name}': node '{node.name}' ({node.bl_idname}) is not "
                       f"supported; using gray diffuse 0.8")
         return gray
+
+    def _metal(self, mat, node, color):
+        """MIRROR or GLOSSY (GGX) for a Glossy BSDF or a metallic Principled BSDF."""
+        rough = float(np.clip(np.nan_to_num(self._socket_value(mat, node, "Roughness")), 0, 1))
+        if rough < MIN_ROUGHNESS:
+            return MIRROR, color, DEFAULT_IOR
+        dist = getattr(node, "distribution", "GGX")
+        if dist == "MULTI_GGX":
+            self.warn.add(f"Material '{mat.name}': '{node.name}' uses Multiscatter GGX; "
+                          f"Planelight renders single-scattering GGX (darker at high roughness)")
+        elif dist != "GGX":
+            self.warn.add(f"Material '{mat.name}': '{node.name}' uses the {dist} distribution; "
+                          f"rendered as single-scattering GGX")
+        return GLOSSY, color, DEFAULT_IOR, rough
 
     def build(self) -> Materials:
         if not self.kind:
             return Materials.default_gray()
         return Materials(kind=np.array(self.kind, np.int32),
                          color=np.array(self.color, np.float64).reshape(-1, 3),
-                         ior=np.array(self.ior, np.float64), names=list(self.names))
+                         ior=np.array(self.ior, np.float64), names=list(self.names),
+                         roughness=np.array(self.roughness, np.float64))
 
 
 # ---------------------------------------------------------------------------

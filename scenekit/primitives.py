@@ -201,11 +201,13 @@ KINDS = {
 }
 
 
-def material(name, kind="DIFFUSE", color=(0.8, 0.8, 0.8), **inputs):
+def material(name, kind="DIFFUSE", color=(0.8, 0.8, 0.8), distribution=None, **inputs):
     """A node material whose surface is a single BSDF node: ``kind`` is a key
     of ``KINDS`` (MIRROR = Glossy with roughness 0) or a shader node idname;
     ``color`` goes to its Color (Principled: Base Color) input if it has one,
-    ``inputs`` to the inputs of those names.  The viewport colour is ``color``."""
+    ``inputs`` to the inputs of those names; ``distribution`` (e.g. 'GGX',
+    'MULTI_GGX') sets the node's microfacet distribution.  The viewport colour
+    is ``color``."""
     idname, defaults = KINDS.get(kind, (kind, {}))
     mat = bpy.data.materials.new(name)
     nt = node_tree(mat)
@@ -218,6 +220,8 @@ def material(name, kind="DIFFUSE", color=(0.8, 0.8, 0.8), **inputs):
         bsdf.inputs[col].default_value = (*color, 1.0)
     for k, v in {**defaults, **inputs}.items():
         bsdf.inputs[k].default_value = v
+    if distribution is not None:
+        bsdf.distribution = distribution
     nt.links.new(bsdf.outputs[0], out.inputs["Surface"])
     mat.diffuse_color = (*color, 1.0)
     return mat

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from engine.scene_data import (CameraData, EnvironmentData, Materials, SceneData,
-                               DIFFUSE, MIRROR, GLASS)
+                               DIFFUSE, MIRROR, GLASS, GLOSSY)
 
 
 def look_at(eye, target, up=(0, 0, 1), fov_deg=40.0, width=32, height=24):
@@ -104,11 +104,12 @@ def assemble(parts, camera, environment=None, materials=None):
 
 
 def materials(*entries):
-    """entries: (kind, (r, g, b), ior)."""
+    """entries: (kind, (r, g, b), ior[, roughness])."""
     return Materials(kind=np.array([e[0] for e in entries], np.int32),
                      color=np.array([e[1] for e in entries], float),
                      ior=np.array([e[2] if len(e) > 2 else 1.5 for e in entries], float),
-                     names=[f"m{k}" for k in range(len(entries))])
+                     names=[f"m{k}" for k in range(len(entries))],
+                     roughness=np.array([e[3] if len(e) > 3 else 0.0 for e in entries], float))
 
 
 def furnace_scene(albedo=0.8, width=24, height=18):
@@ -221,4 +222,16 @@ def scene_under_water(width=24, height=18, ior=1.33):
     mats = materials((DIFFUSE, (0.8, 0.8, 0.8)), (GLASS, (1.0, 1.0, 1.0), ior))
     V, F, N = quad(center=(0, 0, 0.02), size=3.6)
     parts = [(V, F, N, 0), (*box((-2, -2, 0), (2, 2, 1.6)), 1)]
+    return assemble(parts, cam, EnvironmentData(image=_soft_sky()), mats)
+
+
+def scene_rough_metal(width=24, height=18, roughness=0.4):
+    """A GGX (GLOSSY) sphere on a diffuse ground beside a diffuse box, under a
+    soft sky: glossy vertices seen directly, via the ground and seen by it."""
+    cam = look_at((0, -4, 1.6), (0, 0, 0.6), fov_deg=40, width=width, height=height)
+    mats = materials((DIFFUSE, (0.7, 0.7, 0.7)), (GLOSSY, (0.9, 0.7, 0.5), 1.5, roughness),
+                     (DIFFUSE, (0.8, 0.2, 0.2)))
+    V, F, N = _ground()
+    parts = [(V, F, N, 0), (*uv_sphere((0, 0, 0.7), 0.7, 32, 16), 1),
+             (*box((0.9, 0.5, 0), (1.5, 1.1, 0.6)), 2)]
     return assemble(parts, cam, EnvironmentData(image=_soft_sky()), mats)

@@ -288,8 +288,8 @@ def test_material_mapping(pl):
         ("Glass", S.material("Glass", "GLASS", (1, 1, 1), IOR=1.5, Roughness=0.0), GLASS,
          (1, 1, 1), 1.5),
         ("PDiff", S.material("PDiff", "PRINCIPLED", (0.3, 0.3, 0.1)), DIFFUSE, (0.3, 0.3, 0.1), None),
-        ("PMetal", S.material("PMetal", "PRINCIPLED", (0.9, 0.5, 0.2), Metallic=1.0), MIRROR,
-         (0.9, 0.5, 0.2), None),
+        ("PMetal", S.material("PMetal", "PRINCIPLED", (0.9, 0.5, 0.2), Metallic=1.0,
+                              Roughness=0.0), MIRROR, (0.9, 0.5, 0.2), None),
         ("PGlass", S.material("PGlass", "PRINCIPLED", (1, 1, 1), **{"Transmission Weight": 1.0,
                                                                      "IOR": 1.33}),
          GLASS, (1, 1, 1), 1.33),
@@ -324,13 +324,31 @@ def test_material_mapping(pl):
     assert "'EmptyTree'" in text
 
 
-def test_rough_glossy_warns_and_is_a_mirror(pl):
-    from planelight.engine.scene_data import MIRROR
+def test_rough_glossy_and_metal_are_ggx(pl):
+    from planelight.engine.scene_data import GLOSSY, MIRROR
     scene = basic_scene()
-    S.assign(S.add_cube(scene), S.material("Rough", "GLOSSY", Roughness=0.3))
+    cases = [("Rough", S.material("Rough", "GLOSSY", (0.9, 0.6, 0.3), Roughness=0.3,
+                                  distribution="GGX"), GLOSSY, 0.3),
+             ("Multi", S.material("Multi", "GLOSSY", Roughness=0.5, distribution="MULTI_GGX"),
+              GLOSSY, 0.5),
+             ("Beck", S.material("Beck", "GLOSSY", Roughness=0.5, distribution="BECKMANN"),
+              GLOSSY, 0.5),
+             ("Sharp", S.material("Sharp", "GLOSSY", Roughness=0.005), MIRROR, 0.0),
+             ("PRough", S.material("PRough", "PRINCIPLED", (0.9, 0.5, 0.2), Metallic=1.0,
+                                   Roughness=0.4, distribution="GGX"), GLOSSY, 0.4)]
+    for i, (name, mat, _, _) in enumerate(cases):
+        S.assign(S.add_cube(scene, "Ob" + name, location=(3 * i, 0, 0), size=0.5), mat)
     d = export(scene)
-    assert d.materials.kind[d.materials.names.index("Rough")] == MIRROR
-    assert any("Rough" in w and "roughness" in w for w in d.warnings)
+    m = d.materials
+    for name, _, kind, rough in cases:
+        k = m.names.index(name)
+        assert m.kind[k] == kind, name
+        assert m.roughness[k] == pytest.approx(rough, abs=1e-6), name
+    assert np.allclose(m.color[m.names.index("Rough")], (0.9, 0.6, 0.3), atol=1e-6)
+    text = "\n".join(d.warnings)
+    assert "'Multi'" in text and "Multiscatter GGX" in text
+    assert "'Beck'" in text and "BECKMANN" in text
+    assert "'Rough'" not in text and "'PRough'" not in text and "'Sharp'" not in text
 
 
 def test_lamps_are_warned_about(pl):
