@@ -61,6 +61,9 @@ class Accel:
         bad = ~np.isfinite(ns).all(axis=2) | (np.linalg.norm(ns, axis=2) < 1e-12)
         ns = np.where(bad[:, :, None], self.ng[:, None, :], ns)
         self.ns = ns
+        uvs = getattr(scene, "uvs", None)
+        self.uvs = (np.asarray(uvs, np.float64)[keep] if uvs is not None and len(uvs) == len(keep)
+                    else None)                                 # (T, 3, 2) per corner
         self.material = np.asarray(scene.material, np.int64)[keep]
         self.object_id = np.asarray(scene.object_id, np.int64)[keep]
         self.num_prims = len(F)
@@ -152,6 +155,17 @@ class Accel:
         ng = self.ng[prim]
         ns = np.where(ln > 1e-12, ns / np.maximum(ln, 1e-300), ng)
         return p, ng, ns, self.material[prim]
+
+    def uv(self, h: Hits, idx=None) -> np.ndarray:
+        """(n, 2) UV at the hits, interpolated from the corners by the barycentrics
+        (zeros when the scene has no UVs)."""
+        prim = h.prim if idx is None else h.prim[idx]
+        if self.uvs is None:
+            return np.zeros((len(prim), 2))
+        u = (h.u if idx is None else h.u[idx])[:, None]
+        v = (h.v if idx is None else h.v[idx])[:, None]
+        c = self.uvs[prim]
+        return (1.0 - u - v) * c[:, 0] + u * c[:, 1] + v * c[:, 2]
 
     def spawn(self, p: np.ndarray, ng: np.ndarray, d: np.ndarray) -> np.ndarray:
         """Ray origin just off the surface on the side that d leaves towards."""

@@ -60,6 +60,7 @@ import numpy as np
 
 from . import bsdf, plane
 from .path_tracer import RR_START
+from .texture import surface_color
 from .scene_data import NON_DELTA
 
 LUMA = np.array([0.2126, 0.7152, 0.0722])
@@ -205,6 +206,13 @@ class BidirTracer:
         self.cos_x_in_weights = True           # |cos theta_x| in the first light vertex's density
         self._totals = dict(paths=0, reached_camera=0)
 
+    def _records(self, mid, h, idx):
+        """Material records at the hits, with the textured colours."""
+        rec = self.mat_rec[mid]
+        if self.ctx.textures:
+            rec[:, :3] = surface_color(self.ctx, mid, self.ctx.accel.uv(h, idx))
+        return rec
+
     # -- MIS helpers -----------------------------------------------------------
     def _mis(self, x):
         """A pdf ratio raised to the heuristic's exponent (1: balance, 2: power)."""
@@ -268,7 +276,7 @@ class BidirTracer:
             dist = h.t[idx]
             p, ng, ns, mid = accel.surface(h, idx)
             prim = h.prim[idx]
-            kind, color = ctx.mat_kind[mid], self.mat_rec[mid]
+            kind, color = ctx.mat_kind[mid], self._records(mid, h, idx)
             wo = -d
             # 2. Arrive at x: area measure (the first vertex has no distance term).
             cos_in = np.maximum(np.abs(bsdf.dot(ng, d)), _TINY)
@@ -399,7 +407,7 @@ class BidirTracer:
             dist = h.t[idx]
             p, ng, ns, mid = accel.surface(h, idx)
             prim = h.prim[idx]
-            kind, color = ctx.mat_kind[mid], self.mat_rec[mid]
+            kind, color = ctx.mat_kind[mid], self._records(mid, h, idx)
             wo = -d
             cos_in = np.maximum(np.abs(bsdf.dot(ng, d)), _TINY)
             if cam.orthographic:

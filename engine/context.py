@@ -43,6 +43,11 @@ class RenderContext:
         self.mat_alpha = np.clip(rough, 0.0, 1.0) ** 2
         self.mat_alpha = np.where(self.mat_kind == GLOSSY, np.maximum(self.mat_alpha, 1e-4), self.mat_alpha)
         self.warnings = list(self.accel.warnings) + list(self.env.warnings)
+        from .texture import Texture
+        self.textures = [Texture(t) for t in getattr(scene, "textures", []) or []]
+        tex = mats.texture if mats.texture is not None else np.full(len(self.mat_kind), -1)
+        tex = np.asarray(tex, np.int64)
+        self.mat_texture = np.where((tex >= 0) & (tex < len(self.textures)), tex, -1)
         self.env_sampler = self.env.sampler("LUMINANCE")
         self.check_cancel()
         inside = self._camera_enclosed()

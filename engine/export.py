@@ -51,6 +51,7 @@ import numpy as np
 import bpy
 
 from .environment import clamp_negative_texels
+from .texture import TextureData
 from .scene_data import (DIFFUSE, GLASS, GLOSSY, MIRROR, CameraData, EnvironmentData, Materials,
                          SceneData, SceneError)
 
@@ -131,11 +132,20 @@ class _MaterialTable:
         self.color: List[Tuple[float, float, float]] = []
         self.ior: List[float] = []
         self.roughness: List[float] = []
+        self.texture: List[int] = []
         self.names: List[str] = []
         self._index: Dict[object, int] = {}
+        self.textures: List[TextureData] = []          # core texture records
+        self._tex_index: Dict[tuple, int] = {}
+        self.uv_name: Dict[int, Optional[str]] = {}    # material index -> UV map it names
+        self._pending_tex = -1
+        self._pending_uv: Optional[str] = None
 
     def _add(self, key, name, kind, color, ior, roughness=0.0):
         self._index[key] = len(self.kind)
+        self.uv_name[len(self.kind)] = self._pending_uv
+        self.texture.append(self._pending_tex)
+        self._pending_tex, self._pending_uv = -1, None
         self.kind.append(int(kind))
         self.roughness.append(float(roughness))
         self.color.append(tuple(float(c) for c in np.clip(color, 0.0, None)))
@@ -157,6 +167,82 @@ class _MaterialTable:
             kind, color, ior, *rough = self._convert(material)
             self._add(key, material.name, kind, color, ior, *rough)
         return self._index[key]
+
+    def _color_value(self, mat, node, name):
+        """The colour input ``name``: an Image Texture feeding it becomes the
+        material's texture (``_pending_tex``); otherwise the socket's value."""
+        sock = node.inputs[name]
+        src = _upstream(sock)
+        if sock.is_linked and src is not None and src.type == "TEX_IMAGE":
+            tid, uv_name = self._texture(mat, src, sock)
+            if tid >= 0:
+                self._pending_tex, self._pending_uv = tid, uv_name
+                return np.array(sock.default_value[:3], dtype=np.float64)
+            v = sock.default_value
+            return np.array(v[:3], dtype=np.float64)
+        return self._socket_value(mat, node, name)
+
+    def _texture(self, mat, node, sock) -> Tuple[int, Optional[str]]:
+        """(texture index or -1, UV map name or None) for an Image Texture node."""
+        where = f"Material '{mat.name}'"
+        link = sock.links[0]
+        if link.from_socket.name != "Color":
+            self.warn.add(f"{where}: the '{link.from_socket.name}' output of Image Texture "
+                          f"'{node.name}' is used as a colour; Planelight uses the input's own "
+                          f"value instead")
+            return -1, None
+        img = node.image
+        if img is None:
+            self.warn.add(f"{where}: Image Texture '{node.name}' has no image; using the "
+                          f"input's own value")
+            return -1, None
+        if node.projection != "FLAT":
+            self.warn.add(f"{where}: Image Texture '{node.name}' projection {node.projection} "
+                          f"is read as Flat")
+        # The coordinates: [Mapping <-] (UV Map | Texture Coordinate.UV) or the default UV.
+        mapping = np.eye(3, 4)
+        uv_name = None
+        vec = node.inputs["Vector"]
+        up = _upstream(vec) if vec.is_linked else None
+        if up is not None and up.type == "MAPPING":
+            mapping = uv_mapping_matrix(up, self.warn, where)
+            inner = up.inputs["Vector"]
+            up = _upstream(inner) if inner.is_linked else None
+            if up is None:
+                self.warn.add(f"{where}: Mapping node feeding '{node.name}' has no vector "
+                              f"input; using the UV map")
+        if up is not None:
+            if up.type == "UVMAP":
+                uv_name = up.uv_map or None
+            elif up.type == "TEX_COORD":
+                for o in up.outputs:
+                    if o.is_linked and o.name != "UV":
+                        self.warn.add(f"{where}: Texture Coordinate output '{o.name}' is not "
+                                      f"supported; using UV")
+            elif up.type != "MAPPING":
+                self.warn.add(f"{where}: node '{up.name}' ({up.bl_idname}) as texture "
+                              f"coordinates is not supported; using the UV map")
+        key = (img.name_full, node.interpolation, node.extension, mapping.tobytes())
+        if key in self._tex_index:
+            return self._tex_index[key], uv_name
+        data = read_texture(img, self.warn, where)
+        if data is None:
+            return -1, None
+        interp = node.interpolation
+        if interp not in ("Closest", "Linear"):
+            self.warn.add(f"{where}: Image Texture '{node.name}' interpolation {interp} is "
+                          f"rendered as Linear")
+            interp = "Linear"
+        ext = node.extension
+        if ext not in ("REPEAT", "EXTEND", "CLIP"):
+            self.warn.add(f"{where}: Image Texture '{node.name}' extension {ext} is rendered "
+                          f"as Repeat")
+            ext = "REPEAT"
+        texels, srgb = data
+        self.textures.append(TextureData(texels=texels, interpolation=interp, extension=ext,
+                                         srgb_encoded=srgb, mapping=mapping, name=img.name))
+        self._tex_index[key] = len(self.textures) - 1
+        return len(self.textures) - 1, uv_name
 
     def _socket_value(self, mat, node, name):
         sock = node.inputs[name]
@@ -180,9 +266,9 @@ class _MaterialTable:
                           f"surface; using gray diffuse 0.8")
             return gray
         if node.type == "BSDF_DIFFUSE":
-            return DIFFUSE, self._socket_value(mat, node, "Color"), DEFAULT_IOR
+            return DIFFUSE, self._color_value(mat, node, "Color"), DEFAULT_IOR
         if node.type == "BSDF_GLOSSY":
-            return self._metal(mat, node, self._socket_value(mat, node, "Color"))
+            return self._metal(mat, node, self._color_value(mat, node, "Color"))
         if node.type == "BSDF_GLASS":
             rough = self._socket_value(mat, node, "Roughness")
             if rough > 0.0:
@@ -191,7 +277,7 @@ class _MaterialTable:
             return (GLASS, self._socket_value(mat, node, "Color"),
                     self._socket_value(mat, node, "IOR"))
         if node.type == "BSDF_PRINCIPLED":
-            base = self._socket_value(mat, node, "Base Color")
+            base = self._color_value(mat, node, "Base Color")
             if self._socket_value(mat, node, "Transmission Weight") > 0.5:
                 return GLASS, base, self._socket_value(mat, node, "IOR")
             if self._socket_value(mat, node, "Metallic") > 0.5:
@@ -221,16 +307,35 @@ class _MaterialTable:
         return Materials(kind=np.array(self.kind, np.int32),
                          color=np.array(self.color, np.float64).reshape(-1, 3),
                          ior=np.array(self.ior, np.float64), names=list(self.names),
-                         roughness=np.array(self.roughness, np.float64))
+                         roughness=np.array(self.roughness, np.float64),
+                         texture=np.array(self.texture, np.int32))
 
 
 # ---------------------------------------------------------------------------
 # meshes
 
-def _read_mesh(obj):
+def _read_uvs(mesh, loops, uv_name):
+    """(T, 3, 2) float32 corner UVs of the named (else the render-active) UV map, or None."""
+    layers = mesh.uv_layers
+    if not len(layers):
+        return None
+    layer = layers.get(uv_name) if uv_name else None
+    if layer is None:
+        layer = next((l for l in layers if l.active_render), layers[0])
+    uv = np.empty(len(mesh.loops) * 2, np.float32)
+    if hasattr(layer, "uv"):                            # Blender 3.5+
+        layer.uv.foreach_get("vector", uv)
+    else:
+        layer.data.foreach_get("uv", uv)
+    return uv.reshape(-1, 2)[loops].reshape(-1, 3, 2)
+
+
+def _read_mesh(obj, uv_name=None, want_uv=False):
     """Local-space arrays of an evaluated object, or None if it has no triangles.
 
-    Returns (co (V,3) f64, tris (T,3) i32, normals (T,3,3) f64, slot (T,) i32).
+    Returns (co (V,3) f64, tris (T,3) i32, normals (T,3,3) f64, slot (T,) i32,
+    uvs (T,3,2) f32 or None).  UVs are read when ``want_uv``: the map named
+    ``uv_name`` if the mesh has it, else the render-active one.
     """
     try:
         mesh = obj.to_mesh()
@@ -249,9 +354,10 @@ def _read_mesh(obj):
         mesh.loop_triangles.foreach_get("vertices", tris)
         slot = np.empty(nt, np.int32)
         mesh.loop_triangles.foreach_get("material_index", slot)
+        loops = np.empty(nt * 3, np.int32)
+        mesh.loop_triangles.foreach_get("loops", loops)
+        uvs = _read_uvs(mesh, loops, uv_name) if want_uv else None
         if hasattr(mesh, "corner_normals"):          # Blender 4.1+
-            loops = np.empty(nt * 3, np.int32)
-            mesh.loop_triangles.foreach_get("loops", loops)
             cn = np.empty(len(mesh.corner_normals) * 3, np.float32)
             mesh.corner_normals.foreach_get("vector", cn)
             nrm = cn.reshape(-1, 3)[loops]
@@ -259,13 +365,13 @@ def _read_mesh(obj):
             nrm = np.empty(nt * 9, np.float32)
             mesh.loop_triangles.foreach_get("split_normals", nrm)
         return (co.reshape(-1, 3).astype(np.float64), tris.reshape(-1, 3),
-                nrm.reshape(-1, 3, 3).astype(np.float64), slot)
+                nrm.reshape(-1, 3, 3).astype(np.float64), slot, uvs)
     finally:
         obj.to_mesh_clear()
 
 
 def _to_world(local, m: np.ndarray):
-    co, tris, nrm, slot = local
+    co, tris, nrm, slot, uvs = local
     lin, t = m[:3, :3], m[:3, 3]
     with np.errstate(all="ignore"):
         wco = co @ lin.T + t
@@ -277,7 +383,8 @@ def _to_world(local, m: np.ndarray):
     if np.linalg.det(lin) < 0.0:                         # mirrored: keep winding vs normals
         tris = tris[:, [0, 2, 1]]
         wn = wn[:, [0, 2, 1]]
-    return wco, tris, wn, slot
+        uvs = uvs[:, [0, 2, 1]] if uvs is not None else None
+    return wco, tris, wn, slot, uvs
 
 
 def _clean_triangles(co, tris, nrm):
@@ -389,6 +496,89 @@ def read_image(image, warn: _Warnings) -> Optional[np.ndarray]:
     if msg:
         warn.add(f"Environment image {label}: {msg}")
     return np.ascontiguousarray(rgb[::-1])                # bottom-up -> row 0 at the top
+
+
+def read_texture(image, warn: _Warnings, where: str):
+    """(texels (h, w, 4) float32 row 0 at the bottom, srgb_encoded) of a surface
+    image, or None (warned) if it cannot be read.
+
+    8-bit images in an sRGB colour space keep their encoded values: the lookup
+    interpolates them and decodes afterwards, as Cycles does.  Float images are
+    scene-linear as stored; Non-Color and linear spaces are used as stored."""
+    path = bpy.path.abspath(image.filepath) if image.filepath else ""
+    label = f"'{image.name}'" + (f" ({path})" if path else "")
+    try:
+        w, h = image.size
+        n = len(image.pixels) if w * h > 0 else 0
+    except (RuntimeError, ReferenceError):
+        w = h = n = 0
+    if w * h == 0 or n == 0:
+        warn.add(f"{where}: image {label} could not be loaded (missing or unreadable file); "
+                 f"using the input's own value")
+        return None
+    px = np.empty(n, np.float32)
+    image.pixels.foreach_get(px)
+    ch = n // (w * h)
+    px = px.reshape(h, w, ch)
+    rgba = np.ones((h, w, 4), np.float32)
+    if ch >= 3:
+        rgba[..., :3] = px[..., :3]
+    else:
+        rgba[..., :3] = px[..., :1]
+    alpha_mode = getattr(image, "alpha_mode", "STRAIGHT")
+    if ch == 4 and alpha_mode in ("STRAIGHT", "PREMUL"):
+        rgba[..., 3] = px[..., 3]
+        if alpha_mode == "PREMUL":            # the lookup premultiplies: store straight
+            a = rgba[..., 3:4]
+            rgba[..., :3] = np.where(a > 0, rgba[..., :3] / np.where(a > 0, a, 1), 0)
+    space = image.colorspace_settings.name
+    srgb = False
+    if not image.is_float:
+        if space.lower().startswith("srgb"):
+            srgb = True
+        elif space not in ("Non-Color", "Linear Rec.709", "Linear", "Raw"):
+            warn.add(f"{where}: image {label}: color space '{space}' is read as sRGB")
+            srgb = True
+    bad = ~np.isfinite(rgba).all(axis=2)
+    if bad.any():
+        warn.add(f"{where}: image {label}: {int(bad.sum())} NaN/Inf texel(s) are treated as "
+                 f"black")
+        rgba = np.nan_to_num(rgba, nan=0.0, posinf=0.0, neginf=0.0)
+    return np.ascontiguousarray(rgba), srgb
+
+
+def uv_mapping_matrix(node, warn: _Warnings, where: str) -> np.ndarray:
+    """3x4 affine matrix of a Mapping node on a texture coordinate (u, v, 0)
+    (Cycles' svm_mapping): POINT = T + R S p, TEXTURE = S^-1 R^-1 (p - T),
+    VECTOR = R S p; NORMAL (normalised) is warned about and read as VECTOR."""
+    def val(name, default):
+        sk = node.inputs.get(name)
+        if sk is None:
+            return np.array(default, np.float64)
+        if sk.is_linked:
+            warn.add(f"{where}: input '{name}' of Mapping node '{node.name}' is linked; "
+                     f"using its own value")
+        return np.array(sk.default_value[:3], dtype=np.float64)
+
+    vtype = node.vector_type
+    R = _euler_xyz(*val("Rotation", (0, 0, 0)))
+    S = np.diag(val("Scale", (1, 1, 1)))
+    T = val("Location", (0, 0, 0))
+    M = np.zeros((3, 4))
+    with np.errstate(all="ignore"):
+        if vtype == "POINT":
+            M[:, :3], M[:, 3] = R @ S, T
+        elif vtype == "TEXTURE":
+            A = np.diag(1.0 / np.where(np.diag(S) == 0, np.inf, np.diag(S))) @ R.T
+            M[:, :3], M[:, 3] = A, -A @ T
+        else:
+            if vtype == "NORMAL":
+                warn.add(f"{where}: Mapping node '{node.name}' of type Normal is read as Vector")
+            M[:, :3] = R @ S
+    if not np.isfinite(M).all():
+        warn.add(f"{where}: Mapping node '{node.name}' has a zero scale; ignored")
+        return np.eye(3, 4)
+    return M
 
 
 def _euler_xyz(rx, ry, rz) -> np.ndarray:
@@ -553,6 +743,7 @@ def export_scene(depsgraph, scene=None, cancel: Optional[Callable[[], bool]] = N
     verts: List[np.ndarray] = []
     tris: List[np.ndarray] = []
     norms: List[np.ndarray] = []
+    uv_parts: List[Optional[np.ndarray]] = []
     mat_ids: List[np.ndarray] = []
     obj_ids: List[np.ndarray] = []
     names: List[str] = []
@@ -588,16 +779,26 @@ def export_scene(depsgraph, scene=None, cancel: Optional[Callable[[], bool]] = N
         # is stable while the depsgraph is being iterated.
         key = (obj.name_full, obj.data.as_pointer())
         if key not in cache:
-            local = _read_mesh(obj)
             slots = [s.material for s in obj.material_slots]
-            cache[key] = None if local is None else (local, [mats.index(m) for m in slots])
+            slot_ids = [mats.index(m) for m in slots]
+            textured = [i for i in slot_ids if mats.texture[i] >= 0]
+            names_uv = {mats.uv_name[i] for i in textured}
+            uv_name = next((nm for nm in (mats.uv_name[i] for i in textured) if nm), None)
+            if len(names_uv) > 1:
+                warn.add(f"Object '{obj.name}': its materials name different UV maps; "
+                         f"Planelight uses '{uv_name}' for all of them")
+            local = _read_mesh(obj, uv_name, want_uv=True)   # UVs even untextured: the viewport reuses the BVH
+            if local is not None and textured and local[4] is None:
+                warn.add(f"Object '{obj.name}' has an image texture but no UV map; "
+                         f"its texture is looked up at UV (0, 0)")
+            cache[key] = None if local is None else (local, slot_ids)
         entry = cache[key]
         if entry is None:
             continue
         local, slot_mats = entry
         if cancel is not None and cancel():         # a big mesh: Esc between stages
             raise ExportCancelled()
-        co, t, n, slot = _to_world(local, _matrix_np(inst.matrix_world))
+        co, t, n, slot, uv = _to_world(local, _matrix_np(inst.matrix_world))
         if cancel is not None and cancel():
             raise ExportCancelled()
         keep, bad_f, bad_d, n = _clean_triangles(co, t, n)
@@ -606,6 +807,7 @@ def export_scene(depsgraph, scene=None, cancel: Optional[Callable[[], bool]] = N
         if not keep.any():
             continue
         t, n, slot = t[keep], n[keep], slot[keep]
+        uv = uv[keep] if uv is not None else None
         if slot_mats:
             lut = np.array(slot_mats, np.int32)
             mid = lut[np.clip(slot, 0, len(lut) - 1)]
@@ -617,6 +819,7 @@ def export_scene(depsgraph, scene=None, cancel: Optional[Callable[[], bool]] = N
         verts.append(co.astype(np.float32))
         tris.append((t + n_vert).astype(np.int32))
         norms.append(n.astype(np.float32))
+        uv_parts.append(uv)
         mat_ids.append(mid)
         obj_ids.append(np.full(len(t), len(names), np.int32))
         names.append(name)
@@ -640,6 +843,10 @@ def export_scene(depsgraph, scene=None, cancel: Optional[Callable[[], bool]] = N
         vertices = np.concatenate(verts)
         triangles = np.concatenate(tris)
         normals = np.concatenate(norms)
+        uvs = None
+        if any(u is not None for u in uv_parts):
+            uvs = np.concatenate([u if u is not None else np.zeros((len(t_), 3, 2), np.float32)
+                                  for u, t_ in zip(uv_parts, tris)]).astype(np.float32)
         material = np.concatenate(mat_ids)
         object_id = np.concatenate(obj_ids)
     else:
@@ -647,9 +854,10 @@ def export_scene(depsgraph, scene=None, cancel: Optional[Callable[[], bool]] = N
         vertices = np.zeros((0, 3), np.float32)
         triangles = np.zeros((0, 3), np.int32)
         normals = np.zeros((0, 3, 3), np.float32)
+        uvs = None
         material = np.zeros(0, np.int32)
         object_id = np.zeros(0, np.int32)
     return SceneData(vertices=vertices, triangles=triangles, normals=normals,
                      material=material, object_id=object_id, object_names=names,
                      materials=mats.build(), camera=camera, environment=environment,
-                     warnings=warn.items)
+                     warnings=warn.items, uvs=uvs, textures=list(mats.textures))

@@ -20,6 +20,7 @@ import numpy as np
 
 from . import bsdf, plane
 from . import sampler as smp
+from .texture import surface_color
 from .path_tracer import RR_START
 from .scene_data import NON_DELTA
 
@@ -163,7 +164,7 @@ class LightTracer:
             p, ng, ns, mid = accel.surface(h, idx)
             prim = h.prim[idx]
             kind = ctx.mat_kind[mid]
-            color = ctx.mat_color[mid]
+            color = surface_color(ctx, mid, accel.uv(h, idx))
             wo = -d                                   # towards the light
 
             # 3. Connect non-delta (diffuse, glossy) vertices to the camera.

@@ -15,6 +15,7 @@ import numpy as np
 
 from . import bsdf
 from . import sampler as smp
+from .texture import surface_color
 from .scene_data import NON_DELTA
 
 RR_START = 3        # vertices before Russian roulette may end a path
@@ -74,7 +75,7 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
         p, ng, ns, mid = accel.surface(h, idx)
         prim = h.prim[idx]
         kind = ctx.mat_kind[mid]
-        color = ctx.mat_color[mid]
+        color = surface_color(ctx, mid, accel.uv(h, idx))
         wo = -d
 
         if first_diffuse_ends:

@@ -38,6 +38,7 @@ class Materials:
     ior: np.ndarray             # (M,) float64, used by GLASS
     names: List[str] = field(default_factory=list)
     roughness: Optional[np.ndarray] = None   # (M,) float64, used by GLOSSY (alpha = r^2)
+    texture: Optional[np.ndarray] = None     # (M,) int32 index into SceneData.textures, -1: color
 
     def roughness_or_zero(self) -> np.ndarray:
         if self.roughness is None:
@@ -95,6 +96,8 @@ class SceneData:
     camera: CameraData
     environment: EnvironmentData
     warnings: List[str] = field(default_factory=list)
+    uvs: Optional[np.ndarray] = None         # (T, 3, 2) float32 UV per corner (None: no UVs)
+    textures: list = field(default_factory=list)   # texture.TextureData, see Materials.texture
 
     @property
     def num_triangles(self) -> int:

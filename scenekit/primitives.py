@@ -141,6 +141,40 @@ def uv_sphere(scene, name, location=(0.0, 0.0, 0.0), radius=1.0, segments=32, ri
     return mesh(scene, name, verts, faces, material, smooth=smooth, location=location)
 
 
+def add_uvs(ob, projection="PLANAR", lo=(0.0, 0.0), hi=(1.0, 1.0), name="UVMap"):
+    """Give ``ob`` a UV map (render-active if it is the first): PLANAR maps the
+    local x, y bounds of the mesh onto [lo, hi]; SPHERE is a latitude-longitude
+    unwrap about the local origin (u from the azimuth, v = 0 at the bottom pole),
+    with the seam faces kept continuous."""
+    me = ob.data
+    layer = me.uv_layers.new(name=name)
+    co = np.array([v.co[:] for v in me.vertices], np.float64)
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    uv = np.zeros((len(me.loops), 2))
+    if projection == "PLANAR":
+        a, b = co[:, :2].min(axis=0), co[:, :2].max(axis=0)
+        per_vert = lo + (co[:, :2] - a) / np.maximum(b - a, 1e-12) * (hi - lo)
+        for lp in me.loops:
+            uv[lp.index] = per_vert[lp.vertex_index]
+    else:
+        r = np.linalg.norm(co, axis=1)
+        u = np.mod(0.5 + np.arctan2(co[:, 1], co[:, 0]) / (2 * np.pi), 1.0)
+        v = 0.5 + np.arcsin(np.clip(co[:, 2] / np.maximum(r, 1e-12), -1, 1)) / np.pi
+        for poly in me.polygons:
+            idx = list(poly.loop_indices)
+            vs = [me.loops[i].vertex_index for i in idx]
+            pole = [abs(abs(co[k, 2]) - r[k]) < 1e-9 * max(r[k], 1) for k in vs]
+            us = np.array([u[k] for k in vs])
+            if np.ptp(us[~np.array(pole)]) > 0.5:
+                us = np.where(us < 0.5, us + 1.0, us)
+            mid = us[~np.array(pole)].mean()
+            for i, k, uu, pl in zip(idx, vs, us, pole):
+                uv[i] = (mid if pl else uu, v[k])
+        uv = lo + uv * (hi - lo)
+    layer.uv.foreach_set("vector", uv.astype(np.float32).reshape(-1))
+    return layer
+
+
 def box(scene, name="Cube", location=(0.0, 0.0, 0.0), half=1.0, material=None, smooth=False,
         rotation_z=0.0):
     """A box of half extents ``half`` (a number or (hx, hy, hz)) centred at
@@ -225,6 +259,65 @@ def material(name, kind="DIFFUSE", color=(0.8, 0.8, 0.8), distribution=None, **i
     nt.links.new(bsdf.outputs[0], out.inputs["Surface"])
     mat.diffuse_color = (*color, 1.0)
     return mat
+
+
+def textured_material(name, image, kind="DIFFUSE", interpolation="Linear", extension="REPEAT",
+                      mapping=None, uv_map=None, **inputs):
+    """``material(kind)`` with an Image Texture on its colour input.  ``mapping``:
+    dict(vector_type=, Location=, Rotation=, Scale=) for a Mapping node fed by
+    Texture Coordinate UV (or by a UV Map node naming ``uv_map``)."""
+    mat = material(name, kind, **inputs)
+    nt = mat.node_tree
+    bsdf = next(n for n in nt.nodes if n.type.startswith("BSDF"))
+    tex = nt.nodes.new("ShaderNodeTexImage")
+    tex.location = (-550, 0)
+    tex.image = image
+    tex.interpolation = interpolation
+    tex.extension = extension
+    col = "Base Color" if bsdf.type == "BSDF_PRINCIPLED" else "Color"
+    nt.links.new(tex.outputs["Color"], bsdf.inputs[col])
+    src = None
+    if uv_map is not None:
+        uvn = nt.nodes.new("ShaderNodeUVMap")
+        uvn.uv_map = uv_map
+        src = uvn.outputs["UV"]
+    if mapping is not None:
+        mp = nt.nodes.new("ShaderNodeMapping")
+        mp.vector_type = mapping.get("vector_type", "POINT")
+        for k in ("Location", "Rotation", "Scale"):
+            if k in mapping:
+                mp.inputs[k].default_value = mapping[k]
+        if src is None:
+            src = nt.nodes.new("ShaderNodeTexCoord").outputs["UV"]
+        nt.links.new(src, mp.inputs["Vector"])
+        src = mp.outputs["Vector"]
+    if src is not None:
+        nt.links.new(src, tex.inputs["Vector"])
+    return mat
+
+
+def byte_image(name: str, rgb, colorspace: str = "sRGB", pack: bool = True):
+    """An 8-bit image from ``(h, w, 3)`` values in [0, 1] (stored as they are,
+    i.e. display-encoded for sRGB), row 0 the TOP row, saved as PNG into a
+    temporary folder and loaded back (a real file image), packed unless ``pack``
+    is False."""
+    import tempfile
+    rgb = np.clip(np.asarray(rgb, np.float32), 0, 1)
+    h, w = rgb.shape[:2]
+    img = bpy.data.images.new(name + "_src", w, h, alpha=True, float_buffer=False)
+    rgba = np.ones((h, w, 4), np.float32)
+    rgba[..., :3] = rgb[::-1]
+    img.pixels.foreach_set(rgba.reshape(-1))
+    path = os.path.join(tempfile.mkdtemp(prefix="pl_tex_"), name + ".png")
+    img.filepath_raw, img.file_format = path, "PNG"
+    img.save()
+    bpy.data.images.remove(img)
+    out = bpy.data.images.load(path)
+    out.name = name
+    out.colorspace_settings.name = colorspace
+    if pack:
+        out.pack()
+    return out
 
 
 def assign(ob, mat):

@@ -44,7 +44,7 @@ def test_shading_normals_check_rejects_the_non_adjoint_bsdf(monkeypatch):
     monkeypatch.setattr(light_mod.bsdf, "diffuse_eval",
                         lambda c, wo, wi, ng, ns, mode=0: real_eval(c, wo, wi, ng, ns, bsdf_mod.RADIANCE))
     monkeypatch.setattr(light_mod.bsdf, "sample",
-                        lambda *a: real_sample(*a[:7], bsdf_mod.RADIANCE))
+                        lambda *a, **k: real_sample(*a[:7], bsdf_mod.RADIANCE, **k))
     b = light_regions("scene_shading_normals")
     assert not agree(regions("scene_shading_normals", "PATH"), b)
 
@@ -58,8 +58,8 @@ def test_under_water_check_rejects_flux_scaled_by_eta_squared(monkeypatch):
     """A light tracer that scales flux at refraction the way radiance is scaled."""
     real = bsdf_mod.sample
 
-    def scaled(kind, color, ior, wo, ng, ns, u, mode=bsdf_mod.RADIANCE):
-        wi, weight, pdf, delta, valid = real(kind, color, ior, wo, ng, ns, u, mode)
+    def scaled(kind, color, ior, wo, ng, ns, u, mode=bsdf_mod.RADIANCE, alpha=None):
+        wi, weight, pdf, delta, valid = real(kind, color, ior, wo, ng, ns, u, mode, alpha=alpha)
         cos_o, cos_i = bsdf_mod.dot(wo, ng), bsdf_mod.dot(wi, ng)
         refr = (kind == GLASS) & (cos_o * cos_i < 0)
         eta = np.where(cos_o > 0, ior, 1.0 / ior)
