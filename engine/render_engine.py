@@ -131,6 +131,8 @@ class PlanelightRenderEngine(ViewportMixin, bpy.types.RenderEngine):
             return
         for w in data.warnings:
             self._report("WARNING", f"Planelight: {w}")
+        for line in texture_lines(data):
+            self._report("INFO", f"Planelight: {line}")
         t_export = time.monotonic() - t0
 
         # 2. settings and the core
@@ -200,6 +202,16 @@ class PlanelightRenderEngine(ViewportMixin, bpy.types.RenderEngine):
                 self._report("INFO", f"Planelight: cancelled after {out.passes} pass(es)")
         finally:
             self.end_result(result)
+
+
+def texture_lines(data) -> list:
+    """One info line per image texture: its name, size and memory."""
+    out = []
+    for t in getattr(data, "textures", []) or []:
+        h, w = t.texels.shape[:2]
+        out.append(f"texture '{t.name}' {w}x{h} {t.interpolation} {t.extension}: "
+                   f"{t.nbytes / 2**20:.2f} MiB")
+    return out
 
 
 def register():

@@ -193,6 +193,8 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         "nonfinite_pixels": film.nonfinite,
         "nonfinite_samples": film.nonfinite_samples,     # dropped camera samples
         "nonfinite_splats": film.nonfinite_splats,       # dropped light splats
+        "textures": len(ctx.textures),
+        "texture_bytes": int(sum(t.nbytes for t in getattr(scene, "textures", []) or [])),
     }
     warnings = list(ctx.warnings) + film.warnings()
     if film.overflowed:

@@ -9,6 +9,7 @@ import bpy
 from mathutils import Vector
 
 import bl_scene as S
+from scenekit import primitives as P
 
 
 @pytest.fixture
@@ -670,32 +671,58 @@ def test_hidden_objects_follow_render_visibility(pl, monkeypatch):
     assert "ViewportDisabled" not in viewport and "RenderDisabled" in viewport, viewport
 
 
-def test_textured_inputs_warn_and_use_the_socket_value(pl):
-    """An Image Texture into a BSDF color input: the exporter warns (naming the
-    material, the input and the node) and uses the socket's own constant."""
-    from planelight.engine.scene_data import DIFFUSE
+def test_image_textures_are_exported(pl, tmp_path):
+    """Image Textures into Diffuse / Glossy / Principled colour inputs become
+    textures (per-material id, per-corner UVs of the named or render-active
+    map, Mapping matrix, sRGB flag); a missing image keeps the warning
+    (naming the material) and the socket's own value."""
+    from planelight.engine.render_engine import texture_lines
+    from planelight.engine.scene_data import DIFFUSE, GLOSSY
     scene = basic_scene()
-    img = bpy.data.images.new("Checker", 8, 8)
-    cases = (("TexDiffuse", "DIFFUSE", "Color", (0.2, 0.5, 0.7)),
-             ("TexPrincipled", "PRINCIPLED", "Base Color", (0.6, 0.3, 0.1)))
-    for i, (name, kind, sock, color) in enumerate(cases):
-        mat = S.material(name, kind, color)
-        nt = mat.node_tree
-        bsdf = next(n for n in nt.nodes if n.type.startswith("BSDF"))
-        tex = nt.nodes.new("ShaderNodeTexImage")
-        tex.name = f"Image {name}"
-        tex.image = img
-        nt.links.new(tex.outputs["Color"], bsdf.inputs[sock])
-        S.assign(S.add_cube(scene, "Ob" + name, location=(3 * i, 0, 0), size=0.5), mat)
+    rgb = np.random.default_rng(0).uniform(0, 1, (6, 8, 3))
+    packed = P.byte_image("Packed", rgb)                      # 8-bit sRGB, packed
+    on_disk = P.byte_image("OnDisk", rgb, colorspace="Non-Color", pack=False)
+    floating = P.image_from_pixels("Floaty", rgb)
+    missing = bpy.data.images.new("Missing", 8, 4)
+    missing.source = "FILE"
+    missing.filepath = str(tmp_path / "planelight_missing.png")
+    cases = [("TexDiffuse", packed, "DIFFUSE", {}, None),
+             ("TexGlossy", on_disk, "GLOSSY", dict(Roughness=0.4), None),
+             ("TexPrincipled", floating, "PRINCIPLED", {}, "Second"),
+             ("TexMissing", missing, "DIFFUSE", {}, None)]
+    for i, (name, img, kind, inputs, uv_map) in enumerate(cases):
+        mapping = {"vector_type": "POINT", "Location": (0.25, 0.0, 0.0)} if name == "TexGlossy" else None
+        mat = P.textured_material(name, img, kind, "Closest", "EXTEND", mapping=mapping,
+                                  uv_map=uv_map, **inputs)
+        ob = S.add_cube(scene, "Ob" + name, location=(3 * i, 0, 0), size=0.5)
+        P.add_uvs(ob, "PLANAR", lo=(0, 0), hi=(1, 1), name="UVMap")
+        P.add_uvs(ob, "PLANAR", lo=(5, 5), hi=(6, 6), name="Second")
+        S.assign(ob, mat)
     d = export(scene)
     m = d.materials
-    for (name, _, sock, color), bsdf_name in zip(cases, ("Diffuse BSDF", "Principled BSDF")):
-        k = m.names.index(name)
-        assert m.kind[k] == DIFFUSE and np.allclose(m.color[k], color, atol=1e-6), name
-        w = [x for x in d.warnings if f"'{name}'" in x]
-        assert len(w) == 1, d.warnings
-        assert f"input '{sock}' of node '{bsdf_name}' is linked" in w[0], w[0]
-        assert "socket's own value" in w[0], w[0]
+    names = [t.name for t in d.textures]
+    assert names == ["Packed", "OnDisk", "Floaty"], names
+    k = {name: m.names.index(name) for name, *_ in cases}
+    assert m.kind[k["TexDiffuse"]] == DIFFUSE and m.kind[k["TexGlossy"]] == GLOSSY
+    assert [m.texture[k[n]] for n in ("TexDiffuse", "TexGlossy", "TexPrincipled", "TexMissing")] \
+        == [0, 1, 2, -1]
+    t0, t1, t2 = d.textures
+    assert t0.srgb_encoded and not t1.srgb_encoded and not t2.srgb_encoded
+    assert t0.interpolation == "Closest" and t0.extension == "EXTEND"
+    # row 0 of the texels is the bottom row (image.pixels order); 8-bit values as stored
+    assert np.allclose(t0.texels[0, :, :3], np.round(rgb[-1] * 255) / 255, atol=1e-6)
+    assert np.allclose(t2.texels[..., :3], rgb[::-1], atol=1e-6)
+    assert np.allclose(t1.mapping[:, 3], (0.25, 0, 0))
+    # UVs: the render-active map, or the one the UV Map node names
+    for name, lo in (("TexDiffuse", 0.0), ("TexPrincipled", 5.0)):
+        ob = d.object_names.index("Ob" + name)
+        uv = d.uvs[d.object_id == ob]
+        assert uv.min() == pytest.approx(lo) and uv.max() == pytest.approx(lo + 1), name
+    w = [x for x in d.warnings if "'TexMissing'" in x]
+    assert len(w) == 1 and "could not be loaded" in w[0] and "own value" in w[0], d.warnings
+    assert len([x for x in d.warnings if "Tex" in x and "Multiscatter" not in x]) == 1, d.warnings
+    lines = texture_lines(d)
+    assert len(lines) == 3 and "'Packed' 8x6" in lines[0] and "MiB" in lines[0], lines
 
 
 def test_untextured_material_does_not_warn(pl):
