@@ -60,6 +60,9 @@ SUITE = [
               "UNIFORM, tests the importance samplers on real data", False),
     SceneSpec("courtyard", "Blender's courtyard.exr (soft, no dominant sun) with a mirror "
               "sphere: LIGHT's advantage vanishes, PATH should win", False),
+    SceneSpec("textured", "sunrise.exr over image-textured surfaces and a rough GGX metal "
+              "sphere (glossy vertices): per-hit texel lookups and glossy connections cost "
+              "every method", False),
 ]
 SPECS = {s.name: s for s in SUITE}
 NAMES = [s.name for s in SUITE]

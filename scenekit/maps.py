@@ -141,3 +141,18 @@ def check_map(w: int = 128, h: int = 64) -> np.ndarray:
     g = 0.3 + 0.45 * up
     b = np.where(d[..., 2] > 0, 0.45 + 0.6 * up, 0.12 + 0.05 * u)
     return np.stack([r + s, g + 0.8 * s, b + 0.5 * s + c], -1).astype(np.float32)
+
+
+def tile_texture(w: int = 64, h: int = 64, tiles: int = 8) -> np.ndarray:
+    """(h, w, 3) display-encoded values in [0, 1], row 0 the top: a checker of
+    warm and cool tiles with a thin dark grout, for 8-bit sRGB image textures."""
+    y, x = np.mgrid[0:h, 0:w]
+    tx, ty = (x * tiles) // w, (y * tiles) // h
+    warm = np.array([0.80, 0.55, 0.35])
+    cool = np.array([0.45, 0.55, 0.65])
+    rgb = np.where(((tx + ty) % 2 == 0)[..., None], warm, cool)
+    shade = 0.85 + 0.15 * np.sin(0.7 * tx + 1.3 * ty)[..., None]
+    fx, fy = (x * tiles) % w, (y * tiles) % h
+    grout = (fx < tiles) | (fy < tiles)
+    rgb = np.where(grout[..., None], 0.15, rgb * shade)
+    return np.clip(rgb, 0, 1).astype(np.float32)

@@ -2,7 +2,7 @@
 world); the caller makes the empty file and the render settings
 (``primitives.new_scene``, or ``clear_file`` + ``set_resolution``).
 
-- ``BENCH``: the ten scenes of the bench suite (``bench/scenes.py`` says
+- ``BENCH``: the eleven scenes of the bench suite (``bench/scenes.py`` says
   what each is meant to break).  The committed references in
   ``bench/references/`` were rendered from exactly these scenes: a change of
   geometry, material, camera or map here makes them stale;
@@ -143,9 +143,35 @@ def bench_courtyard(scene):
     _usual_view(scene)
 
 
+def _tiles(name="Tiles"):
+    """The code-made tile image (8-bit sRGB, packed)."""
+    return P.byte_image(name, maps.tile_texture())
+
+
+def bench_textured(scene):
+    """sunrise.exr over a tiled (image-textured) ground, a rough GGX metal
+    sphere and an image-textured Principled cube.  (The issue's sun lamp joins
+    this scene when sun lamps land.)"""
+    P.world_image(scene, P.shipped_world_map("sunrise.exr"))
+    ground = P.plane(scene, "Ground", 6.0)
+    P.add_uvs(ground, "PLANAR")
+    P.assign(ground, P.textured_material("tiles", _tiles(), "DIFFUSE", "Linear", "REPEAT",
+                                         mapping={"vector_type": "POINT",
+                                                  "Scale": (6.0, 6.0, 1.0)}))
+    _ball(scene, "Metal", (-0.7, 0.3, 0.6), 0.6,
+          P.material("rough_gold", "GLOSSY", (0.9, 0.65, 0.3), distribution="GGX",
+                     Roughness=0.3))
+    cube = P.box(scene, "Cube", (0.8, -0.1, 0.45), 0.45)
+    P.add_uvs(cube, "PLANAR")
+    P.assign(cube, P.textured_material("tiled_cube", _tiles("Tiles2"), "PRINCIPLED", "Closest",
+                                       "REPEAT"))
+    _usual_view(scene)
+
+
 BENCH = {"furnace": bench_furnace, "sky_sun": bench_sky_sun, "caustic": bench_caustic,
          "mirror": bench_mirror, "sparse": bench_sparse, "flat": bench_flat, "hdr": bench_hdr,
-         "interior": bench_interior, "sunrise": bench_sunrise, "courtyard": bench_courtyard}
+         "interior": bench_interior, "sunrise": bench_sunrise, "courtyard": bench_courtyard,
+         "textured": bench_textured}
 
 
 # ---------------------------------------------------------------------------
@@ -155,8 +181,9 @@ DEMO_MAP = "sunrise.exr"
 
 
 def demo(scene):
-    """The default Planelight scene: a few diffuse objects, a mirror sphere and
-    a glass sphere on a ground plane, lit only by ``sunrise.exr``, one of the
+    """The default Planelight scene: a few diffuse objects, a mirror sphere, a
+    glass sphere, a rough (GGX) copper sphere and an image-textured cube (its
+    tile image made by code) on a ground plane, lit only by ``sunrise.exr``, one of the
     CC0 Poly Haven HDRIs that Blender ships.  Its sun (about 3.5e4) stands
     low in the east-south-east (azimuth -36 deg, elevation 8 deg in Blender's
     world frame), so the camera looks along +Y with the sun in front-right:
@@ -172,6 +199,12 @@ def demo(scene):
                material=P.material("Yellow", "DIFFUSE", (0.8, 0.65, 0.15)))
     P.ico_sphere(scene, "Ico", (-3.4, -0.9, 0.4), 0.45,
                  material=P.material("White", "DIFFUSE", (0.8, 0.8, 0.8)))
+    P.uv_sphere(scene, "Copper", (3.3, -0.6, 0.6), 0.6, segments=48, rings=24,
+                material=P.material("RoughCopper", "GLOSSY", (0.95, 0.6, 0.45),
+                                    distribution="GGX", Roughness=0.3))
+    tiles = P.box(scene, "TiledCube", (-0.2, -2.4, 0.4), 0.4, rotation_z=-0.4)
+    P.add_uvs(tiles, "PLANAR")
+    P.assign(tiles, P.textured_material("Tiled", _tiles(), "DIFFUSE", "Linear", "REPEAT"))
     P.uv_sphere(scene, "Mirror", (0.4, 1.4, 1.0), 1.0, segments=48, rings=24,
                 material=P.material("Chrome", "MIRROR", (0.9, 0.9, 0.9)))
     P.uv_sphere(scene, "Glass", (1.6, -0.9, 0.7), 0.7, segments=48, rings=24,
