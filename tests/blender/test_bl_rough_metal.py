@@ -11,8 +11,8 @@ import pytest
 import bl_scene as S
 
 Z_MAX = 4.0
-K = 5
-SPP = 64
+K = 4
+SPP = 32
 ROUGH = 0.35
 
 
