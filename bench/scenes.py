@@ -63,6 +63,9 @@ SUITE = [
               "sphere: LIGHT's advantage vanishes, PATH should win", False),
     SceneSpec("caustic_glass", "the caustic scene seen partly through a second glass ball "
               "(E S D S L): no connection reaches it; breaks every method but VCM", True, "VCM"),
+    SceneSpec("textured", "sunrise.exr over image-textured surfaces and a rough GGX metal "
+              "sphere (glossy vertices): per-hit texel lookups and glossy connections cost "
+              "every method", False),
 ]
 SPECS = {s.name: s for s in SUITE}
 NAMES = [s.name for s in SUITE]

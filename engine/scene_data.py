@@ -22,7 +22,9 @@ import numpy as np
 DIFFUSE = 0
 MIRROR = 1
 GLASS = 2
-KIND_NAMES = {DIFFUSE: "DIFFUSE", MIRROR: "MIRROR", GLASS: "GLASS"}
+GLOSSY = 3          # rough conductor: GGX, colour as a plain reflectance multiplier
+KIND_NAMES = {DIFFUSE: "DIFFUSE", MIRROR: "MIRROR", GLASS: "GLASS", GLOSSY: "GLOSSY"}
+NON_DELTA = (DIFFUSE, GLOSSY)   # kinds with a pdf: NEE, camera connections
 
 
 class SceneError(Exception):
@@ -35,6 +37,13 @@ class Materials:
     color: np.ndarray           # (M, 3) float64, albedo / reflectance / transmittance tint
     ior: np.ndarray             # (M,) float64, used by GLASS
     names: List[str] = field(default_factory=list)
+    roughness: Optional[np.ndarray] = None   # (M,) float64, used by GLOSSY (alpha = r^2)
+    texture: Optional[np.ndarray] = None     # (M,) int32 index into SceneData.textures, -1: color
+
+    def roughness_or_zero(self) -> np.ndarray:
+        if self.roughness is None:
+            return np.zeros(len(self.kind))
+        return np.asarray(self.roughness, np.float64)
 
     @staticmethod
     def default_gray() -> "Materials":
@@ -87,6 +96,8 @@ class SceneData:
     camera: CameraData
     environment: EnvironmentData
     warnings: List[str] = field(default_factory=list)
+    uvs: Optional[np.ndarray] = None         # (T, 3, 2) float32 UV per corner (None: no UVs)
+    textures: list = field(default_factory=list)   # texture.TextureData, see Materials.texture
 
     @property
     def num_triangles(self) -> int:

@@ -40,7 +40,7 @@ import threading
 import numpy as np
 
 from . import bsdf
-from .bidir import BidirBatch, BidirTracer, _Accum, _LightVertices
+from .bidir import BidirBatch, BidirTracer, _Accum, _LightVertices, _diffuse_terms
 from .hashgrid import HashGrid
 
 RADIUS_PIXELS = 2.0          # automatic r_0, in pixel footprints
@@ -100,7 +100,9 @@ class _Photons:
         for f in self.FIELDS:
             a = getattr(self, f)
             if a is None:
-                shape = (len(lanes), V) + ((3,) if f in ("p", "ng", "ns", "color", "wo", "beta") else ())
+                width = {"p": 3, "ng": 3, "ns": 3, "wo": 3, "beta": 3,
+                         "color": _LightVertices.RECORD}.get(f)
+                shape = (len(lanes), V) + ((width,) if width else ())
                 setattr(v, f, np.zeros(shape, np.int64 if f == "prim" else float))
             else:
                 setattr(v, f, a[k])
@@ -222,21 +224,22 @@ class VcmTracer(BidirTracer):
             if not len(c):
                 continue
             wi = ph.wo[j]                                   # the photon came from wi
-            ngf, nsf = bsdf.facing(wo[c], ng[c], ns[c])
-            same = bsdf.dot(wi, ngf) > 0
-            pdf_dir = np.where(same, np.maximum(bsdf.dot(wi, nsf), 0.0) * bsdf.INV_PI, 0.0)
-            pdf_rev = np.where(same, np.maximum(bsdf.dot(wo[c], nsf), 0.0) * bsdf.INV_PI, 0.0)
-            keep = np.nonzero(same)[0]
+            # The camera vertex's BSDF (diffuse or glossy, from its material
+            # record): f |wi.ns|, the pdf of wi given wo and of wo given wi.
+            fcos, pdf_dir, pdf_rev = _diffuse_terms(color[c], wo[c], wi, ng[c], ns[c])
+            _, nsf = bsdf.facing(wo[c], ng[c], ns[c])
+            cos_i = bsdf.dot(wi, nsf)
+            keep = np.nonzero((fcos.max(axis=1) > 0) & (cos_i > 1e-12))[0]
             if not len(keep):
                 continue
             c, j, pdf_dir, pdf_rev = c[keep], j[keep], pdf_dir[keep], pdf_rev[keep]
+            f = fcos[keep] / cos_i[keep][:, None]            # the BSDF without the cosine
             if self.merge_weighted:
                 w_light = ph.dvcm[j] * self.vc_weight + ph.dvm[j] * mis(pdf_dir)
                 w_cam = dvcm[c] * self.vc_weight + dvm[c] * mis(pdf_rev)
                 weight = 1.0 / (w_light + 1.0 + w_cam)
             else:                                           # wrong variant (tests only)
                 weight = np.ones(len(c))
-            f = color[c] * bsdf.INV_PI
             value = beta[c] * f * ph.beta[j] * (weight * norm)[:, None]
             acc.merge(lane[c], value)
 

@@ -81,9 +81,9 @@ def test_check_rejects_5_percent_too_much_flux(name):
 def _radiance_form(tracer):
     """Light paths that use the camera-side (radiance) form of the BSDF."""
     real_eval, real_sample = tracer.bsdf_eval, tracer.bsdf_sample
-    tracer.bsdf_eval = lambda c, wo, wi, ng, ns, mode: real_eval(c, wo, wi, ng, ns,
-                                                                 bsdf_mod.RADIANCE)
-    tracer.bsdf_sample = lambda *a: real_sample(*a[:7], bsdf_mod.RADIANCE)
+    tracer.bsdf_eval = lambda k, c, al, wo, wi, ng, ns, mode: real_eval(k, c, al, wo, wi, ng, ns,
+                                                                        bsdf_mod.RADIANCE)
+    tracer.bsdf_sample = lambda *a, **kw: real_sample(*a[:7], bsdf_mod.RADIANCE, **kw)
 
 
 def test_shading_normals_check_rejects_the_non_adjoint_bsdf():
@@ -95,16 +95,20 @@ def test_shading_normals_check_rejects_the_non_adjoint_bsdf():
 def _unclamped_adjoint(tracer):
     """The adjoint diffuse BSDF before the fix: light from below the shading
     hemisphere (wo . ns_f <= 0) is weighted by |wo . ns| instead of 0."""
-    def eval_(color, wo, wi, ng, ns, mode):
+    real_eval = tracer.bsdf_eval
+
+    def eval_(kind, color, alpha, wo, wi, ng, ns, mode):
+        f, pf, pr = real_eval(kind, color, alpha, wo, wi, ng, ns, mode)
         ngf, _ = bsdf_mod.facing(wo, ng, ns)
         den = np.abs(bsdf_mod.dot(wo, ng))
         c = np.where(den > 1e-12, np.abs(bsdf_mod.dot(wo, ns)) * np.abs(bsdf_mod.dot(wi, ng))
                      / np.maximum(den, 1e-300), 0.0)
-        return color * bsdf_mod.INV_PI * np.where(bsdf_mod.dot(wi, ngf) > 0, c, 0.0)[:, None]
+        old = color * bsdf_mod.INV_PI * np.where(bsdf_mod.dot(wi, ngf) > 0, c, 0.0)[:, None]
+        return np.where((kind == DIFFUSE)[:, None], old, f), pf, pr
     real = tracer.bsdf_sample
 
-    def sample(kind, color, ior, wo, ng, ns, u, mode):
-        wi, weight, pdf, delta, valid = real(kind, color, ior, wo, ng, ns, u, mode)
+    def sample(kind, color, ior, wo, ng, ns, u, mode, alpha=None):
+        wi, weight, pdf, delta, valid = real(kind, color, ior, wo, ng, ns, u, mode, alpha=alpha)
         _, nsf = bsdf_mod.facing(wo, ng, ns)
         below = (kind == DIFFUSE) & (bsdf_mod.dot(wo, nsf) <= 0)
         redo = color * bsdf_mod.adjoint_factor(wo, wi, ng, ns)[:, None]
@@ -124,8 +128,8 @@ def _flux_scaled_by_eta_squared(tracer):
     """A light tracer that scales flux at refraction the way radiance is scaled."""
     real = tracer.bsdf_sample
 
-    def scaled(kind, color, ior, wo, ng, ns, u, mode):
-        wi, weight, pdf, delta, valid = real(kind, color, ior, wo, ng, ns, u, mode)
+    def scaled(kind, color, ior, wo, ng, ns, u, mode, alpha=None):
+        wi, weight, pdf, delta, valid = real(kind, color, ior, wo, ng, ns, u, mode, alpha=alpha)
         cos_o, cos_i = bsdf_mod.dot(wo, ng), bsdf_mod.dot(wi, ng)
         refr = (kind == GLASS) & (cos_o * cos_i < 0)
         eta = np.where(cos_o > 0, ior, 1.0 / ior)

@@ -137,9 +137,9 @@ def _small_box_region(tracer):
 def _no_cosine(tracer):
     real = tracer.bsdf_eval
 
-    def no_cos(color, wo, wi, ng, ns, mode):
-        f = real(color, wo, wi, ng, ns, mode)
-        return f / np.maximum(np.abs(np.einsum("ij,ij->i", wi, ng)), 1e-3)[:, None]
+    def no_cos(kind, color, alpha, wo, wi, ng, ns, mode):
+        f, pf, pr = real(kind, color, alpha, wo, wi, ng, ns, mode)
+        return f / np.maximum(np.abs(np.einsum("ij,ij->i", wi, ng)), 1e-3)[:, None], pf, pr
     tracer.bsdf_eval = no_cos
 
 
@@ -172,8 +172,8 @@ def _mirror_reflects_into_the_surface(tracer):
     points into the ball, the path is dropped, the light it carries is lost."""
     real = tracer.bsdf_sample
 
-    def sample(kind, color, ior, wo, ng, ns, u, mode):
-        wi, weight, pdf, delta, valid = real(kind, color, ior, wo, ng, ns, u, mode)
+    def sample(kind, color, ior, wo, ng, ns, u, mode, alpha=None):
+        wi, weight, pdf, delta, valid = real(kind, color, ior, wo, ng, ns, u, mode, alpha=alpha)
         m = kind == MIRROR
         wi = np.where(m[:, None], -wi, wi)
         return wi, np.where(m[:, None], 0.0, weight), pdf, delta, valid & ~m
@@ -183,8 +183,8 @@ def _mirror_reflects_into_the_surface(tracer):
 def _glass_without_refraction(tracer):
     real = tracer.bsdf_sample
 
-    def sample(kind, color, ior, wo, ng, ns, u, mode):
-        return real(kind, color, np.where(kind == GLASS, 1.0, ior), wo, ng, ns, u, mode)
+    def sample(kind, color, ior, wo, ng, ns, u, mode, alpha=None):
+        return real(kind, color, np.where(kind == GLASS, 1.0, ior), wo, ng, ns, u, mode, alpha=alpha)
     tracer.bsdf_sample = sample
 
 
