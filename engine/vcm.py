@@ -127,7 +127,7 @@ class VcmTracer(BidirTracer):
         self.merge_weighted = True              # False: merges counted with weight 1
         self._passes = {}
         self._passes_lock = threading.Lock()
-        self._radius_last = self.r0
+        self._last_pass = 0                     # highest pass traced (for the summary)
 
     # -- per pass ------------------------------------------------------------------
     def radius(self, pass_index):
@@ -204,7 +204,8 @@ class VcmTracer(BidirTracer):
             b.paths, b.reached_camera, b.nonfinite = 0, 0, 0
             if self.keep_strategies:
                 b.strategy_splat = np.zeros_like(b.strategy_splat)
-        self._radius_last = t.pass_r
+        with self._passes_lock:
+            self._last_pass = max(self._last_pass, int(pass_index))
         return b
 
     # -- the merge ---------------------------------------------------------------------
@@ -242,5 +243,5 @@ class VcmTracer(BidirTracer):
 
     def summary(self) -> dict:
         out = super().summary()
-        out.update(vcm_radius0=self.r0, vcm_alpha=self.alpha, vcm_radius_last=self._radius_last)
+        out.update(vcm_radius0=self.r0, vcm_alpha=self.alpha, vcm_radius_last=self.radius(self._last_pass))
         return out
