@@ -10,6 +10,7 @@ import numpy as np
 from .accel import Accel
 from .camera import Camera
 from .environment import Environment, sample_uniform_sphere
+from .lights import LightSet, Sun
 from .scene_data import SceneData
 from .settings import RenderSettings
 
@@ -40,6 +41,16 @@ class RenderContext:
         self.mat_ior = np.where(np.isfinite(self.mat_ior) & (self.mat_ior > 1e-3), self.mat_ior, 1.45)
         self.warnings = list(self.accel.warnings) + list(self.env.warnings)
         self.env_sampler = self.env.sampler("LUMINANCE")
+        self.suns = [Sun(d) for d in getattr(scene, "suns", [])]
+        if self.suns and self.settings.method not in ("PATH", "LIGHT"):
+            self.warnings.append(f"{len(self.suns)} Sun lamp(s) ignored: the {self.settings.method} "
+                                 "method does not render sun lamps yet (PATH and LIGHT do)")
+            self.suns = []
+        for sun in self.suns:
+            self.warnings += sun.warnings
+        if any(s.power() > 0 for s in self.suns):       # the suns light the scene
+            self.warnings = [w for w in self.warnings if not w.startswith("The environment is black")]
+        self.lights = LightSet(self.env, self.env_sampler, self.suns)
         self.check_cancel()
         inside = self._camera_enclosed()
         if inside is not None:

@@ -9,6 +9,11 @@
    I_j += beta f* |wc.n| / (d^2 A_pix cos^3 theta_c) / N,
    with the adjoint BSDF f* for shading normals (Veach 1997, sec. 5.3).
 
+Sun lamps (``lights.py``): photons are split between the world and the suns
+by the power each sends through the region; a sun's photon takes a direction
+in its cone (or its one direction), then y ~ p(y|w) on the same region, and
+the split's probability multiplies its pdf.
+
 The camera half of the image (E S* L and E S+ D...) is traced by
 ``path_tracer.trace_camera_paths(first_diffuse_ends=True)``.
 """
@@ -21,6 +26,7 @@ import numpy as np
 from . import bsdf, plane
 from . import sampler as smp
 from .path_tracer import RR_START
+from .lights import EmissionSplit
 from .scene_data import DIFFUSE
 
 
@@ -72,6 +78,12 @@ class LightTracer:
         self.region = plane.make_region(s.plane_domain, accel.box, obj_boxes)
         self.directions = ctx.env.sampler(s.direction_sampling, area=self.region.area)
         self.emission = EMISSION_LAYOUT
+        # Sun lamps: photons split between the world and the suns by the power
+        # each sends through the region (lights.EmissionSplit).  split_in_pdf:
+        # the split's probability in the emission pdf (False only in the tests'
+        # deliberately wrong variant).
+        self.split = EmissionSplit(ctx.env, ctx.suns, self.region.area) if ctx.suns else None
+        self.split_in_pdf = True
         self._totals = dict(paths=0, hit_scene=0, reached_camera=0, splats=0,
                             splat_sum=0.0, splat_max=0.0)
         self.diffuse_view_share = self._diffuse_view_share(ctx)
@@ -134,7 +146,11 @@ class LightTracer:
         else:                                      # two padded pairs
             w, p_w = self.directions.sample(rng.draw(smp.EMISSION, 2, rows))
             y, p_y = self.region.sample(w, rng.draw(smp.EMISSION + 4, 2, rows))
-        Le = env.eval(w)
+        if self.split is not None:
+            w, p_w, Le, y, p_y = self._sun_emission(rng, rows, u if self.emission == "4D" else None,
+                                                    w, p_w, y, p_y)
+        else:
+            Le = env.eval(w)
         ok = (p_w > 0) & (p_y > 0) & (Le.max(axis=1) > 0)
         beta0 = np.where(ok[:, None], Le / np.where(ok, p_w * p_y, 1.0)[:, None], 0.0)
 
@@ -221,6 +237,31 @@ class LightTracer:
         return LightBatch(image=image, paths=n, hit_scene=hit_scene,
                           reached_camera=int(reached.sum()), splats=splats,
                           splat_sum=splat_sum, splat_max=splat_max, nonfinite=nonfinite)
+
+    def _sun_emission(self, rng, rows, u, w, p_w, y, p_y):
+        """Re-draw the photons the split gives to a sun: a direction in its cone
+        (the direction pair of the emission draw), then y ~ p(y|w) on the same
+        region.  Returns (w, p_w, Le, y, p_y) with p_w = P_light p_light(w)
+        (a delta sun: P_sun, and Le its irradiance)."""
+        ctx = self.ctx
+        which = self.split.choose(rng.draw(smp.EMISSION_LIGHT, 1, rows)[:, 0])
+        Le = np.zeros((len(w), 3))
+        world = which == 0
+        if world.any():
+            Le[world] = ctx.env.eval(w[world])
+        if u is None:
+            u = np.concatenate([rng.draw(smp.EMISSION + 4, 2, rows), rng.draw(smp.EMISSION, 2, rows)], axis=1)
+        for k, sun in enumerate(ctx.suns):
+            m = np.nonzero(which == k + 1)[0]
+            if not len(m):
+                continue
+            wk, pk = sun.sample(u[m, 2:4])
+            w[m], p_w[m] = wk, pk
+            Le[m] = sun.irradiance if sun.delta else sun.eval(wk)
+            y[m], p_y[m] = self.region.sample(wk, u[m, 0:2])
+        if self.split_in_pdf:
+            p_w = p_w * self.split.probs[which]
+        return w, p_w, Le, y, p_y
 
     # -- statistics ----------------------------------------------------------
     def record(self, b: LightBatch):

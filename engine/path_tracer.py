@@ -8,6 +8,11 @@ sec. 9.2).  Russian roulette from the fourth vertex on.
 ``first_diffuse_ends`` implements DESIGN.md sec. 6 for LIGHT mode: a path whose
 first camera vertex is diffuse belongs to the light tracer, so it ends there;
 paths that meet a specular vertex first are traced on as usual.
+
+Sun lamps (``lights.py``): with suns in the scene, NEE picks the world or a
+sun (``LightSet.sample_nee``, the light choice in the NEE draw's third column)
+and escaping rays see the world plus the suns' cones, MIS-weighted against the
+lights' mixture pdf; without suns the loop is exactly the world-only one.
 """
 from __future__ import annotations
 
@@ -33,6 +38,8 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
     ``numpy.random.Generator``.
     """
     cam, accel, env = ctx.camera, ctx.accel, ctx.env
+    lights = getattr(ctx, "lights", None)
+    suns = lights is not None and lights.has_suns
     max_vertices = ctx.settings.max_bounces + 1
     n = len(pixels)
     L = np.zeros((n, 3))
@@ -57,11 +64,14 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
         # 1. Escaped rays see the environment, MIS-weighted after a diffuse bounce.
         miss = ~h.hit
         if miss.any():
-            Le = env.eval(d[miss])
+            if suns:                             # the world and the suns' cones (lights.py)
+                Le, p_mix = lights.eval_escape(d[miss])
+            else:
+                Le = env.eval(d[miss])
             w = np.ones(int(miss.sum()))
             ns_ = ~specular[miss]
             if ns_.any():
-                p_env = ctx.env_sampler.pdf(d[miss][ns_])
+                p_env = p_mix[ns_] if suns else ctx.env_sampler.pdf(d[miss][ns_])
                 w[ns_] = power_heuristic(pdf_prev[miss][ns_], p_env)
             L[lane[miss]] += beta[miss] * Le * w[:, None]     # lanes are distinct
 
@@ -91,7 +101,9 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
         # 3. Next event estimation to the environment at diffuse vertices.
         v = int(depth[0])                        # vertex number, the same on every lane
         m = np.nonzero(kind == DIFFUSE)[0]
-        if len(m):
+        if len(m) and suns:
+            _nee_lights(ctx, rng, v, m, lane, p, ng, ns, wo, color, beta, prim, L)
+        elif len(m):
             u_light = rng.draw(smp.camera_nee(v), 2, lane[m])     # the direction pair
             wl, p_env = ctx.env_sampler.sample(u_light)
             f = bsdf.diffuse_eval(color[m], wo[m], wl, ng[m], ns[m])
@@ -126,3 +138,29 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
         o = accel.spawn(p[sel], ng[sel], d)
         prim = prim[sel]
     return L
+
+
+def _nee_lights(ctx, rng, v, m, lane, p, ng, ns, wo, color, beta, prim, L):
+    """NEE at the diffuse vertices ``m`` with the world and the suns
+    (``lights.LightSet``): the light by the draw's third column, MIS against
+    the mixture pdf, a delta sun unweighted."""
+    accel = ctx.accel
+    u_light = rng.draw(smp.camera_nee(v), 3, lane[m])     # direction pair, light choice
+    wl, weight, p_mix, delta = ctx.lights.sample_nee(u_light)
+    f = bsdf.diffuse_eval(color[m], wo[m], wl, ng[m], ns[m])
+    live = (weight.max(axis=1) > 0) & (f.max(axis=1) > 0)
+    if not live.any():
+        return
+    mm = m[live]
+    origin = accel.spawn(p[mm], ng[mm], wl[live])
+    vis = ~accel.occluded(origin, wl[live], np.full(len(mm), np.inf), prim[mm])
+    if not vis.any():
+        return
+    sel = mm[vis]
+    wv = wl[live][vis]
+    mis = np.ones(len(sel))
+    nd = ~delta[live][vis]
+    if nd.any():
+        p_bsdf = bsdf.diffuse_pdf(wo[sel[nd]], wv[nd], ng[sel[nd]], ns[sel[nd]])
+        mis[nd] = power_heuristic(p_mix[live][vis][nd], p_bsdf)
+    L[lane[sel]] += beta[sel] * f[live][vis] * weight[live][vis] * mis[:, None]

@@ -37,7 +37,9 @@ Camera paths (lane = pixel, index = pass):
     0            film: pixel jitter (x, y); 2-3 reserved (lens, time)
     8v + 0..1    vertex v >= 1, next event estimation: the direction pair
                  (environment rows by the marginal, the column by the
-                 conditional, ``Distribution2D.sample_2d``); 2-3 reserved
+                 conditional, ``Distribution2D.sample_2d``); with suns in
+                 the scene the same draw has a third column, the light
+                 choice (lights.py); 8v + 2..3 reserved
     8v + 4..7    vertex v, BSDF: direction (x, y), lobe choice (glass
                  reflect/refract), Russian roulette
 Light paths (lane 0, index = photon number over the whole render,
@@ -45,7 +47,9 @@ pass x photons per pass + i):
     0..3         emission, one 4D draw so point and direction are stratified
                  jointly: plane point (x, y) with the region choice (BOXES
                  box, HULL face) folded into x, direction pair (as NEE);
-                 4-7 reserved
+                 4-5 the plane point of the "PAIRS" emission layout;
+                 6 the emitting light (world or a sun, lights.py), only
+                 when the scene has suns; 7 reserved
     8v + 0..3    vertex v >= 1: reserved for a connection (BIDIR)
     8v + 4..7    vertex v, BSDF: direction (x, y), lobe choice, roulette
 A bidirectional integrator uses the camera layout for its camera subpath
@@ -85,6 +89,7 @@ INV_2_32 = 1.0 / 4294967296.0
 SLOT = 4
 CAMERA_FILM = 0
 EMISSION = 0
+EMISSION_LIGHT = 6      # light paths: which light emits (world or a sun), one column
 QMC_VERTICES = 4
 QMC_DIMS = 8 * (QMC_VERTICES + 1)
 

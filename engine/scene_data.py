@@ -87,6 +87,7 @@ class SceneData:
     camera: CameraData
     environment: EnvironmentData
     warnings: List[str] = field(default_factory=list)
+    suns: list = field(default_factory=list)        # lights.SunData, one per Sun lamp
 
     @property
     def num_triangles(self) -> int:

@@ -1,0 +1,256 @@
+"""Sun lamps and the choice between the lights (the world and the suns).
+
+A sun (Blender's Sun lamp, Cycles semantics, measured with Cycles 5.0):
+- ``direction``: unit vector from the scene towards the sun (the lamp's local
+  +Z in world space; the lamp shines along its -Z);
+- ``irradiance`` E = Strength x Color, in W/m^2 on a surface perpendicular to
+  the sun, whatever the angle (Cycles renders a diffuse plane of albedo rho at
+  normal incidence as rho E / pi for angles 0, 10, 90 and 170 degrees);
+- ``angle``: the cone's full angle; its half angle a.  Directions are uniform
+  in the cone, pdf 1 / (2 pi (1 - cos a)), and the radiance inside it is
+  uniform, L = E / (pi sin^2 a), so that the cosine-weighted integral over the
+  cone at normal incidence is E.  Angle 0 is a delta direction: no pdf, no
+  MIS, never hit by a BSDF-sampled ray.
+
+Light selection (one light per NEE sample, one per photon):
+- next event estimation (PATH, and the camera half of LIGHT) picks a light in
+  proportion to its power as an average surface receives it: the world
+  int L dw / 4, a sun E / 4 (luminance), mixed 90/10 with a uniform choice
+  among the lights that are not black, so no light starves.  The non-delta
+  lights (the world and suns with angle > 0) form one mixture density
+  p_mix(w) = sum_j P_j p_j(w); NEE and BSDF sampling are MIS-weighted against
+  p_mix, so a direction that falls in a sun's cone and on the world is counted
+  once.  A delta sun contributes f E / P_sun, unweighted.
+- emission (LIGHT) picks a light in proportion to the power it sends through
+  the plane region: the world sum over texels of Y(L) A(w) dw, a sun Y(E)
+  times A(w_sun) (the mean of A over 64 directions of the cone when the angle
+  is not 0).  A photon of light j has p_e = P_j p_j(w) p(y|w).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .environment import LUMA, ut_to_dir
+
+NEE_UNIFORM_MIX = 0.1          # share of the NEE light choice that is uniform
+CONE_AREA_DIRS = 64            # directions that average A(w) over a sun's cone
+MIN_HALF_ANGLE = 1e-6          # radians: below it a sun is a delta direction
+
+
+@dataclass
+class SunData:
+    """One Sun lamp as plain data (the exporter fills it)."""
+    direction: np.ndarray              # (3,) towards the sun
+    color: np.ndarray                  # (3,)
+    strength: float                    # W/m^2
+    angle: float = 0.0                 # full cone angle, radians
+    name: str = "Sun"
+
+
+def _frame(w):
+    """Two unit vectors perpendicular to the unit vector w (3,)."""
+    a = np.array([1.0, 0.0, 0.0]) if abs(w[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    t = np.cross(w, a)
+    t /= np.linalg.norm(t)
+    return t, np.cross(w, t)
+
+
+class Sun:
+    """A sun's radiance, its cone sampler and the matching pdf."""
+
+    def __init__(self, data: SunData):
+        self.warnings = []
+        self.name = data.name
+        d = np.asarray(data.direction, np.float64).reshape(3)
+        n = float(np.linalg.norm(d)) if np.isfinite(d).all() else 0.0
+        self.direction = d / n if n > 0 else np.array([0.0, 0.0, 1.0])
+        if not n > 0:
+            self.warnings.append(f"Sun '{data.name}' has no valid direction; it points down -Z.")
+        E = np.asarray(data.color, np.float64).reshape(3) * float(data.strength)
+        if not np.isfinite(E).all():
+            self.warnings.append(f"Sun '{data.name}': color/strength is not finite; it is off.")
+            E = np.zeros(3)
+        if (E < 0).any():
+            self.warnings.append(f"Sun '{data.name}': negative color/strength clamped to 0.")
+            E = np.maximum(E, 0.0)
+        self.irradiance = E
+        a = 0.5 * float(data.angle) if np.isfinite(data.angle) else 0.0
+        self.half_angle = min(max(a, 0.0), 0.5 * np.pi)     # Blender caps the angle at 180 deg
+        self.delta = self.half_angle < MIN_HALF_ANGLE
+        self.cos_a = np.cos(self.half_angle)
+        self.t, self.b = _frame(self.direction)
+        if self.delta:
+            self.solid_angle = 0.0
+            self.radiance = np.zeros(3)
+        else:
+            self.solid_angle = 2.0 * np.pi * (1.0 - self.cos_a)
+            self.radiance = E / (np.pi * np.sin(self.half_angle) ** 2)
+
+    def power(self) -> float:
+        return float(self.irradiance @ LUMA)
+
+    # -- cone ---------------------------------------------------------------
+    def sample(self, u):
+        """(w (n, 3), pdf (n,)) from u (n, >= 2); a delta sun gives its
+        direction with pdf 1 (the caller knows it is a delta)."""
+        n = len(u)
+        if self.delta:
+            return np.broadcast_to(self.direction, (n, 3)).copy(), np.ones(n)
+        cos_t = 1.0 - u[:, 0] * (1.0 - self.cos_a)
+        sin_t = np.sqrt(np.maximum(0.0, 1.0 - cos_t * cos_t))
+        phi = 2.0 * np.pi * u[:, 1]
+        w = (cos_t[:, None] * self.direction + (sin_t * np.cos(phi))[:, None] * self.t
+             + (sin_t * np.sin(phi))[:, None] * self.b)
+        return w, np.full(n, 1.0 / self.solid_angle)
+
+    def inside(self, w):
+        return (w @ self.direction) >= self.cos_a
+
+    def pdf(self, w):
+        """Solid-angle density of ``sample`` (0 for a delta sun)."""
+        if self.delta:
+            return np.zeros(len(w))
+        return np.where(self.inside(w), 1.0 / self.solid_angle, 0.0)
+
+    def eval(self, w):
+        """Radiance arriving from directions w (n, 3) (0 for a delta sun)."""
+        if self.delta:
+            return np.zeros((len(w), 3))
+        return np.where(self.inside(w)[:, None], self.radiance, 0.0)
+
+    def cone_directions(self, n=CONE_AREA_DIRS):
+        """n fixed directions spread over the cone (a 2D lattice), for averages."""
+        if self.delta:
+            return self.direction[None]
+        i = np.arange(n)
+        u = np.stack([(i + 0.5) / n, np.mod(i * 0.6180339887498949, 1.0)], axis=1)
+        return self.sample(u)[0]
+
+
+def _choose(probs, u):
+    """Index per u in [0, 1) by the cumulative probabilities ``probs``."""
+    c = np.cumsum(probs)
+    return np.minimum(np.searchsorted(c / c[-1], u, side="right"), len(probs) - 1)
+
+
+class LightSet:
+    """The world plus the suns: NEE light choice and the mixture pdf."""
+
+    def __init__(self, env, env_sampler, suns):
+        self.env = env
+        self.env_sampler = env_sampler
+        self.suns = list(suns)
+        self.cone_suns = [s for s in self.suns if not s.delta]
+        world = self._world_nee_power()
+        powers = np.array([world] + [s.power() for s in self.suns])
+        on = powers > 0
+        if on.any():
+            p = (1.0 - NEE_UNIFORM_MIX) * powers / powers.sum() + NEE_UNIFORM_MIX * on / on.sum()
+        else:
+            p = np.zeros(len(powers))
+            p[0] = 1.0
+        self.nee_probs = p                    # [world, sun 0, sun 1, ...]
+
+    @property
+    def has_suns(self) -> bool:
+        return bool(self.suns)
+
+    def _world_nee_power(self) -> float:
+        """Luminance of int L dw / 4 (the mean irradiance of a random plane)."""
+        return 0.25 * world_integral(self.env)
+
+    # -- escape (a BSDF-sampled ray leaves the scene) ------------------------
+    def eval_escape(self, w):
+        """(radiance (n, 3) of the world and the cone suns, p_mix (n,))."""
+        L = self.env.eval(w)
+        p = self.nee_probs[0] * self.env_sampler.pdf(w)
+        for k, s in enumerate(self.suns):
+            if not s.delta:
+                L = L + s.eval(w)
+                p = p + self.nee_probs[k + 1] * s.pdf(w)
+        return L, p
+
+    def mix_pdf(self, w):
+        p = self.nee_probs[0] * self.env_sampler.pdf(w)
+        for k, s in enumerate(self.suns):
+            if not s.delta:
+                p = p + self.nee_probs[k + 1] * s.pdf(w)
+        return p
+
+    # -- next event estimation ------------------------------------------------
+    def sample_nee(self, u):
+        """One light per row of u (n, 3): column 2 picks the light, 0-1 the
+        direction.  Returns (w, weight (n, 3) = L / pdf for the estimator,
+        p_mix (n,) for MIS (0 where the light was a delta sun), delta (n,))."""
+        n = len(u)
+        which = _choose(self.nee_probs, u[:, 2])
+        w, _ = self.env_sampler.sample(u[:, :2])
+        delta = np.zeros(n, bool)
+        for k, s in enumerate(self.suns):
+            m = which == k + 1
+            if m.any():
+                w[m] = s.sample(u[m, :2])[0]
+                delta[m] = s.delta
+        weight = np.zeros((n, 3))
+        p_mix = np.zeros(n)
+        nd = ~delta
+        if nd.any():
+            L, p = self.eval_escape(w[nd])
+            ok = p > 0
+            weight[nd] = np.where(ok[:, None], L / np.where(ok, p, 1.0)[:, None], 0.0)
+            p_mix[nd] = p
+        for k, s in enumerate(self.suns):
+            if s.delta:
+                m = which == k + 1
+                weight[m] = s.irradiance / self.nee_probs[k + 1]
+        return w, weight, p_mix, delta
+
+
+def world_integral(env) -> float:
+    """Luminance of int L_env(w) dw over the sphere (texel sum)."""
+    if env.image is None:
+        return float(env.scale @ LUMA) * 4.0 * np.pi
+    h, wd = env.image.shape[:2]
+    Y = (env._flat @ LUMA).reshape(h, wd)
+    sin_t = np.sin(np.pi * (np.arange(h) + 0.5) / h)
+    return float((Y * sin_t[:, None]).sum() * (2.0 * np.pi / wd) * (np.pi / h))
+
+
+def world_region_power(env, area) -> float:
+    """Luminance of int L_env(w) A(w) dw: the world's flux through the plane region."""
+    if env.image is None:
+        h, wd = 64, 128
+        Y = np.full((h, wd), float(env.scale @ LUMA))
+    else:
+        h, wd = env.image.shape[:2]
+        Y = (env._flat @ LUMA).reshape(h, wd)
+    A = env._texel_areas(area) if env.image is not None else _grid_areas(area, h, wd, env.M)
+    sin_t = np.sin(np.pi * (np.arange(h) + 0.5) / h)
+    return float((Y * A * sin_t[:, None]).sum() * (2.0 * np.pi / wd) * (np.pi / h))
+
+
+def _grid_areas(area, h, wd, M):
+    u = (np.arange(wd) + 0.5) / wd
+    t = (np.arange(h) + 0.5) / h
+    uu, tt = np.meshgrid(u, t)
+    return area(ut_to_dir(uu.ravel(), tt.ravel()) @ M).reshape(h, wd)
+
+
+class EmissionSplit:
+    """Photon split between the world (index 0) and the suns (1..)."""
+
+    def __init__(self, env, suns, area):
+        powers = [world_region_power(env, area)]
+        for s in suns:
+            powers.append(s.power() * float(np.mean(area(s.cone_directions()))))
+        powers = np.array(powers)
+        if powers.sum() > 0:
+            self.probs = powers / powers.sum()
+        else:
+            self.probs = np.zeros(len(powers))
+            self.probs[0] = 1.0
+
+    def choose(self, u):
+        return _choose(self.probs, u)
