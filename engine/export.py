@@ -14,8 +14,9 @@ Decisions (each also visible as a warning to the user when it applies):
 - Triangles with a non-finite vertex or zero area are dropped (counted in a
   warning); an empty scene is valid (background only, warning).
 - Hair curves, point clouds and volumes: warned about and ignored.
-- Lamps are not light sources here (the environment is the only light):
-  warned about and ignored.
+- Sun lamps are light sources (direction, Strength as irradiance in W/m^2,
+  Color, Angle; engine/lights.py); every other lamp type is warned about and
+  ignored.
 - Cameras: perspective and orthographic (``calc_matrix_camera`` gives either
   projection; the core's camera handles both).  Panoramic cameras raise
   ``SceneError``; rendering them as a pinhole would silently give a
@@ -47,6 +48,7 @@ import numpy as np
 import bpy
 
 from .environment import clamp_negative_texels
+from .lights import SunData
 from .scene_data import (DIFFUSE, GLASS, MIRROR, CameraData, EnvironmentData, Materials,
                          SceneData, SceneError)
 
@@ -288,6 +290,21 @@ def _clean_triangles(co, tris, nrm):
 
 # ---------------------------------------------------------------------------
 # camera
+
+def _export_sun(obj, inst, warn: _Warnings):
+    """A Sun lamp as ``lights.SunData`` (None for other lamp types): direction
+    from the instance matrix (the lamp shines along its local -Z), Strength in
+    W/m^2, Color, Angle.  A lamp node tree is ignored, with a warning."""
+    lamp = obj.data
+    if lamp.type != "SUN":
+        return None
+    m = _matrix_np(inst.matrix_world)
+    d = m[:3, 2].astype(np.float64)
+    if getattr(lamp, "use_nodes", False) and lamp.node_tree is not None:
+        warn.add(f"Sun '{obj.name}': its node tree is ignored; Strength and Color are used")
+    return SunData(direction=d, color=np.array(lamp.color[:3], np.float64),
+                   strength=float(lamp.energy), angle=float(lamp.angle), name=obj.name)
+
 
 def render_size(scene) -> Tuple[int, int]:
     """Final image size in pixels, resolution percentage included (as Blender)."""
@@ -540,6 +557,7 @@ def export_scene(depsgraph, scene=None, cancel: Optional[Callable[[], bool]] = N
     names: List[str] = []
     cache: Dict[tuple, object] = {}      # (object, mesh) -> local arrays, for instancing
     lamps: List[str] = []
+    suns: list = []
     unsupported: List[str] = []
     n_nonfinite = n_degenerate = 0
     n_vert = 0
@@ -558,7 +576,11 @@ def export_scene(depsgraph, scene=None, cancel: Optional[Callable[[], bool]] = N
             last_report = now
             progress(min(done / total, 1.0), f"{done}/{total} objects")
         if obj.type == "LIGHT":
-            lamps.append(obj.name)
+            sun = _export_sun(obj, inst, warn)
+            if sun is None:
+                lamps.append(f"'{obj.name}' ({obj.data.type.lower()})")
+            else:
+                suns.append(sun)
             continue
         if obj.type in UNSUPPORTED_GEOMETRY:
             unsupported.append(f"'{obj.name}' ({UNSUPPORTED_GEOMETRY[obj.type]})")
@@ -607,9 +629,9 @@ def export_scene(depsgraph, scene=None, cancel: Optional[Callable[[], bool]] = N
         progress(1.0, f"{done}/{total} objects")
 
     if lamps:
-        shown = ", ".join(f"'{n}'" for n in lamps[:5]) + (" ..." if len(lamps) > 5 else "")
+        shown = ", ".join(lamps[:5]) + (" ..." if len(lamps) > 5 else "")
         warn.add(f"{len(lamps)} lamp(s) ignored ({shown}): Planelight lights the scene with "
-                 f"the world only")
+                 f"the world and Sun lamps only")
     if unsupported:
         shown = ", ".join(unsupported[:5]) + (" ..." if len(unsupported) > 5 else "")
         warn.add(f"{len(unsupported)} object(s) ignored, their geometry type is not "
@@ -634,4 +656,4 @@ def export_scene(depsgraph, scene=None, cancel: Optional[Callable[[], bool]] = N
     return SceneData(vertices=vertices, triangles=triangles, normals=normals,
                      material=material, object_id=object_id, object_names=names,
                      materials=mats.build(), camera=camera, environment=environment,
-                     warnings=warn.items)
+                     warnings=warn.items, suns=suns)

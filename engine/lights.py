@@ -152,6 +152,9 @@ class LightSet:
             p = np.zeros(len(powers))
             p[0] = 1.0
         self.nee_probs = p                    # [world, sun 0, sun 1, ...]
+        # the choice's probability in the NEE pdf and the MIS weights (False
+        # only in the tests' deliberately wrong variant)
+        self.select_in_pdf = True
 
     @property
     def has_suns(self) -> bool:
@@ -162,22 +165,19 @@ class LightSet:
         return 0.25 * world_integral(self.env)
 
     # -- escape (a BSDF-sampled ray leaves the scene) ------------------------
+    def _pdf_probs(self):
+        return self.nee_probs if self.select_in_pdf else np.ones_like(self.nee_probs)
+
     def eval_escape(self, w):
         """(radiance (n, 3) of the world and the cone suns, p_mix (n,))."""
+        P = self._pdf_probs()
         L = self.env.eval(w)
-        p = self.nee_probs[0] * self.env_sampler.pdf(w)
+        p = P[0] * self.env_sampler.pdf(w)
         for k, s in enumerate(self.suns):
             if not s.delta:
                 L = L + s.eval(w)
-                p = p + self.nee_probs[k + 1] * s.pdf(w)
+                p = p + P[k + 1] * s.pdf(w)
         return L, p
-
-    def mix_pdf(self, w):
-        p = self.nee_probs[0] * self.env_sampler.pdf(w)
-        for k, s in enumerate(self.suns):
-            if not s.delta:
-                p = p + self.nee_probs[k + 1] * s.pdf(w)
-        return p
 
     # -- next event estimation ------------------------------------------------
     def sample_nee(self, u):
@@ -204,7 +204,7 @@ class LightSet:
         for k, s in enumerate(self.suns):
             if s.delta:
                 m = which == k + 1
-                weight[m] = s.irradiance / self.nee_probs[k + 1]
+                weight[m] = s.irradiance / self._pdf_probs()[k + 1]
         return w, weight, p_mix, delta
 
 

@@ -300,3 +300,23 @@ def world_image(scene, image, strength=1.0, rotation=None, vector_type="POINT", 
         nt.links.new(tc.outputs["Generated"], mp.inputs["Vector"])
         nt.links.new(mp.outputs["Vector"], tex.inputs["Vector"])
     return w
+
+
+# ---------------------------------------------------------------------------
+# lamps
+
+def sun(scene, direction=(0.0, 0.0, 1.0), strength=1.0, color=(1.0, 1.0, 1.0), angle_deg=0.0,
+        name="Sun"):
+    """A Sun lamp: ``direction`` points from the scene towards the sun (the
+    lamp shines along its local -Z, so its +Z is turned onto ``direction``);
+    ``strength`` is irradiance in W/m^2, ``angle_deg`` the disk's full angle."""
+    from mathutils import Vector
+    ld = bpy.data.lights.new(name, "SUN")
+    ld.energy = float(strength)
+    ld.color = tuple(color)
+    ld.angle = math.radians(angle_deg)
+    ob = bpy.data.objects.new(name, ld)
+    ob.rotation_mode = "QUATERNION"
+    ob.rotation_quaternion = Vector(direction).normalized().to_track_quat("Z", "Y")
+    scene.collection.objects.link(ob)
+    return ob
