@@ -93,7 +93,39 @@ class PLANELIGHT_RENDER_PT_developer(PlanelightPanel, bpy.types.Panel):
         col.prop(pl, "bidir_strategy_images")
 
 
+class PLANELIGHT_DATA_PT_light(bpy.types.Panel):
+    """The lamp's settings Planelight reads (Blender's own Light panel shows
+    only the type for engines other than Cycles and EEVEE)."""
+    bl_label = "Light"
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    bl_context = "data"
+    COMPAT_ENGINES = {ENGINE_ID}
+
+    @classmethod
+    def poll(cls, context):
+        return context.engine in cls.COMPAT_ENGINES and context.light is not None
+
+    def draw(self, context):
+        layout = self.layout
+        light = context.light
+        layout.row().prop(light, "type", expand=True)
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        if light.type != "SUN":
+            layout.label(text="Planelight renders Sun lamps only: this lamp is ignored",
+                         icon="INFO")
+            return
+        col = layout.column()
+        col.prop(light, "color")
+        col.prop(light, "energy", text="Strength")
+        col.prop(light, "angle")
+        if context.scene.planelight.method not in {"PATH", "LIGHT"}:
+            col.label(text="Sun lamps are rendered by PATH and LIGHT only", icon="INFO")
+
+
 CLASSES = (
+    PLANELIGHT_DATA_PT_light,
     PLANELIGHT_RENDER_PT_sampling,
     PLANELIGHT_RENDER_PT_light_paths,
     PLANELIGHT_RENDER_PT_environment,
@@ -105,6 +137,7 @@ CLASSES = (
 # minus the ones that describe features Planelight does not have.
 _GENERIC_MARKER = "BLENDER_RENDER"
 _EXCLUDE_PREFIXES = (
+    "DATA_PT_light",                       # type only: PLANELIGHT_DATA_PT_light replaces it
     "RENDER_PT_freestyle", "VIEWLAYER_PT_freestyle", "MATERIAL_PT_freestyle",
     "RENDER_PT_gpencil", "RENDER_PT_grease_pencil", "RENDER_PT_simplify",
     "RENDER_PT_stereoscopy", "RENDER_PT_output_views", "EEVEE_MATERIAL_PT_viewport_settings",
@@ -112,6 +145,7 @@ _EXCLUDE_PREFIXES = (
 # EEVEE-only panels that just show the node tree's surface inputs, useful to
 # edit materials and worlds without the node editor.
 _EXTRA_PANELS = (
+    "DATA_PT_context_light",
     "EEVEE_MATERIAL_PT_context_material",
     "EEVEE_MATERIAL_PT_surface",
     "EEVEE_WORLD_PT_surface",
