@@ -73,6 +73,8 @@ BENCH_MAPS = {
                             sun_dir=(-0.4, -0.6, 0.7)),
     "hdr": lambda: sky_map(w=1024, h=512, sun_dir=(0.4, -0.5, 0.77), sun_ratio=1e5,
                            sun_radius_deg=0.6),
+    # the sky_sun map without its sun: the sun is a Sun lamp (bench sky_sun_lamp)
+    "sky": lambda: sky_map(sun_ratio=0.0),
     "window": lambda: sky_map(sun_dir=(0.0, -0.75, 0.66), sun_ratio=300.0, sun_radius_deg=1.5),
 }
 # Part of the cached file names: bump it whenever a map above changes, so no

@@ -2,7 +2,7 @@
 world); the caller makes the empty file and the render settings
 (``primitives.new_scene``, or ``clear_file`` + ``set_resolution``).
 
-- ``BENCH``: the ten scenes of the bench suite (``bench/scenes.py`` says
+- ``BENCH``: the eleven scenes of the bench suite (``bench/scenes.py`` says
   what each is meant to break).  The committed references in
   ``bench/references/`` were rendered from exactly these scenes: a change of
   geometry, material, camera or map here makes them stale;
@@ -11,6 +11,7 @@ world); the caller makes the empty file and the render settings
 """
 from __future__ import annotations
 
+import math
 import os
 
 import bpy
@@ -57,6 +58,19 @@ def bench_furnace(scene):
 
 def bench_sky_sun(scene):
     _diffuse_objects(scene, maps.bench_map_path("sky_sun"))
+
+
+# The sky_sun map's sun as a Sun lamp: same direction, radius 1.5 deg (angle
+# 3 deg), and the irradiance of its disc, 1e3 (1, 0.92, 0.8) pi sin^2(1.5 deg).
+SKY_SUN_DIR = (0.5, -0.4, 0.75)
+SKY_SUN_ANGLE_DEG = 3.0
+SKY_SUN_STRENGTH = 1e3 * math.pi * math.sin(math.radians(1.5)) ** 2
+
+
+def bench_sky_sun_lamp(scene):
+    """sky_sun with its sun as a real Sun lamp (the HDRI keeps the sky only)."""
+    _diffuse_objects(scene, maps.bench_map_path("sky"))
+    P.sun(scene, SKY_SUN_DIR, SKY_SUN_STRENGTH, (1.0, 0.92, 0.8), SKY_SUN_ANGLE_DEG)
 
 
 def bench_caustic(scene):
@@ -145,18 +159,22 @@ def bench_courtyard(scene):
 
 BENCH = {"furnace": bench_furnace, "sky_sun": bench_sky_sun, "caustic": bench_caustic,
          "mirror": bench_mirror, "sparse": bench_sparse, "flat": bench_flat, "hdr": bench_hdr,
-         "interior": bench_interior, "sunrise": bench_sunrise, "courtyard": bench_courtyard}
+         "interior": bench_interior, "sunrise": bench_sunrise, "courtyard": bench_courtyard,
+         "sky_sun_lamp": bench_sky_sun_lamp}
 
 
 # ---------------------------------------------------------------------------
 # the demo
 
 DEMO_MAP = "sunrise.exr"
+DEMO_SUN_DIR = (-0.5, 0.6, 0.8)
+DEMO_SUN_STRENGTH = 2.0
 
 
 def demo(scene):
     """The default Planelight scene: a few diffuse objects, a mirror sphere and
-    a glass sphere on a ground plane, lit only by ``sunrise.exr``, one of the
+    a glass sphere on a ground plane, lit by a Sun lamp (2 W/m^2, 3 deg, high
+    in the back left) and by ``sunrise.exr``, one of the
     CC0 Poly Haven HDRIs that Blender ships.  Its sun (about 3.5e4) stands
     low in the east-south-east (azimuth -36 deg, elevation 8 deg in Blender's
     world frame), so the camera looks along +Y with the sun in front-right:
@@ -178,6 +196,8 @@ def demo(scene):
                 material=_glass("Glass", 1.5))
     P.camera(scene, (0.0, -9.0, 3.2), (0.0, 0.0, 0.6), lens=36.0)
     P.world_image(scene, P.shipped_world_map(DEMO_MAP), name="Sunrise")
+    # a Sun lamp with the HDRI: high in the back left, a soft 3-degree disc
+    P.sun(scene, DEMO_SUN_DIR, DEMO_SUN_STRENGTH, (1.0, 0.95, 0.85), 3.0, name="Sun")
     return scene
 
 
