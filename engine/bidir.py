@@ -60,6 +60,7 @@ import numpy as np
 
 from . import bsdf, plane
 from .path_tracer import RR_START
+from .lights import EmissionSplit
 from .scene_data import DIFFUSE
 
 LUMA = np.array([0.2126, 0.7152, 0.0722])
@@ -197,6 +198,13 @@ class BidirTracer:
         self.drop_nee_from_weights = False     # s = 1 left out of the other strategies' weights
         self.cos_x_in_weights = True           # |cos theta_x| in the first light vertex's density
         self._totals = dict(paths=0, reached_camera=0)
+        # Sun lamps (lights.py): photons split between the world and the suns
+        # (EmissionSplit, probabilities Q_j), NEE picks a light by
+        # ctx.lights.nee_probs (P_j).  Per light j: p_e = Q_j p_j(w) p(y|w),
+        # p_d = P_j p_j(w); a delta sun has p_j = 1 in both (SmallVCM's
+        # directional light) and dVC = 0.  split_in_pdf: a test hook.
+        self.split = EmissionSplit(ctx.env, ctx.suns, self.region.area) if ctx.suns else None
+        self.split_in_pdf = True
 
     # -- MIS helpers -----------------------------------------------------------
     def _mis(self, x):
@@ -232,7 +240,10 @@ class BidirTracer:
         u_dir, u_pos = _draw_emission(rng, n)
         w, p_w = self.directions.sample(u_dir)
         y, p_y = self.region.sample(w, u_pos)
-        Le = env.eval(w)
+        if self.split is not None:
+            w, p_w, Le, y, p_y, p_nee_all, delta_all = self._sun_emission(u_dir, u_pos, w, p_w, y, p_y)
+        else:
+            Le = env.eval(w)
         p_e = p_w * p_y
         ok = (p_e > 0) & (Le.max(axis=1) > 0)
         lane = np.nonzero(ok)[0]
@@ -242,11 +253,13 @@ class BidirTracer:
         d = -w[lane]                                   # ray direction
         beta = Le[lane] / p_e[:, None]                 # flux carried
         beta_ref = beta.max(axis=1)                    # emitted flux, for roulette
-        p_nee = ctx.env_sampler.pdf(w[lane])
+        p_nee = ctx.env_sampler.pdf(w[lane]) if self.split is None else p_nee_all[lane]
         dvcm = mis(p_nee / p_e)                        # background light: cos at light = 1
         if self.drop_nee_from_weights:
             dvcm = np.zeros_like(dvcm)
         dvc = mis(1.0 / p_e)
+        if self.split is not None:
+            dvc = np.where(delta_all[lane], 0.0, dvc)  # a delta sun: no s = 0 strategy
         depth = np.zeros(len(lane), np.int64)          # surface vertices so far
         prim = None
 
@@ -376,11 +389,15 @@ class BidirTracer:
                 deep = depth[miss] > 0
                 if deep.any():
                     k = miss[deep]
-                    w_cam = (mis(ctx.env_sampler.pdf(wm[deep])) * dvcm[k] * (not self.drop_nee_from_weights)
-                             + mis(self._emission_pdf(wm[deep], x_prev[k])) * dvc[k])
+                    P0, Q0 = self._light_probs(0)
+                    w_cam = (mis(P0 * ctx.env_sampler.pdf(wm[deep])) * dvcm[k] * (not self.drop_nee_from_weights)
+                             + mis(Q0 * self._emission_pdf(wm[deep], x_prev[k])) * dvc[k])
                     weight[deep] = 1.0 / (1.0 + w_cam)
                 jd = depth[miss]
                 acc.camera(lane[miss], beta[miss] * Le * weight[:, None], 0, jd + 2)
+                if self.split is not None:
+                    self._escape_suns(acc, lane[miss], wm, beta[miss], depth[miss], dvcm[miss],
+                                      dvc[miss], x_prev[miss])
 
             keep = h.hit & (depth < max_vertices)
             idx = np.nonzero(keep)[0]
@@ -429,7 +446,12 @@ class BidirTracer:
         ctx = self.ctx
         accel, env = ctx.accel, ctx.env
         mis = self._mis
-        wl, p_nee = ctx.env_sampler.sample(_draw_nee(rng, len(lane)))
+        u_nee = _draw_nee(rng, len(lane))
+        wl, p_nee = ctx.env_sampler.sample(u_nee)
+        if self.split is not None:
+            self._nee_suns(acc, u_nee, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim)
+            P0, Q0 = self._light_probs(0)
+            p_nee = np.where(self._nee_choice(u_nee) == 0, P0 * p_nee, 0.0)   # the world's share
         f, p_dir, p_rev = _diffuse_terms(color, wo, wl, ng, ns)     # camera samples wl; wo given wl
         live = np.nonzero((p_nee > 0) & (f.max(axis=1) > 0))[0]
         if not len(live):
@@ -443,10 +465,101 @@ class BidirTracer:
         p_dir, p_rev = p_dir[sel], p_rev[sel]
         cos_x = np.abs(bsdf.dot(ng[sel], wv)) if self.cos_x_in_weights else 1.0
         w_light = mis(p_dir / pn)
-        w_cam = mis(self._emission_pdf(wv, p[sel]) * cos_x / pn) * (dvcm[sel] + dvc[sel] * mis(p_rev))
+        Q0 = self._light_probs(0)[1]
+        w_cam = mis(Q0 * self._emission_pdf(wv, p[sel]) * cos_x / pn) * (dvcm[sel] + dvc[sel] * mis(p_rev))
         weight = 1.0 / (w_light + 1.0 + w_cam)
         contrib = beta[sel] * f[sel] * env.eval(wv) * (weight / pn)[:, None]
         acc.camera(lane[sel], contrib, 1, depth[sel] + 1)
+
+    # -- Sun lamps (lights.py) ------------------------------------------------------
+    def _light_probs(self, j):
+        """(P_j NEE choice, Q_j photon split) of light j (0: the world)."""
+        if self.split is None:
+            return 1.0, 1.0
+        P = float(self.ctx.lights.nee_probs[j]) if self.ctx.lights.select_in_pdf else 1.0
+        Q = float(self.split.probs[j]) if self.split_in_pdf else 1.0
+        return P, Q
+
+    def _nee_choice(self, u):
+        from .lights import _choose
+        return _choose(self.ctx.lights.nee_probs, u[:, 2])
+
+    def _sun_emission(self, u_dir, u_pos, w, p_w, y, p_y):
+        """Photons of the suns: (w, Q_j p_j(w), Le, y, p_y, p_d = P_j p_j(w), delta)."""
+        ctx = self.ctx
+        which = self.split.choose(u_dir[:, 2])
+        Le = np.zeros((len(w), 3))
+        P0, Q0 = self._light_probs(0)
+        p_d = P0 * ctx.env_sampler.pdf(w)
+        delta = np.zeros(len(w), bool)
+        world = which == 0
+        Le[world] = ctx.env.eval(w[world])
+        p_w = Q0 * p_w
+        for k, sun in enumerate(ctx.suns):
+            m = np.nonzero(which == k + 1)[0]
+            if not len(m):
+                continue
+            P, Q = self._light_probs(k + 1)
+            wk, pk = sun.sample(u_dir[m])
+            w[m], p_w[m], p_d[m], delta[m] = wk, Q * pk, P * pk, sun.delta
+            Le[m] = sun.irradiance if sun.delta else sun.eval(wk)
+            y[m], p_y[m] = self.region.sample(wk, u_pos[m])
+        return w, p_w, Le, y, p_y, p_d, delta
+
+    def _escape_suns(self, acc, lane, wm, beta, depth, dvcm, dvc, x_prev):
+        """s = 0 for the suns with a cone: each its own light in the weights."""
+        mis = self._mis
+        for k, sun in enumerate(self.ctx.suns):
+            if sun.delta:
+                continue
+            inside = np.nonzero(sun.inside(wm))[0]
+            if not len(inside):
+                continue
+            P, Q = self._light_probs(k + 1)
+            wv = wm[inside]
+            p_j = sun.pdf(wv)
+            weight = np.ones(len(inside))
+            deep = depth[inside] > 0
+            if deep.any():
+                i = inside[deep]
+                p_e = Q * p_j[deep] * self.pdf_region.pdf(wv[deep], x_prev[i])
+                w_cam = (mis(P * p_j[deep]) * dvcm[i] * (not self.drop_nee_from_weights)
+                         + mis(p_e) * dvc[i])
+                weight[deep] = 1.0 / (1.0 + w_cam)
+            acc.camera(lane[inside], beta[inside] * sun.eval(wv) * weight[:, None], 0,
+                       depth[inside] + 2)
+
+    def _nee_suns(self, acc, u, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim):
+        """s = 1 to the sun the NEE draw picked (the world's share is _nee's)."""
+        ctx = self.ctx
+        mis = self._mis
+        which = self._nee_choice(u)
+        for k, sun in enumerate(ctx.suns):
+            m = np.nonzero(which == k + 1)[0]
+            if not len(m):
+                continue
+            P, Q = self._light_probs(k + 1)
+            wl, pk = sun.sample(u[m])
+            f, p_dir, p_rev = _diffuse_terms(color[m], wo[m], wl, ng[m], ns[m])
+            live = np.nonzero(f.max(axis=1) > 0)[0]
+            if not len(live):
+                continue
+            mm = m[live]
+            wl, pk, f, p_dir, p_rev = wl[live], pk[live], f[live], p_dir[live], p_rev[live]
+            origin = ctx.accel.spawn(p[mm], ng[mm], wl)
+            vis = ~ctx.accel.occluded(origin, wl, np.full(len(mm), np.inf), prim[mm])
+            if not vis.any():
+                continue
+            sel = mm[vis]
+            wv, pn = wl[vis], P * pk[vis]
+            cos_x = np.abs(bsdf.dot(ng[sel], wv)) if self.cos_x_in_weights else 1.0
+            w_light = 0.0 if sun.delta else mis(p_dir[vis] / pn)
+            p_e = Q * pk[vis] * self.pdf_region.pdf(wv, p[sel])
+            w_cam = mis(p_e * cos_x / pn) * (dvcm[sel] + dvc[sel] * mis(p_rev[vis]))
+            weight = 1.0 / (w_light + 1.0 + w_cam)
+            Le = sun.irradiance if sun.delta else sun.eval(wv)
+            contrib = beta[sel] * f[vis] * Le * (weight / pn)[:, None]
+            acc.camera(lane[sel], contrib, 1, depth[sel] + 1)
 
     def _connect(self, acc, verts, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim,
                  max_vertices):

@@ -42,10 +42,6 @@ class RenderContext:
         self.warnings = list(self.accel.warnings) + list(self.env.warnings)
         self.env_sampler = self.env.sampler("LUMINANCE")
         self.suns = [Sun(d) for d in getattr(scene, "suns", [])]
-        if self.suns and self.settings.method not in ("PATH", "LIGHT"):
-            self.warnings.append(f"{len(self.suns)} Sun lamp(s) ignored: the {self.settings.method} "
-                                 "method does not render sun lamps yet (PATH and LIGHT do)")
-            self.suns = []
         for sun in self.suns:
             self.warnings += sun.warnings
         if any(s.power() > 0 for s in self.suns):       # the suns light the scene

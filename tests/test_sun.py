@@ -5,11 +5,11 @@
   several angles; a sampler uniform in the angle instead of in cos fails it.
 - A diffuse plane lit by a sun has the known radiance rho E cos(theta) / pi
   (Cycles: Strength is irradiance, for any angle), plus rho L_sky under a
-  uniform sky: PATH and LIGHT agree with it per region, at angle 0 and 10 deg
+  uniform sky: PATH, LIGHT and BIDIR agree with it per region, at angle 0 and 10 deg
   and with the sky.  Wrong variants: strength read as radiance, the light
   split's probability left out of the pdf (LIGHT: photon split; PATH: NEE
-  choice).
-- A small occluder's soft shadow: LIGHT agrees with PATH per region; a
+  choice; BIDIR: both, in the flux and in the MIS quantities).
+- A small occluder's soft shadow: LIGHT and BIDIR agree with PATH per region; a
   10-degree sun with its cone ignored (a delta direction) fails against PATH.
 """
 import numpy as np
@@ -143,7 +143,7 @@ def _regions(scene, method, prepare=None, seed=1, grid=(3, 4)):
     return region_means(imgs, grid)
 
 
-@pytest.mark.parametrize("method", ["PATH", "LIGHT"])
+@pytest.mark.parametrize("method", ["PATH", "LIGHT", "BIDIR"])
 @pytest.mark.parametrize("angle,sky", [(0.0, 0.0), (10.0, 0.0), (10.0, SKY), (0.0, SKY)])
 def test_sunlit_plane_known_answer(method, angle, sky):
     r = _regions(_plane_scene(angle, sky), method)
@@ -157,7 +157,8 @@ def test_sunlit_plane_known_answer(method, angle, sky):
 @pytest.mark.parametrize("method,angle,sky,wrong", [
     ("PATH", 10.0, 0.0, _strength_as_radiance), ("LIGHT", 10.0, 0.0, _strength_as_radiance),
     ("PATH", 10.0, SKY, _split_left_out), ("LIGHT", 10.0, SKY, _split_left_out),
-    ("LIGHT", 0.0, SKY, _split_left_out)])
+    ("LIGHT", 0.0, SKY, _split_left_out), ("BIDIR", 10.0, 0.0, _strength_as_radiance),
+    ("BIDIR", 0.0, SKY, _split_left_out)])
 def test_sunlit_plane_check_catches_wrong_variant(method, angle, sky, wrong):
     r = _regions(_plane_scene(angle, sky), method, prepare=wrong)
     z = z_scores(r, _known(sky))
@@ -170,14 +171,15 @@ def penumbra_path():
     return _regions(_plane_scene(10.0, SKY, occluder=True), "PATH", seed=5, grid=(6, 8))
 
 
-def test_soft_shadow_light_agrees_with_path(penumbra_path):
-    r = _regions(_plane_scene(10.0, SKY, occluder=True), "LIGHT", seed=6, grid=(6, 8))
+@pytest.mark.parametrize("method", ["LIGHT", "BIDIR"])
+def test_soft_shadow_agrees_with_path(penumbra_path, method):
+    r = _regions(_plane_scene(10.0, SKY, occluder=True), method, seed=6, grid=(6, 8))
     z = z_scores(r, penumbra_path)
-    print(f"[sun] soft shadow LIGHT vs PATH: z max {z.max():.2f}")
+    print(f"[sun] soft shadow {method} vs PATH: z max {z.max():.2f}")
     assert z.max() < 4.0, z
 
 
-@pytest.mark.parametrize("method", ["PATH", "LIGHT"])
+@pytest.mark.parametrize("method", ["PATH", "LIGHT", "BIDIR"])
 def test_soft_shadow_check_catches_the_cone_ignored(penumbra_path, method):
     r = _regions(_plane_scene(10.0, SKY, occluder=True), method, prepare=_cone_ignored, seed=6,
                  grid=(6, 8))

@@ -1,6 +1,6 @@
 """Sun lamps against Cycles (issue 12): a ground plane with a small floating
 occluder, lit by a Sun lamp alone (angle 0 and 10 degrees) and by a sun plus
-an HDRI, rendered by PATH and LIGHT and compared per region with Cycles
+an HDRI, rendered by PATH, LIGHT and BIDIR and compared per region with Cycles
 (|a - b| < 4 combined se, ``bl_scene.agreement``).
 
 Each case has a deliberately wrong Planelight variant that must fail the
@@ -12,7 +12,8 @@ the core ``render(prepare=...)``, which edits that render's ``Sun`` /
 - the cone ignored (a 10-degree sun rendered as a delta direction: hard
   shadow instead of the penumbra);
 - the light split's probability left out of the pdf (LIGHT: the photon split
-  between world and sun; PATH: the NEE light choice).
+  between world and sun; PATH: the NEE light choice; BIDIR: both, in the
+  flux and in the MIS quantities).
 """
 import math
 
@@ -89,7 +90,7 @@ def _z(ours, cycles):
     return z
 
 
-@pytest.mark.parametrize("method", ["PATH", "LIGHT"])
+@pytest.mark.parametrize("method", ["PATH", "LIGHT", "BIDIR"])
 @pytest.mark.parametrize("name", list(CASES))
 def test_sun_matches_cycles(cycles_sun, name, method):
     ours = _ours(name, method)
@@ -132,7 +133,8 @@ def _split_left_out(ctx, tracer):
 WRONG = [("sun10", "PATH", _strength_as_radiance), ("sun10", "LIGHT", _strength_as_radiance),
          ("sun10", "PATH", _cone_ignored), ("sun10", "LIGHT", _cone_ignored),
          ("sun_hdri", "PATH", _split_left_out), ("sun_hdri", "LIGHT", _split_left_out),
-         ("sun0_hdri", "LIGHT", _split_left_out)]
+         ("sun0_hdri", "LIGHT", _split_left_out), ("sun10", "BIDIR", _strength_as_radiance),
+         ("sun10", "BIDIR", _cone_ignored), ("sun_hdri", "BIDIR", _split_left_out)]
 
 
 @pytest.mark.parametrize("name,method,wrong", WRONG, ids=[f"{n}-{m}-{w.__name__[1:]}"
