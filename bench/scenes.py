@@ -61,8 +61,8 @@ SUITE = [
     SceneSpec("courtyard", "Blender's courtyard.exr (soft, no dominant sun) with a mirror "
               "sphere: LIGHT's advantage vanishes, PATH should win", False),
     SceneSpec("sky_sun_lamp", "sky_sun with its sun as a real Sun lamp (3 deg, same direction "
-              "and irradiance) and the sky as the HDRI: the world/sun light choice and split; "
-              "BIDIR ignores the lamp (warned)", False),
+              "and irradiance) and the sky as the HDRI: the world/sun light choice and "
+              "photon split", False),
 ]
 SPECS = {s.name: s for s in SUITE}
 NAMES = [s.name for s in SUITE]

@@ -15,6 +15,11 @@ k = s + t - 2 surface vertices):
 - t = 1: every diffuse light vertex connected to the pinhole and splatted
   (DESIGN.md sec. 5; N = light subpaths per pass = pixels).
 
+Sun lamps (lights.py) are further lights beside the environment: a photon
+comes from light j with the split's probability Q_j, NEE picks light j with
+P_j, and each light enters the weights with its own p_e = Q_j p_j(w) p(y|w)
+and p_d = P_j p_j(w) (``_sun_emission``, ``_escape_suns``, ``_nee_suns``).
+
 Weights: the balance heuristic by default, or the power heuristic
 (``settings.bidir_heuristic``; measured a tie overall, see settings.py),
 through the recursive quantities of Georgiev et al., "Implementing Vertex
@@ -78,13 +83,14 @@ def _draw_pixel(rng, n):
 
 
 def _draw_emission(rng, n):
-    """Light subpath start: 3 numbers for the direction, 3 for the plane point."""
+    """Light subpath start: 3 numbers for the direction (the third picks the
+    emitting light when the scene has suns), 3 for the plane point."""
     u = rng.random((n, 6))
     return u[:, :3], u[:, 3:]
 
 
 def _draw_nee(rng, n):
-    """Next event estimation: a direction on the environment (3 numbers)."""
+    """Next event estimation: a direction (2 numbers) and, with suns, the light (1)."""
     return rng.random((n, 3))
 
 

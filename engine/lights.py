@@ -21,10 +21,12 @@ Light selection (one light per NEE sample, one per photon):
   p_mix(w) = sum_j P_j p_j(w); NEE and BSDF sampling are MIS-weighted against
   p_mix, so a direction that falls in a sun's cone and on the world is counted
   once.  A delta sun contributes f E / P_sun, unweighted.
-- emission (LIGHT) picks a light in proportion to the power it sends through
+- emission (LIGHT, BIDIR) picks a light in proportion to the power it sends through
   the plane region: the world sum over texels of Y(L) A(w) dw, a sun Y(E)
   times A(w_sun) (the mean of A over 64 directions of the cone when the angle
-  is not 0).  A photon of light j has p_e = P_j p_j(w) p(y|w).
+  is not 0).  A photon of light j has p_e = Q_j p_j(w) p(y|w) (Q_j the
+  split); BIDIR's direct pdf of light j is P_j p_j(w) (P_j the NEE choice),
+  a delta sun's p_j being 1 in both.
 """
 from __future__ import annotations
 

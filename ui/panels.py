@@ -120,8 +120,6 @@ class PLANELIGHT_DATA_PT_light(bpy.types.Panel):
         col.prop(light, "color")
         col.prop(light, "energy", text="Strength")
         col.prop(light, "angle")
-        if context.scene.planelight.method not in {"PATH", "LIGHT"}:
-            col.label(text="Sun lamps are rendered by PATH and LIGHT only", icon="INFO")
 
 
 CLASSES = (
