@@ -196,3 +196,46 @@ def test_nee_choice_probabilities():
     ls = LightSet(env, env.sampler("LUMINANCE"), suns)
     assert ls.nee_probs.sum() == pytest.approx(1.0)
     assert ls.nee_probs[0] > 0 and ls.nee_probs[1] > 0 and ls.nee_probs[2] == 0
+
+
+class _NeeMixture:
+    """LightSet's NEE over the non-delta lights as a direction sampler:
+    sample(u) -> (w, p_mix), pdf(w) = p_mix (for _chi2_on_sphere)."""
+
+    def __init__(self, ls):
+        self.ls = ls
+
+    def sample(self, u):
+        w, _, p, delta = self.ls.sample_nee(u)
+        assert not delta.any()
+        return w, p
+
+    def pdf(self, w):
+        return self.ls.eval_escape(w)[1]
+
+
+def _mixture(select_in_pdf=True):
+    from engine.environment import Environment
+    from envmaps import sky_with_sun
+    env = Environment(EnvironmentData(image=sky_with_sun(sun_radiance=20.0, sun_cos=0.9)))
+    sun = Sun(SunData(np.array([-0.5, 0.2, 0.6]), SUN_COLOR, 4.0, np.radians(60.0)))
+    ls = LightSet(env, env.sampler("LUMINANCE"), [sun])
+    ls.select_in_pdf = select_in_pdf
+    return _NeeMixture(ls)
+
+
+def test_nee_mixture_matches_its_pdf():
+    """World (a sky with a bright disc) + a 60-degree sun: the NEE directions
+    match p_mix = P_world p_world + P_sun p_sun (chi-square on the sphere)."""
+    from test_environment import _chi2_on_sphere
+    z, total = _chi2_on_sphere(_mixture(), n=100_000)
+    print(f"[sun] NEE mixture: chi-square z {z:.2f}, pdf mass {total:.4f}")
+    assert z < 4.0 and abs(total - 1.0) < 5e-3
+
+
+def test_nee_mixture_check_catches_the_choice_left_out():
+    from test_environment import _chi2_on_sphere
+    z, total = _chi2_on_sphere(_mixture(select_in_pdf=False), n=100_000)
+    print(f"[sun] NEE mixture without the choice probability: chi-square z {z:.1f}, "
+          f"mass {total:.3f}")
+    assert z > 4.0 and abs(total - 1.0) > 0.5
