@@ -220,15 +220,21 @@ def world_integral(env) -> float:
     return float((Y * sin_t[:, None]).sum() * (2.0 * np.pi / wd) * (np.pi / h))
 
 
-def world_region_power(env, area) -> float:
-    """Luminance of int L_env(w) A(w) dw: the world's flux through the plane region."""
+def world_region_power(env, area, max_rows=128) -> float:
+    """Luminance of int L_env(w) A(w) dw: the world's flux through the plane
+    region (an estimate for the split: texel luminance averaged over blocks
+    of at most ``max_rows`` rows, A at the block centres)."""
     if env.image is None:
         h, wd = 64, 128
         Y = np.full((h, wd), float(env.scale @ LUMA))
     else:
         h, wd = env.image.shape[:2]
         Y = (env._flat @ LUMA).reshape(h, wd)
-    A = env._texel_areas(area) if env.image is not None else _grid_areas(area, h, wd, env.M)
+        f = max(1, h // max_rows)
+        if f > 1 and wd >= f:
+            h, wd = h // f, wd // f
+            Y = Y[:h * f, :wd * f].reshape(h, f, wd, f).mean(axis=(1, 3))
+    A = _grid_areas(area, h, wd, env.M)
     sin_t = np.sin(np.pi * (np.arange(h) + 0.5) / h)
     return float((Y * A * sin_t[:, None]).sum() * (2.0 * np.pi / wd) * (np.pi / h))
 
