@@ -123,7 +123,6 @@ class PLANELIGHT_DATA_PT_light(bpy.types.Panel):
 
 
 CLASSES = (
-    PLANELIGHT_DATA_PT_light,
     PLANELIGHT_RENDER_PT_sampling,
     PLANELIGHT_RENDER_PT_light_paths,
     PLANELIGHT_RENDER_PT_environment,
@@ -164,8 +163,12 @@ def _blender_panels():
             yield cls
 
 
+# Panels outside Render Properties (they draw other data than scene.planelight).
+DATA_CLASSES = (PLANELIGHT_DATA_PT_light,)
+
+
 def register():
-    for cls in CLASSES:
+    for cls in CLASSES + DATA_CLASSES:
         bpy.utils.register_class(cls)
     for cls in _blender_panels():
         if ENGINE_ID not in cls.COMPAT_ENGINES:
@@ -176,5 +179,5 @@ def register():
 def unregister():
     while _patched:
         _patched.pop().COMPAT_ENGINES.discard(ENGINE_ID)
-    for cls in reversed(CLASSES):
+    for cls in reversed(CLASSES + DATA_CLASSES):
         bpy.utils.unregister_class(cls)

@@ -149,3 +149,33 @@ def test_core_render_of_the_export_agrees(cycles_sun):
     """The export + core path used by the wrong variants is itself right."""
     z = _z(_ours_core("sun_hdri", "LIGHT", None), cycles_sun["sun_hdri"])
     assert z.max() < Z_MAX, z.max()
+
+
+class _Layout:
+    def __init__(self, log):
+        self.log = log
+        self.use_property_split = self.use_property_decorate = False
+
+    def prop(self, data, name, **kw):
+        assert name in data.bl_rna.properties, name
+        self.log.append(name)
+
+    def label(self, text="", **kw):
+        self.log.append(text)
+
+    def column(self, **kw):
+        return self
+
+    row = column
+
+
+def test_light_panel_shows_what_planelight_reads(planelight_addon):
+    pl = planelight_addon
+    panel = pl.ui.panels.PLANELIGHT_DATA_PT_light
+    assert panel.is_registered
+    for kind, want in (("SUN", {"type", "color", "energy", "angle"}), ("POINT", {"type"})):
+        log = []
+        ctx = type("C", (), {"light": bpy.data.lights.new(kind, kind), "scene": bpy.context.scene})()
+        panel.draw(type("P", (), {"layout": _Layout(log)})(), ctx)
+        assert want <= set(log), log
+        assert (kind == "SUN") == (not any("ignored" in s for s in log)), log
