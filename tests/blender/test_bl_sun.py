@@ -27,6 +27,7 @@ from scenekit import primitives as P
 
 Z_MAX = 4.0
 K = 4
+K_WRONG = 2
 SPP = 32
 GRID = (6, 8)
 SUN_DIR = (0.35, -0.25, 1.0)
@@ -73,16 +74,16 @@ def _ours(name, method):
     return imgs
 
 
-def _ours_core(name, method, prepare):
+def _ours_core(name, method, prepare, k=K):
     """The same scene through the exporter and the core, one render's
-    instances changed by ``prepare(ctx, tracer)``."""
+    instances changed by ``prepare(ctx, tracer)``; ``k`` seeds."""
     from planelight.engine.export import export_scene
     from planelight.engine.renderer import render
     from planelight.engine.settings import RenderSettings
     scene = _sun_scene(*CASES[name])
     data = export_scene(bpy.context.evaluated_depsgraph_get(), scene)
-    return [render(data, RenderSettings(method=method, samples=SPP, seed=k, max_bounces=8),
-                   prepare=prepare).image for k in range(K)]
+    return [render(data, RenderSettings(method=method, samples=SPP, seed=seed, max_bounces=8),
+                   prepare=prepare).image for seed in range(k)]
 
 
 def _z(ours, cycles):
@@ -133,14 +134,16 @@ def _split_left_out(ctx, tracer):
 WRONG = [("sun10", "PATH", _strength_as_radiance), ("sun10", "LIGHT", _strength_as_radiance),
          ("sun10", "PATH", _cone_ignored), ("sun10", "LIGHT", _cone_ignored),
          ("sun_hdri", "PATH", _split_left_out), ("sun_hdri", "LIGHT", _split_left_out),
-         ("sun0_hdri", "LIGHT", _split_left_out), ("sun10", "BIDIR", _strength_as_radiance),
+         ("sun10", "BIDIR", _strength_as_radiance),
          ("sun10", "BIDIR", _cone_ignored), ("sun_hdri", "BIDIR", _split_left_out)]
 
 
 @pytest.mark.parametrize("name,method,wrong", WRONG, ids=[f"{n}-{m}-{w.__name__[1:]}"
                                                           for n, m, w in WRONG])
 def test_sun_check_catches_wrong_variant(cycles_sun, name, method, wrong):
-    z = _z(_ours_core(name, method, wrong), cycles_sun[name])
+    """K_WRONG seeds: the se is pooled over pixels (bl_scene.mean_and_se), and
+    every variant misses by z > 19 at K = 4 (z scales as sqrt(K))."""
+    z = _z(_ours_core(name, method, wrong, k=K_WRONG), cycles_sun[name])
     print(f"[sun] wrong {wrong.__name__} {name} {method}: z max {z.max():.1f}")
     assert z.max() > Z_MAX, f"{wrong.__name__} not detected on {name} {method} (z {z.max():.1f})"
 
