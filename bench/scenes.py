@@ -66,6 +66,9 @@ SUITE = [
     SceneSpec("textured", "sunrise.exr over image-textured surfaces and a rough GGX metal "
               "sphere (glossy vertices): per-hit texel lookups and glossy connections cost "
               "every method", False),
+    SceneSpec("sky_sun_lamp", "sky_sun with its sun as a real Sun lamp (3 deg, same direction "
+              "and irradiance) and the sky as the HDRI: the world/sun light choice and "
+              "photon split", False),
 ]
 SPECS = {s.name: s for s in SUITE}
 NAMES = [s.name for s in SUITE]

@@ -15,6 +15,11 @@ k = s + t - 2 surface vertices):
 - t = 1: every diffuse light vertex connected to the pinhole and splatted
   (DESIGN.md sec. 5; N = light subpaths per pass = pixels).
 
+Sun lamps (lights.py) are further lights beside the environment: a photon
+comes from light j with the split's probability Q_j, NEE picks light j with
+P_j, and each light enters the weights with its own p_e = Q_j p_j(w) p(y|w)
+and p_d = P_j p_j(w) (``_sun_emission``, ``_escape_suns``, ``_nee_suns``).
+
 Weights: the balance heuristic by default, or the power heuristic
 (``settings.bidir_heuristic``; measured a tie overall, see settings.py),
 through the recursive quantities of Georgiev et al., "Implementing Vertex
@@ -66,6 +71,7 @@ import numpy as np
 from . import bsdf, plane
 from . import sampler as smp
 from .path_tracer import RR_START
+from .lights import EmissionSplit
 from .texture import surface_color
 from .scene_data import NON_DELTA
 
@@ -195,6 +201,13 @@ class BidirTracer:
         self.vm_weight = 0.0                   # merging, seen from a connection's weight
         self.vc_weight = 0.0                   # connections, seen from a merge's weight
         self._totals = dict(paths=0, reached_camera=0)
+        # Sun lamps (lights.py): photons split between the world and the suns
+        # (EmissionSplit, probabilities Q_j), NEE picks a light by
+        # ctx.lights.nee_probs (P_j).  Per light j: p_e = Q_j p_j(w) p(y|w),
+        # p_d = P_j p_j(w); a delta sun has p_j = 1 in both (SmallVCM's
+        # directional light) and dVC = 0.  split_in_pdf: a test hook.
+        self.split = EmissionSplit(ctx.env, ctx.suns, self.region.area) if ctx.suns else None
+        self.split_in_pdf = True
 
     def _records(self, mid, h, idx):
         """Material records at the hits, with the textured colours."""
@@ -240,11 +253,18 @@ class BidirTracer:
 
         # 1. Emission: direction w ~ p(w), point y ~ p(y|w); flux L / (p(w) p(y|w)).
         # One 4D draw, as LIGHT's: plane point (with the region choice) in
-        # columns 0-1, direction in 2-3.
-        u = rng.draw(smp.EMISSION, 4, np.arange(n))
+        # columns 0-1, direction in 2-3; with suns, the emitting light from
+        # LIGHT's light-choice dimension (sampler.EMISSION_LIGHT).
+        rows = np.arange(n)
+        u = rng.draw(smp.EMISSION, 4, rows)
         w, p_w = self.directions.sample(u[:, 2:4])
         y, p_y = self.region.sample(w, u[:, 0:2])
-        Le = env.eval(w)
+        if self.split is not None:
+            u_dir = np.column_stack([u[:, 2:4], rng.draw(smp.EMISSION_LIGHT, 1, rows)[:, 0]])
+            w, p_w, Le, y, p_y, p_nee_all, delta_all = self._sun_emission(u_dir, u[:, 0:2], w, p_w,
+                                                                          y, p_y)
+        else:
+            Le = env.eval(w)
         p_e = p_w * p_y
         ok = (p_e > 0) & (Le.max(axis=1) > 0)
         lane = np.nonzero(ok)[0]
@@ -254,11 +274,13 @@ class BidirTracer:
         d = -w[lane]                                   # ray direction
         beta = Le[lane] / p_e[:, None]                 # flux carried
         beta_ref = beta.max(axis=1)                    # emitted flux, for roulette
-        p_nee = ctx.env_sampler.pdf(w[lane])
+        p_nee = ctx.env_sampler.pdf(w[lane]) if self.split is None else p_nee_all[lane]
         dvcm = mis(p_nee / p_e)                        # background light: cos at light = 1
         if self.drop_nee_from_weights:
             dvcm = np.zeros_like(dvcm)
         dvc = mis(1.0 / p_e)
+        if self.split is not None:
+            dvc = np.where(delta_all[lane], 0.0, dvc)  # a delta sun: no s = 0 strategy
         dvm = dvc * self.vc_weight
         depth = np.zeros(len(lane), np.int64)          # surface vertices so far
         prim = None
@@ -398,11 +420,15 @@ class BidirTracer:
                 deep = depth[miss] > 0
                 if deep.any():
                     k = miss[deep]
-                    w_cam = (mis(ctx.env_sampler.pdf(wm[deep])) * dvcm[k] * (not self.drop_nee_from_weights)
-                             + mis(self._emission_pdf(wm[deep], x_prev[k])) * dvc[k])
+                    P0, Q0 = self._light_probs(0)
+                    w_cam = (mis(P0 * ctx.env_sampler.pdf(wm[deep])) * dvcm[k] * (not self.drop_nee_from_weights)
+                             + mis(Q0 * self._emission_pdf(wm[deep], x_prev[k])) * dvc[k])
                     weight[deep] = 1.0 / (1.0 + w_cam)
                 jd = depth[miss]
                 acc.camera(lane[miss], beta[miss] * Le * weight[:, None], 0, jd + 2)
+                if self.split is not None:
+                    self._escape_suns(acc, lane[miss], wm, beta[miss], depth[miss], dvcm[miss],
+                                      dvc[miss], x_prev[miss])
 
             keep = h.hit & (depth < max_vertices)
             idx = np.nonzero(keep)[0]
@@ -457,7 +483,12 @@ class BidirTracer:
         ctx = self.ctx
         accel, env = ctx.accel, ctx.env
         mis = self._mis
-        wl, p_nee = ctx.env_sampler.sample(rng.draw(smp.camera_nee(int(depth[0])), 2, lane))
+        u_nee = rng.draw(smp.camera_nee(int(depth[0])), 3, lane)   # direction pair, light choice
+        wl, p_nee = ctx.env_sampler.sample(u_nee[:, :2])
+        if self.split is not None:
+            self._nee_suns(acc, u_nee, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim)
+            P0, Q0 = self._light_probs(0)
+            p_nee = np.where(self._nee_choice(u_nee) == 0, P0 * p_nee, 0.0)   # the world's share
         f, p_dir, p_rev = _diffuse_terms(color, wo, wl, ng, ns)     # camera samples wl; wo given wl
         live = np.nonzero((p_nee > 0) & (f.max(axis=1) > 0))[0]
         if not len(live):
@@ -471,11 +502,102 @@ class BidirTracer:
         p_dir, p_rev = p_dir[sel], p_rev[sel]
         cos_x = np.abs(bsdf.dot(ng[sel], wv)) if self.cos_x_in_weights else 1.0
         w_light = mis(p_dir / pn)
-        w_cam = (mis(self._emission_pdf(wv, p[sel]) * cos_x / pn)
+        Q0 = self._light_probs(0)[1]
+        w_cam = (mis(Q0 * self._emission_pdf(wv, p[sel]) * cos_x / pn)
                  * (self.vm_weight + dvcm[sel] + dvc[sel] * mis(p_rev)))
         weight = 1.0 / (w_light + 1.0 + w_cam)
         contrib = beta[sel] * f[sel] * env.eval(wv) * (weight / pn)[:, None]
         acc.camera(lane[sel], contrib, 1, depth[sel] + 1)
+
+    # -- Sun lamps (lights.py) ------------------------------------------------------
+    def _light_probs(self, j):
+        """(P_j NEE choice, Q_j photon split) of light j (0: the world)."""
+        if self.split is None:
+            return 1.0, 1.0
+        P = float(self.ctx.lights.nee_probs[j]) if self.ctx.lights.select_in_pdf else 1.0
+        Q = float(self.split.probs[j]) if self.split_in_pdf else 1.0
+        return P, Q
+
+    def _nee_choice(self, u):
+        from .lights import _choose
+        return _choose(self.ctx.lights.nee_probs, u[:, 2])
+
+    def _sun_emission(self, u_dir, u_pos, w, p_w, y, p_y):
+        """Photons of the suns: (w, Q_j p_j(w), Le, y, p_y, p_d = P_j p_j(w), delta)."""
+        ctx = self.ctx
+        which = self.split.choose(u_dir[:, 2])
+        Le = np.zeros((len(w), 3))
+        P0, Q0 = self._light_probs(0)
+        p_d = P0 * ctx.env_sampler.pdf(w)
+        delta = np.zeros(len(w), bool)
+        world = which == 0
+        Le[world] = ctx.env.eval(w[world])
+        p_w = Q0 * p_w
+        for k, sun in enumerate(ctx.suns):
+            m = np.nonzero(which == k + 1)[0]
+            if not len(m):
+                continue
+            P, Q = self._light_probs(k + 1)
+            wk, pk = sun.sample(u_dir[m])
+            w[m], p_w[m], p_d[m], delta[m] = wk, Q * pk, P * pk, sun.delta
+            Le[m] = sun.irradiance if sun.delta else sun.eval(wk)
+            y[m], p_y[m] = self.region.sample(wk, u_pos[m])
+        return w, p_w, Le, y, p_y, p_d, delta
+
+    def _escape_suns(self, acc, lane, wm, beta, depth, dvcm, dvc, x_prev):
+        """s = 0 for the suns with a cone: each its own light in the weights."""
+        mis = self._mis
+        for k, sun in enumerate(self.ctx.suns):
+            if sun.delta:
+                continue
+            inside = np.nonzero(sun.inside(wm))[0]
+            if not len(inside):
+                continue
+            P, Q = self._light_probs(k + 1)
+            wv = wm[inside]
+            p_j = sun.pdf(wv)
+            weight = np.ones(len(inside))
+            deep = depth[inside] > 0
+            if deep.any():
+                i = inside[deep]
+                p_e = Q * p_j[deep] * self.pdf_region.pdf(wv[deep], x_prev[i])
+                w_cam = (mis(P * p_j[deep]) * dvcm[i] * (not self.drop_nee_from_weights)
+                         + mis(p_e) * dvc[i])
+                weight[deep] = 1.0 / (1.0 + w_cam)
+            acc.camera(lane[inside], beta[inside] * sun.eval(wv) * weight[:, None], 0,
+                       depth[inside] + 2)
+
+    def _nee_suns(self, acc, u, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim):
+        """s = 1 to the sun the NEE draw picked (the world's share is _nee's)."""
+        ctx = self.ctx
+        mis = self._mis
+        which = self._nee_choice(u)
+        for k, sun in enumerate(ctx.suns):
+            m = np.nonzero(which == k + 1)[0]
+            if not len(m):
+                continue
+            P, Q = self._light_probs(k + 1)
+            wl, pk = sun.sample(u[m])
+            f, p_dir, p_rev = _diffuse_terms(color[m], wo[m], wl, ng[m], ns[m])
+            live = np.nonzero(f.max(axis=1) > 0)[0]
+            if not len(live):
+                continue
+            mm = m[live]
+            wl, pk, f, p_dir, p_rev = wl[live], pk[live], f[live], p_dir[live], p_rev[live]
+            origin = ctx.accel.spawn(p[mm], ng[mm], wl)
+            vis = ~ctx.accel.occluded(origin, wl, np.full(len(mm), np.inf), prim[mm])
+            if not vis.any():
+                continue
+            sel = mm[vis]
+            wv, pn = wl[vis], P * pk[vis]
+            cos_x = np.abs(bsdf.dot(ng[sel], wv)) if self.cos_x_in_weights else 1.0
+            w_light = 0.0 if sun.delta else mis(p_dir[vis] / pn)
+            p_e = Q * pk[vis] * self.pdf_region.pdf(wv, p[sel])
+            w_cam = mis(p_e * cos_x / pn) * (self.vm_weight + dvcm[sel] + dvc[sel] * mis(p_rev[vis]))
+            weight = 1.0 / (w_light + 1.0 + w_cam)
+            Le = sun.irradiance if sun.delta else sun.eval(wv)
+            contrib = beta[sel] * f[vis] * Le * (weight / pn)[:, None]
+            acc.camera(lane[sel], contrib, 1, depth[sel] + 1)
 
     def _connect(self, acc, verts, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim,
                  max_vertices):

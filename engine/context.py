@@ -10,6 +10,7 @@ import numpy as np
 from .accel import Accel
 from .camera import Camera
 from .environment import Environment, sample_uniform_sphere
+from .lights import LightSet, Sun
 from .scene_data import GLOSSY, SceneData
 from .settings import RenderSettings
 
@@ -49,6 +50,12 @@ class RenderContext:
         tex = np.asarray(tex, np.int64)
         self.mat_texture = np.where((tex >= 0) & (tex < len(self.textures)), tex, -1)
         self.env_sampler = self.env.sampler("LUMINANCE")
+        self.suns = [Sun(d) for d in getattr(scene, "suns", [])]
+        for sun in self.suns:
+            self.warnings += sun.warnings
+        if any(s.power() > 0 for s in self.suns):       # the suns light the scene
+            self.warnings = [w for w in self.warnings if not w.startswith("The environment is black")]
+        self.lights = LightSet(self.env, self.env_sampler, self.suns)
         self.check_cancel()
         inside = self._camera_enclosed()
         if inside is not None:

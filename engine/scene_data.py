@@ -98,6 +98,7 @@ class SceneData:
     warnings: List[str] = field(default_factory=list)
     uvs: Optional[np.ndarray] = None         # (T, 3, 2) float32 UV per corner (None: no UVs)
     textures: list = field(default_factory=list)   # texture.TextureData, see Materials.texture
+    suns: list = field(default_factory=list)        # lights.SunData, one per Sun lamp
 
     @property
     def num_triangles(self) -> int:
