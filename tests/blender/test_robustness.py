@@ -222,8 +222,8 @@ def test_escape_while_a_big_mesh_is_converted(pl, core, eng, monkeypatch):
     pressed = {"esc": False, "cleaned_after": 0}
     real_read, real_clean = export._read_mesh, export._clean_triangles
 
-    def read_mesh(obj):
-        out = real_read(obj)
+    def read_mesh(obj, *a, **k):
+        out = real_read(obj, *a, **k)
         pressed["esc"] = True                     # Esc arrives during the conversion
         return out
 
