@@ -10,6 +10,7 @@ count and batch size (DESIGN.md sec. 7 and 10).
 """
 from __future__ import annotations
 
+import os
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -63,9 +64,36 @@ def _run_batch(ctx, tracer, pass_index, batch, pixels):
     return out, time.perf_counter() - t0
 
 
+def make_tracer(ctx):
+    """The method's tracer (None for PATH), built the same way in the parent and in a worker."""
+    if ctx.settings.method == "LIGHT":
+        from .light_tracer import LightTracer
+        return LightTracer(ctx)
+    if ctx.settings.method == "BIDIR":
+        from .bidir import BidirTracer
+        return BidirTracer(ctx)
+    return None
+
+
+def _decode(encoded, arrays):
+    """Rebuild a worker's batch result with this process's classes."""
+    radiance = arrays[0]
+    if encoded is None:
+        return radiance, None
+    kind, d = encoded
+    if len(arrays) > 1:
+        d["image"] = arrays[1]
+    if kind == "LightBatch":
+        from .light_tracer import LightBatch
+        return radiance, LightBatch(**d)
+    from .bidir import BidirBatch
+    return radiance, BidirBatch(**d)
+
+
 def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=None,
            update=None, batch_pixels: int = BATCH_PIXELS, prepare=None,
-           clock=time.perf_counter, accel=None, sampler=None) -> RenderResult:
+           clock=time.perf_counter, accel=None, sampler=None, processes=None,
+           executable=None) -> RenderResult:
     """``prepare(ctx, tracer)``, if given, is called once the context (and in
     LIGHT mode the light tracer, else None) is built, before the first pass:
     tests instrument one render's own instances through it (a deliberately
@@ -74,21 +102,21 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
     limit is checked without real time).  ``accel``: optional prebuilt
     ``Accel`` of ``scene`` (reused by the viewport).  ``sampler``: a
     ``sampler`` instance to use instead of the one ``settings.sampler`` and
-    ``settings.seed`` name (tests and benchmarks)."""
+    ``settings.seed`` name (tests and benchmarks).
+
+    ``processes``: run the batches on worker processes (workers.py; True),
+    on threads (False), or None: processes unless ``prepare``, ``accel`` or
+    ``sampler`` is given (those are this process's own instances, which a
+    worker cannot see) or the environment variable PLANELIGHT_WORKERS is
+    ``threads``.  ``executable``: the Python to start workers with (tests:
+    a missing one forces the thread fallback)."""
     t_start = clock()
     try:
         ctx = RenderContext(scene, settings, cancel, accel=accel)
         ctx.sampler = sampler if sampler is not None else make_sampler(ctx.settings.sampler,
                                                                        ctx.settings.seed)
-        tracer = None
-        if ctx.settings.method == "LIGHT":
-            from .light_tracer import LightTracer
-            tracer = LightTracer(ctx)
-            ctx.check_cancel()
-        elif ctx.settings.method == "BIDIR":
-            from .bidir import BidirTracer
-            tracer = BidirTracer(ctx)
-            ctx.check_cancel()
+        tracer = make_tracer(ctx)
+        ctx.check_cancel()
         if prepare is not None:
             prepare(ctx, tracer)
     except Cancelled:
@@ -109,12 +137,23 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
     size = min(batch_pixels, max(MIN_BATCH_PIXELS, -(-npix // MIN_BATCHES)))
     starts = list(range(0, npix, size))
     total_batches = s.samples * len(starts)
-    done = 0
-    passes = 0
-    busy = 0.0
-    cancelled = False
-    timed_out = False
+    per_pass = len(starts)
     workers = s.worker_count()
+    warnings = []
+    if processes is None:
+        processes = (prepare is None and accel is None and sampler is None
+                     and os.environ.get("PLANELIGHT_WORKERS", "").lower() != "threads")
+    pool = None
+    if processes:
+        from . import workers as W
+        try:
+            pool = W.get_pool(scene, workers, executable=executable)
+        except W.WorkerStartError as err:
+            if W.note_fallback(executable):
+                warnings.append(f"Render worker processes could not start ({err}); "
+                                f"rendering on {workers} threads instead (slower).")
+    st = {"done": 0, "passes": 0, "busy": 0.0, "cancelled": False, "timed_out": False,
+          "rays": 0, "embree": 0.0, "cpu": 0.0}
     t_render = clock()
 
     def out_of_time():
@@ -122,79 +161,127 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
 
     def stats_line():
         el = clock() - t_render
-        line = f"Pass {done // len(starts)}/{s.samples} | {el:.1f} s"
+        line = f"Pass {st['done'] // per_pass}/{s.samples} | {el:.1f} s"
         if s.time_limit > 0:
             line += f" of {s.time_limit:.0f} s"
         return line
 
-    # Jobs (pass, batch) in order; up to 2 x workers run ahead, across pass
-    # boundaries, so no worker idles while a pass finishes.  Results are
-    # accumulated in job order (deterministic sums).
-    per_pass = len(starts)
-    with ThreadPoolExecutor(max_workers=workers) as pool:
-        pending = []
-        nxt = 0                                   # next job to submit
-        while nxt < total_batches or pending:
-            while (nxt < total_batches and len(pending) < 2 * workers
-                   and not (cancelled or timed_out)):
-                pass_index, b = divmod(nxt, per_pass)
-                pix = np.arange(starts[b], min(starts[b] + size, npix))
-                pending.append((pix, pool.submit(_run_batch, ctx, tracer, pass_index, b, pix)))
-                nxt += 1
-            if not pending:
-                break
-            pix, fut = pending.pop(0)
-            try:
-                (radiance, light), dt = fut.result()
-            except Cancelled:
-                cancelled = True
-                continue
-            busy += dt
-            film.add_camera(pix, radiance)
-            if light is not None:
-                film.add_light(light.image, light.paths, getattr(light, "nonfinite", 0))
-                tracer.record(light)
-            if strategy_film is not None:
-                strategy_film.add(pix, light)
-            done += 1
-            if cancel is not None and not cancelled and cancel():
-                cancelled = True
-                ctx._cancel = lambda: True
-            # The first pass always completes, so every pixel has a sample.
-            if not cancelled and done >= per_pass and out_of_time():
-                timed_out = True
-            if progress is not None:
-                frac = done / total_batches
-                if s.time_limit > 0:
-                    frac = max(frac, min(1.0, (clock() - t_render) / s.time_limit))
-                progress(frac, stats_line())
-            if done % per_pass == 0 and not cancelled:
-                passes += 1
-                if update is not None:
-                    update(film.image())
-        if (cancelled or timed_out) and update is not None:
+    def stop_requested():
+        return st["cancelled"] or st["timed_out"]
+
+    def consume(pix, radiance, light, dt):
+        """Accumulate one job's result (called in job order); True: stop submitting."""
+        st["busy"] += dt
+        film.add_camera(pix, radiance)
+        if light is not None:
+            film.add_light(light.image, light.paths, getattr(light, "nonfinite", 0))
+            tracer.record(light)
+        if strategy_film is not None:
+            strategy_film.add(pix, light)
+        st["done"] += 1
+        done = st["done"]
+        if cancel is not None and not st["cancelled"] and cancel():
+            st["cancelled"] = True
+            ctx._cancel = lambda: True
+        # The first pass always completes, so every pixel has a sample.
+        if not st["cancelled"] and done >= per_pass and out_of_time():
+            st["timed_out"] = True
+        if progress is not None:
+            frac = done / total_batches
+            if s.time_limit > 0:
+                frac = max(frac, min(1.0, (clock() - t_render) / s.time_limit))
+            progress(frac, stats_line())
+        if done % per_pass == 0 and not st["cancelled"]:
+            st["passes"] += 1
+            if update is not None:
+                update(film.image())
+        return stop_requested()
+
+    if pool is not None:
+        jobs = []
+        for j in range(total_batches):
+            pass_index, b = divmod(j, per_pass)
+            jobs.append((pass_index, b, starts[b], min(starts[b] + size, npix)))
+        from .workers import packed_size
+        slot = packed_size([np.zeros((size, 3)), np.zeros((npix, 3))])
+
+        def consume_remote(job, arrays, encoded, dt, wstats):
+            st["rays"] += wstats["rays"]
+            st["embree"] += wstats["embree"]
+            st["cpu"] += wstats["cpu"]
+            radiance, light = _decode(encoded, arrays)
+            return consume(np.arange(job[2], job[3]), radiance, light, dt)
+
+        def on_cancel():
+            st["cancelled"] = True
+
+        def polled_cancel():
+            return cancel is not None and cancel()
+
+        try:
+            if pool.run(scene, s, ctx.sampler.kind, jobs, slot, consume_remote,
+                        polled_cancel, on_cancel):
+                st["cancelled"] = True
+        finally:
+            if pool is not W._POOL:
+                pool.close()
+        if stop_requested() and update is not None:
             update(film.image())
+    else:
+        # Jobs (pass, batch) in order; up to 2 x workers run ahead, across pass
+        # boundaries, so no worker idles while a pass finishes.  Results are
+        # accumulated in job order (deterministic sums).
+        r0, e0, c0 = ctx.accel.rays, ctx.accel.embree_seconds, time.process_time()
+        with ThreadPoolExecutor(max_workers=workers) as tp:
+            pending = []
+            nxt = 0                                   # next job to submit
+            while nxt < total_batches or pending:
+                while nxt < total_batches and len(pending) < 2 * workers and not stop_requested():
+                    pass_index, b = divmod(nxt, per_pass)
+                    pix = np.arange(starts[b], min(starts[b] + size, npix))
+                    pending.append((pix, tp.submit(_run_batch, ctx, tracer, pass_index, b, pix)))
+                    nxt += 1
+                if not pending:
+                    break
+                pix, fut = pending.pop(0)
+                try:
+                    (radiance, light), dt = fut.result()
+                except Cancelled:
+                    st["cancelled"] = True
+                    continue
+                consume(pix, radiance, light, dt)
+            if stop_requested() and update is not None:
+                update(film.image())
+        st["rays"] = ctx.accel.rays - r0
+        st["embree"] = ctx.accel.embree_seconds - e0
+        st["cpu"] = time.process_time() - c0
 
     wall = clock() - t_render
     image = film.image()
     samples_done = float(film.camera_count.sum())
+    busy = st["busy"]
     stats = {
         "method": s.method,
         "sampler": getattr(ctx.sampler, "kind", type(ctx.sampler).__name__),
-        "passes": passes,
+        "passes": st["passes"],
         "samples_per_pixel": samples_done / npix,
         "wall_seconds": wall,
         "setup_seconds": t_render - t_start,
         "threads": workers,
+        "workers": workers,
+        "worker_mode": "processes" if pool is not None else "threads",
+        "worker_cpu_seconds": st["cpu"],
         "samples_per_second": samples_done / wall if wall > 0 else 0.0,
-        "rays": ctx.accel.rays,
-        "rays_per_second": ctx.accel.rays / wall if wall > 0 else 0.0,
-        "embree_share": ctx.accel.embree_seconds / busy if busy > 0 else 0.0,
+        "rays": st["rays"],
+        "rays_per_second": st["rays"] / wall if wall > 0 else 0.0,
+        "embree_share": st["embree"] / busy if busy > 0 else 0.0,
         "nonfinite_pixels": film.nonfinite,
         "nonfinite_samples": film.nonfinite_samples,     # dropped camera samples
         "nonfinite_splats": film.nonfinite_splats,       # dropped light splats
     }
-    warnings = list(ctx.warnings) + film.warnings()
+    if pool is not None and pool.setup:
+        stats["worker_setup"] = [dict(x) for x in pool.setup]
+    warnings = list(ctx.warnings) + warnings + film.warnings()
     if film.overflowed:
         warnings.append("Some pixels exceed the float32 range and were clipped to 3.4e38; "
                         "check the world strength and the environment image.")
@@ -202,5 +289,5 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         stats.update(tracer.summary())
         warnings += tracer.warnings()
     strategies = strategy_film.images(cam.width, cam.height) if strategy_film is not None else {}
-    return RenderResult(image=image, passes=passes, cancelled=cancelled, stats=stats,
+    return RenderResult(image=image, passes=st["passes"], cancelled=st["cancelled"], stats=stats,
                         warnings=warnings, strategies=strategies)

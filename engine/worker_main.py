@@ -1,0 +1,138 @@
+"""Entry of a render worker process (run by ``runpy.run_path``; see workers.py).
+
+Runs in a plain Python (Blender's bundled one inside Blender): loads the
+``engine`` folder as the top-level package ``planelight_core`` (never bpy),
+receives the geometry once, then answers render and job messages.  The
+globals CONN, ENGINE_DIR, CONTROL, GEOMETRY and WORKERS are set by the parent.
+"""
+import os
+import sys
+import time
+
+_t_started = time.perf_counter()
+for _k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_k, "1")
+
+
+def _load_core(engine_dir):
+    import importlib.util
+    name = "planelight_core"
+    if name in sys.modules:
+        return sys.modules[name]
+    spec = importlib.util.spec_from_file_location(
+        name, os.path.join(engine_dir, "__init__.py"), submodule_search_locations=[engine_dir])
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _main(conn, engine_dir, control_name, geometry, workers):
+    import importlib
+    import traceback
+    _load_core(engine_dir)
+    core = lambda m: importlib.import_module("planelight_core." + m)    # noqa: E731
+    from multiprocessing import shared_memory
+    import numpy as np
+    W = core("workers")
+    sd = core("scene_data")
+    accel_mod = core("accel")
+    renderer = core("renderer")
+    context = core("context")
+    settings_mod = core("settings")
+    sampler_mod = core("sampler")
+
+    control = shared_memory.SharedMemory(name=control_name)
+    t0 = time.perf_counter()
+    geo_name, layout = geometry
+    geo = shared_memory.SharedMemory(name=geo_name)
+    arrays = dict(zip(W.GEOMETRY, W.unpack_arrays(layout, geo.buf, copy=True)))
+    geo.close()
+    t_geo = time.perf_counter() - t0
+    placeholder = sd.SceneData(object_names=[], materials=sd.Materials.default_gray(),
+                               camera=None, environment=sd.EnvironmentData(), **arrays)
+    t0 = time.perf_counter()
+    accel = accel_mod.Accel(placeholder)
+    accel.commit()                      # the lazy first build holds the GIL: do it now
+    t_bvh = time.perf_counter() - t0
+    rss = 0
+    try:
+        import resource
+        rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    except Exception:
+        pass
+    conn.send(("ready", {"started_at": _t_started, "pid": os.getpid(), "geometry": t_geo,
+                         "bvh": t_bvh, "max_rss": rss, "bpy_loaded": "bpy" in sys.modules}))
+
+    def cancel():
+        return control.buf[0] != 0
+
+    while True:
+        try:
+            msg = conn.recv()
+        except (EOFError, OSError):
+            break
+        if msg[0] == "quit":
+            break
+        if msg[0] != "render":
+            continue
+        _, rest, settings_d, sampler_kind, slot_names = msg
+        slots = []
+        try:
+            slots = [shared_memory.SharedMemory(name=n) for n in slot_names]
+            scene = sd.SceneData(
+                object_names=rest["object_names"], materials=sd.Materials(**rest["materials"]),
+                camera=sd.CameraData(**rest["camera"]),
+                environment=sd.EnvironmentData(**rest["environment"]),
+                warnings=rest["warnings"], **arrays)
+            settings = settings_mod.RenderSettings(**settings_d)
+            ctx = context.RenderContext(scene, settings, cancel, accel=accel)
+            ctx.sampler = sampler_mod.make_sampler(sampler_kind, ctx.settings.seed)
+            tracer = renderer.make_tracer(ctx)
+            conn.send(("ready", None))
+        except Exception:
+            conn.send(("error", traceback.format_exc()))
+            ctx = None
+        while True:
+            try:
+                m = conn.recv()
+            except (EOFError, OSError):
+                m = ("quit",)
+            if m[0] != "job":
+                break
+            if ctx is None:
+                continue
+            (pass_index, batch, start, stop), s = m[1], m[2]
+            r0, e0, c0 = accel.rays, accel.embree_seconds, time.process_time()
+            try:
+                (radiance, light), dt = renderer._run_batch(ctx, tracer, pass_index, batch,
+                                                            np.arange(start, stop))
+            except context.Cancelled:
+                conn.send(("cancelled",))
+                continue
+            except Exception:
+                conn.send(("error", traceback.format_exc()))
+                continue
+            enc = W.encode_result(light)
+            big = [radiance]
+            if enc is not None and isinstance(enc[1].get("image"), np.ndarray):
+                big.append(enc[1].pop("image"))
+            if W.packed_size(big) <= slots[s].size:
+                lay = W.pack_arrays(big, slots[s].buf)
+            else:                       # too large for the slot: through the pipe
+                lay = None
+                enc = (enc, big)
+            conn.send(("done", lay, enc, dt,
+                       {"rays": accel.rays - r0, "embree": accel.embree_seconds - e0,
+                        "cpu": time.process_time() - c0}))
+        for b in slots:
+            b.close()
+        if m[0] == "end":
+            conn.send(("ended",))
+        if m[0] == "quit":
+            break
+    control.close()
+
+
+if __name__ == "__planelight_worker__":
+    _main(CONN, ENGINE_DIR, CONTROL, GEOMETRY, WORKERS)     # noqa: F821

@@ -1,0 +1,372 @@
+"""Persistent render worker processes (DESIGN.md sec. 13), parent side.
+
+A ``WorkerPool`` holds N spawn-context processes.  Each one runs
+``worker_main.py`` (started through ``runpy.run_path``, so the child never has
+to import the extension's ``bl_ext...`` package), which loads this ``engine``
+folder as the top-level package ``planelight_core`` and never imports bpy.
+
+Protocol, one ``Pipe`` per worker (no queues, no ``Pool``):
+- at start: the geometry arrays (vertices, triangles, normals, material,
+  object_id) through one shared-memory block; the worker copies them, builds
+  its Embree scene, traces one ray and answers ``ready``; the block is then
+  unlinked.  Workers stay alive across renders while the geometry's
+  fingerprint does not change.
+- per render: the rest of the scene and the settings as plain dicts (the
+  core's classes live under different module names in the two processes),
+  and the names of this render's result slots (shared memory).
+- per job: (pass, batch, pixel range, slot); the worker runs the renderer's
+  own ``_run_batch`` and writes the result's large arrays into the slot; the
+  small rest of the result comes back through the pipe.  The parent sums
+  films in job order, so the image does not depend on the worker count.
+- cancel: a one-byte shared flag the workers' ``ctx.check_cancel`` reads.
+
+The parent holds and unlinks every block (``finally``); workers end on
+``shutdown()`` (``unregister``, atexit) or when their pipe closes.
+"""
+from __future__ import annotations
+
+import atexit
+import hashlib
+import os
+import sys
+import threading
+import time
+import traceback
+from dataclasses import asdict, fields, is_dataclass
+
+import numpy as np
+
+GEOMETRY = ("vertices", "triangles", "normals", "material", "object_id")
+START_TIMEOUT = 600.0        # seconds for a worker to copy the geometry and build its BVH
+
+
+class WorkerStartError(RuntimeError):
+    """Worker processes could not be started; the render falls back to threads."""
+
+
+def geometry_key(scene) -> str:
+    h = hashlib.blake2b(digest_size=16)
+    for name in GEOMETRY:
+        a = np.ascontiguousarray(getattr(scene, name))
+        h.update(f"{name}{a.dtype.str}{a.shape}".encode())
+        h.update(memoryview(a).cast("B"))
+    return h.hexdigest()
+
+
+def scene_rest(scene) -> dict:
+    """The non-geometry part of a SceneData as plain Python/numpy values."""
+    return {
+        "object_names": list(scene.object_names),
+        "materials": asdict(scene.materials),
+        "camera": asdict(scene.camera),
+        "environment": asdict(scene.environment),
+        "warnings": list(scene.warnings),
+    }
+
+
+def pack_arrays(arrays, buf):
+    """Copy arrays into a bytes buffer one after another: [(offset, dtype, shape)]."""
+    out, off = [], 0
+    for a in arrays:
+        a = np.ascontiguousarray(a)
+        n = a.nbytes
+        np.frombuffer(buf, np.uint8, n, off)[:] = a.reshape(-1).view(np.uint8)
+        out.append((off, a.dtype.str, a.shape))
+        off += (n + 63) // 64 * 64
+    return out
+
+
+def unpack_arrays(layout, buf, copy=True):
+    res = []
+    for off, dt, shape in layout:
+        dt = np.dtype(dt)
+        n = int(np.prod(shape, dtype=np.int64))
+        a = np.frombuffer(buf, dt, n, off).reshape(shape)
+        res.append(a.copy() if copy else a)
+    return res
+
+
+def packed_size(arrays) -> int:
+    return sum((np.asarray(a).nbytes + 63) // 64 * 64 for a in arrays) + 64
+
+
+def encode_result(obj):
+    """A batch result as (kind, dict) the other process can rebuild with its own classes."""
+    if obj is None:
+        return None
+    if is_dataclass(obj):
+        return type(obj).__name__, {f.name: getattr(obj, f.name) for f in fields(obj)}
+    raise TypeError(f"cannot send a {type(obj).__name__} between processes")
+
+
+def _shm():
+    from multiprocessing import shared_memory
+    return shared_memory
+
+
+class WorkerPool:
+    def __init__(self, scene, count: int, executable=None):
+        self.count = int(count)
+        self.key = geometry_key(scene)
+        self.procs, self.conns = [], []
+        self.setup = []                 # per worker: dict of start / geometry / bvh seconds
+        self.closed = False
+        self._lock = threading.Lock()   # one render at a time uses the pool
+        shm = _shm()
+        self.control = shm.SharedMemory(create=True, size=64)
+        self.control.buf[0] = 0
+        geo = shm.SharedMemory(create=True, size=packed_size([getattr(scene, n) for n in GEOMETRY]))
+        try:
+            layout = pack_arrays([getattr(scene, n) for n in GEOMETRY], geo.buf)
+            self._start(geo.name, layout, scene, executable)
+        except BaseException:
+            self.close()
+            raise
+        finally:
+            geo.close()
+            geo.unlink()
+
+    def _start(self, geo_name, layout, scene, executable):
+        import multiprocessing as mp
+        from multiprocessing import spawn
+        import runpy
+        exe = executable or spawn.get_executable()
+        if not exe or not os.path.exists(exe) or not os.access(exe, os.X_OK):
+            raise WorkerStartError(f"no Python executable to start workers with ({exe!r})")
+        ctx = mp.get_context("spawn")
+        entry = os.path.join(os.path.dirname(os.path.abspath(__file__)), "worker_main.py")
+        engine_dir = os.path.dirname(entry)
+        main = sys.modules.get("__main__")
+        saved = {k: main.__dict__[k] for k in ("__file__", "__spec__") if main and k in main.__dict__}
+        env_saved = {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS",
+                                                     "MKL_NUM_THREADS")}
+        old_exe = spawn.get_executable()
+        t0 = time.perf_counter()
+        try:
+            # spawn re-runs __main__ in the child (a Blender script, pytest): not wanted
+            if main is not None:
+                main.__dict__.pop("__file__", None)
+                main.__dict__["__spec__"] = None
+            for k in env_saved:
+                os.environ[k] = "1"
+            if executable:
+                spawn.set_executable(executable)
+            for i in range(self.count):
+                parent, child = ctx.Pipe()
+                p = ctx.Process(target=runpy.run_path, args=(entry,), daemon=True,
+                                name=f"planelight-worker-{i}",
+                                kwargs={"run_name": "__planelight_worker__",
+                                        "init_globals": {"CONN": child, "ENGINE_DIR": engine_dir,
+                                                         "CONTROL": self.control.name,
+                                                         "GEOMETRY": (geo_name, layout),
+                                                         "WORKERS": self.count}})
+                p.start()
+                child.close()
+                self.procs.append(p)
+                self.conns.append(parent)
+        except Exception as err:
+            raise WorkerStartError(f"{type(err).__name__}: {err}") from err
+        finally:
+            if executable:
+                spawn.set_executable(old_exe)
+            for k, v in env_saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+            if main is not None:
+                main.__dict__.update(saved)
+                if "__spec__" not in saved:
+                    main.__dict__.pop("__spec__", None)
+        for p, c in zip(self.procs, self.conns):
+            msg = self._recv(c, p, START_TIMEOUT)
+            if msg[0] != "ready":
+                raise WorkerStartError(f"a worker failed to start: {msg[1]}")
+            d = dict(msg[1])
+            d["start"] = d.pop("started_at") - t0 if "started_at" in d else None
+            self.setup.append(d)
+
+    @staticmethod
+    def _recv(conn, proc, timeout):
+        t_end = time.monotonic() + timeout
+        while not conn.poll(0.05):
+            if not proc.is_alive():
+                raise WorkerStartError(f"worker {proc.name} exited with code {proc.exitcode}")
+            if time.monotonic() > t_end:
+                raise WorkerStartError(f"worker {proc.name} did not answer in {timeout:.0f} s")
+        try:
+            return conn.recv()
+        except (EOFError, OSError) as err:
+            raise WorkerStartError(f"worker {proc.name} closed its pipe ({err})") from err
+
+    def alive(self) -> bool:
+        return not self.closed and all(p.is_alive() for p in self.procs)
+
+    def close(self):
+        if self.closed:
+            return
+        self.closed = True
+        for c in self.conns:
+            try:
+                c.send(("quit",))
+            except (OSError, ValueError):
+                pass
+        for p in self.procs:
+            p.join(5)
+            if p.is_alive():
+                p.terminate()
+                p.join(5)
+        for c in self.conns:
+            c.close()
+        for p in self.procs:
+            try:
+                p.close()
+            except ValueError:
+                pass
+        try:
+            self.control.close()
+            self.control.unlink()
+        except FileNotFoundError:
+            pass
+
+    # -- one render ------------------------------------------------------------------
+    def run(self, scene, settings, sampler_kind, jobs, slot_bytes, consume, cancelled,
+            on_cancel):
+        """Run ``jobs`` [(pass, batch, start, stop)] in order; ``consume(job, out, dt, stats)``
+        is called in job order.  ``cancelled()`` polled while waiting.  Returns
+        True if the render was cancelled inside a worker."""
+        shm = _shm()
+        slots_per_worker = 2
+        blocks = []
+        with self._lock:
+            self.control.buf[0] = 0
+            try:
+                for _ in range(self.count * slots_per_worker):
+                    blocks.append(shm.SharedMemory(create=True, size=max(slot_bytes, 64)))
+                for w, c in enumerate(self.conns):
+                    c.send(("render", scene_rest(scene), asdict(settings), sampler_kind,
+                            [b.name for b in blocks[w * slots_per_worker:(w + 1) * slots_per_worker]]))
+                for w, (c, p) in enumerate(zip(self.conns, self.procs)):
+                    msg = self._recv(c, p, START_TIMEOUT)
+                    if msg[0] != "ready":
+                        raise RuntimeError(f"worker {w} could not set up the render:\n{msg[1]}")
+                return self._loop(jobs, blocks, slots_per_worker, consume, cancelled, on_cancel)
+            finally:
+                for c in self.conns:
+                    try:
+                        c.send(("end",))
+                    except (OSError, ValueError):
+                        pass
+                for c, p in zip(self.conns, self.procs):
+                    try:       # wait until the worker has closed its slot handles
+                        while True:
+                            msg = self._recv(c, p, 60)
+                            if msg[0] == "ended":
+                                break
+                    except WorkerStartError:
+                        self.closed = True         # broken: rebuilt on the next render
+                for b in blocks:
+                    b.close()
+                    b.unlink()
+                if self.closed:
+                    self.closed = False
+                    self.close()
+
+    def _loop(self, jobs, blocks, spw, consume, cancelled, on_cancel):
+        free = [(w, s) for s in range(spw) for w in range(self.count)]
+        pending = []
+        nxt = 0
+        stop = False
+        hit_cancel = False
+        while True:
+            while nxt < len(jobs) and free and not stop:
+                w, s = free.pop(0)
+                self.conns[w].send(("job", jobs[nxt], s))
+                pending.append((jobs[nxt], w, s))
+                nxt += 1
+            if not pending:
+                break
+            job, w, s = pending.pop(0)
+            conn, proc = self.conns[w], self.procs[w]
+            while not conn.poll(0.02):
+                if not proc.is_alive():
+                    raise RuntimeError(f"render worker {w} died (exit code {proc.exitcode})")
+                if not stop and cancelled():
+                    stop = True
+                    self.control.buf[0] = 1
+                    on_cancel()
+            msg = conn.recv()
+            free.append((w, s))
+            if msg[0] == "cancelled":
+                stop = hit_cancel = True
+                self.control.buf[0] = 1
+                continue
+            if msg[0] == "error":
+                raise RuntimeError(f"render worker {w} failed:\n{msg[1]}")
+            _, layout, encoded, dt, wstats = msg
+            if layout is None:                 # sent through the pipe (larger than a slot)
+                encoded, arrays = encoded
+            else:
+                arrays = unpack_arrays(layout, blocks[w * spw + s].buf)
+            if consume(job, arrays, encoded, dt, wstats):
+                stop = True
+                self.control.buf[0] = 1
+        return hit_cancel
+
+
+_POOL = None
+_POOL_LOCK = threading.Lock()
+_FAILED = None           # the reason workers could not start, once known
+
+
+def get_pool(scene, count, executable=None):
+    """The shared pool for this geometry and worker count (rebuilt when either changes).
+
+    Raises WorkerStartError (and remembers it: later renders go straight to threads)."""
+    global _POOL, _FAILED
+    with _POOL_LOCK:
+        if executable is None and _FAILED is not None:
+            raise WorkerStartError(_FAILED)
+        if _POOL is not None:
+            if _POOL.alive() and _POOL.count == count and _POOL.key == geometry_key(scene):
+                return _POOL
+            _POOL.close()
+            _POOL = None
+        try:
+            pool = WorkerPool(scene, count, executable=executable)
+        except WorkerStartError as err:
+            if executable is None:
+                _FAILED = str(err)
+            raise
+        if executable is None:
+            _POOL = pool
+        return pool
+
+
+_FALLBACK_SAID = False
+
+
+def note_fallback(executable=None) -> bool:
+    """True the first time the thread fallback is used (the warning is said once)."""
+    global _FALLBACK_SAID
+    if executable is not None:
+        return True                 # a one-off pool (tests): always say it
+    first = not _FALLBACK_SAID
+    _FALLBACK_SAID = True
+    return first
+
+
+def shutdown():
+    """End the shared pool's workers (unregister(), interpreter exit)."""
+    global _POOL
+    with _POOL_LOCK:
+        if _POOL is not None:
+            _POOL.close()
+            _POOL = None
+
+
+atexit.register(shutdown)
+
+
+def worker_error() -> str:
+    return traceback.format_exc()
