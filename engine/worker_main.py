@@ -3,7 +3,7 @@
 Runs in a plain Python (Blender's bundled one inside Blender): loads the
 ``engine`` folder as the top-level package ``planelight_core`` (never bpy),
 receives the geometry once, then answers render and job messages.  The
-globals CONN, ENGINE_DIR, CONTROL, GEOMETRY and WORKERS are set by the parent.
+globals CONN, ENGINE_DIR, CONTROL and WORKERS are set by the parent.
 """
 import os
 import sys
@@ -27,7 +27,20 @@ def _load_core(engine_dir):
     return mod
 
 
-def _main(conn, engine_dir, control_name, geometry, workers):
+def _rss() -> int:
+    """Resident memory of this process now, in bytes (Linux), else its peak."""
+    try:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, AttributeError):
+        try:
+            import resource
+            return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+        except Exception:
+            return 0
+
+
+def _main(conn, engine_dir, control_name, workers):
     import importlib
     import traceback
     _load_core(engine_dir)
@@ -43,26 +56,26 @@ def _main(conn, engine_dir, control_name, geometry, workers):
     sampler_mod = core("sampler")
 
     control = shared_memory.SharedMemory(name=control_name)
-    t0 = time.perf_counter()
-    geo_name, layout = geometry
-    geo = shared_memory.SharedMemory(name=geo_name)
-    arrays = dict(zip(W.GEOMETRY, W.unpack_arrays(layout, geo.buf, copy=True)))
-    geo.close()
-    t_geo = time.perf_counter() - t0
-    placeholder = sd.SceneData(object_names=[], materials=sd.Materials.default_gray(),
-                               camera=None, environment=sd.EnvironmentData(), **arrays)
-    t0 = time.perf_counter()
-    accel = accel_mod.Accel(placeholder)
-    accel.commit()                      # the lazy first build holds the GIL: do it now
-    t_bvh = time.perf_counter() - t0
-    rss = 0
-    try:
-        import resource
-        rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-    except Exception:
-        pass
-    conn.send(("ready", {"started_at": _t_started, "pid": os.getpid(), "geometry": t_geo,
-                         "bvh": t_bvh, "max_rss": rss, "bpy_loaded": "bpy" in sys.modules}))
+    conn.send(("ready", {"pid": os.getpid(), "import": time.perf_counter() - _t_started,
+                         "bpy_loaded": "bpy" in sys.modules}))
+    arrays, accel = None, None
+
+    def load(geo_name, layout):
+        t0 = time.perf_counter()
+        geo = shared_memory.SharedMemory(name=geo_name)
+        try:
+            arrays = dict(zip(W.GEOMETRY, W.unpack_arrays(layout, geo.buf, copy=True)))
+        finally:
+            geo.close()
+        t_geo = time.perf_counter() - t0
+        placeholder = sd.SceneData(object_names=[], materials=sd.Materials.default_gray(),
+                                   camera=None, environment=sd.EnvironmentData(), **arrays)
+        t0 = time.perf_counter()
+        accel = accel_mod.Accel(placeholder)
+        accel.commit()                  # the lazy first build holds the GIL: do it now
+        t_bvh = time.perf_counter() - t0
+        return arrays, accel, {"pid": os.getpid(), "geometry": t_geo, "bvh": t_bvh,
+                               "rss": _rss(), "bpy_loaded": "bpy" in sys.modules}
 
     def cancel():
         return control.buf[0] != 0
@@ -74,6 +87,14 @@ def _main(conn, engine_dir, control_name, geometry, workers):
             break
         if msg[0] == "quit":
             break
+        if msg[0] == "geometry":
+            arrays = accel = None
+            try:
+                arrays, accel, info = load(msg[1], msg[2])
+                conn.send(("loaded", info))
+            except Exception:
+                conn.send(("error", traceback.format_exc()))
+            continue
         if msg[0] != "render":
             continue
         _, rest, settings_d, sampler_kind, slot_names = msg
@@ -135,4 +156,4 @@ def _main(conn, engine_dir, control_name, geometry, workers):
 
 
 if __name__ == "__planelight_worker__":
-    _main(CONN, ENGINE_DIR, CONTROL, GEOMETRY, WORKERS)     # noqa: F821
+    _main(CONN, ENGINE_DIR, CONTROL, WORKERS)     # noqa: F821

@@ -107,26 +107,48 @@ def _shm():
 class WorkerPool:
     def __init__(self, scene, count: int, executable=None):
         self.count = int(count)
-        self.key = geometry_key(scene)
+        self.key = None
         self.procs, self.conns = [], []
-        self.setup = []                 # per worker: dict of start / geometry / bvh seconds
+        self.setup = []                 # per worker: start / geometry / bvh seconds, memory
         self.closed = False
         self._lock = threading.Lock()   # one render at a time uses the pool
         shm = _shm()
         self.control = shm.SharedMemory(create=True, size=64)
         self.control.buf[0] = 0
-        geo = shm.SharedMemory(create=True, size=packed_size([getattr(scene, n) for n in GEOMETRY]))
         try:
-            layout = pack_arrays([getattr(scene, n) for n in GEOMETRY], geo.buf)
-            self._start(geo.name, layout, scene, executable)
+            self._start(executable)
+            self.load(scene)
         except BaseException:
             self.close()
             raise
+
+    def load(self, scene):
+        """Hand the geometry to every worker once (each builds its own Embree scene)."""
+        key = geometry_key(scene)
+        if key == self.key:
+            return
+        self.key = None
+        arrays = [getattr(scene, n) for n in GEOMETRY]
+        geo = _shm().SharedMemory(create=True, size=packed_size(arrays))
+        try:
+            layout = pack_arrays(arrays, geo.buf)
+            t0 = time.perf_counter()
+            for c in self.conns:
+                c.send(("geometry", geo.name, layout))
+            setup = []
+            for p, c, st in zip(self.procs, self.conns, self.started):
+                msg = self._recv(c, p, START_TIMEOUT)
+                if msg[0] != "loaded":
+                    raise WorkerStartError(f"a worker could not load the geometry:\n{msg[1]}")
+                d = dict(msg[1], start=st, handover=time.perf_counter() - t0)
+                setup.append(d)
+            self.setup = setup
+            self.key = key
         finally:
             geo.close()
             geo.unlink()
 
-    def _start(self, geo_name, layout, scene, executable):
+    def _start(self, executable):
         import multiprocessing as mp
         from multiprocessing import spawn
         import runpy
@@ -158,7 +180,6 @@ class WorkerPool:
                                 kwargs={"run_name": "__planelight_worker__",
                                         "init_globals": {"CONN": child, "ENGINE_DIR": engine_dir,
                                                          "CONTROL": self.control.name,
-                                                         "GEOMETRY": (geo_name, layout),
                                                          "WORKERS": self.count}})
                 p.start()
                 child.close()
@@ -178,13 +199,13 @@ class WorkerPool:
                 main.__dict__.update(saved)
                 if "__spec__" not in saved:
                     main.__dict__.pop("__spec__", None)
+        self.started = []
         for p, c in zip(self.procs, self.conns):
             msg = self._recv(c, p, START_TIMEOUT)
             if msg[0] != "ready":
                 raise WorkerStartError(f"a worker failed to start: {msg[1]}")
-            d = dict(msg[1])
-            d["start"] = d.pop("started_at") - t0 if "started_at" in d else None
-            self.setup.append(d)
+            self.started.append(time.perf_counter() - t0)
+            self.info = msg[1]
 
     @staticmethod
     def _recv(conn, proc, timeout):
@@ -328,8 +349,12 @@ def get_pool(scene, count, executable=None):
         if executable is None and _FAILED is not None:
             raise WorkerStartError(_FAILED)
         if _POOL is not None:
-            if _POOL.alive() and _POOL.count == count and _POOL.key == geometry_key(scene):
-                return _POOL
+            if _POOL.alive() and _POOL.count == count:
+                try:
+                    _POOL.load(scene)
+                    return _POOL
+                except WorkerStartError:
+                    pass
             _POOL.close()
             _POOL = None
         try:
