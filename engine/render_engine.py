@@ -69,6 +69,8 @@ def border_rect(scene, width: int, height: int):
 def _stats_line(stats: dict) -> str:
     parts = []
     for k, v in stats.items():
+        if isinstance(v, (list, dict, tuple)):
+            continue                    # per-worker details stay in LAST_STATS
         if isinstance(v, float):
             parts.append(f"{k} {v:.4g}")
         else:
@@ -99,6 +101,8 @@ class PlanelightRenderEngine(ViewportMixin, bpy.types.RenderEngine):
         if full is None or not hasattr(full, "stamp_data_add_field"):
             return
         for k, v in stats.items():
+            if isinstance(v, (list, dict, tuple)):
+                continue
             full.stamp_data_add_field(f"planelight.{k}", f"{v:.6g}" if isinstance(v, float)
                                       else str(v))
 
@@ -210,3 +214,5 @@ def register():
 def unregister():
     viewport.unregister()            # stops every viewport render first
     bpy.utils.unregister_class(PlanelightRenderEngine)
+    from . import workers
+    workers.shutdown()               # the render worker processes end with the add-on

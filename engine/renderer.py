@@ -161,7 +161,8 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
 
     def stats_line():
         el = clock() - t_render
-        line = f"Pass {st['done'] // per_pass}/{s.samples} | {el:.1f} s"
+        line = (f"Pass {st['done'] // per_pass}/{s.samples} | {el:.1f} s | {workers} "
+                f"{'workers' if pool is not None else 'threads'}")
         if s.time_limit > 0:
             line += f" of {s.time_limit:.0f} s"
         return line
@@ -280,7 +281,11 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         "nonfinite_splats": film.nonfinite_splats,       # dropped light splats
     }
     if pool is not None and pool.setup:
-        stats["worker_setup"] = [dict(x) for x in pool.setup]
+        ws = [dict(x) for x in pool.setup]
+        stats["worker_setup"] = ws
+        stats["worker_start_seconds"] = max(w["start"] for w in ws)
+        stats["worker_bvh_seconds"] = max(w["bvh"] for w in ws)
+        stats["worker_memory_mb"] = max(w["rss"] for w in ws) / 2**20
     warnings = list(ctx.warnings) + warnings + film.warnings()
     if film.overflowed:
         warnings.append("Some pixels exceed the float32 range and were clipped to 3.4e38; "

@@ -220,6 +220,10 @@ class WorkerPool:
         except (EOFError, OSError) as err:
             raise WorkerStartError(f"worker {proc.name} closed its pipe ({err})") from err
 
+    def blocks_held(self) -> list:
+        """Names of the shared-memory blocks this pool holds between renders."""
+        return [] if self.closed else [self.control.name.lstrip("/")]
+
     def alive(self) -> bool:
         return not self.closed and all(p.is_alive() for p in self.procs)
 
@@ -345,10 +349,15 @@ def get_pool(scene, count, executable=None):
 
     Raises WorkerStartError (and remembers it: later renders go straight to threads)."""
     global _POOL, _FAILED
+    if executable is None:
+        executable = os.environ.get("PLANELIGHT_PYTHON") or None
+        shared = True
+    else:
+        shared = False
     with _POOL_LOCK:
-        if executable is None and _FAILED is not None:
+        if shared and _FAILED is not None:
             raise WorkerStartError(_FAILED)
-        if _POOL is not None:
+        if shared and _POOL is not None:
             if _POOL.alive() and _POOL.count == count:
                 try:
                     _POOL.load(scene)
@@ -360,10 +369,10 @@ def get_pool(scene, count, executable=None):
         try:
             pool = WorkerPool(scene, count, executable=executable)
         except WorkerStartError as err:
-            if executable is None:
+            if shared:
                 _FAILED = str(err)
             raise
-        if executable is None:
+        if shared:
             _POOL = pool
         return pool
 
@@ -379,6 +388,14 @@ def note_fallback(executable=None) -> bool:
     first = not _FALLBACK_SAID
     _FALLBACK_SAID = True
     return first
+
+
+def forget_failure():
+    """Try to start workers again on the next render (and warn again if they fail)."""
+    global _FAILED, _FALLBACK_SAID
+    with _POOL_LOCK:
+        _FAILED = None
+        _FALLBACK_SAID = False
 
 
 def shutdown():

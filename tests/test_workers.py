@@ -1,0 +1,145 @@
+"""Render passes on worker processes (engine/workers.py, DESIGN.md sec. 13).
+
+Bit-exact checks (no statistics): a seed gives the same image on 1 or 2
+worker processes and on the thread fallback; resource checks: shared memory
+unlinked and no zombie processes after 20 renders and after a cancelled one;
+the fallback to threads when workers cannot start, said once.
+"""
+import os
+
+import numpy as np
+import pytest
+
+from engine import workers as W
+from engine.renderer import render
+from engine.settings import RenderSettings
+from scenes import box, furnace_scene, look_at, materials, quad, assemble, scene_mirror
+from engine.scene_data import DIFFUSE, MIRROR, EnvironmentData
+
+
+def _scene(width=16, height=12):
+    cam = look_at((3.0, -4.0, 2.5), (0, 0, 0.4), width=width, height=height)
+    parts = [(*quad((0, 0, 0), 6.0), 0), (*box((-0.6, -0.6, 0.0), (0.6, 0.6, 1.0)), 1)]
+    env = EnvironmentData(color=np.array([0.9, 0.8, 1.0]), strength=1.5)
+    return assemble(parts, cam, env, materials((DIFFUSE, (0.7, 0.7, 0.7)),
+                                               (MIRROR, (0.9, 0.8, 0.7))))
+
+
+def _shm_blocks():
+    try:
+        return {n for n in os.listdir("/dev/shm") if n.startswith("psm_")}
+    except FileNotFoundError:          # not Linux: nothing to inspect
+        return set()
+
+
+def _zombies():
+    me, out = os.getpid(), []
+    for d in os.listdir("/proc") if os.path.isdir("/proc") else []:
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    fields = f.read().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if fields[0] == "Z" and int(fields[1]) == me:
+                out.append(int(d))
+    return out
+
+
+@pytest.mark.parametrize("method", ["PATH", "LIGHT", "BIDIR"])
+def test_same_image_for_any_worker_count_and_threads(method):
+    sc = _scene()
+    imgs = {}
+    for workers, processes in ((1, True), (2, True), (2, False)):
+        s = RenderSettings(method=method, samples=2, threads=workers, seed=7, max_bounces=4)
+        r = render(sc, s, processes=processes)
+        assert r.stats["worker_mode"] == ("processes" if processes else "threads")
+        assert r.stats["workers"] == workers
+        imgs[(workers, processes)] = r.image
+    ref = imgs[(2, False)]
+    assert ref.mean() > 0.05
+    for k, img in imgs.items():
+        assert np.array_equal(img, ref), f"{method}: {k} differs from the thread render"
+    # and the check can fail: another seed gives another image
+    other = render(sc, RenderSettings(method=method, samples=2, threads=2, seed=8,
+                                      max_bounces=4), processes=True).image
+    assert not np.array_equal(other, ref)
+
+
+def test_workers_are_bpy_free_and_report_setup():
+    sc = _scene()
+    r = render(sc, RenderSettings(samples=1, threads=2), processes=True)
+    assert r.stats["worker_mode"] == "processes"
+    ws = r.stats["worker_setup"]
+    assert len(ws) == 2 and len({w["pid"] for w in ws}) == 2
+    assert all(w["bpy_loaded"] is False and w["bvh"] >= 0 and w["rss"] > 0 for w in ws)
+    assert W._POOL is not None and W._POOL.info["bpy_loaded"] is False
+    assert r.stats["rays"] > 0 and 0 < r.stats["embree_share"] < 1
+    assert r.stats["worker_cpu_seconds"] > 0
+
+
+def test_workers_persist_and_reload_geometry():
+    s = RenderSettings(samples=1, threads=2)
+    render(_scene(), s, processes=True)
+    pids = [p.pid for p in W._POOL.procs]
+    a = render(furnace_scene(width=16, height=12), s, processes=True)
+    assert [p.pid for p in W._POOL.procs] == pids           # same processes, new geometry
+    b = render(furnace_scene(width=16, height=12), s, processes=False)
+    assert np.array_equal(a.image, b.image)
+
+
+def test_no_leaks_after_20_renders_and_a_cancelled_one():
+    W.shutdown()                        # start from no pool, so every block is counted
+    before = _shm_blocks()
+    scenes = [_scene(), scene_mirror(width=16, height=12)]
+    for i in range(20):
+        r = render(scenes[i % 2], RenderSettings(method=("PATH", "LIGHT")[i % 2], samples=1,
+                                                 threads=2, seed=i), processes=True)
+        assert r.stats["worker_mode"] == "processes"
+    assert _shm_blocks() - before == set(W._POOL.blocks_held())
+    calls = [0]
+
+    def cancel():
+        calls[0] += 1
+        return calls[0] > 2
+
+    r = render(_scene(), RenderSettings(samples=50, threads=2), cancel=cancel, processes=True)
+    assert r.cancelled and r.passes < 50
+    assert _shm_blocks() - before == set(W._POOL.blocks_held())
+    assert not _zombies()
+    # the pool still works after the cancel
+    s = RenderSettings(samples=1, threads=2, seed=3)
+    assert np.array_equal(render(_scene(), s, processes=True).image,
+                          render(_scene(), s, processes=False).image)
+    procs = list(W._POOL.procs)
+    W.shutdown()
+    assert W._POOL is None
+    assert all(p._closed for p in procs)
+    assert _shm_blocks() == before
+    assert not _zombies()
+
+
+def test_fallback_to_threads_when_workers_cannot_start(monkeypatch):
+    sc = _scene()
+    s = RenderSettings(samples=1, threads=2, seed=5)
+    ref = render(sc, s, processes=False).image
+    # a one-off pool with a missing interpreter
+    r = render(sc, s, processes=True, executable="/nonexistent/python3")
+    assert r.stats["worker_mode"] == "threads"
+    assert any("could not start" in w for w in r.warnings)
+    assert np.array_equal(r.image, ref)
+    # the shared pool: the failure is remembered and said once
+    W.shutdown()
+    monkeypatch.setenv("PLANELIGHT_PYTHON", "/nonexistent/python3")
+    W.forget_failure()
+    try:
+        r1 = render(sc, s)
+        r2 = render(sc, s)
+        assert r1.stats["worker_mode"] == r2.stats["worker_mode"] == "threads"
+        assert sum("could not start" in w for w in r1.warnings) == 1
+        assert not any("could not start" in w for w in r2.warnings)
+        assert np.array_equal(r1.image, ref) and np.array_equal(r2.image, ref)
+    finally:
+        monkeypatch.delenv("PLANELIGHT_PYTHON")
+        W.forget_failure()
+    assert render(sc, s).stats["worker_mode"] == "processes"
