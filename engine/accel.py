@@ -142,16 +142,24 @@ class Accel:
 
     def surface(self, h: Hits, idx=None):
         """Position, unit geometric normal, unit shading normal, material id."""
-        prim = h.prim if idx is None else h.prim[idx]
-        u = h.u if idx is None else h.u[idx]
-        v = h.v if idx is None else h.v[idx]
-        p = self.p0[prim] + u[:, None] * self.e1[prim] + v[:, None] * self.e2[prim]
-        b0 = (1.0 - u - v)[:, None]
-        ns = b0 * self.ns[prim, 0] + u[:, None] * self.ns[prim, 1] + v[:, None] * self.ns[prim, 2]
-        ln = np.linalg.norm(ns, axis=1, keepdims=True)
-        ng = self.ng[prim]
+        # take(axis=0) gathers rows several times faster than fancy indexing, and the
+        # products go into the gathered buffers (out=): fewer passes over memory.
+        prim = h.prim if idx is None else np.take(h.prim, idx)
+        u = (h.u if idx is None else np.take(h.u, idx))[:, None]
+        v = (h.v if idx is None else np.take(h.v, idx))[:, None]
+        p = np.take(self.p0, prim, axis=0)
+        e = np.take(self.e1, prim, axis=0)
+        p += np.multiply(e, u, out=e)
+        e = np.take(self.e2, prim, axis=0)
+        p += np.multiply(e, v, out=e)
+        nc = np.take(self.ns, prim, axis=0)                   # (n, 3 corners, 3)
+        ns = np.multiply(nc[:, 0], 1.0 - u - v)
+        ns += np.multiply(nc[:, 1], u, out=nc[:, 1])
+        ns += np.multiply(nc[:, 2], v, out=nc[:, 2])
+        ln = np.sqrt(np.einsum("ij,ij->i", ns, ns))[:, None]
+        ng = np.take(self.ng, prim, axis=0)
         ns = np.where(ln > 1e-12, ns / np.maximum(ln, 1e-300), ng)
-        return p, ng, ns, self.material[prim]
+        return p, ng, ns, np.take(self.material, prim)
 
     def spawn(self, p: np.ndarray, ng: np.ndarray, d: np.ndarray) -> np.ndarray:
         """Ray origin just off the surface on the side that d leaves towards."""

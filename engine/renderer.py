@@ -153,14 +153,13 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
                 warnings.append(f"Render worker processes could not start ({err}); "
                                 f"rendering on {workers} threads instead (slower).")
     st = {"done": 0, "passes": 0, "busy": 0.0, "cancelled": False, "timed_out": False,
-          "rays": 0, "embree": 0.0, "cpu": 0.0}
-    t_render = clock()
+          "rays": 0, "embree": 0.0, "cpu": 0.0, "t_render": clock()}
 
     def out_of_time():
-        return s.time_limit > 0 and clock() - t_render >= s.time_limit
+        return s.time_limit > 0 and clock() - st["t_render"] >= s.time_limit
 
     def stats_line():
-        el = clock() - t_render
+        el = clock() - st["t_render"]
         line = (f"Pass {st['done'] // per_pass}/{s.samples} | {el:.1f} s | {workers} "
                 f"{'workers' if pool is not None else 'threads'}")
         if s.time_limit > 0:
@@ -190,7 +189,7 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         if progress is not None:
             frac = done / total_batches
             if s.time_limit > 0:
-                frac = max(frac, min(1.0, (clock() - t_render) / s.time_limit))
+                frac = max(frac, min(1.0, (clock() - st["t_render"]) / s.time_limit))
             progress(frac, stats_line())
         if done % per_pass == 0 and not st["cancelled"]:
             st["passes"] += 1
@@ -221,7 +220,8 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
 
         try:
             if pool.run(scene, s, ctx.sampler.kind, jobs, slot, consume_remote,
-                        polled_cancel, on_cancel):
+                        polled_cancel, on_cancel,
+                        on_ready=lambda: st.__setitem__("t_render", clock())):
                 st["cancelled"] = True
         finally:
             if pool is not W._POOL:
@@ -257,7 +257,7 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         st["embree"] = ctx.accel.embree_seconds - e0
         st["cpu"] = time.process_time() - c0
 
-    wall = clock() - t_render
+    wall = clock() - st["t_render"]
     image = film.image()
     samples_done = float(film.camera_count.sum())
     busy = st["busy"]
@@ -267,7 +267,7 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         "passes": st["passes"],
         "samples_per_pixel": samples_done / npix,
         "wall_seconds": wall,
-        "setup_seconds": t_render - t_start,
+        "setup_seconds": st["t_render"] - t_start,
         "threads": workers,
         "workers": workers,
         "worker_mode": "processes" if pool is not None else "threads",

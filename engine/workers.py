@@ -256,9 +256,10 @@ class WorkerPool:
 
     # -- one render ------------------------------------------------------------------
     def run(self, scene, settings, sampler_kind, jobs, slot_bytes, consume, cancelled,
-            on_cancel):
+            on_cancel, on_ready=None):
         """Run ``jobs`` [(pass, batch, start, stop)] in order; ``consume(job, out, dt, stats)``
-        is called in job order.  ``cancelled()`` polled while waiting.  Returns
+        is called in job order.  ``cancelled()`` polled while waiting; ``on_ready()``
+        once every worker has built its context for this render.  Returns
         True if the render was cancelled inside a worker."""
         shm = _shm()
         slots_per_worker = 2
@@ -275,6 +276,8 @@ class WorkerPool:
                     msg = self._recv(c, p, START_TIMEOUT)
                     if msg[0] != "ready":
                         raise RuntimeError(f"worker {w} could not set up the render:\n{msg[1]}")
+                if on_ready is not None:
+                    on_ready()          # the render's clock starts when every worker is set up
                 return self._loop(jobs, blocks, slots_per_worker, consume, cancelled, on_cancel)
             finally:
                 for c in self.conns:

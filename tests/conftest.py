@@ -51,3 +51,14 @@ def planelight_addon():
     planelight.register()
     yield planelight
     planelight.unregister()
+
+
+@pytest.fixture(autouse=True)
+def _in_process_when_patched(request):
+    """Tests that patch a module with ``monkeypatch`` patch this process only: a
+    worker process would not see the patch, so those tests render on threads
+    (PLANELIGHT_WORKERS=threads, engine/renderer.py).  Every other render runs
+    on worker processes, as in Blender."""
+    if "monkeypatch" in request.fixturenames:
+        request.getfixturevalue("monkeypatch").setenv("PLANELIGHT_WORKERS", "threads")
+    yield

@@ -133,8 +133,8 @@ def test_fallback_to_threads_when_workers_cannot_start(monkeypatch):
     monkeypatch.setenv("PLANELIGHT_PYTHON", "/nonexistent/python3")
     W.forget_failure()
     try:
-        r1 = render(sc, s)
-        r2 = render(sc, s)
+        r1 = render(sc, s, processes=True)
+        r2 = render(sc, s, processes=True)
         assert r1.stats["worker_mode"] == r2.stats["worker_mode"] == "threads"
         assert sum("could not start" in w for w in r1.warnings) == 1
         assert not any("could not start" in w for w in r2.warnings)
@@ -142,4 +142,4 @@ def test_fallback_to_threads_when_workers_cannot_start(monkeypatch):
     finally:
         monkeypatch.delenv("PLANELIGHT_PYTHON")
         W.forget_failure()
-    assert render(sc, s).stats["worker_mode"] == "processes"
+    assert render(sc, s, processes=True).stats["worker_mode"] == "processes"
