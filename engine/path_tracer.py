@@ -20,6 +20,12 @@ from .scene_data import DIFFUSE
 RR_START = 3        # vertices before Russian roulette may end a path
 
 
+def _keep(idx, *arrays):
+    """Compact lanes: each array's rows at ``idx`` (take(axis=0): a few times
+    faster than fancy indexing on these (n,) and (n, 3) arrays, DESIGN.md sec. 13)."""
+    return tuple(np.take(a, idx, axis=0) for a in arrays)
+
+
 def power_heuristic(a, b):
     a2, b2 = a * a, b * b
     return np.where(a2 + b2 > 0, a2 / np.maximum(a2 + b2, 1e-300), 0.0)
@@ -69,12 +75,12 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
         idx = np.nonzero(keep)[0]
         if not len(idx):
             break
-        lane, o, d, beta, depth = lane[idx], o[idx], d[idx], beta[idx], depth[idx] + 1
-        specular, pdf_prev = specular[idx], pdf_prev[idx]
+        lane, o, d, beta, depth, specular, pdf_prev, prim = _keep(
+            idx, lane, o, d, beta, depth, specular, pdf_prev, h.prim)
+        depth += 1
         p, ng, ns, mid = accel.surface(h, idx)
-        prim = h.prim[idx]
-        kind = ctx.mat_kind[mid]
-        color = ctx.mat_color[mid]
+        kind = np.take(ctx.mat_kind, mid)
+        color = np.take(ctx.mat_color, mid, axis=0)
         wo = -d
 
         if first_diffuse_ends:
@@ -82,9 +88,9 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
             ok = ~((depth == 1) & (kind == DIFFUSE))
             if not ok.all():
                 sel = np.nonzero(ok)[0]
-                lane, beta, depth, specular, pdf_prev = lane[sel], beta[sel], depth[sel], specular[sel], pdf_prev[sel]
-                p, ng, ns, kind, color, wo = p[sel], ng[sel], ns[sel], kind[sel], color[sel], wo[sel]
-                mid, prim = mid[sel], prim[sel]
+                lane, beta, depth, specular, pdf_prev, p, ng, ns, kind, color, wo, mid, prim = \
+                    _keep(sel, lane, beta, depth, specular, pdf_prev, p, ng, ns, kind, color, wo,
+                          mid, prim)
                 if not len(lane):
                     break
 
@@ -120,9 +126,7 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
         survive = valid & (beta.max(axis=1) > 0) & (u_rr < q)
         beta = beta / np.where(q > 0, q, 1.0)[:, None]
         sel = np.nonzero(survive)[0]
-        lane, beta, depth = lane[sel], beta[sel], depth[sel]
-        specular, pdf_prev = delta[sel], pdf[sel]
-        d = wi[sel]
-        o = accel.spawn(p[sel], ng[sel], d)
-        prim = prim[sel]
+        lane, beta, depth, specular, pdf_prev, d, p_, ng_, prim = _keep(
+            sel, lane, beta, depth, delta, pdf, wi, p, ng, prim)
+        o = accel.spawn(p_, ng_, d)
     return L
