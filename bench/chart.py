@@ -130,6 +130,8 @@ def run_planelight(sd, method, domain, direction, budget, seed, sampler="SOBOL")
     t0, c0 = time.perf_counter(), time.process_time()
     r = render(sd, s)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    if r.stats.get("worker_mode") == "processes":
+        cpu += float(r.stats.get("worker_cpu_seconds", 0.0))    # the workers' CPU time too
     return r.image.astype(np.float64), dict(wall=wall, cpu=cpu, time=cpu,
                                             samples=float(r.stats["samples_per_pixel"]),
                                             setup=float(r.stats.get("setup_seconds", 0.0)),

@@ -224,6 +224,7 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
                         on_ready=lambda: st.__setitem__("t_render", clock())):
                 st["cancelled"] = True
         finally:
+            st["cpu"] = getattr(pool, "last_cpu", st["cpu"])
             if pool is not W._POOL:
                 pool.close()
         if stop_requested() and update is not None:
@@ -271,7 +272,7 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         "threads": workers,
         "workers": workers,
         "worker_mode": "processes" if pool is not None else "threads",
-        "worker_cpu_seconds": st["cpu"],
+        "worker_cpu_seconds": st["cpu"],      # processes: every worker's CPU in this render
         "samples_per_second": samples_done / wall if wall > 0 else 0.0,
         "rays": st["rays"],
         "rays_per_second": st["rays"] / wall if wall > 0 else 0.0,

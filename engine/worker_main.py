@@ -98,6 +98,7 @@ def _main(conn, engine_dir, control_name, workers):
         if msg[0] != "render":
             continue
         _, rest, settings_d, sampler_kind, slot_names = msg
+        c_render = time.process_time()
         slots = []
         try:
             slots = [shared_memory.SharedMemory(name=n) for n in slot_names]
@@ -149,7 +150,7 @@ def _main(conn, engine_dir, control_name, workers):
         for b in slots:
             b.close()
         if m[0] == "end":
-            conn.send(("ended",))
+            conn.send(("ended", time.process_time() - c_render))
         if m[0] == "quit":
             break
     control.close()

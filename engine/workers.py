@@ -99,9 +99,20 @@ def encode_result(obj):
     raise TypeError(f"cannot send a {type(obj).__name__} between processes")
 
 
+CREATED = []             # names of every block this process made (tests check they are gone)
+
+
+class _Shm:
+    @staticmethod
+    def SharedMemory(create=True, size=64):
+        from multiprocessing import shared_memory
+        b = shared_memory.SharedMemory(create=True, size=size)
+        CREATED.append(b.name.lstrip("/"))
+        return b
+
+
 def _shm():
-    from multiprocessing import shared_memory
-    return shared_memory
+    return _Shm
 
 
 class WorkerPool:
@@ -285,11 +296,13 @@ class WorkerPool:
                         c.send(("end",))
                     except (OSError, ValueError):
                         pass
+                self.last_cpu = 0.0     # the workers' CPU seconds in this render (setup + jobs)
                 for c, p in zip(self.conns, self.procs):
                     try:       # wait until the worker has closed its slot handles
                         while True:
                             msg = self._recv(c, p, 60)
                             if msg[0] == "ended":
+                                self.last_cpu += msg[1]
                                 break
                     except WorkerStartError:
                         self.closed = True         # broken: rebuilt on the next render

@@ -25,9 +25,11 @@ def _scene(width=16, height=12):
                                                (MIRROR, (0.9, 0.8, 0.7))))
 
 
-def _shm_blocks():
+def _shm_blocks(since=0):
+    """The blocks this process created (after the first ``since``) that still exist."""
+    mine = set(W.CREATED[since:])
     try:
-        return {n for n in os.listdir("/dev/shm") if n.startswith("psm_")}
+        return {n for n in os.listdir("/dev/shm") if n in mine}
     except FileNotFoundError:          # not Linux: nothing to inspect
         return set()
 
@@ -90,13 +92,13 @@ def test_workers_persist_and_reload_geometry():
 
 def test_no_leaks_after_20_renders_and_a_cancelled_one():
     W.shutdown()                        # start from no pool, so every block is counted
-    before = _shm_blocks()
+    before = len(W.CREATED)
     scenes = [_scene(), scene_mirror(width=16, height=12)]
     for i in range(20):
         r = render(scenes[i % 2], RenderSettings(method=("PATH", "LIGHT")[i % 2], samples=1,
                                                  threads=2, seed=i), processes=True)
         assert r.stats["worker_mode"] == "processes"
-    assert _shm_blocks() - before == set(W._POOL.blocks_held())
+    assert _shm_blocks(before) == set(W._POOL.blocks_held())
     calls = [0]
 
     def cancel():
@@ -105,7 +107,7 @@ def test_no_leaks_after_20_renders_and_a_cancelled_one():
 
     r = render(_scene(), RenderSettings(samples=50, threads=2), cancel=cancel, processes=True)
     assert r.cancelled and r.passes < 50
-    assert _shm_blocks() - before == set(W._POOL.blocks_held())
+    assert _shm_blocks(before) == set(W._POOL.blocks_held())
     assert not _zombies()
     # the pool still works after the cancel
     s = RenderSettings(samples=1, threads=2, seed=3)
@@ -115,7 +117,7 @@ def test_no_leaks_after_20_renders_and_a_cancelled_one():
     W.shutdown()
     assert W._POOL is None
     assert all(p._closed for p in procs)
-    assert _shm_blocks() == before
+    assert len(W.CREATED) - before > 40 and _shm_blocks(before) == set()
     assert not _zombies()
 
 
@@ -143,3 +145,15 @@ def test_fallback_to_threads_when_workers_cannot_start(monkeypatch):
         monkeypatch.delenv("PLANELIGHT_PYTHON")
         W.forget_failure()
     assert render(sc, s, processes=True).stats["worker_mode"] == "processes"
+
+
+def test_leak_check_sees_a_block_left_behind():
+    """The check above can fail: a block that is not unlinked is found."""
+    before = len(W.CREATED)
+    b = W._shm().SharedMemory(create=True, size=64)
+    try:
+        assert _shm_blocks(before) == {b.name.lstrip("/")}
+    finally:
+        b.close()
+        b.unlink()
+    assert _shm_blocks(before) == set()

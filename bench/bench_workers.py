@@ -1,0 +1,181 @@
+"""Worker processes vs the commit before them, side by side in one run (issue 11).
+
+The baseline is another checkout of the repository (``git worktree add
+--detach /tmp/planelight-base <commit>``); its ``engine`` folder is loaded
+under the package name ``base_core`` in this process, and this tree's as
+``engine``.  For the default (demo) scene and a generated scene of
+``--big`` triangles, per method and worker count (1, 2), interleaved so both
+trees see the same load: camera samples per second (wall), samples per
+CPU-second (this process plus the workers), rays per second and the share
+of worker time inside Embree.  Then setup cost and memory per worker at 1M
+and 2M triangles.  Prints the load average with every table.
+
+    .venv/bin/python bench/bench_workers.py --base /tmp/planelight-base \\
+        [--size 320x240] [--samples 2] [--repeats 2] [--big 1000000]
+"""
+import argparse
+import importlib.util
+import os
+import resource
+import sys
+import time
+from dataclasses import asdict
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+REPO = os.path.dirname(HERE)
+sys.path.insert(0, REPO)
+sys.path.insert(0, os.path.join(REPO, "demo"))
+
+
+def load_tree(engine_dir, name):
+    spec = importlib.util.spec_from_file_location(
+        name, os.path.join(engine_dir, "__init__.py"), submodule_search_locations=[engine_dir])
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    return {m: importlib.import_module(f"{name}.{m}") for m in ("renderer", "settings",
+                                                               "scene_data")}
+
+
+def convert(data, sd):
+    """A SceneData rebuilt with another tree's classes."""
+    return sd.SceneData(vertices=data.vertices, triangles=data.triangles, normals=data.normals,
+                        material=data.material, object_id=data.object_id,
+                        object_names=list(data.object_names),
+                        materials=sd.Materials(**asdict(data.materials)),
+                        camera=sd.CameraData(**asdict(data.camera)),
+                        environment=sd.EnvironmentData(**asdict(data.environment)))
+
+
+def big_scene(sd, n_tris, width, height):
+    """A displaced grid of about n_tris triangles under a sky, seen from above at an angle."""
+    k = int(np.sqrt(n_tris / 2))
+    x, y = np.meshgrid(np.linspace(-5, 5, k + 1), np.linspace(-5, 5, k + 1), indexing="ij")
+    z = 0.3 * np.sin(3 * x) * np.cos(2 * y)
+    V = np.stack([x, y, z], -1).reshape(-1, 3).astype(np.float32)
+    i = np.arange(k)[:, None] * (k + 1) + np.arange(k)[None, :]
+    a, b, c, d = i, i + 1, i + k + 1, i + k + 2
+    F = np.concatenate([np.stack([a, c, b], -1).reshape(-1, 3),
+                        np.stack([b, c, d], -1).reshape(-1, 3)]).astype(np.int32)
+    p = V[F].astype(np.float64)
+    ng = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    ng /= np.linalg.norm(ng, axis=1, keepdims=True)
+    N = np.repeat(ng[:, None, :], 3, axis=1).astype(np.float32)
+    from tests_scenes import look_at
+    cam = look_at((6, -8, 6), (0, 0, 0), width=width, height=height)
+    return sd.SceneData(vertices=V, triangles=F, normals=N, material=np.zeros(len(F), np.int32),
+                        object_id=np.zeros(len(F), np.int32), object_names=["grid"],
+                        materials=sd.Materials.default_gray(), camera=cam,
+                        environment=sd.EnvironmentData(color=np.array([0.8, 0.9, 1.0])))
+
+
+def cpu_children():
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def run(tree, data, method, workers, samples, seed, processes):
+    R, S = tree["renderer"], tree["settings"]
+    s = S.RenderSettings(method=method, samples=samples, threads=workers, seed=seed)
+    kw = {} if processes is None else {"processes": processes}
+    c0 = time.process_time()
+    r = R.render(data, s, **kw)
+    cpu = time.process_time() - c0 + r.stats.get("worker_cpu_seconds", 0.0)
+    st = r.stats
+    spp = st["samples_per_pixel"] * data.camera.width * data.camera.height
+    return dict(sps=st["samples_per_second"], sps_cpu=spp / max(cpu, 1e-9),
+                rps=st["rays_per_second"], share=st["embree_share"], wall=st["wall_seconds"],
+                setup=st["setup_seconds"])
+
+
+def table(label, trees, scenes, methods, samples, repeats):
+    print(f"\n== {label}: load average {os.getloadavg()[0]:.2f} (start)")
+    print(f"{'tree':5s} {'method':6s} {'w':>2s} {'samples/s':>10s} {'samples/cpu-s':>13s} "
+          f"{'rays/s':>10s} {'Embree':>7s} {'wall s':>7s} {'setup s':>7s}")
+    rows = {}
+    for rep in range(repeats):
+        for method in methods:
+            for workers in (1, 2):
+                for name, tree in trees.items():
+                    r = run(tree, scenes[name], method, workers, samples, rep,
+                            True if name == "new" else None)
+                    rows.setdefault((name, method, workers), []).append(r)
+    for (name, method, workers), rs in rows.items():
+        med = {k: float(np.median([r[k] for r in rs])) for k in rs[0]}
+        rows[(name, method, workers)] = med
+        print(f"{name:5s} {method:6s} {workers:2d} {med['sps']:10.0f} {med['sps_cpu']:13.0f} "
+              f"{med['rps']:10.0f} {med['share']:7.1%} {med['wall']:7.2f} {med['setup']:7.2f}")
+    for method in methods:
+        n1, n2 = rows[("new", method, 1)], rows[("new", method, 2)]
+        b1, b2 = rows[("base", method, 1)], rows[("base", method, 2)]
+        print(f"{method}: new 2w/1w {n2['sps'] / n1['sps']:.2f}x (base {b2['sps'] / b1['sps']:.2f}x); "
+              f"per CPU-s new/base {n1['sps_cpu'] / b1['sps_cpu']:.2f}x; "
+              f"2 workers new/base {n2['sps'] / b2['sps']:.2f}x")
+    print(f"   load average {os.getloadavg()[0]:.2f} (end)")
+
+
+def setup_costs(new, sizes, width, height):
+    from engine import workers as W
+    print(f"\n== setup and memory per worker: load average {os.getloadavg()[0]:.2f}")
+    print(f"{'triangles':>10s} {'w':>2s} {'start s':>8s} {'handover s':>10s} {'copy s':>7s} "
+          f"{'BVH s':>6s} {'RSS MB':>7s} {'parent build s':>14s}")
+    for n in sizes:
+        sc = big_scene(new["scene_data"], n, width, height)
+        for workers in (1, 2):
+            W.shutdown()
+            r = run(new, sc, "PATH", workers, 1, 0, True)
+            st = W._POOL.setup
+            print(f"{len(sc.triangles):10d} {workers:2d} {max(x['start'] for x in st):8.2f} "
+                  f"{max(x['handover'] for x in st):10.2f} {max(x['geometry'] for x in st):7.2f} "
+                  f"{max(x['bvh'] for x in st):6.2f} {max(x['rss'] for x in st) / 2**20:7.0f} "
+                  f"{r['setup']:14.2f}")
+    W.shutdown()
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--base", required=True, help="checkout of the commit before the workers")
+    ap.add_argument("--size", default="320x240")
+    ap.add_argument("--big-size", default="160x120")
+    ap.add_argument("--samples", type=int, default=2)
+    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--big", type=int, default=1_000_000)
+    ap.add_argument("--methods", default="PATH,LIGHT,BIDIR")
+    ap.add_argument("--skip", default="", help="comma list of: default,big,setup")
+    args = ap.parse_args()
+    W_, H_ = (int(v) for v in args.size.split("x"))
+    bw, bh = (int(v) for v in args.big_size.split("x"))
+    methods = args.methods.split(",")
+    skip = set(args.skip.split(","))
+
+    sys.path.insert(0, os.path.join(REPO, "tests"))
+    import scenes as tests_scenes
+    sys.modules["tests_scenes"] = tests_scenes
+    new = {m: importlib.import_module(f"engine.{m}") for m in ("renderer", "settings", "scene_data")}
+    base = load_tree(os.path.join(os.path.abspath(args.base), "engine"), "base_core")
+    print(f"{os.cpu_count()} cores; base {args.base}")
+
+    if "default" not in skip:
+        import bpy
+        import demo
+        from scenekit import primitives, recipes
+        demo.import_extension()
+        from planelight.engine.export import export_scene
+        scene = recipes.demo(primitives.new_scene(W_, H_, linear=False))
+        data = export_scene(bpy.context.evaluated_depsgraph_get(), scene)
+        scenes = {"new": convert(data, new["scene_data"]), "base": convert(data, base["scene_data"])}
+        table(f"default scene, {len(data.triangles)} triangles, {W_}x{H_}, {args.samples} spp",
+              {"new": new, "base": base}, scenes, methods, args.samples, args.repeats)
+    if "big" not in skip:
+        sc = big_scene(new["scene_data"], args.big, bw, bh)
+        scenes = {"new": sc, "base": convert(sc, base["scene_data"])}
+        table(f"grid scene, {len(sc.triangles)} triangles, {bw}x{bh}, {args.samples} spp",
+              {"new": new, "base": base}, scenes, methods, args.samples, args.repeats)
+    if "setup" not in skip:
+        setup_costs(new, [1_000_000, 2_000_000], bw, bh)
+
+
+if __name__ == "__main__":
+    main()
