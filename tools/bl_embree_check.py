@@ -14,6 +14,7 @@ or a known-answer check fails.
 """
 import importlib
 import json
+import os
 import sys
 import traceback
 
@@ -38,6 +39,7 @@ def main():
         sys.exit(1)
     info = importlib.import_module(pkg + ".engine.embree_info")
     out["embree_info_file"] = info.__file__
+    out["pid"] = os.getpid()       # the linker log of this process (render workers write their own)
     import numpy
     out["numpy"] = numpy.__version__
     try:

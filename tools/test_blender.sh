@@ -191,7 +191,12 @@ path, run, chroot = sys.argv[1:]
 info = json.load(open(path))
 bind = re.compile(r"binding file (\S+) \[\d+\] to (\S+) \[\d+\]: normal symbol `(rtc\w+)'")
 linker = {}
+# Only Blender's own process: its render worker processes (a plain Python, no
+# Blender libraries) write ld.<their pid> files of their own.
+own = os.path.join(run, f"ld.{info['pid']}") if "pid" in info else None
 for fn in glob.glob(os.path.join(run, "ld.*")):
+    if own is not None and fn != own:
+        continue
     for line in open(fn, errors="replace"):
         m = bind.search(line)
         # embreex's own extension modules (not its bundled library, whose path

@@ -93,7 +93,7 @@ class PlanelightRenderSettings(bpy.types.PropertyGroup):
         items=DIRECTION_SAMPLING_ITEMS,
         default=_enum_default(DIRECTION_SAMPLING_ITEMS, _DEFAULTS.direction_sampling))
     threads: IntProperty(
-        name="Threads", description="Worker threads (0 = all cores)",
+        name="Workers", description="Render worker processes (0 = all cores); threads if processes cannot start",
         default=_DEFAULTS.threads, min=0, soft_max=256)
     sampler: EnumProperty(
         name="Pattern", description="How the random numbers of the samples are drawn",
