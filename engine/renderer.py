@@ -148,7 +148,7 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         from . import workers as W
         try:
             pool = W.get_pool(scene, workers, executable=executable)
-        except W.WorkerStartError as err:
+        except Exception as err:           # WorkerStartError, or anything unforeseen: threads
             if W.note_fallback(executable):
                 warnings.append(f"Render worker processes could not start ({err}); "
                                 f"rendering on {workers} threads instead (slower).")

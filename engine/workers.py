@@ -49,7 +49,8 @@ def geometry_key(scene) -> str:
     for name in GEOMETRY:
         a = np.ascontiguousarray(getattr(scene, name))
         h.update(f"{name}{a.dtype.str}{a.shape}".encode())
-        h.update(memoryview(a).cast("B"))
+        if a.size:
+            h.update(a.reshape(-1).view(np.uint8))
     return h.hexdigest()
 
 
@@ -70,7 +71,8 @@ def pack_arrays(arrays, buf):
     for a in arrays:
         a = np.ascontiguousarray(a)
         n = a.nbytes
-        np.frombuffer(buf, np.uint8, n, off)[:] = a.reshape(-1).view(np.uint8)
+        if n:
+            np.frombuffer(buf, np.uint8, n, off)[:] = a.reshape(-1).view(np.uint8)
         out.append((off, a.dtype.str, a.shape))
         off += (n + 63) // 64 * 64
     return out
@@ -81,7 +83,7 @@ def unpack_arrays(layout, buf, copy=True):
     for off, dt, shape in layout:
         dt = np.dtype(dt)
         n = int(np.prod(shape, dtype=np.int64))
-        a = np.frombuffer(buf, dt, n, off).reshape(shape)
+        a = np.frombuffer(buf, dt, n, off).reshape(shape) if n else np.zeros(shape, dt)
         res.append(a.copy() if copy else a)
     return res
 
