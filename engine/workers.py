@@ -352,8 +352,9 @@ class WorkerPool:
             else:
                 arrays = unpack_arrays(layout, blocks[w * spw + s].buf)
             if consume(job, arrays, encoded, dt, wstats):
-                stop = True
-                self.control.buf[0] = 1
+                stop = True             # time limit or Esc: submit no more; jobs in flight
+                if cancelled():         # finish, unless it was Esc (then they stop early)
+                    self.control.buf[0] = 1
         return hit_cancel
 
 
