@@ -41,15 +41,21 @@ class Distribution2D:
         """Returns (u, v, pdf, row, col) for three arrays of uniforms in [0, 1):
         the texel by ``u_select`` (row, then what is left of it for the
         column: the row-major cumulative table), the point by (u_x, u_y)."""
-        u_select = np.asarray(u_select, np.float64)
-        r = np.minimum(np.searchsorted(self.row_cdf, u_select, side="right"), self.rows - 1)
-        lo = np.where(r > 0, self.row_cdf[np.maximum(r - 1, 0)], 0.0)
-        rest = np.clip((u_select - lo) / np.maximum(self.row_cdf[r] - lo, 1e-300), 0.0,
-                       np.nextafter(1.0, 0.0))
+        r, rest = self._row(u_select)
         c, _ = self._column(r, rest)
         u = (c + u_x) / self.cols
         v = (r + u_y) / self.rows
         return u, v, self.texel_pdf[r, c], r, c
+
+    def _row(self, u_row):
+        """Row chosen by ``u_row`` from the row marginal, and what is left of
+        ``u_row`` inside it (uniform on [0, 1))."""
+        u_row = np.asarray(u_row, np.float64)
+        r = np.minimum(np.searchsorted(self.row_cdf, u_row, side="right"), self.rows - 1)
+        lo = np.where(r > 0, self.row_cdf[np.maximum(r - 1, 0)], 0.0)
+        fy = np.clip((u_row - lo) / np.maximum(self.row_cdf[r] - lo, 1e-300), 0.0,
+                     np.nextafter(1.0, 0.0))
+        return r, fy
 
     def _column(self, r, u_col):
         """Column of row ``r`` chosen by ``u_col``, and what is left of
@@ -69,13 +75,8 @@ class Distribution2D:
         each uniform.  The map is monotone in each coordinate, so a stratified
         pair stays stratified over the texels (randomized QMC), and the
         density is the same piecewise-constant ``pdf``."""
-        u_row = np.asarray(u_row, np.float64)
-        u_col = np.asarray(u_col, np.float64)
-        r = np.minimum(np.searchsorted(self.row_cdf, u_row, side="right"), self.rows - 1)
-        lo = np.where(r > 0, self.row_cdf[np.maximum(r - 1, 0)], 0.0)
-        fy = np.clip((u_row - lo) / np.maximum(self.row_cdf[r] - lo, 1e-300), 0.0,
-                     np.nextafter(1.0, 0.0))
-        c, fx = self._column(r, u_col)
+        r, fy = self._row(u_row)
+        c, fx = self._column(r, np.asarray(u_col, np.float64))
         u = (c + fx) / self.cols
         v = (r + fy) / self.rows
         return u, v, self.texel_pdf[r, c], r, c

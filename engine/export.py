@@ -473,23 +473,35 @@ def _srgb_to_linear(c: np.ndarray) -> np.ndarray:
     return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
 
 
-def read_image(image, warn: _Warnings) -> Optional[np.ndarray]:
-    """(h, w, 3) float32 scene-linear, row 0 the top row; None if unusable."""
+def _image_label(image) -> str:
     path = bpy.path.abspath(image.filepath) if image.filepath else ""
-    label = f"'{image.name}'" + (f" ({path})" if path else "")
+    return f"'{image.name}'" + (f" ({path})" if path else "")
+
+
+def _image_pixels(image) -> Optional[np.ndarray]:
+    """``image.pixels`` as (h, w, channels) float32, rows bottom-up; None if
+    the image has no pixels (missing or unreadable file)."""
     try:
         w, h = image.size
         n = len(image.pixels) if w * h > 0 else 0
     except (RuntimeError, ReferenceError):
         w = h = n = 0
     if w * h == 0 or n == 0:
-        warn.add(f"Environment image {label} could not be loaded (missing or unreadable "
-                 f"file); using the Background color alone")
         return None
     px = np.empty(n, np.float32)
     image.pixels.foreach_get(px)
-    ch = n // (w * h)
-    px = px.reshape(h, w, ch)
+    return px.reshape(h, w, n // (w * h))
+
+
+def read_image(image, warn: _Warnings) -> Optional[np.ndarray]:
+    """(h, w, 3) float32 scene-linear, row 0 the top row; None if unusable."""
+    label = _image_label(image)
+    px = _image_pixels(image)
+    if px is None:
+        warn.add(f"Environment image {label} could not be loaded (missing or unreadable "
+                 f"file); using the Background color alone")
+        return None
+    h, w, ch = px.shape
     if ch >= 3:
         rgb = px[..., :3]
     else:
@@ -522,21 +534,13 @@ def read_texture(image, warn: _Warnings, where: str):
     8-bit images in an sRGB colour space keep their encoded values: the lookup
     interpolates them and decodes afterwards, as Cycles does.  Float images are
     scene-linear as stored; Non-Color and linear spaces are used as stored."""
-    path = bpy.path.abspath(image.filepath) if image.filepath else ""
-    label = f"'{image.name}'" + (f" ({path})" if path else "")
-    try:
-        w, h = image.size
-        n = len(image.pixels) if w * h > 0 else 0
-    except (RuntimeError, ReferenceError):
-        w = h = n = 0
-    if w * h == 0 or n == 0:
+    label = _image_label(image)
+    px = _image_pixels(image)
+    if px is None:
         warn.add(f"{where}: image {label} could not be loaded (missing or unreadable file); "
                  f"using the input's own value")
         return None
-    px = np.empty(n, np.float32)
-    image.pixels.foreach_get(px)
-    ch = n // (w * h)
-    px = px.reshape(h, w, ch)
+    h, w, ch = px.shape
     rgba = np.ones((h, w, 4), np.float32)
     if ch >= 3:
         rgba[..., :3] = px[..., :3]
