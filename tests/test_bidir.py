@@ -43,17 +43,11 @@ def _wrong(tracer, variant):
         raise ValueError(variant)
 
 
-@pytest.fixture
-def wrong_bidir(monkeypatch):
-    """Call with a variant name: later BIDIR renders in this test use it."""
-    def use(variant):
-        orig = bidir_mod.BidirTracer.__init__
-
-        def init(self, ctx):
-            orig(self, ctx)
-            _wrong(self, variant)
-        monkeypatch.setattr(bidir_mod.BidirTracer, "__init__", init)
-    return use
+def wrong_bidir(variant):
+    """``render(prepare=...)``: this render's BIDIR tracer uses the variant."""
+    def prepare(ctx, tracer):
+        _wrong(tracer, variant)
+    return prepare
 
 
 @functools.lru_cache(maxsize=None)
@@ -110,34 +104,34 @@ def test_furnace():
     assert np.allclose(corner, 1.0)
 
 
-def test_furnace_rejects_missing_cosine(wrong_bidir):
-    wrong_bidir("no_cos")
-    sphere, _ = _furnace(samples=32)          # 4x the samples: a margin over z = 4
+def test_furnace_rejects_missing_cosine():
+    # 4x the samples: a margin over z = 4
+    sphere, _ = _furnace(samples=32, prepare=wrong_bidir("no_cos"))
     print(f"furnace, no |cos theta_x|: max z {z_scores(sphere, 0.8).max():.1f}")
     assert not agree(sphere, 0.8), z_scores(sphere, 0.8)
 
 
 # --- wrong weights fail the PATH check ------------------------------------------
-def test_rejects_nee_dropped_from_weights(wrong_bidir):
-    wrong_bidir("drop_nee")
-    a, b = path_regions("scene_sun_diffuse"), bidir_regions("scene_sun_diffuse")
+def test_rejects_nee_dropped_from_weights():
+    a = path_regions("scene_sun_diffuse")
+    b = bidir_regions("scene_sun_diffuse", prepare=wrong_bidir("drop_nee"))
     print(f"sun_diffuse, NEE dropped from weights: max z {z_scores(a, b).max():.1f}")
     assert not agree(a, b)
 
 
 @pytest.mark.parametrize("name,plane", [("scene_sun_diffuse", "HULL"), ("scene_sparse", "BOXES")])
-def test_rejects_disk_pdf_in_weights(wrong_bidir, name, plane):
-    wrong_bidir("disk_pdf")
-    a, b = path_regions(name), bidir_regions(name, plane, samples=24)
+def test_rejects_disk_pdf_in_weights(name, plane):
+    a = path_regions(name)
+    b = bidir_regions(name, plane, samples=24, prepare=wrong_bidir("disk_pdf"))
     print(f"{name}, DISK pdf in weights, photons from {plane}: max z {z_scores(a, b).max():.1f}")
     assert not agree(a, b)
 
 
 # --- the weights sum to one -------------------------------------------------------
-def _strategies(seed, max_bounces=3, samples=4, name="scene_sun_diffuse", **kw):
+def _strategies(seed, max_bounces=3, samples=4, name="scene_sun_diffuse", prepare=None, **kw):
     return render(getattr(scenes, name)(), RenderSettings(
         method="BIDIR", samples=samples, seed=seed, max_bounces=max_bounces,
-        bidir_strategy_images=True, **kw))
+        bidir_strategy_images=True, **kw), prepare=prepare)
 
 
 def test_strategy_list():
@@ -186,10 +180,10 @@ def _path_cumulative(name="scene_sun_diffuse"):
     return np.stack(out, axis=1)
 
 
-def _bidir_cumulative(name="scene_sun_diffuse"):
+def _bidir_cumulative(name="scene_sun_diffuse", prepare=None):
     out = []
     for k in range(K):
-        d = _by_depth(_strategies(400 + k, max_bounces=3, samples=8, name=name))
+        d = _by_depth(_strategies(400 + k, max_bounces=3, samples=8, name=name, prepare=prepare))
         cum = np.cumsum(d, axis=0)[1:]                         # depths <= 1, 2, 3, 4
         out.append(region_means(cum, GRID))
     return np.stack(out)
@@ -203,9 +197,8 @@ def test_each_depth_sums_to_path():
         assert agree(a[:, k], b[:, k]), (k + 1, z_scores(a[:, k], b[:, k]))
 
 
-def test_depth_check_rejects_nee_dropped_from_weights(wrong_bidir):
-    wrong_bidir("drop_nee")
-    a, b = _path_cumulative(), _bidir_cumulative()
+def test_depth_check_rejects_nee_dropped_from_weights():
+    a, b = _path_cumulative(), _bidir_cumulative(prepare=wrong_bidir("drop_nee"))
     print(f"depth sums, NEE dropped: max z per depth "
           f"{[round(float(z_scores(a[:, k], b[:, k]).max()), 1) for k in range(4)]}")
     assert not agree(a[:, 0], b[:, 0])                          # depth 1 already
@@ -235,11 +228,11 @@ def test_vast_ground_plane_agrees_with_path_where_light_is_black():
     assert light.image[:4].mean() < 0.05 * path[:, :3].mean()
 
 
-def test_vast_ground_check_rejects_nee_dropped_from_weights(wrong_bidir):
-    wrong_bidir("drop_nee")
+def test_vast_ground_check_rejects_nee_dropped_from_weights():
     sc = _vast_ground()
     path = region_means(render_seeds(sc, K=K, method="PATH", samples=8, seed=41), GRID)
-    bd = region_means(render_seeds(sc, K=K, method="BIDIR", samples=8, seed=43), GRID)
+    bd = region_means(render_seeds(sc, K=K, method="BIDIR", samples=8, seed=43,
+                                   prepare=wrong_bidir("drop_nee")), GRID)
     print(f"vast ground, NEE dropped from weights: max z {z_scores(path, bd).max():.1f}")
     assert not agree(path, bd)
 
