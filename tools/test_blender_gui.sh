@@ -90,8 +90,12 @@ make_chroot() {
         tail -n 40 "$OUT/logs/debootstrap.log" >&2
         fail "debootstrap failed (log: $OUT/logs/debootstrap.log)"
     fi
+    # Checked inside the chroot: /usr/bin/import is an absolute symlink into
+    # the chroot's /etc/alternatives, which a test from the host would resolve
+    # against the host's own /etc (where it need not exist).
     for b in blender Xvfb xdotool import; do
-        [ -x "$tmp/usr/bin/$b" ] || fail "debootstrap finished but $tmp/usr/bin/$b is missing"
+        chroot "$tmp" /usr/bin/test -x "/usr/bin/$b" \
+            || fail "debootstrap finished but /usr/bin/$b is missing in $tmp"
     done
     chroot "$tmp" apt-get clean
     ln -sf ../proc/self/mounts "$tmp/etc/mtab"
