@@ -3,7 +3,7 @@ map with plane sampling (see DESIGN.md).
 
 Blender imports this package under a name it chooses (for example
 ``bl_ext.user_default.planelight``), so everything inside uses relative
-imports.  Import order, which never cycles: engine.settings / scene_data <
+imports.  Import order, which never cycles: engine.core.settings / scene_data <
 ui.properties < engine.export < engine.render_engine < ui.panels.
 """
 from . import ui

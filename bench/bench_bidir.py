@@ -27,10 +27,10 @@ if REPO not in sys.path:
 
 from bench import metrics, scenes  # noqa: E402
 from bench.references import load_reference  # noqa: E402
-from engine.context import RenderContext  # noqa: E402
-from engine.renderer import render  # noqa: E402
-from engine.scene_data import DIFFUSE  # noqa: E402
-from engine.settings import RenderSettings  # noqa: E402
+from engine.core.context import RenderContext  # noqa: E402
+from engine.core.renderer import render  # noqa: E402
+from engine.core.scene_data import DIFFUSE  # noqa: E402
+from engine.core.settings import RenderSettings  # noqa: E402
 
 
 def direct_view(sd):

@@ -19,8 +19,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path[:0] = [ROOT, os.path.join(ROOT, "tests")]
 
 import scenes  # noqa: E402  (array-built scenes shared with the tests)
-from engine.renderer import render  # noqa: E402
-from engine.settings import RenderSettings  # noqa: E402
+from engine.core.renderer import render  # noqa: E402
+from engine.core.settings import RenderSettings  # noqa: E402
 
 PLANES = ("DISK", "RECT", "HULL", "BOXES")
 DIRS = ("UNIFORM", "LUMINANCE", "PRODUCT")

@@ -1,4 +1,4 @@
-"""Micro benchmark of the plane regions (engine/plane.py): millions of
+"""Micro benchmark of the plane regions (engine/core/plane.py): millions of
 samples (``sample``) and pdf evaluations (``pdf``) per second for each
 region, BOXES at several box counts.  Medians of repeated runs measured side
 by side in one process; the ratio column is relative to HULL's ``sample``.
@@ -13,7 +13,7 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from engine import plane  # noqa: E402
+from engine.core import plane  # noqa: E402
 
 
 def random_boxes(K, rng):

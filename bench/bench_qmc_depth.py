@@ -28,9 +28,9 @@ def main():
     ap.add_argument("--seeds", type=int, default=4)
     a = ap.parse_args()
     import scenes
-    from engine import sampler as S
-    from engine.renderer import render
-    from engine.settings import RenderSettings
+    from engine.core import sampler as S
+    from engine.core.renderer import render
+    from engine.core.settings import RenderSettings
     W, H = (int(v) for v in a.size.split("x"))
     n = a.samples
     print(f"{W}x{H}, {n} spp, {a.seeds} seeds; per-sample variance (render seconds)")

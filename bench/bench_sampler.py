@@ -41,8 +41,8 @@ def per_sample_variance(images, n):
 
 
 def planelight_runs(sd, method, sampler, n, seeds, max_bounces=8):
-    from engine.renderer import render
-    from engine.settings import RenderSettings
+    from engine.core.renderer import render
+    from engine.core.settings import RenderSettings
     imgs, secs = [], []
     for seed in seeds:
         r = render(sd, RenderSettings(method=method, samples=n, seed=seed, sampler=sampler,

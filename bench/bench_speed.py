@@ -33,8 +33,8 @@ def main():
     from scenekit import primitives, recipes
     demo.import_extension()
     from planelight.engine.export import export_scene
-    from planelight.engine.renderer import render
-    from planelight.engine.settings import RenderSettings
+    from planelight.engine.core.renderer import render
+    from planelight.engine.core.settings import RenderSettings
 
     scene = recipes.demo(primitives.new_scene(W, H, linear=False))
     data = export_scene(bpy.context.evaluated_depsgraph_get(), scene)

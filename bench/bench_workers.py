@@ -117,7 +117,7 @@ def table(label, trees, scenes, methods, samples, repeats):
 
 
 def setup_costs(new, sizes, width, height):
-    from engine import workers as W
+    from engine.core import workers as W
     print(f"\n== setup and memory per worker: load average {os.getloadavg()[0]:.2f}")
     print(f"{'triangles':>10s} {'w':>2s} {'start s':>8s} {'handover s':>10s} {'copy s':>7s} "
           f"{'BVH s':>6s} {'RSS MB':>7s} {'parent build s':>14s}")
@@ -153,8 +153,11 @@ def main():
     sys.path.insert(0, os.path.join(REPO, "tests"))
     import scenes as tests_scenes
     sys.modules["tests_scenes"] = tests_scenes
-    new = {m: importlib.import_module(f"engine.{m}") for m in ("renderer", "settings", "scene_data")}
-    base = load_tree(os.path.join(os.path.abspath(args.base), "engine"), "base_core")
+    new = {m: importlib.import_module(f"engine.core.{m}") for m in ("renderer", "settings", "scene_data")}
+    base_engine = os.path.join(os.path.abspath(args.base), "engine")
+    if os.path.isdir(os.path.join(base_engine, "core")):     # the core's own package (issue 11)
+        base_engine = os.path.join(base_engine, "core")
+    base = load_tree(base_engine, "base_core")
     print(f"{os.cpu_count()} cores; base {args.base}")
 
     if "default" not in skip:

@@ -34,7 +34,7 @@ Decisions (also written into results.json under "config"):
   bench/metrics.py.  Planelight's film turns NaN/Inf into 0 before it hands
   out an image, so the bench counts non-finite pixels in the film's raw
   accumulators (an instrumented ``Film.image``) instead of in the image.
-- Samplers: every row uses the default SOBOL sampler (engine/sampler.py)
+- Samplers: every row uses the default SOBOL sampler (engine/core/sampler.py)
   except those named "... RANDOM" (PATH and LIGHT BOXES+PRODUCT, independent
   uniforms, issue 9), rendered side by side with the same budgets and seeds;
   ``--no-random`` leaves them out.
@@ -103,7 +103,7 @@ _NONFINITE = {"last": 0}
 
 
 def _instrument_film():
-    from engine import film as film_mod
+    from engine.core import film as film_mod
     if getattr(film_mod.Film, "_bench_instrumented", False):
         return
     original = film_mod.Film.image
@@ -124,8 +124,8 @@ def _instrument_film():
 # one run
 
 def run_planelight(sd, method, domain, direction, budget, seed, sampler="SOBOL"):
-    from engine.renderer import render
-    from engine.settings import RenderSettings
+    from engine.core.renderer import render
+    from engine.core.settings import RenderSettings
     s = RenderSettings(method=method, samples=1_000_000, time_limit=budget, seed=seed,
                        plane_domain=domain or "HULL", direction_sampling=direction or "PRODUCT",
                        sampler=sampler)

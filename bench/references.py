@@ -68,7 +68,7 @@ def reference_method(name: str) -> dict:
 def load_reference(name: str, kind: str = ""):
     """(image, record) of a stored reference; ``kind`` '' or 'cycles'."""
     suffix = f".{kind}" if kind else ""
-    from engine.exr_io import read_exr
+    from engine.core.exr_io import read_exr
     img = read_exr(os.path.join(REF_DIR, f"{name}{suffix}.exr"))
     with open(REF_JSON) as f:
         rec = json.load(f)["scenes"].get(name, {})
@@ -121,7 +121,7 @@ def cycles_render(scene, samples: int, seed: int = 0, times: dict | None = None)
     call); ``times``, if given, also receives 'wall' and 'cpu' (process CPU
     seconds, all threads)."""
     import bpy
-    from engine.exr_io import read_exr
+    from engine.core.exr_io import read_exr
     cycles_setup(scene, samples, seed)
     t0, c0 = time.perf_counter(), time.process_time()
     bpy.ops.render.render()
@@ -139,8 +139,8 @@ def cycles_render(scene, samples: int, seed: int = 0, times: dict | None = None)
 
 def _planelight_halves(name, seconds, seeds=(1001, 2002), how=None):
     from bench import scenes
-    from engine.renderer import render
-    from engine.settings import RenderSettings
+    from engine.core.renderer import render
+    from engine.core.settings import RenderSettings
     sd = scenes.export(name, REF_W, REF_H)
     how = how or reference_method(name)
     halves = []

@@ -7,7 +7,7 @@ Builds the scene by code (``scenekit.recipes.demo``), registers the extension th
 way Blender imports an installed one (the repository as package
 ``planelight`` through a symlink in a temporary folder), renders with
 ``bpy.ops.render.render()`` while printing progress, then writes
-- the EXR: linear scene radiance, through ``engine.exr_io.write_exr``;
+- the EXR: linear scene radiance, through ``engine.core.exr_io.write_exr``;
 - the PNG: through Blender's colour management (the scene's view transform,
   AgX by default), exactly as the image editor shows the render.
 """
@@ -62,7 +62,7 @@ def main(argv=None):
     planelight.register()
     try:
         from planelight.engine import render_engine
-        from planelight.engine.exr_io import write_exr
+        from planelight.engine.core.exr_io import write_exr
 
         scene = recipes.demo(primitives.new_scene(*args.resolution, linear=False))
         scene.render.engine = "PLANELIGHT"
@@ -95,7 +95,7 @@ def main(argv=None):
 
         # Linear pixels out of the render result (a 32-bit EXR keeps them exact),
         # then our own EXR writer for the deliverable.
-        from planelight.engine.exr_io import read_exr
+        from planelight.engine.core.exr_io import read_exr
         result = bpy.data.images["Render Result"]
         settings = scene.render.image_settings
         settings.file_format, settings.color_depth = "OPEN_EXR", "32"

@@ -15,7 +15,7 @@ Decisions (each also visible as a warning to the user when it applies):
   warning); an empty scene is valid (background only, warning).
 - Hair curves, point clouds and volumes: warned about and ignored.
 - Sun lamps are light sources (direction, Strength as irradiance in W/m^2,
-  Color, Angle; engine/lights.py); every other lamp type is warned about and
+  Color, Angle; engine/core/lights.py); every other lamp type is warned about and
   ignored.
 - Cameras: perspective and orthographic (``calc_matrix_camera`` gives either
   projection; the core's camera handles both).  Panoramic cameras raise
@@ -51,10 +51,10 @@ import numpy as np
 
 import bpy
 
-from .environment import clamp_negative_texels
-from .lights import SunData
-from .texture import TextureData
-from .scene_data import (DIFFUSE, GLASS, GLOSSY, MIRROR, CameraData, EnvironmentData, Materials,
+from .core.environment import clamp_negative_texels
+from .core.lights import SunData
+from .core.texture import TextureData
+from .core.scene_data import (DIFFUSE, GLASS, GLOSSY, MIRROR, CameraData, EnvironmentData, Materials,
                          SceneData, SceneError)
 
 # Curve, surface, text and metaball objects appear in ``object_instances``

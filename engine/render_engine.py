@@ -20,7 +20,7 @@ import bpy
 
 from . import viewport
 from .export import ExportCancelled, export_scene, render_size
-from .scene_data import SceneError
+from .core.scene_data import SceneError
 from .viewport import ViewportMixin
 
 # Reports of the last render, newest last: (level, message).  Blender shows
@@ -146,7 +146,7 @@ class PlanelightRenderEngine(ViewportMixin, bpy.types.RenderEngine):
             self._report("ERROR", f"Planelight: invalid settings: {err}")
             return
         try:
-            from .renderer import render as core_render
+            from .core.renderer import render as core_render
         except ImportError as err:
             self._report("ERROR", f"Planelight: the renderer core could not be loaded ({err})")
             return
@@ -226,5 +226,5 @@ def register():
 def unregister():
     viewport.unregister()            # stops every viewport render first
     bpy.utils.unregister_class(PlanelightRenderEngine)
-    from . import workers
+    from .core import workers
     workers.shutdown()               # the render worker processes end with the add-on

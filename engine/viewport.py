@@ -43,7 +43,7 @@ import numpy as np
 import bpy
 
 from .export import ExportCancelled, export_scene
-from .scene_data import CameraData, SceneError
+from .core.scene_data import CameraData, SceneError
 
 PREVIEW_PIXELS = 1 << 16    # largest first image (pixels) before refining
 REDRAW_INTERVAL = 0.05      # seconds: frames closer together than this are skipped
@@ -304,7 +304,7 @@ class ViewportSession:
         self._event("worker exit")
 
     def _accel_for(self, req: Request):
-        from .accel import Accel
+        from .core.accel import Accel
         sc = req.scene
         key = (sc.vertices, sc.triangles, sc.material)
         cached = self._accel
@@ -323,7 +323,7 @@ class ViewportSession:
     def _job(self, req: Request, cancel: threading.Event):
         render = self._render_fn
         if render is None:
-            from .renderer import render
+            from .core.renderer import render
         accel = self._accel_for(req)
         if cancel.is_set():
             return

@@ -57,7 +57,7 @@ def planelight_addon():
 def _in_process_when_patched(request):
     """Tests that patch a module with ``monkeypatch`` patch this process only: a
     worker process would not see the patch, so those tests render on threads
-    (PLANELIGHT_WORKERS=threads, engine/renderer.py).  Every other render runs
+    (PLANELIGHT_WORKERS=threads, engine/core/renderer.py).  Every other render runs
     on worker processes, as in Blender."""
     if "monkeypatch" in request.fixturenames:
         request.getfixturevalue("monkeypatch").setenv("PLANELIGHT_WORKERS", "threads")

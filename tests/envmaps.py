@@ -1,7 +1,7 @@
 """Procedural environment maps for core tests (arrays, row 0 = top)."""
 import numpy as np
 
-from engine.environment import ut_to_dir
+from engine.core.environment import ut_to_dir
 
 
 def sky_with_sun(h=32, w=64, sun_dir=(0.4, 0.3, 0.866), sun_radiance=2000.0, sun_cos=0.995):

@@ -70,8 +70,8 @@ def count_work_after_flag(monkeypatch, probe, renderer, accel):
     """Count batches and Embree queries of ``renderer``/``accel``, and the work
     done once ``probe.flipped``.
 
-    ``renderer`` and ``accel`` are the modules in use (the core's ``engine.*``
-    or the extension's ``planelight.engine.*``); ``probe`` carries the
+    ``renderer`` and ``accel`` are the modules in use (the core's ``engine.core.*``
+    or the extension's ``planelight.engine.core.*``); ``probe`` carries the
     counters of ``reset_counters``, ``passes`` and ``flipped``.
     """
     real_batch = renderer._run_batch

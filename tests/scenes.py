@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from engine.scene_data import (CameraData, EnvironmentData, Materials, SceneData,
+from engine.core.scene_data import (CameraData, EnvironmentData, Materials, SceneData,
                                DIFFUSE, MIRROR, GLASS, GLOSSY)
 
 

@@ -3,11 +3,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from engine.renderer import render
-from engine.settings import RenderSettings
+from engine.core.renderer import render
+from engine.core.settings import RenderSettings
 
 
-# Counts the renderer keeps of NaN/Inf estimates (engine/film.py): camera samples
+# Counts the renderer keeps of NaN/Inf estimates (engine/core/film.py): camera samples
 # and light splats dropped where they arise, and pixels the film's last guard zeroed.
 NONFINITE_STATS = ("nonfinite_samples", "nonfinite_splats", "nonfinite_pixels")
 
@@ -36,7 +36,7 @@ def render_seeds(scene, K=8, make_light_tracer=None, make_context=None, **settin
     """K independent renders -> (K, H, W, 3).
 
     ``make_light_tracer`` / ``make_context`` / ``prepare`` inject a
-    deliberately wrong estimator into these renders only (engine.renderer.render).
+    deliberately wrong estimator into these renders only (engine.core.renderer.render).
     """
     base = settings.pop("seed", 0)
     hooks = {"make_light_tracer": make_light_tracer, "prepare": settings.pop("prepare", None)}
@@ -124,7 +124,7 @@ def wrong_light_tracer(edit):
     """A ``make_light_tracer`` for render(): a LightTracer of which
     ``edit(tracer)`` breaks this one instance (its region, directions or
     BSDF hooks)."""
-    from engine.light_tracer import LightTracer
+    from engine.core.light_tracer import LightTracer
 
     def make(ctx):
         tracer = LightTracer(ctx)
@@ -144,8 +144,8 @@ def light_traced_pixels(scene):
     """(H, W) mask of the pixels whose centre sees a diffuse surface first:
     where LIGHT mode's light-traced part lives (DESIGN.md sec. 6).  A region
     made of them leaves out the camera-side noise (a sun seen in a mirror)."""
-    from engine.context import RenderContext
-    from engine.scene_data import DIFFUSE
+    from engine.core.context import RenderContext
+    from engine.core.scene_data import DIFFUSE
     ctx = RenderContext(scene, RenderSettings())
     cam = ctx.camera
     pix = np.arange(cam.num_pixels)

@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 import scenes
-from engine import bsdf as bsdf_mod
-from engine.scene_data import DIFFUSE, GLASS
+from engine.core import bsdf as bsdf_mod
+from engine.core.scene_data import DIFFUSE, GLASS
 from stats import (agree, check_regions, flux_scaled, light_traced_pixels, power_z,
                    render_seeds, wrong_light_tracer, z_scores)
 
@@ -33,7 +33,7 @@ SAMPLES = {"scene_shading_normals": (32, 112), "scene_under_water": (16, 20)}   
 # diffuse BSDF weighted a light direction wo by |wo . ns| even when wo lay
 # below the shading hemisphere (wo . ns_f < 0, above the geometric one), where
 # the radiance form max(wi . ns_f, 0) gives 0; LIGHT was 2.6% too bright here
-# (z 7.2 at 112 spp).  engine/bsdf.py now zeroes those lanes in both places
+# (z 7.2 at 112 spp).  engine/core/bsdf.py now zeroes those lanes in both places
 # (diffuse_eval and the continuation weight); ``_unclamped_adjoint`` below
 # restores the old form on one light tracer and must fail.
 

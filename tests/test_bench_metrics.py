@@ -161,7 +161,7 @@ def test_fireflies_take_precedence_over_a_late_plateau():
 
 def test_chart_sees_nan_behind_the_films_nan_to_num():
     from bench import chart
-    from engine.film import Film
+    from engine.core.film import Film
     chart._instrument_film()
     f = Film(2, 2)
     f.add_camera(np.array([0, 1]), np.array([[np.nan, 0, 0], [1, 1, 1]]))

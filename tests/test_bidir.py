@@ -1,4 +1,4 @@
-"""BIDIR (engine/bidir.py) agrees with PATH and LIGHT; its weights sum to one.
+"""BIDIR (engine/core/bidir.py) agrees with PATH and LIGHT; its weights sum to one.
 
 Statistical checks follow DESIGN.md sec. 8: K independent seeds, region
 means, |a - b| < 4 combined standard errors.  Each is paired with a
@@ -19,11 +19,11 @@ import numpy as np
 import pytest
 
 import scenes
-from engine import bidir as bidir_mod
-from engine import plane as plane_mod
-from engine.renderer import render
-from engine.scene_data import DIFFUSE, EnvironmentData
-from engine.settings import RenderSettings
+from engine.core import bidir as bidir_mod
+from engine.core import plane as plane_mod
+from engine.core.renderer import render
+from engine.core.scene_data import DIFFUSE, EnvironmentData
+from engine.core.settings import RenderSettings
 from stats import agree, region_means, render_seeds, z_scores
 
 K = 8

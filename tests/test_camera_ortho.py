@@ -15,13 +15,13 @@ import numpy as np
 import pytest
 
 import scenes
-from engine.camera import Camera
-from engine.context import RenderContext
-from engine.film import Film
-from engine.light_tracer import LightTracer
-from engine.path_tracer import trace_camera_paths
-from engine.scene_data import DIFFUSE, CameraData, EnvironmentData
-from engine.settings import RenderSettings
+from engine.core.camera import Camera
+from engine.core.context import RenderContext
+from engine.core.film import Film
+from engine.core.light_tracer import LightTracer
+from engine.core.path_tracer import trace_camera_paths
+from engine.core.scene_data import DIFFUSE, CameraData, EnvironmentData
+from engine.core.settings import RenderSettings
 from stats import region_means, render_seeds, z_scores
 
 

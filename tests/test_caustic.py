@@ -31,10 +31,10 @@ import numpy as np
 import pytest
 
 import scenes
-from engine.context import RenderContext
-from engine.renderer import render
-from engine.scene_data import DIFFUSE, GLASS
-from engine.settings import RenderSettings
+from engine.core.context import RenderContext
+from engine.core.renderer import render
+from engine.core.scene_data import DIFFUSE, GLASS
+from engine.core.settings import RenderSettings
 from stats import assert_clean
 
 W, H, FOV = 48, 36, 22.0

@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 
 import scenes
-from engine.scene_data import DIFFUSE, EnvironmentData
+from engine.core.scene_data import DIFFUSE, EnvironmentData
 from stats import region_means, render_seeds, z_scores
 
 RHO = 0.8

@@ -8,9 +8,9 @@ import order is under control and pytest's own process never loads bpy:
 - ``blender_executable``: bpy, then Blender's ``libembree4`` put in the global
   symbol scope (``RTLD_GLOBAL``) before embreex is imported, which is what a
   real Blender executable that links Embree does.  There embreex's calls are
-  expected to go to Blender's Embree, and ``engine.embree_info`` must say so.
+  expected to go to Blender's Embree, and ``engine.core.embree_info`` must say so.
 
-The child prints ``engine.embree_info.report()`` and runs a unit quad through
+The child prints ``engine.core.embree_info.report()`` and runs a unit quad through
 embreex: hits with known t, u, v and primID, misses, occlusion with and
 without a blocker within tmax.  The parent checks the report against the
 dynamic linker's own account (``LD_DEBUG=bindings``).
@@ -128,7 +128,7 @@ def test_embree_library(scenario, tmp_path):
 
 def test_loaded_embree_libraries_in_process():
     """The in-process API: a list of paths, embreex's copy once it is imported."""
-    from engine import embree_info
+    from engine.core import embree_info
     embree_info.embreex_bindings()                    # imports embreex
     libs = embree_info.loaded_embree_libraries()
     assert isinstance(libs, list)
@@ -170,7 +170,7 @@ def _known_answer_checks():
 
 
 def _stage(name):
-    from engine import embree_info
+    from engine.core import embree_info
     checks = _known_answer_checks()
     rep = embree_info.report()
     return {"name": name, "checks": checks, "report": rep, "summary": embree_info.summary(rep)}
@@ -189,7 +189,7 @@ def _child(scenario):
     elif scenario in ("bpy_then_embreex", "blender_executable"):
         import bpy  # noqa: F401
         if scenario == "blender_executable":
-            from engine import embree_info
+            from engine.core import embree_info
             blender_lib = [p for p in embree_info.loaded_embree_libraries() if "embreex" not in p]
             assert blender_lib, "bpy did not load an Embree library"
             ctypes.CDLL(blender_lib[0], mode=os.RTLD_GLOBAL | os.RTLD_NOW)

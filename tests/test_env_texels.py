@@ -12,9 +12,9 @@ import os
 import numpy as np
 import pytest
 
-from engine.environment import NEGATIVE_NOISE_SHARE, Environment, clamp_negative_texels
-from engine.exr_io import read_exr
-from engine.scene_data import EnvironmentData
+from engine.core.environment import NEGATIVE_NOISE_SHARE, Environment, clamp_negative_texels
+from engine.core.exr_io import read_exr
+from engine.core.scene_data import EnvironmentData
 
 
 def _bundled_worlds():

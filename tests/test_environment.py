@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from engine.environment import Environment, dir_to_ut, ut_to_dir
-from engine.plane import make_region
-from engine.scene_data import EnvironmentData
+from engine.core.environment import Environment, dir_to_ut, ut_to_dir
+from engine.core.plane import make_region
+from engine.core.scene_data import EnvironmentData
 from envmaps import sky_with_sun
 
 

@@ -11,7 +11,7 @@ sphere) is 5% too bright must fail, with an expected z of at least
 import numpy as np
 import pytest
 
-from engine.context import RenderContext
+from engine.core.context import RenderContext
 from scenes import furnace_scene
 from stats import (PdfScaled, agree, flux_scaled, power_z, render_seeds, wrong_light_tracer,
                    z_scores)

@@ -3,8 +3,8 @@ the identities the integrators rely on (weight = f |cos| / pdf, reciprocity)."""
 import numpy as np
 import pytest
 
-from engine import bsdf
-from engine.scene_data import GLOSSY
+from engine.core import bsdf
+from engine.core.scene_data import GLOSSY
 
 N = 200_000
 BINS = (32, 32)          # (z uniform on the upper hemisphere, phi)

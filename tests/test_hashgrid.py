@@ -1,4 +1,4 @@
-"""The merge's hash grid (engine/hashgrid.py) finds exactly the photons a
+"""The merge's hash grid (engine/core/hashgrid.py) finds exactly the photons a
 brute-force search finds: randomized point sets, photons and queries placed
 on cell boundaries and at exactly the radius, clustered and flat sets, and
 every batch size.  A wrong grid (cells of width r instead of 2r, so the
@@ -6,7 +6,7 @@ every batch size.  A wrong grid (cells of width r instead of 2r, so the
 import numpy as np
 import pytest
 
-from engine import hashgrid
+from engine.core import hashgrid
 
 
 def _pairs(grid, queries, max_pairs=1 << 18):

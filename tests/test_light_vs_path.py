@@ -21,8 +21,8 @@ import numpy as np
 import pytest
 
 import scenes
-from engine import plane as plane_mod
-from engine.scene_data import GLASS, MIRROR
+from engine.core import plane as plane_mod
+from engine.core.scene_data import GLASS, MIRROR
 from stats import (PdfScaled, agree, check_regions, flux_scaled, light_traced_pixels, power_z,
                    render_seeds, wrong_light_tracer, z_scores)
 
@@ -225,7 +225,7 @@ def test_twins_leave_path_and_other_tracers_alone():
 
 
 def test_boxes_are_clustered_and_still_cover_every_object():
-    from engine import light_tracer as light_mod
+    from engine.core import light_tracer as light_mod
     rng = np.random.default_rng(0)
     lo = rng.uniform(-10, 10, (300, 3))
     boxes = np.stack([lo, lo + rng.uniform(0.1, 1, (300, 3))], axis=1)

@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 
 import scenes
-from engine.film import Film
-from engine.renderer import render
-from engine.scene_data import DIFFUSE, EnvironmentData
-from engine.settings import RenderSettings
+from engine.core.film import Film
+from engine.core.renderer import render
+from engine.core.scene_data import DIFFUSE, EnvironmentData
+from engine.core.settings import RenderSettings
 from probes import BadEnvironment, nan_camera_paths
 from stats import assert_clean, nonfinite_counts
 

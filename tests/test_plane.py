@@ -1,4 +1,4 @@
-"""Statistical tests of the plane regions (engine/plane.py, DESIGN.md sec. 4, 8).
+"""Statistical tests of the plane regions (engine/core/plane.py, DESIGN.md sec. 4, 8).
 
 Each property is checked on the real regions and on a deliberately wrong
 variant built here (a subclass swapped in with ``_wrong``), and the same
@@ -34,7 +34,7 @@ import math
 import numpy as np
 import pytest
 
-from engine import plane
+from engine.core import plane
 
 P_MIN = 1e-3
 

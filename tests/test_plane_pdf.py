@@ -13,7 +13,7 @@ region (DISK, RECT, HULL, BOXES):
 import numpy as np
 import pytest
 
-from engine import plane
+from engine.core import plane
 
 BOX = np.array([[-1.0, -0.5, 0.0], [1.5, 0.5, 0.8]])
 OBJ = np.array([[[-1.0, -0.5, 0.0], [-0.2, 0.3, 0.8]], [[0.4, -0.2, 0.0], [1.5, 0.5, 0.5]],

@@ -3,9 +3,9 @@ import numpy as np
 import pytest
 
 import scenes
-from engine.renderer import render
-from engine.scene_data import EnvironmentData, SceneError
-from engine.settings import RenderSettings
+from engine.core.renderer import render
+from engine.core.scene_data import EnvironmentData, SceneError
+from engine.core.settings import RenderSettings
 from stats import assert_clean
 
 

@@ -19,15 +19,15 @@ import pytest
 
 import scenes
 from probes import STAGES, check_stage, count_work_after_flag, reset_counters, snapshot
-from engine import accel as accel_mod
-from engine import plane
-from engine import renderer as renderer_mod
-from engine.environment import Environment
-from engine.renderer import render
-from engine.scene_data import DIFFUSE, EnvironmentData
-from engine.settings import RenderSettings
+from engine.core import accel as accel_mod
+from engine.core import plane
+from engine.core import renderer as renderer_mod
+from engine.core.environment import Environment
+from engine.core.renderer import render
+from engine.core.scene_data import DIFFUSE, EnvironmentData
+from engine.core.settings import RenderSettings
 from stats import assert_clean, region_means, z_scores
-from engine.light_tracer import LOW_SHARE_MIN_PATHS
+from engine.core.light_tracer import LOW_SHARE_MIN_PATHS
 
 
 def say(msg):

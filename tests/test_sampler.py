@@ -1,4 +1,4 @@
-"""The sampler (engine/sampler.py): uniform, unbiased, stratified, independent.
+"""The sampler (engine/core/sampler.py): uniform, unbiased, stratified, independent.
 
 Each statistical check is a function returning a statistic; the real sampler
 must pass it, and a deliberately broken *instance* (one step of
@@ -11,7 +11,7 @@ fixed, so a run is reproducible).
 import numpy as np
 import pytest
 
-from engine import sampler as S
+from engine.core import sampler as S
 
 Z_MAX = 5.0
 U32 = np.uint32
@@ -349,7 +349,7 @@ def test_fallback_past_the_qmc_depth_is_the_random_sampler():
 
 
 def test_unknown_sampler_is_refused():
-    from engine.settings import RenderSettings
+    from engine.core.settings import RenderSettings
     with pytest.raises(ValueError):
         RenderSettings(sampler="HALTON").validated()
     with pytest.raises(ValueError):

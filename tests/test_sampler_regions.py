@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import test_plane as tp
-from engine.distribution import Distribution2D
+from engine.core.distribution import Distribution2D
 
 CASES = [("HULL", "box"), ("HULL", "flat"), ("BOXES", "sparse"), ("BOXES", "overlap"),
          ("DISK", "box"), ("RECT", "box")]

@@ -21,9 +21,9 @@ import numpy as np
 import pytest
 
 import scenes
-from engine import sampler as S
-from engine.renderer import render
-from engine.settings import RenderSettings
+from engine.core import sampler as S
+from engine.core.renderer import render
+from engine.core.settings import RenderSettings
 from stats import agree, region_means, z_scores
 
 K = 8

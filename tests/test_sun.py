@@ -1,4 +1,4 @@
-"""Sun lamps in the core (issue 12; engine/lights.py).
+"""Sun lamps in the core (issue 12; engine/core/lights.py).
 
 - The cone sampler matches its pdf: a chi-square test over (cos, phi) bins
   around the axis, which reach past the cone (the pdf must vanish there), at
@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 import scenes as S
-from engine.lights import LightSet, Sun, SunData
-from engine.scene_data import DIFFUSE, EnvironmentData
+from engine.core.lights import LightSet, Sun, SunData
+from engine.core.scene_data import DIFFUSE, EnvironmentData
 from stats import region_means, render_seeds, z_scores
 
 SUN_DIR = np.array([0.3, 0.2, 1.0]) / np.linalg.norm([0.3, 0.2, 1.0])
@@ -190,7 +190,7 @@ def test_soft_shadow_check_catches_the_cone_ignored(penumbra_path, method):
 
 def test_nee_choice_probabilities():
     """Every light that is not black can be chosen; the probabilities sum to 1."""
-    from engine.environment import Environment
+    from engine.core.environment import Environment
     env = Environment(EnvironmentData(color=np.full(3, SKY)))
     suns = [Sun(SunData(SUN_DIR, SUN_COLOR, SUN_E, 0.0)), Sun(SunData(SUN_DIR, SUN_COLOR, 0.0, 0.1))]
     ls = LightSet(env, env.sampler("LUMINANCE"), suns)
@@ -215,7 +215,7 @@ class _NeeMixture:
 
 
 def _mixture(select_in_pdf=True):
-    from engine.environment import Environment
+    from engine.core.environment import Environment
     from envmaps import sky_with_sun
     env = Environment(EnvironmentData(image=sky_with_sun(sun_radiance=20.0, sun_cos=0.9)))
     sun = Sun(SunData(np.array([-0.5, 0.2, 0.6]), SUN_COLOR, 4.0, np.radians(60.0)))

@@ -1,4 +1,4 @@
-"""Image texture lookups (engine/texture.py): Blender's conventions checked
+"""Image texture lookups (engine/core/texture.py): Blender's conventions checked
 exactly at texel centres and between them, and textured renders where PATH
 and LIGHT agree while a V-flipped light tracer fails."""
 import functools
@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 import scenes
-from engine.scene_data import DIFFUSE, EnvironmentData, GLOSSY
-from engine.texture import Texture, TextureData, srgb_to_linear
+from engine.core.scene_data import DIFFUSE, EnvironmentData, GLOSSY
+from engine.core.texture import Texture, TextureData, srgb_to_linear
 from stats import region_means, render_seeds, z_scores
 
 W, H = 4, 3

@@ -1,4 +1,4 @@
-"""VCM (engine/vcm.py): BIDIR plus merging, weighted by the VCM weights.
+"""VCM (engine/core/vcm.py): BIDIR plus merging, weighted by the VCM weights.
 
 Statistical checks follow DESIGN.md sec. 8 (K seeds, region means, 4
 combined standard errors).  Wrong variants are set on one render's own
@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 
 import scenes
-from engine import vcm
-from engine.renderer import render
-from engine.settings import RenderSettings
+from engine.core import vcm
+from engine.core.renderer import render
+from engine.core.settings import RenderSettings
 from stats import agree, assert_clean, region_means, render_seeds, z_scores
 
 K = 8

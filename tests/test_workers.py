@@ -1,4 +1,4 @@
-"""Render passes on worker processes (engine/workers.py, DESIGN.md sec. 13).
+"""Render passes on worker processes (engine/core/workers.py, DESIGN.md sec. 13).
 
 Bit-exact checks (no statistics): a seed gives the same image on 1 or 2
 worker processes and on the thread fallback; resource checks: shared memory
@@ -10,11 +10,11 @@ import os
 import numpy as np
 import pytest
 
-from engine import workers as W
-from engine.renderer import render
-from engine.settings import RenderSettings
+from engine.core import workers as W
+from engine.core.renderer import render
+from engine.core.settings import RenderSettings
 from scenes import box, furnace_scene, look_at, materials, quad, assemble, scene_mirror
-from engine.scene_data import DIFFUSE, MIRROR, EnvironmentData
+from engine.core.scene_data import DIFFUSE, MIRROR, EnvironmentData
 
 
 def _scene(width=16, height=12):
@@ -166,7 +166,7 @@ def test_workers_receive_textures_uvs_and_suns(method):
     dropped in the hand-over (the scene without it) gives another image."""
     import dataclasses
     import test_texture
-    from engine.lights import SunData
+    from engine.core.lights import SunData
     sc = test_texture._scene()
     sc.suns = [SunData(direction=np.array([0.3, -0.4, 0.866]), color=np.ones(3), strength=3.0,
                        angle=np.radians(5.0))]

@@ -2,7 +2,7 @@
 
     blender --background --python tools/bl_embree_check.py [-- --render]
 
-Imports ``engine.embree_info`` from the *installed* extension (the package
+Imports ``engine.core.embree_info`` from the *installed* extension (the package
 Blender imported as ``bl_ext.<repo>.planelight`` when it enabled it; the
 repository is not on sys.path), prints its report (libraries mapped, their
 versions, where embreex's ``rtc*`` calls are bound) and runs its known-answer
@@ -37,7 +37,7 @@ def main():
         out["error"] = "Planelight extension not enabled"
         print("EMBREE " + json.dumps(out), flush=True)
         sys.exit(1)
-    info = importlib.import_module(pkg + ".engine.embree_info")
+    info = importlib.import_module(pkg + ".engine.core.embree_info")
     out["embree_info_file"] = info.__file__
     out["pid"] = os.getpid()       # the linker log of this process (render workers write their own)
     import numpy

@@ -60,7 +60,7 @@ def crop_inset(img, inset_frac_x, inset_frac_y):
 def main():
     out = sys.argv[1]
     from PIL import Image
-    from engine.exr_io import read_exr
+    from engine.core.exr_io import read_exr
     fails = []
     gui = json.load(open(os.path.join(out, "gui.json")))
     log = open(os.path.join(out, "logs", "blender.log"), errors="replace").read()

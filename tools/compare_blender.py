@@ -78,7 +78,7 @@ def register_extension(zip_path=None):
 def read_exr(path):
     """(image (H, W, 3) row 0 bottom, header dict of strings)."""
     import OpenEXR
-    from planelight.engine.exr_io import read_exr as _read
+    from planelight.engine.core.exr_io import read_exr as _read
     with OpenEXR.File(path) as f:
         header = {k: (v.decode("utf-8", "replace") if isinstance(v, bytes) else str(v))
                   for k, v in f.header().items()}

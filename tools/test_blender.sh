@@ -8,7 +8,7 @@
 #   1. blender --command extension install-file -r user_default -e planelight-<v>.zip
 #   2. blender --background --python bl_embree_check.py -- --render
 #      which Embree the installed extension's embreex calls really go to
-#      (engine/embree_info.py, cross-checked with LD_DEBUG=bindings) and
+#      (engine/core/embree_info.py, cross-checked with LD_DEBUG=bindings) and
 #      known-answer ray queries through it; a tiny render in that process
 #   3. blender --background --python bl_make_scene.py -- scene.blend --seeds K
 #      the test scene (scenekit.recipes.blender_check; scenekit/ is copied

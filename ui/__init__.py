@@ -1,6 +1,6 @@
 """Blender UI of Planelight: the ``scene.planelight`` settings and the panels.
 
-Import order (never cycles): ``properties`` (needs only engine.settings) <
+Import order (never cycles): ``properties`` (needs only engine.core.settings) <
 ``panels`` (needs the property names).
 """
 from . import properties, panels  # noqa: F401

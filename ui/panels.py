@@ -50,7 +50,7 @@ class PLANELIGHT_RENDER_PT_light_paths(PlanelightPanel, bpy.types.Panel):
         pl = context.scene.planelight
         layout.prop(pl, "max_bounces")
         col = layout.column(align=True)
-        col.active = pl.method == "VCM"                  # photon merging (engine/vcm.py)
+        col.active = pl.method == "VCM"                  # photon merging (engine/core/vcm.py)
         col.prop(pl, "vcm_radius")
         col.prop(pl, "vcm_alpha")
 

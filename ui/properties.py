@@ -1,6 +1,6 @@
 """``scene.planelight``: the user settings of DESIGN.md sec. 9.
 
-The defaults come from ``engine.settings.RenderSettings`` so the UI and the
+The defaults come from ``engine.core.settings.RenderSettings`` so the UI and the
 core can never disagree.  Enum items carry explicit indices: Blender stores
 the index in .blend files, so reordering or inserting items later must keep
 these numbers (append new items with new numbers).
@@ -8,7 +8,7 @@ these numbers (append new items with new numbers).
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty
 
-from ..engine.settings import RenderSettings
+from ..engine.core.settings import RenderSettings
 
 _DEFAULTS = RenderSettings()
 

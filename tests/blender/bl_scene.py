@@ -70,7 +70,7 @@ def synthetic_env_image(name="env", w=ENV_W, h=ENV_H):
 # rendering
 
 def _read_render_result(scene):
-    from planelight.engine.exr_io import read_exr
+    from planelight.engine.core.exr_io import read_exr
     path = os.path.join(tempfile.mkdtemp(prefix="pl_render_"), "render.exr")
     bpy.data.images["Render Result"].save_render(path, scene=scene)
     return read_exr(path), path

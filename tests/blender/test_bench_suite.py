@@ -30,8 +30,8 @@ def test_suite_names_and_statements():
 
 @pytest.mark.parametrize("name", scenes.NAMES)
 def test_scene_builds_and_renders_without_nan(name):
-    from engine.renderer import render
-    from engine.settings import RenderSettings
+    from engine.core.renderer import render
+    from engine.core.settings import RenderSettings
     from stats import assert_clean
     chart._instrument_film()
     scene = scenes.build(name, W, H)

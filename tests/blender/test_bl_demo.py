@@ -16,7 +16,7 @@ def test_demo_writes_exr_and_png(tmp_path):
         capture_output=True, text=True, timeout=300, cwd=str(tmp_path))
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "Pass" in proc.stdout and "Done in" in proc.stdout       # progress was printed
-    from engine.exr_io import read_exr
+    from engine.core.exr_io import read_exr
     img = read_exr(str(exr))
     assert img.shape == (36, 64, 3) and np.isfinite(img).all() and img.mean() > 0.05
     with open(png, "rb") as f:

@@ -63,7 +63,7 @@ def test_engine_registered_and_reregisters(pl):
 
 
 def test_settings_defaults_match_core(pl):
-    from planelight.engine.settings import RenderSettings
+    from planelight.engine.core.settings import RenderSettings
     scene = S.fresh()
     got = scene.planelight.to_render_settings()
     assert got == RenderSettings()
@@ -284,7 +284,7 @@ def test_mirrored_object_keeps_normals_and_winding_consistent(pl):
 # materials
 
 def test_material_mapping(pl):
-    from planelight.engine.scene_data import DIFFUSE, GLASS, MIRROR
+    from planelight.engine.core.scene_data import DIFFUSE, GLASS, MIRROR
     scene = basic_scene()
     cases = [
         ("Diff", S.material("Diff", "DIFFUSE", (0.2, 0.4, 0.6)), DIFFUSE, (0.2, 0.4, 0.6), None),
@@ -330,7 +330,7 @@ def test_material_mapping(pl):
 
 
 def test_rough_glossy_and_metal_are_ggx(pl):
-    from planelight.engine.scene_data import GLOSSY, MIRROR
+    from planelight.engine.core.scene_data import GLOSSY, MIRROR
     scene = basic_scene()
     cases = [("Rough", S.material("Rough", "GLOSSY", (0.9, 0.6, 0.3), Roughness=0.3,
                                   distribution="GGX"), GLOSSY, 0.3),
@@ -404,7 +404,7 @@ def test_camera_projection_matches_blender(pl, fit, shift, pct, aspect, res):
 def test_orthographic_camera_projection_matches_blender(pl):
     from bpy_extras.object_utils import world_to_camera_view
     from mathutils import Vector
-    from planelight.engine.camera import Camera
+    from planelight.engine.core.camera import Camera
     scene = basic_scene()
     scene.camera.data.type = "ORTHO"
     scene.camera.data.ortho_scale = 5.0
@@ -422,7 +422,7 @@ def test_orthographic_camera_projection_matches_blender(pl):
 
 
 def test_panoramic_camera_is_refused(pl):
-    from planelight.engine.scene_data import SceneError
+    from planelight.engine.core.scene_data import SceneError
     scene = basic_scene()
     scene.camera.data.type = "PANO"
     with pytest.raises(SceneError, match="panoramic"):
@@ -477,7 +477,7 @@ def test_sunrise_hdri_reads(pl):
 # bad input: clear reports, no crash
 
 def test_no_camera_is_a_scene_error(pl):
-    from planelight.engine.scene_data import SceneError
+    from planelight.engine.core.scene_data import SceneError
     scene = S.fresh()
     S.add_cube(scene)
     with pytest.raises(SceneError, match="no camera"):
@@ -583,7 +583,7 @@ def test_per_polygon_material_slots(pl):
     """A cube with four slots: two mesh-linked, one empty, one linked to the
     object (overriding the mesh's); faces pick their slot by material_index,
     and an index past the last slot uses the last one (as Cycles clamps)."""
-    from planelight.engine.scene_data import DIFFUSE
+    from planelight.engine.core.scene_data import DIFFUSE
     scene = basic_scene()
     cube = S.add_cube(scene, "Slotted")
     red = S.material("Red", "DIFFUSE", (0.8, 0.1, 0.1))
@@ -681,7 +681,7 @@ def test_image_textures_are_exported(pl, tmp_path):
     map, Mapping matrix, sRGB flag); a missing image keeps the warning
     (naming the material) and the socket's own value."""
     from planelight.engine.render_engine import texture_lines
-    from planelight.engine.scene_data import DIFFUSE, GLOSSY
+    from planelight.engine.core.scene_data import DIFFUSE, GLOSSY
     scene = basic_scene()
     rgb = np.random.default_rng(0).uniform(0, 1, (6, 8, 3))
     packed = P.byte_image("Packed", rgb)                      # 8-bit sRGB, packed

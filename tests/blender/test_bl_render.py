@@ -111,7 +111,7 @@ class FakeClock:
 
     def __init__(self, monkeypatch, pl, step):
         self.t, self.step, self.batches = 0.0, step, 0
-        renderer = pl.engine.renderer
+        renderer = pl.engine.core.renderer
         real_render = renderer.render
         clock = self
 
@@ -262,7 +262,7 @@ def test_nan_estimates_reach_the_user(pl, engine_module, monkeypatch):
     test only)."""
     import OpenEXR
     from probes import nan_camera_paths
-    renderer = pl.engine.renderer
+    renderer = pl.engine.core.renderer
     real = renderer.render
 
     def core_render(*a, **k):

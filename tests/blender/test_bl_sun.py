@@ -78,8 +78,8 @@ def _ours_core(name, method, prepare, k=K):
     """The same scene through the exporter and the core, one render's
     instances changed by ``prepare(ctx, tracer)``; ``k`` seeds."""
     from planelight.engine.export import export_scene
-    from planelight.engine.renderer import render
-    from planelight.engine.settings import RenderSettings
+    from planelight.engine.core.renderer import render
+    from planelight.engine.core.settings import RenderSettings
     scene = _sun_scene(*CASES[name])
     data = export_scene(bpy.context.evaluated_depsgraph_get(), scene)
     return [render(data, RenderSettings(method=method, samples=SPP, seed=seed, max_bounces=8),

@@ -194,8 +194,8 @@ def _child(zip_path, work):
             one["world_fraction_close"] = float(close.mean())
         res["renders"][method] = one
 
-    # The installed package's own Embree report (engine/embree_info.py).
-    info_mod = importlib.import_module(f"{module}.engine.embree_info")
+    # The installed package's own Embree report (engine/core/embree_info.py).
+    info_mod = importlib.import_module(f"{module}.engine.core.embree_info")
     res["embree_summary"] = info_mod.summary()
     print("embree_info:", res["embree_summary"])
 

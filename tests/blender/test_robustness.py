@@ -57,9 +57,11 @@ def eng(pl):
 def core(pl):
     """The extension's core modules (the renderer is imported lazily by a render)."""
     import importlib
-    for name in ("renderer", "accel", "settings", "export"):
-        importlib.import_module(f"planelight.engine.{name}")
-    return pl.engine
+    import types
+    mods = {name: importlib.import_module(f"planelight.engine.core.{name}")
+            for name in ("renderer", "accel", "settings")}
+    mods["export"] = importlib.import_module("planelight.engine.export")
+    return types.SimpleNamespace(**mods)
 
 
 def warnings_of(eng):
@@ -128,7 +130,7 @@ class EscProbe:
             return False
 
     def install(self, monkeypatch, pl):
-        eng, renderer, accel = (pl.engine.render_engine, pl.engine.renderer, pl.engine.accel)
+        eng, renderer, accel = (pl.engine.render_engine, pl.engine.core.renderer, pl.engine.core.accel)
         probe = self
         monkeypatch.setattr(eng.PlanelightRenderEngine, "cancel_requested",
                             lambda self_: probe.poll())
@@ -271,7 +273,7 @@ def embree_scenes_alive():
 
 
 def test_twenty_renders_no_memory_growth_no_embree_leak(pl, core, eng, monkeypatch):
-    renderer = pl.engine.renderer
+    renderer = pl.engine.core.renderer
     refs = []                                # weakrefs to each render's context and Accel
 
     class Watched(renderer.RenderContext):
@@ -318,7 +320,7 @@ def test_twenty_renders_no_memory_growth_no_embree_leak(pl, core, eng, monkeypat
 def test_memory_check_catches_a_leaked_context(pl, core, eng, monkeypatch):
     """The check above is meaningful: keep each render's context alive (as a
     leak would) and five renders already grow more than the bound for 15."""
-    renderer = pl.engine.renderer
+    renderer = pl.engine.core.renderer
     kept = []
 
     class Leaky(renderer.RenderContext):
@@ -360,7 +362,7 @@ def test_two_million_triangles_bounded_memory(pl, core, eng):
     float64 working set (~500 B/tri at its peak) plus Embree's BVH
     (~100 B/tri) need about 700 B/tri."""
     export = pl.engine.export
-    renderer, settings_mod = pl.engine.renderer, pl.engine.settings
+    renderer, settings_mod = pl.engine.core.renderer, pl.engine.core.settings
     scene = S.fresh(32, 24)
     S.add_camera(scene, (0, -6, 3), (0, 0, 0))
     S.world_color(scene, (0.6, 0.6, 0.6))

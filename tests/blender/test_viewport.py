@@ -88,7 +88,7 @@ def ortho_view(scene, W, H, scale=6.0, clip_end=100.0):
 @pytest.mark.parametrize("mode", ["PERSP", "ORTHO"])
 def test_view_camera_matches_view3d_utils(vp, mode):
     from bpy_extras import view3d_utils as v3u
-    from planelight.engine.camera import Camera
+    from planelight.engine.core.camera import Camera
     scene = scene_with_ball()
     W, H = 320, 180
     region = Region(W, H)
@@ -119,7 +119,7 @@ def test_view_camera_matches_view3d_utils(vp, mode):
 def test_camera_view_border_matches_the_f12_border(vp):
     """Camera view, zoomed out and moved, with Render Region: the viewport
     renders just the border, through the same rays as F12 does."""
-    from planelight.engine.camera import Camera
+    from planelight.engine.core.camera import Camera
     from planelight.engine.export import export_camera
     scene = scene_with_ball(48, 36)
     r = scene.render

@@ -195,7 +195,7 @@ class BidirTracer:
         # Test hooks for deliberately wrong weights (tests/test_bidir.py):
         self.drop_nee_from_weights = False     # s = 1 left out of the other strategies' weights
         self.cos_x_in_weights = True           # |cos theta_x| in the first light vertex's density
-        # Merging hooks (engine/vcm.py): with vm_weight = vc_weight = 0 these
+        # Merging hooks (engine/core/vcm.py): with vm_weight = vc_weight = 0 these
         # are BIDIR's weights exactly (x + 0.0 == x); VCM sets them per pass to
         # mis(eta) and mis(1 / eta), eta = pi r^2 N (SmallVCM's factors).
         self.vm_weight = 0.0                   # merging, seen from a connection's weight
@@ -648,7 +648,7 @@ class BidirTracer:
         acc.camera(L, contrib, j + 2, depth[c] + 1, distinct=False)
 
     def _merge(self, acc, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvm, max_vertices):
-        """Photon merging at diffuse camera vertices: none in BIDIR (engine/vcm.py)."""
+        """Photon merging at diffuse camera vertices: none in BIDIR (engine/core/vcm.py)."""
 
     # -- statistics (the renderer's interface) ---------------------------------------------
     def record(self, b: BidirBatch):

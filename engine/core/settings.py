@@ -14,7 +14,7 @@ METHODS = ("PATH", "LIGHT", "BIDIR", "VCM")
 MIS_HEURISTICS = ("POWER", "BALANCE")
 PLANE_DOMAINS = ("DISK", "RECT", "HULL", "BOXES")
 DIRECTION_SAMPLINGS = ("UNIFORM", "LUMINANCE", "PRODUCT")
-SAMPLERS = ("SOBOL", "RANDOM")          # engine/sampler.py
+SAMPLERS = ("SOBOL", "RANDOM")          # engine/core/sampler.py
 
 
 @dataclass
@@ -31,7 +31,7 @@ class RenderSettings:
     plane_domain: str = "BOXES"
     direction_sampling: str = "PRODUCT"
     threads: int = 0             # 0 = all cores
-    # BIDIR developer options (engine/bidir.py): the MIS heuristic, and the
+    # BIDIR developer options (engine/core/bidir.py): the MIS heuristic, and the
     # per-strategy (s, t) images of path depths 0-4 in RenderResult.strategies.
     # BALANCE vs POWER at equal samples (same seeds, 80x60, 8 spp, 4-6 seeds;
     # bench/bench_bidir.py --heuristics, 2026-12-15): balance 2-15 % lower
@@ -41,7 +41,7 @@ class RenderSettings:
     bidir_strategy_images: bool = False
     # Owen-scrambled Sobol (DESIGN.md sec. 10); RANDOM: independent uniforms.
     sampler: str = "SOBOL"
-    # VCM (engine/vcm.py): initial merge radius in scene units (0 = automatic,
+    # VCM (engine/core/vcm.py): initial merge radius in scene units (0 = automatic,
     # a few pixel footprints) and its shrink rate, r_i = r_0 (i + 1)^((alpha - 1) / 2).
     vcm_radius: float = 0.0
     vcm_alpha: float = 0.75
