@@ -63,9 +63,9 @@ SUITE = [
               "sphere: LIGHT's advantage vanishes, PATH should win", False),
     SceneSpec("caustic_glass", "the caustic scene seen partly through a second glass ball "
               "(E S D S L): no connection reaches it; breaks every method but VCM", True, "VCM"),
-    SceneSpec("textured", "sunrise.exr over image-textured surfaces and a rough GGX metal "
-              "sphere (glossy vertices): per-hit texel lookups and glossy connections cost "
-              "every method", False),
+    SceneSpec("textured", "sunrise.exr and a Sun lamp (2 deg) over image-textured surfaces "
+              "and a rough GGX metal sphere (glossy vertices): per-hit texel lookups, the "
+              "world/sun photon split and glossy connections cost every method", False),
     SceneSpec("sky_sun_lamp", "sky_sun with its sun as a real Sun lamp (3 deg, same direction "
               "and irradiance) and the sky as the HDRI: the world/sun light choice and "
               "photon split", False),

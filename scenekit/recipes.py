@@ -170,11 +170,18 @@ def _tiles(name="Tiles"):
     return P.byte_image(name, maps.tile_texture())
 
 
+TEXTURED_SUN_DIR = (0.6, 0.25, 0.76)       # high on the right: shadows fall to the left
+TEXTURED_SUN_STRENGTH = 2.0                # W/m^2
+TEXTURED_SUN_ANGLE_DEG = 2.0
+
+
 def bench_textured(scene):
-    """sunrise.exr over a tiled (image-textured) ground, a rough GGX metal
-    sphere and an image-textured Principled cube.  (The issue's sun lamp joins
-    this scene when sun lamps land.)"""
+    """sunrise.exr and a Sun lamp (2 W/m^2, 2 deg, high on the
+    right) over a tiled (image-textured) ground, a rough GGX metal sphere and
+    an image-textured Principled cube: the three inputs of real scenes at once."""
     P.world_image(scene, P.shipped_world_map("sunrise.exr"))
+    P.sun(scene, TEXTURED_SUN_DIR, TEXTURED_SUN_STRENGTH, (1.0, 0.95, 0.88),
+          TEXTURED_SUN_ANGLE_DEG)
     ground = P.plane(scene, "Ground", 6.0)
     P.add_uvs(ground, "PLANAR")
     P.assign(ground, P.textured_material("tiles", _tiles(), "DIFFUSE", "Linear", "REPEAT",
