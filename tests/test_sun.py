@@ -138,12 +138,18 @@ def _cone_ignored(ctx, tracer):
         s.delta = True
 
 
+# VCM merges photons within a radius: a small one (a fifth of a pixel's
+# footprint on the plane) keeps the merge's blur far below the noise.
+VCM_SMALL = {"vcm_radius": 0.006}
+
+
 def _regions(scene, method, prepare=None, seed=1, grid=(3, 4)):
-    imgs = render_seeds(scene, K=K, method=method, samples=SPP, seed=seed, prepare=prepare)
+    kw = VCM_SMALL if method == "VCM" else {}
+    imgs = render_seeds(scene, K=K, method=method, samples=SPP, seed=seed, prepare=prepare, **kw)
     return region_means(imgs, grid)
 
 
-@pytest.mark.parametrize("method", ["PATH", "LIGHT", "BIDIR"])
+@pytest.mark.parametrize("method", ["PATH", "LIGHT", "BIDIR", "VCM"])
 @pytest.mark.parametrize("angle,sky", [(0.0, 0.0), (10.0, 0.0), (10.0, SKY), (0.0, SKY)])
 def test_sunlit_plane_known_answer(method, angle, sky):
     r = _regions(_plane_scene(angle, sky), method)
@@ -158,7 +164,8 @@ def test_sunlit_plane_known_answer(method, angle, sky):
     ("PATH", 10.0, 0.0, _strength_as_radiance), ("LIGHT", 10.0, 0.0, _strength_as_radiance),
     ("PATH", 10.0, SKY, _split_left_out), ("LIGHT", 10.0, SKY, _split_left_out),
     ("LIGHT", 0.0, SKY, _split_left_out), ("BIDIR", 10.0, 0.0, _strength_as_radiance),
-    ("BIDIR", 0.0, SKY, _split_left_out)])
+    ("BIDIR", 0.0, SKY, _split_left_out), ("VCM", 10.0, 0.0, _strength_as_radiance),
+    ("VCM", 0.0, SKY, _split_left_out)])
 def test_sunlit_plane_check_catches_wrong_variant(method, angle, sky, wrong):
     r = _regions(_plane_scene(angle, sky), method, prepare=wrong)
     z = z_scores(r, _known(sky))
@@ -171,7 +178,7 @@ def penumbra_path():
     return _regions(_plane_scene(10.0, SKY, occluder=True), "PATH", seed=5, grid=(6, 8))
 
 
-@pytest.mark.parametrize("method", ["LIGHT", "BIDIR"])
+@pytest.mark.parametrize("method", ["LIGHT", "BIDIR", "VCM"])
 def test_soft_shadow_agrees_with_path(penumbra_path, method):
     r = _regions(_plane_scene(10.0, SKY, occluder=True), method, seed=6, grid=(6, 8))
     z = z_scores(r, penumbra_path)
@@ -179,7 +186,7 @@ def test_soft_shadow_agrees_with_path(penumbra_path, method):
     assert z.max() < 4.0, z
 
 
-@pytest.mark.parametrize("method", ["PATH", "LIGHT", "BIDIR"])
+@pytest.mark.parametrize("method", ["PATH", "LIGHT", "BIDIR", "VCM"])
 def test_soft_shadow_check_catches_the_cone_ignored(penumbra_path, method):
     r = _regions(_plane_scene(10.0, SKY, occluder=True), method, prepare=_cone_ignored, seed=6,
                  grid=(6, 8))
