@@ -39,6 +39,25 @@ class RenderResult:
     strategies: dict = field(default_factory=dict)    # BIDIR per-strategy images, if asked
 
 
+class _Jobs:
+    """The render's jobs (pass, batch, first pixel, end pixel) in order, made
+    on demand: a time-limited render asks for 10^6 samples and a list of
+    every job cost the parent seconds before the first pass."""
+
+    def __init__(self, total, per_pass, starts, size, npix):
+        self.total, self.per_pass, self.starts, self.size, self.npix = (
+            total, per_pass, starts, size, npix)
+
+    def __len__(self):
+        return self.total
+
+    def __getitem__(self, j):
+        if not 0 <= j < self.total:
+            raise IndexError(j)
+        pass_index, b = divmod(j, self.per_pass)
+        return (pass_index, b, self.starts[b], min(self.starts[b] + self.size, self.npix))
+
+
 def _run_batch(ctx, tracer, pass_index, batch, pixels):
     t0 = time.perf_counter()
     camera = ctx.sampler.stream(pixels, pass_index)
@@ -211,10 +230,7 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         return stop_requested()
 
     if pool is not None:
-        jobs = []
-        for j in range(total_batches):
-            pass_index, b = divmod(j, per_pass)
-            jobs.append((pass_index, b, starts[b], min(starts[b] + size, npix)))
+        jobs = _Jobs(total_batches, per_pass, starts, size, npix)
         from .workers import packed_size
         slot = packed_size([np.zeros((size, 3)), np.zeros((npix, 3))])
 
