@@ -57,8 +57,8 @@ test-blender: extension
 	tools/test_blender.sh
 
 # A real Blender *window* (issue 14): Debian 13's blender under Xvfb (Mesa
-# llvmpipe) in a chroot of its own (.chroot/trixie-blender-gui, ~7 min the
-# first time): Render Properties, F12 mid-way/finished/Esc, the viewport in
+# llvmpipe) in make test-blender's chroot (.chroot/trixie-blender, 2-7 min the
+# first time, whichever test runs first builds it): Render Properties, F12 mid-way/finished/Esc, the viewport in
 # Rendered shading before and after a view change, screenshots in
 # out/test-blender-gui/.  See tools/test_blender_gui.sh.
 .PHONY: test-blender-gui

@@ -2,8 +2,9 @@
 # make test-blender: Planelight in a real Blender binary, headless.
 #
 # Debian 13 (trixie)'s own `blender` package (4.3.x, Python 3.13, numpy 2)
-# in a chroot made with debootstrap, cached in .chroot/ (git-ignored) and
-# reused while its stamp file matches.  Inside it, with a fresh HOME:
+# in a chroot made with debootstrap, cached in .chroot/trixie-blender
+# (git-ignored) and reused while its stamp file matches; make test-blender-gui
+# uses the same chroot (tools/chroot_lib.sh).  Inside it, with a fresh HOME:
 #
 #   1. blender --command extension install-file -r user_default -e planelight-<v>.zip
 #   2. blender --background --python bl_embree_check.py -- --render
@@ -34,11 +35,6 @@ set -euo pipefail
 
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 PY="${PY:-$ROOT/.venv/bin/python}"
-SUITE=trixie
-PACKAGES=blender,python3-numpy      # Debian's blender does not depend on numpy
-CHROOT="${PLANELIGHT_CHROOT:-$ROOT/.chroot/trixie-blender}"
-STAMP_NAME=.planelight-chroot
-STAMP_TEXT="debootstrap --variant=minbase --include=$PACKAGES $SUITE (v1)"
 SEEDS="${PLANELIGHT_SEEDS:-6}"
 SAMPLES="${PLANELIGHT_SAMPLES:-32}"
 WIDTH=96 HEIGHT=72
@@ -46,7 +42,6 @@ METHODS="PATH LIGHT"
 STEP_TIMEOUT=600                    # seconds for any one Blender run
 OUT="$ROOT/out/test-blender"
 RUN_IN=/plrun                       # the run folder as seen inside the chroot
-RUN="$CHROOT$RUN_IN"
 
 T0=$SECONDS
 say() { printf '[test-blender %4ds] %s\n' "$((SECONDS - T0))" "$*"; }
@@ -61,101 +56,14 @@ done
 VERSION="$(sed -n 's/^version *= *"\(.*\)"/\1/p' "$ROOT/blender_manifest.toml")"
 ZIP="$ROOT/dist/planelight-$VERSION.zip"
 [ -f "$ZIP" ] || fail "$ZIP missing: run make extension"
-
-# One run at a time per chroot (the run folder lives inside it).
-mkdir -p "$(dirname "$CHROOT")"
-exec 9>"$CHROOT.lock"
-flock -w 1800 9 || fail "another test-blender holds $CHROOT.lock"
-
-# ---------------------------------------------------------------------------
-# the chroot
-
-debian_mirror() {
-    # First Debian archive URI of the apt sources (deb822 "URIs:" and one-line
-    # "deb [opts] URI suite"), security archives left out.
-    local files=() f
-    for f in /etc/apt/sources.list /etc/apt/sources.list.d/*.list /etc/apt/sources.list.d/*.sources; do
-        [ -f "$f" ] && files+=("$f")
-    done
-    [ ${#files[@]} -gt 0 ] || return 0
-    sed -n -e 's/^[[:space:]]*URIs:[[:space:]]*//p' \
-           -e 's/^[[:space:]]*deb[[:space:]]\{1,\}\(\[[^]]*\][[:space:]]\{1,\}\)\{0,1\}\([^[:space:]]\{1,\}\).*/\2/p' \
-           "${files[@]}" | tr ' \t' '\n\n' | grep -E '^https?://' | grep -v -e '-security' \
-        | grep -E '/debian/?$' | head -n 1
-}
-
-mounted_under() {                    # is anything mounted at or below $1?
-    awk -v p="$1" '$2 == p || index($2, p "/") == 1 { found = 1 } END { exit !found }' /proc/self/mounts
-}
-
-make_chroot() {
-    local mirror tmp="$CHROOT.tmp"
-    mirror="${PLANELIGHT_DEBIAN_MIRROR:-$(debian_mirror)}"
-    [ -n "$mirror" ] || fail "no Debian mirror found in /etc/apt/sources.list*; set PLANELIGHT_DEBIAN_MIRROR"
-    if ! command -v debootstrap >/dev/null; then
-        say "installing debootstrap on the host (apt-get)"
-        { apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q debootstrap; } \
-            >"$OUT/logs/apt-debootstrap.log" 2>&1 \
-            || { tail -n 30 "$OUT/logs/apt-debootstrap.log" >&2; fail "could not install debootstrap"; }
-    fi
-    for d in "$tmp" "$CHROOT"; do
-        mounted_under "$d" && fail "something is mounted under $d; not deleting it"
-    done
-    rm -rf "$tmp" "$CHROOT"
-    say "debootstrap $SUITE (minbase, --include=$PACKAGES) from $mirror into $tmp (2-3 min)"
-    local t=$SECONDS
-    if ! timeout 1800 debootstrap --variant=minbase --include="$PACKAGES" "$SUITE" "$tmp" "$mirror" \
-            >"$OUT/logs/debootstrap.log" 2>&1; then
-        tail -n 40 "$OUT/logs/debootstrap.log" >&2
-        [ -f "$tmp/debootstrap/debootstrap.log" ] && tail -n 40 "$tmp/debootstrap/debootstrap.log" >&2
-        fail "debootstrap failed (log: $OUT/logs/debootstrap.log)"
-    fi
-    [ -x "$tmp/usr/bin/blender" ] || fail "debootstrap finished but $tmp/usr/bin/blender is missing"
-    chroot "$tmp" apt-get clean
-    ln -sf ../proc/self/mounts "$tmp/etc/mtab"          # Blender asks for the mount table
-    {
-        echo "$STAMP_TEXT"
-        echo "mirror $mirror"
-        echo "created $(date -u +%Y-%m-%dT%H:%M:%SZ) in $((SECONDS - t)) s"
-        chroot "$tmp" dpkg-query -W blender python3 python3-numpy libembree4-4
-    } >"$tmp/$STAMP_NAME"
-    mv "$tmp" "$CHROOT"
-    say "chroot ready in $((SECONDS - t)) s ($(du -sh "$CHROOT" | cut -f1))"
-}
-
-# Run a command in the chroot, in a private mount namespace (the /proc and /dev
-# mounts vanish with it), with a clean environment and HOME in the run folder.
-# Extra NAME=VALUE words before the command are passed to env.
-inchroot() {
-    timeout "$STEP_TIMEOUT" unshare --mount --propagation private sh -c '
-        r=$1; shift
-        mount -t proc proc "$r/proc" && mount --rbind /dev "$r/dev" || exit 97
-        exec chroot "$r" /usr/bin/env -i HOME='"$RUN_IN"'/home PATH=/usr/bin:/bin \
-            LANG=C.UTF-8 TMPDIR=/tmp "$@"' sh "$CHROOT" "$@"
-}
-
-# step NAME CMD...: run, log to out/test-blender/logs/NAME.log, fail loudly.
-step() {
-    local name=$1; shift
-    local log="$OUT/logs/$name.log" t=$SECONDS rc=0
-    "$@" >"$log" 2>&1 || rc=$?
-    if [ $rc -ne 0 ] || grep -q '^Traceback' "$log"; then
-        tail -n 40 "$log" >&2
-        fail "$name (exit $rc; log $log)"
-    fi
-    say "$name: ok in $((SECONDS - t)) s"
-}
+# shellcheck source=chroot_lib.sh
+. "$ROOT/tools/chroot_lib.sh"
+RUN="$CHROOT$RUN_IN"                # the run folder as seen from the host
 
 rm -rf "$OUT"
 mkdir -p "$OUT/logs"
 
-if [ -f "$CHROOT/$STAMP_NAME" ] && [ "$(head -n 1 "$CHROOT/$STAMP_NAME")" = "$STAMP_TEXT" ] \
-        && [ -x "$CHROOT/usr/bin/blender" ]; then
-    say "reusing $CHROOT ($(sed -n 's/^created //p' "$CHROOT/$STAMP_NAME"))"
-else
-    make_chroot
-fi
-sed -n '2,$p' "$CHROOT/$STAMP_NAME" | sed 's/^/    /'
+ensure_chroot
 
 # ---------------------------------------------------------------------------
 # inside the real Blender

@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # make test-blender-gui: Planelight in a real Blender *window* (issue 14).
 #
-# Debian 13's blender 4.3 under Xvfb (Mesa llvmpipe OpenGL) in a debootstrap
-# chroot of its own, .chroot/trixie-blender-gui (git-ignored, reused while its
-# stamp matches; the package list adds xvfb, xauth, Mesa's DRI drivers,
-# ImageMagick and xdotool to make test-blender's).  Inside it, with a fresh HOME:
+# Debian 13's blender 4.3 under Xvfb (Mesa llvmpipe OpenGL) in the debootstrap
+# chroot make test-blender uses, .chroot/trixie-blender (tools/chroot_lib.sh:
+# git-ignored, reused while its stamp matches; its package list has xvfb,
+# xauth, Mesa's DRI drivers, ImageMagick and xdotool for this test).  Inside
+# it, with a fresh HOME:
 #
 #   1. blender --command extension install-file -r user_default -e planelight-<v>.zip
 #      and the preferences saved without the splash screen (one background run)
@@ -20,23 +21,17 @@
 # within a tolerance derived from the measured noise (and the orbited view
 # does not), leaving Rendered ended the worker and the CPU went idle.
 #
-# Needs root (debootstrap, chroot, unshare).  Environment: PLANELIGHT_GUI_CHROOT
-# (default .chroot/trixie-blender-gui), PY (.venv/bin/python).
+# Needs root (debootstrap, chroot, unshare).  Environment: PLANELIGHT_CHROOT
+# (default .chroot/trixie-blender), PY (.venv/bin/python).
 # Results: out/test-blender-gui/ (screenshots, logs, gui.json, check.json).
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 PY="${PY:-$ROOT/.venv/bin/python}"
-SUITE=trixie
-PACKAGES=blender,python3-numpy,xvfb,xauth,libgl1-mesa-dri,imagemagick,xdotool
-CHROOT="${PLANELIGHT_GUI_CHROOT:-$ROOT/.chroot/trixie-blender-gui}"
-STAMP_NAME=.planelight-chroot
-STAMP_TEXT="debootstrap --variant=minbase --include=$PACKAGES $SUITE (gui v1)"
 SCREEN_W=1280 SCREEN_H=800
 STEP_TIMEOUT=900                    # seconds for any one step
 OUT="$ROOT/out/test-blender-gui"
 RUN_IN=/plrun-gui
-RUN="$CHROOT$RUN_IN"
 
 T0=$SECONDS
 say() { printf '[test-blender-gui %4ds] %s\n' "$((SECONDS - T0))" "$*"; }
@@ -50,95 +45,14 @@ done
 VERSION="$(sed -n 's/^version *= *"\(.*\)"/\1/p' "$ROOT/blender_manifest.toml")"
 ZIP="$ROOT/dist/planelight-$VERSION.zip"
 [ -f "$ZIP" ] || fail "$ZIP missing: run make extension"
-
-mkdir -p "$(dirname "$CHROOT")"
-exec 9>"$CHROOT.lock"
-flock -w 1800 9 || fail "another test-blender-gui holds $CHROOT.lock"
-
-debian_mirror() {          # as tools/test_blender.sh: the first Debian URI of apt's sources
-    local files=() f
-    for f in /etc/apt/sources.list /etc/apt/sources.list.d/*.list /etc/apt/sources.list.d/*.sources; do
-        [ -f "$f" ] && files+=("$f")
-    done
-    [ ${#files[@]} -gt 0 ] || return 0
-    sed -n -e 's/^[[:space:]]*URIs:[[:space:]]*//p' \
-           -e 's/^[[:space:]]*deb[[:space:]]\{1,\}\(\[[^]]*\][[:space:]]\{1,\}\)\{0,1\}\([^[:space:]]\{1,\}\).*/\2/p' \
-           "${files[@]}" | tr ' \t' '\n\n' | grep -E '^https?://' | grep -v -e '-security' \
-        | grep -E '/debian/?$' | head -n 1
-}
-
-mounted_under() {
-    awk -v p="$1" '$2 == p || index($2, p "/") == 1 { found = 1 } END { exit !found }' /proc/self/mounts
-}
-
-make_chroot() {
-    local mirror tmp="$CHROOT.tmp" t=$SECONDS
-    mirror="${PLANELIGHT_DEBIAN_MIRROR:-$(debian_mirror)}"
-    [ -n "$mirror" ] || fail "no Debian mirror found in /etc/apt/sources.list*; set PLANELIGHT_DEBIAN_MIRROR"
-    if ! command -v debootstrap >/dev/null; then
-        say "installing debootstrap on the host (apt-get)"
-        { apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q debootstrap; } \
-            >"$OUT/logs/apt-debootstrap.log" 2>&1 || fail "could not install debootstrap"
-    fi
-    for d in "$tmp" "$CHROOT"; do
-        mounted_under "$d" && fail "something is mounted under $d; not deleting it"
-    done
-    rm -rf "$tmp" "$CHROOT"
-    say "debootstrap $SUITE (minbase, --include=$PACKAGES) from $mirror into $tmp (~7 min)"
-    if ! timeout 1800 debootstrap --variant=minbase --include="$PACKAGES" "$SUITE" "$tmp" "$mirror" \
-            >"$OUT/logs/debootstrap.log" 2>&1; then
-        tail -n 40 "$OUT/logs/debootstrap.log" >&2
-        fail "debootstrap failed (log: $OUT/logs/debootstrap.log)"
-    fi
-    # Checked inside the chroot: /usr/bin/import is an absolute symlink into
-    # the chroot's /etc/alternatives, which a test from the host would resolve
-    # against the host's own /etc (where it need not exist).
-    for b in blender Xvfb xdotool import; do
-        chroot "$tmp" /usr/bin/test -x "/usr/bin/$b" \
-            || fail "debootstrap finished but /usr/bin/$b is missing in $tmp"
-    done
-    chroot "$tmp" apt-get clean
-    ln -sf ../proc/self/mounts "$tmp/etc/mtab"
-    {
-        echo "$STAMP_TEXT"
-        echo "mirror $mirror"
-        echo "created $(date -u +%Y-%m-%dT%H:%M:%SZ) in $((SECONDS - t)) s"
-        chroot "$tmp" dpkg-query -W blender python3 python3-numpy libembree4-4 xvfb \
-            libgl1-mesa-dri imagemagick xdotool
-    } >"$tmp/$STAMP_NAME"
-    mv "$tmp" "$CHROOT"
-    say "chroot ready in $((SECONDS - t)) s ($(du -sh "$CHROOT" | cut -f1))"
-}
-
-inchroot() {
-    timeout "$STEP_TIMEOUT" unshare --mount --propagation private sh -c '
-        r=$1; shift
-        mount -t proc proc "$r/proc" && mount --rbind /dev "$r/dev" || exit 97
-        exec chroot "$r" /usr/bin/env -i HOME='"$RUN_IN"'/home PATH=/usr/bin:/bin \
-            LANG=C.UTF-8 TMPDIR=/tmp "$@"' sh "$CHROOT" "$@"
-}
-
-step() {
-    local name=$1; shift
-    local log="$OUT/logs/$name.log" t=$SECONDS rc=0
-    "$@" >"$log" 2>&1 || rc=$?
-    if [ $rc -ne 0 ] || grep -q '^Traceback' "$log"; then
-        tail -n 60 "$log" >&2
-        fail "$name (exit $rc; log $log)"
-    fi
-    say "$name: ok in $((SECONDS - t)) s"
-}
+# shellcheck source=chroot_lib.sh
+. "$ROOT/tools/chroot_lib.sh"
+RUN="$CHROOT$RUN_IN"                # the run folder as seen from the host
 
 rm -rf "$OUT"
 mkdir -p "$OUT/logs" "$OUT/shots"
 
-if [ -f "$CHROOT/$STAMP_NAME" ] && [ "$(head -n 1 "$CHROOT/$STAMP_NAME")" = "$STAMP_TEXT" ] \
-        && [ -x "$CHROOT/usr/bin/blender" ] && [ -x "$CHROOT/usr/bin/Xvfb" ]; then
-    say "reusing $CHROOT ($(sed -n 's/^created //p' "$CHROOT/$STAMP_NAME"))"
-else
-    make_chroot
-fi
-sed -n '2,$p' "$CHROOT/$STAMP_NAME" | sed 's/^/    /'
+ensure_chroot
 
 mounted_under "$RUN" && fail "something is mounted under $RUN"
 rm -rf "$RUN"
