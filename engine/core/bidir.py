@@ -74,6 +74,7 @@ from .path_tracer import RR_START
 from .lights import EmissionSplit
 from .texture import surface_color
 from .scene_data import NON_DELTA
+from .light_tracer import bin_rgb, dot3, finite_rows, max3
 
 LUMA = np.array([0.2126, 0.7152, 0.0722])
 MAX_STRATEGY_DEPTH = 4          # per-strategy images for path depths k = 0 .. 4
@@ -168,14 +169,71 @@ def _diffuse_terms(rec, wo, wi, ng, ns, mode=bsdf.RADIANCE):
     """f |cos| (as ``bsdf.eval_terms``), the pdf of sampling wi from wo and the
     reverse pdf of wo from wi, for the non-delta kinds (DIFFUSE, GLOSSY) of
     the material records ``rec``.  Where wi is on the other geometric side
-    all three are 0."""
-    color, kind, alpha = _split(rec)
-    return bsdf.eval_terms(kind, color, alpha, wo, wi, ng, ns, mode)
+    all three are 0.
+
+    Lean (issue 11): DIFFUSE lanes are evaluated here in one pass that flips
+    the normals once (``eval_terms`` flips them three times: in
+    ``diffuse_eval`` and in both ``diffuse_pdf``), with the same formulas
+    (tests/test_bidir_terms.py compares the two); GLOSSY lanes go to
+    ``bsdf.glossy_terms``; lanes of one kind skip the masks."""
+    kind = rec[:, 3]
+    diffuse = kind == bsdf.DIFFUSE
+    nd = int(np.count_nonzero(diffuse))
+    n = len(rec)
+    if nd == n:
+        return _lambert_terms(rec[:, :3], wo, wi, ng, ns, mode)
+    f = np.zeros((n, 3))
+    pf = np.zeros(n)
+    pr = np.zeros(n)
+    if nd:
+        m = np.nonzero(diffuse)[0]
+        f[m], pf[m], pr[m] = _lambert_terms(*(np.take(a, m, axis=0) for a in
+                                              (rec[:, :3], wo, wi, ng, ns)), mode)
+    m = np.nonzero(kind == bsdf.GLOSSY)[0]
+    if len(m):
+        t = lambda a: np.take(a, m, axis=0)          # noqa: E731
+        f[m], pf[m], pr[m] = bsdf.glossy_terms(t(rec[:, :3]), t(rec[:, 4]), t(wo), t(wi), t(ng),
+                                               t(ns), mode)
+    return f, pf, pr
+
+
+def _lambert_terms(color, wo, wi, ng, ns, mode):
+    """``bsdf.diffuse_eval``, ``diffuse_pdf(wo, wi)`` and ``diffuse_pdf(wi, wo)``
+    of two-sided Lambert lanes with one normal flip: where wi is on wo's
+    geometric side both directions flip the normals alike, elsewhere all
+    three are 0."""
+    d_o = dot3(wo, ng)
+    s = np.where(d_o >= 0, 1.0, -1.0)
+    ngf = ng * s[:, None]
+    s_n = np.where(dot3(ns, ngf) >= 0, 1.0, -1.0)
+    nsf = ns * s_n[:, None]
+    same = dot3(wi, ngf) > 0
+    ci = dot3(wi, nsf)
+    co = dot3(wo, nsf)
+    pf = np.where(same, np.maximum(ci, 0.0) * bsdf.INV_PI, 0.0)
+    pr = np.where(same & (d_o != 0), np.maximum(co, 0.0) * bsdf.INV_PI, 0.0)
+    if mode == bsdf.RADIANCE:
+        c = pf
+    else:
+        den = np.abs(d_o)
+        c = np.where(same & (den > 1e-12) & (co > 0),
+                     np.abs(co) * np.abs(dot3(wi, ng)) / np.maximum(den, 1e-300), 0.0) * bsdf.INV_PI
+    return color * c[:, None], pf, pr
 
 
 def _sample(rec, ior, wo, ng, ns, u, mode):
     color, kind, alpha = _split(rec)
     return bsdf.sample(kind, color, ior, wo, ng, ns, u, mode, alpha=alpha)
+
+
+def _pick(idx, *arrays):
+    """``np.take(a, idx, axis=0)`` of each array (``take`` gathers rows
+    several times faster than fancy indexing); ``idx`` covering every lane in
+    order (nothing to compact) returns the arrays themselves."""
+    n = len(arrays[0])
+    if len(idx) == n and (n == 0 or (idx[0] == 0 and idx[-1] == n - 1)):
+        return arrays
+    return tuple(np.take(a, idx, axis=0) for a in arrays)
 
 
 class BidirTracer:
@@ -192,6 +250,7 @@ class BidirTracer:
         self.mis_exponent = 1.0 if s.bidir_heuristic == "BALANCE" else 2.0
         self.keep_strategies = bool(s.bidir_strategy_images)
         self.mat_rec = material_records(ctx)
+        self._non_delta = np.isin(ctx.mat_kind, NON_DELTA)     # per material
         # Test hooks for deliberately wrong weights (tests/test_bidir.py):
         self.drop_nee_from_weights = False     # s = 1 left out of the other strategies' weights
         self.cos_x_in_weights = True           # |cos theta_x| in the first light vertex's density
@@ -211,7 +270,7 @@ class BidirTracer:
 
     def _records(self, mid, h, idx):
         """Material records at the hits, with the textured colours."""
-        rec = self.mat_rec[mid]
+        rec = np.take(self.mat_rec, mid, axis=0)
         if self.ctx.textures:
             rec[:, :3] = surface_color(self.ctx, mid, self.ctx.accel.uv(h, idx))
         return rec
@@ -266,14 +325,14 @@ class BidirTracer:
         else:
             Le = env.eval(w)
         p_e = p_w * p_y
-        ok = (p_e > 0) & (Le.max(axis=1) > 0)
+        ok = (p_e > 0) & (max3(Le) > 0)
         lane = np.nonzero(ok)[0]
         p_e = p_e[lane]
         # Loop state, one entry per live light subpath.
         o = y[lane]                                    # ray origin
         d = -w[lane]                                   # ray direction
         beta = Le[lane] / p_e[:, None]                 # flux carried
-        beta_ref = beta.max(axis=1)                    # emitted flux, for roulette
+        beta_ref = max3(beta)                          # emitted flux, for roulette
         p_nee = ctx.env_sampler.pdf(w[lane]) if self.split is None else p_nee_all[lane]
         dvcm = mis(p_nee / p_e)                        # background light: cos at light = 1
         if self.drop_nee_from_weights:
@@ -291,28 +350,29 @@ class BidirTracer:
             idx = np.nonzero(h.hit)[0]
             if not len(idx):
                 break
-            lane, d, beta, beta_ref, depth = lane[idx], d[idx], beta[idx], beta_ref[idx], depth[idx] + 1
-            dvcm, dvc, dvm = dvcm[idx], dvc[idx], dvm[idx]
-            dist = h.t[idx]
+            lane, d, beta, beta_ref, depth, dvcm, dvc, dvm = _pick(idx, lane, d, beta, beta_ref,
+                                                                   depth, dvcm, dvc, dvm)
+            depth = depth + 1
+            dist = np.take(h.t, idx)
             p, ng, ns, mid = accel.surface(h, idx)
-            prim = h.prim[idx]
+            prim = np.take(h.prim, idx)
             kind, color = ctx.mat_kind[mid], self._records(mid, h, idx)
             wo = -d
             # 2. Arrive at x: area measure (the first vertex has no distance term).
-            cos_in = np.maximum(np.abs(bsdf.dot(ng, d)), _TINY)
+            cos_in = np.maximum(np.abs(dot3(ng, d)), _TINY)
             if not self.cos_x_in_weights:                 # wrong variant (tests only)
                 cos_in = np.where(depth > 1, cos_in, 1.0)
             dvcm = np.where(depth > 1, dvcm * mis(dist * dist), dvcm) / mis(cos_in)
             dvc = dvc / mis(cos_in)
             dvm = dvm / mis(cos_in)
 
-            m = np.nonzero(np.isin(kind, NON_DELTA))[0]
+            m = np.nonzero(np.take(self._non_delta, mid))[0]
             if len(m):
-                verts.store(lane[m], depth[m], p[m], ng[m], ns[m], color[m], wo[m], beta[m],
-                            dvcm[m], dvc[m], prim[m], dvm[m])
+                (lm, dm, pm, ngm, nsm, cm, wom, bm, dvcm_m, dvc_m, prim_m,
+                 dvm_m) = _pick(m, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim, dvm)
+                verts.store(lm, dm, pm, ngm, nsm, cm, wom, bm, dvcm_m, dvc_m, prim_m, dvm_m)
                 # 3. t = 1: connect to the pinhole.
-                self._splat(acc, lane[m], depth[m], p[m], ng[m], ns[m], color[m], wo[m],
-                            beta[m], dvcm[m], dvc[m], prim[m], N)
+                self._splat(acc, lm, dm, pm, ngm, nsm, cm, wom, bm, dvcm_m, dvc_m, prim_m, N)
 
             # 4. Continue (adjoint BSDF sampling), Russian roulette on the emitted flux.
             go = depth < max_vertices
@@ -320,18 +380,16 @@ class BidirTracer:
             wi, weight, pdf, delta, valid = _sample(color, ctx.mat_ior[mid], wo, ng, ns, u,
                                                     bsdf.IMPORTANCE)
             beta = beta * weight
-            rel = beta.max(axis=1) / np.maximum(beta_ref, 1e-300)
+            rel = max3(beta) / np.maximum(beta_ref, 1e-300)
             q = np.where(depth >= RR_START, np.minimum(rel, 0.95), 1.0)
             survive = go & valid & (rel > 0) & (u[:, 3] < q)
             beta = beta / np.where(q > 0, q, 1.0)[:, None]
             dvcm, dvc, dvm = self._scatter_update(dvcm, dvc, wo, wi, ng, ns, pdf, delta, dvm,
                                                   color)
             sel = np.nonzero(survive)[0]
-            lane, beta, beta_ref, depth = lane[sel], beta[sel], beta_ref[sel], depth[sel]
-            dvcm, dvc, dvm = dvcm[sel], dvc[sel], dvm[sel]
-            d = wi[sel]
-            o = accel.spawn(p[sel], ng[sel], d)
-            prim = prim[sel]
+            lane, beta, beta_ref, depth, dvcm, dvc, dvm, d, ps, ngs, prim = _pick(
+                sel, lane, beta, beta_ref, depth, dvcm, dvc, dvm, wi, p, ng, prim)
+            o = accel.spawn(ps, ngs, d)
         return verts
 
     def _scatter_update(self, dvcm, dvc, wo, wi, ng, ns, pdf, delta, dvm, rec):
@@ -340,9 +398,15 @@ class BidirTracer:
         enters merge weights, so BIDIR, with vc_weight = vm_weight = 0,
         carries it unused)."""
         mis = self._mis
-        cos_out = np.abs(bsdf.dot(ng, wi))
+        cos_out = np.abs(dot3(ng, wi))
         safe = np.where(pdf > 0, pdf, 1.0)
-        _, _, rev = _diffuse_terms(rec, wo, wi, ng, ns)    # pdf of wo given wi
+        nd = np.nonzero(~delta)[0]                         # pdf of wo given wi
+        if len(nd) == len(delta):
+            rev = _diffuse_terms(rec, wo, wi, ng, ns)[2]
+        else:
+            rev = np.zeros(len(delta))
+            if len(nd):
+                rev[nd] = _diffuse_terms(*(np.take(a, nd, axis=0) for a in (rec, wo, wi, ng, ns)))[2]
         g = mis(cos_out / safe)
         mrev = mis(rev)
         new_dvc = np.where(delta, dvc * mis(cos_out), g * (dvc * mrev + dvcm + self.vm_weight))
@@ -356,28 +420,31 @@ class BidirTracer:
         mis = self._mis
         pix, inside, cos_c, dist, wc = cam.project(p)
         f, _, rev_all = _diffuse_terms(color, wo, wc, ng, ns, bsdf.IMPORTANCE)
-        live = inside & (f.max(axis=1) > 0) & (cos_c > 0)
+        live = inside & (max3(f) > 0) & (cos_c > 0)
         if not live.any():
             return
         sel = np.nonzero(live)[0]
-        origin = accel.spawn(p[sel], ng[sel], wc[sel])
-        tmax = cam.connection_tmax(origin, dist[sel])
-        vis = ~accel.occluded(origin, wc[sel], tmax, prim[sel])
-        sel = sel[vis]
-        if not len(sel):
+        ps, ngs, wcs, ds, prs = _pick(sel, p, ng, wc, dist, prim)
+        origin = accel.spawn(ps, ngs, wcs)
+        tmax = cam.connection_tmax(origin, ds)
+        vis = np.nonzero(~accel.occluded(origin, wcs, tmax, prs))[0]
+        if not len(vis):
             return
-        dd, cc, wcs = dist[sel], cos_c[sel], wc[sel]
+        sel = np.take(sel, vis)
+        dd, cc, wcs, ngs = np.take(ds, vis), np.take(cos_c, sel), np.take(wcs, vis, axis=0), np.take(ngs, vis, axis=0)
         # Camera pdf of choosing x (per unit area at x) for one sample per pixel:
         # the importance times the cosine at x (pinhole 1/(A_pix cos^3 d^2),
         # orthographic 1/A_pix).
         importance = cam.importance(dd, cc)
-        cam_pdf_a = np.abs(bsdf.dot(ng[sel], wcs)) * importance
-        rev = rev_all[sel]                                    # pdf of wo given the camera direction
-        w_light = mis(cam_pdf_a / N) * (self.vm_weight + dvcm[sel] + dvc[sel] * mis(rev))
+        cam_pdf_a = np.abs(dot3(ngs, wcs)) * importance
+        rev = np.take(rev_all, sel)                           # pdf of wo given the camera direction
+        w_light = mis(cam_pdf_a / N) * (self.vm_weight + np.take(dvcm, sel) + np.take(dvc, sel) * mis(rev))
         weight = 1.0 / (1.0 + w_light)
         scale = weight * importance
-        contrib = beta[sel] * f[sel] * scale[:, None]
-        acc.splat(pix[sel], contrib, depth[sel], lane[sel])
+        contrib = np.take(beta, sel, axis=0)
+        contrib *= np.take(f, sel, axis=0)
+        contrib *= scale[:, None]
+        acc.splat(np.take(pix, sel), contrib, np.take(depth, sel), np.take(lane, sel))
 
     # -- camera subpaths -------------------------------------------------------------
     def _trace_camera(self, pixels, rng, verts, acc):
@@ -434,14 +501,14 @@ class BidirTracer:
             idx = np.nonzero(keep)[0]
             if not len(idx):
                 break
-            lane, d, beta, depth = lane[idx], d[idx], beta[idx], depth[idx] + 1
-            dvcm, dvc, dvm = dvcm[idx], dvc[idx], dvm[idx]
-            dist = h.t[idx]
+            lane, d, beta, depth, dvcm, dvc, dvm = _pick(idx, lane, d, beta, depth, dvcm, dvc, dvm)
+            depth = depth + 1
+            dist = np.take(h.t, idx)
             p, ng, ns, mid = accel.surface(h, idx)
-            prim = h.prim[idx]
+            prim = np.take(h.prim, idx)
             kind, color = ctx.mat_kind[mid], self._records(mid, h, idx)
             wo = -d
-            cos_in = np.maximum(np.abs(bsdf.dot(ng, d)), _TINY)
+            cos_in = np.maximum(np.abs(dot3(ng, d)), _TINY)
             if cam.orthographic:
                 dvcm = dvcm * np.where(depth == 1, 1.0, mis(dist * dist)) / mis(cos_in)
             else:
@@ -449,35 +516,33 @@ class BidirTracer:
             dvc = dvc / mis(cos_in)
             dvm = dvm / mis(cos_in)
 
-            m = np.nonzero(np.isin(kind, NON_DELTA))[0]
+            m = np.nonzero(np.take(self._non_delta, mid))[0]
             if len(m):
                 # 2. s = 1: next event estimation to the environment.
-                self._nee(acc, rng, lane[m], depth[m], p[m], ng[m], ns[m], color[m], wo[m],
-                          beta[m], dvcm[m], dvc[m], prim[m])
+                (lm, dm, pm, ngm, nsm, cm, wom, bm, dvcm_m, dvc_m, prim_m,
+                 dvm_m) = _pick(m, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim, dvm)
+                self._nee(acc, rng, lm, dm, pm, ngm, nsm, cm, wom, bm, dvcm_m, dvc_m, prim_m)
                 # 3. s >= 2, t >= 2: connect to the light subpath of the same lane.
-                self._connect(acc, verts, lane[m], depth[m], p[m], ng[m], ns[m], color[m],
-                              wo[m], beta[m], dvcm[m], dvc[m], prim[m], max_vertices)
+                self._connect(acc, verts, lm, dm, pm, ngm, nsm, cm, wom, bm, dvcm_m, dvc_m,
+                              prim_m, max_vertices)
                 # 3b. Merging with the pass's photons (VCM only).
-                self._merge(acc, lane[m], depth[m], p[m], ng[m], ns[m], color[m], wo[m],
-                            beta[m], dvcm[m], dvm[m], max_vertices)
+                self._merge(acc, lm, dm, pm, ngm, nsm, cm, wom, bm, dvcm_m, dvm_m, max_vertices)
 
             # 4. Continue: BSDF sampling, Russian roulette as in PATH.
             u = rng.draw(smp.bsdf_dims(int(depth[0])), 4, lane)
             wi, weight, pdf, delta, valid = _sample(color, ctx.mat_ior[mid], wo, ng, ns, u,
                                                     bsdf.RADIANCE)
             beta = beta * weight
-            q = np.where(depth >= RR_START, np.minimum(beta.max(axis=1), 0.95), 1.0)
-            survive = valid & (beta.max(axis=1) > 0) & (u[:, 3] < q)
+            bmax = max3(beta)
+            q = np.where(depth >= RR_START, np.minimum(bmax, 0.95), 1.0)
+            survive = valid & (bmax > 0) & (u[:, 3] < q)
             beta = beta / np.where(q > 0, q, 1.0)[:, None]
             dvcm, dvc, dvm = self._scatter_update(dvcm, dvc, wo, wi, ng, ns, pdf, delta, dvm,
                                                   color)
             sel = np.nonzero(survive)[0]
-            lane, beta, depth = lane[sel], beta[sel], depth[sel]
-            dvcm, dvc, dvm = dvcm[sel], dvc[sel], dvm[sel]
-            x_prev = p[sel]
-            d = wi[sel]
-            o = accel.spawn(p[sel], ng[sel], d)
-            prim = prim[sel]
+            lane, beta, depth, dvcm, dvc, dvm, x_prev, d, ngs, prim = _pick(
+                sel, lane, beta, depth, dvcm, dvc, dvm, p, wi, ng, prim)
+            o = accel.spawn(x_prev, ngs, d)
 
     def _nee(self, acc, rng, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim):
         ctx = self.ctx
@@ -490,7 +555,7 @@ class BidirTracer:
             P0, Q0 = self._light_probs(0)
             p_nee = np.where(self._nee_choice(u_nee) == 0, P0 * p_nee, 0.0)   # the world's share
         f, p_dir, p_rev = _diffuse_terms(color, wo, wl, ng, ns)     # camera samples wl; wo given wl
-        live = np.nonzero((p_nee > 0) & (f.max(axis=1) > 0))[0]
+        live = np.nonzero((p_nee > 0) & (max3(f) > 0))[0]
         if not len(live):
             return
         origin = accel.spawn(p[live], ng[live], wl[live])
@@ -500,7 +565,7 @@ class BidirTracer:
             return
         wv, pn = wl[sel], p_nee[sel]
         p_dir, p_rev = p_dir[sel], p_rev[sel]
-        cos_x = np.abs(bsdf.dot(ng[sel], wv)) if self.cos_x_in_weights else 1.0
+        cos_x = np.abs(dot3(ng[sel], wv)) if self.cos_x_in_weights else 1.0
         w_light = mis(p_dir / pn)
         Q0 = self._light_probs(0)[1]
         w_cam = (mis(Q0 * self._emission_pdf(wv, p[sel]) * cos_x / pn)
@@ -579,7 +644,7 @@ class BidirTracer:
             P, Q = self._light_probs(k + 1)
             wl, pk = sun.sample(u[m])
             f, p_dir, p_rev = _diffuse_terms(color[m], wo[m], wl, ng[m], ns[m])
-            live = np.nonzero(f.max(axis=1) > 0)[0]
+            live = np.nonzero(max3(f) > 0)[0]
             if not len(live):
                 continue
             mm = m[live]
@@ -590,7 +655,7 @@ class BidirTracer:
                 continue
             sel = mm[vis]
             wv, pn = wl[vis], P * pk[vis]
-            cos_x = np.abs(bsdf.dot(ng[sel], wv)) if self.cos_x_in_weights else 1.0
+            cos_x = np.abs(dot3(ng[sel], wv)) if self.cos_x_in_weights else 1.0
             w_light = 0.0 if sun.delta else mis(p_dir[vis] / pn)
             p_e = Q * pk[vis] * self.pdf_region.pdf(wv, p[sel])
             w_cam = mis(p_e * cos_x / pn) * (self.vm_weight + dvcm[sel] + dvc[sel] * mis(p_rev[vis]))
@@ -613,38 +678,53 @@ class BidirTracer:
         c, j = np.nonzero(pair)                     # camera vertex, light slot (i - 1)
         if not len(c):
             return
-        L = lane[c]
-        xl, ngl, nsl, wol = verts.p[L, j], verts.ng[L, j], verts.ns[L, j], verts.wo[L, j]
-        xc, ngc, nsc, woc = p[c], ng[c], ns[c], wo[c]
+        L = np.take(lane, c)
+        flat = L * V + j                            # slot (L, j) of the (n, V, ...) arrays
+        g = verts.rows
+        xl, ngl, nsl, wol = g("p", flat), g("ng", flat), g("ns", flat), g("wo", flat)
+        t = lambda a, i=c: np.take(a, i, axis=0)     # noqa: E731
+        xc, ngc, nsc, woc = t(p), t(ng), t(ns), t(wo)
         v = xl - xc
-        dist2 = np.einsum("ij,ij->i", v, v)
+        dist2 = dot3(v, v)
         dist = np.sqrt(dist2)
         ok = dist > _TINY * accel.extent
         dirn = v / np.where(ok, dist, 1.0)[:, None]              # camera vertex -> light vertex
-        f_c, pc_dir, pc_rev = _diffuse_terms(color[c], woc, dirn, ngc, nsc)      # camera vertex
-        f_l, pl_dir, pl_rev = _diffuse_terms(verts.color[L, j], wol, -dirn, ngl, nsl,
+        f_c, pc_dir, pc_rev = _diffuse_terms(t(color), woc, dirn, ngc, nsc)      # camera vertex
+        ndirn = np.negative(dirn)
+        f_l, pl_dir, pl_rev = _diffuse_terms(g("color", flat), wol, ndirn, ngl, nsl,
                                              bsdf.IMPORTANCE)                      # light vertex
-        ok &= (f_c.max(axis=1) > 0) & (f_l.max(axis=1) > 0)
+        ok &= (max3(f_c) > 0) & (max3(f_l) > 0)
         sel = np.nonzero(ok)[0]
         if not len(sel):
             return
         # Visibility between the two vertices, each end moved off its surface.
-        a = accel.spawn(xc[sel], ngc[sel], dirn[sel])
-        b = accel.spawn(xl[sel], ngl[sel], -dirn[sel])
-        tmax = np.linalg.norm(b - a, axis=1) * (1.0 - 1e-5)
-        vis = ~accel.occluded(a, dirn[sel], tmax, prim[c[sel]])
-        sel = sel[vis]
-        if not len(sel):
+        s_ = lambda a: np.take(a, sel, axis=0)       # noqa: E731
+        dn, ngc, ngl = s_(dirn), s_(ngc), s_(ngl)
+        a = accel.spawn(s_(xc), ngc, dn)
+        b = accel.spawn(s_(xl), ngl, s_(ndirn))
+        ab = b - a
+        tmax = np.sqrt(dot3(ab, ab)) * (1.0 - 1e-5)
+        vis = np.nonzero(~accel.occluded(a, dn, tmax, np.take(prim, np.take(c, sel))))[0]
+        if not len(vis):
             return
-        c, j, L = c[sel], j[sel], L[sel]
-        dn, d2 = dirn[sel], dist2[sel]
-        cos_c = np.abs(bsdf.dot(ngc[sel], dn))
-        cos_l = np.abs(bsdf.dot(ngl[sel], dn))
-        pc_dir, pc_rev, pl_dir, pl_rev = pc_dir[sel], pc_rev[sel], pl_dir[sel], pl_rev[sel]
-        w_light = mis(pc_dir * cos_l / d2) * (self.vm_weight + verts.dvcm[L, j] + verts.dvc[L, j] * mis(pl_rev))
-        w_cam = mis(pl_dir * cos_c / d2) * (self.vm_weight + dvcm[c] + dvc[c] * mis(pc_rev))
+        sel = np.take(sel, vis)
+        c, L, flat = np.take(c, sel), np.take(L, sel), np.take(flat, sel)
+        j = np.take(j, sel)
+        dn, ngc, ngl = np.take(dn, vis, axis=0), np.take(ngc, vis, axis=0), np.take(ngl, vis, axis=0)
+        d2 = np.take(dist2, sel)
+        cos_c = np.abs(dot3(ngc, dn))
+        cos_l = np.abs(dot3(ngl, dn))
+        pc_dir, pc_rev, pl_dir, pl_rev = (np.take(x, sel) for x in (pc_dir, pc_rev, pl_dir, pl_rev))
+        w_light = mis(pc_dir * cos_l / d2) * (self.vm_weight + g("dvcm", flat)
+                                              + g("dvc", flat) * mis(pl_rev))
+        w_cam = mis(pl_dir * cos_c / d2) * (self.vm_weight + np.take(dvcm, c)
+                                            + np.take(dvc, c) * mis(pc_rev))
         weight = 1.0 / (w_light + 1.0 + w_cam)
-        contrib = beta[c] * f_c[sel] * f_l[sel] * verts.beta[L, j] * (weight / d2)[:, None]
+        contrib = np.take(beta, c, axis=0)
+        contrib *= np.take(f_c, sel, axis=0)
+        contrib *= np.take(f_l, sel, axis=0)
+        contrib *= g("beta", flat)
+        contrib *= (weight / d2)[:, None]
         acc.camera(L, contrib, j + 2, depth[c] + 1, distinct=False)
 
     def _merge(self, acc, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvm, max_vertices):
@@ -689,12 +769,19 @@ class _LightVertices:
         self.prim = np.empty((n, V), np.int64)
 
     def store(self, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim, dvm):
-        j = depth - 1
-        self.valid[lane, j] = True
-        self.p[lane, j], self.ng[lane, j], self.ns[lane, j] = p, ng, ns
-        self.color[lane, j], self.wo[lane, j], self.beta[lane, j] = color, wo, beta
-        self.dvcm[lane, j], self.dvc[lane, j], self.prim[lane, j] = dvcm, dvc, prim
-        self.dvm[lane, j] = dvm
+        flat = lane * self.valid.shape[1] + (depth - 1)      # slot (lane, depth - 1)
+        self.valid.reshape(-1)[flat] = True
+        for name, value in (("p", p), ("ng", ng), ("ns", ns), ("color", color), ("wo", wo),
+                            ("beta", beta), ("dvcm", dvcm), ("dvc", dvc), ("prim", prim),
+                            ("dvm", dvm)):
+            a = getattr(self, name)
+            a.reshape((-1,) + a.shape[2:])[flat] = value
+
+    def rows(self, name, flat):
+        """Field ``name`` at the flat slots ``lane * V + j`` (a ``take``, not a
+        two-index gather)."""
+        a = getattr(self, name)
+        return np.take(a.reshape((-1,) + a.shape[2:]), flat, axis=0)
 
 
 class _Accum:
@@ -715,22 +802,20 @@ class _Accum:
         if distinct:
             self.radiance[lane] += value
         else:
-            for c in range(3):
-                self.radiance[:, c] += np.bincount(lane, weights=value[:, c], minlength=self.n)
+            self.radiance += bin_rgb(lane, value, self.n)
         if self.keep:
             sid = _sid(np.broadcast_to(s, lane.shape), t)
             np.add.at(self.strat, (lane, sid), value)
 
     def merge(self, lane, value):
         """Merged radiance (VCM), lanes repeated."""
-        for c in range(3):
-            col = np.bincount(lane, weights=value[:, c], minlength=self.n)
-            self.radiance[:, c] += col
-            if self.merged is not None:
-                self.merged[:, c] += col
+        col = bin_rgb(lane, value, self.n)
+        self.radiance += col
+        if self.merged is not None:
+            self.merged += col
 
     def splat(self, pix, value, depth_light, lane):
-        fin = np.isfinite(value).all(axis=1)
+        fin = finite_rows(value)
         if not fin.all():
             self.nonfinite += int((~fin).sum())
             pix, value, depth_light, lane = pix[fin], value[fin], depth_light[fin], lane[fin]
@@ -747,8 +832,7 @@ class _Accum:
             strat_splat = np.zeros((self.npix, REST + 1, 3))
         if self.splat_pix:
             px, val = np.concatenate(self.splat_pix), np.concatenate(self.splat_val)
-            for c in range(3):
-                image[:, c] = np.bincount(px, weights=val[:, c], minlength=self.npix)
+            image = bin_rgb(px, val, self.npix)
             if self.keep:
                 sid = np.concatenate(self.splat_sid)
                 key = px * (REST + 1) + sid

@@ -57,8 +57,15 @@ class HashGrid:
             return np.zeros((m, 8), np.int64), np.zeros((m, 8), np.int64)
         base = np.floor((q - self.radius) * self.inv_cell).astype(np.int64) - self.lo
         rel = base[:, None, :] + _OFFSETS[None, :, :]                   # (m, 8, 3)
-        inside = ((rel >= 0) & (rel < self.dims)).all(axis=2)
-        keys = self._keys(np.where(inside[..., None], rel, 0))
+        # cell (base + o) is inside the photons' range iff every axis is:
+        # per axis and offset 0 / 1 one comparison, ANDed over the 8 corners
+        # (no reduction along the short last axis)
+        ok = [(base >= -o) & (base < self.dims - o) for o in (0, 1)]     # (m, 3) each
+        inside = np.empty((m, 8), bool)
+        for c, (i, j, k) in enumerate(_OFFSETS):
+            inside[:, c] = ok[i][:, 0] & ok[j][:, 1] & ok[k][:, 2]
+        rel[~inside] = 0
+        keys = self._keys(rel)
         start = np.searchsorted(self.keys, keys, side="left")
         stop = np.searchsorted(self.keys, keys, side="right")
         count = np.where(inside, stop - start, 0)
@@ -101,11 +108,21 @@ class HashGrid:
             lo_range = hi_range
 
     def _keep(self, q, qi, j):
-        v = self.points[j] - q[qi]
-        d2 = np.einsum("ij,ij->i", v, v)
+        d2 = _d2(np.take(self.points, j, axis=0), np.take(q, qi, axis=0))
         ok = np.nonzero(d2 <= self.r2)[0]
         if len(ok):
-            yield qi[ok], self.order[j[ok]]
+            yield np.take(qi, ok), np.take(self.order, np.take(j, ok))
+
+
+def _d2(a, b):
+    """Squared distances of the rows of a and b (the grid and the brute
+    force share it, so pairs at exactly the radius agree)."""
+    v = np.subtract(a, b, out=a)
+    v *= v
+    return v @ _ONES3
+
+
+_ONES3 = np.ones(3)
 
 
 def brute_force_pairs(points, queries, radius):
@@ -113,7 +130,6 @@ def brute_force_pairs(points, queries, radius):
     p = np.asarray(points, np.float64).reshape(-1, 3)
     q = np.asarray(queries, np.float64).reshape(-1, 3)
     qi, j = (a.reshape(-1) for a in np.meshgrid(np.arange(len(q)), np.arange(len(p)), indexing="ij"))
-    v = p[j] - q[qi]                                   # the same arithmetic as HashGrid._keep
-    d2 = np.einsum("ij,ij->i", v, v)
+    d2 = _d2(p[j], q[qi])                              # the same arithmetic as HashGrid._keep
     ok = d2 <= float(radius) * float(radius)
     return qi[ok], j[ok]

@@ -58,6 +58,60 @@ def cluster_boxes(boxes: np.ndarray, k: int) -> np.ndarray:
     return np.stack([np.stack([boxes[g, 0].min(axis=0), boxes[g, 1].max(axis=0)]) for g in groups])
 
 
+LUMA = np.array([0.2126, 0.7152, 0.0722])
+
+
+def connection_f(kind, color, alpha, wo, wi, ng, ns, mode=bsdf.IMPORTANCE):
+    """``bsdf.eval_terms``' f |cos| for the non-delta kinds, without its two
+    pdfs (a camera connection of LIGHT has no MIS weight); returns
+    (f, None, None) so it stands in for eval_terms (tests wrap either).
+    Lanes of one kind (the common case) skip the masks."""
+    diffuse = kind == bsdf.DIFFUSE
+    nd = int(np.count_nonzero(diffuse))
+    if nd == len(kind):
+        return bsdf.diffuse_eval(color, wo, wi, ng, ns, mode), None, None
+    f = np.zeros((len(kind), 3))
+    if nd:
+        m = np.nonzero(diffuse)[0]
+        f[m] = bsdf.diffuse_eval(*(np.take(a, m, axis=0) for a in (color, wo, wi, ng, ns)), mode)
+    m = np.nonzero(kind == bsdf.GLOSSY)[0]
+    if len(m):
+        f[m] = bsdf.glossy_terms(*(np.take(a, m, axis=0) for a in (color, alpha, wo, wi, ng, ns)),
+                                 mode)[0]
+    return f, None, None
+
+
+def max3(a):
+    """Row maxima of an (n, 3) array.  ``a.max(axis=1)`` reduces each short
+    row on its own (about 60x slower for n = 10^4 on numpy 1.26); two
+    ``np.maximum`` over the columns give the same values (NaN propagates)."""
+    return np.maximum(np.maximum(a[:, 0], a[:, 1]), a[:, 2])
+
+
+def finite_rows(a):
+    """Rows of an (n, 3) array with no NaN or Inf (a row sum is non-finite
+    when any entry is; finite rows whose sum overflows, beyond 1e308, count
+    as non-finite too).  Replaces ``isfinite(a).all(axis=1)``."""
+    with np.errstate(invalid="ignore", over="ignore"):      # inf - inf: NaN, as wanted
+        return np.isfinite(a @ _ONES3)
+
+
+def dot3(a, b):
+    """Row dot products of two (n, 3) arrays: one multiply and a matrix-vector
+    product (about 3x faster than ``einsum('ij,ij->i')`` at n = 10^4)."""
+    return np.multiply(a, b) @ _ONES3
+
+
+_ONES3 = np.ones(3)
+
+
+def bin_rgb(px, val, npix):
+    """(npix, 3) sums of the (m, 3) values ``val`` by pixel ``px``: one
+    bincount over the flat (pixel, channel) index."""
+    key = (px[:, None] * 3 + np.arange(3)).ravel()
+    return np.bincount(key, weights=val.ravel(), minlength=3 * npix).reshape(npix, 3)
+
+
 @dataclass
 class LightBatch:
     image: np.ndarray          # (pixels, 3) summed splats (divide by N later)
@@ -81,7 +135,7 @@ class LightTracer:
         self.emission = EMISSION_LAYOUT
         # The BSDF as this tracer calls it; tests replace these on one instance
         # to build a deliberately wrong light tracer without touching PATH.
-        self.bsdf_eval = bsdf.eval_terms            # camera connections (f, pdfs)
+        self.bsdf_eval = connection_f               # camera connections (f; pdfs not needed)
         self.bsdf_sample = bsdf.sample              # path continuation
         # Sun lamps: photons split between the world and the suns by the power
         # each sends through the region (lights.EmissionSplit).  split_in_pdf:
@@ -89,6 +143,7 @@ class LightTracer:
         # deliberately wrong variant).
         self.split = EmissionSplit(ctx.env, ctx.suns, self.region.area) if ctx.suns else None
         self.split_in_pdf = True
+        self._non_delta = np.isin(ctx.mat_kind, NON_DELTA)     # per material
         self._totals = dict(paths=0, hit_scene=0, reached_camera=0, splats=0,
                             splat_sum=0.0, splat_max=0.0)
         self.diffuse_view_share = self._diffuse_view_share(ctx)
@@ -129,146 +184,181 @@ class LightTracer:
     # -- one batch ----------------------------------------------------------
     def trace(self, n: int, rng) -> LightBatch:
         """Trace ``n`` light paths; ``rng`` is a ``sampler.Stream`` over the
-        photons (lane 0, index = photon number in the render) or a Generator."""
+        photons (lane 0, index = photon number in the render) or a Generator.
+
+        Lean lanes (issue 11): every live path has made the same number of
+        bounces, so the depth is one Python int (no per-lane depth array,
+        roulette and the bounce limit are scalar decisions); dead lanes are
+        compacted with ``take`` once per bounce; camera connections evaluate
+        only f (``connection_f``: no pdfs, LIGHT has no MIS); splats are
+        binned once at the end, in one ``bincount`` over (pixel, channel)."""
         ctx = self.ctx
         rng = smp.as_stream(rng, n)
-        accel, cam, env = ctx.accel, ctx.camera, ctx.env
+        accel, cam = ctx.accel, ctx.camera
         npix = cam.num_pixels
         max_vertices = ctx.settings.max_bounces + 1
+        non_delta = self._non_delta
+        textured = bool(ctx.textures)
         splat_pix, splat_val = [], []                # splats of all bounces, binned at the end
 
         # 1.-2. Emission: direction, then a point on the plane region.
-        # One 4D draw per photon, so the photons of a pass (and of all
-        # passes so far) are stratified jointly over the plane point and the
-        # direction (sampler.py): columns 0-1 are the plane point, with the
-        # BOXES box / HULL face chosen by column 0 and what is left of it
-        # reused in the face (plane._FaceRegion); columns 2-3 the direction.
-        rows = np.arange(n)
-        if self.emission == "4D":
-            u = rng.draw(smp.EMISSION, 4, rows)
-            w, p_w = self.directions.sample(u[:, 2:4])
-            y, p_y = self.region.sample(w, u[:, 0:2])
-        else:                                      # two padded pairs
-            w, p_w = self.directions.sample(rng.draw(smp.EMISSION, 2, rows))
-            y, p_y = self.region.sample(w, rng.draw(smp.EMISSION + 4, 2, rows))
-        if self.split is not None:
-            w, p_w, Le, y, p_y = self._sun_emission(rng, rows, u if self.emission == "4D" else None,
-                                                    w, p_w, y, p_y)
-        else:
-            Le = env.eval(w)
-        ok = (p_w > 0) & (p_y > 0) & (Le.max(axis=1) > 0)
-        beta0 = np.where(ok[:, None], Le / np.where(ok, p_w * p_y, 1.0)[:, None], 0.0)
-
-        # Loop state, one entry per live light path.
+        w, p_w, Le, y, p_y = self._emit(rng, n)
+        ok = (p_w > 0) & (p_y > 0) & (max3(Le) > 0)
         lane = np.nonzero(ok)[0]                     # emitted path index
-        o = y[lane]                                  # ray origin
-        d = -w[lane]                                 # ray direction (photon travels along -w)
-        beta = beta0[lane]                           # flux carried
-        beta_ref = beta.max(axis=1)                  # emitted flux, for roulette
-        depth = np.zeros(len(lane), np.int64)        # surface vertices so far
+        # Loop state, one entry per live light path.
+        o = np.take(y, lane, axis=0)                 # ray origin
+        d = np.negative(np.take(w, lane, axis=0))    # ray direction (photon travels along -w)
+        beta = np.take(Le, lane, axis=0)
+        beta /= (np.take(p_w, lane) * np.take(p_y, lane))[:, None]   # flux carried
+        beta_ref = max3(beta)                        # emitted flux, for roulette
+        depth = 0                                    # surface vertices so far (all lanes)
         prim = None                                  # triangle each ray leaves (None: the plane)
         reached = np.zeros(n, bool)
         hit_scene = 0
-        splats, splat_sum, splat_max = 0, 0.0, 0.0
         nonfinite = 0                                # NaN/Inf splats, dropped before binning
 
         while len(lane):
             ctx.check_cancel()
             h = accel.intersect(o, d, prim)
-            if not depth.any():
-                hit_scene = int(h.hit.sum())
             idx = np.nonzero(h.hit)[0]
+            if depth == 0:
+                hit_scene = len(idx)
             if not len(idx):
                 break
-            lane, d, beta, beta_ref, depth = lane[idx], d[idx], beta[idx], beta_ref[idx], depth[idx] + 1
+            depth += 1
+            if len(idx) < len(lane):
+                lane, d = np.take(lane, idx), np.take(d, idx, axis=0)
+                beta, beta_ref = np.take(beta, idx, axis=0), np.take(beta_ref, idx)
             p, ng, ns, mid = accel.surface(h, idx)
-            prim = h.prim[idx]
-            kind = ctx.mat_kind[mid]
-            color = surface_color(ctx, mid, accel.uv(h, idx))
-            wo = -d                                   # towards the light
+            prim = np.take(h.prim, idx)
+            kind = np.take(ctx.mat_kind, mid)
+            color = surface_color(ctx, mid, accel.uv(h, idx) if textured else None)
+            alpha = np.take(ctx.mat_alpha, mid)
+            wo = np.negative(d, out=d)               # towards the light (d is not used again)
 
             # 3. Connect non-delta (diffuse, glossy) vertices to the camera.
-            alpha = ctx.mat_alpha[mid]
-            m = np.nonzero(np.isin(kind, NON_DELTA))[0]
+            m = np.nonzero(np.take(non_delta, mid))[0]
             if len(m):
-                pix, inside, cos_c, dist, wc = cam.project(p[m])
-                f, _, _ = self.bsdf_eval(kind[m], color[m], alpha[m], wo[m], wc, ng[m], ns[m],
-                                         bsdf.IMPORTANCE)
-                live = inside & (f.max(axis=1) > 0) & (cos_c > 0)
-                if live.any():
-                    mm = m[live]
-                    origin = accel.spawn(p[mm], ng[mm], wc[live])
-                    tmax = cam.connection_tmax(origin, dist[live])
-                    vis = ~accel.occluded(origin, wc[live], tmax, prim[mm])
-                    if vis.any():
-                        sel = mm[vis]
-                        dd, cc = dist[live][vis], cos_c[live][vis]
-                        scale = cam.importance(dd, cc)
-                        contrib = beta[sel] * f[live][vis] * scale[:, None]
-                        spix = pix[live][vis]
-                        fin = np.isfinite(contrib).all(axis=1)
+                every = len(m) == len(lane)
+                pm = p if every else np.take(p, m, axis=0)
+                pix, inside, cos_c, dist, wc = cam.project(pm)
+                if every:
+                    f, _, _ = self.bsdf_eval(kind, color, alpha, wo, wc, ng, ns, bsdf.IMPORTANCE)
+                else:
+                    f, _, _ = self.bsdf_eval(np.take(kind, m), np.take(color, m, axis=0),
+                                             np.take(alpha, m), np.take(wo, m, axis=0), wc,
+                                             np.take(ng, m, axis=0), np.take(ns, m, axis=0),
+                                             bsdf.IMPORTANCE)
+                live = np.nonzero(inside & (max3(f) > 0) & (cos_c > 0))[0]
+                if len(live):
+                    mm = np.take(m, live)
+                    wcl = np.take(wc, live, axis=0)
+                    origin = accel.spawn(np.take(pm, live, axis=0), np.take(ng, mm, axis=0), wcl)
+                    tmax = cam.connection_tmax(origin, np.take(dist, live))
+                    vis = np.nonzero(~accel.occluded(origin, wcl, tmax, np.take(prim, mm)))[0]
+                    if len(vis):
+                        lv = np.take(live, vis)
+                        sel = np.take(mm, vis)
+                        scale = cam.importance(np.take(dist, lv), np.take(cos_c, lv))
+                        contrib = np.take(beta, sel, axis=0)
+                        contrib *= np.take(f, lv, axis=0)
+                        contrib *= scale[:, None]
+                        spix = np.take(pix, lv)
+                        fin = finite_rows(contrib)
                         if not fin.all():                 # dropped, counted (film.py)
                             nonfinite += int((~fin).sum())
                             sel, spix, contrib = sel[fin], spix[fin], contrib[fin]
                         splat_pix.append(spix)
                         splat_val.append(contrib)
-                        reached[lane[sel]] = True
-                        lum = contrib @ np.array([0.2126, 0.7152, 0.0722])
-                        splats += len(lum)
-                        splat_sum += float(lum.sum())
-                        splat_max = max(splat_max, float(lum.max(initial=0.0)))
+                        reached[np.take(lane, sel)] = True
 
             # 4. Continue the light path (adjoint BSDF sampling).
-            go = depth < max_vertices
-            u = rng.draw(smp.bsdf_dims(int(depth[0])), 4, lane)
+            if depth >= max_vertices:
+                break
+            u = rng.draw(smp.bsdf_dims(depth), 4, lane)
             wi, weight, _, _, valid = self.bsdf_sample(kind, color, ctx.mat_ior[mid], wo, ng, ns, u,
                                                       bsdf.IMPORTANCE, alpha=alpha)
-            beta = beta * weight
+            beta *= weight
             # 5. Russian roulette relative to the emitted flux.
-            u_rr = u[:, 3]
-            rel = beta.max(axis=1) / np.maximum(beta_ref, 1e-300)
-            q = np.where(depth >= RR_START, np.minimum(rel, 0.95), 1.0)
-            survive = go & valid & (rel > 0) & (u_rr < q)
-            beta = beta / np.where(q > 0, q, 1.0)[:, None]
+            rel = max3(beta)
+            rel /= np.maximum(beta_ref, 1e-300)
+            survive = valid & (rel > 0)
+            if depth >= RR_START:
+                q = np.minimum(rel, 0.95)
+                survive &= u[:, 3] < q
+                beta /= np.where(q > 0, q, 1.0)[:, None]
             sel = np.nonzero(survive)[0]
-            lane, beta, beta_ref, depth = lane[sel], beta[sel], beta_ref[sel], depth[sel]
-            d = wi[sel]
-            o = accel.spawn(p[sel], ng[sel], d)
-            prim = prim[sel]
+            if len(sel) < len(lane):
+                lane, beta, beta_ref = np.take(lane, sel), np.take(beta, sel, axis=0), np.take(beta_ref, sel)
+                d = np.take(wi, sel, axis=0)
+                o = accel.spawn(np.take(p, sel, axis=0), np.take(ng, sel, axis=0), d)
+                prim = np.take(prim, sel)
+            else:
+                d = wi
+                o = accel.spawn(p, ng, d)
 
         image = np.zeros((npix, 3))
+        splats, splat_sum, splat_max = 0, 0.0, 0.0
         if splat_pix:
             px, val = np.concatenate(splat_pix), np.concatenate(splat_val)
-            for c in range(3):
-                image[:, c] = np.bincount(px, weights=val[:, c], minlength=npix)
+            image = bin_rgb(px, val, npix)
+            lum = val @ LUMA
+            splats, splat_sum, splat_max = len(lum), float(lum.sum()), float(lum.max(initial=0.0))
         return LightBatch(image=image, paths=n, hit_scene=hit_scene,
                           reached_camera=int(reached.sum()), splats=splats,
                           splat_sum=splat_sum, splat_max=splat_max, nonfinite=nonfinite)
 
-    def _sun_emission(self, rng, rows, u, w, p_w, y, p_y):
-        """Re-draw the photons the split gives to a sun: a direction in its cone
-        (the direction pair of the emission draw), then y ~ p(y|w) on the same
-        region.  Returns (w, p_w, Le, y, p_y) with p_w = P_light p_light(w)
-        (a delta sun: P_sun, and Le its irradiance)."""
+    def _emit(self, rng, n):
+        """(w, p_w, Le, y, p_y) of ``n`` photons: one 4D draw per photon, so
+        the photons of a pass (and of all passes so far) are stratified
+        jointly over the plane point and the direction (sampler.py): columns
+        0-1 are the plane point, with the BOXES box / HULL face chosen by
+        column 0 and what is left of it reused in the face
+        (plane._FaceRegion); columns 2-3 the direction.  Sun lamps: the
+        split picks each photon's light first (``EMISSION_LIGHT``), so the
+        world's direction sampler runs on the world's photons only and the
+        region is sampled once, for every photon, in its own direction
+        (p_w includes the split's probability).  A delta sun: p_w = P_sun
+        and Le its irradiance."""
+        rows = np.arange(n)
+        if self.emission == "4D":
+            u = rng.draw(smp.EMISSION, 4, rows)
+            u_pos, u_dir = u[:, 0:2], u[:, 2:4]
+        else:                                      # two padded pairs
+            u_dir = rng.draw(smp.EMISSION, 2, rows)
+            u_pos = rng.draw(smp.EMISSION + 4, 2, rows)
+        if self.split is None:
+            w, p_w = self.directions.sample(u_dir)
+            Le = self.ctx.env.eval(w)
+        else:
+            w, p_w, Le = self._sun_directions(rng, rows, u_dir)
+        y, p_y = self.region.sample(w, u_pos)
+        return w, p_w, Le, y, p_y
+
+    def _sun_directions(self, rng, rows, u_dir):
+        """Directions of the photons the split gives to the world (its
+        direction sampler) and to each sun (a direction in its cone, or its
+        one direction): (w, p_w = P_light p_light(w), Le)."""
         ctx = self.ctx
+        n = len(rows)
         which = self.split.choose(rng.draw(smp.EMISSION_LIGHT, 1, rows)[:, 0])
-        Le = np.zeros((len(w), 3))
-        world = which == 0
-        if world.any():
-            Le[world] = ctx.env.eval(w[world])
-        if u is None:
-            u = np.concatenate([rng.draw(smp.EMISSION + 4, 2, rows), rng.draw(smp.EMISSION, 2, rows)], axis=1)
+        w = np.zeros((n, 3))
+        p_w = np.zeros(n)
+        Le = np.zeros((n, 3))
+        world = np.nonzero(which == 0)[0]
+        if len(world):
+            ww, pw = self.directions.sample(np.take(u_dir, world, axis=0))
+            w[world], p_w[world], Le[world] = ww, pw, ctx.env.eval(ww)
         for k, sun in enumerate(ctx.suns):
             m = np.nonzero(which == k + 1)[0]
             if not len(m):
                 continue
-            wk, pk = sun.sample(u[m, 2:4])
+            wk, pk = sun.sample(np.take(u_dir, m, axis=0))
             w[m], p_w[m] = wk, pk
             Le[m] = sun.irradiance if sun.delta else sun.eval(wk)
-            y[m], p_y[m] = self.region.sample(wk, u[m, 0:2])
         if self.split_in_pdf:
-            p_w = p_w * self.split.probs[which]
-        return w, p_w, Le, y, p_y
+            p_w *= self.split.probs[which]
+        return w, p_w, Le
 
     # -- statistics ----------------------------------------------------------
     def record(self, b: LightBatch):

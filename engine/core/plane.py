@@ -53,7 +53,8 @@ KINDS = ("DISK", "RECT", "HULL", "BOXES")
 
 PAD_FRAC = 1e-4          # min box side, relative to the scene size
 _HIT_TOL = 1e-9          # slab tolerance, relative to the scene size
-_CHUNK_ELEMS = 1 << 16   # bound on (rows x boxes) temporaries in BOXES
+_CHUNK_ELEMS = 1 << 18   # bound on (rows x boxes) temporaries in BOXES
+_ONES3 = np.ones(3)
 
 
 # --------------------------------------------------------------------------
@@ -275,6 +276,8 @@ class _FaceRegion(_Region):
             H[k, i], H[j, i] = h[:, j], h[:, k]
         self._sat_c = V.reshape(3, 3 * K)
         self._sat_h = H.reshape(3, 3 * K)
+        # (3, K): column k is F_1 + .. + F_k, so |w| @ it is A_1(w) + .. + A_k(w)
+        self._cum_face_t = np.ascontiguousarray(np.cumsum(self.face_areas, axis=0).T)
 
     def area(self, w):
         """``sum_k A_k(w) = sum_i |w_i| sum_k F_ki``."""
@@ -283,64 +286,81 @@ class _FaceRegion(_Region):
     def _face_weights(self, w, k):
         """(m, 3) unnormalised probabilities ``|w_i| F_ki`` of the faces of
         the chosen boxes ``k`` (``None``: the only box)."""
-        return np.abs(w) * (self.face_areas[0] if k is None else self.face_areas[k])
-
-    @staticmethod
-    def _choose(weights, target):
-        """Per row, the index whose cumulative interval holds ``target``
-        (``0 <= target < row sum``); returns (index, cum below it).  A
-        zero-weight entry has an empty interval and is never chosen."""
-        cum = np.cumsum(weights, axis=1)
-        idx = np.count_nonzero(cum[:, :-1] <= target[:, None], axis=1)
-        rows = np.arange(len(idx))
-        chosen = weights[rows, idx]
-        bad = np.flatnonzero(chosen <= 0.0)              # rounding at u -> 1
-        if len(bad):
-            wb = weights[bad]
-            idx[bad] = wb.shape[1] - 1 - np.argmax(wb[:, ::-1] > 0.0, axis=1)
-            chosen = weights[rows, idx]
-        return idx, cum[rows, idx] - chosen
+        return np.abs(w) * (self.face_areas[0] if k is None else np.take(self.face_areas, k, axis=0))
 
     def _face_points(self, w, u):
         """Uniform points on the chosen front faces (before sliding):
         box k with probability A_k / sum A_j (u0), then face i of box k with
         probability |w_i| F_ki / A_k (u0 rescaled), then the point (u1, u2);
-        with two columns, the point is (u0 rescaled once more, u1)."""
+        with two columns, the point is (u0 rescaled once more, u1).
+
+        Lean (issue 11): the box choice reads the cumulative areas off one
+        matrix product (``A_1 + .. + A_k = |w| . (F_1 + .. + F_k)``) and
+        counts the intervals below the target with a float32 product, not
+        with per-row reductions (``cumsum``/``count_nonzero`` along a short
+        axis are an order of magnitude slower); the face choice among three
+        is two comparisons."""
         n, K = w.shape[0], len(self.boxes)
         u0 = u[:, 0]
+        aw = np.abs(w)
         if K == 1:
             k = None
-            lo, hi = self.boxes[0, 0], self.boxes[0, 1]
+            lo = np.broadcast_to(self.boxes[0, 0], (n, 3))
+            hi = np.broadcast_to(self.boxes[0, 1], (n, 3))
         else:
-            aw = np.abs(w)
             k = np.empty(n, np.intp)
-            u0 = u0.copy()
+            u0 = np.empty(n)
             step = max(1, _CHUNK_ELEMS // K)
+            ones = np.ones(K - 1, np.float32)
             for s in range(0, n, step):
                 sl = slice(s, s + step)
-                Ak = aw[sl] @ self.face_areas.T          # (m, K) A_k(w)
-                target = u[sl, 0] * Ak.sum(axis=1)
-                ks, below = self._choose(Ak, target)
+                cum = aw[sl] @ self._cum_face_t            # (m, K) A_1 + .. + A_k
+                target = u[sl, 0] * cum[:, -1]
+                below_t = cum[:, :-1] <= target[:, None]
+                ks = (below_t.astype(np.float32) @ ones).astype(np.intp)
+                m = len(ks)
+                flat = np.arange(m) * K + ks
+                top = np.take(cum, flat)
+                below = np.where(ks > 0, np.take(cum, flat - 1), 0.0)
+                chosen = top - below
+                bad = np.flatnonzero(chosen <= 0.0)          # rounding at u -> 1
+                if len(bad):
+                    Ak = np.diff(cum[bad], axis=1, prepend=0.0)
+                    ks[bad] = K - 1 - np.argmax(Ak[:, ::-1] > 0.0, axis=1)
+                    fb = bad * K + ks[bad]
+                    top[bad] = np.take(cum, fb)
+                    below[bad] = np.where(ks[bad] > 0, np.take(cum, fb - 1), 0.0)
+                    chosen = top - below
                 k[sl] = ks
-                u0[sl] = (target - below) / Ak[np.arange(len(ks)), ks]
-            u0 = np.clip(u0, 0.0, np.nextafter(1.0, 0.0))
-            lo, hi = self.boxes[k, 0, :], self.boxes[k, 1, :]
-        wt = self._face_weights(w, k)
-        ws = wt.sum(axis=1)
+                u0[sl] = (target - below) / chosen
+            np.clip(u0, 0.0, np.nextafter(1.0, 0.0), out=u0)
+            lo = np.take(self.boxes[:, 0, :], k, axis=0)
+            hi = np.take(self.boxes[:, 1, :], k, axis=0)
+        wt = self._face_weights(w, k)                    # (n, 3) |w_i| F_ki
+        c0 = wt[:, 0]
+        c1 = c0 + wt[:, 1]
+        ws = c1 + wt[:, 2]
         target = u0 * ws
-        i, below = self._choose(wt, target)
+        # face i: the interval [c_{i-1}, c_i) holding target (an empty one never)
+        i = (target >= c0).astype(np.intp) + (target >= c1)
+        flat = np.arange(n) * 3 + i
+        chosen = np.take(wt, flat)
+        bad = np.flatnonzero(chosen <= 0.0)              # rounding at u -> 1
+        if len(bad):
+            wb = wt[bad]
+            i[bad] = 2 - np.argmax(wb[:, ::-1] > 0.0, axis=1)
+            flat = np.arange(n) * 3 + i
+            chosen = np.take(wt, flat)
         if u.shape[1] == 2:
             # two columns: the choices are folded into u0, and what is left of
             # it (uniform on [0, 1), independent of the choice) is the first
             # in-face coordinate, so a stratified pair stays stratified
-            chosen = wt[np.arange(n), i]
+            below = np.where(i == 0, 0.0, np.where(i == 1, c0, c1))
             first = np.clip((target - below) / np.maximum(chosen, 1e-300), 0.0,
                             np.nextafter(1.0, 0.0))
             second = u[:, 1]
         else:
             first, second = u[:, 1], u[:, 2]
-        lo = np.broadcast_to(lo, (n, 3))
-        hi = np.broadcast_to(hi, (n, 3))
         x = np.empty((n, 3))
         for a in range(3):
             # axis a is the face normal (i == a), or the first / second
@@ -355,23 +375,30 @@ class _FaceRegion(_Region):
         """(n,) ``c(y)``: how many boxes the line through ``y`` along ``w``
         crosses (closed boxes widened by ``hit_tol``).  A slab test written
         as its separating axes (see ``__init__``): no division, so lines
-        parallel to a face need no special case."""
+        parallel to a face need no special case.  The three axes' tests of
+        a box are ANDed as column blocks and the boxes counted with a
+        float32 product (no per-row reductions)."""
         w, y = self._args(w, y)
         n, K = w.shape[0], len(self.boxes)
         d = y - self.center
-        d = d - np.einsum("ij,ij->i", w, d)[:, None] * w  # foot on the centre plane
+        d -= ((w * d) @ _ONES3)[:, None] * w              # foot on the centre plane
         P = np.cross(d, w)                                # (y - center) x w
         aw = np.abs(w)
         out = np.empty(n, np.int64)
         step = max(1, _CHUNK_ELEMS // (3 * K))
+        ones = np.ones(K, np.float32)
         for s in range(0, n, step):
             sl = slice(s, s + step)
             m = len(P[sl])
-            G = (w[sl] @ self._sat_c).reshape(m, 3, K)   # (c x w)_i per box
-            B = (aw[sl] @ self._sat_h).reshape(m, 3, K)  # |w_k| h_j + |w_j| h_k
-            G -= P[sl][:, :, None]
+            G = w[sl] @ self._sat_c                       # (m, 3K): (c x w)_i per box
+            B = aw[sl] @ self._sat_h                      # |w_k| h_j + |w_j| h_k
+            G3 = G.reshape(m, 3, K)
+            G3 -= P[sl][:, :, None]
             np.abs(G, out=G)
-            out[sl] = np.count_nonzero(np.all(G <= B, axis=1), axis=1)
+            le = G <= B
+            inside = le[:, :K] & le[:, K:2 * K]
+            inside &= le[:, 2 * K:]
+            out[sl] = inside.astype(np.float32) @ ones
         return out
 
     def sample(self, w, u):

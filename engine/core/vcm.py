@@ -42,6 +42,7 @@ import numpy as np
 from . import bsdf
 from .bidir import BidirBatch, BidirTracer, _Accum, _LightVertices, _diffuse_terms
 from .hashgrid import HashGrid
+from .light_tracer import dot3, max3
 
 RADIUS_PIXELS = 2.0          # automatic r_0, in pixel footprints
 MAX_PAIRS = 1 << 17          # (camera vertex, photon) candidates per merge batch
@@ -229,8 +230,8 @@ class VcmTracer(BidirTracer):
             # record): f |wi.ns|, the pdf of wi given wo and of wo given wi.
             fcos, pdf_dir, pdf_rev = _diffuse_terms(color[c], wo[c], wi, ng[c], ns[c])
             _, nsf = bsdf.facing(wo[c], ng[c], ns[c])
-            cos_i = bsdf.dot(wi, nsf)
-            keep = np.nonzero((fcos.max(axis=1) > 0) & (cos_i > 1e-12))[0]
+            cos_i = dot3(wi, nsf)
+            keep = np.nonzero((max3(fcos) > 0) & (cos_i > 1e-12))[0]
             if not len(keep):
                 continue
             c, j, pdf_dir, pdf_rev = c[keep], j[keep], pdf_dir[keep], pdf_rev[keep]
