@@ -4,7 +4,9 @@ Both trees are loaded in this process (the baseline's core under the name
 ``base_core``, as bench_workers.py does); each render runs on one thread in
 this process (``processes=False`` where the tree knows it), and its cost is
 ``time.process_time()`` around ``render``, so other users of the machine do
-not count.  Renders are interleaved (base, new, base, new, ...) so both trees
+not count.  The rate is the marginal one: a render of ``--samples`` passes
+minus a render of one pass, so setup (BVH, tables, tracer construction)
+cancels; the setup is reported beside it.  Renders are interleaved (base, new, base, new, ...) so both trees
 see the same load; the table gives medians over the repeats, and the ratios
 new / base per method and each method's cost per sample relative to PATH.
 
@@ -24,6 +26,7 @@ for _k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 import argparse  # noqa: E402
 import dataclasses  # noqa: E402
 import importlib  # noqa: E402
+import inspect  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 
@@ -68,14 +71,26 @@ def demo_scene(size):
 
 
 def run(tree, data, method, samples, seed, new):
+    """CPU seconds of one render on one thread, and the samples it made."""
     R, S = tree["renderer"], tree["settings"]
     s = S.RenderSettings(method=method, samples=samples, threads=1, seed=seed)
-    kw = {"processes": False} if new else {}
+    # threads in this process: the tree's own worker processes would run the
+    # batches out of this process's CPU clock
+    kw = {"processes": False} if "processes" in inspect.signature(R.render).parameters else {}
     c0 = time.process_time()
     r = R.render(data, s, **kw)
     cpu = time.process_time() - c0
-    spp = r.stats["samples_per_pixel"] * data.camera.width * data.camera.height
-    return spp / max(cpu, 1e-9)
+    return cpu, r.stats["samples_per_pixel"] * data.camera.width * data.camera.height
+
+
+def marginal(tree, data, method, samples, seed, new):
+    """Samples per CPU-second of the passes after the first (a render of
+    ``samples`` minus one of 1 sample: the setup, BVH, tables and tracer
+    construction cancel), and the setup's CPU seconds."""
+    c1, n1 = run(tree, data, method, 1, seed, new)
+    cs, ns = run(tree, data, method, samples, seed, new)
+    per = (cs - c1) / max(ns - n1, 1)
+    return 1.0 / max(per, 1e-12), max(c1 - per * n1, 0.0)
 
 
 def main():
@@ -101,6 +116,8 @@ def main():
     trees = {"new": new, "base": base}
     for name, tree in trees.items():                 # warm up (imports, first BVH build)
         run(tree, scenes[name], "PATH", 1, 0, name == "new")
+    if args.samples < 2:
+        raise SystemExit("--samples must be at least 2 (the first pass is subtracted)")
 
     print(f"{len(data.triangles)} triangles, {data.camera.width}x{data.camera.height}, "
           f"{args.samples} spp, {args.repeats} repeats, 1 thread; load average "
@@ -112,12 +129,18 @@ def main():
                 if name == "base" and method not in base_methods:
                     continue
                 rows.setdefault((name, method), []).append(
-                    run(trees[name], scenes[name], method, args.samples, rep, name == "new"))
-    med = {k: float(np.median(v)) for k, v in rows.items()}
-    print(f"{'tree':5s} {'method':6s} {'samples/cpu-s':>13s} {'min':>8s} {'max':>8s} {'cost/PATH':>9s}")
+                    marginal(trees[name], scenes[name], method, args.samples, rep, name == "new"))
+    med = {k: float(np.median([r[0] for r in v])) for k, v in rows.items()}
+    setup = {k: float(np.median([r[1] for r in v])) for k, v in rows.items()}
+    print("samples per CPU-second of the passes after the first (median, min, max over the "
+          "repeats); setup: CPU seconds of the first render's setup")
+    print(f"{'tree':5s} {'method':6s} {'samples/cpu-s':>13s} {'min':>8s} {'max':>8s} {'cost/PATH':>9s} "
+          f"{'setup s':>8s}")
     for (name, method), v in sorted(rows.items(), key=lambda kv: (kv[0][1], kv[0][0])):
         rel = med[(name, "PATH")] / med[(name, method)] if (name, "PATH") in med else float("nan")
-        print(f"{name:5s} {method:6s} {med[(name, method)]:13.0f} {min(v):8.0f} {max(v):8.0f} {rel:9.2f}")
+        sps = [r[0] for r in v]
+        print(f"{name:5s} {method:6s} {med[(name, method)]:13.0f} {min(sps):8.0f} {max(sps):8.0f} "
+              f"{rel:9.2f} {setup[(name, method)]:8.2f}")
     for method in methods:
         if ("base", method) in med:
             print(f"{method}: new / base per CPU-s {med[('new', method)] / med[('base', method)]:.2f}x")

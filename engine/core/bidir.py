@@ -182,13 +182,22 @@ def _diffuse_terms(rec, wo, wi, ng, ns, mode=bsdf.RADIANCE):
     n = len(rec)
     if nd == n:
         return _lambert_terms(rec[:, :3], wo, wi, ng, ns, mode)
-    f = np.zeros((n, 3))
-    pf = np.zeros(n)
-    pr = np.zeros(n)
-    if nd:
-        m = np.nonzero(diffuse)[0]
-        f[m], pf[m], pr[m] = _lambert_terms(*(np.take(a, m, axis=0) for a in
-                                              (rec[:, :3], wo, wi, ng, ns)), mode)
+    if 2 * nd >= n:
+        # mostly Lambert: evaluate every lane (cheaper than gathering the
+        # Lambert lanes) and clear the others
+        f, pf, pr = _lambert_terms(rec[:, :3], wo, wi, ng, ns, mode)
+        other = ~diffuse
+        f[other] = 0.0
+        pf[other] = 0.0
+        pr[other] = 0.0
+    else:
+        f = np.zeros((n, 3))
+        pf = np.zeros(n)
+        pr = np.zeros(n)
+        if nd:
+            m = np.nonzero(diffuse)[0]
+            f[m], pf[m], pr[m] = _lambert_terms(*(np.take(a, m, axis=0) for a in
+                                                  (rec[:, :3], wo, wi, ng, ns)), mode)
     m = np.nonzero(kind == bsdf.GLOSSY)[0]
     if len(m):
         t = lambda a: np.take(a, m, axis=0)          # noqa: E731
@@ -272,7 +281,11 @@ class BidirTracer:
         """Material records at the hits, with the textured colours."""
         rec = np.take(self.mat_rec, mid, axis=0)
         if self.ctx.textures:
-            rec[:, :3] = surface_color(self.ctx, mid, self.ctx.accel.uv(h, idx))
+            # only the textured hits need their UVs and a lookup
+            tx = np.nonzero(np.take(self.ctx.mat_texture, mid) >= 0)[0]
+            if len(tx):
+                mt = np.take(mid, tx)
+                rec[tx, :3] = surface_color(self.ctx, mt, self.ctx.accel.uv(h, np.take(idx, tx)))
         return rec
 
     # -- MIS helpers -----------------------------------------------------------
@@ -390,7 +403,7 @@ class BidirTracer:
             lane, beta, beta_ref, depth, dvcm, dvc, dvm, d, ps, ngs, prim = _pick(
                 sel, lane, beta, beta_ref, depth, dvcm, dvc, dvm, wi, p, ng, prim)
             o = accel.spawn(ps, ngs, d)
-        return verts
+        return verts.finish()
 
     def _scatter_update(self, dvcm, dvc, wo, wi, ng, ns, pdf, delta, dvm, rec):
         """MIS quantities after sampling wi at a vertex reached along -wo
@@ -672,14 +685,15 @@ class BidirTracer:
         ctx = self.ctx
         accel = ctx.accel
         mis = self._mis
-        V = verts.valid.shape[1]
+        V = verts.slot.shape[1]
         slots = np.arange(1, V + 1)
-        pair = verts.valid[lane] & (depth[:, None] + slots[None, :] <= max_vertices)
+        slot = np.take(verts.slot, lane, axis=0)
+        pair = (slot >= 0) & (depth[:, None] + slots[None, :] <= max_vertices)
         c, j = np.nonzero(pair)                     # camera vertex, light slot (i - 1)
         if not len(c):
             return
         L = np.take(lane, c)
-        flat = L * V + j                            # slot (L, j) of the (n, V, ...) arrays
+        flat = np.take(slot.reshape(-1), c * V + j)    # the light vertex's row
         g = verts.rows
         xl, ngl, nsl, wol = g("p", flat), g("ng", flat), g("ns", flat), g("wo", flat)
         t = lambda a, i=c: np.take(a, i, axis=0)     # noqa: E731
@@ -750,38 +764,60 @@ class BidirTracer:
 
 
 class _LightVertices:
-    """Structure of arrays of the non-delta light vertices, slot [path, depth - 1]."""
+    """The non-delta light vertices of a batch: flat rows in the order they
+    were stored (``store`` keeps references to each bounce's arrays and
+    concatenates them once, in ``finish``: no scatter into (paths, depth)
+    arrays), and ``slot`` (paths, V): the row of vertex (path, depth - 1),
+    -1 where there is none."""
 
     RECORD = 5                           # width of a material record (material_records)
+    FIELDS = ("p", "ng", "ns", "color", "wo", "beta", "dvcm", "dvc", "dvm", "prim")
+    _EMPTY = {"p": (3,), "ng": (3,), "ns": (3,), "color": (RECORD,), "wo": (3,), "beta": (3,)}
 
     def __init__(self, n, max_vertices):
         V = max(max_vertices, 1)
-        self.valid = np.zeros((n, V), bool)  # slots never written are invalid (np.empty below)
-        self.p = np.empty((n, V, 3))         # position
-        self.ng = np.empty((n, V, 3))        # geometric normal
-        self.ns = np.empty((n, V, 3))        # shading normal
-        self.color = np.empty((n, V, self.RECORD))   # material record (rgb, kind, alpha)
-        self.wo = np.empty((n, V, 3))        # towards the previous light vertex
-        self.beta = np.empty((n, V, 3))      # flux arriving at the vertex
-        self.dvcm = np.empty((n, V))         # MIS quantities at arrival
-        self.dvc = np.empty((n, V))
-        self.dvm = np.empty((n, V))
-        self.prim = np.empty((n, V), np.int64)
+        self.slot = np.full((n, V), -1, np.int64)
+        self.count = 0
+        self._parts = {f: [] for f in self.FIELDS}
+
+    @property
+    def valid(self):
+        return self.slot >= 0
 
     def store(self, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim, dvm):
-        flat = lane * self.valid.shape[1] + (depth - 1)      # slot (lane, depth - 1)
-        self.valid.reshape(-1)[flat] = True
-        for name, value in (("p", p), ("ng", ng), ("ns", ns), ("color", color), ("wo", wo),
-                            ("beta", beta), ("dvcm", dvcm), ("dvc", dvc), ("prim", prim),
-                            ("dvm", dvm)):
-            a = getattr(self, name)
-            a.reshape((-1,) + a.shape[2:])[flat] = value
+        """Vertices of one bounce: position, geometric and shading normal,
+        material record, direction towards the previous light vertex, flux
+        arriving, MIS quantities at arrival, triangle."""
+        k = len(lane)
+        self.slot.reshape(-1)[lane * self.slot.shape[1] + (depth - 1)] = self.count + np.arange(k)
+        self.count += k
+        for name, value in zip(self.FIELDS, (p, ng, ns, color, wo, beta, dvcm, dvc, dvm, prim)):
+            self._parts[name].append(value)
+
+    def finish(self):
+        for name in self.FIELDS:
+            parts = self._parts[name]
+            if parts:
+                setattr(self, name, parts[0] if len(parts) == 1 else np.concatenate(parts))
+            else:
+                setattr(self, name, np.zeros((0,) + self._EMPTY.get(name, ()),
+                                             np.int64 if name == "prim" else np.float64))
+        del self._parts
+        return self
+
+    @classmethod
+    def view(cls, slot, arrays):
+        """Vertices given as flat arrays (``arrays[name]``) and a slot table."""
+        v = cls.__new__(cls)
+        v.slot = slot
+        v.count = len(arrays["p"])
+        for name in cls.FIELDS:
+            setattr(v, name, arrays[name])
+        return v
 
     def rows(self, name, flat):
-        """Field ``name`` at the flat slots ``lane * V + j`` (a ``take``, not a
-        two-index gather)."""
-        a = getattr(self, name)
-        return np.take(a.reshape((-1,) + a.shape[2:]), flat, axis=0)
+        """Field ``name`` of the rows ``flat`` (a ``take``)."""
+        return np.take(getattr(self, name), flat, axis=0)
 
 
 class _Accum:

@@ -81,6 +81,18 @@ def connection_f(kind, color, alpha, wo, wi, ng, ns, mode=bsdf.IMPORTANCE):
     return f, None, None
 
 
+def hit_colors(ctx, mid, h, idx):
+    """BSDF colours at the hits ``idx`` of ``h`` (materials ``mid``): the
+    material constants, with ``texture.surface_color`` (UVs and a lookup)
+    on the textured hits only."""
+    color = np.take(ctx.mat_color, mid, axis=0)
+    if ctx.textures:
+        tx = np.nonzero(np.take(ctx.mat_texture, mid) >= 0)[0]
+        if len(tx):
+            color[tx] = surface_color(ctx, np.take(mid, tx), ctx.accel.uv(h, np.take(idx, tx)))
+    return color
+
+
 def max3(a):
     """Row maxima of an (n, 3) array.  ``a.max(axis=1)`` reduces each short
     row on its own (about 60x slower for n = 10^4 on numpy 1.26); two
@@ -198,7 +210,6 @@ class LightTracer:
         npix = cam.num_pixels
         max_vertices = ctx.settings.max_bounces + 1
         non_delta = self._non_delta
-        textured = bool(ctx.textures)
         splat_pix, splat_val = [], []                # splats of all bounces, binned at the end
 
         # 1.-2. Emission: direction, then a point on the plane region.
@@ -232,7 +243,7 @@ class LightTracer:
             p, ng, ns, mid = accel.surface(h, idx)
             prim = np.take(h.prim, idx)
             kind = np.take(ctx.mat_kind, mid)
-            color = surface_color(ctx, mid, accel.uv(h, idx) if textured else None)
+            color = hit_colors(ctx, mid, h, idx)
             alpha = np.take(ctx.mat_alpha, mid)
             wo = np.negative(d, out=d)               # towards the light (d is not used again)
 

@@ -77,11 +77,12 @@ class _Photons:
         self.count = 0
 
     def add(self, verts: _LightVertices, lanes: np.ndarray):
-        lane, j = np.nonzero(verts.valid)
+        lane, j = np.nonzero(verts.valid)                 # (lane, depth) order
+        rows = verts.slot[lane, j]
         self.slot[lanes[lane], j] = self.count + np.arange(len(lane))
         self.count += len(lane)
         for f in self.FIELDS:
-            self.parts[f].append(getattr(verts, f)[lane, j])
+            self.parts[f].append(verts.rows(f, rows))
         self.depth_parts.append(j + 1)
 
     def finish(self, radius):
@@ -92,22 +93,12 @@ class _Photons:
         self.grid = HashGrid(self.p if self.count else np.zeros((0, 3)), radius)
 
     def lane_view(self, lanes) -> _LightVertices:
-        """BIDIR's per-lane slot arrays for the camera batch ``lanes``."""
-        idx = self.slot[lanes]
-        V = idx.shape[1]
-        v = _LightVertices.__new__(_LightVertices)
-        v.valid = idx >= 0
-        k = np.where(v.valid, idx, 0)
-        for f in self.FIELDS:
-            a = getattr(self, f)
-            if a is None:
-                width = {"p": 3, "ng": 3, "ns": 3, "wo": 3, "beta": 3,
-                         "color": _LightVertices.RECORD}.get(f)
-                shape = (len(lanes), V) + ((width,) if width else ())
-                setattr(v, f, np.zeros(shape, np.int64 if f == "prim" else float))
-            else:
-                setattr(v, f, a[k])
-        return v
+        """BIDIR's light vertices for the camera batch ``lanes``: the pass's
+        flat arrays themselves, with the lanes' rows of the slot table."""
+        empty = _LightVertices(0, self.slot.shape[1]).finish()
+        arrays = {f: getattr(self, f) if getattr(self, f) is not None else getattr(empty, f)
+                  for f in self.FIELDS}
+        return _LightVertices.view(np.take(self.slot, lanes, axis=0), arrays)
 
 
 class _Pass:
@@ -220,30 +211,36 @@ class VcmTracer(BidirTracer):
         r = self.pass_r
         norm = 1.0 / (self.kernel_area_scale * np.pi * r * r * float(self.ctx.camera.num_pixels))
         for c, j in ph.grid.pairs(p, MAX_PAIRS):
-            ok = depth[c] + ph.depth[j] - 1 <= max_vertices
+            ok = np.take(depth, c) + np.take(ph.depth, j) - 1 <= max_vertices
             if not ok.all():
                 c, j = c[ok], j[ok]
             if not len(c):
                 continue
-            wi = ph.wo[j]                                   # the photon came from wi
+            wi = np.take(ph.wo, j, axis=0)                  # the photon came from wi
+            woc, ngc, nsc = (np.take(a, c, axis=0) for a in (wo, ng, ns))
             # The camera vertex's BSDF (diffuse or glossy, from its material
             # record): f |wi.ns|, the pdf of wi given wo and of wo given wi.
-            fcos, pdf_dir, pdf_rev = _diffuse_terms(color[c], wo[c], wi, ng[c], ns[c])
-            _, nsf = bsdf.facing(wo[c], ng[c], ns[c])
+            fcos, pdf_dir, pdf_rev = _diffuse_terms(np.take(color, c, axis=0), woc, wi, ngc, nsc)
+            _, nsf = bsdf.facing(woc, ngc, nsc)
             cos_i = dot3(wi, nsf)
             keep = np.nonzero((max3(fcos) > 0) & (cos_i > 1e-12))[0]
             if not len(keep):
                 continue
-            c, j, pdf_dir, pdf_rev = c[keep], j[keep], pdf_dir[keep], pdf_rev[keep]
-            f = fcos[keep] / cos_i[keep][:, None]            # the BSDF without the cosine
+            c, j = np.take(c, keep), np.take(j, keep)
+            pdf_dir, pdf_rev = np.take(pdf_dir, keep), np.take(pdf_rev, keep)
+            f = np.take(fcos, keep, axis=0)
+            f /= np.take(cos_i, keep)[:, None]              # the BSDF without the cosine
             if self.merge_weighted:
-                w_light = ph.dvcm[j] * self.vc_weight + ph.dvm[j] * mis(pdf_dir)
-                w_cam = dvcm[c] * self.vc_weight + dvm[c] * mis(pdf_rev)
+                w_light = np.take(ph.dvcm, j) * self.vc_weight + np.take(ph.dvm, j) * mis(pdf_dir)
+                w_cam = np.take(dvcm, c) * self.vc_weight + np.take(dvm, c) * mis(pdf_rev)
                 weight = 1.0 / (w_light + 1.0 + w_cam)
             else:                                           # wrong variant (tests only)
                 weight = np.ones(len(c))
-            value = beta[c] * f * ph.beta[j] * (weight * norm)[:, None]
-            acc.merge(lane[c], value)
+            value = np.take(beta, c, axis=0)
+            value *= f
+            value *= np.take(ph.beta, j, axis=0)
+            value *= (weight * norm)[:, None]
+            acc.merge(np.take(lane, c), value)
 
     def summary(self) -> dict:
         out = super().summary()
