@@ -432,11 +432,16 @@ class BidirTracer:
         accel, cam = ctx.accel, ctx.camera
         mis = self._mis
         pix, inside, cos_c, dist, wc = cam.project(p)
-        f, _, rev_all = _diffuse_terms(color, wo, wc, ng, ns, bsdf.IMPORTANCE)
-        live = inside & (max3(f) > 0) & (cos_c > 0)
-        if not live.any():
+        # the BSDF only where x is in the image, in front of the camera
+        front = np.nonzero(inside & (cos_c > 0))[0]
+        if not len(front):
             return
-        sel = np.nonzero(live)[0]
+        f, _, rev_all = _diffuse_terms(*_pick(front, color, wo, wc, ng, ns), bsdf.IMPORTANCE)
+        live = np.nonzero(max3(f) > 0)[0]
+        if not len(live):
+            return
+        f, rev_all = np.take(f, live, axis=0), np.take(rev_all, live)
+        sel = np.take(front, live)
         ps, ngs, wcs, ds, prs = _pick(sel, p, ng, wc, dist, prim)
         origin = accel.spawn(ps, ngs, wcs)
         tmax = cam.connection_tmax(origin, ds)
@@ -450,12 +455,12 @@ class BidirTracer:
         # orthographic 1/A_pix).
         importance = cam.importance(dd, cc)
         cam_pdf_a = np.abs(dot3(ngs, wcs)) * importance
-        rev = np.take(rev_all, sel)                           # pdf of wo given the camera direction
+        rev = np.take(rev_all, vis)                           # pdf of wo given the camera direction
         w_light = mis(cam_pdf_a / N) * (self.vm_weight + np.take(dvcm, sel) + np.take(dvc, sel) * mis(rev))
         weight = 1.0 / (1.0 + w_light)
         scale = weight * importance
         contrib = np.take(beta, sel, axis=0)
-        contrib *= np.take(f, sel, axis=0)
+        contrib *= np.take(f, vis, axis=0)
         contrib *= scale[:, None]
         acc.splat(np.take(pix, sel), contrib, np.take(depth, sel), np.take(lane, sel))
 

@@ -247,32 +247,34 @@ class LightTracer:
             alpha = np.take(ctx.mat_alpha, mid)
             wo = np.negative(d, out=d)               # towards the light (d is not used again)
 
-            # 3. Connect non-delta (diffuse, glossy) vertices to the camera.
+            # 3. Connect non-delta (diffuse, glossy) vertices to the camera:
+            # project first, so the BSDF is evaluated only where the point is
+            # in the image and in front of the camera.
             m = np.nonzero(np.take(non_delta, mid))[0]
             if len(m):
-                every = len(m) == len(lane)
-                pm = p if every else np.take(p, m, axis=0)
+                pm = p if len(m) == len(lane) else np.take(p, m, axis=0)
                 pix, inside, cos_c, dist, wc = cam.project(pm)
-                if every:
-                    f, _, _ = self.bsdf_eval(kind, color, alpha, wo, wc, ng, ns, bsdf.IMPORTANCE)
-                else:
-                    f, _, _ = self.bsdf_eval(np.take(kind, m), np.take(color, m, axis=0),
-                                             np.take(alpha, m), np.take(wo, m, axis=0), wc,
-                                             np.take(ng, m, axis=0), np.take(ns, m, axis=0),
-                                             bsdf.IMPORTANCE)
-                live = np.nonzero(inside & (max3(f) > 0) & (cos_c > 0))[0]
+                front = np.nonzero(inside & (cos_c > 0))[0]
+                mf = np.take(m, front)
+                t = lambda a: np.take(a, mf, axis=0)          # noqa: E731
+                wcf = np.take(wc, front, axis=0)
+                f, _, _ = self.bsdf_eval(t(kind), t(color), t(alpha), t(wo), wcf, t(ng), t(ns),
+                                         bsdf.IMPORTANCE)
+                live = np.nonzero(max3(f) > 0)[0]
                 if len(live):
-                    mm = np.take(m, live)
-                    wcl = np.take(wc, live, axis=0)
-                    origin = accel.spawn(np.take(pm, live, axis=0), np.take(ng, mm, axis=0), wcl)
-                    tmax = cam.connection_tmax(origin, np.take(dist, live))
+                    mm = np.take(mf, live)
+                    wcl = np.take(wcf, live, axis=0)
+                    lv = np.take(front, live)                    # into the projected arrays
+                    origin = accel.spawn(np.take(pm, lv, axis=0), np.take(ng, mm, axis=0), wcl)
+                    tmax = cam.connection_tmax(origin, np.take(dist, lv))
                     vis = np.nonzero(~accel.occluded(origin, wcl, tmax, np.take(prim, mm)))[0]
                     if len(vis):
-                        lv = np.take(live, vis)
+                        fl = np.take(live, vis)                  # into f
+                        lv = np.take(lv, vis)
                         sel = np.take(mm, vis)
                         scale = cam.importance(np.take(dist, lv), np.take(cos_c, lv))
                         contrib = np.take(beta, sel, axis=0)
-                        contrib *= np.take(f, lv, axis=0)
+                        contrib *= np.take(f, fl, axis=0)
                         contrib *= scale[:, None]
                         spix = np.take(pix, lv)
                         fin = finite_rows(contrib)
