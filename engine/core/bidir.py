@@ -572,25 +572,37 @@ class BidirTracer:
             self._nee_suns(acc, u_nee, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim)
             P0, Q0 = self._light_probs(0)
             p_nee = np.where(self._nee_choice(u_nee) == 0, P0 * p_nee, 0.0)   # the world's share
-        f, p_dir, p_rev = _diffuse_terms(color, wo, wl, ng, ns)     # camera samples wl; wo given wl
-        live = np.nonzero((p_nee > 0) & (max3(f) > 0))[0]
+        # the BSDF only where the world was chosen (p_nee > 0)
+        cand = np.nonzero(p_nee > 0)[0]
+        if not len(cand):
+            return
+        pc, ngc, wlc, colc, woc, nsc = _pick(cand, p, ng, wl, color, wo, ns)
+        f, p_dir, p_rev = _diffuse_terms(colc, woc, wlc, ngc, nsc)     # camera samples wl; wo given wl
+        live = np.nonzero(max3(f) > 0)[0]
         if not len(live):
             return
-        origin = accel.spawn(p[live], ng[live], wl[live])
-        vis = ~accel.occluded(origin, wl[live], np.full(len(live), np.inf), prim[live])
-        sel = live[vis]
-        if not len(sel):
+        wll = np.take(wlc, live, axis=0)
+        ngl = np.take(ngc, live, axis=0)
+        cl = np.take(cand, live)
+        origin = accel.spawn(np.take(pc, live, axis=0), ngl, wll)
+        vis = np.nonzero(~accel.occluded(origin, wll, np.full(len(live), np.inf), np.take(prim, cl)))[0]
+        if not len(vis):
             return
-        wv, pn = wl[sel], p_nee[sel]
-        p_dir, p_rev = p_dir[sel], p_rev[sel]
-        cos_x = np.abs(dot3(ng[sel], wv)) if self.cos_x_in_weights else 1.0
+        fv = np.take(live, vis)                               # into f, p_dir, p_rev
+        sel = np.take(cl, vis)                                # into the vertex arrays
+        wv, pn = np.take(wll, vis, axis=0), np.take(p_nee, sel)
+        p_dir, p_rev = np.take(p_dir, fv), np.take(p_rev, fv)
+        cos_x = np.abs(dot3(np.take(ngl, vis, axis=0), wv)) if self.cos_x_in_weights else 1.0
         w_light = mis(p_dir / pn)
         Q0 = self._light_probs(0)[1]
-        w_cam = (mis(Q0 * self._emission_pdf(wv, p[sel]) * cos_x / pn)
-                 * (self.vm_weight + dvcm[sel] + dvc[sel] * mis(p_rev)))
+        w_cam = (mis(Q0 * self._emission_pdf(wv, np.take(p, sel, axis=0)) * cos_x / pn)
+                 * (self.vm_weight + np.take(dvcm, sel) + np.take(dvc, sel) * mis(p_rev)))
         weight = 1.0 / (w_light + 1.0 + w_cam)
-        contrib = beta[sel] * f[sel] * env.eval(wv) * (weight / pn)[:, None]
-        acc.camera(lane[sel], contrib, 1, depth[sel] + 1)
+        contrib = np.take(beta, sel, axis=0)
+        contrib *= np.take(f, fv, axis=0)
+        contrib *= env.eval(wv)
+        contrib *= (weight / pn)[:, None]
+        acc.camera(np.take(lane, sel), contrib, 1, np.take(depth, sel) + 1)
 
     # -- Sun lamps (lights.py) ------------------------------------------------------
     def _light_probs(self, j):
