@@ -177,3 +177,77 @@ def test_workers_receive_textures_uvs_and_suns(method):
     assert np.array_equal(a.image, b.image)
     no_sun = render(dataclasses.replace(sc, suns=[]), s, processes=False)
     assert not np.array_equal(a.image, no_sun.image)
+
+
+def _accels_alive():
+    """ids of the Accel instances alive in this process (the parent's BVHs)."""
+    import gc
+    from engine.core.accel import Accel
+    return {id(o) for o in gc.get_objects() if isinstance(o, Accel)}
+
+
+# Stats that differ between the two modes by nature (clock, mode, per-worker setup).
+_MODE_STATS = {"wall_seconds", "setup_seconds", "samples_per_second", "rays_per_second",
+               "embree_share", "worker_cpu_seconds", "worker_mode", "worker_setup",
+               "worker_start_seconds", "worker_bvh_seconds", "worker_memory_mb"}
+
+
+@pytest.mark.parametrize("method", ["PATH", "LIGHT", "BIDIR"])
+def test_parent_builds_no_bvh_on_processes(method):
+    """On processes the parent builds no Accel (no Embree scene, no second setup):
+    the Accel instances alive in the parent are counted from the render's own
+    progress callback, while the passes run.  The image, the statistics (the
+    tracer's, from worker 0) and the warnings (the context's: a degenerate
+    triangle here, also from worker 0) are the threads' exactly.  The count
+    can fail: the thread render, which traces in the parent, shows its BVH."""
+    cam = look_at((3.0, -4.0, 2.5), (0, 0, 0.4), width=16, height=12)
+    parts = [(*quad((0, 0, 0), 6.0), 0), (*box((-0.6, -0.6, 0.0), (0.6, 0.6, 1.0)), 1),
+             (*quad((2, 2, 0), 0.0), 0)]                     # two degenerate triangles
+    env = EnvironmentData(color=np.array([0.9, 0.8, 1.0]), strength=1.5)
+    sc = assemble(parts, cam, env, materials((DIFFUSE, (0.7, 0.7, 0.7)),
+                                             (MIRROR, (0.9, 0.8, 0.7))))
+    s = RenderSettings(method=method, samples=2, threads=2, seed=11, max_bounces=4)
+    out = {}
+    for processes in (True, False):
+        before = _accels_alive()
+        seen = []
+
+        def progress(frac, line):
+            if not seen:
+                seen.append(len(_accels_alive() - before))
+
+        r = render(sc, s, processes=processes, progress=progress)
+        assert r.stats["worker_mode"] == ("processes" if processes else "threads")
+        out[processes] = (r, seen[0])
+    (rp, built_p), (rt, built_t) = out[True], out[False]
+    assert built_p == 0, "a processes render built an Accel in the parent"
+    assert built_t >= 1                     # the check sees a parent BVH when there is one
+    assert np.array_equal(rp.image, rt.image)
+    assert any("degenerate" in w for w in rp.warnings)
+    assert rp.warnings == rt.warnings
+    sp = {k: v for k, v in rp.stats.items() if k not in _MODE_STATS}
+    stt = {k: v for k, v in rt.stats.items() if k not in _MODE_STATS}
+    assert sp == stt
+    if method != "PATH":
+        assert sp["light_paths"] == 2 * 16 * 12
+
+
+def test_cancel_while_workers_set_up():
+    """Esc before the first pass (the workers building the BVH or the render's
+    context) returns a cancelled, empty result at once; nothing leaks, and the
+    next render on processes works and is the threads' image."""
+    before = len(W.CREATED)
+    sc = _scene()
+    s = RenderSettings(samples=4, threads=2, seed=2)
+    W.shutdown()
+    r = render(sc, s, cancel=lambda: True, processes=True)      # while the workers start
+    assert r.cancelled and r.passes == 0
+    assert W._POOL is None and _shm_blocks(before) == set()    # closed: rebuilt next time
+    render(sc, s, processes=True)
+    r = render(sc, s, cancel=lambda: True, processes=True)      # on a live pool
+    assert r.cancelled and r.passes == 0
+    assert _shm_blocks(before) == set(W._POOL.blocks_held())
+    assert not _zombies()
+    a = render(sc, s, processes=True)
+    assert a.stats["worker_mode"] == "processes" and not a.cancelled
+    assert np.array_equal(a.image, render(sc, s, processes=False).image)

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .camera import Camera
 from .context import Cancelled, RenderContext
 from .film import Film
 from .path_tracer import trace_camera_paths
@@ -37,6 +38,19 @@ class RenderResult:
     stats: dict = field(default_factory=dict)
     warnings: list = field(default_factory=list)
     strategies: dict = field(default_factory=dict)    # BIDIR per-strategy images, if asked
+
+
+def batch_size(npix: int, batch_pixels: int = BATCH_PIXELS) -> int:
+    """Pixels per batch: a function of the image size only (determinism)."""
+    return min(batch_pixels, max(MIN_BATCH_PIXELS, -(-npix // MIN_BATCHES)))
+
+
+def _cancelled_result(scene, setup_seconds):
+    cam = scene.camera
+    return RenderResult(image=np.zeros((cam.height, cam.width, 3), np.float32), passes=0,
+                        cancelled=True, stats={"setup_seconds": setup_seconds,
+                                               "nonfinite_pixels": 0, "nonfinite_samples": 0,
+                                               "nonfinite_splats": 0})
 
 
 def _run_batch(ctx, tracer, pass_index, batch, pixels):
@@ -80,18 +94,34 @@ def make_tracer(ctx):
 
 
 def _decode(encoded, arrays):
-    """Rebuild a worker's batch result with this process's classes."""
+    """Rebuild a worker's batch result with this process's classes: ``encoded`` is
+    (class name, small fields, [(field, index into arrays)]); arrays[0] is the
+    camera radiance (workers.encode_result)."""
     radiance = arrays[0]
     if encoded is None:
         return radiance, None
-    kind, d = encoded
-    if len(arrays) > 1:
-        d["image"] = arrays[1]
+    kind, small, named = encoded
+    d = dict(small)
+    for name, i in named:
+        d[name] = arrays[i]
     if kind == "LightBatch":
         from .light_tracer import LightBatch
         return radiance, LightBatch(**d)
     from .bidir import BidirBatch
     return radiance, BidirBatch(**d)
+
+
+def record_remote(tracer, kind, small):
+    """Feed one job's small fields to ``tracer.record``: on processes worker 0's
+    tracer keeps the render's totals, fed in job order (the arrays stay out)."""
+    from dataclasses import fields
+    if kind == "LightBatch":
+        from .light_tracer import LightBatch as cls
+    else:
+        from .bidir import BidirBatch as cls
+    d = {f.name: None for f in fields(cls)}
+    d.update(small)
+    tracer.record(cls(**d))
 
 
 def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=None,
@@ -119,36 +149,7 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
     variable PLANELIGHT_WORKERS is ``threads``.  ``executable``: the Python to
     start workers with (tests: a missing one forces the thread fallback)."""
     t_start = clock()
-    try:
-        ctx = (make_context or RenderContext)(scene, settings, cancel, accel=accel)
-        ctx.sampler = sampler if sampler is not None else make_sampler(ctx.settings.sampler,
-                                                                       ctx.settings.seed)
-        if make_light_tracer is not None and ctx.settings.method == "LIGHT":
-            tracer = make_light_tracer(ctx)
-        else:
-            tracer = make_tracer(ctx)
-        ctx.check_cancel()
-        if prepare is not None:
-            prepare(ctx, tracer)
-    except Cancelled:
-        cam = scene.camera
-        return RenderResult(image=np.zeros((cam.height, cam.width, 3), np.float32), passes=0,
-                            cancelled=True, stats={"setup_seconds": clock() - t_start,
-                                                   "nonfinite_pixels": 0, "nonfinite_samples": 0,
-                                                   "nonfinite_splats": 0})
-    s = ctx.settings
-    cam = ctx.camera
-    film = Film(cam.width, cam.height)
-    npix = cam.num_pixels
-    strategy_film = None
-    if s.method in ("BIDIR", "VCM") and s.bidir_strategy_images:
-        from .bidir import StrategyFilm
-        strategy_film = StrategyFilm(npix)
-    # The split depends on the image only, never on the thread count (determinism).
-    size = min(batch_pixels, max(MIN_BATCH_PIXELS, -(-npix // MIN_BATCHES)))
-    starts = list(range(0, npix, size))
-    total_batches = s.samples * len(starts)
-    per_pass = len(starts)
+    s = settings.validated()
     workers = s.worker_count()
     warnings = []
     if processes is None:
@@ -156,15 +157,49 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
                      and make_context is None and make_light_tracer is None
                      and s.method != "VCM"
                      and os.environ.get("PLANELIGHT_WORKERS", "").lower() != "threads")
-    pool = None
-    if processes:
-        from . import workers as W
-        try:
-            pool = W.get_pool(scene, workers, executable=executable)
-        except Exception as err:           # WorkerStartError, or anything unforeseen: threads
-            if W.note_fallback(executable):
-                warnings.append(f"Render worker processes could not start ({err}); "
-                                f"rendering on {workers} threads instead (slower).")
+    ctx = tracer = pool = None
+    try:
+        if processes:
+            # The workers build the BVH, the world's tables and the tracers; this
+            # process keeps only what assembling their results needs (camera,
+            # film, sampler kind): no second BVH, no second setup.
+            cam = Camera(scene.camera)
+            kind = make_sampler(s.sampler, s.seed).kind
+            from . import workers as W
+            try:
+                pool = W.get_pool(scene, workers, executable=executable, cancel=cancel)
+            except Cancelled:
+                raise
+            except Exception as err:       # WorkerStartError, or anything unforeseen: threads
+                if W.note_fallback(executable):
+                    warnings.append(f"Render worker processes could not start ({err}); "
+                                    f"rendering on {workers} threads instead (slower).")
+        if pool is None:
+            ctx = (make_context or RenderContext)(scene, settings, cancel, accel=accel)
+            ctx.sampler = sampler if sampler is not None else make_sampler(ctx.settings.sampler,
+                                                                           ctx.settings.seed)
+            if make_light_tracer is not None and ctx.settings.method == "LIGHT":
+                tracer = make_light_tracer(ctx)
+            else:
+                tracer = make_tracer(ctx)
+            ctx.check_cancel()
+            if prepare is not None:
+                prepare(ctx, tracer)
+            s, cam, kind = ctx.settings, ctx.camera, getattr(ctx.sampler, "kind",
+                                                              type(ctx.sampler).__name__)
+    except Cancelled:
+        return _cancelled_result(scene, clock() - t_start)
+    film = Film(cam.width, cam.height)
+    npix = cam.num_pixels
+    strategy_film = None
+    if s.method in ("BIDIR", "VCM") and s.bidir_strategy_images:
+        from .bidir import StrategyFilm
+        strategy_film = StrategyFilm(npix)
+    # The split depends on the image only, never on the thread count (determinism).
+    size = batch_size(npix, batch_pixels)
+    starts = list(range(0, npix, size))
+    total_batches = s.samples * len(starts)
+    per_pass = len(starts)
     st = {"done": 0, "passes": 0, "busy": 0.0, "cancelled": False, "timed_out": False,
           "rays": 0, "embree": 0.0, "cpu": 0.0, "t_render": clock()}
 
@@ -188,14 +223,16 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         film.add_camera(pix, radiance)
         if light is not None:
             film.add_light(light.image, light.paths, getattr(light, "nonfinite", 0))
-            tracer.record(light)
+            if tracer is not None:      # on processes, worker 0 keeps the tracer's totals
+                tracer.record(light)
         if strategy_film is not None:
             strategy_film.add(pix, light)
         st["done"] += 1
         done = st["done"]
         if cancel is not None and not st["cancelled"] and cancel():
             st["cancelled"] = True
-            ctx._cancel = lambda: True
+            if ctx is not None:
+                ctx._cancel = lambda: True
         # The first pass always completes, so every pixel has a sample.
         if not st["cancelled"] and done >= per_pass and out_of_time():
             st["timed_out"] = True
@@ -232,10 +269,12 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
             return cancel is not None and cancel()
 
         try:
-            if pool.run(scene, s, ctx.sampler.kind, jobs, slot, consume_remote,
+            if pool.run(scene, s, kind, jobs, slot, consume_remote,
                         polled_cancel, on_cancel,
                         on_ready=lambda: st.__setitem__("t_render", clock())):
                 st["cancelled"] = True
+        except Cancelled:               # Esc while the workers set the render up
+            return _cancelled_result(scene, clock() - t_start)
         finally:
             st["cpu"] = getattr(pool, "last_cpu", st["cpu"])
             if pool is not W._POOL:
@@ -277,7 +316,7 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
     busy = st["busy"]
     stats = {
         "method": s.method,
-        "sampler": getattr(ctx.sampler, "kind", type(ctx.sampler).__name__),
+        "sampler": kind,
         "passes": st["passes"],
         "samples_per_pixel": samples_done / npix,
         "wall_seconds": wall,
@@ -293,7 +332,8 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         "nonfinite_pixels": film.nonfinite,
         "nonfinite_samples": film.nonfinite_samples,     # dropped camera samples
         "nonfinite_splats": film.nonfinite_splats,       # dropped light splats
-        "textures": len(ctx.textures),
+        "textures": len(ctx.textures) if ctx is not None else len(getattr(scene, "textures", [])
+                                                                   or []),
         "texture_bytes": int(sum(t.nbytes for t in getattr(scene, "textures", []) or [])),
     }
     if pool is not None and pool.setup:
@@ -302,13 +342,18 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         stats["worker_start_seconds"] = max(w["start"] for w in ws)
         stats["worker_bvh_seconds"] = max(w["bvh"] for w in ws)
         stats["worker_memory_mb"] = max(w["rss"] for w in ws) / 2**20
-    warnings = list(ctx.warnings) + warnings + film.warnings()
+    report = pool.last_report if pool is not None else {}
+    ctx_warnings = ctx.warnings if ctx is not None else report.get("context_warnings", [])
+    warnings = list(ctx_warnings) + warnings + film.warnings()      # processes: worker 0's
     if film.overflowed:
         warnings.append("Some pixels exceed the float32 range and were clipped to 3.4e38; "
                         "check the world strength and the environment image.")
     if tracer is not None:
         stats.update(tracer.summary())
         warnings += tracer.warnings()
+    elif report.get("tracer_summary") is not None:     # worker 0's tracer, fed every record
+        stats.update(report["tracer_summary"])
+        warnings += report["tracer_warnings"]
     strategies = strategy_film.images(cam.width, cam.height) if strategy_film is not None else {}
     return RenderResult(image=image, passes=st["passes"], cancelled=st["cancelled"], stats=stats,
                         warnings=warnings, strategies=strategies)

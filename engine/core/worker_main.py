@@ -114,7 +114,11 @@ def _main(conn, engine_dir, control_name, workers):
             ctx = context.RenderContext(scene, settings, cancel, accel=accel)
             ctx.sampler = sampler_mod.make_sampler(sampler_kind, ctx.settings.seed)
             tracer = renderer.make_tracer(ctx)
-            conn.send(("ready", None))
+            # the parent builds no context of its own: worker 0's warnings are the render's
+            conn.send(("ready", {"warnings": list(ctx.warnings)}))
+        except context.Cancelled:
+            conn.send(("cancelled",))
+            ctx = None
         except Exception:
             conn.send(("error", traceback.format_exc()))
             ctx = None
@@ -127,7 +131,9 @@ def _main(conn, engine_dir, control_name, workers):
                 break
             if ctx is None:
                 continue
-            (pass_index, batch, start, stop), s = m[1], m[2]
+            (pass_index, batch, start, stop), s, recs = m[1], m[2], m[3]
+            for kind, small in recs or ():      # worker 0: earlier jobs' statistics, in job order
+                renderer.record_remote(tracer, kind, small)
             r0, e0, c0 = accel.rays, accel.embree_seconds, time.process_time()
             try:
                 (radiance, light), dt = renderer._run_batch(ctx, tracer, pass_index, batch,
@@ -138,10 +144,7 @@ def _main(conn, engine_dir, control_name, workers):
             except Exception:
                 conn.send(("error", traceback.format_exc()))
                 continue
-            enc = W.encode_result(light)
-            big = [radiance]
-            if enc is not None and isinstance(enc[1].get("image"), np.ndarray):
-                big.append(enc[1].pop("image"))
+            enc, big = W.encode_result(light, radiance)
             if W.packed_size(big) <= slots[s].size:
                 lay = W.pack_arrays(big, slots[s].buf)
             else:                       # too large for the slot: through the pipe
@@ -153,7 +156,13 @@ def _main(conn, engine_dir, control_name, workers):
         for b in slots:
             b.close()
         if m[0] == "end":
-            conn.send(("ended", time.process_time() - c_render))
+            report = None
+            if m[1] is not None and ctx is not None:     # worker 0: the tracer's statistics
+                for kind, small in m[1]:
+                    renderer.record_remote(tracer, kind, small)
+                report = {"tracer_summary": tracer.summary() if tracer is not None else None,
+                          "tracer_warnings": tracer.warnings() if tracer is not None else []}
+            conn.send(("ended", time.process_time() - c_render, report))
         if m[0] == "quit":
             break
     control.close()

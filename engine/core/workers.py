@@ -97,13 +97,29 @@ def packed_size(arrays) -> int:
     return sum((np.asarray(a).nbytes + 63) // 64 * 64 for a in arrays) + 64
 
 
-def encode_result(obj):
-    """A batch result as (kind, dict) the other process can rebuild with its own classes."""
+def encode_result(obj, radiance):
+    """A batch result split for the other process: ((kind, small fields, [(field,
+    index)]), arrays), arrays[0] = ``radiance``.  The arrays go into a shared
+    slot, each once (a field that is the radiance itself points at index 0);
+    the small fields go through the pipe, and the parent forwards them to
+    worker 0's tracer (its statistics)."""
+    arrays = [radiance]
     if obj is None:
-        return None
-    if is_dataclass(obj):
-        return type(obj).__name__, {f.name: getattr(obj, f.name) for f in fields(obj)}
-    raise TypeError(f"cannot send a {type(obj).__name__} between processes")
+        return None, arrays
+    if not is_dataclass(obj):
+        raise TypeError(f"cannot send a {type(obj).__name__} between processes")
+    small, named = {}, []
+    for f in fields(obj):
+        v = getattr(obj, f.name)
+        if isinstance(v, np.ndarray):
+            if v is radiance:
+                named.append((f.name, 0))
+            else:
+                named.append((f.name, len(arrays)))
+                arrays.append(v)
+        else:
+            small[f.name] = v
+    return (type(obj).__name__, small, named), arrays
 
 
 CREATED = []             # names of every block this process made (tests check they are gone)
@@ -123,25 +139,30 @@ def _shm():
 
 
 class WorkerPool:
-    def __init__(self, scene, count: int, executable=None):
+    def __init__(self, scene, count: int, executable=None, cancel=None):
         self.count = int(count)
         self.key = None
         self.procs, self.conns = [], []
         self.setup = []                 # per worker: start / geometry / bvh seconds, memory
         self.closed = False
+        self.last_cpu = 0.0             # the workers' CPU seconds in the last render
+        self.last_report = {}           # worker 0's context warnings and tracer statistics
         self._lock = threading.Lock()   # one render at a time uses the pool
         shm = _shm()
         self.control = shm.SharedMemory(create=True, size=64)
         self.control.buf[0] = 0
         try:
-            self._start(executable)
-            self.load(scene)
+            self._start(executable, cancel)
+            self.load(scene, cancel)
         except BaseException:
-            self.close()
+            self.close(wait=False)
             raise
 
-    def load(self, scene):
-        """Hand the geometry to every worker once (each builds its own Embree scene)."""
+    def load(self, scene, cancel=None):
+        """Hand the geometry to every worker once (each builds its own Embree scene).
+
+        ``cancel()`` is polled while they build; if it turns true, Cancelled is
+        raised and the pool must be closed (its workers are mid-build)."""
         key = geometry_key(scene)
         if key == self.key:
             return
@@ -155,7 +176,7 @@ class WorkerPool:
                 c.send(("geometry", geo.name, layout))
             setup = []
             for p, c, st in zip(self.procs, self.conns, self.started):
-                msg = self._recv(c, p, START_TIMEOUT)
+                msg = self._recv(c, p, START_TIMEOUT, cancel)
                 if msg[0] != "loaded":
                     raise WorkerStartError(f"a worker could not load the geometry:\n{msg[1]}")
                 d = dict(msg[1], start=st, handover=time.perf_counter() - t0)
@@ -166,7 +187,7 @@ class WorkerPool:
             geo.close()
             geo.unlink()
 
-    def _start(self, executable):
+    def _start(self, executable, cancel=None):
         import multiprocessing as mp
         from multiprocessing import spawn
         import runpy
@@ -219,16 +240,19 @@ class WorkerPool:
                     main.__dict__.pop("__spec__", None)
         self.started = []
         for p, c in zip(self.procs, self.conns):
-            msg = self._recv(c, p, START_TIMEOUT)
+            msg = self._recv(c, p, START_TIMEOUT, cancel)
             if msg[0] != "ready":
                 raise WorkerStartError(f"a worker failed to start: {msg[1]}")
             self.started.append(time.perf_counter() - t0)
             self.info = msg[1]
 
     @staticmethod
-    def _recv(conn, proc, timeout):
+    def _recv(conn, proc, timeout, cancel=None):
         t_end = time.monotonic() + timeout
         while not conn.poll(0.05):
+            if cancel is not None and cancel():
+                from .context import Cancelled
+                raise Cancelled()
             if not proc.is_alive():
                 raise WorkerStartError(f"worker {proc.name} exited with code {proc.exitcode}")
             if time.monotonic() > t_end:
@@ -245,7 +269,8 @@ class WorkerPool:
     def alive(self) -> bool:
         return not self.closed and all(p.is_alive() for p in self.procs)
 
-    def close(self):
+    def close(self, wait=True):
+        """End the workers: ask them to quit (``wait``: up to 5 s each), then terminate."""
         if self.closed:
             return
         self.closed = True
@@ -255,7 +280,7 @@ class WorkerPool:
             except (OSError, ValueError):
                 pass
         for p in self.procs:
-            p.join(5)
+            p.join(5 if wait else 0.2)
             if p.is_alive():
                 p.terminate()
                 p.join(5)
@@ -275,15 +300,20 @@ class WorkerPool:
     # -- one render ------------------------------------------------------------------
     def run(self, scene, settings, sampler_kind, jobs, slot_bytes, consume, cancelled,
             on_cancel, on_ready=None):
-        """Run ``jobs`` [(pass, batch, start, stop)] in order; ``consume(job, out, dt, stats)``
-        is called in job order.  ``cancelled()`` polled while waiting; ``on_ready()``
-        once every worker has built its context for this render.  Returns
-        True if the render was cancelled inside a worker."""
+        """Run ``jobs`` [(pass, batch, start, stop)] in order; ``consume(job, arrays,
+        encoded, dt, stats)`` is called in job order.  ``cancelled()`` polled while
+        waiting (while the workers set the render up, too: then Cancelled is
+        raised); ``on_ready()`` once every worker has built its context for
+        this render.  Returns True if the render was cancelled inside a worker.
+        Afterwards ``last_cpu`` holds the workers' CPU seconds and
+        ``last_report`` worker 0's context warnings and tracer statistics."""
         shm = _shm()
         slots_per_worker = 2
         blocks = []
+        self._records = []              # small job fields not yet sent to worker 0
         with self._lock:
             self.control.buf[0] = 0
+            self.last_report = {}
             try:
                 for _ in range(self.count * slots_per_worker):
                     blocks.append(shm.SharedMemory(create=True, size=max(slot_bytes, 64)))
@@ -291,25 +321,37 @@ class WorkerPool:
                     c.send(("render", scene_rest(scene), asdict(settings), sampler_kind,
                             [b.name for b in blocks[w * slots_per_worker:(w + 1) * slots_per_worker]]))
                 for w, (c, p) in enumerate(zip(self.conns, self.procs)):
-                    msg = self._recv(c, p, START_TIMEOUT)
+                    try:
+                        msg = self._recv(c, p, START_TIMEOUT, cancelled)
+                    except BaseException:
+                        self.control.buf[0] = 1          # the others stop setting up
+                        raise
+                    if msg[0] == "cancelled":
+                        from .context import Cancelled
+                        raise Cancelled()
                     if msg[0] != "ready":
                         raise RuntimeError(f"worker {w} could not set up the render:\n{msg[1]}")
+                    if w == 0:
+                        self.last_report["context_warnings"] = msg[1]["warnings"]
                 if on_ready is not None:
                     on_ready()          # the render's clock starts when every worker is set up
                 return self._loop(jobs, blocks, slots_per_worker, consume, cancelled, on_cancel)
             finally:
-                for c in self.conns:
+                for w, c in enumerate(self.conns):
                     try:
-                        c.send(("end",))
+                        c.send(("end", self._records if w == 0 else None))
                     except (OSError, ValueError):
                         pass
+                self._records = []
                 self.last_cpu = 0.0     # the workers' CPU seconds in this render (setup + jobs)
-                for c, p in zip(self.conns, self.procs):
+                for w, (c, p) in enumerate(zip(self.conns, self.procs)):
                     try:       # wait until the worker has closed its slot handles
                         while True:
                             msg = self._recv(c, p, 60)
                             if msg[0] == "ended":
                                 self.last_cpu += msg[1]
+                                if w == 0 and msg[2] is not None:
+                                    self.last_report.update(msg[2])
                                 break
                     except WorkerStartError:
                         self.closed = True         # broken: rebuilt on the next render
@@ -329,7 +371,10 @@ class WorkerPool:
         while True:
             while nxt < len(jobs) and free and not stop:
                 w, s = free.pop(0)
-                self.conns[w].send(("job", jobs[nxt], s))
+                recs = None
+                if w == 0 and self._records:     # worker 0's tracer: the totals, in job order
+                    recs, self._records = self._records, []
+                self.conns[w].send(("job", jobs[nxt], s, recs))
                 pending.append((jobs[nxt], w, s))
                 nxt += 1
             if not pending:
@@ -356,6 +401,8 @@ class WorkerPool:
                 encoded, arrays = encoded
             else:
                 arrays = unpack_arrays(layout, blocks[w * spw + s].buf)
+            if encoded is not None:
+                self._records.append(encoded[:2])
             if consume(job, arrays, encoded, dt, wstats):
                 stop = True             # time limit or Esc: submit no more; jobs in flight
                 if cancelled():         # finish, unless it was Esc (then they stop early)
@@ -368,10 +415,12 @@ _POOL_LOCK = threading.Lock()
 _FAILED = None           # the reason workers could not start, once known
 
 
-def get_pool(scene, count, executable=None):
+def get_pool(scene, count, executable=None, cancel=None):
     """The shared pool for this geometry and worker count (rebuilt when either changes).
 
-    Raises WorkerStartError (and remembers it: later renders go straight to threads)."""
+    Raises WorkerStartError (and remembers it: later renders go straight to threads),
+    or Cancelled when ``cancel()`` turns true while the workers start or build
+    (the pool is then closed: it is rebuilt on the next render)."""
     global _POOL, _FAILED
     if executable is None:
         executable = os.environ.get("PLANELIGHT_PYTHON") or None
@@ -384,14 +433,18 @@ def get_pool(scene, count, executable=None):
         if shared and _POOL is not None:
             if _POOL.alive() and _POOL.count == count:
                 try:
-                    _POOL.load(scene)
+                    _POOL.load(scene, cancel)
                     return _POOL
                 except WorkerStartError:
                     pass
+                except BaseException:       # Cancelled mid-build: these workers are busy
+                    _POOL.close(wait=False)
+                    _POOL = None
+                    raise
             _POOL.close()
             _POOL = None
         try:
-            pool = WorkerPool(scene, count, executable=executable)
+            pool = WorkerPool(scene, count, executable=executable, cancel=cancel)
         except WorkerStartError as err:
             if shared:
                 _FAILED = str(err)
