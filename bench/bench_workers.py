@@ -134,16 +134,66 @@ def setup_costs(new, sizes, width, height):
     W.shutdown()
 
 
+def batch_sweep(new, data, methods, sizes, samples, repeats):
+    """Samples per CPU-second of ONE worker against the batch size: each render
+    uses one size for every batch (min_batches=1; the image a multiple of every
+    size), and the CPU counted is the worker's inside its jobs (the per-render
+    setup left out).  Also the longest batch's wall time (Esc granularity)
+    and the peak resident memory of the worker (a fresh one per render)."""
+    from engine.core import workers as W
+    R, S = new["renderer"], new["settings"]
+    npix = data.camera.width * data.camera.height
+    print(f"\n== batch sweep, 1 worker, default scene {data.camera.width}x{data.camera.height}, "
+          f"{samples} spp, median of {repeats}: load average {os.getloadavg()[0]:.2f} (start)")
+    print(f"{'method':6s} {'batch':>6s} {'samples/cpu-s':>13s} {'rays/cpu-s':>11s} "
+          f"{'Embree':>7s} {'max batch s':>11s} {'peak RSS MB':>11s}")
+    rows = {}
+    for rep in range(repeats):
+        for method in methods:
+            for b in sizes:           # interleaved: every size sees the same load
+                s = S.RenderSettings(method=method, samples=samples, threads=1, seed=rep)
+                W.shutdown()          # a fresh worker: its peak memory is this render's
+                r = R.render(data, s, processes=True, batch_pixels=b, min_batches=1)
+                st = r.stats
+                assert st["worker_mode"] == "processes" and st["batch_pixels"] == b
+                cpu = st["worker_job_cpu_seconds"]
+                rows.setdefault((method, b), []).append(
+                    (st["samples_per_pixel"] * npix / cpu, st["rays"] / cpu, st["embree_share"],
+                     st["batch_seconds_max"], worker_peak_rss()))
+    for (method, b), vals in rows.items():
+        sps, rps, share, dt, rss = np.median(np.array(vals), axis=0)
+        print(f"{method:6s} {b:6d} {sps:13.0f} {rps:11.0f} {share:7.1%} {dt:11.2f} {rss:11.0f}")
+    print(f"   load average {os.getloadavg()[0]:.2f} (end)")
+
+
+def worker_peak_rss():
+    """Peak resident memory of the shared pool's workers (Linux /proc), in MB."""
+    from engine.core import workers as W
+    out = []
+    for p in (W._POOL.procs if W._POOL is not None else []):
+        try:
+            with open(f"/proc/{p.pid}/status") as f:
+                out += [int(line.split()[1]) / 1024 for line in f if line.startswith("VmHWM")]
+        except OSError:
+            pass
+    return max(out) if out else 0.0
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--base", required=True, help="checkout of the commit before the workers")
     ap.add_argument("--size", default="320x240")
     ap.add_argument("--big-size", default="160x120")
     ap.add_argument("--samples", type=int, default=2)
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--big", type=int, default=1_000_000)
     ap.add_argument("--methods", default="PATH,LIGHT,BIDIR")
-    ap.add_argument("--skip", default="", help="comma list of: default,big,setup")
+    ap.add_argument("--skip", default="", help="comma list of: default,big,setup,sweep")
+    ap.add_argument("--sweep-size", default="256x256",
+                    help="image of the batch sweep (a multiple of every batch size)")
+    ap.add_argument("--sweep-batches", default="1024,2048,4096,8192,16384,32768,65536")
+    ap.add_argument("--sweep-samples", type=int, default=2)
+    ap.add_argument("--base", default=None, help="checkout of the commit before the workers "
+                    "(needed unless only the sweep runs)")
     args = ap.parse_args()
     W_, H_ = (int(v) for v in args.size.split("x"))
     bw, bh = (int(v) for v in args.big_size.split("x"))
@@ -154,12 +204,26 @@ def main():
     import scenes as tests_scenes
     sys.modules["tests_scenes"] = tests_scenes
     new = {m: importlib.import_module(f"engine.core.{m}") for m in ("renderer", "settings", "scene_data")}
+    print(f"{os.cpu_count()} cores; base {args.base}")
+
+    if "sweep" not in skip:
+        import bpy
+        import demo
+        from scenekit import primitives, recipes
+        demo.import_extension()
+        from planelight.engine.export import export_scene
+        sw, sh = (int(v) for v in args.sweep_size.split("x"))
+        scene = recipes.demo(primitives.new_scene(sw, sh, linear=False))
+        data = convert(export_scene(bpy.context.evaluated_depsgraph_get(), scene),
+                       new["scene_data"])
+        batch_sweep(new, data, methods, [int(v) for v in args.sweep_batches.split(",")],
+                    args.sweep_samples, args.repeats)
+    if args.base is None:
+        return
     base_engine = os.path.join(os.path.abspath(args.base), "engine")
     if os.path.isdir(os.path.join(base_engine, "core")):     # the core's own package (issue 11)
         base_engine = os.path.join(base_engine, "core")
     base = load_tree(base_engine, "base_core")
-    print(f"{os.cpu_count()} cores; base {args.base}")
-
     if "default" not in skip:
         import bpy
         import demo

@@ -189,7 +189,8 @@ def _accels_alive():
 # Stats that differ between the two modes by nature (clock, mode, per-worker setup).
 _MODE_STATS = {"wall_seconds", "setup_seconds", "samples_per_second", "rays_per_second",
                "embree_share", "worker_cpu_seconds", "worker_mode", "worker_setup",
-               "worker_start_seconds", "worker_bvh_seconds", "worker_memory_mb"}
+               "worker_start_seconds", "worker_bvh_seconds", "worker_memory_mb",
+               "worker_job_cpu_seconds", "worker_setup_cpu_seconds", "batch_seconds_max"}
 
 
 @pytest.mark.parametrize("method", ["PATH", "LIGHT", "BIDIR"])
@@ -251,3 +252,20 @@ def test_cancel_while_workers_set_up():
     a = render(sc, s, processes=True)
     assert a.stats["worker_mode"] == "processes" and not a.cancelled
     assert np.array_equal(a.image, render(sc, s, processes=False).image)
+
+
+def test_worker_setup_cpu_is_counted_once():
+    """The workers' CPU in starting and building their BVH is in
+    worker_cpu_seconds (the chart's CPU axis) of the render that paid it, and
+    only of that one: the next render on the same geometry pays none, a new
+    geometry pays its load again."""
+    W.shutdown()
+    s = RenderSettings(samples=1, threads=2, seed=1)
+    first = render(_scene(), s, processes=True).stats
+    again = render(_scene(), s, processes=True).stats
+    other = render(furnace_scene(width=16, height=12), s, processes=True).stats
+    assert first["worker_setup_cpu_seconds"] > 0
+    assert first["worker_cpu_seconds"] >= first["worker_setup_cpu_seconds"] + \
+        first["worker_job_cpu_seconds"]
+    assert again["worker_setup_cpu_seconds"] == 0.0 and again["worker_cpu_seconds"] > 0
+    assert 0 < other["worker_setup_cpu_seconds"] < first["worker_setup_cpu_seconds"]

@@ -25,9 +25,13 @@ from .sampler import make_sampler
 from .scene_data import SceneData
 from .settings import RenderSettings
 
-BATCH_PIXELS = 1 << 14      # largest batch: bounds memory and the time to notice Esc
-MIN_BATCHES = 8             # split small passes too, so small images use every core ...
-MIN_BATCH_PIXELS = 1024     # ... but not into batches where numpy overhead dominates
+# Batch sizes, chosen by measurement (README "Worker processes", bench/bench_workers.py
+# --skip default,big,setup): samples per CPU-second of one worker rise steeply up to
+# 8k pixels (numpy's per-call overhead), are flat for PATH and LIGHT from 16k and
+# fall for BIDIR past 16k (its per-lane vertex arrays leave the caches).
+BATCH_PIXELS = 1 << 14      # largest batch: the best rate; bounds memory and a batch's time
+MIN_BATCHES = 4             # split a pass in a few (the first image sooner) ...
+MIN_BATCH_PIXELS = 1 << 13  # ... but not below 8k pixels, where per-call overhead costs >10 %
 
 
 @dataclass
@@ -40,9 +44,9 @@ class RenderResult:
     strategies: dict = field(default_factory=dict)    # BIDIR per-strategy images, if asked
 
 
-def batch_size(npix: int, batch_pixels: int = BATCH_PIXELS) -> int:
+def batch_size(npix: int, batch_pixels: int = BATCH_PIXELS, min_batches: int = MIN_BATCHES) -> int:
     """Pixels per batch: a function of the image size only (determinism)."""
-    return min(batch_pixels, max(MIN_BATCH_PIXELS, -(-npix // MIN_BATCHES)))
+    return min(batch_pixels, max(MIN_BATCH_PIXELS, -(-npix // max(min_batches, 1))))
 
 
 def _cancelled_result(scene, setup_seconds):
@@ -127,7 +131,8 @@ def record_remote(tracer, kind, small):
 def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=None,
            update=None, batch_pixels: int = BATCH_PIXELS, prepare=None,
            clock=time.perf_counter, accel=None, sampler=None, make_context=None,
-           make_light_tracer=None, processes=None, executable=None) -> RenderResult:
+           make_light_tracer=None, processes=None, executable=None,
+           min_batches: int = MIN_BATCHES) -> RenderResult:
     """``prepare(ctx, tracer)``, if given, is called once the context (and in
     LIGHT mode the light tracer, else None) is built, before the first pass:
     tests instrument one render's own instances through it (a deliberately
@@ -196,12 +201,13 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         from .bidir import StrategyFilm
         strategy_film = StrategyFilm(npix)
     # The split depends on the image only, never on the thread count (determinism).
-    size = batch_size(npix, batch_pixels)
+    size = batch_size(npix, batch_pixels, min_batches)
     starts = list(range(0, npix, size))
     total_batches = s.samples * len(starts)
     per_pass = len(starts)
     st = {"done": 0, "passes": 0, "busy": 0.0, "cancelled": False, "timed_out": False,
-          "rays": 0, "embree": 0.0, "cpu": 0.0, "t_render": clock()}
+          "rays": 0, "embree": 0.0, "cpu": 0.0, "job_cpu": 0.0, "setup_cpu": 0.0, "dt_max": 0.0,
+          "t_render": clock()}
 
     def out_of_time():
         return s.time_limit > 0 and clock() - st["t_render"] >= s.time_limit
@@ -220,6 +226,7 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
     def consume(pix, radiance, light, dt):
         """Accumulate one job's result (called in job order); True: stop submitting."""
         st["busy"] += dt
+        st["dt_max"] = max(st["dt_max"], dt)
         film.add_camera(pix, radiance)
         if light is not None:
             film.add_light(light.image, light.paths, getattr(light, "nonfinite", 0))
@@ -259,6 +266,7 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
             st["rays"] += wstats["rays"]
             st["embree"] += wstats["embree"]
             st["cpu"] += wstats["cpu"]
+            st["job_cpu"] += wstats["cpu"]
             radiance, light = _decode(encoded, arrays)
             return consume(np.arange(job[2], job[3]), radiance, light, dt)
 
@@ -276,7 +284,8 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         except Cancelled:               # Esc while the workers set the render up
             return _cancelled_result(scene, clock() - t_start)
         finally:
-            st["cpu"] = getattr(pool, "last_cpu", st["cpu"])
+            st["setup_cpu"] = pool.claim_setup_cpu()
+            st["cpu"] = pool.last_cpu + st["setup_cpu"]
             if pool is not W._POOL:
                 pool.close()
         if stop_requested() and update is not None:
@@ -324,7 +333,14 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         "threads": workers,
         "workers": workers,
         "worker_mode": "processes" if pool is not None else "threads",
-        "worker_cpu_seconds": st["cpu"],      # processes: every worker's CPU in this render
+        # processes: every worker's CPU in this render, with the start and the
+        # geometry load (BVH) when this render paid them (worker_setup_cpu_seconds)
+        "worker_cpu_seconds": st["cpu"],
+        "worker_setup_cpu_seconds": st["setup_cpu"],
+        # processes: the workers' CPU inside the jobs (without each render's setup)
+        "worker_job_cpu_seconds": st["job_cpu"] if pool is not None else st["cpu"],
+        "batch_pixels": size,
+        "batch_seconds_max": st["dt_max"],    # the longest batch (wall, in its worker)
         "samples_per_second": samples_done / wall if wall > 0 else 0.0,
         "rays": st["rays"],
         "rays_per_second": st["rays"] / wall if wall > 0 else 0.0,

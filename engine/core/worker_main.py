@@ -57,10 +57,12 @@ def _main(conn, engine_dir, control_name, workers):
 
     control = shared_memory.SharedMemory(name=control_name)
     conn.send(("ready", {"pid": os.getpid(), "import": time.perf_counter() - _t_started,
+                         "cpu": time.process_time(),            # interpreter start + imports
                          "bpy_loaded": "bpy" in sys.modules}))
     arrays, accel = None, None
 
     def load(geo_name, layout):
+        c0 = time.process_time()
         t0 = time.perf_counter()
         geo = shared_memory.SharedMemory(name=geo_name)
         try:
@@ -75,6 +77,7 @@ def _main(conn, engine_dir, control_name, workers):
         accel.commit()                  # the lazy first build holds the GIL: do it now
         t_bvh = time.perf_counter() - t0
         return arrays, accel, {"pid": os.getpid(), "geometry": t_geo, "bvh": t_bvh,
+                               "cpu": time.process_time() - c0,
                                "rss": _rss(), "bpy_loaded": "bpy" in sys.modules}
 
     def cancel():

@@ -147,6 +147,8 @@ class WorkerPool:
         self.closed = False
         self.last_cpu = 0.0             # the workers' CPU seconds in the last render
         self.last_report = {}           # worker 0's context warnings and tracer statistics
+        self.unclaimed_cpu = 0.0        # workers' CPU in start and geometry loads, not yet
+                                        # counted by a render (claim_setup_cpu)
         self._lock = threading.Lock()   # one render at a time uses the pool
         shm = _shm()
         self.control = shm.SharedMemory(create=True, size=64)
@@ -180,6 +182,7 @@ class WorkerPool:
                 if msg[0] != "loaded":
                     raise WorkerStartError(f"a worker could not load the geometry:\n{msg[1]}")
                 d = dict(msg[1], start=st, handover=time.perf_counter() - t0)
+                self.unclaimed_cpu += d.pop("cpu", 0.0)
                 setup.append(d)
             self.setup = setup
             self.key = key
@@ -244,6 +247,7 @@ class WorkerPool:
             if msg[0] != "ready":
                 raise WorkerStartError(f"a worker failed to start: {msg[1]}")
             self.started.append(time.perf_counter() - t0)
+            self.unclaimed_cpu += msg[1].get("cpu", 0.0)
             self.info = msg[1]
 
     @staticmethod
@@ -261,6 +265,12 @@ class WorkerPool:
             return conn.recv()
         except (EOFError, OSError) as err:
             raise WorkerStartError(f"worker {proc.name} closed its pipe ({err})") from err
+
+    def claim_setup_cpu(self) -> float:
+        """The workers' CPU seconds in starting and loading geometry since the last
+        claim: the render that made the pool start or load pays them, once."""
+        cpu, self.unclaimed_cpu = self.unclaimed_cpu, 0.0
+        return cpu
 
     def blocks_held(self) -> list:
         """Names of the shared-memory blocks this pool holds between renders."""

@@ -157,13 +157,13 @@ class EscProbe:
 ESC_AT = {"export": ("export", 10), "setup": ("stage", "setup"),
           "first_bounce": ("stage", "first_bounce"),
           "mid_first_pass": ("stage", "mid_first_pass"), "later_pass": ("passes", 2)}
-PER_PASS = 8                # 19200 pixels in batches of 2400 (renderer.MIN_BATCHES)
+PER_PASS = 3                # 19200 pixels in batches of 8192 (renderer.MIN_BATCH_PIXELS)
 
 
 @pytest.mark.parametrize("method", ["PATH", "LIGHT"])
 @pytest.mark.parametrize("when", list(ESC_AT))
 def test_escape_at_any_point(pl, core, eng, monkeypatch, capfd, method, when):
-    # 160 x 120 = 19200 pixels: two batches per pass at the production batch size
+    # 160 x 120 = 19200 pixels: three batches per pass at the production batch size
     scene = base_scene(160, 120)
     for i in range(30):                                   # enough objects for 10 export polls
         S.add_cube(scene, f"Crate{i}", location=(-3 + 0.2 * i, 2.5, 0.1), size=0.08)
