@@ -131,8 +131,8 @@ class FakeClock:
         return self.t
 
 
-# simple_scene(): 48 x 36 = 1728 pixels in batches of 1024: 2 batches a pass
-PER_PASS = 2
+# simple_scene(): 48 x 36 = 1728 pixels, under renderer.MIN_BATCH_PIXELS: 1 batch a pass
+PER_PASS = 1
 
 
 @pytest.mark.timeout(300)
