@@ -39,14 +39,50 @@ def load_tree(engine_dir, name):
                                                                "scene_data")}
 
 
+def _known(cls, d):
+    """The fields of ``d`` that ``cls`` has (an older tree lacks newer ones); dropped
+    fields must hold nothing (None), or the two trees would render different scenes."""
+    from dataclasses import fields
+    names = {f.name for f in fields(cls)}
+    extra = {k: v for k, v in d.items() if k not in names and v is not None}
+    if extra:
+        raise ValueError(f"{cls.__name__} of the other tree lacks {sorted(extra)}")
+    return {k: v for k, v in d.items() if k in names}
+
+
 def convert(data, sd):
     """A SceneData rebuilt with another tree's classes."""
     return sd.SceneData(vertices=data.vertices, triangles=data.triangles, normals=data.normals,
                         material=data.material, object_id=data.object_id,
                         object_names=list(data.object_names),
-                        materials=sd.Materials(**asdict(data.materials)),
-                        camera=sd.CameraData(**asdict(data.camera)),
-                        environment=sd.EnvironmentData(**asdict(data.environment)))
+                        materials=sd.Materials(**_known(sd.Materials, asdict(data.materials))),
+                        camera=sd.CameraData(**_known(sd.CameraData, asdict(data.camera))),
+                        environment=sd.EnvironmentData(**_known(sd.EnvironmentData,
+                                                                asdict(data.environment))))
+
+
+def base_compatible(data, sd):
+    """The scene in ``sd``'s classes with only what the base tree renders: no Sun
+    lamps, no image textures (their materials keep the socket's colour), rough
+    GLOSSY as MIRROR.  Both trees render this same scene side by side."""
+    m = data.materials
+    kind = np.asarray(m.kind).copy()
+    changed = []
+    if (kind == 3).any():
+        changed.append(f"{int((kind == 3).sum())} GLOSSY as MIRROR")
+        kind[kind == 3] = 1
+    if getattr(data, "textures", None):
+        changed.append(f"{len(data.textures)} texture(s) dropped")
+    if getattr(data, "suns", None):
+        changed.append(f"{len(data.suns)} sun(s) dropped")
+    mats = sd.Materials(kind=kind, color=m.color, ior=m.ior, names=list(m.names))
+    out = sd.SceneData(vertices=data.vertices, triangles=data.triangles, normals=data.normals,
+                       material=data.material, object_id=data.object_id,
+                       object_names=list(data.object_names), materials=mats,
+                       camera=sd.CameraData(**_known(sd.CameraData, asdict(data.camera))),
+                       environment=sd.EnvironmentData(**_known(sd.EnvironmentData,
+                                                               asdict(data.environment))))
+    return out, changed
 
 
 def big_scene(sd, n_tris, width, height):
@@ -82,23 +118,32 @@ def run(tree, data, method, workers, samples, seed, processes):
     kw = {} if processes is None else {"processes": processes}
     c0 = time.process_time()
     r = R.render(data, s, **kw)
-    cpu = time.process_time() - c0 + r.stats.get("worker_cpu_seconds", 0.0)
+    parent_cpu = time.process_time() - c0
+    cpu = parent_cpu + r.stats.get("worker_cpu_seconds", 0.0)
     st = r.stats
     spp = st["samples_per_pixel"] * data.camera.width * data.camera.height
+    # new: samples per CPU-second of the workers inside their jobs (without any
+    # setup): the same per worker at 1 and 2 workers when nothing is lost to
+    # contention, whatever else the machine runs (base, threads: n/a)
+    job = st.get("worker_job_cpu_seconds") if st.get("worker_mode") == "processes" else None
     return dict(sps=st["samples_per_second"], sps_cpu=spp / max(cpu, 1e-9),
+                sps_job=spp / job if job else float("nan"),
                 rps=st["rays_per_second"], share=st["embree_share"], wall=st["wall_seconds"],
+                parent_cpu=parent_cpu,
                 setup=st["setup_seconds"])
 
 
 def table(label, trees, scenes, methods, samples, repeats):
     print(f"\n== {label}: load average {os.getloadavg()[0]:.2f} (start)")
     print(f"{'tree':5s} {'method':6s} {'w':>2s} {'samples/s':>10s} {'samples/cpu-s':>13s} "
-          f"{'rays/s':>10s} {'Embree':>7s} {'wall s':>7s} {'setup s':>7s}")
+          f"{'/job-cpu-s':>10s} {'rays/s':>10s} {'Embree':>7s} {'wall s':>7s} {'setup s':>7s}")
     rows = {}
     for rep in range(repeats):
         for method in methods:
             for workers in (1, 2):
                 for name, tree in trees.items():
+                    if method not in getattr(tree["settings"], "METHODS", (method,)):
+                        continue                 # the base predates this method
                     r = run(tree, scenes[name], method, workers, samples, rep,
                             True if name == "new" else None)
                     rows.setdefault((name, method, workers), []).append(r)
@@ -106,13 +151,18 @@ def table(label, trees, scenes, methods, samples, repeats):
         med = {k: float(np.median([r[k] for r in rs])) for k in rs[0]}
         rows[(name, method, workers)] = med
         print(f"{name:5s} {method:6s} {workers:2d} {med['sps']:10.0f} {med['sps_cpu']:13.0f} "
-              f"{med['rps']:10.0f} {med['share']:7.1%} {med['wall']:7.2f} {med['setup']:7.2f}")
+              f"{med['sps_job']:10.0f} {med['rps']:10.0f} {med['share']:7.1%} {med['wall']:7.2f} {med['setup']:7.2f}")
     for method in methods:
         n1, n2 = rows[("new", method, 1)], rows[("new", method, 2)]
+        if ("base", method, 1) not in rows:
+            print(f"{method}: new 2w/1w {n2['sps'] / n1['sps']:.2f}x (not in the base); "
+                  f"per worker job-CPU 2w/1w {n2['sps_job'] / n1['sps_job']:.2f}x")
+            continue
         b1, b2 = rows[("base", method, 1)], rows[("base", method, 2)]
         print(f"{method}: new 2w/1w {n2['sps'] / n1['sps']:.2f}x (base {b2['sps'] / b1['sps']:.2f}x); "
               f"per CPU-s new/base {n1['sps_cpu'] / b1['sps_cpu']:.2f}x; "
-              f"2 workers new/base {n2['sps'] / b2['sps']:.2f}x")
+              f"2 workers new/base {n2['sps'] / b2['sps']:.2f}x; "
+              f"per worker job-CPU 2w/1w {n2['sps_job'] / n1['sps_job']:.2f}x")
     print(f"   load average {os.getloadavg()[0]:.2f} (end)")
 
 
@@ -120,7 +170,7 @@ def setup_costs(new, sizes, width, height):
     from engine.core import workers as W
     print(f"\n== setup and memory per worker: load average {os.getloadavg()[0]:.2f}")
     print(f"{'triangles':>10s} {'w':>2s} {'start s':>8s} {'handover s':>10s} {'copy s':>7s} "
-          f"{'BVH s':>6s} {'RSS MB':>7s} {'parent build s':>14s}")
+          f"{'BVH s':>6s} {'RSS MB':>7s} {'render setup s':>14s} {'parent CPU s':>12s}")
     for n in sizes:
         sc = big_scene(new["scene_data"], n, width, height)
         for workers in (1, 2):
@@ -130,7 +180,7 @@ def setup_costs(new, sizes, width, height):
             print(f"{len(sc.triangles):10d} {workers:2d} {max(x['start'] for x in st):8.2f} "
                   f"{max(x['handover'] for x in st):10.2f} {max(x['geometry'] for x in st):7.2f} "
                   f"{max(x['bvh'] for x in st):6.2f} {max(x['rss'] for x in st) / 2**20:7.0f} "
-                  f"{r['setup']:14.2f}")
+                  f"{r['setup']:14.2f} {r['parent_cpu']:12.2f}   (load {os.getloadavg()[0]:.2f})")
     W.shutdown()
 
 
@@ -214,8 +264,7 @@ def main():
         from planelight.engine.export import export_scene
         sw, sh = (int(v) for v in args.sweep_size.split("x"))
         scene = recipes.demo(primitives.new_scene(sw, sh, linear=False))
-        data = convert(export_scene(bpy.context.evaluated_depsgraph_get(), scene),
-                       new["scene_data"])
+        data = export_scene(bpy.context.evaluated_depsgraph_get(), scene)   # all of it
         batch_sweep(new, data, methods, [int(v) for v in args.sweep_batches.split(",")],
                     args.sweep_samples, args.repeats)
     if args.base is None:
@@ -232,7 +281,9 @@ def main():
         from planelight.engine.export import export_scene
         scene = recipes.demo(primitives.new_scene(W_, H_, linear=False))
         data = export_scene(bpy.context.evaluated_depsgraph_get(), scene)
-        scenes = {"new": convert(data, new["scene_data"]), "base": convert(data, base["scene_data"])}
+        plain, changed = base_compatible(data, new["scene_data"])
+        print(f"side by side: the default scene as the base can render it ({', '.join(changed)})")
+        scenes = {"new": plain, "base": convert(plain, base["scene_data"])}
         table(f"default scene, {len(data.triangles)} triangles, {W_}x{H_}, {args.samples} spp",
               {"new": new, "base": base}, scenes, methods, args.samples, args.repeats)
     if "big" not in skip:

@@ -1,4 +1,5 @@
-"""Drives a render: passes of batches on a thread pool, progress and cancel.
+"""Drives a render: passes of batches on worker processes (workers.py) or a
+thread pool, progress and cancel.
 
 A pass is one camera sample per pixel (and, in LIGHT mode, as many light
 paths as pixels).  A pass is split into fixed batches; every uniform a batch
@@ -152,7 +153,16 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
     VCM (its pass-wide photon map is traced once per pass and shared by the
     pass's batches; every worker would trace it again), or the environment
     variable PLANELIGHT_WORKERS is ``threads``.  ``executable``: the Python to
-    start workers with (tests: a missing one forces the thread fallback)."""
+    start workers with (tests: a missing one forces the thread fallback).
+    On processes this process builds no RenderContext (no BVH, no tracer):
+    only the camera, the film and the sampler's kind; worker 0 sends the
+    context's warnings and keeps the tracer's statistics.  The context (and
+    its BVH) is built here only on threads, the fallback included.
+
+    ``batch_pixels`` and ``min_batches``: the largest batch, and the number of
+    batches a pass is split into at least (down to MIN_BATCH_PIXELS); the
+    split depends on the image only, so the image does not depend on the
+    worker count (benchmarks pass ``min_batches=1`` to fix the batch size)."""
     t_start = clock()
     s = settings.validated()
     workers = s.worker_count()

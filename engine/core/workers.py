@@ -14,11 +14,18 @@ Protocol, one ``Pipe`` per worker (no queues, no ``Pool``):
 - per render: the rest of the scene and the settings as plain dicts (the
   core's classes live under different module names in the two processes),
   and the names of this render's result slots (shared memory).
-- per job: (pass, batch, pixel range, slot); the worker runs the renderer's
-  own ``_run_batch`` and writes the result's large arrays into the slot; the
-  small rest of the result comes back through the pipe.  The parent sums
-  films in job order, so the image does not depend on the worker count.
-- cancel: a one-byte shared flag the workers' ``ctx.check_cancel`` reads.
+- per render, the answer: ``ready`` with the context's warnings (the parent
+  builds no context of its own: no second BVH, no tracer).
+- per job: (pass, batch, pixel range, slot, records); the worker runs the
+  renderer's own ``_run_batch`` and writes the result's arrays into the slot
+  (each once); the small rest of the result comes back through the pipe.
+  The parent sums films in job order, so the image does not depend on the
+  worker count, and forwards those small fields ("records"), in job order,
+  to worker 0, whose tracer keeps the render's statistics; ``end`` carries
+  the last records, and worker 0's ``ended`` the tracer's summary and
+  warnings (every worker's: its CPU seconds).
+- cancel: a one-byte shared flag the workers' ``ctx.check_cancel`` reads;
+  the parent polls Esc while the workers start, build and set up, too.
 
 The parent holds and unlinks every block (``finally``); workers end on
 ``shutdown()`` (``unregister``, atexit) or when their pipe closes.
