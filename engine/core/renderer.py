@@ -1,4 +1,5 @@
-"""Drives a render: passes of batches on a thread pool, progress and cancel.
+"""Drives a render: passes of batches on worker processes (workers.py) or a
+thread pool, progress and cancel.
 
 A pass is one camera sample per pixel (and, in LIGHT mode, as many light
 paths as pixels).  A pass is split into fixed batches; every uniform a batch
@@ -17,6 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .camera import Camera
 from .context import Cancelled, RenderContext
 from .film import Film
 from .path_tracer import trace_camera_paths
@@ -24,9 +26,13 @@ from .sampler import make_sampler
 from .scene_data import SceneData
 from .settings import RenderSettings
 
-BATCH_PIXELS = 1 << 14      # largest batch: bounds memory and the time to notice Esc
-MIN_BATCHES = 8             # split small passes too, so small images use every core ...
-MIN_BATCH_PIXELS = 1024     # ... but not into batches where numpy overhead dominates
+# Batch sizes, chosen by measurement (README "Worker processes", bench/bench_workers.py
+# --skip default,big,setup): samples per CPU-second of one worker rise steeply up to
+# 8k pixels (numpy's per-call overhead), are flat for PATH and LIGHT from 16k and
+# fall for BIDIR past 16k (its per-lane vertex arrays leave the caches).
+BATCH_PIXELS = 1 << 14      # largest batch: the best rate; bounds memory and a batch's time
+MIN_BATCHES = 4             # split a pass in a few (the first image sooner) ...
+MIN_BATCH_PIXELS = 1 << 13  # ... but not below 8k pixels, where per-call overhead costs >10 %
 
 
 @dataclass
@@ -56,6 +62,19 @@ class _Jobs:
             raise IndexError(j)
         pass_index, b = divmod(j, self.per_pass)
         return (pass_index, b, self.starts[b], min(self.starts[b] + self.size, self.npix))
+
+
+def batch_size(npix: int, batch_pixels: int = BATCH_PIXELS, min_batches: int = MIN_BATCHES) -> int:
+    """Pixels per batch: a function of the image size only (determinism)."""
+    return min(batch_pixels, max(MIN_BATCH_PIXELS, -(-npix // max(min_batches, 1))))
+
+
+def _cancelled_result(scene, setup_seconds):
+    cam = scene.camera
+    return RenderResult(image=np.zeros((cam.height, cam.width, 3), np.float32), passes=0,
+                        cancelled=True, stats={"setup_seconds": setup_seconds,
+                                               "nonfinite_pixels": 0, "nonfinite_samples": 0,
+                                               "nonfinite_splats": 0})
 
 
 def _run_batch(ctx, tracer, pass_index, batch, pixels):
@@ -99,13 +118,16 @@ def make_tracer(ctx):
 
 
 def _decode(encoded, arrays):
-    """Rebuild a worker's batch result with this process's classes."""
+    """Rebuild a worker's batch result with this process's classes: ``encoded`` is
+    (class name, small fields, [(field, index into arrays)]); arrays[0] is the
+    camera radiance (workers.encode_result)."""
     radiance = arrays[0]
     if encoded is None:
         return radiance, None
-    kind, d = encoded
-    if len(arrays) > 1:
-        d["image"] = arrays[1]
+    kind, small, named = encoded
+    d = dict(small)
+    for name, i in named:
+        d[name] = arrays[i]
     if kind == "LightBatch":
         from .light_tracer import LightBatch
         return radiance, LightBatch(**d)
@@ -113,10 +135,24 @@ def _decode(encoded, arrays):
     return radiance, BidirBatch(**d)
 
 
+def record_remote(tracer, kind, small):
+    """Feed one job's small fields to ``tracer.record``: on processes worker 0's
+    tracer keeps the render's totals, fed in job order (the arrays stay out)."""
+    from dataclasses import fields
+    if kind == "LightBatch":
+        from .light_tracer import LightBatch as cls
+    else:
+        from .bidir import BidirBatch as cls
+    d = {f.name: None for f in fields(cls)}
+    d.update(small)
+    tracer.record(cls(**d))
+
+
 def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=None,
            update=None, batch_pixels: int = BATCH_PIXELS, prepare=None,
            clock=time.perf_counter, accel=None, sampler=None, make_context=None,
-           make_light_tracer=None, processes=None, executable=None) -> RenderResult:
+           make_light_tracer=None, processes=None, executable=None,
+           min_batches: int = MIN_BATCHES) -> RenderResult:
     """``prepare(ctx, tracer)``, if given, is called once the context (and in
     LIGHT mode the light tracer, else None) is built, before the first pass:
     tests instrument one render's own instances through it (a deliberately
@@ -136,38 +172,18 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
     VCM (its pass-wide photon map is traced once per pass and shared by the
     pass's batches; every worker would trace it again), or the environment
     variable PLANELIGHT_WORKERS is ``threads``.  ``executable``: the Python to
-    start workers with (tests: a missing one forces the thread fallback)."""
+    start workers with (tests: a missing one forces the thread fallback).
+    On processes this process builds no RenderContext (no BVH, no tracer):
+    only the camera, the film and the sampler's kind; worker 0 sends the
+    context's warnings and keeps the tracer's statistics.  The context (and
+    its BVH) is built here only on threads, the fallback included.
+
+    ``batch_pixels`` and ``min_batches``: the largest batch, and the number of
+    batches a pass is split into at least (down to MIN_BATCH_PIXELS); the
+    split depends on the image only, so the image does not depend on the
+    worker count (benchmarks pass ``min_batches=1`` to fix the batch size)."""
     t_start = clock()
-    try:
-        ctx = (make_context or RenderContext)(scene, settings, cancel, accel=accel)
-        ctx.sampler = sampler if sampler is not None else make_sampler(ctx.settings.sampler,
-                                                                       ctx.settings.seed)
-        if make_light_tracer is not None and ctx.settings.method == "LIGHT":
-            tracer = make_light_tracer(ctx)
-        else:
-            tracer = make_tracer(ctx)
-        ctx.check_cancel()
-        if prepare is not None:
-            prepare(ctx, tracer)
-    except Cancelled:
-        cam = scene.camera
-        return RenderResult(image=np.zeros((cam.height, cam.width, 3), np.float32), passes=0,
-                            cancelled=True, stats={"setup_seconds": clock() - t_start,
-                                                   "nonfinite_pixels": 0, "nonfinite_samples": 0,
-                                                   "nonfinite_splats": 0})
-    s = ctx.settings
-    cam = ctx.camera
-    film = Film(cam.width, cam.height)
-    npix = cam.num_pixels
-    strategy_film = None
-    if s.method in ("BIDIR", "VCM") and s.bidir_strategy_images:
-        from .bidir import StrategyFilm
-        strategy_film = StrategyFilm(npix)
-    # The split depends on the image only, never on the thread count (determinism).
-    size = min(batch_pixels, max(MIN_BATCH_PIXELS, -(-npix // MIN_BATCHES)))
-    starts = list(range(0, npix, size))
-    total_batches = s.samples * len(starts)
-    per_pass = len(starts)
+    s = settings.validated()
     workers = s.worker_count()
     warnings = []
     if processes is None:
@@ -175,17 +191,52 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
                      and make_context is None and make_light_tracer is None
                      and s.method != "VCM"
                      and os.environ.get("PLANELIGHT_WORKERS", "").lower() != "threads")
-    pool = None
-    if processes:
-        from . import workers as W
-        try:
-            pool = W.get_pool(scene, workers, executable=executable)
-        except Exception as err:           # WorkerStartError, or anything unforeseen: threads
-            if W.note_fallback(executable):
-                warnings.append(f"Render worker processes could not start ({err}); "
-                                f"rendering on {workers} threads instead (slower).")
+    ctx = tracer = pool = None
+    try:
+        if processes:
+            # The workers build the BVH, the world's tables and the tracers; this
+            # process keeps only what assembling their results needs (camera,
+            # film, sampler kind): no second BVH, no second setup.
+            cam = Camera(scene.camera)
+            kind = make_sampler(s.sampler, s.seed).kind
+            from . import workers as W
+            try:
+                pool = W.get_pool(scene, workers, executable=executable, cancel=cancel)
+            except Cancelled:
+                raise
+            except Exception as err:       # WorkerStartError, or anything unforeseen: threads
+                if W.note_fallback(executable):
+                    warnings.append(f"Render worker processes could not start ({err}); "
+                                    f"rendering on {workers} threads instead (slower).")
+        if pool is None:
+            ctx = (make_context or RenderContext)(scene, settings, cancel, accel=accel)
+            ctx.sampler = sampler if sampler is not None else make_sampler(ctx.settings.sampler,
+                                                                           ctx.settings.seed)
+            if make_light_tracer is not None and ctx.settings.method == "LIGHT":
+                tracer = make_light_tracer(ctx)
+            else:
+                tracer = make_tracer(ctx)
+            ctx.check_cancel()
+            if prepare is not None:
+                prepare(ctx, tracer)
+            s, cam, kind = ctx.settings, ctx.camera, getattr(ctx.sampler, "kind",
+                                                              type(ctx.sampler).__name__)
+    except Cancelled:
+        return _cancelled_result(scene, clock() - t_start)
+    film = Film(cam.width, cam.height)
+    npix = cam.num_pixels
+    strategy_film = None
+    if s.method in ("BIDIR", "VCM") and s.bidir_strategy_images:
+        from .bidir import StrategyFilm
+        strategy_film = StrategyFilm(npix)
+    # The split depends on the image only, never on the thread count (determinism).
+    size = batch_size(npix, batch_pixels, min_batches)
+    starts = list(range(0, npix, size))
+    total_batches = s.samples * len(starts)
+    per_pass = len(starts)
     st = {"done": 0, "passes": 0, "busy": 0.0, "cancelled": False, "timed_out": False,
-          "rays": 0, "embree": 0.0, "cpu": 0.0, "t_render": clock()}
+          "rays": 0, "embree": 0.0, "cpu": 0.0, "job_cpu": 0.0, "setup_cpu": 0.0, "dt_max": 0.0,
+          "t_render": clock()}
 
     def out_of_time():
         return s.time_limit > 0 and clock() - st["t_render"] >= s.time_limit
@@ -204,17 +255,20 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
     def consume(pix, radiance, light, dt):
         """Accumulate one job's result (called in job order); True: stop submitting."""
         st["busy"] += dt
+        st["dt_max"] = max(st["dt_max"], dt)
         film.add_camera(pix, radiance)
         if light is not None:
             film.add_light(light.image, light.paths, getattr(light, "nonfinite", 0))
-            tracer.record(light)
+            if tracer is not None:      # on processes, worker 0 keeps the tracer's totals
+                tracer.record(light)
         if strategy_film is not None:
             strategy_film.add(pix, light)
         st["done"] += 1
         done = st["done"]
         if cancel is not None and not st["cancelled"] and cancel():
             st["cancelled"] = True
-            ctx._cancel = lambda: True
+            if ctx is not None:
+                ctx._cancel = lambda: True
         # The first pass always completes, so every pixel has a sample.
         if not st["cancelled"] and done >= per_pass and out_of_time():
             st["timed_out"] = True
@@ -238,6 +292,7 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
             st["rays"] += wstats["rays"]
             st["embree"] += wstats["embree"]
             st["cpu"] += wstats["cpu"]
+            st["job_cpu"] += wstats["cpu"]
             radiance, light = _decode(encoded, arrays)
             return consume(np.arange(job[2], job[3]), radiance, light, dt)
 
@@ -248,12 +303,15 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
             return cancel is not None and cancel()
 
         try:
-            if pool.run(scene, s, ctx.sampler.kind, jobs, slot, consume_remote,
+            if pool.run(scene, s, kind, jobs, slot, consume_remote,
                         polled_cancel, on_cancel,
                         on_ready=lambda: st.__setitem__("t_render", clock())):
                 st["cancelled"] = True
+        except Cancelled:               # Esc while the workers set the render up
+            return _cancelled_result(scene, clock() - t_start)
         finally:
-            st["cpu"] = getattr(pool, "last_cpu", st["cpu"])
+            st["setup_cpu"] = pool.claim_setup_cpu()
+            st["cpu"] = pool.last_cpu + st["setup_cpu"]
             if pool is not W._POOL:
                 pool.close()
         if stop_requested() and update is not None:
@@ -293,7 +351,7 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
     busy = st["busy"]
     stats = {
         "method": s.method,
-        "sampler": getattr(ctx.sampler, "kind", type(ctx.sampler).__name__),
+        "sampler": kind,
         "passes": st["passes"],
         "samples_per_pixel": samples_done / npix,
         "wall_seconds": wall,
@@ -301,7 +359,14 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         "threads": workers,
         "workers": workers,
         "worker_mode": "processes" if pool is not None else "threads",
-        "worker_cpu_seconds": st["cpu"],      # processes: every worker's CPU in this render
+        # processes: every worker's CPU in this render, with the start and the
+        # geometry load (BVH) when this render paid them (worker_setup_cpu_seconds)
+        "worker_cpu_seconds": st["cpu"],
+        "worker_setup_cpu_seconds": st["setup_cpu"],
+        # processes: the workers' CPU inside the jobs (without each render's setup)
+        "worker_job_cpu_seconds": st["job_cpu"] if pool is not None else st["cpu"],
+        "batch_pixels": size,
+        "batch_seconds_max": st["dt_max"],    # the longest batch (wall, in its worker)
         "samples_per_second": samples_done / wall if wall > 0 else 0.0,
         "rays": st["rays"],
         "rays_per_second": st["rays"] / wall if wall > 0 else 0.0,
@@ -309,7 +374,8 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         "nonfinite_pixels": film.nonfinite,
         "nonfinite_samples": film.nonfinite_samples,     # dropped camera samples
         "nonfinite_splats": film.nonfinite_splats,       # dropped light splats
-        "textures": len(ctx.textures),
+        "textures": len(ctx.textures) if ctx is not None else len(getattr(scene, "textures", [])
+                                                                   or []),
         "texture_bytes": int(sum(t.nbytes for t in getattr(scene, "textures", []) or [])),
     }
     if pool is not None and pool.setup:
@@ -318,13 +384,18 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         stats["worker_start_seconds"] = max(w["start"] for w in ws)
         stats["worker_bvh_seconds"] = max(w["bvh"] for w in ws)
         stats["worker_memory_mb"] = max(w["rss"] for w in ws) / 2**20
-    warnings = list(ctx.warnings) + warnings + film.warnings()
+    report = pool.last_report if pool is not None else {}
+    ctx_warnings = ctx.warnings if ctx is not None else report.get("context_warnings", [])
+    warnings = list(ctx_warnings) + warnings + film.warnings()      # processes: worker 0's
     if film.overflowed:
         warnings.append("Some pixels exceed the float32 range and were clipped to 3.4e38; "
                         "check the world strength and the environment image.")
     if tracer is not None:
         stats.update(tracer.summary())
         warnings += tracer.warnings()
+    elif report.get("tracer_summary") is not None:     # worker 0's tracer, fed every record
+        stats.update(report["tracer_summary"])
+        warnings += report["tracer_warnings"]
     strategies = strategy_film.images(cam.width, cam.height) if strategy_film is not None else {}
     return RenderResult(image=image, passes=st["passes"], cancelled=st["cancelled"], stats=stats,
                         warnings=warnings, strategies=strategies)
