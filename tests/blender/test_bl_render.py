@@ -8,6 +8,13 @@ import bpy
 import bl_scene as S
 
 
+
+def _core(pl, name):
+    """The extension's core module ``name``, imported if no render has yet
+    (the renderer is imported lazily): order-independent."""
+    import importlib
+    return importlib.import_module(f"{pl.__name__}.engine.core.{name}")
+
 @pytest.fixture
 def pl(planelight_addon):
     return planelight_addon
@@ -111,7 +118,7 @@ class FakeClock:
 
     def __init__(self, monkeypatch, pl, step):
         self.t, self.step, self.batches = 0.0, step, 0
-        renderer = pl.engine.core.renderer
+        renderer = _core(pl, "renderer")
         real_render = renderer.render
         clock = self
 
@@ -262,7 +269,7 @@ def test_nan_estimates_reach_the_user(pl, engine_module, monkeypatch):
     test only)."""
     import OpenEXR
     from probes import nan_camera_paths
-    renderer = pl.engine.core.renderer
+    renderer = _core(pl, "renderer")
     real = renderer.render
 
     def core_render(*a, **k):

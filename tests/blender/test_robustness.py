@@ -24,6 +24,13 @@ from probes import STAGES, check_stage, count_work_after_flag, reset_counters, s
 from stats import assert_clean
 
 
+
+def _core(pl, name):
+    """The extension's core module ``name``, imported if no render has yet
+    (the renderer is imported lazily): order-independent."""
+    import importlib
+    return importlib.import_module(f"{pl.__name__}.engine.core.{name}")
+
 def say(msg):
     print(f"[robustness] {msg}", flush=True)
 
@@ -130,7 +137,7 @@ class EscProbe:
             return False
 
     def install(self, monkeypatch, pl):
-        eng, renderer, accel = (pl.engine.render_engine, pl.engine.core.renderer, pl.engine.core.accel)
+        eng, renderer, accel = (pl.engine.render_engine, _core(pl, "renderer"), _core(pl, "accel"))
         probe = self
         monkeypatch.setattr(eng.PlanelightRenderEngine, "cancel_requested",
                             lambda self_: probe.poll())
@@ -273,7 +280,7 @@ def embree_scenes_alive():
 
 
 def test_twenty_renders_no_memory_growth_no_embree_leak(pl, core, eng, monkeypatch):
-    renderer = pl.engine.core.renderer
+    renderer = _core(pl, "renderer")
     refs = []                                # weakrefs to each render's context and Accel
 
     class Watched(renderer.RenderContext):
@@ -320,7 +327,7 @@ def test_twenty_renders_no_memory_growth_no_embree_leak(pl, core, eng, monkeypat
 def test_memory_check_catches_a_leaked_context(pl, core, eng, monkeypatch):
     """The check above is meaningful: keep each render's context alive (as a
     leak would) and five renders already grow more than the bound for 15."""
-    renderer = pl.engine.core.renderer
+    renderer = _core(pl, "renderer")
     kept = []
 
     class Leaky(renderer.RenderContext):
@@ -362,7 +369,7 @@ def test_two_million_triangles_bounded_memory(pl, core, eng):
     float64 working set (~500 B/tri at its peak) plus Embree's BVH
     (~100 B/tri) need about 700 B/tri."""
     export = pl.engine.export
-    renderer, settings_mod = pl.engine.core.renderer, pl.engine.core.settings
+    renderer, settings_mod = _core(pl, "renderer"), _core(pl, "settings")
     scene = S.fresh(32, 24)
     S.add_camera(scene, (0, -6, 3), (0, 0, 0))
     S.world_color(scene, (0.6, 0.6, 0.6))
