@@ -219,18 +219,62 @@ def _byte_tables() -> np.ndarray:
 
 
 _FLAT = _byte_tables()
+_BYTE_TABLES = [[_FLAT[1024 * d + 256 * b:1024 * d + 256 * (b + 1)] for b in range(4)]
+                for d in range(4)]
 
 
 def sobol_reversed_dims(rev_index: np.ndarray, n: int) -> np.ndarray:
     """(n, len(rev_index)): bit-reversed values of Sobol dimensions 0..n-1 at
-    the indices whose bit-reversed forms are ``rev_index``."""
+    the indices whose bit-reversed forms are ``rev_index``: per dimension, the
+    xor of one 256-entry table per byte of the index (tables that stay in L1;
+    the byte indices are computed once for every dimension)."""
     r = np.asarray(rev_index, U32)
-    offs = (np.arange(n, dtype=U32) * U32(1024))[:, None]
-    x = _FLAT.take(offs + (r & U32(255)))
-    x ^= _FLAT.take(offs + (((r >> U32(8)) & U32(255)) | U32(256)))
-    x ^= _FLAT.take(offs + (((r >> U32(16)) & U32(255)) | U32(512)))
-    x ^= _FLAT.take(offs + ((r >> U32(24)) | U32(768)))
+    b = U32(255)
+    idx = [(r & b).astype(np.intp), ((r >> U32(8)) & b).astype(np.intp),
+           ((r >> U32(16)) & b).astype(np.intp), (r >> U32(24)).astype(np.intp)]
+    x = np.empty((n, len(r)), U32)
+    for d in range(n):
+        t = _BYTE_TABLES[d]
+        row = x[d]
+        np.take(t[0], idx[0], out=row)
+        row ^= t[1].take(idx[1])
+        row ^= t[2].take(idx[2])
+        row ^= t[3].take(idx[3])
     return x
+
+
+ONE_BELOW = np.float32(1.0 - 2.0 ** -24)       # the largest float32 uniform
+
+
+def reversed_to_unit32(x: np.ndarray) -> np.ndarray:
+    """float32 (reverse_bits(x) >> 8) / 2^24 for uint32 x: the reversal by
+    in-place swaps (faster than table gathers on these sizes, measured), and
+    only 24 bits of it (the last swap drops the low byte)."""
+    y = x >> U32(1)
+    y &= U32(0x55555555)
+    x = x & U32(0x55555555)
+    x <<= U32(1)
+    x |= y
+    for k, m in ((2, 0x33333333), (4, 0x0F0F0F0F), (8, 0x00FF00FF)):
+        np.right_shift(x, U32(k), out=y)
+        y &= U32(m)
+        x &= U32(m)
+        x <<= U32(k)
+        x |= y
+    # reverse = (x >> 16) | (x << 16); its top 24 bits are
+    # ((x & 0xFFFF) << 8) | (x >> 24)
+    np.right_shift(x, U32(24), out=y)
+    x &= U32(0xFFFF)
+    x <<= U32(8)
+    x |= y
+    u = x.astype(np.float32)
+    u *= np.float32(2.0 ** -24)
+    return u
+
+
+def u32_to_unit32(x: np.ndarray) -> np.ndarray:
+    """float32 (x >> 8) / 2^24: the top 24 bits of uint32 values, in [0, 1)."""
+    return (x >> U32(8)).astype(np.float32) * np.float32(2.0 ** -24)
 
 
 def sobol(index, d: int) -> np.ndarray:
@@ -248,6 +292,10 @@ _COL_ADD = _keys(4, 0x68E31DA4, 0xB5297A4D)
 
 
 class _Sampler:
+    """``uniforms32`` is the generator (float32, one row per dimension, the
+    layout the integrators use); ``uniforms`` the same numbers as (m, n)
+    float64.  A subclass that overrides ``uniforms`` (a test's deliberately
+    wrong sampler) is seen through both (``Stream.draw32`` then converts)."""
     kind = ""
 
     def __init__(self, seed: int = 0):
@@ -256,19 +304,31 @@ class _Sampler:
     def stream(self, lanes, index) -> "Stream":
         return Stream(self, lanes, index)
 
-    def uniforms(self, lane_seed, index, rev_index, dim, n) -> np.ndarray:
+    def uniforms32(self, lane_seed, index, rev_index, dim, n) -> np.ndarray:
         raise NotImplementedError
+
+    def uniforms(self, lane_seed, index, rev_index, dim, n) -> np.ndarray:
+        return self.uniforms32(lane_seed, index, rev_index, dim, n).T.astype(np.float64)
+
+    def _own_uniforms(self) -> bool:
+        return type(self).uniforms is _Sampler.uniforms and "uniforms" not in self.__dict__
+
+
+_RANDOM_KEYS = np.array([mix_int(d * 0x2545F491 + 0x632BE5AB) for d in range(256)], U32)
 
 
 class RandomSampler(_Sampler):
-    """Independent uniforms: u = hash(seed_lane, index, dim) / 2^32."""
+    """Independent uniforms: u = hash(seed_lane, index, dim) / 2^32 (to 24 bits)."""
 
     kind = "RANDOM"
 
-    def uniforms(self, lane_seed, index, rev_index, dim, n):
+    def uniforms32(self, lane_seed, index, rev_index, dim, n):
         base = mix32(lane_seed ^ mix32(index + U32(0x7F4A7C15)))
-        keys = np.array([mix_int((dim + j) * 0x2545F491 + 0x632BE5AB) for j in range(n)], U32)
-        return mix32(base[:, None] ^ keys[None, :]) * INV_2_32
+        if dim + n <= len(_RANDOM_KEYS):
+            keys = _RANDOM_KEYS[dim:dim + n]
+        else:
+            keys = np.array([mix_int((dim + j) * 0x2545F491 + 0x632BE5AB) for j in range(n)], U32)
+        return u32_to_unit32(mix32(keys[:, None] ^ base[None, :]))
 
 
 class SobolSampler(_Sampler):
@@ -294,18 +354,22 @@ class SobolSampler(_Sampler):
     def _scramble(self, x_reversed, seed):
         return reverse_bits(owen_reversed(x_reversed, seed))
 
-    def uniforms(self, lane_seed, index, rev_index, dim, n):
+    def uniforms32(self, lane_seed, index, rev_index, dim, n):
         if n > 4:
             raise ValueError("a draw holds at most 4 dimensions (Sobol 0..3)")
         if dim >= self.qmc_dims:
-            return self._fallback.uniforms(lane_seed, index, rev_index, dim, n)
+            return self._fallback.uniforms32(lane_seed, index, rev_index, dim, n)
         g = self._group_seed(lane_seed, dim)
         r = self._shuffle_reversed(rev_index, g)
-        # all n dimensions of the group as one (n, m) array, a scramble seed each
+        # all n dimensions of the group as one (m, n) array (row-major: every
+        # step runs over contiguous memory), a scramble seed each
         s = g[None, :] * _COL_MUL[:n] + _COL_ADD[:n]
         s ^= s >> U32(16)
-        x = self._scramble(sobol_reversed_dims(r, n), s)
-        return (x * INV_2_32).T
+        x = sobol_reversed_dims(r, n)
+        if "_scramble" in self.__dict__:         # a test's replacement: final values
+            return u32_to_unit32(self._scramble(x, s))
+        # owen_reversed, then the reversal fused with the conversion to float
+        return reversed_to_unit32(owen_reversed(x, s))
 
 
 class Stream:
@@ -326,15 +390,28 @@ class Stream:
     def __len__(self):
         return len(self.lane_seed)
 
+    def _rows(self, rows):
+        if rows is None:
+            return self.lane_seed, self.index, self.rev_index
+        return tuple(a.take(rows) for a in (self.lane_seed, self.index, self.rev_index))
+
     def draw(self, dim: int, n: int, rows=None) -> np.ndarray:
         """(len(rows), n) uniforms of dimensions dim .. dim + n - 1 for ``rows``."""
-        if rows is None:
-            ls, idx, rev = self.lane_seed, self.index, self.rev_index
-        else:
-            ls, idx, rev = (a.take(rows) for a in (self.lane_seed, self.index, self.rev_index))
+        ls, idx, rev = self._rows(rows)
         if not len(ls):
             return np.zeros((0, n))
         return self.sampler.uniforms(ls, idx, rev, int(dim), int(n))
+
+    def draw32(self, dim: int, n: int, rows=None) -> np.ndarray:
+        """The same uniforms as ``draw``, as (n, len(rows)) float32 in [0, 1):
+        one row per dimension."""
+        ls, idx, rev = self._rows(rows)
+        if not len(ls):
+            return np.zeros((n, 0), np.float32)
+        if self.sampler._own_uniforms():
+            return self.sampler.uniforms32(ls, idx, rev, int(dim), int(n))
+        u = self.sampler.uniforms(ls, idx, rev, int(dim), int(n))
+        return np.minimum(np.ascontiguousarray(u.T, np.float32), ONE_BELOW)
 
 
 class GeneratorStream:
@@ -352,6 +429,10 @@ class GeneratorStream:
     def draw(self, dim: int, n: int, rows=None) -> np.ndarray:
         m = len(rows) if rows is not None else self.n_lanes
         return self.rng.random((m, n))
+
+    def draw32(self, dim: int, n: int, rows=None) -> np.ndarray:
+        m = len(rows) if rows is not None else self.n_lanes
+        return self.rng.random((n, m), dtype=np.float32)
 
 
 def as_stream(rng_or_stream, n_lanes: int = 0):
