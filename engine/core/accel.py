@@ -82,6 +82,15 @@ class Accel:
         self._lock = threading.Lock()
         self.embree_seconds = 0.0
         self.rays = 0
+        # Lane tables for the (3, n) kernels: one gather per hit for the
+        # position (float64: p0, e1, e2 as 9 rows) and one for the normals
+        # (float32: ng and the three corner normals as 12 rows).
+        self._pos_rows = np.ascontiguousarray(
+            np.concatenate([self.p0, self.e1, self.e2], axis=1).T) if len(F) else np.zeros((9, 0))
+        self._nrm_rows = np.ascontiguousarray(np.concatenate(
+            [self.ng, self.ns.reshape(-1, 9)], axis=1).T, np.float32) if len(F) \
+            else np.zeros((12, 0), np.float32)
+        self._eps32 = float(self.eps)
 
     def commit(self):
         """Build the BVH now (embreex builds it lazily on the first query)."""
@@ -162,6 +171,130 @@ class Accel:
         ns = np.where(ln > 1e-12, ns / np.maximum(ln, 1e-300), ng)
         return p, ng, ns, np.take(self.material, prim)
 
+    # -- (3, n) lanes: positions float64, directions and normals float32 -------
+    def intersect3(self, o: np.ndarray, d: np.ndarray, skip=None):
+        """Closest hits of rays o (3, n) float64 (or (3,) for a shared origin)
+        along d (3, n) float32: (prim (n,) int64, -1 on a miss; u, v (n,)
+        float32 barycentrics).  ``skip`` as in ``intersect``."""
+        n = d.shape[1]
+        if self._scene is None or n == 0:
+            return np.full(n, -1, np.int64), np.zeros(n, np.float32), np.zeros(n, np.float32)
+        if type(self).intersect is not _PLAIN_INTERSECT:      # replaced (a test's probe): use it
+            oo = np.broadcast_to(o[:, None], (3, n)) if o.ndim == 1 else o
+            h = self.intersect(np.ascontiguousarray(oo.T), d.T.astype(np.float64), skip)
+            return (np.where(h.hit, h.prim, -1), h.u.astype(np.float32),
+                    h.v.astype(np.float32))
+        d32 = np.ascontiguousarray(d.T, np.float32)
+        if o.ndim == 1:
+            o32 = np.empty((n, 3), np.float32)
+            o32[:] = o.astype(np.float32)
+        else:
+            o32 = np.ascontiguousarray(o.T, np.float32)
+        t0 = time.perf_counter()
+        r = self._scene.run(o32, d32, output=True)
+        self._account(time.perf_counter() - t0, n)
+        prim = r["primID"].astype(np.int64)
+        u, v = r["u"], r["v"]
+        if skip is not None:
+            t = None
+            for _ in range(SKIP_ROUNDS):
+                again = np.nonzero(prim == skip)[0]
+                if not len(again):
+                    break
+                if t is None:
+                    t = r["tfar"].astype(np.float64)
+                oa = (np.broadcast_to(o[:, None], (3, n)) if o.ndim == 1 else o).take(again, axis=1).T
+                da = d32.take(again, axis=0).astype(np.float64)
+                step = t[again] + self.eps + 1e-6 * np.abs(oa).max(axis=1)
+                r2 = self._run(oa + da * step[:, None], da, output=True)
+                p2 = r2["primID"].astype(np.int64)
+                prim[again] = p2
+                u[again] = r2["u"]
+                v[again] = r2["v"]
+                t[again] = step + r2["tfar"]
+        prim[prim < 0] = -1
+        return prim, u, v
+
+    def occluded3(self, o: np.ndarray, d: np.ndarray, skip) -> np.ndarray:
+        """Is anything along each ray (to infinity)?  o (3, n) float64, d (3, n)
+        float32, ``skip`` the triangle each ray leaves (as ``occluded``): an
+        occlusion query first, then the closest hit with the skip only for the
+        rays it reports blocked (a hit on the skipped triangle is round-off)."""
+        n = d.shape[1]
+        if self._scene is None or n == 0:
+            return np.zeros(n, bool)
+        if type(self).intersect is not _PLAIN_INTERSECT:      # replaced (a test's probe): use it
+            return self.occluded(np.ascontiguousarray(o.T), d.T.astype(np.float64),
+                                 np.full(n, np.inf), skip)
+        o32 = np.ascontiguousarray(o.T, np.float32)
+        d32 = np.ascontiguousarray(d.T, np.float32)
+        t0 = time.perf_counter()
+        blocked = self._scene.run(o32, d32, dists=np.full(n, 1e37, np.float32),
+                                  query="OCCLUDED") != -1
+        self._account(time.perf_counter() - t0, n)
+        b = np.nonzero(blocked)[0]
+        if len(b) and skip is not None:
+            prim, _, _ = self.intersect3(o.take(b, axis=1), d.take(b, axis=1), skip.take(b))
+            blocked[b] = prim >= 0
+        return blocked
+
+    def surface3(self, prim: np.ndarray, u: np.ndarray, v: np.ndarray):
+        """Hit records as lanes: position (3, n) float64, unit geometric and
+        shading normals (3, n) float32, material id (n,)."""
+        P = self._pos_rows.take(prim, axis=1)                 # (9, n)
+        p = P[0:3]
+        e = P[3:6]
+        e *= u
+        p += e
+        e = P[6:9]
+        e *= v
+        p += e
+        N = self._nrm_rows.take(prim, axis=1)                 # (12, n)
+        ng = N[0:3]
+        w = np.float32(1.0) - u
+        w -= v
+        ns = N[3:6]
+        ns *= w
+        c = N[6:9]
+        c *= u
+        ns += c
+        c = N[9:12]
+        c *= v
+        ns += c
+        ln = ns[0] * ns[0]
+        ln += ns[1] * ns[1]
+        ln += ns[2] * ns[2]
+        np.sqrt(ln, out=ln)
+        good = ln > 1e-12
+        ns /= np.where(good, ln, np.float32(1.0))
+        if not good.all():
+            bad = np.nonzero(~good)[0]
+            ns[:, bad] = ng[:, bad]
+        return p, ng, ns, self.material.take(prim)
+
+    def uv3(self, prim, u, v):
+        """(2, n) float64 UV at the hits (zeros without UVs)."""
+        if self.uvs is None:
+            return np.zeros((2, len(prim)))
+        c = self.uvs.take(prim, axis=0)                       # (n, 3, 2)
+        u = u.astype(np.float64)[:, None]
+        v = v.astype(np.float64)[:, None]
+        return ((1.0 - u - v) * c[:, 0] + u * c[:, 1] + v * c[:, 2]).T
+
+    def spawn3(self, p: np.ndarray, ng: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """``spawn`` for lanes: p (3, n) float64, ng and d (3, n) float32."""
+        c = d[0] * ng[0]
+        c += d[1] * ng[1]
+        c += d[2] * ng[2]
+        a = np.abs(p)
+        scale = np.maximum(np.maximum(a[0], a[1]), a[2])
+        scale *= 4e-7
+        scale += self.eps
+        scale = np.where(c < 0, -scale, scale)
+        o = ng * scale
+        o += p
+        return o
+
     def set_uvs(self, uvs, num_triangles):
         """Per-corner UVs (T, 3, 2) of the scene's triangles, or None.  Not part
         of the BVH: a worker that keeps its BVH across renders sets each
@@ -186,3 +319,6 @@ class Accel:
         side = np.where(side == 0, 1.0, side)
         scale = self.eps + 4e-7 * np.abs(p).max(axis=1, keepdims=True)
         return p + ng * (side[:, None] * scale)
+
+
+_PLAIN_INTERSECT = Accel.intersect

@@ -271,3 +271,208 @@ def sample(kind, color, ior, wo, ng, ns, u, mode=RADIANCE, alpha=None):
     valid &= delta | (pdf > 0)
     weight[~valid] = 0.0
     return wi, weight, pdf, delta, valid
+
+
+# -- (3, n) float32 lanes (the camera loop) --------------------------------------
+# The same models as above on lanes stored one row per component: every
+# operation runs over contiguous rows, and a per-lane scalar broadcasts along
+# them (an (n, 3) array times an (n, 1) one is several times slower).  The
+# lanes come sorted by material kind (``KIND_ORDER``), so each kind is a slice
+# and nothing is gathered or scattered by masks.  RADIANCE mode only.
+
+F32 = np.float32
+KIND_ORDER = (DIFFUSE, GLOSSY, MIRROR, GLASS)   # non-delta kinds first: NEE lanes are a prefix
+_INV_PI32 = F32(INV_PI)
+_TWO_PI32 = F32(2.0 * np.pi)
+_TINY32 = F32(1e-30)
+_ONE = F32(1.0)
+_ZERO = F32(0.0)
+
+
+def dot3(a, b):
+    r = a[0] * b[0]
+    r += a[1] * b[1]
+    r += a[2] * b[2]
+    return r
+
+
+def _sign3(c):
+    return np.where(c >= 0, _ONE, -_ONE)
+
+
+def facing3(wo, ng, ns):
+    """``facing`` for (3, n) lanes."""
+    ngf = ng * _sign3(dot3(wo, ng))
+    nsf = ns * _sign3(dot3(ns, ngf))
+    return ngf, nsf
+
+
+def frame3(n):
+    """``frame`` for (3, n) lanes."""
+    s = _sign3(n[2])
+    a = -_ONE / (s + n[2])
+    b = n[0] * n[1] * a
+    t = np.empty_like(n)
+    bb = np.empty_like(n)
+    t[0] = _ONE + s * n[0] * n[0] * a
+    t[1] = s * b
+    t[2] = -s * n[0]
+    bb[0] = b
+    bb[1] = s + n[1] * n[1] * a
+    bb[2] = -n[1]
+    return t, bb
+
+
+def _normalize3(v):
+    ln = np.sqrt(dot3(v, v))
+    v /= np.maximum(ln, _TINY32)
+    return v
+
+
+def _ggx_lambda3(c, alpha):
+    c2 = np.clip(c * c, _TINY32, _ONE)
+    tan2 = np.maximum(_ONE - c2, _ZERO) / c2
+    return F32(0.5) * (np.sqrt(_ONE + alpha * alpha * tan2) - _ONE)
+
+
+def _ggx_d3(cos_h, alpha):
+    a2 = alpha * alpha
+    den = cos_h * cos_h * (a2 - _ONE) + _ONE
+    return np.where(cos_h > 0, a2 / (F32(np.pi) * np.maximum(den * den, _TINY32)), _ZERO)
+
+
+def _glossy3(alpha, wo, wi, ngf, nsf):
+    """GGX f |wi.ns| / colour and the pdf of wi from wo (``glossy_terms``,
+    RADIANCE), with the normals already facing wo."""
+    co = dot3(wo, nsf)
+    ci = dot3(wi, nsf)
+    ok = (dot3(wi, ngf) > 0) & (co > F32(1e-9)) & (ci > F32(1e-9))
+    h = _normalize3(wo + wi)
+    D = _ggx_d3(dot3(h, nsf), alpha)
+    co = np.maximum(co, F32(1e-9))
+    lo = _ggx_lambda3(co, alpha)
+    li = _ggx_lambda3(np.maximum(ci, F32(1e-9)), alpha)
+    q = D / (F32(4.0) * co)
+    fc = np.where(ok, q / (_ONE + lo + li), _ZERO)
+    pdf = np.where(ok, q / (_ONE + lo), _ZERO)
+    return fc, pdf
+
+
+def eval3(color, alpha, wo, wi, ng, ns, n_diffuse):
+    """f |cos| (3, m) and the solid-angle pdf (m,) of the non-delta lanes:
+    DIFFUSE on [0, n_diffuse), GLOSSY on the rest (``eval_terms``, RADIANCE)."""
+    m = wo.shape[1]
+    ngf, nsf = facing3(wo, ng, ns)
+    f = np.empty((3, m), F32)
+    pdf = np.empty(m, F32)
+    if n_diffuse:
+        s = slice(0, n_diffuse)
+        w = wi[:, s]
+        c = np.maximum(dot3(w, nsf[:, s]), _ZERO)
+        c *= _INV_PI32
+        c[dot3(w, ngf[:, s]) <= 0] = 0
+        pdf[s] = c
+        np.multiply(color[:, s], c, out=f[:, s])
+    if n_diffuse < m:
+        s = slice(n_diffuse, m)
+        fc, pdf[s] = _glossy3(alpha[s], wo[:, s], wi[:, s], ngf[:, s], nsf[:, s])
+        np.multiply(color[:, s], fc, out=f[:, s])
+    return f, pdf
+
+
+def _vndf3(wo_l, alpha, u1, u2):
+    """``ggx_sample_vndf`` for (3, n) lanes."""
+    vh = np.stack([alpha * wo_l[0], alpha * wo_l[1], wo_l[2]])
+    _normalize3(vh)
+    lensq = vh[0] * vh[0] + vh[1] * vh[1]
+    big = lensq > F32(1e-20)
+    inv = np.where(big, _ONE / np.sqrt(np.maximum(lensq, _TINY32)), _ZERO)
+    t1 = np.stack([np.where(big, -vh[1] * inv, _ONE), vh[0] * inv, np.zeros_like(inv)])
+    t2 = np.stack([vh[1] * t1[2] - vh[2] * t1[1], vh[2] * t1[0] - vh[0] * t1[2],
+                   vh[0] * t1[1] - vh[1] * t1[0]])
+    r = np.sqrt(u1)
+    phi = _TWO_PI32 * u2
+    p1 = r * np.cos(phi)
+    p2 = r * np.sin(phi)
+    s = F32(0.5) * (_ONE + vh[2])
+    p2 = (_ONE - s) * np.sqrt(np.maximum(_ONE - p1 * p1, _ZERO)) + s * p2
+    p3 = np.sqrt(np.maximum(_ONE - p1 * p1 - p2 * p2, _ZERO))
+    nh = t1 * p1
+    nh += t2 * p2
+    nh += vh * p3
+    ne = np.stack([alpha * nh[0], alpha * nh[1], np.maximum(nh[2], F32(1e-9))])
+    return _normalize3(ne)
+
+
+def sample3(bounds, color, ior, alpha, wo, ng, ns, u):
+    """``sample`` (RADIANCE) for (3, n) lanes sorted by kind: ``bounds`` =
+    (b0, b1, b2, b3, b4) with DIFFUSE on [b0, b1), GLOSSY [b1, b2), MIRROR
+    [b2, b3), GLASS [b3, b4) (``KIND_ORDER``); ``u`` (>= 2 or 3, n) uniforms
+    (direction pair, lobe choice).  Returns (wi (3, n), weight (3, n), pdf (n,),
+    valid (n,)); the pdf is 0 exactly on the delta lanes (MIRROR, GLASS)."""
+    b0, b1, b2, b3, b4 = bounds
+    n = wo.shape[1]
+    ngf, nsf = facing3(wo, ng, ns)
+    wi = np.empty((3, n), F32)
+    weight = np.empty((3, n), F32)
+    pdf = np.zeros(n, F32)
+    if b1 > b0:                                       # DIFFUSE: cosine-weighted
+        s = slice(b0, b1)
+        nf = nsf[:, s]
+        u0 = u[0, s]
+        r = np.sqrt(u0)
+        phi = _TWO_PI32 * u[1, s]
+        z = np.sqrt(np.maximum(_ZERO, _ONE - u0))
+        t, bb = frame3(nf)
+        t *= r * np.cos(phi)
+        bb *= r * np.sin(phi)
+        t += bb
+        t += nf * z
+        wi[:, s] = t
+        pdf[s] = np.maximum(dot3(t, nf), _ZERO) * _INV_PI32
+        weight[:, s] = color[:, s]
+    if b2 > b1:                                       # GLOSSY: visible normals
+        s = slice(b1, b2)
+        nf, w = nsf[:, s], wo[:, s]
+        t, bb = frame3(nf)
+        wo_l = np.stack([dot3(w, t), dot3(w, bb), dot3(w, nf)])
+        hl = _vndf3(wo_l, alpha[s], u[0, s], u[1, s])
+        h = t * hl[0]
+        h += bb * hl[1]
+        h += nf * hl[2]
+        d = h * (F32(2.0) * dot3(w, h))
+        d -= w
+        wi[:, s] = d
+        fc, p = _glossy3(alpha[s], w, d, ngf[:, s], nf)
+        pdf[s] = p
+        np.multiply(color[:, s], np.where(p > 0, fc / np.where(p > 0, p, _ONE), _ZERO),
+                    out=weight[:, s])
+    if b3 > b2:                                       # MIRROR
+        s = slice(b2, b3)
+        nf, w = nsf[:, s], wo[:, s]
+        d = nf * (F32(2.0) * dot3(w, nf))
+        d -= w
+        wi[:, s] = d
+        weight[:, s] = color[:, s]
+    if b4 > b3:                                       # GLASS
+        s = slice(b3, b4)
+        nf, w = nsf[:, s], wo[:, s]
+        entering = dot3(w, ng[:, s]) > 0
+        io = ior[s]
+        eta = np.where(entering, io, _ONE / io)
+        cos_i = np.clip(dot3(w, nf), _ZERO, _ONE)
+        F, cos_t = fresnel_dielectric(cos_i.astype(np.float64), eta.astype(np.float64))
+        cos_t = cos_t.astype(F32)
+        refl = u[2, s] < F
+        d_r = nf * (F32(2.0) * cos_i) - w
+        d_t = nf * (cos_i / eta - cos_t) - w / eta
+        d = np.where(refl, d_r, d_t)
+        wi[:, s] = _normalize3(d)
+        np.multiply(color[:, s], np.where(refl, _ONE, _ONE / (eta * eta)), out=weight[:, s])
+    side = dot3(wi, ngf)
+    valid = side > 0
+    if b4 > b3:
+        valid[b3:b4] |= side[b3:b4] < 0
+    valid &= np.isfinite(weight).all(axis=0)
+    valid[b0:b2] &= pdf[b0:b2] > 0
+    return wi, weight, pdf, valid

@@ -84,6 +84,27 @@ class Camera:
         o = np.broadcast_to(self.origin, d.shape)
         return np.ascontiguousarray(o), d
 
+    def generate_rays3(self, px: np.ndarray, py: np.ndarray):
+        """``generate_rays`` as lanes: origins (3,) float64 (pinhole: shared)
+        or (3, n) float64 (orthographic), unit directions (3, n) float32."""
+        if self.orthographic:
+            o, d = self.generate_rays(px, py)
+            return np.ascontiguousarray(o.T), np.ascontiguousarray(d.T, np.float32)
+        # camera-space (x, y, -1) through ndc, then the rotation, in float64
+        # (pixel coordinates of big images need it), normalised in float32
+        A = self._Ainv
+        nx = px * (2.0 / self.width) - (1.0 + self._b[0])
+        ny = py * (2.0 / self.height) - (1.0 + self._b[1])
+        x = A[0, 0] * nx + A[0, 1] * ny
+        y = A[1, 0] * nx + A[1, 1] * ny
+        R = self.R
+        d = np.empty((3, len(px)), np.float32)
+        for k in range(3):
+            d[k] = R[k, 0] * x + R[k, 1] * y - R[k, 2]
+        ln = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+        d /= ln
+        return self.origin.copy(), d
+
     def project(self, p: np.ndarray):
         """Project world points onto the film.
 

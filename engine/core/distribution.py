@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
+_BELOW_ONE = np.nextafter(1.0, 0.0)
+
 
 class Distribution2D:
     """Sample (u, v) in [0,1)^2 proportionally to a nonnegative (rows, cols) table.
@@ -36,6 +38,15 @@ class Distribution2D:
         cond[:, -1] = 1.0
         cond += np.arange(self.rows, dtype=np.float64)[:, None]
         self._cond_flat = cond.reshape(-1)
+        # The same with each row's lower end (r + 0) in front: an entry k found
+        # by searchsorted has its texel's bounds at k - 1 and k, and the column
+        # is k - r (cols + 1) - 1; the row marginal likewise, with a leading 0.
+        pad = np.empty((self.rows, self.cols + 1))
+        pad[:, 0] = np.arange(self.rows, dtype=np.float64)
+        pad[:, 1:] = cond
+        self._cond_pad = pad.reshape(-1)
+        self._row_pad = np.concatenate([[0.0], self.row_cdf])
+        self._texel_flat = self.texel_pdf.reshape(-1)
 
     def sample(self, u_select: np.ndarray, u_x: np.ndarray, u_y: np.ndarray):
         """Returns (u, v, pdf, row, col) for three arrays of uniforms in [0, 1):
@@ -51,22 +62,37 @@ class Distribution2D:
         """Row chosen by ``u_row`` from the row marginal, and what is left of
         ``u_row`` inside it (uniform on [0, 1))."""
         u_row = np.asarray(u_row, np.float64)
-        r = np.minimum(np.searchsorted(self.row_cdf, u_row, side="right"), self.rows - 1)
-        lo = np.where(r > 0, self.row_cdf[np.maximum(r - 1, 0)], 0.0)
-        fy = np.clip((u_row - lo) / np.maximum(self.row_cdf[r] - lo, 1e-300), 0.0,
-                     np.nextafter(1.0, 0.0))
-        return r, fy
+        pad = self._row_pad
+        k = pad.searchsorted(u_row, side="right")
+        np.clip(k, 1, self.rows, out=k)
+        lo = pad.take(k - 1)
+        hi = pad.take(k)
+        hi -= lo
+        fy = u_row - lo
+        fy /= np.maximum(hi, 1e-300)
+        np.clip(fy, 0.0, _BELOW_ONE, out=fy)
+        k -= 1
+        return k, fy
 
     def _column(self, r, u_col):
         """Column of row ``r`` chosen by ``u_col``, and what is left of
         ``u_col`` inside it (uniform on [0, 1))."""
-        k = np.searchsorted(self._cond_flat, r + u_col, side="right")
-        c = np.clip(k - r * self.cols, 0, self.cols - 1)
-        flat = self._cond_flat
-        lo_c = np.where(c > 0, flat[r * self.cols + np.maximum(c - 1, 0)] - r, 0.0)
-        hi_c = flat[r * self.cols + c] - r
-        fx = np.clip((u_col - lo_c) / np.maximum(hi_c - lo_c, 1e-300), 0.0, np.nextafter(1.0, 0.0))
-        return c, fx
+        pad = self._cond_pad
+        rf = r.astype(np.float64)
+        key = rf + u_col
+        k = pad.searchsorted(key, side="right")
+        base = r * (self.cols + 1)
+        np.clip(k, base + 1, base + self.cols, out=k)
+        lo = pad.take(k - 1)
+        hi = pad.take(k)
+        hi -= lo
+        lo -= rf
+        fx = u_col - lo
+        fx /= np.maximum(hi, 1e-300)
+        np.clip(fx, 0.0, _BELOW_ONE, out=fx)
+        k -= base
+        k -= 1
+        return k, fx
 
     def sample_2d(self, u_row: np.ndarray, u_col: np.ndarray):
         """Returns (u, v, pdf, row, col) like ``sample`` from two uniforms by
@@ -79,7 +105,17 @@ class Distribution2D:
         c, fx = self._column(r, np.asarray(u_col, np.float64))
         u = (c + fx) / self.cols
         v = (r + fy) / self.rows
-        return u, v, self.texel_pdf[r, c], r, c
+        return u, v, self._texel_flat.take(r * self.cols + c), r, c
+
+    def pdf32(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """``pdf`` as float32, from a flat float32 table (the camera loop)."""
+        if not hasattr(self, "_pdf32"):
+            self._pdf32 = self.texel_pdf.astype(np.float32).reshape(-1)
+        c = np.clip((u * self.cols).astype(np.int64), 0, self.cols - 1)
+        r = np.clip((v * self.rows).astype(np.int64), 0, self.rows - 1)
+        r *= self.cols
+        r += c
+        return self._pdf32.take(r)
 
     def pdf(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
         c = np.clip((np.asarray(u) * self.cols).astype(np.int64), 0, self.cols - 1)

@@ -24,6 +24,7 @@ CONSTANT_TABLE = (64, 128)                      # lat-long grid for a constant w
 # night.exr the worst): clamped to 0 without a word.  Larger ones are radiance
 # the renderer cannot represent, and the user is told how much is lost.
 NEGATIVE_NOISE_SHARE = 0.05
+RADIANCE32_MAX = 1e30        # radiance lanes beyond this are float64 (float32 tops out at 3.4e38)
 
 
 def luminance(rgb: np.ndarray) -> np.ndarray:
@@ -34,6 +35,37 @@ def dir_to_ut(d: np.ndarray):
     u = np.mod(0.5 - np.arctan2(d[:, 1], d[:, 0]) / (2.0 * np.pi), 1.0)
     t = np.arccos(np.clip(d[:, 2], -1.0, 1.0)) / np.pi
     return u, t
+
+
+F32 = np.float32
+_TWO_PI_32 = F32(2.0 * np.pi)
+_INV_2PI_32 = F32(1.0 / (2.0 * np.pi))
+_INV_PI_32 = F32(1.0 / np.pi)
+_PI_32 = F32(np.pi)
+_INV_2PI2_32 = F32(1.0 / (2.0 * np.pi ** 2))
+
+
+def dir_to_ut3(d: np.ndarray):
+    """``dir_to_ut`` for (3, n) float32 lanes (lookup-space directions)."""
+    u = np.arctan2(d[1], d[0])
+    u *= -_INV_2PI_32
+    u += F32(0.5)
+    u -= np.floor(u)          # mod 1 (u in (-0.5, 1] before it)
+    t = np.arccos(np.clip(d[2], F32(-1.0), F32(1.0)))
+    t *= _INV_PI_32
+    return u, t
+
+
+def ut_to_dir3(u: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """``ut_to_dir`` as (3, n) float32 lanes."""
+    phi = (F32(0.5) - u.astype(F32)) * _TWO_PI_32
+    theta = t.astype(F32) * _PI_32
+    s = np.sin(theta)
+    out = np.empty((3, len(phi)), F32)
+    np.multiply(s, np.cos(phi), out=out[0])
+    np.multiply(s, np.sin(phi), out=out[1])
+    np.cos(theta, out=out[2])
+    return out
 
 
 def ut_to_dir(u: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -80,6 +112,8 @@ def clamp_negative_texels(rgb: np.ndarray, noise_share: float = NEGATIVE_NOISE_S
 
 
 class Environment:
+    lanes_ut = True                 # eval_ut3: radiance from a sampled (u, t)
+
     def __init__(self, data: EnvironmentData):
         self.warnings = []
         self.scale = np.asarray(data.color, np.float64).reshape(3) * float(data.strength)
@@ -108,6 +142,17 @@ class Environment:
             self.image = np.ascontiguousarray(img, np.float32)
             # Pre-scaled float64 texels, flat, for fast gathers in eval().
             self._flat = (self.image.reshape(-1, 3).astype(np.float64) * self.scale)
+        # Radiance lanes are float32 unless the world is beyond its range
+        # (float64 then, so such a world still renders finite values).
+        top = float(np.abs(self._flat).max(initial=0.0)) if self.image is not None else 0.0
+        big = max(top, float(np.abs(self.scale).max())) > RADIANCE32_MAX
+        self.lanes_dtype = np.dtype(np.float64 if big else np.float32)
+        if self.image is not None:
+            # the texels as (3, h w) rows for the lane kernels (eval_ut3)
+            self._rows32 = np.ascontiguousarray(self._flat.T, self.lanes_dtype)
+        self._scale32 = self.scale.astype(self.lanes_dtype)[:, None]
+        self._M32 = self.M.astype(np.float32)
+        self._identity = bool(np.array_equal(self.M, np.eye(3)))
         self._table = None
         self._samplers = {}
         if not (self.max_luminance() > 0):
@@ -141,6 +186,58 @@ class Environment:
         top = im.take(r0 + c0, axis=0) * (1 - fx) + im.take(r0 + c1, axis=0) * fx
         bot = im.take(r1 + c0, axis=0) * (1 - fx) + im.take(r1 + c1, axis=0) * fx
         return top + (bot - top) * fy
+
+    # -- (3, n) float32 lanes (the camera loop) --------------------------------
+    def lookup3(self, w: np.ndarray) -> np.ndarray:
+        """World directions (3, n) -> lookup-space directions (the mapping)."""
+        return w if self._identity else self._M32 @ w
+
+    def eval3(self, w: np.ndarray) -> np.ndarray:
+        """``eval`` for (3, n) float32 lanes -> (3, n) float32."""
+        if self.image is None:
+            return np.repeat(self._scale32, w.shape[1], axis=1)
+        u, t = dir_to_ut3(self.lookup3(w))
+        return self.eval_ut3(u, t)
+
+    def eval_ut3(self, u: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """Radiance (3, n) float32 at lookup coordinates (u, t) (as ``eval``)."""
+        n = len(u)
+        if self.image is None:
+            return np.repeat(self._scale32, n, axis=1)
+        h, wd = self.image.shape[:2]
+        im = self._rows32
+        if self.closest:
+            c = np.minimum((u * wd).astype(np.int64), wd - 1)
+            r = np.minimum((t * h).astype(np.int64), h - 1)
+            return im.take(r * wd + c, axis=1)
+        x = u * F32(wd) - F32(0.5)
+        y = t * F32(h) - F32(0.5)
+        x0 = np.floor(x)
+        y0 = np.floor(y)
+        fx = x - x0
+        fy = y - y0
+        c0 = x0.astype(np.int64)
+        c0 %= wd
+        c1 = c0 + 1
+        c1[c1 == wd] = 0
+        yi = y0.astype(np.int64)
+        r0 = np.clip(yi, 0, h - 1) * wd
+        r1 = np.clip(yi + 1, 0, h - 1) * wd
+        gx = F32(1.0) - fx
+        a = im.take(r0 + c0, axis=1)
+        a *= gx
+        b = im.take(r0 + c1, axis=1)
+        b *= fx
+        a += b
+        c = im.take(r1 + c0, axis=1)
+        c *= gx
+        b = im.take(r1 + c1, axis=1)
+        b *= fx
+        c += b
+        c -= a
+        c *= fy
+        a += c
+        return a
 
     def max_luminance(self) -> float:
         base = float(luminance(self.scale))
@@ -204,6 +301,58 @@ class Environment:
         return self._samplers[key]
 
 
+def eval_and_pdf3(env, sampler, w: np.ndarray):
+    """(radiance (3, n), pdf (n,)) of the world at (3, n) float32 directions,
+    one (u, t) computation for both when env is an ``Environment`` and
+    sampler its ``TableSampler``."""
+    if type(env) is not Environment or type(sampler) is not TableSampler:
+        return lanes_env(env).eval3(w), lanes_sampler(sampler).pdf3(w)
+    d = env.lookup3(w)
+    u, t = dir_to_ut3(d)
+    Le = env.eval_ut3(u, t)
+    return Le, sampler.pdf3(w, (u, t, d[2]))
+
+
+class _Env3:
+    """Lanes view of any object with ``Environment.eval``'s (n, 3) interface
+    (a test's wrapper): its own ``eval``, converted."""
+    lanes_ut = False
+
+    def __init__(self, env):
+        self.env = env
+
+    lanes_dtype = np.dtype(np.float64)
+
+    def eval3(self, w):
+        return np.ascontiguousarray(self.env.eval(w.T.astype(np.float64)).T)
+
+
+class _Sampler3:
+    """Lanes view of any direction sampler with the ``sample(u)``/``pdf(w)``
+    interface (a test's wrapper): its own methods, converted."""
+
+    def __init__(self, s):
+        self.s = s
+
+    def sample3(self, u0, u1):
+        w, pdf = self.s.sample(np.stack([u0, u1], axis=1).astype(np.float64))
+        return np.ascontiguousarray(w.T, F32), pdf.astype(F32), None, None
+
+    def pdf3(self, w, ut=None):
+        return self.s.pdf(w.T.astype(np.float64)).astype(F32)
+
+
+def lanes_env(env):
+    """env itself if it is an ``Environment`` (``eval3``, ``eval_ut3``), else a
+    converting view of its ``eval``."""
+    return env if type(env) is Environment else _Env3(env)
+
+
+def lanes_sampler(s):
+    """s itself if it is one of this module's samplers, else a converting view."""
+    return s if type(s) in (TableSampler, UniformSphere) else _Sampler3(s)
+
+
 class UniformSphere:
     def sample(self, u: np.ndarray):
         w = sample_uniform_sphere(u[:, 0], u[:, 1])
@@ -211,6 +360,13 @@ class UniformSphere:
 
     def pdf(self, w: np.ndarray) -> np.ndarray:
         return np.full(len(w), INV_4PI)
+
+    def sample3(self, u0, u1):
+        w, pdf = self.sample(np.stack([u0, u1], axis=1).astype(np.float64))
+        return np.ascontiguousarray(w.T, F32), pdf.astype(F32), None, None
+
+    def pdf3(self, w: np.ndarray, ut=None) -> np.ndarray:
+        return np.full(w.shape[1], INV_4PI, F32)
 
 
 class TableSampler:
@@ -220,6 +376,9 @@ class TableSampler:
         h = weights.shape[0]
         sin_t = np.sin(np.pi * (np.arange(h) + 0.5) / h)
         self.M = env.M
+        self._identity = env._identity
+        self._M32 = env.M.astype(F32)
+        self._MT32 = np.ascontiguousarray(env.M.T, F32)
         self.dist = Distribution2D(weights * sin_t[:, None])
 
     def sample(self, u: np.ndarray):
@@ -230,6 +389,34 @@ class TableSampler:
         sin_t = np.sqrt(np.maximum(0.0, 1.0 - d[:, 2] ** 2))
         pdf = np.where(sin_t > 0, p_uv / (2.0 * np.pi ** 2 * np.maximum(sin_t, 1e-300)), 0.0)
         return d @ self.M, pdf
+
+    # -- (3, n) float32 lanes ---------------------------------------------------
+    def sample3(self, u0: np.ndarray, u1: np.ndarray):
+        """``sample`` for float32 uniforms: (w (3, n) float32, pdf (n,) float32,
+        and the lookup coordinates (u, t) of w, for ``Environment.eval_ut3``)."""
+        uu, tt, p_uv, _, _ = self.dist.sample_2d(u0, u1)
+        uu = uu.astype(F32)
+        tt = tt.astype(F32)
+        d = ut_to_dir3(uu, tt)
+        pdf = self._solid_angle_pdf3(p_uv, d[2])
+        return (d if self._identity else self._MT32 @ d), pdf, uu, tt
+
+    def _solid_angle_pdf3(self, p_uv, z):
+        sin_t = np.sqrt(np.maximum(F32(0.0), F32(1.0) - z * z))
+        ok = sin_t > 0
+        return np.where(ok, p_uv.astype(F32) * _INV_2PI2_32 / np.where(ok, sin_t, F32(1.0)),
+                        F32(0.0))
+
+    def pdf3(self, w: np.ndarray, ut=None) -> np.ndarray:
+        """``pdf`` of (3, n) float32 directions; ``ut``: their lookup
+        coordinates and lookup-space z, if known (``dir_to_ut3``)."""
+        if ut is None:
+            d = w if self._identity else self._M32 @ w
+            u, t = dir_to_ut3(d)
+            z = d[2]
+        else:
+            u, t, z = ut
+        return self._solid_angle_pdf3(self.dist.pdf32(u, t), z)
 
     def pdf(self, w: np.ndarray) -> np.ndarray:
         d = w @ self.M.T

@@ -34,7 +34,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .environment import LUMA, ut_to_dir
+from .environment import LUMA, eval_and_pdf3, lanes_sampler, ut_to_dir
+
+F32 = np.float32
 
 NEE_UNIFORM_MIX = 0.1          # share of the NEE light choice that is uniform
 CONE_AREA_DIRS = 64            # directions that average A(w) over a sun's cone
@@ -90,8 +92,48 @@ class Sun:
             self.solid_angle = 2.0 * np.pi * (1.0 - self.cos_a)
             self.radiance = E / (np.pi * np.sin(self.half_angle) ** 2)
 
+
+    # float32 views of the attributes for the (3, n) lane kernels, read at
+    # each call (tests change a sun's attributes on one render's instance)
+    @property
+    def _dir32(self):
+        return self.direction.astype(F32)
+
+    @property
+    def _radiance32(self):
+        return self.radiance.astype(self.lanes_dtype)[:, None]
+
+    @property
+    def lanes_dtype(self):
+        """float32 unless this sun's radiance or irradiance is beyond its range."""
+        top = max(float(np.abs(self.radiance).max()), float(np.abs(self.irradiance).max()))
+        return np.dtype(np.float64 if top > 1e30 else np.float32)
+
+    @property
+    def _pdf32(self):
+        return F32(1.0 / self.solid_angle) if not self.delta else F32(0.0)
+
     def power(self) -> float:
         return float(self.irradiance @ LUMA)
+
+    def sample3(self, u0, u1):
+        """``sample`` for float32 uniforms: directions (3, n) float32."""
+        n = len(u0)
+        if self.delta:
+            return np.repeat(self._dir32[:, None], n, axis=1)
+        cos_t = F32(1.0) - u0 * F32(1.0 - self.cos_a)
+        sin_t = np.sqrt(np.maximum(F32(0.0), F32(1.0) - cos_t * cos_t))
+        phi = F32(2.0 * np.pi) * u1
+        local = np.stack([sin_t * np.cos(phi), sin_t * np.sin(phi), cos_t])
+        return np.stack([self.t, self.b, self.direction], axis=1).astype(F32) @ local
+
+    def inside3(self, w):
+        """Directions (3, n) inside the cone."""
+        dd = self._dir32
+        c = dd[0] * w[0]
+        c += dd[1] * w[1]
+        c += dd[2] * w[2]
+        return c >= F32(self.cos_a)
 
     # -- cone ---------------------------------------------------------------
     def sample(self, u):
@@ -180,6 +222,53 @@ class LightSet:
                 L = L + s.eval(w)
                 p = p + P[k + 1] * s.pdf(w)
         return L, p
+
+    @property
+    def lanes_dtype(self):
+        """The radiance lanes' dtype: float32 unless a light is beyond its range."""
+        return np.result_type(getattr(self.env, "lanes_dtype", np.float64),
+                              *[s.lanes_dtype for s in self.suns])
+
+    def eval_escape3(self, w):
+        """``eval_escape`` for (3, n) float32 directions: (radiance (3, n), p_mix (n,))."""
+        P = self._pdf_probs().astype(F32)
+        L, p = eval_and_pdf3(self.env, self.env_sampler, w)
+        L = L.astype(self.lanes_dtype, copy=False)
+        p *= P[0]
+        for k, s in enumerate(self.suns):
+            if not s.delta:
+                inside = np.nonzero(s.inside3(w))[0]
+                if len(inside):
+                    L[:, inside] += s._radiance32
+                    p[inside] += P[k + 1] * s._pdf32
+        return L, p
+
+    def sample_nee3(self, u):
+        """``sample_nee`` for (3, n) float32 uniforms (rows: direction pair,
+        light choice): (w (3, n), weight (3, n) = L / pdf, p_mix (n,), delta (n,))."""
+        n = u.shape[1]
+        which = _choose(self.nee_probs, u[2])
+        w, _, _, _ = lanes_sampler(self.env_sampler).sample3(u[0], u[1])
+        delta = np.zeros(n, bool)
+        for k, s in enumerate(self.suns):
+            m = np.nonzero(which == k + 1)[0]
+            if len(m):
+                w[:, m] = s.sample3(u[0].take(m), u[1].take(m))
+                delta[m] = s.delta
+        weight = np.zeros((3, n), self.lanes_dtype)
+        p_mix = np.zeros(n, F32)
+        nd = np.nonzero(~delta)[0]
+        if len(nd):
+            L, p = self.eval_escape3(w.take(nd, axis=1) if len(nd) < n else w)
+            ok = p > 0
+            weight[:, nd] = np.where(ok, L / np.where(ok, p, F32(1.0)), F32(0.0))
+            p_mix[nd] = p
+        for k, s in enumerate(self.suns):
+            if s.delta:
+                m = np.nonzero(which == k + 1)[0]
+                if len(m):
+                    weight[:, m] = (s.irradiance / self._pdf_probs()[k + 1]).astype(F32)[:, None]
+        return w, weight, p_mix, delta
 
     # -- next event estimation ------------------------------------------------
     def sample_nee(self, u):

@@ -13,6 +13,17 @@ Sun lamps (``lights.py``): with suns in the scene, NEE picks the world or a
 sun (``LightSet.sample_nee``, the light choice in the NEE draw's third column)
 and escaping rays see the world plus the suns' cones, MIS-weighted against the
 lights' mixture pdf; without suns the loop is exactly the world-only one.
+
+Lean lanes (issue 11): the loop state is stored one row per component,
+(3, n) float32 for directions, throughputs, colours and radiance, float64
+for positions only (``accel.surface3``/``spawn3``), so every numpy call runs
+over contiguous rows and a per-lane factor broadcasts along them.  After
+each intersection the hit lanes are sorted by material kind
+(``bsdf.KIND_ORDER``: DIFFUSE, GLOSSY, MIRROR, GLASS), so every kind is a
+slice: NEE runs on the non-delta prefix, the BSDF kernels on slices, and no
+mask gathers or scatters are needed.  A lane's specular flag is its BSDF pdf
+being 0 (delta lobes and the camera).  Every uniform is still drawn by lane,
+so the image does not depend on the batch or on the order of the lanes.
 """
 from __future__ import annotations
 
@@ -20,10 +31,12 @@ import numpy as np
 
 from . import bsdf
 from . import sampler as smp
-from .texture import surface_color
-from .scene_data import NON_DELTA
+from .environment import eval_and_pdf3, lanes_env, lanes_sampler
+from .texture import surface_color3
+from .scene_data import DIFFUSE, GLASS, GLOSSY, MIRROR
 
 RR_START = 3        # vertices before Russian roulette may end a path
+F32 = np.float32
 
 
 def _keep(idx, *arrays):
@@ -37,6 +50,58 @@ def power_heuristic(a, b):
     return np.where(a2 + b2 > 0, a2 / np.maximum(a2 + b2, 1e-300), 0.0)
 
 
+def _power32(a, b):
+    """Power heuristic a^2 / (a^2 + b^2) on float32 lanes (0 where both are 0)."""
+    a2 = a * a
+    s = b * b
+    s += a2
+    ok = s > 0
+    return np.where(ok, a2 / np.where(ok, s, F32(1.0)), F32(0.0))
+
+
+class _Tables:
+    """Per-render constants of the loop, made once per context: each
+    triangle's material kind as its rank in ``bsdf.KIND_ORDER``, and the
+    material parameters as float32."""
+
+    def __init__(self, ctx):
+        rank = np.zeros(max(int(ctx.mat_kind.max(initial=0)) + 1, 4), np.int8)
+        for r, k in enumerate(bsdf.KIND_ORDER):
+            rank[k] = r
+        mat_rank = rank[ctx.mat_kind]
+        self.tri_rank = mat_rank[ctx.accel.material] if len(ctx.accel.material) \
+            else np.zeros(1, np.int8)
+        self.ranks = [r for r in range(4) if (mat_rank == r).any()]
+        self.alpha = ctx.mat_alpha.astype(F32)
+        self.ior = ctx.mat_ior.astype(F32)
+        self.key = (id(ctx.mat_kind), id(ctx.accel))
+
+
+def _tables(ctx):
+    t = getattr(ctx, "_lane_tables", None)
+    if t is None or t.key != (id(ctx.mat_kind), id(ctx.accel)):
+        t = _Tables(ctx)
+        ctx._lane_tables = t
+    return t
+
+
+def _sort_by_kind(hit, prim, T):
+    """Indices of the hit lanes grouped by kind rank, and the bounds
+    (b0 .. b4) of each rank's slice."""
+    rank = T.tri_rank.take(np.where(hit, prim, 0))
+    bounds = [0]
+    parts = []
+    for r in range(4):
+        if r in T.ranks:
+            k = np.nonzero(hit & (rank == r))[0]
+            parts.append(k)
+            bounds.append(bounds[-1] + len(k))
+        else:
+            bounds.append(bounds[-1])
+    idx = parts[0] if len(parts) == 1 else np.concatenate(parts)
+    return idx, bounds
+
+
 def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
     """Radiance estimates (n, 3) for one jittered camera ray per entry of ``pixels``.
 
@@ -44,130 +109,165 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
     as in ``sampler``: film, then per vertex NEE and BSDF), or a
     ``numpy.random.Generator``.
     """
-    cam, accel, env = ctx.camera, ctx.accel, ctx.env
+    cam, accel = ctx.camera, ctx.accel
+    env = lanes_env(ctx.env)
+    env_sampler = lanes_sampler(ctx.env_sampler)
     lights = getattr(ctx, "lights", None)
     suns = lights is not None and lights.has_suns
     max_vertices = ctx.settings.max_bounces + 1
     n = len(pixels)
-    L = np.zeros((n, 3))
     rng = smp.as_stream(rng, n)
+    T = _tables(ctx)
+    # radiance lanes: float32 unless a light is beyond its range (or the
+    # world is not the core's own Environment: a test's wrapper)
+    dt = np.result_type(getattr(env, "lanes_dtype", np.float64),
+                        lights.lanes_dtype if suns else np.float32)
+    L = np.zeros((3, n), dt)
 
-    # Loop state, one entry per live lane.
+    # Loop state, one column per live lane.
     lane = np.arange(n)                          # index into L (and the stream's rows)
-    jitter = rng.draw(smp.CAMERA_FILM, 2, lane)
-    px = (pixels % cam.width) + jitter[:, 0]
-    py = (pixels // cam.width) + jitter[:, 1]
-    o, d = cam.generate_rays(px, py)             # ray origin, direction
-    beta = np.ones((n, 3))                       # path throughput
-    depth = np.zeros(n, np.int64)                # surface vertices so far
-    specular = np.ones(n, bool)                  # last scattering was delta (or the camera)
-    pdf_prev = np.zeros(n)                       # solid-angle pdf of the last BSDF sample
+    jitter = rng.draw32(smp.CAMERA_FILM, 2, lane)
+    px = (pixels % cam.width) + jitter[0].astype(np.float64)
+    py = (pixels // cam.width) + jitter[1].astype(np.float64)
+    o, d = cam.generate_rays3(px, py)            # ray origin(s), directions (3, n)
+    beta = np.ones((3, n), F32)                  # path throughput
+    pdf_prev = np.zeros(n, F32)                  # pdf of the last BSDF sample, 0: delta or camera
     prim = None                                  # triangle each ray leaves (None: the camera)
+    v = 0                                        # surface vertices so far (the same on every lane)
 
     while len(lane):
         ctx.check_cancel()
-        h = accel.intersect(o, d, prim)
+        hp, hu, hv = accel.intersect3(o, d, prim)
+        hit = hp >= 0
 
-        # 1. Escaped rays see the environment, MIS-weighted after a diffuse bounce.
-        miss = ~h.hit
-        if miss.any():
+        # 1. Escaped rays see the environment, MIS-weighted after a non-delta bounce.
+        mi = np.nonzero(~hit)[0]
+        if len(mi):
+            dm = d.take(mi, axis=1)
+            pp = pdf_prev.take(mi)
+            mis = v > 0 and bool((pp > 0).any())           # any lane after a non-delta bounce
             if suns:                             # the world and the suns' cones (lights.py)
-                Le, p_mix = lights.eval_escape(d[miss])
+                Le, p_env = lights.eval_escape3(dm)
+            elif mis:
+                Le, p_env = eval_and_pdf3(ctx.env, ctx.env_sampler, dm)
             else:
-                Le = env.eval(d[miss])
-            w = np.ones(int(miss.sum()))
-            ns_ = ~specular[miss]
-            if ns_.any():
-                p_env = p_mix[ns_] if suns else ctx.env_sampler.pdf(d[miss][ns_])
-                w[ns_] = power_heuristic(pdf_prev[miss][ns_], p_env)
-            L[lane[miss]] += beta[miss] * Le * w[:, None]     # lanes are distinct
+                Le = env.eval3(dm)
+            Le *= beta.take(mi, axis=1)
+            if mis:
+                Le *= np.where(pp > 0, _power32(pp, p_env), F32(1.0))
+            L[:, lane.take(mi)] += Le            # lanes are distinct
 
-        keep = h.hit & (depth < max_vertices)
-        idx = np.nonzero(keep)[0]
+        if v >= max_vertices:
+            break
+        idx, bounds = _sort_by_kind(hit, hp, T)
         if not len(idx):
             break
-        lane, o, d, beta, depth, specular, pdf_prev, prim = _keep(
-            idx, lane, o, d, beta, depth, specular, pdf_prev, h.prim)
-        depth += 1
-        p, ng, ns, mid = accel.surface(h, idx)
-        prim = h.prim[idx]
-        kind = np.take(ctx.mat_kind, mid)
-        color = surface_color(ctx, mid, accel.uv(h, idx))
-        wo = -d
+        lane = lane.take(idx)
+        d = d.take(idx, axis=1)
+        beta = beta.take(idx, axis=1)
+        prim = hp.take(idx)
+        hu = hu.take(idx)
+        hv = hv.take(idx)
+        v += 1
+        p, ng, ns, mid = accel.surface3(prim, hu, hv)
+        color = surface_color3(ctx, mid, lambda rows: accel.uv3(prim.take(rows), hu.take(rows),
+                                                                 hv.take(rows)))
+        wo = np.negative(d)
 
-        if first_diffuse_ends:
-            # 2. E D... paths are the light tracer's: end them here.
-            ok = ~((depth == 1) & np.isin(kind, NON_DELTA))
-            if not ok.all():
-                sel = np.nonzero(ok)[0]
-                lane, beta, depth, specular, pdf_prev, p, ng, ns, kind, color, wo, mid, prim = \
-                    _keep(sel, lane, beta, depth, specular, pdf_prev, p, ng, ns, kind, color, wo,
-                          mid, prim)
-                if not len(lane):
-                    break
+        if first_diffuse_ends and v == 1 and bounds[2] > 0:
+            # 2. E D... paths are the light tracer's: end them here (the
+            # non-delta lanes are the prefix [0, b2)).
+            k = bounds[2]
+            lane, beta, prim, mid = lane[k:], beta[:, k:], prim[k:], mid[k:]
+            p, ng, ns, color, wo = p[:, k:], ng[:, k:], ns[:, k:], color[:, k:], wo[:, k:]
+            bounds = [0, 0, 0, bounds[3] - k, bounds[4] - k]
+            if not len(lane):
+                break
+        b0, b1, b2, b3, b4 = bounds
+        alpha = T.alpha.take(mid) if b2 > b1 else None
 
-        # 3. Next event estimation to the environment at non-delta vertices.
-        v = int(depth[0])                        # vertex number, the same on every lane
-        alpha = ctx.mat_alpha[mid]
-        m = np.nonzero(np.isin(kind, NON_DELTA))[0]
-        if len(m) and suns:
-            _nee_lights(ctx, rng, v, m, lane, p, ng, ns, wo, kind, color, alpha, beta, prim, L)
-        elif len(m):
-            u_light = rng.draw(smp.camera_nee(v), 2, lane[m])     # the direction pair
-            wl, p_env = ctx.env_sampler.sample(u_light)
-            f, p_bsdf_all, _ = bsdf.eval_terms(kind[m], color[m], alpha[m], wo[m], wl, ng[m], ns[m])
-            live = (p_env > 0) & (f.max(axis=1) > 0)
-            if live.any():
-                mm = m[live]
-                origin = accel.spawn(p[mm], ng[mm], wl[live])
-                blocked = accel.occluded(origin, wl[live], np.full(len(mm), np.inf), prim[mm])
-                vis = ~blocked
-                if vis.any():
-                    sel = mm[vis]
-                    wv, pe = wl[live][vis], p_env[live][vis]
-                    p_bsdf = p_bsdf_all[live][vis]
-                    w = power_heuristic(pe, p_bsdf)
-                    contrib = beta[sel] * f[live][vis] * env.eval(wv) * (w / pe)[:, None]
-                    L[lane[sel]] += contrib
+        # 3. Next event estimation at the non-delta vertices (the prefix [0, b2)).
+        if b2 > 0:
+            if suns:
+                _nee_lights(ctx, rng, v, b1, b2, lane, p, ng, ns, wo, color, alpha, beta, prim, L)
+            else:
+                _nee_world(ctx, env, env_sampler, rng, v, b1, b2, lane, p, ng, ns, wo, color,
+                           alpha, beta, prim, L)
 
-        # 4. Sample the BSDF for the next direction (direction pair, lobe choice).
-        u = rng.draw(smp.bsdf_dims(v), 4, lane)
-        wi, weight, pdf, delta, valid = bsdf.sample(kind, color, ctx.mat_ior[mid], wo, ng, ns, u,
-                                                   bsdf.RADIANCE, alpha=alpha)
-        beta = beta * weight
-        # 5. Russian roulette (the BSDF draw's fourth column).
-        u_rr = u[:, 3]
-        q = np.where(depth >= RR_START, np.minimum(beta.max(axis=1), 0.95), 1.0)
-        survive = valid & (beta.max(axis=1) > 0) & (u_rr < q)
-        beta = beta / np.where(q > 0, q, 1.0)[:, None]
+        # 4. Sample the BSDF for the next direction (direction pair, lobe
+        # choice, roulette: only the columns this vertex uses).
+        cols = 4 if v >= RR_START else (3 if b4 > b3 else 2)
+        u = rng.draw32(smp.bsdf_dims(v), cols, lane)
+        ior = T.ior.take(mid) if b4 > b3 else None
+        wi, weight, pdf, valid = bsdf.sample3(bounds, color, ior, alpha, wo, ng, ns, u)
+        beta *= weight
+        bmax = beta.max(axis=0)
+        survive = valid & (bmax > 0)
+        if v >= RR_START:
+            # 5. Russian roulette (the BSDF draw's fourth column).
+            q = np.minimum(bmax, F32(0.95))
+            survive &= u[3] < q
+            beta /= np.where(q > 0, q, F32(1.0))
         sel = np.nonzero(survive)[0]
-        lane, beta, depth, specular, pdf_prev, d, p_, ng_, prim = _keep(
-            sel, lane, beta, depth, delta, pdf, wi, p, ng, prim)
-        o = accel.spawn(p_, ng_, d)
-    return L
+        lane = lane.take(sel)
+        beta = beta.take(sel, axis=1)
+        pdf_prev = pdf.take(sel)
+        d = wi.take(sel, axis=1)
+        prim = prim.take(sel)
+        o = accel.spawn3(p.take(sel, axis=1), ng.take(sel, axis=1), d)
+    return np.ascontiguousarray(L.T, np.float64)
 
 
-def _nee_lights(ctx, rng, v, m, lane, p, ng, ns, wo, kind, color, alpha, beta, prim, L):
-    """NEE at the non-delta vertices ``m`` with the world and the suns
-    (``lights.LightSet``): the light by the draw's third column, MIS against
+def _nee_world(ctx, env, env_sampler, rng, v, b1, m, lane, p, ng, ns, wo, color, alpha, beta,
+               prim, L):
+    """NEE to the environment at the lanes [0, m) (DIFFUSE [0, b1), GLOSSY
+    [b1, m)): a direction by luminance, MIS against the BSDF."""
+    accel = ctx.accel
+    u = rng.draw32(smp.camera_nee(v), 2, lane[:m])          # the direction pair
+    wl, pe, uu, tt = env_sampler.sample3(u[0], u[1])
+    f, pb = bsdf.eval3(color[:, :m], alpha, wo[:, :m], wl, ng[:, :m], ns[:, :m], b1)
+    # f > 0 exactly where the BSDF pdf is (and the colour is not black:
+    # such lanes add 0 either way)
+    live = np.nonzero((pe > 0) & (pb > 0))[0]
+    if not len(live):
+        return
+    wv = wl.take(live, axis=1)
+    origin = accel.spawn3(p.take(live, axis=1), ng.take(live, axis=1), wv)
+    vis = ~accel.occluded3(origin, wv, prim.take(live))
+    sel = live[vis]
+    if not len(sel):
+        return
+    pe = pe.take(sel)
+    if uu is not None and getattr(env, "lanes_ut", False) and type(env_sampler).__name__ == "TableSampler":
+        Le = env.eval_ut3(uu.take(sel), tt.take(sel))       # from the sampled (u, t)
+    else:
+        Le = env.eval3(wl.take(sel, axis=1))
+    Le *= f.take(sel, axis=1)
+    Le *= beta.take(sel, axis=1)
+    Le *= _power32(pe, pb.take(sel)) / pe
+    L[:, lane.take(sel)] += Le
+
+
+def _nee_lights(ctx, rng, v, b1, m, lane, p, ng, ns, wo, color, alpha, beta, prim, L):
+    """NEE at the lanes [0, m) with the world and the suns
+    (``lights.LightSet``): the light by the draw's third row, MIS against
     the mixture pdf, a delta sun unweighted."""
     accel = ctx.accel
-    u_light = rng.draw(smp.camera_nee(v), 3, lane[m])     # direction pair, light choice
-    wl, weight, p_mix, delta = ctx.lights.sample_nee(u_light)
-    f, p_bsdf_all, _ = bsdf.eval_terms(kind[m], color[m], alpha[m], wo[m], wl, ng[m], ns[m])
-    live = (weight.max(axis=1) > 0) & (f.max(axis=1) > 0)
-    if not live.any():
+    u = rng.draw32(smp.camera_nee(v), 3, lane[:m])          # direction pair, light choice
+    wl, weight, p_mix, delta = ctx.lights.sample_nee3(u)
+    f, pb = bsdf.eval3(color[:, :m], alpha, wo[:, :m], wl, ng[:, :m], ns[:, :m], b1)
+    live = np.nonzero((weight.max(axis=0) > 0) & (f.max(axis=0) > 0))[0]
+    if not len(live):
         return
-    mm = m[live]
-    origin = accel.spawn(p[mm], ng[mm], wl[live])
-    vis = ~accel.occluded(origin, wl[live], np.full(len(mm), np.inf), prim[mm])
-    if not vis.any():
+    wv = wl.take(live, axis=1)
+    origin = accel.spawn3(p.take(live, axis=1), ng.take(live, axis=1), wv)
+    vis = ~accel.occluded3(origin, wv, prim.take(live))
+    sel = live[vis]
+    if not len(sel):
         return
-    sel = mm[vis]
-    wv = wl[live][vis]
-    mis = np.ones(len(sel))
-    nd = ~delta[live][vis]
-    if nd.any():
-        p_bsdf = p_bsdf_all[live][vis][nd]
-        mis[nd] = power_heuristic(p_mix[live][vis][nd], p_bsdf)
-    L[lane[sel]] += beta[sel] * f[live][vis] * weight[live][vis] * mis[:, None]
+    mis = np.where(delta.take(sel), F32(1.0), _power32(p_mix.take(sel), pb.take(sel)))
+    c = weight.take(sel, axis=1)
+    c *= f.take(sel, axis=1)
+    c *= beta.take(sel, axis=1)
+    c *= mis
+    L[:, lane.take(sel)] += c

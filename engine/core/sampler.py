@@ -381,6 +381,7 @@ class Stream:
         self.lane_seed = lane_seeds(sampler.seed, lanes)
         idx = _u32(np.asarray(index))
         rev = reverse_bits(idx.reshape(-1)).reshape(idx.shape)
+        self._shared_index = idx.ndim == 0
         if idx.ndim == 0:
             idx, rev = np.broadcast_to(idx, lanes.shape), np.broadcast_to(rev, lanes.shape)
         if idx.shape != lanes.shape:
@@ -393,7 +394,10 @@ class Stream:
     def _rows(self, rows):
         if rows is None:
             return self.lane_seed, self.index, self.rev_index
-        return tuple(a.take(rows) for a in (self.lane_seed, self.index, self.rev_index))
+        ls = self.lane_seed.take(rows)
+        if self._shared_index:          # one sample index for every lane (camera paths)
+            return ls, self.index[:len(rows)], self.rev_index[:len(rows)]
+        return ls, self.index.take(rows), self.rev_index.take(rows)
 
     def draw(self, dim: int, n: int, rows=None) -> np.ndarray:
         """(len(rows), n) uniforms of dimensions dim .. dim + n - 1 for ``rows``."""

@@ -125,3 +125,25 @@ def surface_color(ctx, mid, uv):
         sel = textured[tid[textured] == k]
         color[sel] = np.clip(ctx.textures[k].lookup(uv[sel]), 0.0, 1.0)
     return color
+
+
+def surface_color3(ctx, mid, uv_of):
+    """``surface_color`` as (3, n) float32 lanes; ``uv_of(rows)`` gives the
+    (2, k) UVs of the textured rows only (nothing is interpolated otherwise)."""
+    table = getattr(ctx, "_color_rows32", None)
+    if table is None or table.shape[1] != len(ctx.mat_color):
+        table = np.ascontiguousarray(ctx.mat_color.T, np.float32)
+        ctx._color_rows32 = table
+    color = table.take(mid, axis=1)
+    if not ctx.textures:
+        return color
+    tid = ctx.mat_texture.take(mid)
+    textured = np.nonzero(tid >= 0)[0]
+    if not len(textured):
+        return color
+    uv = uv_of(textured).T
+    tt = tid[textured]
+    for k in np.unique(tt):
+        m = np.nonzero(tt == k)[0]
+        color[:, textured[m]] = np.clip(ctx.textures[k].lookup(uv[m]), 0.0, 1.0).T
+    return color
