@@ -64,14 +64,17 @@ class Distribution2D:
         u_row = np.asarray(u_row, np.float64)
         pad = self._row_pad
         k = pad.searchsorted(u_row, side="right")
-        np.clip(k, 1, self.rows, out=k)
-        lo = pad.take(k - 1)
-        hi = pad.take(k)
-        hi -= lo
-        fy = u_row - lo
-        fy /= np.maximum(hi, 1e-300)
-        np.clip(fy, 0.0, _BELOW_ONE, out=fy)
+        np.maximum(k, 1, out=k)
+        np.minimum(k, self.rows, out=k)
         k -= 1
+        lo = pad.take(k)
+        hi = pad.take(k + 1)
+        hi -= lo
+        np.maximum(hi, 1e-300, out=hi)
+        fy = u_row - lo
+        fy /= hi
+        np.maximum(fy, 0.0, out=fy)
+        np.minimum(fy, _BELOW_ONE, out=fy)
         return k, fy
 
     def _column(self, r, u_col):
@@ -82,14 +85,19 @@ class Distribution2D:
         key = rf + u_col
         k = pad.searchsorted(key, side="right")
         base = r * (self.cols + 1)
-        np.clip(k, base + 1, base + self.cols, out=k)
+        k -= base
+        np.maximum(k, 1, out=k)
+        np.minimum(k, self.cols, out=k)
+        k += base
         lo = pad.take(k - 1)
         hi = pad.take(k)
         hi -= lo
+        np.maximum(hi, 1e-300, out=hi)
         lo -= rf
         fx = u_col - lo
-        fx /= np.maximum(hi, 1e-300)
-        np.clip(fx, 0.0, _BELOW_ONE, out=fx)
+        fx /= hi
+        np.maximum(fx, 0.0, out=fx)
+        np.minimum(fx, _BELOW_ONE, out=fx)
         k -= base
         k -= 1
         return k, fx
@@ -111,8 +119,10 @@ class Distribution2D:
         """``pdf`` as float32, from a flat float32 table (the camera loop)."""
         if not hasattr(self, "_pdf32"):
             self._pdf32 = self.texel_pdf.astype(np.float32).reshape(-1)
-        c = np.clip((u * self.cols).astype(np.int64), 0, self.cols - 1)
-        r = np.clip((v * self.rows).astype(np.int64), 0, self.rows - 1)
+        c = (u * np.float32(self.cols)).astype(np.int64)      # u, v in [0, 1]: no lower clip
+        np.minimum(c, self.cols - 1, out=c)
+        r = (v * np.float32(self.rows)).astype(np.int64)
+        np.minimum(r, self.rows - 1, out=r)
         r *= self.cols
         r += c
         return self._pdf32.take(r)

@@ -221,8 +221,12 @@ class Environment:
         c1 = c0 + 1
         c1[c1 == wd] = 0
         yi = y0.astype(np.int64)
-        r0 = np.clip(yi, 0, h - 1) * wd
-        r1 = np.clip(yi + 1, 0, h - 1) * wd
+        r1 = yi + 1
+        np.maximum(yi, 0, out=yi)          # t in [0, 1]: yi >= -1, yi + 1 <= h
+        np.minimum(r1, h - 1, out=r1)
+        r0 = yi
+        r0 *= wd
+        r1 *= wd
         gx = F32(1.0) - fx
         a = im.take(r0 + c0, axis=1)
         a *= gx
@@ -402,10 +406,15 @@ class TableSampler:
         return (d if self._identity else self._MT32 @ d), pdf, uu, tt
 
     def _solid_angle_pdf3(self, p_uv, z):
-        sin_t = np.sqrt(np.maximum(F32(0.0), F32(1.0) - z * z))
-        ok = sin_t > 0
-        return np.where(ok, p_uv.astype(F32) * _INV_2PI2_32 / np.where(ok, sin_t, F32(1.0)),
-                        F32(0.0))
+        sin_t = z * z
+        np.subtract(F32(1.0), sin_t, out=sin_t)
+        np.maximum(sin_t, F32(0.0), out=sin_t)
+        np.sqrt(sin_t, out=sin_t)
+        num = p_uv.astype(F32)
+        num *= _INV_2PI2_32
+        out = np.zeros(len(num), F32)
+        np.divide(num, sin_t, out=out, where=sin_t > 0)
+        return out
 
     def pdf3(self, w: np.ndarray, ut=None) -> np.ndarray:
         """``pdf`` of (3, n) float32 directions; ``ut``: their lookup

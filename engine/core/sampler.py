@@ -111,8 +111,13 @@ def light_connect(v: int) -> int:
 
 # -- uint32 helpers --------------------------------------------------------------
 def _u32(x) -> np.ndarray:
-    return np.asarray(x, dtype=np.uint64).astype(U32) if not (
-        isinstance(x, np.ndarray) and x.dtype == U32) else x
+    """uint32 of integers, modulo 2^32 (an integer array's cast wraps the same way)."""
+    if isinstance(x, np.ndarray):
+        if x.dtype == U32:
+            return x
+        if x.dtype.kind in "iu":
+            return x.astype(U32)
+    return np.asarray(x, dtype=np.uint64).astype(U32)
 
 
 def _reverse_slow(x: np.ndarray) -> np.ndarray:
@@ -219,56 +224,40 @@ def _byte_tables() -> np.ndarray:
 
 
 _FLAT = _byte_tables()
-_BYTE_TABLES = [[_FLAT[1024 * d + 256 * b:1024 * d + 256 * (b + 1)] for b in range(4)]
-                for d in range(4)]
+# The same tables with dimensions 0..n-1 side by side: _ROWS[n][b][byte] is
+# the (n,) row of those dimensions, so one gather per byte serves them all.
+_ROWS = [None] + [[np.ascontiguousarray(_FLAT.reshape(4, 4, 256)[:n, b, :].T) for b in range(4)]
+                  for n in range(1, 5)]
 
 
 def sobol_reversed_dims(rev_index: np.ndarray, n: int) -> np.ndarray:
     """(n, len(rev_index)): bit-reversed values of Sobol dimensions 0..n-1 at
-    the indices whose bit-reversed forms are ``rev_index``: per dimension, the
-    xor of one 256-entry table per byte of the index (tables that stay in L1;
-    the byte indices are computed once for every dimension)."""
+    the indices whose bit-reversed forms are ``rev_index``: the xor of one
+    (256, n) table row per byte of the index (tables that stay in L1)."""
     r = np.asarray(rev_index, U32)
-    b = U32(255)
-    idx = [(r & b).astype(np.intp), ((r >> U32(8)) & b).astype(np.intp),
-           ((r >> U32(16)) & b).astype(np.intp), (r >> U32(24)).astype(np.intp)]
-    x = np.empty((n, len(r)), U32)
-    for d in range(n):
-        t = _BYTE_TABLES[d]
-        row = x[d]
-        np.take(t[0], idx[0], out=row)
-        row ^= t[1].take(idx[1])
-        row ^= t[2].take(idx[2])
-        row ^= t[3].take(idx[3])
-    return x
+    t = _ROWS[n]
+    x = t[0].take(r & U32(255), axis=0)
+    x ^= t[1].take((r >> U32(8)) & U32(255), axis=0)
+    x ^= t[2].take((r >> U32(16)) & U32(255), axis=0)
+    x ^= t[3].take(r >> U32(24), axis=0)
+    return np.ascontiguousarray(x.T)
 
 
+# Reversal and conversion to float32 in one step: the top 24 bits of
+# reverse(x) are the reversed low 16 bits of x (multiples of 2^-16) and the
+# reversed third byte (multiples of 2^-24 below 2^-16): disjoint bits, so the
+# float32 sum is exact and at most 1 - 2^-24 (never rounded up to 1).
+_UNIT_HI = (_REV16.astype(np.float64) * 2.0 ** -16).astype(np.float32)
+_UNIT_LO = ((_REV16[:256] >> U32(8)).astype(np.float64) * 2.0 ** -24).astype(np.float32)
 ONE_BELOW = np.float32(1.0 - 2.0 ** -24)       # the largest float32 uniform
 
 
 def reversed_to_unit32(x: np.ndarray) -> np.ndarray:
-    """float32 (reverse_bits(x) >> 8) / 2^24 for uint32 x: the reversal by
-    in-place swaps (faster than table gathers on these sizes, measured), and
-    only 24 bits of it (the last swap drops the low byte)."""
-    y = x >> U32(1)
-    y &= U32(0x55555555)
-    x = x & U32(0x55555555)
-    x <<= U32(1)
-    x |= y
-    for k, m in ((2, 0x33333333), (4, 0x0F0F0F0F), (8, 0x00FF00FF)):
-        np.right_shift(x, U32(k), out=y)
-        y &= U32(m)
-        x &= U32(m)
-        x <<= U32(k)
-        x |= y
-    # reverse = (x >> 16) | (x << 16); its top 24 bits are
-    # ((x & 0xFFFF) << 8) | (x >> 24)
-    np.right_shift(x, U32(24), out=y)
-    x &= U32(0xFFFF)
-    x <<= U32(8)
-    x |= y
-    u = x.astype(np.float32)
-    u *= np.float32(2.0 ** -24)
+    """float32 (reverse_bits(x) >> 8) / 2^24 for uint32 x, without the reversal."""
+    u = _UNIT_HI.take(x & U32(0xFFFF))
+    y = x >> U32(16)
+    y &= U32(255)
+    u += _UNIT_LO.take(y)
     return u
 
 
