@@ -1,9 +1,13 @@
 """Piecewise-constant distribution over a 2D table, with a matching pdf."""
 from __future__ import annotations
 
+import hashlib
+
 import numpy as np
 
 _BELOW_ONE = np.nextafter(1.0, 0.0)
+GUIDE_CELLS = 1024          # cells of u per row of the column guide (a power of two: exact)
+_GUIDES = {}                # the last guide tables built, by their table's hash
 
 
 class Distribution2D:
@@ -77,18 +81,61 @@ class Distribution2D:
         np.minimum(fy, _BELOW_ONE, out=fy)
         return k, fy
 
-    def _column(self, r, u_col):
-        """Column of row ``r`` chosen by ``u_col``, and what is left of
-        ``u_col`` inside it (uniform on [0, 1))."""
-        pad = self._cond_pad
-        rf = r.astype(np.float64)
-        key = rf + u_col
-        k = pad.searchsorted(key, side="right")
+    def _column_entry(self, r, u_col):
+        """Index into ``_cond_pad`` of the upper end of the texel of row ``r``
+        that ``u_col`` falls in (searchsorted)."""
+        k = self._cond_pad.searchsorted(r.astype(np.float64) + u_col, side="right")
         base = r * (self.cols + 1)
         k -= base
         np.maximum(k, 1, out=k)
         np.minimum(k, self.cols, out=k)
         k += base
+        return k
+
+    def _guide(self):
+        """Per row, GUIDE_CELLS cells of u_col: the column when every u_col of
+        the cell picks the same one (the search is monotone in u_col, so
+        checking both ends of the cell is exact), else -1.  Built on first use."""
+        g = getattr(self, "_guide_table", None)
+        if g is None:
+            # the same table across renders of one map (the viewport, passes of
+            # a worker): keyed by a hash of the cumulative table
+            key = (self.rows, self.cols, hashlib.blake2b(self._cond_pad.view(np.uint8),
+                                                         digest_size=16).digest())
+            g = _GUIDES.get(key)
+            if g is None:
+                g = self._build_guide()
+                if len(_GUIDES) >= 4:          # a few maps at a time (memory)
+                    _GUIDES.pop(next(iter(_GUIDES)))
+                _GUIDES[key] = g
+            self._guide_table = g
+        return g
+
+    def _build_guide(self):
+        K = GUIDE_CELLS
+        r = np.repeat(np.arange(self.rows, dtype=np.int64), K)
+        j = np.tile(np.arange(K, dtype=np.float64), self.rows)
+        a = self._column_entry(r, j / K)
+        b = self._column_entry(r, np.nextafter((j + 1.0) / K, 0.0))
+        g = np.where(a == b, a - r * (self.cols + 1) - 1, -1)
+        return g.astype(np.int16 if self.cols < 32767 else np.int32)
+
+    def _column(self, r, u_col):
+        """Column of row ``r`` chosen by ``u_col``, and what is left of
+        ``u_col`` inside it (uniform on [0, 1)): the guide table's column
+        where it has one, the search elsewhere (the same result)."""
+        pad = self._cond_pad
+        base = r * (self.cols + 1)
+        j = (u_col * GUIDE_CELLS).astype(np.int64)
+        np.minimum(j, GUIDE_CELLS - 1, out=j)
+        j += r * GUIDE_CELLS
+        k = self._guide().take(j).astype(np.int64)
+        amb = np.nonzero(k < 0)[0]                 # -1 in the table: search those lanes
+        k += base
+        k += 1
+        if len(amb):
+            k[amb] = self._column_entry(r.take(amb), u_col.take(amb))
+        rf = r.astype(np.float64)
         lo = pad.take(k - 1)
         hi = pad.take(k)
         hi -= lo
