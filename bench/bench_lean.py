@@ -146,13 +146,19 @@ def main():
     print(f"{os.cpu_count()} cores; {W}x{H}, {args.samples} spp, 1 thread, median of "
           f"{args.repeats}; load average {load0:.2f} (start) {os.getloadavg()[0]:.2f} (end)")
     print(f"{'scene':5s} {'method':6s} {'tree':5s} {'samples/cpu-s':>13s} {'(whole)':>9s} "
-          f"{'Embree':>7s} {'vs base':>8s}")
+          f"{'Embree':>7s} {'vs base':>8s} {'best':>9s} {'vs base':>8s}")
     med = {k: {q: float(np.median([r[q] for r in v])) for q in v[0]} for k, v in rows.items()}
+    best = {k: max(r["batch"] for r in v) for k, v in rows.items()}
     for (sc, method, t), m in med.items():
         b = med.get(("then", method, "base"))
+        bb = best.get(("then", method, "base"))
         ratio = f"{m['batch'] / b['batch']:7.2f}x" if b else ""
+        ratio_b = f"{best[(sc, method, t)] / bb:7.2f}x" if bb else ""
         print(f"{sc:5s} {method:6s} {t:5s} {m['batch']:13.0f} {m['total']:9.0f} "
-              f"{m['share']:7.1%} {ratio:>8s}")
+              f"{m['share']:7.1%} {ratio:>8s} {best[(sc, method, t)]:9.0f} {ratio_b:>8s}")
+    print("samples/cpu-s: camera samples per CPU-second of the rendering thread inside the "
+          "batches (median; best: the fastest repeat); (whole): per CPU-second of the "
+          "process over the whole render, setup included")
 
 
 if __name__ == "__main__":

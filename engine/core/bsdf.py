@@ -290,10 +290,7 @@ _ZERO = F32(0.0)
 
 
 def dot3(a, b):
-    r = a[0] * b[0]
-    r += a[1] * b[1]
-    r += a[2] * b[2]
-    return r
+    return np.einsum("ij,ij->j", a, b)
 
 
 def _sign3(c):

@@ -148,8 +148,12 @@ class Environment:
         big = max(top, float(np.abs(self.scale).max())) > RADIANCE32_MAX
         self.lanes_dtype = np.dtype(np.float64 if big else np.float32)
         if self.image is not None:
-            # the texels as (3, h w) rows for the lane kernels (eval_ut3)
-            self._rows32 = np.ascontiguousarray(self._flat.T, self.lanes_dtype)
+            # the texels for the lane kernels (eval_ut3): row i holds texel i and
+            # its right neighbour (u wraps), so a bilinear lookup is two row gathers
+            h, wd = self.image.shape[:2]
+            tex = self._flat.astype(self.lanes_dtype).reshape(h, wd, 3)
+            self._pairs = np.ascontiguousarray(
+                np.concatenate([tex, np.roll(tex, -1, axis=1)], axis=2).reshape(h * wd, 6))
         self._scale32 = self.scale.astype(self.lanes_dtype)[:, None]
         self._M32 = self.M.astype(np.float32)
         self._identity = bool(np.array_equal(self.M, np.eye(3)))
@@ -205,11 +209,11 @@ class Environment:
         if self.image is None:
             return np.repeat(self._scale32, n, axis=1)
         h, wd = self.image.shape[:2]
-        im = self._rows32
+        P = self._pairs
         if self.closest:
             c = np.minimum((u * wd).astype(np.int64), wd - 1)
             r = np.minimum((t * h).astype(np.int64), h - 1)
-            return im.take(r * wd + c, axis=1)
+            return np.ascontiguousarray(P.take(r * wd + c, axis=0)[:, :3].T)
         x = u * F32(wd) - F32(0.5)
         y = t * F32(h) - F32(0.5)
         x0 = np.floor(x)
@@ -218,30 +222,28 @@ class Environment:
         fy = y - y0
         c0 = x0.astype(np.int64)
         c0 %= wd
-        c1 = c0 + 1
-        c1[c1 == wd] = 0
         yi = y0.astype(np.int64)
         r1 = yi + 1
         np.maximum(yi, 0, out=yi)          # t in [0, 1]: yi >= -1, yi + 1 <= h
         np.minimum(r1, h - 1, out=r1)
-        r0 = yi
-        r0 *= wd
+        yi *= wd
+        yi += c0
         r1 *= wd
+        r1 += c0
+        A = P.take(yi, axis=0)             # (n, 6): texels (r0, c0), (r0, c0 + 1)
+        B = P.take(r1, axis=0)             # (r1, c0), (r1, c0 + 1)
         gx = F32(1.0) - fx
-        a = im.take(r0 + c0, axis=1)
-        a *= gx
-        b = im.take(r0 + c1, axis=1)
-        b *= fx
-        a += b
-        c = im.take(r1 + c0, axis=1)
-        c *= gx
-        b = im.take(r1 + c1, axis=1)
-        b *= fx
-        c += b
-        c -= a
-        c *= fy
-        a += c
-        return a
+        out = np.empty((3, n), P.dtype)
+        for ch in range(3):
+            a = out[ch]
+            np.multiply(A[:, ch], gx, out=a)
+            a += A[:, ch + 3] * fx
+            c = B[:, ch] * gx
+            c += B[:, ch + 3] * fx
+            c -= a
+            c *= fy
+            a += c
+        return out
 
     def max_luminance(self) -> float:
         base = float(luminance(self.scale))
