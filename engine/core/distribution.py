@@ -7,6 +7,7 @@ import numpy as np
 
 _BELOW_ONE = np.nextafter(1.0, 0.0)
 GUIDE_CELLS = 1024          # cells of u per row of the column guide (a power of two: exact)
+ROW_GUIDE_CELLS = 4096      # cells of u of the row guide
 _GUIDES = {}                # the last guide tables built, by their table's hash
 
 
@@ -67,10 +68,20 @@ class Distribution2D:
         ``u_row`` inside it (uniform on [0, 1))."""
         u_row = np.asarray(u_row, np.float64)
         pad = self._row_pad
-        k = pad.searchsorted(u_row, side="right")
-        np.maximum(k, 1, out=k)
-        np.minimum(k, self.rows, out=k)
-        k -= 1
+        g = getattr(self, "_row_guide", None)
+        if g is None:
+            # cells of u_row where every uniform picks one row (both ends of
+            # the cell agree: the search is monotone), else -1
+            j = np.arange(ROW_GUIDE_CELLS, dtype=np.float64)
+            a = self._row_search(j / ROW_GUIDE_CELLS)
+            b = self._row_search(np.nextafter((j + 1.0) / ROW_GUIDE_CELLS, 0.0))
+            g = self._row_guide = np.where(a == b, a, -1)
+        j = (u_row * ROW_GUIDE_CELLS).astype(np.int64)
+        np.minimum(j, ROW_GUIDE_CELLS - 1, out=j)
+        k = g.take(j)
+        amb = np.nonzero(k < 0)[0]
+        if len(amb):
+            k[amb] = self._row_search(u_row.take(amb))
         lo = pad.take(k)
         hi = pad.take(k + 1)
         hi -= lo
@@ -80,6 +91,13 @@ class Distribution2D:
         np.maximum(fy, 0.0, out=fy)
         np.minimum(fy, _BELOW_ONE, out=fy)
         return k, fy
+
+    def _row_search(self, u_row):
+        k = self._row_pad.searchsorted(u_row, side="right")
+        np.maximum(k, 1, out=k)
+        np.minimum(k, self.rows, out=k)
+        k -= 1
+        return k
 
     def _column_entry(self, r, u_col):
         """Index into ``_cond_pad`` of the upper end of the texel of row ``r``
