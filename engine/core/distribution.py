@@ -33,22 +33,21 @@ class Distribution2D:
         self.row_cdf = np.cumsum(row_w) / self.total
         self.row_cdf[-1] = 1.0
         # Column cdfs per row, shifted by the row index into one increasing
-        # array (one searchsorted for all rows); built in place (4k maps).
-        cond = np.cumsum(w, axis=1)
+        # array (one searchsorted for all rows), each row with its lower end
+        # (r + 0) in front: an entry k found by searchsorted has its texel's
+        # bounds at k - 1 and k, and the column is k - r (cols + 1) - 1.
+        # Built in place (4k maps).
+        pad = np.empty((self.rows, self.cols + 1))
+        cond = pad[:, 1:]
+        np.cumsum(w, axis=1, out=cond)
         del w
         cond /= np.where(row_w > 0, row_w, 1.0)[:, None]
         empty = row_w <= 0
         if empty.any():
             cond[empty] = (np.arange(self.cols) + 1.0) / self.cols
         cond[:, -1] = 1.0
-        cond += np.arange(self.rows, dtype=np.float64)[:, None]
-        self._cond_flat = cond.reshape(-1)
-        # The same with each row's lower end (r + 0) in front: an entry k found
-        # by searchsorted has its texel's bounds at k - 1 and k, and the column
-        # is k - r (cols + 1) - 1; the row marginal likewise, with a leading 0.
-        pad = np.empty((self.rows, self.cols + 1))
-        pad[:, 0] = np.arange(self.rows, dtype=np.float64)
-        pad[:, 1:] = cond
+        pad[:, 0] = 0.0
+        pad += np.arange(self.rows, dtype=np.float64)[:, None]
         self._cond_pad = pad.reshape(-1)
         self._row_pad = np.concatenate([[0.0], self.row_cdf])
         self._texel_flat = self.texel_pdf.reshape(-1)

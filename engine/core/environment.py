@@ -144,16 +144,20 @@ class Environment:
             self._flat = (self.image.reshape(-1, 3).astype(np.float64) * self.scale)
         # Radiance lanes are float32 unless the world is beyond its range
         # (float64 then, so such a world still renders finite values).
-        top = float(np.abs(self._flat).max(initial=0.0)) if self.image is not None else 0.0
-        big = max(top, float(np.abs(self.scale).max())) > RADIANCE32_MAX
+        # (texels are >= 0 and finite here)
+        self._img_max = (self.image.reshape(-1, 3).max(axis=0).astype(np.float64)
+                         if self.image is not None else np.ones(3))
+        big = float((self._img_max * np.abs(self.scale)).max()) > RADIANCE32_MAX
         self.lanes_dtype = np.dtype(np.float64 if big else np.float32)
         if self.image is not None:
             # the texels for the lane kernels (eval_ut3): row i holds texel i and
             # its right neighbour (u wraps), so a bilinear lookup is two row gathers
             h, wd = self.image.shape[:2]
-            tex = self._flat.astype(self.lanes_dtype).reshape(h, wd, 3)
-            self._pairs = np.ascontiguousarray(
-                np.concatenate([tex, np.roll(tex, -1, axis=1)], axis=2).reshape(h * wd, 6))
+            pairs = np.empty((h, wd, 6), self.lanes_dtype)
+            np.multiply(self.image, self.scale.astype(self.lanes_dtype), out=pairs[:, :, :3])
+            pairs[:, :-1, 3:] = pairs[:, 1:, :3]
+            pairs[:, -1, 3:] = pairs[:, 0, :3]
+            self._pairs = pairs.reshape(h * wd, 6)
         self._scale32 = self.scale.astype(self.lanes_dtype)[:, None]
         self._M32 = self.M.astype(np.float32)
         self._identity = bool(np.array_equal(self.M, np.eye(3)))
@@ -249,7 +253,7 @@ class Environment:
         base = float(luminance(self.scale))
         if self.image is None:
             return base
-        return float(luminance(self.image.reshape(-1, 3).max(axis=0).astype(np.float64) * self.scale)) if base > 0 else 0.0
+        return float(luminance(self._img_max * self.scale)) if base > 0 else 0.0
 
     # -- sampling tables ----------------------------------------------------
     def luminance_table(self) -> np.ndarray:
