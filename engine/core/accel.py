@@ -26,6 +26,16 @@ _MISS_T = 1e30
 SKIP_ROUNDS = 2     # self-hits stepped over per query
 
 
+def _aos32(x):
+    """(n, 3) float32 C array of the (3, n) lanes x: row by row (a strided
+    write per component is several times faster than a transposing copy)."""
+    out = np.empty((x.shape[1], 3), np.float32)
+    out[:, 0] = x[0]
+    out[:, 1] = x[1]
+    out[:, 2] = x[2]
+    return out
+
+
 class Hits:
     """Result of an intersection batch (only the hit lanes are meaningful)."""
     __slots__ = ("hit", "t", "prim", "u", "v")
@@ -184,12 +194,8 @@ class Accel:
             h = self.intersect(np.ascontiguousarray(oo.T), d.T.astype(np.float64), skip)
             return (np.where(h.hit, h.prim, -1), h.u.astype(np.float32),
                     h.v.astype(np.float32))
-        d32 = np.ascontiguousarray(d.T, np.float32)
-        if o.ndim == 1:
-            o32 = np.empty((n, 3), np.float32)
-            o32[:] = o.astype(np.float32)
-        else:
-            o32 = np.ascontiguousarray(o.T, np.float32)
+        d32 = _aos32(d)
+        o32 = np.repeat(o.astype(np.float32)[None, :], n, axis=0) if o.ndim == 1 else _aos32(o)
         t0 = time.perf_counter()
         r = self._scene.run(o32, d32, output=True)
         self._account(time.perf_counter() - t0, n)
@@ -212,8 +218,7 @@ class Accel:
                 u[again] = r2["u"]
                 v[again] = r2["v"]
                 t[again] = step + r2["tfar"]
-        prim[prim < 0] = -1
-        return prim, u, v
+        return prim, u, v                  # Embree's primID is -1 on a miss
 
     def occluded3(self, o: np.ndarray, d: np.ndarray, skip) -> np.ndarray:
         """Is anything along each ray (to infinity)?  o (3, n) float64, d (3, n)
@@ -226,8 +231,8 @@ class Accel:
         if type(self).intersect is not _PLAIN_INTERSECT:      # replaced (a test's probe): use it
             return self.occluded(np.ascontiguousarray(o.T), d.T.astype(np.float64),
                                  np.full(n, np.inf), skip)
-        o32 = np.ascontiguousarray(o.T, np.float32)
-        d32 = np.ascontiguousarray(d.T, np.float32)
+        o32 = _aos32(o)
+        d32 = _aos32(d)
         t0 = time.perf_counter()
         blocked = self._scene.run(o32, d32, dists=np.full(n, 1e37, np.float32),
                                   query="OCCLUDED") != -1
