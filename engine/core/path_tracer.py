@@ -209,12 +209,17 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
             survive &= u[3] < q
             beta /= np.where(q > 0, q, F32(1.0))
         sel = np.nonzero(survive)[0]
-        lane = lane.take(sel)
-        beta = beta.take(sel, axis=1)
-        pdf_prev = pdf.take(sel)
-        d = wi.take(sel, axis=1)
-        prim = prim.take(sel)
-        o = accel.spawn3(p.take(sel, axis=1), ng.take(sel, axis=1), d)
+        if len(sel) == len(lane):                # every lane goes on: no compaction
+            pdf_prev, d = pdf, wi
+        else:
+            lane = lane.take(sel)
+            beta = beta.take(sel, axis=1)
+            pdf_prev = pdf.take(sel)
+            d = wi.take(sel, axis=1)
+            prim = prim.take(sel)
+            p = p.take(sel, axis=1)
+            ng = ng.take(sel, axis=1)
+        o = accel.spawn3(p, ng, d)
     return np.ascontiguousarray(L.T, np.float64)
 
 
@@ -231,9 +236,14 @@ def _nee_world(ctx, env, env_sampler, rng, v, b1, m, lane, p, ng, ns, wo, color,
     live = np.nonzero((pe > 0) & (pb > 0))[0]
     if not len(live):
         return
-    wv = wl.take(live, axis=1)
-    origin = accel.spawn3(p.take(live, axis=1), ng.take(live, axis=1), wv)
-    vis = ~accel.occluded3(origin, wv, prim.take(live))
+    if len(live) == m:
+        wv = wl
+        origin = accel.spawn3(p[:, :m], ng[:, :m], wv)
+        vis = ~accel.occluded3(origin, wv, prim[:m])
+    else:
+        wv = wl.take(live, axis=1)
+        origin = accel.spawn3(p.take(live, axis=1), ng.take(live, axis=1), wv)
+        vis = ~accel.occluded3(origin, wv, prim.take(live))
     sel = live[vis]
     if not len(sel):
         return
