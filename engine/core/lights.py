@@ -34,7 +34,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .environment import LUMA, eval_and_pdf3, lanes_sampler, ut_to_dir
+from .environment import (LUMA, Environment, TableSampler, eval_and_pdf3, lanes_sampler,
+                          ut_to_dir)
 
 F32 = np.float32
 
@@ -245,29 +246,50 @@ class LightSet:
 
     def sample_nee3(self, u):
         """``sample_nee`` for (3, n) float32 uniforms (rows: direction pair,
-        light choice): (w (3, n), weight (3, n) = L / pdf, p_mix (n,), delta (n,))."""
+        light choice): (w (3, n), weight (3, n) = L / pdf, p_mix (n,), delta (n,)).
+        Lanes that chose the world take its radiance from the sampled (u, t)
+        and its pdf from the sample (no second lookup); the others evaluate
+        the world at their direction."""
         n = u.shape[1]
         which = _choose(self.nee_probs, u[2])
-        w, _, _, _ = lanes_sampler(self.env_sampler).sample3(u[0], u[1])
+        sampler = lanes_sampler(self.env_sampler)
+        w, pe, uu, tt = sampler.sample3(u[0], u[1])
         delta = np.zeros(n, bool)
+        sun_lanes = []
         for k, s in enumerate(self.suns):
             m = np.nonzero(which == k + 1)[0]
             if len(m):
                 w[:, m] = s.sample3(u[0].take(m), u[1].take(m))
                 delta[m] = s.delta
-        weight = np.zeros((3, n), self.lanes_dtype)
-        p_mix = np.zeros(n, F32)
-        nd = np.nonzero(~delta)[0]
-        if len(nd):
-            L, p = self.eval_escape3(w.take(nd, axis=1) if len(nd) < n else w)
-            ok = p > 0
-            weight[:, nd] = np.where(ok, L / np.where(ok, p, F32(1.0)), F32(0.0))
-            p_mix[nd] = p
+                sun_lanes.append(m)
+        P = self._pdf_probs().astype(F32)
+        dt = self.lanes_dtype
+        if uu is not None and type(self.env) is Environment and type(self.env_sampler) is TableSampler:
+            L = self.env.eval_ut3(uu, tt).astype(dt, copy=False)
+            p_env = pe
+            if sun_lanes:
+                m = np.concatenate(sun_lanes)
+                Ls, ps = eval_and_pdf3(self.env, self.env_sampler, w.take(m, axis=1))
+                L[:, m] = Ls
+                p_env[m] = ps
+        else:
+            L, p_env = eval_and_pdf3(self.env, self.env_sampler, w)
+            L = L.astype(dt, copy=False)
+        p = p_env * P[0]
+        for k, s in enumerate(self.suns):          # the cones the directions fall in
+            if not s.delta:
+                inside = np.nonzero(s.inside3(w))[0]
+                if len(inside):
+                    L[:, inside] += s._radiance32
+                    p[inside] += P[k + 1] * s._pdf32
+        ok = p > 0
+        weight = np.where(ok, L / np.where(ok, p, F32(1.0)), F32(0.0)).astype(dt, copy=False)
+        p_mix = np.where(delta, F32(0.0), p)
         for k, s in enumerate(self.suns):
             if s.delta:
                 m = np.nonzero(which == k + 1)[0]
                 if len(m):
-                    weight[:, m] = (s.irradiance / self._pdf_probs()[k + 1]).astype(F32)[:, None]
+                    weight[:, m] = (s.irradiance / self._pdf_probs()[k + 1]).astype(dt)[:, None]
         return w, weight, p_mix, delta
 
     # -- next event estimation ------------------------------------------------
