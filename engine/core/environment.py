@@ -58,8 +58,8 @@ def dir_to_ut3(d: np.ndarray):
 
 def ut_to_dir3(u: np.ndarray, t: np.ndarray) -> np.ndarray:
     """``ut_to_dir`` as (3, n) float32 lanes."""
-    phi = (F32(0.5) - u.astype(F32)) * _TWO_PI_32
-    theta = t.astype(F32) * _PI_32
+    phi = (F32(0.5) - np.asarray(u, F32)) * _TWO_PI_32
+    theta = np.asarray(t, F32) * _PI_32
     s = np.sin(theta)
     out = np.empty((3, len(phi)), F32)
     np.multiply(s, np.cos(phi), out=out[0])
