@@ -11,7 +11,10 @@ index for camera paths, 0 for light paths) and sample indices (the pass for
 camera paths, the global photon index for light paths).  Then
 ``stream.draw(dim, n, rows)`` returns (len(rows), n) float64 uniforms in
 [0, 1): dimensions dim .. dim + n - 1 (n <= 4) of the lanes ``rows`` (indices
-into the batch).  A ``draw`` is one *group*: Sobol's dimensions 0 .. n-1,
+into the batch); ``stream.draw32`` the same numbers as (n, len(rows))
+float32, one row per dimension (the camera loop's lanes).  Uniforms have 24
+bits (float32's mantissa: the largest is 1 - 2^-24), the top 24 bits of the
+32-bit values below.  A ``draw`` is one *group*: Sobol's dimensions 0 .. n-1,
 with an index shuffle and a value scramble keyed on (seed, lane, dim), so the
 first two columns of a group are a (0,2)-sequence and different groups are
 independent ("padding", Burley 2020).  Callers put the pair that matters most
@@ -71,6 +74,12 @@ costs about three hashed ones (3.1 against 1.0 ms for 4 dimensions of
 
 RANDOM: u = hash(seed_lane, index, dim + j) / 2^32, independent uniforms
 (statistically what ``Generator.random`` gives; not the same bits).
+
+Cost (issue 11): the bit reversal and the conversion to float are one step
+(``reversed_to_unit32``: a 16-bit and an 8-bit table of exact float32
+values), the Sobol values come from one (256, n) table row per byte of the
+index, and a draw computes only the columns it is asked for (the columns
+do not depend on n, so a draw of 2 gives the first 2 columns of a draw of 4).
 
 All arithmetic is uint32 numpy (wrap-around is the intent), valid under
 numpy 1.26 and 2.
