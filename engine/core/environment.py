@@ -405,15 +405,19 @@ class TableSampler:
         """``sample`` for float32 uniforms: (w (3, n) float32, pdf (n,) float32,
         and the lookup coordinates (u, t) of w, for ``Environment.eval_ut3``)."""
         uu, tt, p_uv, _, _ = self.dist.sample_2d(u0, u1)
+        # sin(theta) from the distance to the nearer pole, taken in float64
+        # (1 - z^2, or pi t near t = 1, lose float32 digits there)
+        sin_t = np.sin(np.minimum(tt, 1.0 - tt).astype(F32) * _PI_32)
         uu = uu.astype(F32)
         tt = tt.astype(F32)
         d = ut_to_dir3(uu, tt)
-        pdf = self._solid_angle_pdf3(p_uv, d[2])
+        pdf = np.zeros(len(sin_t), F32)
+        np.divide(p_uv.astype(F32) * _INV_2PI2_32, sin_t, out=pdf, where=sin_t > 0)
         return (d if self._identity else self._MT32 @ d), pdf, uu, tt
 
     def _solid_angle_pdf3(self, p_uv, z):
-        sin_t = z * z
-        np.subtract(F32(1.0), sin_t, out=sin_t)
+        sin_t = F32(1.0) - z              # (1 - z)(1 + z): exact near the poles
+        sin_t *= F32(1.0) + z
         np.maximum(sin_t, F32(0.0), out=sin_t)
         np.sqrt(sin_t, out=sin_t)
         num = p_uv.astype(F32)

@@ -1,0 +1,166 @@
+"""The camera loop's lane kernels ((3, n) float32, issue 11) against the
+(n, 3) float64 reference implementations they stand beside.
+
+Deterministic checks (no Monte Carlo): the same inputs through both, equal
+to float32 precision (or exactly, where the arithmetic is the same); each
+comparison is also shown to catch a deliberately wrong input.
+"""
+import numpy as np
+import pytest
+
+from engine.core import bsdf, sampler as S
+from engine.core.distribution import Distribution2D
+from engine.core.environment import Environment, eval_and_pdf3, ut_to_dir3
+from engine.core.scene_data import DIFFUSE, GLASS, GLOSSY, MIRROR, EnvironmentData
+
+F32 = np.float32
+
+
+# --- sampler -------------------------------------------------------------------
+def test_fused_reversal_is_the_reversal_then_24_bits():
+    x = np.random.default_rng(1).integers(0, 2 ** 32, 50000, dtype=np.uint64).astype(np.uint32)
+    x[:4] = [0, 1, 0xFFFFFFFF, 0x80000000]
+    a = S.reversed_to_unit32(x)
+    assert np.array_equal(a, S.u32_to_unit32(S.reverse_bits(x)))
+    assert a.dtype == F32 and a.max() < 1.0 and a[2] == S.ONE_BELOW
+    assert not np.array_equal(a, S.u32_to_unit32(x))         # the check sees a missing reversal
+
+
+@pytest.mark.parametrize("kind", ["SOBOL", "RANDOM"])
+def test_draw32_is_draw(kind):
+    s = S.make_sampler(kind, 7)
+    st = s.stream(np.arange(5000), 3)
+    rows = np.arange(0, 5000, 3)
+    for dim, n in ((0, 2), (8, 3), (12, 4), (S.QMC_DIMS, 4)):
+        a = st.draw(dim, n, rows)
+        b = st.draw32(dim, n, rows)
+        assert b.shape == (n, len(rows)) and b.dtype == F32
+        assert np.array_equal(a, b.T.astype(np.float64))
+        # a draw of fewer columns is the first columns of a longer one
+        assert np.array_equal(st.draw32(dim, 1, rows)[0], b[0])
+    assert not np.array_equal(st.draw32(8, 2, rows), st.draw32(12, 2, rows))
+
+
+def test_draw32_sees_an_overridden_uniforms():
+    class Swapped(S.SobolSampler):
+        def uniforms(self, lane_seed, index, rev_index, dim, n):
+            return super().uniforms(lane_seed, index, rev_index, dim, n)[:, ::-1]
+    st, ref = Swapped(3).stream(np.arange(100), 1), S.SobolSampler(3).stream(np.arange(100), 1)
+    assert np.array_equal(st.draw32(8, 2), ref.draw32(8, 2)[::-1])
+
+
+# --- the distribution's guide tables ---------------------------------------------
+def _plain_search(d, u_row, u_col):
+    r = d._row_search(u_row)
+    k = d._column_entry(r, u_col)
+    return r, k - r * (d.cols + 1) - 1
+
+
+@pytest.mark.parametrize("shape", [(64, 128), (5, 3), (3, 2000), (300, 7)])
+def test_guided_sampling_is_the_plain_search(shape):
+    rng = np.random.default_rng(4)
+    w = rng.random(shape) ** 12
+    w[1] = 0
+    w[:, 2 % shape[1]] = 0
+    d = Distribution2D(w)
+    u0, u1 = rng.random(40000), rng.random(40000)
+    u0[:500] = np.floor(u0[:500] * 4096) / 4096          # cell boundaries
+    u1[:500] = np.floor(u1[:500] * 1024) / 1024
+    _, _, _, r, c = d.sample_2d(u0, u1)
+    r0, c0 = _plain_search(d, u0, u1)
+    assert np.array_equal(r, r0) and np.array_equal(c, c0)
+    assert not np.array_equal(c, _plain_search(d, u0, u0)[1])     # the check sees a wrong column
+
+
+# --- environment ------------------------------------------------------------------
+def _env(closest=False, mapping=None):
+    rng = np.random.default_rng(2)
+    img = rng.random((16, 32, 3), dtype=np.float32) * 3
+    img[3, 7] = 400.0
+    kw = {} if mapping is None else {"mapping": mapping}
+    return Environment(EnvironmentData(image=img, strength=1.5,
+                                       interpolation="Closest" if closest else "Linear", **kw))
+
+
+def _rot(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+
+
+@pytest.mark.parametrize("closest", [False, True])
+@pytest.mark.parametrize("mapping", [None, _rot(0.7)])
+def test_world_lanes_are_the_reference(closest, mapping):
+    env = _env(closest, mapping)
+    s = env.sampler("LUMINANCE")
+    rng = np.random.default_rng(5)
+    u = rng.random((2, 4000)).astype(F32)
+    w, pdf, uu, tt = s.sample3(u[0], u[1])
+    w_ref, pdf_ref = s.sample(u.T.astype(np.float64))
+    assert np.allclose(w.T, w_ref, atol=2e-6)
+    assert np.allclose(pdf, pdf_ref, rtol=1e-5)
+    L, p = eval_and_pdf3(env, s, w)
+    L_ref = env.eval(w.T.astype(np.float64))
+    assert np.allclose(L.T, L_ref, rtol=2e-3, atol=1e-4)
+    assert np.allclose(p, s.pdf(w.T.astype(np.float64)), rtol=1e-4)
+    if not closest:     # the sampled (u, t) give the radiance at the sampled direction
+        assert np.allclose(env.eval_ut3(uu, tt).T, L_ref, rtol=2e-3, atol=1e-4)
+    assert not np.allclose(env.eval3(-w).T, L_ref, rtol=2e-3, atol=1e-4)
+
+
+# --- BSDFs ---------------------------------------------------------------------------
+def _frame_inputs(n, rng):
+    ng = rng.normal(size=(n, 3))
+    ng /= np.linalg.norm(ng, axis=1, keepdims=True)
+    ns = ng + 0.3 * rng.normal(size=(n, 3))
+    ns /= np.linalg.norm(ns, axis=1, keepdims=True)
+    wo = rng.normal(size=(n, 3))
+    wo /= np.linalg.norm(wo, axis=1, keepdims=True)
+    return wo, ng, ns
+
+
+def _lanes(a):
+    return np.ascontiguousarray(a.T, F32)
+
+
+@pytest.mark.parametrize("swap", [False, True])
+def test_sample3_is_sample(swap):
+    rng = np.random.default_rng(6)
+    counts = (700, 500, 300, 400)                        # KIND_ORDER: D, G, M, Glass
+    kind = np.repeat(np.array(bsdf.KIND_ORDER), counts)
+    n = len(kind)
+    wo, ng, ns = _frame_inputs(n, rng)
+    color = rng.random((n, 3)) * 0.9 + 0.05
+    ior = np.full(n, 1.5)
+    alpha = np.full(n, 0.2)
+    u = rng.random((n, 4)).astype(F32).astype(np.float64)
+    wi, weight, pdf, delta, valid = bsdf.sample(kind, color, ior, wo, ng, ns, u, bsdf.RADIANCE,
+                                                alpha=alpha)
+    b = np.concatenate([[0], np.cumsum(counts)])
+    u3 = _lanes(u[:, [1, 0, 2, 3]] if swap else u)
+    wi3, w3, p3, v3 = bsdf.sample3(b, _lanes(color), ior.astype(F32), alpha.astype(F32),
+                                   _lanes(wo), _lanes(ng), _lanes(ns), u3)
+    ok = valid & v3
+    same = (np.allclose(wi3.T[ok], wi[ok], atol=2e-4)
+            and np.allclose(w3.T[ok], weight[ok], rtol=2e-3, atol=1e-5)
+            and np.allclose(p3[ok], pdf[ok], rtol=2e-3, atol=1e-5)
+            and (valid != v3).mean() < 2e-3 and (p3[delta] == 0).all() and (p3[ok & ~delta] > 0).all())
+    assert same != swap                                   # the swapped direction pair is caught
+
+
+@pytest.mark.parametrize("wrong", [False, True])
+def test_eval3_is_eval_terms(wrong):
+    rng = np.random.default_rng(7)
+    nd, ngl = 900, 600
+    kind = np.repeat(np.array([DIFFUSE, GLOSSY]), [nd, ngl])
+    n = len(kind)
+    wo, ng, ns = _frame_inputs(n, rng)
+    wi = rng.normal(size=(n, 3))
+    wi /= np.linalg.norm(wi, axis=1, keepdims=True)
+    color = rng.random((n, 3))
+    alpha = np.full(n, 0.3)
+    f, pf, _ = bsdf.eval_terms(kind, color, alpha, wo, wi, ng, ns)
+    f3, p3 = bsdf.eval3(_lanes(color), alpha.astype(F32), _lanes(wo), _lanes(-wi if wrong else wi),
+                        _lanes(ng), _lanes(ns), nd)
+    same = np.allclose(f3.T, f, rtol=2e-3, atol=1e-5) and np.allclose(p3, pf, rtol=2e-3, atol=1e-5)
+    assert same != wrong
+    assert MIRROR not in kind and GLASS not in kind
