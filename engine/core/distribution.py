@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import hashlib
+import threading
 
 import numpy as np
 
@@ -9,6 +10,7 @@ _BELOW_ONE = np.nextafter(1.0, 0.0)
 GUIDE_CELLS = 1024          # cells of u per row of the column guide (a power of two: exact)
 ROW_GUIDE_CELLS = 4096      # cells of u of the row guide
 _GUIDES = {}                # the last guide tables built, by their table's hash
+_GUIDES_LOCK = threading.Lock()
 
 
 class Distribution2D:
@@ -119,12 +121,14 @@ class Distribution2D:
             # a worker): keyed by a hash of the cumulative table
             key = (self.rows, self.cols, hashlib.blake2b(self._cond_pad.view(np.uint8),
                                                          digest_size=16).digest())
-            g = _GUIDES.get(key)
+            with _GUIDES_LOCK:
+                g = _GUIDES.get(key)
             if g is None:
                 g = self._build_guide()
-                if len(_GUIDES) >= 4:          # a few maps at a time (memory)
-                    _GUIDES.pop(next(iter(_GUIDES)))
-                _GUIDES[key] = g
+                with _GUIDES_LOCK:
+                    while len(_GUIDES) >= 4:       # a few maps at a time (memory)
+                        _GUIDES.pop(next(iter(_GUIDES)))
+                    _GUIDES[key] = g
             self._guide_table = g
         return g
 
