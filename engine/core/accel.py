@@ -320,7 +320,7 @@ class Accel:
 
     def spawn(self, p: np.ndarray, ng: np.ndarray, d: np.ndarray) -> np.ndarray:
         """Ray origin just off the surface on the side that d leaves towards."""
-        side = np.sign(np.einsum("ij,ij->i", d, ng))
+        side = np.sign(d[:, 0] * ng[:, 0] + d[:, 1] * ng[:, 1] + d[:, 2] * ng[:, 2])
         side = np.where(side == 0, 1.0, side)
         scale = self.eps + 4e-7 * np.abs(p).max(axis=1, keepdims=True)
         return p + ng * (side[:, None] * scale)

@@ -30,7 +30,12 @@ INV_PI = 1.0 / np.pi
 
 
 def dot(a, b):
-    return np.einsum("ij,ij->i", a, b)
+    """Row dot products of (n, 3) arrays (three column products: about twice
+    as fast as einsum on these sizes, measured)."""
+    r = a[:, 0] * b[:, 0]
+    r += a[:, 1] * b[:, 1]
+    r += a[:, 2] * b[:, 2]
+    return r
 
 
 def frame(n):
