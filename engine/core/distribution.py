@@ -126,7 +126,7 @@ class Distribution2D:
             if g is None:
                 g = self._build_guide()
                 with _GUIDES_LOCK:
-                    while len(_GUIDES) >= 4:       # a few maps at a time (memory)
+                    while len(_GUIDES) >= 8:       # a few tables at a time (memory: 1 MB per 1k map)
                         _GUIDES.pop(next(iter(_GUIDES)))
                     _GUIDES[key] = g
             self._guide_table = g
