@@ -1,20 +1,27 @@
-"""Samples per CPU-second of one thread, this tree against a baseline, in one run (issue 11, "lean lanes").
+"""Per-core speed of the camera side (issue 11, "lean lanes"): samples per CPU-second.
 
-Both trees are loaded in this process (the baseline's core under the name
-``base_core``, as bench_workers.py does); each render runs on one thread in
-this process (``processes=False`` where the tree knows it), and its cost is
-``time.process_time()`` around ``render``, so other users of the machine do
-not count.  The rate is the marginal one: a render of ``--samples`` passes
-minus a render of one pass, so setup (BVH, tables, tracer construction)
-cancels; the setup is reported beside it.  Renders are interleaved (base, new, base, new, ...) so both trees
-see the same load; the table gives medians over the repeats, and the ratios
-new / base per method and each method's cost per sample relative to PATH.
+Loads several checkouts of the core in this one process (this tree, ``--base``
+the commit before issue 11, optionally ``--start`` another checkout, e.g. the
+commit this branch started from, exported with ``git archive``) and renders
+with each, interleaved so every tree sees the same machine load: one thread,
+no worker processes, ``--samples`` spp, ``--repeats`` times, medians.
 
-    .venv/bin/python bench/bench_lean.py --base /work/wt-base \\
-        [--size 320x240] [--samples 4] [--repeats 5] \\
-        [--methods PATH,LIGHT,BIDIR,VCM]
+Two scenes at ``--size``:
+- ``then``: the default scene of the base commit (its own
+  ``bench/demo_scene.py``: diffuse objects, mirror and glass balls under
+  sunrise.exr), which every tree renders;
+- ``now``: today's default scene (``scenekit.recipes.demo``: adds a Sun
+  lamp, a GGX copper ball and an image-textured cube), which a tree without
+  suns, GGX or textures cannot render; its ratio is against the base's
+  ``then`` (what a user of the base got on its default scene).
 
-The demo scene is built and exported through bpy (scenekit.recipes.demo).
+Reported per tree, method and scene: samples per CPU-second of the batches
+(CPU time of the rendering thread inside ``_run_batch``, the per-core
+figure), samples per CPU-second of the whole render (process CPU, with
+setup), the share of batch time inside Embree, and the ratios to the base.
+
+    .venv/bin/python bench/bench_lean.py --base /work/wt-base [--start DIR] \\
+        [--size 320x240] [--samples 4] [--repeats 3] [--methods PATH,LIGHT,BIDIR]
 """
 import os
 
@@ -25,8 +32,7 @@ for _k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import dataclasses  # noqa: E402
-import importlib  # noqa: E402
-import inspect  # noqa: E402
+import importlib.util  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 
@@ -35,116 +41,130 @@ import numpy as np  # noqa: E402
 HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.dirname(HERE)
 sys.path.insert(0, REPO)
-sys.path.insert(0, HERE)
 sys.path.insert(0, os.path.join(REPO, "demo"))
 
-from bench_workers import load_tree      # noqa: E402
 
+def load_tree(root, name):
+    """The core of the checkout ``root`` as package ``name`` (engine/core or, before
+    issue 11, engine/)."""
+    d = os.path.join(os.path.abspath(root), "engine")
+    if os.path.isdir(os.path.join(d, "core")):
+        d = os.path.join(d, "core")
+    spec = importlib.util.spec_from_file_location(name, os.path.join(d, "__init__.py"),
+                                                  submodule_search_locations=[d])
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    t = {m: importlib.import_module(f"{name}.{m}") for m in ("renderer", "settings", "scene_data")}
+    t["methods"] = t["settings"].METHODS
+    # per-batch CPU time of the calling thread (a bench's own instrumentation)
+    R = t["renderer"]
+    orig = R._run_batch
+    t["cpu"] = [0.0]
 
-def _rebuild(obj, cls):
-    """``obj`` (a dataclass) as ``cls``, keeping only the fields ``cls`` has."""
-    names = {f.name for f in dataclasses.fields(cls)}
-    return cls(**{f.name: getattr(obj, f.name) for f in dataclasses.fields(obj) if f.name in names})
+    def timed(*a, **k):
+        c0 = time.thread_time()
+        try:
+            return orig(*a, **k)
+        finally:
+            t["cpu"][0] += time.thread_time() - c0
+    R._run_batch = timed
+    return t
 
 
 def convert(data, sd):
-    """A SceneData rebuilt with another tree's classes (fields it lacks dropped)."""
-    kw = {}
-    for f in dataclasses.fields(sd.SceneData):
-        if not hasattr(data, f.name):
-            continue
-        v = getattr(data, f.name)
-        sub = {"materials": sd.Materials, "camera": sd.CameraData, "environment": sd.EnvironmentData}
-        kw[f.name] = _rebuild(v, sub[f.name]) if f.name in sub else v
+    """``data`` rebuilt with another tree's classes, keeping the fields it knows."""
+    def rebuild(cls, obj):
+        names = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{k: v for k, v in dataclasses.asdict(obj).items() if k in names})
+    names = {f.name for f in dataclasses.fields(sd.SceneData)}
+    kw = dict(vertices=data.vertices, triangles=data.triangles, normals=data.normals,
+              material=data.material, object_id=data.object_id,
+              object_names=list(data.object_names),
+              materials=rebuild(sd.Materials, data.materials),
+              camera=rebuild(sd.CameraData, data.camera),
+              environment=rebuild(sd.EnvironmentData, data.environment))
+    for k in ("uvs", "textures", "suns"):
+        if k in names:
+            kw[k] = getattr(data, k)
     return sd.SceneData(**kw)
 
 
-def demo_scene(size):
+def scenes(base_root, width, height):
     import bpy
     import demo
     from scenekit import primitives, recipes
     demo.import_extension()
     from planelight.engine.export import export_scene
-    w, h = size
-    scene = recipes.demo(primitives.new_scene(w, h, linear=False))
-    return export_scene(bpy.context.evaluated_depsgraph_get(), scene)
+    out = {}
+    scene = recipes.demo(primitives.new_scene(width, height, linear=False))
+    out["now"] = export_scene(bpy.context.evaluated_depsgraph_get(), scene)
+    spec = importlib.util.spec_from_file_location(
+        "base_demo_scene", os.path.join(base_root, "bench", "demo_scene.py"))
+    m = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(m)
+    scene = m.new_demo_scene(width, height)
+    out["then"] = export_scene(bpy.context.evaluated_depsgraph_get(), scene)
+    return out
 
 
-def run(tree, data, method, samples, seed, new):
-    """CPU seconds of one render on one thread, and the samples it made."""
-    R, S = tree["renderer"], tree["settings"]
+def run(tree, data, method, samples, seed):
+    S, R = tree["settings"], tree["renderer"]
     s = S.RenderSettings(method=method, samples=samples, threads=1, seed=seed)
-    # threads in this process: the tree's own worker processes would run the
-    # batches out of this process's CPU clock
-    kw = {"processes": False} if "processes" in inspect.signature(R.render).parameters else {}
+    kw = {"processes": False} if "processes" in R.render.__code__.co_varnames else {}
+    tree["cpu"][0] = 0.0
     c0 = time.process_time()
     r = R.render(data, s, **kw)
     cpu = time.process_time() - c0
-    return cpu, r.stats["samples_per_pixel"] * data.camera.width * data.camera.height
-
-
-def marginal(tree, data, method, samples, seed, new):
-    """Samples per CPU-second of the passes after the first (a render of
-    ``samples`` minus one of 1 sample: the setup, BVH, tables and tracer
-    construction cancel), and the setup's CPU seconds."""
-    c1, n1 = run(tree, data, method, 1, seed, new)
-    cs, ns = run(tree, data, method, samples, seed, new)
-    per = (cs - c1) / max(ns - n1, 1)
-    return 1.0 / max(per, 1e-12), max(c1 - per * n1, 0.0)
+    n = r.stats["samples_per_pixel"] * data.camera.width * data.camera.height
+    return dict(batch=n / tree["cpu"][0], total=n / cpu, share=r.stats["embree_share"])
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--base", required=True)
+    ap.add_argument("--base", required=True, help="checkout of the commit before issue 11")
+    ap.add_argument("--start", default=None, help="another checkout to compare (optional)")
     ap.add_argument("--size", default="320x240")
     ap.add_argument("--samples", type=int, default=4)
-    ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--methods", default="PATH,LIGHT,BIDIR,VCM")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--methods", default="PATH,LIGHT,BIDIR")
+    ap.add_argument("--scenes", default="then,now")
     args = ap.parse_args()
-    size = tuple(int(v) for v in args.size.split("x"))
-    methods = args.methods.split(",")
-
-    new = {m: importlib.import_module(f"engine.core.{m}") for m in ("renderer", "settings", "scene_data")}
-    base_engine = os.path.join(os.path.abspath(args.base), "engine")
-    if os.path.isdir(os.path.join(base_engine, "core")):
-        base_engine = os.path.join(base_engine, "core")
-    base = load_tree(base_engine, "base_core")
-    base_methods = set(getattr(base["settings"], "METHODS", ("PATH", "LIGHT")))
-
-    data = demo_scene(size)
-    scenes = {"new": convert(data, new["scene_data"]), "base": convert(data, base["scene_data"])}
-    trees = {"new": new, "base": base}
-    for name, tree in trees.items():                 # warm up (imports, first BVH build)
-        run(tree, scenes[name], "PATH", 1, 0, name == "new")
-    if args.samples < 2:
-        raise SystemExit("--samples must be at least 2 (the first pass is subtracted)")
-
-    print(f"{len(data.triangles)} triangles, {data.camera.width}x{data.camera.height}, "
-          f"{args.samples} spp, {args.repeats} repeats, 1 thread; load average "
-          f"{os.getloadavg()[0]:.2f} (start)")
+    W, H = (int(v) for v in args.size.split("x"))
+    roots = {"base": args.base}
+    if args.start:
+        roots["start"] = args.start
+    roots["new"] = REPO
+    trees = {k: load_tree(v, f"lean_{k}") for k, v in roots.items()}
+    data = scenes(os.path.abspath(args.base), W, H)
+    conv = {(t, sc): convert(data[sc], trees[t]["scene_data"]) for t in trees for sc in data}
+    wanted = args.scenes.split(",")
     rows = {}
+    load0 = os.getloadavg()[0]
     for rep in range(args.repeats):
-        for method in methods:
-            for name in ("base", "new"):
-                if name == "base" and method not in base_methods:
-                    continue
-                rows.setdefault((name, method), []).append(
-                    marginal(trees[name], scenes[name], method, args.samples, rep, name == "new"))
-    med = {k: float(np.median([r[0] for r in v])) for k, v in rows.items()}
-    setup = {k: float(np.median([r[1] for r in v])) for k, v in rows.items()}
-    print("samples per CPU-second of the passes after the first (median, min, max over the "
-          "repeats); setup: CPU seconds of the first render's setup")
-    print(f"{'tree':5s} {'method':6s} {'samples/cpu-s':>13s} {'min':>8s} {'max':>8s} {'cost/PATH':>9s} "
-          f"{'setup s':>8s}")
-    for (name, method), v in sorted(rows.items(), key=lambda kv: (kv[0][1], kv[0][0])):
-        rel = med[(name, "PATH")] / med[(name, method)] if (name, "PATH") in med else float("nan")
-        sps = [r[0] for r in v]
-        print(f"{name:5s} {method:6s} {med[(name, method)]:13.0f} {min(sps):8.0f} {max(sps):8.0f} "
-              f"{rel:9.2f} {setup[(name, method)]:8.2f}")
-    for method in methods:
-        if ("base", method) in med:
-            print(f"{method}: new / base per CPU-s {med[('new', method)] / med[('base', method)]:.2f}x")
-    print(f"load average {os.getloadavg()[0]:.2f} (end)")
+        for sc in wanted:
+            for method in args.methods.split(","):
+                for t, tree in trees.items():
+                    if method not in tree["methods"] or (sc == "now" and t == "base"):
+                        continue
+                    rows.setdefault((sc, method, t), []).append(
+                        run(tree, conv[(t, sc)], method, args.samples, rep))
+    print(f"{os.cpu_count()} cores; {W}x{H}, {args.samples} spp, 1 thread, median of "
+          f"{args.repeats}; load average {load0:.2f} (start) {os.getloadavg()[0]:.2f} (end)")
+    print(f"{'scene':5s} {'method':6s} {'tree':5s} {'samples/cpu-s':>13s} {'(whole)':>9s} "
+          f"{'Embree':>7s} {'vs base':>8s} {'best':>9s} {'vs base':>8s}")
+    med = {k: {q: float(np.median([r[q] for r in v])) for q in v[0]} for k, v in rows.items()}
+    best = {k: max(r["batch"] for r in v) for k, v in rows.items()}
+    for (sc, method, t), m in med.items():
+        b = med.get(("then", method, "base"))
+        bb = best.get(("then", method, "base"))
+        ratio = f"{m['batch'] / b['batch']:7.2f}x" if b else ""
+        ratio_b = f"{best[(sc, method, t)] / bb:7.2f}x" if bb else ""
+        print(f"{sc:5s} {method:6s} {t:5s} {m['batch']:13.0f} {m['total']:9.0f} "
+              f"{m['share']:7.1%} {ratio:>8s} {best[(sc, method, t)]:9.0f} {ratio_b:>8s}")
+    print("samples/cpu-s: camera samples per CPU-second of the rendering thread inside the "
+          "batches (median; best: the fastest repeat); (whole): per CPU-second of the "
+          "process over the whole render, setup included")
 
 
 if __name__ == "__main__":

@@ -1,7 +1,16 @@
 """Piecewise-constant distribution over a 2D table, with a matching pdf."""
 from __future__ import annotations
 
+import hashlib
+import threading
+
 import numpy as np
+
+_BELOW_ONE = np.nextafter(1.0, 0.0)
+GUIDE_CELLS = 1024          # cells of u per row of the column guide (a power of two: exact)
+ROW_GUIDE_CELLS = 4096      # cells of u of the row guide
+_GUIDES = {}                # the last guide tables built, by their table's hash
+_GUIDES_LOCK = threading.Lock()
 
 
 class Distribution2D:
@@ -26,16 +35,24 @@ class Distribution2D:
         self.row_cdf = np.cumsum(row_w) / self.total
         self.row_cdf[-1] = 1.0
         # Column cdfs per row, shifted by the row index into one increasing
-        # array (one searchsorted for all rows); built in place (4k maps).
-        cond = np.cumsum(w, axis=1)
+        # array (one searchsorted for all rows), each row with its lower end
+        # (r + 0) in front: an entry k found by searchsorted has its texel's
+        # bounds at k - 1 and k, and the column is k - r (cols + 1) - 1.
+        # Built in place (4k maps).
+        pad = np.empty((self.rows, self.cols + 1))
+        cond = pad[:, 1:]
+        np.cumsum(w, axis=1, out=cond)
         del w
         cond /= np.where(row_w > 0, row_w, 1.0)[:, None]
         empty = row_w <= 0
         if empty.any():
             cond[empty] = (np.arange(self.cols) + 1.0) / self.cols
         cond[:, -1] = 1.0
-        cond += np.arange(self.rows, dtype=np.float64)[:, None]
-        self._cond_flat = cond.reshape(-1)
+        pad[:, 0] = 0.0
+        pad += np.arange(self.rows, dtype=np.float64)[:, None]
+        self._cond_pad = pad.reshape(-1)
+        self._row_pad = np.concatenate([[0.0], self.row_cdf])
+        self._texel_flat = self.texel_pdf.reshape(-1)
 
     def sample(self, u_select: np.ndarray, u_x: np.ndarray, u_y: np.ndarray):
         """Returns (u, v, pdf, row, col) for three arrays of uniforms in [0, 1):
@@ -51,22 +68,107 @@ class Distribution2D:
         """Row chosen by ``u_row`` from the row marginal, and what is left of
         ``u_row`` inside it (uniform on [0, 1))."""
         u_row = np.asarray(u_row, np.float64)
-        r = np.minimum(np.searchsorted(self.row_cdf, u_row, side="right"), self.rows - 1)
-        lo = np.where(r > 0, self.row_cdf[np.maximum(r - 1, 0)], 0.0)
-        fy = np.clip((u_row - lo) / np.maximum(self.row_cdf[r] - lo, 1e-300), 0.0,
-                     np.nextafter(1.0, 0.0))
-        return r, fy
+        pad = self._row_pad
+        g = getattr(self, "_row_guide", None)
+        if g is None:
+            # cells of u_row where every uniform picks one row (both ends of
+            # the cell agree: the search is monotone), else -1
+            j = np.arange(ROW_GUIDE_CELLS, dtype=np.float64)
+            a = self._row_search(j / ROW_GUIDE_CELLS)
+            b = self._row_search(np.nextafter((j + 1.0) / ROW_GUIDE_CELLS, 0.0))
+            g = self._row_guide = np.where(a == b, a, -1)
+        j = (u_row * ROW_GUIDE_CELLS).astype(np.int64)
+        np.minimum(j, ROW_GUIDE_CELLS - 1, out=j)
+        k = g.take(j)
+        amb = np.nonzero(k < 0)[0]
+        if len(amb):
+            k[amb] = self._row_search(u_row.take(amb))
+        lo = pad.take(k)
+        hi = pad.take(k + 1)
+        hi -= lo
+        np.maximum(hi, 1e-300, out=hi)
+        fy = u_row - lo
+        fy /= hi
+        np.maximum(fy, 0.0, out=fy)
+        np.minimum(fy, _BELOW_ONE, out=fy)
+        return k, fy
+
+    def _row_search(self, u_row):
+        k = self._row_pad.searchsorted(u_row, side="right")
+        np.maximum(k, 1, out=k)
+        np.minimum(k, self.rows, out=k)
+        k -= 1
+        return k
+
+    def _column_entry(self, r, u_col):
+        """Index into ``_cond_pad`` of the upper end of the texel of row ``r``
+        that ``u_col`` falls in (searchsorted)."""
+        k = self._cond_pad.searchsorted(r.astype(np.float64) + u_col, side="right")
+        base = r * (self.cols + 1)
+        k -= base
+        np.maximum(k, 1, out=k)
+        np.minimum(k, self.cols, out=k)
+        k += base
+        return k
+
+    def _guide(self):
+        """Per row, GUIDE_CELLS cells of u_col: the column when every u_col of
+        the cell picks the same one (the search is monotone in u_col, so
+        checking both ends of the cell is exact), else -1.  Built on first use."""
+        g = getattr(self, "_guide_table", None)
+        if g is None:
+            # the same table across renders of one map (the viewport, passes of
+            # a worker): keyed by a hash of the cumulative table
+            key = (self.rows, self.cols, hashlib.blake2b(self._cond_pad.view(np.uint8),
+                                                         digest_size=16).digest())
+            with _GUIDES_LOCK:
+                g = _GUIDES.get(key)
+            if g is None:
+                g = self._build_guide()
+                with _GUIDES_LOCK:
+                    while len(_GUIDES) >= 8:       # a few tables at a time (memory: 1 MB per 1k map)
+                        _GUIDES.pop(next(iter(_GUIDES)))
+                    _GUIDES[key] = g
+            self._guide_table = g
+        return g
+
+    def _build_guide(self):
+        K = GUIDE_CELLS
+        r = np.repeat(np.arange(self.rows, dtype=np.int64), K)
+        j = np.tile(np.arange(K, dtype=np.float64), self.rows)
+        a = self._column_entry(r, j / K)
+        b = self._column_entry(r, np.nextafter((j + 1.0) / K, 0.0))
+        g = np.where(a == b, a - r * (self.cols + 1) - 1, -1)
+        return g.astype(np.int16 if self.cols < 32767 else np.int32)
 
     def _column(self, r, u_col):
         """Column of row ``r`` chosen by ``u_col``, and what is left of
-        ``u_col`` inside it (uniform on [0, 1))."""
-        k = np.searchsorted(self._cond_flat, r + u_col, side="right")
-        c = np.clip(k - r * self.cols, 0, self.cols - 1)
-        flat = self._cond_flat
-        lo_c = np.where(c > 0, flat[r * self.cols + np.maximum(c - 1, 0)] - r, 0.0)
-        hi_c = flat[r * self.cols + c] - r
-        fx = np.clip((u_col - lo_c) / np.maximum(hi_c - lo_c, 1e-300), 0.0, np.nextafter(1.0, 0.0))
-        return c, fx
+        ``u_col`` inside it (uniform on [0, 1)): the guide table's column
+        where it has one, the search elsewhere (the same result)."""
+        pad = self._cond_pad
+        base = r * (self.cols + 1)
+        j = (u_col * GUIDE_CELLS).astype(np.int64)
+        np.minimum(j, GUIDE_CELLS - 1, out=j)
+        j += r * GUIDE_CELLS
+        k = self._guide().take(j).astype(np.int64)
+        amb = np.nonzero(k < 0)[0]                 # -1 in the table: search those lanes
+        k += base
+        k += 1
+        if len(amb):
+            k[amb] = self._column_entry(r.take(amb), u_col.take(amb))
+        rf = r.astype(np.float64)
+        lo = pad.take(k - 1)
+        hi = pad.take(k)
+        hi -= lo
+        np.maximum(hi, 1e-300, out=hi)
+        lo -= rf
+        fx = u_col - lo
+        fx /= hi
+        np.maximum(fx, 0.0, out=fx)
+        np.minimum(fx, _BELOW_ONE, out=fx)
+        k -= base
+        k -= 1
+        return k, fx
 
     def sample_2d(self, u_row: np.ndarray, u_col: np.ndarray):
         """Returns (u, v, pdf, row, col) like ``sample`` from two uniforms by
@@ -79,7 +181,19 @@ class Distribution2D:
         c, fx = self._column(r, np.asarray(u_col, np.float64))
         u = (c + fx) / self.cols
         v = (r + fy) / self.rows
-        return u, v, self.texel_pdf[r, c], r, c
+        return u, v, self._texel_flat.take(r * self.cols + c), r, c
+
+    def pdf32(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """``pdf`` as float32, from a flat float32 table (the camera loop)."""
+        if not hasattr(self, "_pdf32"):
+            self._pdf32 = self.texel_pdf.astype(np.float32).reshape(-1)
+        c = (u * np.float32(self.cols)).astype(np.int64)      # u, v in [0, 1]: no lower clip
+        np.minimum(c, self.cols - 1, out=c)
+        r = (v * np.float32(self.rows)).astype(np.int64)
+        np.minimum(r, self.rows - 1, out=r)
+        r *= self.cols
+        r += c
+        return self._pdf32.take(r)
 
     def pdf(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
         c = np.clip((np.asarray(u) * self.cols).astype(np.int64), 0, self.cols - 1)

@@ -11,7 +11,10 @@ index for camera paths, 0 for light paths) and sample indices (the pass for
 camera paths, the global photon index for light paths).  Then
 ``stream.draw(dim, n, rows)`` returns (len(rows), n) float64 uniforms in
 [0, 1): dimensions dim .. dim + n - 1 (n <= 4) of the lanes ``rows`` (indices
-into the batch).  A ``draw`` is one *group*: Sobol's dimensions 0 .. n-1,
+into the batch); ``stream.draw32`` the same numbers as (n, len(rows))
+float32, one row per dimension (the camera loop's lanes).  Uniforms have 24
+bits (float32's mantissa: the largest is 1 - 2^-24), the top 24 bits of the
+32-bit values below.  A ``draw`` is one *group*: Sobol's dimensions 0 .. n-1,
 with an index shuffle and a value scramble keyed on (seed, lane, dim), so the
 first two columns of a group are a (0,2)-sequence and different groups are
 independent ("padding", Burley 2020).  Callers put the pair that matters most
@@ -72,6 +75,12 @@ costs about three hashed ones (3.1 against 1.0 ms for 4 dimensions of
 RANDOM: u = hash(seed_lane, index, dim + j) / 2^32, independent uniforms
 (statistically what ``Generator.random`` gives; not the same bits).
 
+Cost (issue 11): the bit reversal and the conversion to float are one step
+(``reversed_to_unit32``: a 16-bit and an 8-bit table of exact float32
+values), the Sobol values come from one (256, n) table row per byte of the
+index, and a draw computes only the columns it is asked for (the columns
+do not depend on n, so a draw of 2 gives the first 2 columns of a draw of 4).
+
 All arithmetic is uint32 numpy (wrap-around is the intent), valid under
 numpy 1.26 and 2.
 """
@@ -111,8 +120,13 @@ def light_connect(v: int) -> int:
 
 # -- uint32 helpers --------------------------------------------------------------
 def _u32(x) -> np.ndarray:
-    return np.asarray(x, dtype=np.uint64).astype(U32) if not (
-        isinstance(x, np.ndarray) and x.dtype == U32) else x
+    """uint32 of integers, modulo 2^32 (an integer array's cast wraps the same way)."""
+    if isinstance(x, np.ndarray):
+        if x.dtype == U32:
+            return x
+        if x.dtype.kind in "iu":
+            return x.astype(U32)
+    return np.asarray(x, dtype=np.uint64).astype(U32)
 
 
 def _reverse_slow(x: np.ndarray) -> np.ndarray:
@@ -219,18 +233,46 @@ def _byte_tables() -> np.ndarray:
 
 
 _FLAT = _byte_tables()
+# The same tables with dimensions 0..n-1 side by side: _ROWS[n][b][byte] is
+# the (n,) row of those dimensions, so one gather per byte serves them all.
+_ROWS = [None] + [[np.ascontiguousarray(_FLAT.reshape(4, 4, 256)[:n, b, :].T) for b in range(4)]
+                  for n in range(1, 5)]
 
 
 def sobol_reversed_dims(rev_index: np.ndarray, n: int) -> np.ndarray:
     """(n, len(rev_index)): bit-reversed values of Sobol dimensions 0..n-1 at
-    the indices whose bit-reversed forms are ``rev_index``."""
+    the indices whose bit-reversed forms are ``rev_index``: the xor of one
+    (256, n) table row per byte of the index (tables that stay in L1)."""
     r = np.asarray(rev_index, U32)
-    offs = (np.arange(n, dtype=U32) * U32(1024))[:, None]
-    x = _FLAT.take(offs + (r & U32(255)))
-    x ^= _FLAT.take(offs + (((r >> U32(8)) & U32(255)) | U32(256)))
-    x ^= _FLAT.take(offs + (((r >> U32(16)) & U32(255)) | U32(512)))
-    x ^= _FLAT.take(offs + ((r >> U32(24)) | U32(768)))
-    return x
+    t = _ROWS[n]
+    x = t[0].take(r & U32(255), axis=0)
+    x ^= t[1].take((r >> U32(8)) & U32(255), axis=0)
+    x ^= t[2].take((r >> U32(16)) & U32(255), axis=0)
+    x ^= t[3].take(r >> U32(24), axis=0)
+    return np.ascontiguousarray(x.T)
+
+
+# Reversal and conversion to float32 in one step: the top 24 bits of
+# reverse(x) are the reversed low 16 bits of x (multiples of 2^-16) and the
+# reversed third byte (multiples of 2^-24 below 2^-16): disjoint bits, so the
+# float32 sum is exact and at most 1 - 2^-24 (never rounded up to 1).
+_UNIT_HI = (_REV16.astype(np.float64) * 2.0 ** -16).astype(np.float32)
+_UNIT_LO = ((_REV16[:256] >> U32(8)).astype(np.float64) * 2.0 ** -24).astype(np.float32)
+ONE_BELOW = np.float32(1.0 - 2.0 ** -24)       # the largest float32 uniform
+
+
+def reversed_to_unit32(x: np.ndarray) -> np.ndarray:
+    """float32 (reverse_bits(x) >> 8) / 2^24 for uint32 x, without the reversal."""
+    u = _UNIT_HI.take(x & U32(0xFFFF))
+    y = x >> U32(16)
+    y &= U32(255)
+    u += _UNIT_LO.take(y)
+    return u
+
+
+def u32_to_unit32(x: np.ndarray) -> np.ndarray:
+    """float32 (x >> 8) / 2^24: the top 24 bits of uint32 values, in [0, 1)."""
+    return (x >> U32(8)).astype(np.float32) * np.float32(2.0 ** -24)
 
 
 def sobol(index, d: int) -> np.ndarray:
@@ -248,6 +290,10 @@ _COL_ADD = _keys(4, 0x68E31DA4, 0xB5297A4D)
 
 
 class _Sampler:
+    """``uniforms32`` is the generator (float32, one row per dimension, the
+    layout the integrators use); ``uniforms`` the same numbers as (m, n)
+    float64.  A subclass that overrides ``uniforms`` (a test's deliberately
+    wrong sampler) is seen through both (``Stream.draw32`` then converts)."""
     kind = ""
 
     def __init__(self, seed: int = 0):
@@ -256,19 +302,31 @@ class _Sampler:
     def stream(self, lanes, index) -> "Stream":
         return Stream(self, lanes, index)
 
-    def uniforms(self, lane_seed, index, rev_index, dim, n) -> np.ndarray:
+    def uniforms32(self, lane_seed, index, rev_index, dim, n) -> np.ndarray:
         raise NotImplementedError
+
+    def uniforms(self, lane_seed, index, rev_index, dim, n) -> np.ndarray:
+        return self.uniforms32(lane_seed, index, rev_index, dim, n).T.astype(np.float64)
+
+    def _own_uniforms(self) -> bool:
+        return type(self).uniforms is _Sampler.uniforms and "uniforms" not in self.__dict__
+
+
+_RANDOM_KEYS = np.array([mix_int(d * 0x2545F491 + 0x632BE5AB) for d in range(256)], U32)
 
 
 class RandomSampler(_Sampler):
-    """Independent uniforms: u = hash(seed_lane, index, dim) / 2^32."""
+    """Independent uniforms: u = hash(seed_lane, index, dim) / 2^32 (to 24 bits)."""
 
     kind = "RANDOM"
 
-    def uniforms(self, lane_seed, index, rev_index, dim, n):
+    def uniforms32(self, lane_seed, index, rev_index, dim, n):
         base = mix32(lane_seed ^ mix32(index + U32(0x7F4A7C15)))
-        keys = np.array([mix_int((dim + j) * 0x2545F491 + 0x632BE5AB) for j in range(n)], U32)
-        return mix32(base[:, None] ^ keys[None, :]) * INV_2_32
+        if dim + n <= len(_RANDOM_KEYS):
+            keys = _RANDOM_KEYS[dim:dim + n]
+        else:
+            keys = np.array([mix_int((dim + j) * 0x2545F491 + 0x632BE5AB) for j in range(n)], U32)
+        return u32_to_unit32(mix32(keys[:, None] ^ base[None, :]))
 
 
 class SobolSampler(_Sampler):
@@ -294,18 +352,22 @@ class SobolSampler(_Sampler):
     def _scramble(self, x_reversed, seed):
         return reverse_bits(owen_reversed(x_reversed, seed))
 
-    def uniforms(self, lane_seed, index, rev_index, dim, n):
+    def uniforms32(self, lane_seed, index, rev_index, dim, n):
         if n > 4:
             raise ValueError("a draw holds at most 4 dimensions (Sobol 0..3)")
         if dim >= self.qmc_dims:
-            return self._fallback.uniforms(lane_seed, index, rev_index, dim, n)
+            return self._fallback.uniforms32(lane_seed, index, rev_index, dim, n)
         g = self._group_seed(lane_seed, dim)
         r = self._shuffle_reversed(rev_index, g)
-        # all n dimensions of the group as one (n, m) array, a scramble seed each
+        # all n dimensions of the group as one (m, n) array (row-major: every
+        # step runs over contiguous memory), a scramble seed each
         s = g[None, :] * _COL_MUL[:n] + _COL_ADD[:n]
         s ^= s >> U32(16)
-        x = self._scramble(sobol_reversed_dims(r, n), s)
-        return (x * INV_2_32).T
+        x = sobol_reversed_dims(r, n)
+        if "_scramble" in self.__dict__:         # a test's replacement: final values
+            return u32_to_unit32(self._scramble(x, s))
+        # owen_reversed, then the reversal fused with the conversion to float
+        return reversed_to_unit32(owen_reversed(x, s))
 
 
 class Stream:
@@ -317,6 +379,7 @@ class Stream:
         self.lane_seed = lane_seeds(sampler.seed, lanes)
         idx = _u32(np.asarray(index))
         rev = reverse_bits(idx.reshape(-1)).reshape(idx.shape)
+        self._shared_index = idx.ndim == 0
         if idx.ndim == 0:
             idx, rev = np.broadcast_to(idx, lanes.shape), np.broadcast_to(rev, lanes.shape)
         if idx.shape != lanes.shape:
@@ -326,15 +389,31 @@ class Stream:
     def __len__(self):
         return len(self.lane_seed)
 
+    def _rows(self, rows):
+        if rows is None:
+            return self.lane_seed, self.index, self.rev_index
+        ls = self.lane_seed.take(rows)
+        if self._shared_index:          # one sample index for every lane (camera paths)
+            return ls, self.index[:len(rows)], self.rev_index[:len(rows)]
+        return ls, self.index.take(rows), self.rev_index.take(rows)
+
     def draw(self, dim: int, n: int, rows=None) -> np.ndarray:
         """(len(rows), n) uniforms of dimensions dim .. dim + n - 1 for ``rows``."""
-        if rows is None:
-            ls, idx, rev = self.lane_seed, self.index, self.rev_index
-        else:
-            ls, idx, rev = (a.take(rows) for a in (self.lane_seed, self.index, self.rev_index))
+        ls, idx, rev = self._rows(rows)
         if not len(ls):
             return np.zeros((0, n))
         return self.sampler.uniforms(ls, idx, rev, int(dim), int(n))
+
+    def draw32(self, dim: int, n: int, rows=None) -> np.ndarray:
+        """The same uniforms as ``draw``, as (n, len(rows)) float32 in [0, 1):
+        one row per dimension."""
+        ls, idx, rev = self._rows(rows)
+        if not len(ls):
+            return np.zeros((n, 0), np.float32)
+        if self.sampler._own_uniforms():
+            return self.sampler.uniforms32(ls, idx, rev, int(dim), int(n))
+        u = self.sampler.uniforms(ls, idx, rev, int(dim), int(n))
+        return np.minimum(np.ascontiguousarray(u.T, np.float32), ONE_BELOW)
 
 
 class GeneratorStream:
@@ -352,6 +431,10 @@ class GeneratorStream:
     def draw(self, dim: int, n: int, rows=None) -> np.ndarray:
         m = len(rows) if rows is not None else self.n_lanes
         return self.rng.random((m, n))
+
+    def draw32(self, dim: int, n: int, rows=None) -> np.ndarray:
+        m = len(rows) if rows is not None else self.n_lanes
+        return self.rng.random((n, m), dtype=np.float32)
 
 
 def as_stream(rng_or_stream, n_lanes: int = 0):
