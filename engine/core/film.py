@@ -31,12 +31,22 @@ class Film:
         self.nonfinite_splats = 0        # light splats that were NaN or Inf (dropped)
 
     def add_camera(self, pixels: np.ndarray, radiance: np.ndarray):
-        bad = ~np.isfinite(radiance).all(axis=1)
+        r = radiance
+        bad = ~(np.isfinite(r[:, 0]) & np.isfinite(r[:, 1]) & np.isfinite(r[:, 2]))
         if bad.any():
             self.nonfinite_samples += int(bad.sum())
             radiance = np.where(bad[:, None], 0.0, radiance)
-        self.camera_sum[pixels] += radiance
-        self.camera_count[pixels] += 1
+        n = len(pixels)
+        if n and int(pixels[-1]) - int(pixels[0]) == n - 1 and (
+                n < 3 or (np.diff(pixels) == 1).all()):
+            # a batch is a run of consecutive pixels: slices, not a gather
+            # and a scatter (the same sums, 10x cheaper in the parent)
+            cut = slice(int(pixels[0]), int(pixels[0]) + n)
+            self.camera_sum[cut] += radiance
+            self.camera_count[cut] += 1
+        else:
+            self.camera_sum[pixels] += radiance
+            self.camera_count[pixels] += 1
 
     def add_light(self, splats: np.ndarray, paths: int, nonfinite: int = 0):
         """``nonfinite``: splats of these paths the tracer dropped as NaN or Inf."""
