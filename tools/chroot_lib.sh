@@ -5,9 +5,10 @@
 # the window test adds Xvfb, Mesa, ImageMagick and xdotool.  One chroot with
 # all of it (.chroot/trixie-blender, git-ignored) is built by whichever test
 # runs first and reused by the other while its stamp matches, so CI pays one
-# debootstrap.  The caller sets ROOT, OUT (with OUT/logs made), RUN_IN,
-# STEP_TIMEOUT and the functions say/fail; this file sets SUITE, PACKAGES,
-# CHROOT, STAMP_NAME and STAMP_TEXT.
+# debootstrap.  The caller sets TEST_NAME, ROOT, PY, OUT, RUN_IN and
+# STEP_TIMEOUT, then sources this file, which defines say/fail, checks the
+# host (preflight: root, tools, the venv, the extension zip -> ZIP) and sets
+# SUITE, PACKAGES, CHROOT, RUN, STAMP_NAME and STAMP_TEXT.
 #
 # Environment: PLANELIGHT_CHROOT (the chroot's path), PLANELIGHT_DEBIAN_MIRROR
 # (else the first Debian URI of this machine's apt sources).
@@ -19,6 +20,24 @@ CHROOT="${PLANELIGHT_CHROOT:-$ROOT/.chroot/trixie-blender}"
 STAMP_NAME=.planelight-chroot
 STAMP_TEXT="debootstrap --variant=minbase --include=$PACKAGES $SUITE (v2)"
 CHROOT_BINARIES="blender Xvfb xdotool import"
+RUN="$CHROOT$RUN_IN"                # the run folder as seen from the host
+
+T0=$SECONDS
+say() { printf '[%s %4ds] %s\n' "$TEST_NAME" "$((SECONDS - T0))" "$*"; }
+fail() { say "FAIL: $*" >&2; exit 1; }
+
+preflight() {                        # the host can run the test; sets ZIP
+    [ "$(id -u)" = 0 ] || fail "needs root (debootstrap, chroot, mount namespaces)"
+    local tool
+    for tool in unshare chroot flock timeout; do
+        command -v "$tool" >/dev/null || fail "$tool not found"
+    done
+    [ -x "$PY" ] || fail "$PY missing: run make venv"
+    local version
+    version="$(sed -n 's/^version *= *"\(.*\)"/\1/p' "$ROOT/blender_manifest.toml")"
+    ZIP="$ROOT/dist/planelight-$version.zip"
+    [ -f "$ZIP" ] || fail "$ZIP missing: run make extension"
+}
 
 debian_mirror() {
     # First Debian archive URI of the apt sources (deb822 "URIs:" and one-line

@@ -33,6 +33,7 @@
 # Results: out/test-blender/ (logs, embree.json, compare.json).
 set -euo pipefail
 
+TEST_NAME=test-blender
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 PY="${PY:-$ROOT/.venv/bin/python}"
 SEEDS="${PLANELIGHT_SEEDS:-6}"
@@ -43,22 +44,9 @@ STEP_TIMEOUT=600                    # seconds for any one Blender run
 OUT="$ROOT/out/test-blender"
 RUN_IN=/plrun                       # the run folder as seen inside the chroot
 
-T0=$SECONDS
-say() { printf '[test-blender %4ds] %s\n' "$((SECONDS - T0))" "$*"; }
-fail() { say "FAIL: $*" >&2; exit 1; }
-
-[ "$(id -u)" = 0 ] || fail "needs root (debootstrap, chroot, mount namespaces)"
-for tool in unshare chroot flock timeout; do
-    command -v "$tool" >/dev/null || fail "$tool not found"
-done
-[ -x "$PY" ] || fail "$PY missing: run make venv"
-
-VERSION="$(sed -n 's/^version *= *"\(.*\)"/\1/p' "$ROOT/blender_manifest.toml")"
-ZIP="$ROOT/dist/planelight-$VERSION.zip"
-[ -f "$ZIP" ] || fail "$ZIP missing: run make extension"
 # shellcheck source=chroot_lib.sh
 . "$ROOT/tools/chroot_lib.sh"
-RUN="$CHROOT$RUN_IN"                # the run folder as seen from the host
+preflight
 
 rm -rf "$OUT"
 mkdir -p "$OUT/logs"

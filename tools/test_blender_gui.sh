@@ -26,6 +26,7 @@
 # Results: out/test-blender-gui/ (screenshots, logs, gui.json, check.json).
 set -euo pipefail
 
+TEST_NAME=test-blender-gui
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 PY="${PY:-$ROOT/.venv/bin/python}"
 SCREEN_W=1280 SCREEN_H=800
@@ -33,21 +34,9 @@ STEP_TIMEOUT=900                    # seconds for any one step
 OUT="$ROOT/out/test-blender-gui"
 RUN_IN=/plrun-gui
 
-T0=$SECONDS
-say() { printf '[test-blender-gui %4ds] %s\n' "$((SECONDS - T0))" "$*"; }
-fail() { say "FAIL: $*" >&2; exit 1; }
-
-[ "$(id -u)" = 0 ] || fail "needs root (debootstrap, chroot, mount namespaces)"
-for tool in unshare chroot flock timeout; do
-    command -v "$tool" >/dev/null || fail "$tool not found"
-done
-[ -x "$PY" ] || fail "$PY missing: run make venv"
-VERSION="$(sed -n 's/^version *= *"\(.*\)"/\1/p' "$ROOT/blender_manifest.toml")"
-ZIP="$ROOT/dist/planelight-$VERSION.zip"
-[ -f "$ZIP" ] || fail "$ZIP missing: run make extension"
 # shellcheck source=chroot_lib.sh
 . "$ROOT/tools/chroot_lib.sh"
-RUN="$CHROOT$RUN_IN"                # the run folder as seen from the host
+preflight
 
 rm -rf "$OUT"
 mkdir -p "$OUT/logs" "$OUT/shots"
