@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .environment import (LUMA, Environment, TableSampler, eval_and_pdf3, lanes_sampler,
+from .environment import (LUMA, Environment, eval_and_pdf3, lanes_sampler,
                           ut_to_dir)
 
 F32 = np.float32
@@ -264,7 +264,9 @@ class LightSet:
                 sun_lanes.append(m)
         P = self._pdf_probs().astype(F32)
         dt = self.lanes_dtype
-        if uu is not None and type(self.env) is Environment and type(self.env_sampler) is TableSampler:
+        # (u, t) comes only from the core's own TableSampler (lanes_sampler
+        # wraps any other), and eval_ut3 only from the core's own Environment
+        if uu is not None and type(self.env) is Environment:
             L = self.env.eval_ut3(uu, tt).astype(dt, copy=False)
             p_env = pe
             if sun_lanes:

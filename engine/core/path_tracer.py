@@ -223,19 +223,12 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
     return np.ascontiguousarray(L.T, np.float64)
 
 
-def _nee_world(ctx, env, env_sampler, rng, v, b1, m, lane, p, ng, ns, wo, color, alpha, beta,
-               prim, L):
-    """NEE to the environment at the lanes [0, m) (DIFFUSE [0, b1), GLOSSY
-    [b1, m)): a direction by luminance, MIS against the BSDF."""
-    accel = ctx.accel
-    u = rng.draw32(smp.camera_nee(v), 2, lane[:m])          # the direction pair
-    wl, pe, uu, tt = env_sampler.sample3(u[0], u[1])
-    f, pb = bsdf.eval3(color[:, :m], alpha, wo[:, :m], wl, ng[:, :m], ns[:, :m], b1)
-    # f > 0 exactly where the BSDF pdf is (and the colour is not black:
-    # such lanes add 0 either way)
-    live = np.nonzero((pe > 0) & (pb > 0))[0]
+def _unoccluded(accel, live, m, p, ng, wl, prim):
+    """The lanes of ``live`` (indices into [0, m)) whose shadow ray along the
+    (3, m) directions ``wl`` reaches the light; no gathers when every lane
+    of [0, m) is live."""
     if not len(live):
-        return
+        return live
     if len(live) == m:
         wv = wl
         origin = accel.spawn3(p[:, :m], ng[:, :m], wv)
@@ -244,11 +237,25 @@ def _nee_world(ctx, env, env_sampler, rng, v, b1, m, lane, p, ng, ns, wo, color,
         wv = wl.take(live, axis=1)
         origin = accel.spawn3(p.take(live, axis=1), ng.take(live, axis=1), wv)
         vis = ~accel.occluded3(origin, wv, prim.take(live))
-    sel = live[vis]
+    return live[vis]
+
+
+def _nee_world(ctx, env, env_sampler, rng, v, b1, m, lane, p, ng, ns, wo, color, alpha, beta,
+               prim, L):
+    """NEE to the environment at the lanes [0, m) (DIFFUSE [0, b1), GLOSSY
+    [b1, m)): a direction by luminance, MIS against the BSDF."""
+    u = rng.draw32(smp.camera_nee(v), 2, lane[:m])          # the direction pair
+    wl, pe, uu, tt = env_sampler.sample3(u[0], u[1])
+    f, pb = bsdf.eval3(color[:, :m], alpha, wo[:, :m], wl, ng[:, :m], ns[:, :m], b1)
+    # f > 0 exactly where the BSDF pdf is (and the colour is not black:
+    # such lanes add 0 either way)
+    sel = _unoccluded(ctx.accel, np.nonzero((pe > 0) & (pb > 0))[0], m, p, ng, wl, prim)
     if not len(sel):
         return
     pe = pe.take(sel)
-    if uu is not None and getattr(env, "lanes_ut", False) and type(env_sampler).__name__ == "TableSampler":
+    # Only the core's own TableSampler returns (u, t) (lanes_sampler wraps any
+    # other sampler), and only the core's own Environment has lanes_ut.
+    if uu is not None and env.lanes_ut:
         Le = env.eval_ut3(uu.take(sel), tt.take(sel))       # from the sampled (u, t)
     else:
         Le = env.eval3(wl.take(sel, axis=1))
@@ -262,17 +269,11 @@ def _nee_lights(ctx, rng, v, b1, m, lane, p, ng, ns, wo, color, alpha, beta, pri
     """NEE at the lanes [0, m) with the world and the suns
     (``lights.LightSet``): the light by the draw's third row, MIS against
     the mixture pdf, a delta sun unweighted."""
-    accel = ctx.accel
     u = rng.draw32(smp.camera_nee(v), 3, lane[:m])          # direction pair, light choice
     wl, weight, p_mix, delta = ctx.lights.sample_nee3(u)
     f, pb = bsdf.eval3(color[:, :m], alpha, wo[:, :m], wl, ng[:, :m], ns[:, :m], b1)
     live = np.nonzero((weight.max(axis=0) > 0) & (f.max(axis=0) > 0))[0]
-    if not len(live):
-        return
-    wv = wl.take(live, axis=1)
-    origin = accel.spawn3(p.take(live, axis=1), ng.take(live, axis=1), wv)
-    vis = ~accel.occluded3(origin, wv, prim.take(live))
-    sel = live[vis]
+    sel = _unoccluded(ctx.accel, live, m, p, ng, wl, prim)
     if not len(sel):
         return
     mis = np.where(delta.take(sel), F32(1.0), _power32(p_mix.take(sel), pb.take(sel)))
