@@ -21,14 +21,19 @@ class PlanelightPanel:
     def poll(cls, context):
         return context.engine in cls.COMPAT_ENGINES
 
+    def split_layout(self):
+        """The panel's layout with labels on the left, as Cycles' panels."""
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        return layout
+
 
 class PLANELIGHT_RENDER_PT_sampling(PlanelightPanel, bpy.types.Panel):
     bl_label = "Sampling"
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = self.split_layout()
         pl = context.scene.planelight
         layout.prop(pl, "method")
         col = layout.column(align=True)
@@ -44,9 +49,7 @@ class PLANELIGHT_RENDER_PT_light_paths(PlanelightPanel, bpy.types.Panel):
     bl_options = {"DEFAULT_CLOSED"}
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = self.split_layout()
         pl = context.scene.planelight
         layout.prop(pl, "max_bounces")
         col = layout.column(align=True)
@@ -60,9 +63,7 @@ class PLANELIGHT_RENDER_PT_environment(PlanelightPanel, bpy.types.Panel):
     bl_options = {"DEFAULT_CLOSED"}
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = self.split_layout()
         pl = context.scene.planelight
         # Plane sampling drives the light paths of LIGHT, BIDIR and VCM.
         layout.active = pl.method in {"LIGHT", "BIDIR", "VCM"}
@@ -76,9 +77,7 @@ class PLANELIGHT_RENDER_PT_performance(PlanelightPanel, bpy.types.Panel):
     bl_options = {"DEFAULT_CLOSED"}
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = self.split_layout()
         layout.prop(context.scene.planelight, "threads")
 
 
@@ -88,9 +87,7 @@ class PLANELIGHT_RENDER_PT_developer(PlanelightPanel, bpy.types.Panel):
     bl_options = {"DEFAULT_CLOSED"}
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = self.split_layout()
         pl = context.scene.planelight
         layout.active = pl.method in {"BIDIR", "VCM"}
         col = layout.column()
