@@ -11,6 +11,14 @@ import bpy
 ENGINE_ID = "PLANELIGHT"
 
 
+def split_layout(layout):
+    """``layout`` with labels on the left and no animation decorators, as
+    Cycles' panels."""
+    layout.use_property_split = True
+    layout.use_property_decorate = False
+    return layout
+
+
 class PlanelightPanel:
     bl_space_type = "PROPERTIES"
     bl_region_type = "WINDOW"
@@ -21,19 +29,13 @@ class PlanelightPanel:
     def poll(cls, context):
         return context.engine in cls.COMPAT_ENGINES
 
-    def split_layout(self):
-        """The panel's layout with labels on the left, as Cycles' panels."""
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
-        return layout
 
 
 class PLANELIGHT_RENDER_PT_sampling(PlanelightPanel, bpy.types.Panel):
     bl_label = "Sampling"
 
     def draw(self, context):
-        layout = self.split_layout()
+        layout = split_layout(self.layout)
         pl = context.scene.planelight
         layout.prop(pl, "method")
         col = layout.column(align=True)
@@ -49,7 +51,7 @@ class PLANELIGHT_RENDER_PT_light_paths(PlanelightPanel, bpy.types.Panel):
     bl_options = {"DEFAULT_CLOSED"}
 
     def draw(self, context):
-        layout = self.split_layout()
+        layout = split_layout(self.layout)
         pl = context.scene.planelight
         layout.prop(pl, "max_bounces")
         col = layout.column(align=True)
@@ -63,7 +65,7 @@ class PLANELIGHT_RENDER_PT_environment(PlanelightPanel, bpy.types.Panel):
     bl_options = {"DEFAULT_CLOSED"}
 
     def draw(self, context):
-        layout = self.split_layout()
+        layout = split_layout(self.layout)
         pl = context.scene.planelight
         # Plane sampling drives the light paths of LIGHT, BIDIR and VCM.
         layout.active = pl.method in {"LIGHT", "BIDIR", "VCM"}
@@ -77,7 +79,7 @@ class PLANELIGHT_RENDER_PT_performance(PlanelightPanel, bpy.types.Panel):
     bl_options = {"DEFAULT_CLOSED"}
 
     def draw(self, context):
-        layout = self.split_layout()
+        layout = split_layout(self.layout)
         layout.prop(context.scene.planelight, "threads")
 
 
@@ -87,7 +89,7 @@ class PLANELIGHT_RENDER_PT_developer(PlanelightPanel, bpy.types.Panel):
     bl_options = {"DEFAULT_CLOSED"}
 
     def draw(self, context):
-        layout = self.split_layout()
+        layout = split_layout(self.layout)
         pl = context.scene.planelight
         layout.active = pl.method in {"BIDIR", "VCM"}
         col = layout.column()
@@ -112,8 +114,7 @@ class PLANELIGHT_DATA_PT_light(bpy.types.Panel):
         layout = self.layout
         light = context.light
         layout.row().prop(light, "type", expand=True)
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        split_layout(layout)
         if light.type != "SUN":
             layout.label(text="Planelight renders Sun lamps only: this lamp is ignored",
                          icon="INFO")
