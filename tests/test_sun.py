@@ -9,6 +9,11 @@
   and with the sky.  Wrong variants: strength read as radiance, the light
   split's probability left out of the pdf (LIGHT: photon split; PATH: NEE
   choice; BIDIR: both, in the flux and in the MIS quantities).
+- Power for a small error: the whole image's mean (one number per render,
+  K renders) against the same known answer; a sun 5 % too dim (its
+  irradiance scaled by 0.95 in one render's context) fails it for every
+  method, with and without the sky (|z| 8-1900), where the per-region check
+  alone has too little power for LIGHT under the sky (z ~ 2 per region).
 - A small occluder's soft shadow: LIGHT and BIDIR agree with PATH per region; a
   10-degree sun with its cone ignored (a delta direction) fails against PATH.
 """
@@ -133,6 +138,13 @@ def _split_left_out(ctx, tracer):
     ctx.lights.select_in_pdf = False
 
 
+def _sun_dimmed(ctx, tracer):
+    """Wrong by 5 %: every sun's irradiance (and radiance) scaled by 0.95."""
+    for s in ctx.suns:
+        s.irradiance = s.irradiance * 0.95
+        s.radiance = s.radiance * 0.95
+
+
 def _cone_ignored(ctx, tracer):
     for s in ctx.suns:
         s.delta = True
@@ -143,21 +155,41 @@ def _cone_ignored(ctx, tracer):
 VCM_SMALL = {"vcm_radius": 0.006}
 
 
-def _regions(scene, method, prepare=None, seed=1, grid=(3, 4)):
+def _renders(scene, method, prepare=None, seed=1):
     kw = VCM_SMALL if method == "VCM" else {}
-    imgs = render_seeds(scene, K=K, method=method, samples=SPP, seed=seed, prepare=prepare, **kw)
-    return region_means(imgs, grid)
+    return render_seeds(scene, K=K, method=method, samples=SPP, seed=seed, prepare=prepare, **kw)
+
+
+def _regions(scene, method, prepare=None, seed=1, grid=(3, 4)):
+    return region_means(_renders(scene, method, prepare, seed), grid)
+
+
+def _known_z(r, sky):
+    """z of the (K, R) region means against the known answer, per region;
+    the floor: float32 geometry (a delta sun with no sky has no noise at all)."""
+    return (r.mean(axis=0) - _known(sky)) / np.sqrt(
+        r.var(axis=0, ddof=1) / len(r) + (1e-5 * _known(sky)) ** 2)
 
 
 @pytest.mark.parametrize("method", ["PATH", "LIGHT", "BIDIR", "VCM"])
 @pytest.mark.parametrize("angle,sky", [(0.0, 0.0), (10.0, 0.0), (10.0, SKY), (0.0, SKY)])
 def test_sunlit_plane_known_answer(method, angle, sky):
-    r = _regions(_plane_scene(angle, sky), method)
-    # the floor: float32 geometry (a delta sun with no sky has no noise at all)
-    z = np.abs(r.mean(axis=0) - _known(sky)) / np.sqrt(
-        r.var(axis=0, ddof=1) / len(r) + (1e-5 * _known(sky)) ** 2)
-    print(f"[sun] plane {method} angle {angle} sky {sky}: z max {z.max():.2f}")
+    imgs = _renders(_plane_scene(angle, sky), method)
+    z = np.abs(_known_z(region_means(imgs), sky))
+    z_all = float(_known_z(region_means(imgs, (1, 1)), sky)[0])
+    print(f"[sun] plane {method} angle {angle} sky {sky}: z max {z.max():.2f}, "
+          f"whole image {z_all:.2f}")
     assert z.max() < 4.0, z
+    assert abs(z_all) < 4.0, z_all
+
+
+@pytest.mark.parametrize("method", ["PATH", "LIGHT", "BIDIR", "VCM"])
+@pytest.mark.parametrize("angle,sky", [(10.0, 0.0), (0.0, SKY)])
+def test_sunlit_plane_check_catches_a_sun_5_percent_dim(method, angle, sky):
+    imgs = _renders(_plane_scene(angle, sky), method, prepare=_sun_dimmed)
+    z_all = float(_known_z(region_means(imgs, (1, 1)), sky)[0])
+    print(f"[sun] wrong: sun 5 % dim, {method} angle {angle} sky {sky}: whole image z {z_all:.1f}")
+    assert z_all < -4.0, z_all
 
 
 @pytest.mark.parametrize("method,angle,sky,wrong", [
