@@ -493,6 +493,32 @@ def _image_pixels(image) -> Optional[np.ndarray]:
     return px.reshape(h, w, n // (w * h))
 
 
+LINEAR_SPACES = ("Non-Color", "Linear Rec.709", "Linear", "Raw")
+
+
+def _display_encoded(image, warn: _Warnings, prefix: str) -> bool:
+    """True if ``image.pixels`` holds sRGB-encoded values: an 8-bit image in an
+    sRGB space, or in a space Planelight does not know (warned, read as sRGB).
+    Float images and linear spaces are scene-linear as stored."""
+    if image.is_float:
+        return False
+    space = image.colorspace_settings.name
+    if space.lower().startswith("srgb"):
+        return True
+    if space not in LINEAR_SPACES:
+        warn.add(f"{prefix}: color space '{space}' is read as sRGB")
+        return True
+    return False
+
+
+def _nonfinite_to_black(texels: np.ndarray, warn: _Warnings, prefix: str) -> np.ndarray:
+    bad = ~np.isfinite(texels).all(axis=2)
+    if not bad.any():
+        return texels
+    warn.add(f"{prefix}: {int(bad.sum())} NaN/Inf texel(s) are treated as black")
+    return np.nan_to_num(texels, nan=0.0, posinf=0.0, neginf=0.0)
+
+
 def read_image(image, warn: _Warnings) -> Optional[np.ndarray]:
     """(h, w, 3) float32 scene-linear, row 0 the top row; None if unusable."""
     label = _image_label(image)
@@ -508,19 +534,10 @@ def read_image(image, warn: _Warnings) -> Optional[np.ndarray]:
         rgb = np.repeat(px[..., :1], 3, axis=2)
     # ``image.pixels`` holds scene-linear floats for float images, but the raw
     # (display-encoded) values for 8-bit images.
-    space = image.colorspace_settings.name
-    if not image.is_float:
-        if space.lower().startswith("srgb"):
-            rgb = _srgb_to_linear(rgb.astype(np.float64))
-        elif space not in ("Non-Color", "Linear Rec.709", "Linear", "Raw"):
-            warn.add(f"Environment image {label}: color space '{space}' is read as sRGB")
-            rgb = _srgb_to_linear(rgb.astype(np.float64))
-    rgb = np.asarray(rgb, np.float32)
-    bad = ~np.isfinite(rgb).all(axis=2)
-    if bad.any():
-        warn.add(f"Environment image {label}: {int(bad.sum())} NaN/Inf texel(s) are "
-                 f"treated as black")
-        rgb = np.nan_to_num(rgb, nan=0.0, posinf=0.0, neginf=0.0)
+    prefix = f"Environment image {label}"
+    if _display_encoded(image, warn, prefix):
+        rgb = _srgb_to_linear(rgb.astype(np.float64))
+    rgb = _nonfinite_to_black(np.asarray(rgb, np.float32), warn, prefix)
     rgb, msg = clamp_negative_texels(rgb)
     if msg:
         warn.add(f"Environment image {label}: {msg}")
@@ -552,20 +569,9 @@ def read_texture(image, warn: _Warnings, where: str):
         if alpha_mode == "PREMUL":            # the lookup premultiplies: store straight
             a = rgba[..., 3:4]
             rgba[..., :3] = np.where(a > 0, rgba[..., :3] / np.where(a > 0, a, 1), 0)
-    space = image.colorspace_settings.name
-    srgb = False
-    if not image.is_float:
-        if space.lower().startswith("srgb"):
-            srgb = True
-        elif space not in ("Non-Color", "Linear Rec.709", "Linear", "Raw"):
-            warn.add(f"{where}: image {label}: color space '{space}' is read as sRGB")
-            srgb = True
-    bad = ~np.isfinite(rgba).all(axis=2)
-    if bad.any():
-        warn.add(f"{where}: image {label}: {int(bad.sum())} NaN/Inf texel(s) are treated as "
-                 f"black")
-        rgba = np.nan_to_num(rgba, nan=0.0, posinf=0.0, neginf=0.0)
-    return np.ascontiguousarray(rgba), srgb
+    prefix = f"{where}: image {label}"
+    srgb = _display_encoded(image, warn, prefix)
+    return np.ascontiguousarray(_nonfinite_to_black(rgba, warn, prefix)), srgb
 
 
 def uv_mapping_matrix(node, warn: _Warnings, where: str) -> np.ndarray:
