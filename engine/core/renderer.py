@@ -64,6 +64,33 @@ class _Jobs:
         return (pass_index, b, self.starts[b], min(self.starts[b] + self.size, self.npix))
 
 
+class _PassJobs:
+    """VCM on worker processes: one job per pass, (pass, PASS_JOB, 0, pixels,
+    batch size); the worker runs the pass's camera batches in the fixed split
+    itself (``_run_job``)."""
+
+    def __init__(self, passes, npix, size):
+        self.passes, self.npix, self.size = passes, npix, size
+
+    def __len__(self):
+        return self.passes
+
+    def __getitem__(self, j):
+        if not 0 <= j < self.passes:
+            raise IndexError(j)
+        return (j, PASS_JOB, 0, self.npix, self.size)
+
+
+PASS_JOB = -1        # the batch field of a whole-pass job
+
+
+def pass_jobs(method) -> bool:
+    """True if the method's worker jobs are whole passes (VCM: a pass's light
+    subpaths and photon grid are shared by all its camera batches, so a
+    worker traces them once and then runs the pass's batches itself)."""
+    return method == "VCM"
+
+
 def batch_size(npix: int, batch_pixels: int = BATCH_PIXELS, min_batches: int = MIN_BATCHES) -> int:
     """Pixels per batch: a function of the image size only (determinism)."""
     return min(batch_pixels, max(MIN_BATCH_PIXELS, -(-npix // max(min_batches, 1))))
@@ -77,7 +104,20 @@ def _cancelled_result(scene, setup_seconds):
                                                "nonfinite_splats": 0})
 
 
-def _run_batch(ctx, tracer, pass_index, batch, pixels):
+def _run_job(ctx, tracer, job):
+    """One worker job: a batch (pass, batch, start, stop), or a whole pass
+    (pass, PASS_JOB, 0, pixels, batch size; VCM)."""
+    pass_index, batch, start, stop = job[:4]
+    if batch == PASS_JOB:
+        t0 = time.perf_counter()
+        b = tracer.trace_pass(pass_index, job[4])
+        return (b.radiance, b), time.perf_counter() - t0
+    return _run_batch(ctx, tracer, pass_index, batch, np.arange(start, stop))
+
+
+def _run_batch(ctx, tracer, pass_index, batch, pixels, chunk=None):
+    """``chunk``: VCM's light subpaths per chunk (vcm.light_chunk of the batch
+    size: the same as ``trace_pass`` on the same split)."""
     t0 = time.perf_counter()
     camera = ctx.sampler.stream(pixels, pass_index)
     if tracer is None:
@@ -93,7 +133,7 @@ def _run_batch(ctx, tracer, pass_index, batch, pixels):
     elif ctx.settings.method == "VCM":
         # the light subpaths of the whole pass (and its photon grid) are
         # traced once by the tracer, from the same photon numbers as BIDIR's
-        b = tracer.trace(pixels, camera, None, pass_index)
+        b = tracer.trace(pixels, camera, None, pass_index, chunk=chunk)
         out = (b.radiance, b)
     else:
         radiance = trace_camera_paths(ctx, pixels, camera, first_diffuse_ends=True)
@@ -128,21 +168,26 @@ def _decode(encoded, arrays):
     d = dict(small)
     for name, i in named:
         d[name] = arrays[i]
+    return radiance, _batch_class(kind)(**d)
+
+
+def _batch_class(kind):
+    """This process's class of a batch result named ``kind`` (encode_result)."""
     if kind == "LightBatch":
         from .light_tracer import LightBatch
-        return radiance, LightBatch(**d)
+        return LightBatch
+    if kind == "VcmPassBatch":
+        from .vcm import VcmPassBatch
+        return VcmPassBatch
     from .bidir import BidirBatch
-    return radiance, BidirBatch(**d)
+    return BidirBatch
 
 
 def record_remote(tracer, kind, small):
     """Feed one job's small fields to ``tracer.record``: on processes worker 0's
     tracer keeps the render's totals, fed in job order (the arrays stay out)."""
     from dataclasses import fields
-    if kind == "LightBatch":
-        from .light_tracer import LightBatch as cls
-    else:
-        from .bidir import BidirBatch as cls
+    cls = _batch_class(kind)
     d = {f.name: None for f in fields(cls)}
     d.update(small)
     tracer.record(cls(**d))
@@ -168,10 +213,12 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
     ``processes``: run the batches on worker processes (workers.py; True),
     on threads (False), or None: processes unless ``prepare``, ``accel``,
     ``sampler``, ``make_context`` or ``make_light_tracer`` is given (those are
-    this process's own instances, which a worker cannot see), the method is
-    VCM (its pass-wide photon map is traced once per pass and shared by the
-    pass's batches; every worker would trace it again), or the environment
-    variable PLANELIGHT_WORKERS is ``threads``.  ``executable``: the Python to
+    this process's own instances, which a worker cannot see) or the environment
+    variable PLANELIGHT_WORKERS is ``threads``.  VCM's worker jobs are whole
+    passes (``pass_jobs``: a worker traces the pass's light subpaths and
+    photon grid once, then its camera batches in the same fixed split as the
+    threads' batches, so the image is the threads' bit for bit); on threads
+    the batches of a pass share its photons.  ``executable``: the Python to
     start workers with (tests: a missing one forces the thread fallback).
     On processes this process builds no RenderContext (no BVH, no tracer):
     only the camera, the film and the sampler's kind; worker 0 sends the
@@ -189,7 +236,6 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
     if processes is None:
         processes = (prepare is None and accel is None and sampler is None
                      and make_context is None and make_light_tracer is None
-                     and s.method != "VCM"
                      and os.environ.get("PLANELIGHT_WORKERS", "").lower() != "threads")
     ctx = tracer = pool = None
     try:
@@ -232,8 +278,10 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
     # The split depends on the image only, never on the thread count (determinism).
     size = batch_size(npix, batch_pixels, min_batches)
     starts = list(range(0, npix, size))
-    total_batches = s.samples * len(starts)
-    per_pass = len(starts)
+    # VCM on processes: a job is a whole pass (its batches run inside the worker)
+    whole_passes = pool is not None and pass_jobs(s.method)
+    per_pass = 1 if whole_passes else len(starts)        # jobs per pass
+    total_batches = s.samples * per_pass                  # jobs in the render
     st = {"done": 0, "passes": 0, "busy": 0.0, "cancelled": False, "timed_out": False,
           "rays": 0, "embree": 0.0, "cpu": 0.0, "job_cpu": 0.0, "setup_cpu": 0.0, "dt_max": 0.0,
           "t_render": clock()}
@@ -284,9 +332,13 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         return stop_requested()
 
     if pool is not None:
-        jobs = _Jobs(total_batches, per_pass, starts, size, npix)
         from .workers import packed_size
-        slot = packed_size([np.zeros((size, 3)), np.zeros((npix, 3))])
+        if whole_passes:        # the pass's camera radiance of every pixel, and its splats
+            jobs = _PassJobs(s.samples, npix, size)
+            slot = packed_size([np.zeros((npix, 3)), np.zeros((npix, 3))])
+        else:
+            jobs = _Jobs(total_batches, per_pass, starts, size, npix)
+            slot = packed_size([np.zeros((size, 3)), np.zeros((npix, 3))])
 
         def consume_remote(job, arrays, encoded, dt, wstats):
             st["rays"] += wstats["rays"]
@@ -321,6 +373,10 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         # boundaries, so no worker idles while a pass finishes.  Results are
         # accumulated in job order (deterministic sums).
         r0, e0, c0 = ctx.accel.rays, ctx.accel.embree_seconds, time.process_time()
+        chunk = None
+        if s.method == "VCM":       # the light chunks of trace_pass on processes
+            from .vcm import light_chunk
+            chunk = light_chunk(size)
         with ThreadPoolExecutor(max_workers=workers) as tp:
             pending = []
             nxt = 0                                   # next job to submit
@@ -328,7 +384,8 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
                 while nxt < total_batches and len(pending) < 2 * workers and not stop_requested():
                     pass_index, b = divmod(nxt, per_pass)
                     pix = np.arange(starts[b], min(starts[b] + size, npix))
-                    pending.append((pix, tp.submit(_run_batch, ctx, tracer, pass_index, b, pix)))
+                    pending.append((pix, tp.submit(_run_batch, ctx, tracer, pass_index, b, pix,
+                                                      chunk)))
                     nxt += 1
                 if not pending:
                     break

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import copy
 import threading
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -58,6 +59,19 @@ def automatic_radius(camera, box) -> float:
         r = RADIUS_PIXELS * side * max(dist, 1e-6)
     extent = float(np.linalg.norm(hi - lo))
     return float(np.clip(r, 1e-6 * max(extent, 1e-9), 0.1 * max(extent, 1e-9)))
+
+
+def light_chunk(batch_pixels: int) -> int:
+    """Light subpaths per chunk when a pass traces its photons: the camera
+    batch size, at least 1024 (a function of the batch split only)."""
+    return max(int(batch_pixels), 1024)
+
+
+@dataclass
+class VcmPassBatch(BidirBatch):
+    """A whole VCM pass (``VcmTracer.trace_pass``): ``radiance`` and the
+    strategy arrays cover every pixel; ``pass_index`` feeds the summary."""
+    pass_index: int = 0
 
 
 def pass_radius(r0: float, alpha: float, pass_index: int) -> float:
@@ -171,14 +185,17 @@ class VcmTracer(BidirTracer):
         pd.reached, pd.nonfinite = reached, nonfinite
 
     # -- one batch ---------------------------------------------------------------------
-    def trace(self, pixels, rng, light=None, pass_index=0) -> BidirBatch:
+    def trace(self, pixels, rng, light=None, pass_index=0, chunk=None) -> BidirBatch:
         """``rng``: the camera stream of ``pixels``; the light subpaths come
-        from ``ctx.sampler`` (the pass's photons), so ``light`` is unused."""
+        from ``ctx.sampler`` (the pass's photons), so ``light`` is unused.
+        ``chunk``: light subpaths per chunk of the pass's photon tracing (the
+        renderer passes ``light_chunk(batch size)``, as ``trace_pass`` uses,
+        so a batch's result does not depend on which batch built the pass)."""
         ctx = self.ctx
         n = len(pixels)
         npix = ctx.camera.num_pixels
         t = self._for_pass(pass_index)
-        pd = self._pass_data(t, pass_index, max(n, 1024))
+        pd = self._pass_data(t, pass_index, chunk or light_chunk(n))
         t._photons = pd.photons
         acc = _Accum(n, npix, self.keep_strategies, merging=True)
         t._trace_camera(pixels, rng, pd.photons.lane_view(pixels), acc)
@@ -201,6 +218,55 @@ class VcmTracer(BidirTracer):
         with self._passes_lock:
             self._last_pass = max(self._last_pass, int(pass_index))
         return b
+
+    # -- one whole pass (a worker process's job) -------------------------------------
+    def trace_pass(self, pass_index, batch_pixels) -> "VcmPassBatch":
+        """Pass ``pass_index`` in one call: its light subpaths and photon grid
+        (chunks of ``light_chunk(batch_pixels)``), then the camera subpaths of
+        every pixel in the renderer's fixed batches of ``batch_pixels`` (one
+        batch's camera vertices in memory at a time).  The result holds the
+        camera radiance of all pixels, the pass's splats and statistics: the
+        same numbers, bit for bit, as the batches of ``trace`` on the same
+        split (each batch's camera subpaths see the same photons), so a render
+        made of whole passes (worker processes) equals one made of batches
+        (threads).  The pass's photons are dropped on return."""
+        ctx = self.ctx
+        npix = ctx.camera.num_pixels
+        size = max(int(batch_pixels), 1)
+        t = self._for_pass(pass_index)
+        pd = _Pass()
+        t._build_pass(pd, pass_index, light_chunk(size))
+        t._photons = pd.photons
+        keep = self.keep_strategies
+        radiance = np.zeros((npix, 3))
+        strat_camera = strat_merge = None
+        for a in range(0, npix, size):
+            pixels = np.arange(a, min(a + size, npix))
+            acc = _Accum(len(pixels), npix, keep, merging=True)
+            t._trace_camera(pixels, ctx.sampler.stream(pixels, pass_index),
+                            pd.photons.lane_view(pixels), acc)
+            # the camera side only: a camera batch makes no splats (trace()
+            # replaces its image, paths and counts by the pass's, too)
+            cut = slice(a, a + len(pixels))
+            radiance[cut] = acc.radiance
+            if keep:
+                if strat_camera is None:
+                    strat_camera = np.zeros((npix,) + acc.strat.shape[1:])
+                    strat_merge = np.zeros((npix, 3))
+                strat_camera[cut] = acc.strat
+                strat_merge[cut] = acc.merged
+            del acc
+        t._photons = pd.photons = None
+        return VcmPassBatch(radiance=radiance, image=pd.image, paths=npix,
+                            reached_camera=pd.reached, strategy_camera=strat_camera,
+                            strategy_splat=pd.strat, strategy_merge=strat_merge,
+                            nonfinite=pd.nonfinite, pass_index=int(pass_index))
+
+    def record(self, b: BidirBatch):
+        super().record(b)
+        if isinstance(b, VcmPassBatch):     # a whole pass (worker processes)
+            with self._passes_lock:
+                self._last_pass = max(self._last_pass, int(b.pass_index))
 
     # -- the merge ---------------------------------------------------------------------
     def _merge(self, acc, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvm, max_vertices):

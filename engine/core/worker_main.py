@@ -46,7 +46,6 @@ def _main(conn, engine_dir, control_name, workers):
     _load_core(engine_dir)
     core = lambda m: importlib.import_module("planelight_core." + m)    # noqa: E731
     from multiprocessing import shared_memory
-    import numpy as np
     W = core("workers")
     sd = core("scene_data")
     accel_mod = core("accel")
@@ -134,13 +133,16 @@ def _main(conn, engine_dir, control_name, workers):
                 break
             if ctx is None:
                 continue
-            (pass_index, batch, start, stop), s, recs = m[1], m[2], m[3]
+            job, s, recs = m[1], m[2], m[3]
             for kind, small in recs or ():      # worker 0: earlier jobs' statistics, in job order
                 renderer.record_remote(tracer, kind, small)
+            if control.buf[1] != 0:             # the time limit is over: queued jobs are skipped
+                conn.send(("skipped",))
+                continue
             r0, e0, c0 = accel.rays, accel.embree_seconds, time.process_time()
             try:
-                (radiance, light), dt = renderer._run_batch(ctx, tracer, pass_index, batch,
-                                                            np.arange(start, stop))
+                # a batch, or (VCM) a whole pass: its photons, then its batches
+                (radiance, light), dt = renderer._run_job(ctx, tracer, job)
             except context.Cancelled:
                 conn.send(("cancelled",))
                 continue

@@ -330,6 +330,7 @@ class WorkerPool:
         self._records = []              # small job fields not yet sent to worker 0
         with self._lock:
             self.control.buf[0] = 0
+            self.control.buf[1] = 0
             self.last_report = {}
             try:
                 for _ in range(self.count * slots_per_worker):
@@ -385,6 +386,7 @@ class WorkerPool:
         nxt = 0
         stop = False
         hit_cancel = False
+        skipped = False         # a job was skipped: no later job is consumed (job order)
         while True:
             while nxt < len(jobs) and free and not stop:
                 w, s = free.pop(0)
@@ -413,6 +415,11 @@ class WorkerPool:
                 continue
             if msg[0] == "error":
                 raise RuntimeError(f"render worker {w} failed:\n{msg[1]}")
+            if msg[0] == "skipped":
+                skipped = True
+                continue
+            if skipped:                        # finished after a skipped one: dropped
+                continue
             _, layout, encoded, dt, wstats = msg
             if layout is None:                 # sent through the pipe (larger than a slot)
                 encoded, arrays = encoded
@@ -421,8 +428,9 @@ class WorkerPool:
             if encoded is not None:
                 self._records.append(encoded[:2])
             if consume(job, arrays, encoded, dt, wstats):
-                stop = True             # time limit or Esc: submit no more; jobs in flight
-                if cancelled():         # finish, unless it was Esc (then they stop early)
+                stop = True             # time limit or Esc: submit no more; jobs running
+                self.control.buf[1] = 1     # finish, jobs queued are skipped (a VCM job is
+                if cancelled():         # a whole pass); Esc stops the running ones too
                     self.control.buf[0] = 1
         return hit_cancel
 
