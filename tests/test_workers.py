@@ -48,7 +48,7 @@ def _zombies():
     return out
 
 
-@pytest.mark.parametrize("method", ["PATH", "LIGHT", "BIDIR"])
+@pytest.mark.parametrize("method", ["PATH", "LIGHT", "BIDIR", "VCM"])
 def test_same_image_for_any_worker_count_and_threads(method):
     sc = _scene()
     imgs = {}
@@ -159,7 +159,7 @@ def test_leak_check_sees_a_block_left_behind():
     assert _shm_blocks(before) == set()
 
 
-@pytest.mark.parametrize("method", ["PATH", "LIGHT", "BIDIR"])
+@pytest.mark.parametrize("method", ["PATH", "LIGHT", "BIDIR", "VCM"])
 def test_workers_receive_textures_uvs_and_suns(method):
     """Everything of a SceneData beyond the geometry reaches the workers: a
     textured, sun-lit scene gives the threads' image bit for bit, and a sun
@@ -193,7 +193,7 @@ _MODE_STATS = {"wall_seconds", "setup_seconds", "samples_per_second", "rays_per_
                "worker_job_cpu_seconds", "worker_setup_cpu_seconds", "batch_seconds_max"}
 
 
-@pytest.mark.parametrize("method", ["PATH", "LIGHT", "BIDIR"])
+@pytest.mark.parametrize("method", ["PATH", "LIGHT", "BIDIR", "VCM"])
 def test_parent_builds_no_bvh_on_processes(method):
     """On processes the parent builds no Accel (no Embree scene, no second setup):
     the Accel instances alive in the parent are counted from the render's own
@@ -231,6 +231,8 @@ def test_parent_builds_no_bvh_on_processes(method):
     assert sp == stt
     if method != "PATH":
         assert sp["light_paths"] == 2 * 16 * 12
+    if method == "VCM":                 # the last pass's radius, from worker 0's records
+        assert sp["vcm_radius_last"] < sp["vcm_radius0"]
 
 
 def test_cancel_while_workers_set_up():
@@ -269,3 +271,95 @@ def test_worker_setup_cpu_is_counted_once():
         first["worker_job_cpu_seconds"]
     assert again["worker_setup_cpu_seconds"] == 0.0 and again["worker_cpu_seconds"] > 0
     assert 0 < other["worker_setup_cpu_seconds"] < first["worker_setup_cpu_seconds"]
+
+
+# --- VCM: a worker job is a whole pass ------------------------------------------------
+def test_vcm_whole_passes_equal_the_threads_batches():
+    """VCM on processes runs a pass per job (its photons, then its camera
+    batches in the renderer's split, here 3 batches a pass, the photons in
+    2 chunks); the image and the per-strategy images (merges included) are
+    the threads' bit for bit on 1 and 2 workers."""
+    sc = _scene(48, 32)
+    out = {}
+    for workers, processes in ((1, True), (2, True), (2, False)):
+        s = RenderSettings(method="VCM", samples=3, threads=workers, seed=9, max_bounces=4,
+                           bidir_strategy_images=True)
+        r = render(sc, s, processes=processes, batch_pixels=512)
+        assert r.stats["worker_mode"] == ("processes" if processes else "threads")
+        assert r.stats["batch_pixels"] == 512 and r.passes == 3 and not r.cancelled
+        out[(workers, processes)] = r
+    ref = out[(2, False)]
+    assert ref.strategies["merge"].mean() > 0
+    for k, r in out.items():
+        assert np.array_equal(r.image, ref.image), k
+        assert r.strategies.keys() == ref.strategies.keys()
+        for name, img in ref.strategies.items():
+            assert np.array_equal(r.strategies[name], img), (k, name)
+        assert r.stats["light_paths"] == 3 * 48 * 32
+        assert r.stats["vcm_radius_last"] == ref.stats["vcm_radius_last"]
+    # the check can fail: another seed gives another image
+    seed8 = render(sc, RenderSettings(method="VCM", samples=3, threads=2, seed=8, max_bounces=4),
+                   processes=True, batch_pixels=512)
+    assert not np.array_equal(seed8.image, ref.image)
+
+
+def test_vcm_pass_runs_its_camera_batches_in_bounded_memory():
+    """``VcmTracer.trace_pass`` traces a pass's camera subpaths in batches of
+    the renderer's size (a whole pass at 1920x1080 never holds every camera
+    vertex at once) and returns what the batches of ``trace`` give, summed:
+    the camera radiance row for row, the pass's splats once.  Counted on this
+    tracer instance's own ``_trace_camera`` (its class swapped for a counting
+    subclass: the pass's shallow copies keep it)."""
+    from engine.core.context import RenderContext
+    from engine.core.renderer import make_tracer
+    from engine.core.sampler import make_sampler
+    from engine.core.vcm import light_chunk
+    sc = _scene()
+    s = RenderSettings(method="VCM", samples=1, seed=3, max_bounces=4)
+    ctx = RenderContext(sc, s, None)
+    ctx.sampler = make_sampler(s.sampler, s.seed)
+    tracer = make_tracer(ctx)
+    lanes = []
+
+    class Counting(type(tracer)):
+        def _trace_camera(self, pixels, rng, verts, acc):
+            lanes.append(len(pixels))
+            return super()._trace_camera(pixels, rng, verts, acc)
+
+    tracer.__class__ = Counting
+    whole = tracer.trace_pass(1, 50)
+    assert lanes == [50, 50, 50, 42]            # 192 pixels in batches of 50
+    npix = 16 * 12
+    assert whole.paths == npix and whole.pass_index == 1
+    rad = np.zeros((npix, 3))
+    splats = np.zeros((npix, 3))
+    for a in range(0, npix, 50):
+        pix = np.arange(a, min(a + 50, npix))
+        b = tracer.trace(pix, ctx.sampler.stream(pix, 1), None, 1, chunk=light_chunk(50))
+        rad[pix] = b.radiance
+        splats += b.image
+    assert np.array_equal(whole.radiance, rad) and np.array_equal(whole.image, splats)
+    assert whole.radiance.mean() > 0.05 and whole.image.sum() > 0
+
+
+def test_vcm_cancel_on_processes():
+    """Esc during a VCM render on processes (whole-pass jobs): a cancelled
+    result with the passes summed so far, nothing leaked, and the pool then
+    renders VCM as the threads do."""
+    before = len(W.CREATED)
+    sc = _scene()
+    calls = [0]
+
+    def cancel():
+        calls[0] += 1
+        return calls[0] > 3
+
+    r = render(sc, RenderSettings(method="VCM", samples=200, threads=2, seed=1), cancel=cancel,
+               processes=True)
+    assert r.stats["worker_mode"] == "processes"
+    assert r.cancelled and r.passes < 200
+    assert _shm_blocks(before) <= set(W._POOL.blocks_held())     # the pool's own, if new
+    assert not _zombies()
+    s = RenderSettings(method="VCM", samples=2, threads=2, seed=4)
+    assert np.array_equal(render(sc, s, processes=True).image,
+                          render(sc, s, processes=False).image)
