@@ -60,9 +60,10 @@ class BatchClock:
 TL_PER_PASS = 3
 
 
-def _time_limited(clock, time_limit, samples, threads=2):
+def _time_limited(clock, time_limit, samples, threads=2, method="PATH"):
     sc = scenes.scene_sun_diffuse(width=32, height=24)
-    return render(sc, RenderSettings(samples=samples, time_limit=time_limit, threads=threads),
+    return render(sc, RenderSettings(samples=samples, time_limit=time_limit, threads=threads,
+                                     method=method),
                   progress=clock.progress, batch_pixels=256, clock=clock)
 
 
@@ -79,6 +80,26 @@ def test_time_limit_stops_the_render(threads):
     assert limit_batch <= clock.batches <= limit_batch + 2 * threads - 1, clock.batches
     assert r.passes == clock.batches // TL_PER_PASS, (r.passes, clock.batches)
     assert r.stats["wall_seconds"] == clock.batches * 1.0      # measured on the given clock
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("threads", [1, 2])
+def test_time_limit_stops_a_vcm_render_on_processes(threads):
+    """VCM's worker jobs are whole passes (3 batches each inside the worker):
+    1 fake second a pass, the limit seen at the check after the 12th pass;
+    then only the passes already given to the workers finish (queued ones
+    are skipped).  The frozen clock renders every sample."""
+    clock = BatchClock(step=1.0)
+    r = _time_limited(clock, time_limit=10.5, samples=100000, threads=threads, method="VCM")
+    assert r.stats["worker_mode"] == "processes" and not r.cancelled
+    assert 12 <= clock.batches <= 12 + 2 * threads - 1, clock.batches
+    assert r.passes == clock.batches                   # one progress call a pass
+    assert r.stats["wall_seconds"] == clock.batches * 1.0
+    assert r.stats["light_paths"] == r.passes * 32 * 24     # only whole passes counted
+    assert_clean(r)
+    frozen = BatchClock(step=0.0)
+    assert _time_limited(frozen, time_limit=10.5, samples=5, threads=threads,
+                         method="VCM").passes == 5
 
 
 @pytest.mark.timeout(120)
@@ -100,14 +121,19 @@ def test_time_limit_check_needs_the_clock_to_run():
     assert _time_limited(running, time_limit=0.0, samples=12).passes == 12
 
 
-def test_progress_and_updates_are_reported():
+@pytest.mark.parametrize("method", ["PATH", "VCM"])
+def test_progress_and_updates_are_reported(method):
+    """An update after every pass (VCM on processes: a job is a pass)."""
     sc = scenes.scene_flat()
     seen, images = [], []
-    r = render(sc, RenderSettings(samples=4), progress=lambda f, s: seen.append((f, s)),
-               update=images.append)
+    r = render(sc, RenderSettings(samples=4, method=method),
+               progress=lambda f, s: seen.append((f, s)), update=images.append)
+    assert r.stats["worker_mode"] == "processes"
     assert len(images) == 4 and images[-1].shape == (18, 24, 3)
-    assert seen[-1][0] == pytest.approx(1.0) and "Pass" in seen[-1][1]
-    assert r.stats["rays"] > 0 and 0 <= r.stats["embree_share"] <= 1
+    assert np.array_equal(images[-1], r.image)
+    assert seen[-1][0] == pytest.approx(1.0) and "Pass 4/4" in seen[-1][1]
+    assert r.stats["rays"] > 0 and 0 < r.stats["embree_share"] <= 1
+    assert r.stats["worker_cpu_seconds"] >= r.stats["worker_job_cpu_seconds"] > 0
 
 
 @pytest.mark.parametrize("method", ["PATH", "LIGHT"])

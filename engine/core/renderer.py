@@ -357,7 +357,8 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         try:
             if pool.run(scene, s, kind, jobs, slot, consume_remote,
                         polled_cancel, on_cancel,
-                        on_ready=lambda: st.__setitem__("t_render", clock())):
+                        on_ready=lambda: st.__setitem__("t_render", clock()),
+                        skip_queued=whole_passes):
                 st["cancelled"] = True
         except Cancelled:               # Esc while the workers set the render up
             return _cancelled_result(scene, clock() - t_start)

@@ -17,15 +17,20 @@ Protocol, one ``Pipe`` per worker (no queues, no ``Pool``):
 - per render, the answer: ``ready`` with the context's warnings (the parent
   builds no context of its own: no second BVH, no tracer).
 - per job: (pass, batch, pixel range, slot, records); the worker runs the
-  renderer's own ``_run_batch`` and writes the result's arrays into the slot
-  (each once); the small rest of the result comes back through the pipe.
+  renderer's own ``_run_job`` (a batch; for VCM a whole pass: its photons,
+  then its camera batches in the render's fixed split) and writes the
+  result's arrays into the slot (each once); the small rest of the result
+  comes back through the pipe.
   The parent sums films in job order, so the image does not depend on the
   worker count, and forwards those small fields ("records"), in job order,
   to worker 0, whose tracer keeps the render's statistics; ``end`` carries
   the last records, and worker 0's ``ended`` the tracer's summary and
   warnings (every worker's: its CPU seconds).
 - cancel: a one-byte shared flag the workers' ``ctx.check_cancel`` reads;
-  the parent polls Esc while the workers start, build and set up, too.
+  the parent polls Esc while the workers start, build and set up, too.  A
+  second byte (whole-pass jobs, once the time limit is over) makes workers
+  answer ``skipped`` to the jobs they have not started; the parent then
+  consumes no later job (job order).
 
 The parent holds and unlinks every block (``finally``); workers end on
 ``shutdown()`` (``unregister``, atexit) or when their pipe closes.
@@ -316,12 +321,16 @@ class WorkerPool:
 
     # -- one render ------------------------------------------------------------------
     def run(self, scene, settings, sampler_kind, jobs, slot_bytes, consume, cancelled,
-            on_cancel, on_ready=None):
+            on_cancel, on_ready=None, skip_queued=False):
         """Run ``jobs`` [(pass, batch, start, stop)] in order; ``consume(job, arrays,
         encoded, dt, stats)`` is called in job order.  ``cancelled()`` polled while
         waiting (while the workers set the render up, too: then Cancelled is
         raised); ``on_ready()`` once every worker has built its context for
-        this render.  Returns True if the render was cancelled inside a worker.
+        this render.  ``skip_queued``: once ``consume`` asks to stop (the time
+        limit), the jobs a worker has not started yet are skipped, not run
+        (whole-pass jobs, VCM: a queued pass can take seconds); without it the
+        jobs in flight all finish (batches: a fraction of a second each).
+        Returns True if the render was cancelled inside a worker.
         Afterwards ``last_cpu`` holds the workers' CPU seconds and
         ``last_report`` worker 0's context warnings and tracer statistics."""
         shm = _shm()
@@ -353,7 +362,8 @@ class WorkerPool:
                         self.last_report["context_warnings"] = msg[1]["warnings"]
                 if on_ready is not None:
                     on_ready()          # the render's clock starts when every worker is set up
-                return self._loop(jobs, blocks, slots_per_worker, consume, cancelled, on_cancel)
+                return self._loop(jobs, blocks, slots_per_worker, consume, cancelled, on_cancel,
+                                  skip_queued)
             finally:
                 for w, c in enumerate(self.conns):
                     try:
@@ -380,7 +390,7 @@ class WorkerPool:
                     self.closed = False
                     self.close()
 
-    def _loop(self, jobs, blocks, spw, consume, cancelled, on_cancel):
+    def _loop(self, jobs, blocks, spw, consume, cancelled, on_cancel, skip_queued=False):
         free = [(w, s) for s in range(spw) for w in range(self.count)]
         pending = []
         nxt = 0
@@ -428,9 +438,10 @@ class WorkerPool:
             if encoded is not None:
                 self._records.append(encoded[:2])
             if consume(job, arrays, encoded, dt, wstats):
-                stop = True             # time limit or Esc: submit no more; jobs running
-                self.control.buf[1] = 1     # finish, jobs queued are skipped (a VCM job is
-                if cancelled():         # a whole pass); Esc stops the running ones too
+                stop = True             # time limit or Esc: submit no more; jobs in flight
+                if skip_queued:         # finish (skip_queued: the running ones only),
+                    self.control.buf[1] = 1
+                if cancelled():         # unless it was Esc (then they stop early)
                     self.control.buf[0] = 1
         return hit_cancel
 
