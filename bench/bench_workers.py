@@ -10,8 +10,14 @@ CPU-second (this process plus the workers), rays per second and the share
 of worker time inside Embree.  Then setup cost and memory per worker at 1M
 and 2M triangles.  Prints the load average with every table.
 
+Methods the base lacks get no base rows; the ``--thread-methods`` (VCM by
+default, which rendered on threads only before its whole-pass worker jobs)
+also get rows of this tree on threads ("thr", processes=False), so the
+processes' 2w/1w stands beside the threads' in the same run.
+
     .venv/bin/python bench/bench_workers.py --base /tmp/planelight-base \\
-        [--size 320x240] [--samples 2] [--repeats 2] [--big 1000000]
+        [--size 320x240] [--samples 2] [--repeats 2] [--big 1000000] \\
+        [--methods PATH,LIGHT,BIDIR,VCM] [--thread-methods VCM]
 """
 import argparse
 import importlib.util
@@ -119,8 +125,10 @@ def run(tree, data, method, workers, samples, seed, processes):
     c0 = time.process_time()
     r = R.render(data, s, **kw)
     parent_cpu = time.process_time() - c0
-    cpu = parent_cpu + r.stats.get("worker_cpu_seconds", 0.0)
     st = r.stats
+    cpu = parent_cpu           # threads: the workers' CPU is this process's (parent_cpu)
+    if st.get("worker_mode") == "processes":
+        cpu += st.get("worker_cpu_seconds", 0.0)
     spp = st["samples_per_pixel"] * data.camera.width * data.camera.height
     # new: samples per CPU-second of the workers inside their jobs (without any
     # setup): the same per worker at 1 and 2 workers when nothing is lost to
@@ -133,7 +141,7 @@ def run(tree, data, method, workers, samples, seed, processes):
                 setup=st["setup_seconds"])
 
 
-def table(label, trees, scenes, methods, samples, repeats):
+def table(label, trees, scenes, methods, samples, repeats, thread_methods=()):
     print(f"\n== {label}: load average {os.getloadavg()[0]:.2f} (start)")
     print(f"{'tree':5s} {'method':6s} {'w':>2s} {'samples/s':>10s} {'samples/cpu-s':>13s} "
           f"{'/job-cpu-s':>10s} {'rays/s':>10s} {'Embree':>7s} {'wall s':>7s} {'setup s':>7s}")
@@ -147,6 +155,9 @@ def table(label, trees, scenes, methods, samples, repeats):
                     r = run(tree, scenes[name], method, workers, samples, rep,
                             True if name == "new" else None)
                     rows.setdefault((name, method, workers), []).append(r)
+                if method in thread_methods:     # this tree on threads, the same load
+                    r = run(trees["new"], scenes["new"], method, workers, samples, rep, False)
+                    rows.setdefault(("thr", method, workers), []).append(r)
     for (name, method, workers), rs in rows.items():
         med = {k: float(np.median([r[k] for r in rs])) for k in rs[0]}
         rows[(name, method, workers)] = med
@@ -154,6 +165,12 @@ def table(label, trees, scenes, methods, samples, repeats):
               f"{med['sps_job']:10.0f} {med['rps']:10.0f} {med['share']:7.1%} {med['wall']:7.2f} {med['setup']:7.2f}")
     for method in methods:
         n1, n2 = rows[("new", method, 1)], rows[("new", method, 2)]
+        if ("thr", method, 1) in rows:
+            t1, t2 = rows[("thr", method, 1)], rows[("thr", method, 2)]
+            print(f"{method}: threads 2/1 {t2['sps'] / t1['sps']:.2f}x; 2 workers / 2 threads "
+                  f"{n2['sps'] / t2['sps']:.2f}x; 1 worker / 1 thread {n1['sps'] / t1['sps']:.2f}x "
+                  f"(wall); per CPU-s processes / threads {n2['sps_cpu'] / t2['sps_cpu']:.2f}x (2), "
+                  f"{n1['sps_cpu'] / t1['sps_cpu']:.2f}x (1)")
         if ("base", method, 1) not in rows:
             print(f"{method}: new 2w/1w {n2['sps'] / n1['sps']:.2f}x (not in the base); "
                   f"per worker job-CPU 2w/1w {n2['sps_job'] / n1['sps_job']:.2f}x")
@@ -236,7 +253,9 @@ def main():
     ap.add_argument("--samples", type=int, default=2)
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--big", type=int, default=1_000_000)
-    ap.add_argument("--methods", default="PATH,LIGHT,BIDIR")
+    ap.add_argument("--methods", default="PATH,LIGHT,BIDIR,VCM")
+    ap.add_argument("--thread-methods", default="VCM",
+                    help="methods also rendered by this tree on threads (comma list, or '')")
     ap.add_argument("--skip", default="", help="comma list of: default,big,setup,sweep")
     ap.add_argument("--sweep-size", default="256x256",
                     help="image of the batch sweep (a multiple of every batch size)")
@@ -249,6 +268,7 @@ def main():
     bw, bh = (int(v) for v in args.big_size.split("x"))
     methods = args.methods.split(",")
     skip = set(args.skip.split(","))
+    thread_methods = set(filter(None, args.thread_methods.split(",")))
 
     sys.path.insert(0, os.path.join(REPO, "tests"))
     import scenes as tests_scenes
@@ -285,12 +305,14 @@ def main():
         print(f"side by side: the default scene as the base can render it ({', '.join(changed)})")
         scenes = {"new": plain, "base": convert(plain, base["scene_data"])}
         table(f"default scene, {len(data.triangles)} triangles, {W_}x{H_}, {args.samples} spp",
-              {"new": new, "base": base}, scenes, methods, args.samples, args.repeats)
+              {"new": new, "base": base}, scenes, methods, args.samples, args.repeats,
+              thread_methods)
     if "big" not in skip:
         sc = big_scene(new["scene_data"], args.big, bw, bh)
         scenes = {"new": sc, "base": convert(sc, base["scene_data"])}
         table(f"grid scene, {len(sc.triangles)} triangles, {bw}x{bh}, {args.samples} spp",
-              {"new": new, "base": base}, scenes, methods, args.samples, args.repeats)
+              {"new": new, "base": base}, scenes, methods, args.samples, args.repeats,
+              thread_methods)
     if "setup" not in skip:
         setup_costs(new, [1_000_000, 2_000_000], bw, bh)
 
