@@ -7,7 +7,9 @@ draws is a function of (seed, pixel or photon, sample, dimension) only
 (``sampler``: camera lanes are pixels with sample index = pass, light paths
 are photon number pass x pixels + pixel of one sequence), and results are
 accumulated in batch order, so a seed gives the same image at any thread
-count and batch size (DESIGN.md sec. 7 and 10).
+count and batch size (DESIGN.md sec. 7 and 10).  On worker processes a VCM
+job is a whole pass (its photons, then its batches inside the worker, in
+the same split), so it sums the same numbers as the threads' batches.
 """
 from __future__ import annotations
 
