@@ -230,9 +230,115 @@ def _lambert_terms(color, wo, wi, ng, ns, mode):
     return color * c[:, None], pf, pr
 
 
-def _sample(rec, ior, wo, ng, ns, u, mode):
-    color, kind, alpha = _split(rec)
-    return bsdf.sample(kind, color, ior, wo, ng, ns, u, mode, alpha=alpha)
+def _sample_rev(rec, ior, wo, ng, ns, u, mode, delta):
+    """``bsdf.sample`` (wi, weight, pdf, delta, valid) plus the reverse pdf
+    of wo given wi (``_diffuse_terms(rec, wo, wi, ng, ns)[2]``, 0 at delta
+    lanes) that the MIS update needs, in one pass: the same formulas lane by
+    lane (so the same values), but each kind's lanes gathered once with
+    ``take`` (no boolean masks), a kind covering every lane not gathered at
+    all, and the GGX reverse pdf taken from the sampling's own
+    ``glossy_terms`` call instead of a second evaluation.  ``delta``: the
+    lanes' delta flags (from the per-material table)."""
+    n = len(wo)
+    kind = rec[:, 3]
+    wi = np.empty((n, 3))
+    weight = np.empty((n, 3))
+    pdf = np.zeros(n)
+    rev = np.zeros(n)
+    ngf, nsf = bsdf.facing(wo, ng, ns)
+    kinds = [(k, np.flatnonzero(kind == k)) for k in (bsdf.DIFFUSE, bsdf.GLOSSY, bsdf.MIRROR,
+                                                       bsdf.GLASS)]
+    covered = 0
+    glass_lanes = None
+    for k, m in kinds:
+        if not len(m):
+            continue
+        covered += len(m)
+        if len(m) == n:
+            t = lambda a: a                              # noqa: E731
+            put = slice(None)
+        else:
+            t = lambda a, m=m: np.take(a, m, axis=0)    # noqa: E731
+            put = m
+        if k == bsdf.DIFFUSE:
+            nsm = t(nsf)
+            um = t(u)
+            d = bsdf.cosine_hemisphere(nsm, um[:, 0], um[:, 1])
+            wi[put] = d
+            pdf[put] = np.maximum(bsdf.dot(d, nsm), 0.0) * bsdf.INV_PI
+            w = t(rec[:, :3])
+            wom, ngm, nsr = t(wo), t(ng), t(ns)
+            if mode == bsdf.IMPORTANCE:
+                below = bsdf.dot(wom, nsm) <= 0
+                w = w * np.where(below, 0.0, bsdf.adjoint_factor(wom, d, ngm, nsr))[:, None]
+            weight[put] = w
+            rev[put] = _lambert_rev(wom, d, ngm, nsr)
+        elif k == bsdf.GLOSSY:
+            a = t(rec[:, 4])
+            um = t(u)
+            wom = t(wo)
+            d = bsdf.glossy_sample(a, wom, t(nsf), um[:, 0], um[:, 1])
+            wi[put] = d
+            f, pf, pr = bsdf.glossy_terms(np.ones((len(d), 3)), a, wom, d, t(ng), t(ns), mode)
+            pdf[put] = pf
+            weight[put] = t(rec[:, :3]) * np.where(pf > 0, f[:, 0] / np.maximum(pf, 1e-300),
+                                                   0.0)[:, None]
+            rev[put] = pr
+        elif k == bsdf.MIRROR:
+            wom, nsm = t(wo), t(nsf)
+            c = bsdf.dot(wom, nsm)
+            d = 2.0 * c[:, None] * nsm - wom
+            wi[put] = d
+            w = t(rec[:, :3])
+            if mode == bsdf.IMPORTANCE:
+                w = w * bsdf.adjoint_factor(wom, d, t(ng), t(ns))[:, None]
+            weight[put] = w
+        else:
+            glass_lanes = m
+            wom, ngm, nsm = t(wo), t(ng), t(ns)
+            entering = bsdf.dot(wom, ngm) > 0
+            iorm = t(ior)
+            eta = np.where(entering, iorm, 1.0 / iorm)
+            nf = t(nsf)
+            cos_i = np.clip(bsdf.dot(wom, nf), 0.0, 1.0)
+            F, cos_t = bsdf.fresnel_dielectric(cos_i, eta)
+            refl = t(u[:, 2]) < F
+            d_r = 2.0 * cos_i[:, None] * nf - wom
+            d_t = -wom / eta[:, None] + (cos_i / eta - cos_t)[:, None] * nf
+            d = np.where(refl[:, None], d_r, d_t)
+            d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
+            wi[put] = d
+            w = t(rec[:, :3]).copy()
+            if mode == bsdf.RADIANCE:
+                w = w * np.where(refl, 1.0, 1.0 / (eta * eta))[:, None]
+            else:
+                w = w * bsdf.adjoint_factor(wom, d, ngm, nsm)[:, None]
+            weight[put] = w
+    if covered < n:                                      # unknown kinds: as bsdf.sample's zeros
+        other = np.flatnonzero(~np.isin(kind, [bsdf.DIFFUSE, bsdf.GLOSSY, bsdf.MIRROR, bsdf.GLASS]))
+        wi[other] = 0.0
+        weight[other] = 0.0
+    # A sampled direction must leave on the geometric side its lobe implies.
+    side = bsdf.dot(wi, ngf)
+    valid = side > 0
+    if glass_lanes is not None:
+        valid[glass_lanes] |= np.take(side, glass_lanes) < 0
+    valid &= np.isfinite(weight[:, 0]) & np.isfinite(weight[:, 1]) & np.isfinite(weight[:, 2])
+    valid &= delta | (pdf > 0)
+    weight[~valid] = 0.0
+    return wi, weight, pdf, delta, valid, rev
+
+
+def _lambert_rev(wo, wi, ng, ns):
+    """The reverse pdf of ``_lambert_terms`` alone (same formulas)."""
+    d_o = dot3(wo, ng)
+    s = np.where(d_o >= 0, 1.0, -1.0)
+    ngf = ng * s[:, None]
+    s_n = np.where(dot3(ns, ngf) >= 0, 1.0, -1.0)
+    nsf = ns * s_n[:, None]
+    same = dot3(wi, ngf) > 0
+    co = dot3(wo, nsf)
+    return np.where(same & (d_o != 0), np.maximum(co, 0.0) * bsdf.INV_PI, 0.0)
 
 
 def _pick(idx, *arrays):
@@ -369,7 +475,7 @@ class BidirTracer:
             dist = np.take(h.t, idx)
             p, ng, ns, mid = accel.surface(h, idx)
             prim = np.take(h.prim, idx)
-            kind, color = ctx.mat_kind[mid], self._records(mid, h, idx)
+            color = self._records(mid, h, idx)
             wo = -d
             # 2. Arrive at x: area measure (the first vertex has no distance term).
             cos_in = np.maximum(np.abs(dot3(ng, d)), _TINY)
@@ -379,7 +485,8 @@ class BidirTracer:
             dvc = dvc / mis(cos_in)
             dvm = dvm / mis(cos_in)
 
-            m = np.nonzero(np.take(self._non_delta, mid))[0]
+            nd_mask = np.take(self._non_delta, mid)
+            m = np.flatnonzero(nd_mask)
             if len(m):
                 (lm, dm, pm, ngm, nsm, cm, wom, bm, dvcm_m, dvc_m, prim_m,
                  dvm_m) = _pick(m, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim, dvm)
@@ -390,36 +497,28 @@ class BidirTracer:
             # 4. Continue (adjoint BSDF sampling), Russian roulette on the emitted flux.
             go = depth < max_vertices
             u = rng.draw(smp.bsdf_dims(int(depth[0])), 4, lane)      # depth is the same on all lanes
-            wi, weight, pdf, delta, valid = _sample(color, ctx.mat_ior[mid], wo, ng, ns, u,
-                                                    bsdf.IMPORTANCE)
+            wi, weight, pdf, delta, valid, rev = _sample_rev(color, np.take(ctx.mat_ior, mid), wo,
+                                                             ng, ns, u, bsdf.IMPORTANCE, ~nd_mask)
             beta = beta * weight
             rel = max3(beta) / np.maximum(beta_ref, 1e-300)
             q = np.where(depth >= RR_START, np.minimum(rel, 0.95), 1.0)
             survive = go & valid & (rel > 0) & (u[:, 3] < q)
             beta = beta / np.where(q > 0, q, 1.0)[:, None]
-            dvcm, dvc, dvm = self._scatter_update(dvcm, dvc, wo, wi, ng, ns, pdf, delta, dvm,
-                                                  color)
+            dvcm, dvc, dvm = self._scatter_update(dvcm, dvc, ng, wi, pdf, delta, dvm, rev)
             sel = np.nonzero(survive)[0]
             lane, beta, beta_ref, depth, dvcm, dvc, dvm, d, ps, ngs, prim = _pick(
                 sel, lane, beta, beta_ref, depth, dvcm, dvc, dvm, wi, p, ng, prim)
             o = accel.spawn(ps, ngs, d)
         return verts.finish()
 
-    def _scatter_update(self, dvcm, dvc, wo, wi, ng, ns, pdf, delta, dvm, rec):
-        """MIS quantities after sampling wi at a vertex reached along -wo
-        (``rec``: the vertex's material records; dVM as SmallVCM's: it only
+    def _scatter_update(self, dvcm, dvc, ng, wi, pdf, delta, dvm, rev):
+        """MIS quantities after sampling wi at a vertex (``rev``: the pdf of
+        the way back given wi, from ``_sample_rev``; dVM as SmallVCM's: it only
         enters merge weights, so BIDIR, with vc_weight = vm_weight = 0,
         carries it unused)."""
         mis = self._mis
         cos_out = np.abs(dot3(ng, wi))
         safe = np.where(pdf > 0, pdf, 1.0)
-        nd = np.nonzero(~delta)[0]                         # pdf of wo given wi
-        if len(nd) == len(delta):
-            rev = _diffuse_terms(rec, wo, wi, ng, ns)[2]
-        else:
-            rev = np.zeros(len(delta))
-            if len(nd):
-                rev[nd] = _diffuse_terms(*(np.take(a, nd, axis=0) for a in (rec, wo, wi, ng, ns)))[2]
         g = mis(cos_out / safe)
         mrev = mis(rev)
         new_dvc = np.where(delta, dvc * mis(cos_out), g * (dvc * mrev + dvcm + self.vm_weight))
@@ -524,7 +623,7 @@ class BidirTracer:
             dist = np.take(h.t, idx)
             p, ng, ns, mid = accel.surface(h, idx)
             prim = np.take(h.prim, idx)
-            kind, color = ctx.mat_kind[mid], self._records(mid, h, idx)
+            color = self._records(mid, h, idx)
             wo = -d
             cos_in = np.maximum(np.abs(dot3(ng, d)), _TINY)
             if cam.orthographic:
@@ -534,7 +633,8 @@ class BidirTracer:
             dvc = dvc / mis(cos_in)
             dvm = dvm / mis(cos_in)
 
-            m = np.nonzero(np.take(self._non_delta, mid))[0]
+            nd_mask = np.take(self._non_delta, mid)
+            m = np.flatnonzero(nd_mask)
             if len(m):
                 # 2. s = 1: next event estimation to the environment.
                 (lm, dm, pm, ngm, nsm, cm, wom, bm, dvcm_m, dvc_m, prim_m,
@@ -548,15 +648,14 @@ class BidirTracer:
 
             # 4. Continue: BSDF sampling, Russian roulette as in PATH.
             u = rng.draw(smp.bsdf_dims(int(depth[0])), 4, lane)
-            wi, weight, pdf, delta, valid = _sample(color, ctx.mat_ior[mid], wo, ng, ns, u,
-                                                    bsdf.RADIANCE)
+            wi, weight, pdf, delta, valid, rev = _sample_rev(color, np.take(ctx.mat_ior, mid), wo,
+                                                             ng, ns, u, bsdf.RADIANCE, ~nd_mask)
             beta = beta * weight
             bmax = max3(beta)
             q = np.where(depth >= RR_START, np.minimum(bmax, 0.95), 1.0)
             survive = valid & (bmax > 0) & (u[:, 3] < q)
             beta = beta / np.where(q > 0, q, 1.0)[:, None]
-            dvcm, dvc, dvm = self._scatter_update(dvcm, dvc, wo, wi, ng, ns, pdf, delta, dvm,
-                                                  color)
+            dvcm, dvc, dvm = self._scatter_update(dvcm, dvc, ng, wi, pdf, delta, dvm, rev)
             sel = np.nonzero(survive)[0]
             lane, beta, depth, dvcm, dvc, dvm, x_prev, d, ngs, prim = _pick(
                 sel, lane, beta, depth, dvcm, dvc, dvm, p, wi, ng, prim)
