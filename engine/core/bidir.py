@@ -18,7 +18,7 @@ k = s + t - 2 surface vertices):
 Sun lamps (lights.py) are further lights beside the environment: a photon
 comes from light j with the split's probability Q_j, NEE picks light j with
 P_j, and each light enters the weights with its own p_e = Q_j p_j(w) p(y|w)
-and p_d = P_j p_j(w) (``_sun_emission``, ``_escape_suns``, ``_nee_suns``).
+and p_d = P_j p_j(w) (``_sun_emission``, ``_escape_suns``, ``_nee``).
 
 Weights: the balance heuristic by default, or the power heuristic
 (``settings.bidir_heuristic``; measured a tie overall, see settings.py),
@@ -206,16 +206,30 @@ def _diffuse_terms(rec, wo, wi, ng, ns, mode=bsdf.RADIANCE):
     return f, pf, pr
 
 
+def _sign(c):
+    """``np.where(c >= 0, 1.0, -1.0)`` (the same values, NaN included: -1) by
+    arithmetic on the mask, several times faster than ``where`` here."""
+    s = np.greater_equal(c, 0.0).astype(np.float64)
+    s *= 2.0
+    s -= 1.0
+    return s
+
+
+def _facing(wo, ng, ns):
+    """``bsdf.facing`` with ``_sign``: the same values."""
+    ngf = ng * _sign(bsdf.dot(wo, ng))[:, None]
+    nsf = ns * _sign(bsdf.dot(ns, ngf))[:, None]
+    return ngf, nsf
+
+
 def _lambert_terms(color, wo, wi, ng, ns, mode):
     """``bsdf.diffuse_eval``, ``diffuse_pdf(wo, wi)`` and ``diffuse_pdf(wi, wo)``
     of two-sided Lambert lanes with one normal flip: where wi is on wo's
     geometric side both directions flip the normals alike, elsewhere all
     three are 0."""
     d_o = dot3(wo, ng)
-    s = np.where(d_o >= 0, 1.0, -1.0)
-    ngf = ng * s[:, None]
-    s_n = np.where(dot3(ns, ngf) >= 0, 1.0, -1.0)
-    nsf = ns * s_n[:, None]
+    ngf = ng * _sign(d_o)[:, None]
+    nsf = ns * _sign(dot3(ns, ngf))[:, None]
     same = dot3(wi, ngf) > 0
     ci = dot3(wi, nsf)
     co = dot3(wo, nsf)
@@ -245,7 +259,7 @@ def _sample_rev(rec, ior, wo, ng, ns, u, mode, delta):
     weight = np.empty((n, 3))
     pdf = np.zeros(n)
     rev = np.zeros(n)
-    ngf, nsf = bsdf.facing(wo, ng, ns)
+    ngf, nsf = _facing(wo, ng, ns)
     kinds = [(k, np.flatnonzero(kind == k)) for k in (bsdf.DIFFUSE, bsdf.GLOSSY, bsdf.MIRROR,
                                                        bsdf.GLASS)]
     covered = 0
@@ -263,7 +277,7 @@ def _sample_rev(rec, ior, wo, ng, ns, u, mode, delta):
         if k == bsdf.DIFFUSE:
             nsm = t(nsf)
             um = t(u)
-            d = bsdf.cosine_hemisphere(nsm, um[:, 0], um[:, 1])
+            d = _cosine_hemisphere(nsm, um[:, 0], um[:, 1])
             wi[put] = d
             pdf[put] = np.maximum(bsdf.dot(d, nsm), 0.0) * bsdf.INV_PI
             w = t(rec[:, :3])
@@ -329,13 +343,35 @@ def _sample_rev(rec, ior, wo, ng, ns, u, mode, delta):
     return wi, weight, pdf, delta, valid, rev
 
 
+def _cosine_hemisphere(n, u1, u2):
+    """``bsdf.cosine_hemisphere`` (with ``bsdf.frame``'s basis) written
+    column by column into one output: the same operations in the same order
+    (so the same values), without the two stacked (n, 3) frame vectors and
+    the three broadcast products."""
+    r = np.sqrt(u1)
+    phi = 2.0 * np.pi * u2
+    x, y = r * np.cos(phi), r * np.sin(phi)
+    z = np.sqrt(np.maximum(0.0, 1.0 - u1))
+    n0, n1, n2 = n[:, 0], n[:, 1], n[:, 2]
+    s = _sign(n2)
+    a = -1.0 / (s + n2)
+    b = n0 * n1 * a
+    out = np.empty((len(n), 3))
+    # t = (1 + s n0^2 a, s b, -s n0), bb = (b, s + n1^2 a, -n1); out = t x + bb y + n z
+    for i, (t_i, b_i) in enumerate(((1.0 + s * n0 ** 2 * a, b), (s * b, s + n1 ** 2 * a),
+                                    (-s * n0, -n1))):
+        c = t_i * x
+        c += b_i * y
+        c += n[:, i] * z
+        out[:, i] = c
+    return out
+
+
 def _lambert_rev(wo, wi, ng, ns):
     """The reverse pdf of ``_lambert_terms`` alone (same formulas)."""
     d_o = dot3(wo, ng)
-    s = np.where(d_o >= 0, 1.0, -1.0)
-    ngf = ng * s[:, None]
-    s_n = np.where(dot3(ns, ngf) >= 0, 1.0, -1.0)
-    nsf = ns * s_n[:, None]
+    ngf = ng * _sign(d_o)[:, None]
+    nsf = ns * _sign(dot3(ns, ngf))[:, None]
     same = dot3(wi, ngf) > 0
     co = dot3(wo, nsf)
     return np.where(same & (d_o != 0), np.maximum(co, 0.0) * bsdf.INV_PI, 0.0)
@@ -435,14 +471,14 @@ class BidirTracer:
         # LIGHT's light-choice dimension (sampler.EMISSION_LIGHT).
         rows = np.arange(n)
         u = rng.draw(smp.EMISSION, 4, rows)
-        w, p_w = self.directions.sample(u[:, 2:4])
-        y, p_y = self.region.sample(w, u[:, 0:2])
         if self.split is not None:
-            u_dir = np.column_stack([u[:, 2:4], rng.draw(smp.EMISSION_LIGHT, 1, rows)[:, 0]])
-            w, p_w, Le, y, p_y, p_nee_all, delta_all = self._sun_emission(u_dir, u[:, 0:2], w, p_w,
-                                                                          y, p_y)
+            # the light first, then its direction, then one plane sample for all
+            w, p_w, Le, p_nee_all, delta_all = self._sun_emission(
+                u[:, 2:4], rng.draw(smp.EMISSION_LIGHT, 1, rows)[:, 0])
         else:
+            w, p_w = self.directions.sample(u[:, 2:4])
             Le = env.eval(w)
+        y, p_y = self.region.sample(w, u[:, 0:2])
         p_e = p_w * p_y
         ok = (p_e > 0) & (max3(Le) > 0)
         lane = np.nonzero(ok)[0]
@@ -521,9 +557,13 @@ class BidirTracer:
         safe = np.where(pdf > 0, pdf, 1.0)
         g = mis(cos_out / safe)
         mrev = mis(rev)
-        new_dvc = np.where(delta, dvc * mis(cos_out), g * (dvc * mrev + dvcm + self.vm_weight))
-        new_dvm = np.where(delta, dvm * mis(cos_out), g * (dvm * mrev + dvcm * self.vc_weight + 1.0))
-        new_dvcm = np.where(delta, 0.0, mis(1.0 / safe))
+        new_dvc = g * (dvc * mrev + dvcm + self.vm_weight)
+        new_dvm = g * (dvm * mrev + dvcm * self.vc_weight + 1.0)
+        new_dvcm = mis(1.0 / safe)
+        if delta.any():                  # (the where() only where a lane is delta)
+            new_dvc = np.where(delta, dvc * mis(cos_out), new_dvc)
+            new_dvm = np.where(delta, dvm * mis(cos_out), new_dvm)
+            new_dvcm = np.where(delta, 0.0, new_dvcm)
         return new_dvcm, new_dvc, new_dvm
 
     def _splat(self, acc, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim, N):
@@ -662,45 +702,100 @@ class BidirTracer:
             o = accel.spawn(x_prev, ngs, d)
 
     def _nee(self, acc, rng, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim):
+        """s = 1: one light per vertex (the world, or with suns the light the
+        draw's third column picks), every light's lanes in one pass: one BSDF
+        evaluation, one shadow query and one plane-pdf evaluation for all
+        (the world's and each sun's lanes used to be traced separately).
+        Per light j: p_nee = P_j p_j(w), p_e = Q_j p_j(w) p(y|w) as before."""
         ctx = self.ctx
         accel, env = ctx.accel, ctx.env
         mis = self._mis
         u_nee = rng.draw(smp.camera_nee(int(depth[0])), 3, lane)   # direction pair, light choice
-        wl, p_nee = ctx.env_sampler.sample(u_nee[:, :2])
-        if self.split is not None:
-            self._nee_suns(acc, u_nee, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim)
-            P0, Q0 = self._light_probs(0)
-            p_nee = np.where(self._nee_choice(u_nee) == 0, P0 * p_nee, 0.0)   # the world's share
-        # the BSDF only where the world was chosen (p_nee > 0)
-        cand = np.nonzero(p_nee > 0)[0]
+        n = len(lane)
+        if self.split is None:
+            wl, pn = ctx.env_sampler.sample(u_nee[:, :2])
+            cand = np.flatnonzero(pn > 0)
+            groups = [(0, cand, None)]
+        else:
+            which = self._nee_choice(u_nee)
+            world = np.flatnonzero(which == 0)
+            wl = np.empty((n, 3))
+            pn = np.zeros(n)
+            pj = np.zeros(n)                                   # the sun's own p_j(w)
+            groups = []
+            P0, _ = self._light_probs(0)
+            if len(world):
+                ww, pw = ctx.env_sampler.sample(np.take(u_nee[:, :2], world, axis=0))
+                wl[world] = ww
+                pn[world] = P0 * pw
+                groups.append((0, world, None))
+            for k, sun in enumerate(ctx.suns):
+                m = np.flatnonzero(which == k + 1)
+                if not len(m):
+                    continue
+                P, _ = self._light_probs(k + 1)
+                wk, pk = sun.sample(np.take(u_nee, m, axis=0))
+                wl[m] = wk
+                pj[m] = pk
+                pn[m] = P * pk
+                groups.append((k + 1, m, sun))
+            # the world's lanes with p_nee > 0 and every sun's lanes
+            keep = np.ones(n, bool)
+            if len(world):
+                keep[world] = np.take(pn, world) > 0
+            cand = np.flatnonzero(keep)
         if not len(cand):
             return
         pc, ngc, wlc, colc, woc, nsc = _pick(cand, p, ng, wl, color, wo, ns)
         f, p_dir, p_rev = _diffuse_terms(colc, woc, wlc, ngc, nsc)     # camera samples wl; wo given wl
-        live = np.nonzero(max3(f) > 0)[0]
+        live = np.flatnonzero(max3(f) > 0)
         if not len(live):
             return
         wll = np.take(wlc, live, axis=0)
         ngl = np.take(ngc, live, axis=0)
         cl = np.take(cand, live)
         origin = accel.spawn(np.take(pc, live, axis=0), ngl, wll)
-        vis = np.nonzero(~accel.occluded(origin, wll, np.full(len(live), np.inf), np.take(prim, cl)))[0]
+        vis = np.flatnonzero(~accel.occluded(origin, wll, np.full(len(live), np.inf), np.take(prim, cl)))
         if not len(vis):
             return
         fv = np.take(live, vis)                               # into f, p_dir, p_rev
         sel = np.take(cl, vis)                                # into the vertex arrays
-        wv, pn = np.take(wll, vis, axis=0), np.take(p_nee, sel)
+        wv, pnv = np.take(wll, vis, axis=0), np.take(pn, sel)
         p_dir, p_rev = np.take(p_dir, fv), np.take(p_rev, fv)
         cos_x = np.abs(dot3(np.take(ngl, vis, axis=0), wv)) if self.cos_x_in_weights else 1.0
-        w_light = mis(p_dir / pn)
-        Q0 = self._light_probs(0)[1]
-        w_cam = (mis(Q0 * self._emission_pdf(wv, np.take(p, sel, axis=0)) * cos_x / pn)
-                 * (self.vm_weight + np.take(dvcm, sel) + np.take(dvc, sel) * mis(p_rev)))
-        weight = 1.0 / (w_light + 1.0 + w_cam)
+        rp = self.pdf_region.pdf(wv, np.take(p, sel, axis=0))  # p(y|w) at the camera vertex
+        m_rev = self.vm_weight + np.take(dvcm, sel) + np.take(dvc, sel) * mis(p_rev)
         contrib = np.take(beta, sel, axis=0)
         contrib *= np.take(f, fv, axis=0)
-        contrib *= env.eval(wv)
-        contrib *= (weight / pn)[:, None]
+        if self.split is None:
+            w_light = mis(p_dir / pnv)
+            Q0 = self._light_probs(0)[1]
+            p_e = Q0 * (self.directions.pdf(wv) * rp)
+            Le = env.eval(wv)
+        else:
+            # per visible lane, by light: the same expressions as one light at a time
+            w_light = np.empty(len(sel))
+            p_e = np.empty(len(sel))
+            Le = np.empty((len(sel), 3))
+            which_v = np.take(which, sel)
+            for j, _, sun in groups:
+                g = np.flatnonzero(which_v == j)
+                if not len(g):
+                    continue
+                P, Q = self._light_probs(j)
+                pg, wg, rg = np.take(pnv, g), np.take(wv, g, axis=0), np.take(rp, g)
+                if sun is None:
+                    w_light[g] = mis(np.take(p_dir, g) / pg)
+                    p_e[g] = Q * (self.directions.pdf(wg) * rg)
+                    Le[g] = env.eval(wg)
+                else:
+                    w_light[g] = 0.0 if sun.delta else mis(np.take(p_dir, g) / pg)
+                    p_e[g] = Q * np.take(np.take(pj, sel), g) * rg
+                    Le[g] = sun.irradiance if sun.delta else sun.eval(wg)
+        w_cam = mis(p_e * cos_x / pnv) * m_rev
+        weight = 1.0 / (w_light + 1.0 + w_cam)
+        contrib *= Le
+        contrib *= (weight / pnv)[:, None]
         acc.camera(np.take(lane, sel), contrib, 1, np.take(depth, sel) + 1)
 
     # -- Sun lamps (lights.py) ------------------------------------------------------
@@ -716,27 +811,37 @@ class BidirTracer:
         from .lights import _choose
         return _choose(self.ctx.lights.nee_probs, u[:, 2])
 
-    def _sun_emission(self, u_dir, u_pos, w, p_w, y, p_y):
-        """Photons of the suns: (w, Q_j p_j(w), Le, y, p_y, p_d = P_j p_j(w), delta)."""
+    def _sun_emission(self, u_dir, u_light):
+        """Photons of the world and the suns: the light j from ``u_light``
+        (the split's Q_j), its direction from ``u_dir``:
+        (w, Q_j p_j(w), Le, p_d = P_j p_j(w), delta).  Each light's lanes are
+        sampled alone (the world's direction sampler no longer runs on the
+        suns' lanes); the plane point is the caller's, for all lanes at once."""
         ctx = self.ctx
-        which = self.split.choose(u_dir[:, 2])
-        Le = np.zeros((len(w), 3))
+        n = len(u_dir)
+        which = self.split.choose(u_light)
+        w = np.empty((n, 3))
+        p_w = np.zeros(n)
+        p_d = np.zeros(n)
+        Le = np.zeros((n, 3))
+        delta = np.zeros(n, bool)
         P0, Q0 = self._light_probs(0)
-        p_d = P0 * ctx.env_sampler.pdf(w)
-        delta = np.zeros(len(w), bool)
-        world = which == 0
-        Le[world] = ctx.env.eval(w[world])
-        p_w = Q0 * p_w
+        world = np.flatnonzero(which == 0)
+        if len(world):
+            ww, pw = self.directions.sample(np.take(u_dir, world, axis=0))
+            w[world] = ww
+            p_w[world] = Q0 * pw
+            p_d[world] = P0 * ctx.env_sampler.pdf(ww)
+            Le[world] = ctx.env.eval(ww)
         for k, sun in enumerate(ctx.suns):
-            m = np.nonzero(which == k + 1)[0]
+            m = np.flatnonzero(which == k + 1)
             if not len(m):
                 continue
             P, Q = self._light_probs(k + 1)
-            wk, pk = sun.sample(u_dir[m])
+            wk, pk = sun.sample(np.take(u_dir, m, axis=0))
             w[m], p_w[m], p_d[m], delta[m] = wk, Q * pk, P * pk, sun.delta
             Le[m] = sun.irradiance if sun.delta else sun.eval(wk)
-            y[m], p_y[m] = self.region.sample(wk, u_pos[m])
-        return w, p_w, Le, y, p_y, p_d, delta
+        return w, p_w, Le, p_d, delta
 
     def _escape_suns(self, acc, lane, wm, beta, depth, dvcm, dvc, x_prev):
         """s = 0 for the suns with a cone: each its own light in the weights."""
@@ -760,38 +865,6 @@ class BidirTracer:
                 weight[deep] = 1.0 / (1.0 + w_cam)
             acc.camera(lane[inside], beta[inside] * sun.eval(wv) * weight[:, None], 0,
                        depth[inside] + 2)
-
-    def _nee_suns(self, acc, u, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim):
-        """s = 1 to the sun the NEE draw picked (the world's share is _nee's)."""
-        ctx = self.ctx
-        mis = self._mis
-        which = self._nee_choice(u)
-        for k, sun in enumerate(ctx.suns):
-            m = np.nonzero(which == k + 1)[0]
-            if not len(m):
-                continue
-            P, Q = self._light_probs(k + 1)
-            wl, pk = sun.sample(u[m])
-            f, p_dir, p_rev = _diffuse_terms(color[m], wo[m], wl, ng[m], ns[m])
-            live = np.nonzero(max3(f) > 0)[0]
-            if not len(live):
-                continue
-            mm = m[live]
-            wl, pk, f, p_dir, p_rev = wl[live], pk[live], f[live], p_dir[live], p_rev[live]
-            origin = ctx.accel.spawn(p[mm], ng[mm], wl)
-            vis = ~ctx.accel.occluded(origin, wl, np.full(len(mm), np.inf), prim[mm])
-            if not vis.any():
-                continue
-            sel = mm[vis]
-            wv, pn = wl[vis], P * pk[vis]
-            cos_x = np.abs(dot3(ng[sel], wv)) if self.cos_x_in_weights else 1.0
-            w_light = 0.0 if sun.delta else mis(p_dir[vis] / pn)
-            p_e = Q * pk[vis] * self.pdf_region.pdf(wv, p[sel])
-            w_cam = mis(p_e * cos_x / pn) * (self.vm_weight + dvcm[sel] + dvc[sel] * mis(p_rev[vis]))
-            weight = 1.0 / (w_light + 1.0 + w_cam)
-            Le = sun.irradiance if sun.delta else sun.eval(wv)
-            contrib = beta[sel] * f[vis] * Le * (weight / pn)[:, None]
-            acc.camera(lane[sel], contrib, 1, depth[sel] + 1)
 
     def _connect(self, acc, verts, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim,
                  max_vertices):
