@@ -249,8 +249,8 @@ def _sample_rev(rec, ior, wo, ng, ns, u, mode, delta):
     of wo given wi (``_diffuse_terms(rec, wo, wi, ng, ns)[2]``, 0 at delta
     lanes) that the MIS update needs, in one pass: the same formulas lane by
     lane (so the same values), but each kind's lanes gathered once with
-    ``take`` (no boolean masks), a kind covering every lane not gathered at
-    all, and the GGX reverse pdf taken from the sampling's own
+    ``take`` (no boolean masks), a kind covering every lane (or Lambert on
+    at least half of them) not gathered at all, and the GGX reverse pdf taken from the sampling's own
     ``glossy_terms`` call instead of a second evaluation.  ``delta``: the
     lanes' delta flags (from the per-material table)."""
     n = len(wo)
@@ -264,11 +264,14 @@ def _sample_rev(rec, ior, wo, ng, ns, u, mode, delta):
                                                        bsdf.GLASS)]
     covered = 0
     glass_lanes = None
+    # mostly Lambert: its formulas on every lane (cheaper than gathering and
+    # scattering its lanes), the other kinds' lanes overwritten below
+    lambert_all = 2 * len(kinds[0][1]) >= n
     for k, m in kinds:
         if not len(m):
             continue
         covered += len(m)
-        if len(m) == n:
+        if len(m) == n or (k == bsdf.DIFFUSE and lambert_all):
             t = lambda a: a                              # noqa: E731
             put = slice(None)
         else:
@@ -299,6 +302,9 @@ def _sample_rev(rec, ior, wo, ng, ns, u, mode, delta):
                                                    0.0)[:, None]
             rev[put] = pr
         elif k == bsdf.MIRROR:
+            if lambert_all:
+                pdf[put] = 0.0
+                rev[put] = 0.0
             wom, nsm = t(wo), t(nsf)
             c = bsdf.dot(wom, nsm)
             d = 2.0 * c[:, None] * nsm - wom
@@ -308,6 +314,9 @@ def _sample_rev(rec, ior, wo, ng, ns, u, mode, delta):
                 w = w * bsdf.adjoint_factor(wom, d, t(ng), t(ns))[:, None]
             weight[put] = w
         else:
+            if lambert_all:
+                pdf[put] = 0.0
+                rev[put] = 0.0
             glass_lanes = m
             wom, ngm, nsm = t(wo), t(ng), t(ns)
             entering = bsdf.dot(wom, ngm) > 0
@@ -332,6 +341,8 @@ def _sample_rev(rec, ior, wo, ng, ns, u, mode, delta):
         other = np.flatnonzero(~np.isin(kind, [bsdf.DIFFUSE, bsdf.GLOSSY, bsdf.MIRROR, bsdf.GLASS]))
         wi[other] = 0.0
         weight[other] = 0.0
+        pdf[other] = 0.0
+        rev[other] = 0.0
     # A sampled direction must leave on the geometric side its lobe implies.
     side = bsdf.dot(wi, ngf)
     valid = side > 0
