@@ -190,12 +190,18 @@ def main():
     print(f"{os.cpu_count()} cores; {a.samples} spp, 1 thread, median of {a.repeats}; "
           f"load average {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f} (start) "
           f"{os.getloadavg()[0]:.2f} (end)")
-    print(f"{'scene':8s} {'method':6s} {'tree':5s} {'samples/cpu-s':>13s} {'Embree':>7s} {'vs base':>8s}")
+    print(f"{'scene':8s} {'method':6s} {'tree':5s} {'samples/cpu-s':>13s} {'Embree':>7s} {'vs base':>8s} "
+          f"{'best':>9s} {'vs base':>8s} {'paired':>7s}")
     for (sc, m, t), v in rows.items():
         rate = float(np.median([x["rate"] for x in v]))
         share = float(np.median([x["share"] for x in v]))
-        b = float(np.median([x["rate"] for x in rows[(sc, m, "base")]]))
-        print(f"{sc:8s} {m:6s} {t:5s} {rate:13.0f} {share:7.1%} {rate / b:7.2f}x")
+        bv = rows[(sc, m, "base")]
+        b = float(np.median([x["rate"] for x in bv]))
+        best, bb = max(x["rate"] for x in v), max(x["rate"] for x in bv)
+        # paired: the median over repeats of (this tree / base) in the same repeat
+        paired = float(np.median([x["rate"] / y["rate"] for x, y in zip(v, bv)]))
+        print(f"{sc:8s} {m:6s} {t:5s} {rate:13.0f} {share:7.1%} {rate / b:7.2f}x "
+              f"{best:9.0f} {best / bb:7.2f}x {paired:6.2f}x")
     print("same seed, new against base:")
     for sc in wanted:
         for m in methods:
