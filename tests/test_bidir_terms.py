@@ -60,3 +60,99 @@ def test_lane_helpers_equal_numpy_reductions():
     assert np.array_equal(max3(a[fin]), a[fin].max(axis=1))
     assert np.isnan(max3(a[3:4]))[0]
     assert np.allclose(dot3(a[fin], b[fin]), np.einsum("ij,ij->i", a[fin], b[fin]), rtol=1e-13)
+
+
+# -- the lean sampling and surface helpers (same operations, same values) ----------
+
+def _assert_same(a, b):
+    assert a.shape == b.shape
+    assert np.array_equal(a, b, equal_nan=True), float(np.nanmax(np.abs(a - b)))
+
+
+@pytest.mark.parametrize("kinds", [[DIFFUSE], [DIFFUSE, DIFFUSE, DIFFUSE, GLOSSY, MIRROR, GLASS],
+                                   [DIFFUSE, GLOSSY, MIRROR, GLASS, GLASS, MIRROR], [GLOSSY],
+                                   [MIRROR, GLASS]])
+@pytest.mark.parametrize("mode", [bsdf.RADIANCE, bsdf.IMPORTANCE])
+def test_sample_rev_equals_bsdf_sample(kinds, mode):
+    """_sample_rev gives bsdf.sample's (wi, weight, pdf, delta, valid) value
+    for value (each kind's lanes gathered with take, or Lambert on all lanes
+    when it holds at least half of them), and the reverse pdf that
+    _diffuse_terms gives for the sampled direction (0 on delta lanes)."""
+    rec, kind, color, alpha, wo, _, ng, ns = _lanes(3000, kinds, seed=11)
+    u = np.random.default_rng(12).random((len(wo), 4))
+    ior = np.full(len(wo), 1.5)
+    delta = bsdf.is_delta(kind)
+    ref = bsdf.sample(kind, color, ior, wo, ng, ns, u, mode, alpha=alpha)
+    got = bidir_mod._sample_rev(rec, ior, wo, ng, ns, u, mode, delta)
+    for a, b in zip(got[:5], ref):
+        _assert_same(a, b)
+    wi = ref[0]
+    rev_ref = np.where(delta, 0.0, bidir_mod._diffuse_terms(rec, wo, wi, ng, ns)[2])
+    _assert_same(got[5], rev_ref)
+    # teeth: the reverse pdf is not the forward one, and lanes are not all void
+    valid = ref[4]
+    assert valid.mean() > 0.3
+    if (~delta).any():
+        nd = ~delta & valid
+        assert (rev_ref[nd] > 0).mean() > 0.5
+        assert not np.allclose(rev_ref[nd], ref[2][nd])
+
+
+def test_cosine_hemisphere_and_sign_equal_bsdf():
+    rng = np.random.default_rng(4)
+    n = _unit(rng.normal(size=(2000, 3)))
+    n[:5] = [[0, 0, 1], [0, 0, -1], [1, 0, 0], [0, 0, 0.0], [0.6, 0, -0.8]]
+    n[3, 2] = -0.0
+    u1, u2 = rng.random(2000), rng.random(2000)
+    _assert_same(bidir_mod._cosine_hemisphere(n, u1, u2), bsdf.cosine_hemisphere(n, u1, u2))
+    x = np.array([1.0, -1.0, 0.0, -0.0, np.nan, np.inf, -np.inf, 1e-320, -1e-320])
+    _assert_same(bidir_mod._sign(x), np.where(x >= 0, 1.0, -1.0))
+    wo = _unit(rng.normal(size=(2000, 3)))
+    for a, b in zip(bidir_mod._facing(wo, n, _unit(n + 0.3 * wo)), bsdf.facing(wo, n, _unit(n + 0.3 * wo))):
+        _assert_same(a, b)
+
+
+def _accel_hits(seed=2):
+    import scenes
+    from engine.core.context import RenderContext
+    from engine.core.settings import RenderSettings
+    ctx = RenderContext(scenes.scene_shading_normals(), RenderSettings())
+    rng = np.random.default_rng(seed)
+    n = 4000
+    o = _unit(rng.normal(size=(n, 3))) * 6.0
+    d = _unit(rng.uniform(-0.3, 0.3, (n, 3)) - o / 6.0)
+    return ctx.accel, ctx.accel.intersect(o, d), rng
+
+
+def test_spawn_and_surface_equal_accel():
+    """_surface and _spawn: Accel.surface's and Accel.spawn's values exactly,
+    on a scene with interpolated shading normals; a subclass that replaces
+    them is called instead (the helpers never bypass a replaced method)."""
+    accel, h, rng = _accel_hits()
+    idx = np.flatnonzero(h.hit)
+    assert len(idx) > 1000
+    got, ref = bidir_mod._surface(accel, h, idx), accel.surface(h, idx)
+    for a, b in zip(got, ref):
+        _assert_same(a, b)
+    p, ng, ns, _ = ref
+    assert not np.allclose(ns, ng)                       # the shading normals matter here
+    d = _unit(rng.normal(size=p.shape))
+    d[:10] = ng[:10] * np.tile([1.0, -1.0], 5)[:, None]    # along +ng and -ng
+    d[10] = np.cross(ng[10], [0.0, 0.0, 1.0])            # tangent: d.ng 0 (or rounding)
+    o = bidir_mod._spawn(accel, p, ng, d)
+    _assert_same(o, accel.spawn(p, ng, d))
+    assert (np.abs(o - p).max(axis=1) > 0).all()
+
+    class Marked(type(accel)):
+        def spawn(self, p, ng, d):
+            return np.zeros_like(p)
+
+        def surface(self, h, idx=None):
+            return "replaced"
+
+    accel.__class__ = Marked
+    try:
+        assert not bidir_mod._spawn(accel, p, ng, d).any()
+        assert bidir_mod._surface(accel, h, idx) == "replaced"
+    finally:
+        accel.__class__ = Marked.__mro__[1]
