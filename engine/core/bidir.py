@@ -581,10 +581,11 @@ class BidirTracer:
             color = self._records(mid, h, idx)
             wo = -d
             # 2. Arrive at x: area measure (the first vertex has no distance term).
+            v = int(depth[0])                              # every lane of a bounce has one depth
             cos_in = np.maximum(np.abs(dot3(ng, d)), _TINY)
-            if not self.cos_x_in_weights:                 # wrong variant (tests only)
-                cos_in = np.where(depth > 1, cos_in, 1.0)
-            dvcm = np.where(depth > 1, dvcm * mis(dist * dist), dvcm) / mis(cos_in)
+            if not self.cos_x_in_weights and v == 1:       # wrong variant (tests only)
+                cos_in = np.ones_like(cos_in)
+            dvcm = (dvcm * mis(dist * dist) if v > 1 else dvcm) / mis(cos_in)
             dvc = dvc / mis(cos_in)
             dvm = dvm / mis(cos_in)
 
@@ -598,15 +599,18 @@ class BidirTracer:
                 self._splat(acc, lm, dm, pm, ngm, nsm, cm, wom, bm, dvcm_m, dvc_m, prim_m, N)
 
             # 4. Continue (adjoint BSDF sampling), Russian roulette on the emitted flux.
-            go = depth < max_vertices
-            u = rng.draw(smp.bsdf_dims(int(depth[0])), 4, lane)      # depth is the same on all lanes
+            go = v < max_vertices
+            u = rng.draw(smp.bsdf_dims(v), 4, lane)
             wi, weight, pdf, delta, valid, rev = _sample_rev(color, np.take(ctx.mat_ior, mid), wo,
                                                              ng, ns, u, bsdf.IMPORTANCE, ~nd_mask)
             beta = beta * weight
             rel = max3(beta) / np.maximum(beta_ref, 1e-300)
-            q = np.where(depth >= RR_START, np.minimum(rel, 0.95), 1.0)
-            survive = go & valid & (rel > 0) & (u[:, 3] < q)
-            beta = beta / np.where(q > 0, q, 1.0)[:, None]
+            if v >= RR_START:
+                q = np.minimum(rel, 0.95)
+                survive = go & valid & (rel > 0) & (u[:, 3] < q)
+                beta = beta / np.where(q > 0, q, 1.0)[:, None]
+            else:                                          # q = 1 (beta / 1 is beta)
+                survive = go & valid & (rel > 0) & (u[:, 3] < 1.0)
             dvcm, dvc, dvm = self._scatter_update(dvcm, dvc, ng, wi, pdf, delta, dvm, rev)
             sel = np.nonzero(survive)[0]
             lane, beta, beta_ref, depth, dvcm, dvc, dvm, d, ps, ngs, prim = _pick(
@@ -703,23 +707,23 @@ class BidirTracer:
             h = accel.intersect(o, d, prim)
 
             # 1. s = 0: escaped rays see the environment.
-            miss = np.nonzero(~h.hit)[0]
+            miss = np.flatnonzero(~h.hit)
             if len(miss):
-                wm = d[miss]
+                wm = np.take(d, miss, axis=0)
                 Le = env.eval(wm)
-                weight = np.ones(len(miss))
-                deep = depth[miss] > 0
-                if deep.any():
-                    k = miss[deep]
+                lane_m, beta_m, jd = np.take(lane, miss), np.take(beta, miss, axis=0), np.take(depth, miss)
+                dvcm_m, dvc_m = np.take(dvcm, miss), np.take(dvc, miss)
+                x_m = np.take(x_prev, miss, axis=0)
+                if int(depth[0]) > 0:          # (all lanes of a bounce have one depth)
                     P0, Q0 = self._light_probs(0)
-                    w_cam = (mis(P0 * ctx.env_sampler.pdf(wm[deep])) * dvcm[k] * (not self.drop_nee_from_weights)
-                             + mis(Q0 * self._emission_pdf(wm[deep], x_prev[k])) * dvc[k])
-                    weight[deep] = 1.0 / (1.0 + w_cam)
-                jd = depth[miss]
-                acc.camera(lane[miss], beta[miss] * Le * weight[:, None], 0, jd + 2)
+                    w_cam = (mis(P0 * ctx.env_sampler.pdf(wm)) * dvcm_m * (not self.drop_nee_from_weights)
+                             + mis(Q0 * self._emission_pdf(wm, x_m)) * dvc_m)
+                    weight = 1.0 / (1.0 + w_cam)
+                else:
+                    weight = np.ones(len(miss))
+                acc.camera(lane_m, beta_m * Le * weight[:, None], 0, jd + 2)
                 if self.split is not None:
-                    self._escape_suns(acc, lane[miss], wm, beta[miss], depth[miss], dvcm[miss],
-                                      dvc[miss], x_prev[miss])
+                    self._escape_suns(acc, lane_m, wm, beta_m, jd, dvcm_m, dvc_m, x_m)
 
             keep = h.hit & (depth < max_vertices)
             idx = np.nonzero(keep)[0]
@@ -732,9 +736,10 @@ class BidirTracer:
             prim = np.take(h.prim, idx)
             color = self._records(mid, h, idx)
             wo = -d
+            v = int(depth[0])                              # every lane of a bounce has one depth
             cos_in = np.maximum(np.abs(dot3(ng, d)), _TINY)
             if cam.orthographic:
-                dvcm = dvcm * np.where(depth == 1, 1.0, mis(dist * dist)) / mis(cos_in)
+                dvcm = (dvcm if v == 1 else dvcm * mis(dist * dist)) / mis(cos_in)
             else:
                 dvcm = dvcm * mis(dist * dist) / mis(cos_in)
             dvc = dvc / mis(cos_in)
@@ -754,14 +759,17 @@ class BidirTracer:
                 self._merge(acc, lm, dm, pm, ngm, nsm, cm, wom, bm, dvcm_m, dvm_m, max_vertices)
 
             # 4. Continue: BSDF sampling, Russian roulette as in PATH.
-            u = rng.draw(smp.bsdf_dims(int(depth[0])), 4, lane)
+            u = rng.draw(smp.bsdf_dims(v), 4, lane)
             wi, weight, pdf, delta, valid, rev = _sample_rev(color, np.take(ctx.mat_ior, mid), wo,
                                                              ng, ns, u, bsdf.RADIANCE, ~nd_mask)
             beta = beta * weight
             bmax = max3(beta)
-            q = np.where(depth >= RR_START, np.minimum(bmax, 0.95), 1.0)
-            survive = valid & (bmax > 0) & (u[:, 3] < q)
-            beta = beta / np.where(q > 0, q, 1.0)[:, None]
+            if v >= RR_START:
+                q = np.minimum(bmax, 0.95)
+                survive = valid & (bmax > 0) & (u[:, 3] < q)
+                beta = beta / np.where(q > 0, q, 1.0)[:, None]
+            else:                                          # q = 1 (beta / 1 is beta)
+                survive = valid & (bmax > 0) & (u[:, 3] < 1.0)
             dvcm, dvc, dvm = self._scatter_update(dvcm, dvc, ng, wi, pdf, delta, dvm, rev)
             sel = np.nonzero(survive)[0]
             lane, beta, depth, dvcm, dvc, dvm, x_prev, d, ngs, prim = _pick(
