@@ -190,7 +190,7 @@ def _diffuse_terms(rec, wo, wi, ng, ns, mode=bsdf.RADIANCE):
         # mostly Lambert: evaluate every lane (cheaper than gathering the
         # Lambert lanes) and clear the others
         f, pf, pr = _lambert_terms(rec[:, :3], wo, wi, ng, ns, mode)
-        other = ~diffuse
+        other = np.flatnonzero(~diffuse)
         f[other] = 0.0
         pf[other] = 0.0
         pr[other] = 0.0
@@ -230,13 +230,20 @@ def _lambert_terms(color, wo, wi, ng, ns, mode):
     """``bsdf.diffuse_eval``, ``diffuse_pdf(wo, wi)`` and ``diffuse_pdf(wi, wo)``
     of two-sided Lambert lanes with one normal flip: where wi is on wo's
     geometric side both directions flip the normals alike, elsewhere all
-    three are 0."""
+    three are 0.
+
+    The flipped normals are never formed: a dot product with ``n * s``
+    (s = +-1) is ``s`` times the one with ``n``, exactly (every product
+    flips sign, and rounding is symmetric), so the signs multiply the
+    scalar dot products instead of (n, 3) normals (values as before, up to
+    the sign of a zero)."""
     d_o = dot3(wo, ng)
-    ngf = ng * _sign(d_o)[:, None]
-    nsf = ns * _sign(dot3(ns, ngf))[:, None]
-    same = dot3(wi, ngf) > 0
-    ci = dot3(wi, nsf)
-    co = dot3(wo, nsf)
+    s = _sign(d_o)                                 # ngf = s ng
+    s_n = _sign(s * dot3(ns, ng))                  # nsf = s_n ns
+    wi_ng = dot3(wi, ng)
+    same = s * wi_ng > 0                           # wi . ngf > 0
+    ci = s_n * dot3(wi, ns)
+    co = s_n * dot3(wo, ns)
     pf = np.where(same, np.maximum(ci, 0.0) * bsdf.INV_PI, 0.0)
     pr = np.where(same & (d_o != 0), np.maximum(co, 0.0) * bsdf.INV_PI, 0.0)
     if mode == bsdf.RADIANCE:
@@ -244,7 +251,7 @@ def _lambert_terms(color, wo, wi, ng, ns, mode):
     else:
         den = np.abs(d_o)
         c = np.where(same & (den > 1e-12) & (co > 0),
-                     np.abs(co) * np.abs(dot3(wi, ng)) / np.maximum(den, 1e-300), 0.0) * bsdf.INV_PI
+                     np.abs(co) * np.abs(wi_ng) / np.maximum(den, 1e-300), 0.0) * bsdf.INV_PI
     return color * c[:, None], pf, pr
 
 
@@ -385,10 +392,10 @@ def _cosine_hemisphere(n, u1, u2):
 def _lambert_rev(wo, wi, ng, ns):
     """The reverse pdf of ``_lambert_terms`` alone (same formulas)."""
     d_o = dot3(wo, ng)
-    ngf = ng * _sign(d_o)[:, None]
-    nsf = ns * _sign(dot3(ns, ngf))[:, None]
-    same = dot3(wi, ngf) > 0
-    co = dot3(wo, nsf)
+    s = _sign(d_o)
+    s_n = _sign(s * dot3(ns, ng))
+    same = s * dot3(wi, ng) > 0
+    co = s_n * dot3(wo, ns)
     return np.where(same & (d_o != 0), np.maximum(co, 0.0) * bsdf.INV_PI, 0.0)
 
 
@@ -950,14 +957,17 @@ class BidirTracer:
         accel = ctx.accel
         mis = self._mis
         V = verts.slot.shape[1]
-        slots = np.arange(1, V + 1)
-        slot = np.take(verts.slot, lane, axis=0)
-        pair = (slot >= 0) & (depth[:, None] + slots[None, :] <= max_vertices)
-        c, j = np.nonzero(pair)                     # camera vertex, light slot (i - 1)
+        # light vertices i = 1 .. max_vertices - depth (one depth per bounce):
+        # the first columns of the slot table, gathered for the lane's rows
+        cols = min(V, max_vertices - int(depth[0]))
+        if cols <= 0:
+            return
+        slot = np.take(verts.slot[:, :cols], lane, axis=0)
+        c, j = np.nonzero(slot >= 0)                # camera vertex, light slot (i - 1)
         if not len(c):
             return
         L = np.take(lane, c)
-        flat = np.take(slot.reshape(-1), c * V + j)    # the light vertex's row
+        flat = np.take(slot.reshape(-1), c * cols + j)    # the light vertex's row
         g = verts.rows
         xl, ngl, nsl, wol = g("p", flat), g("ng", flat), g("ns", flat), g("wo", flat)
         t = lambda a, i=c: np.take(a, i, axis=0)     # noqa: E731
