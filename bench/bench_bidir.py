@@ -7,7 +7,8 @@ committed reference averaged down 2x:
 - relMSE of PATH, LIGHT and BIDIR, over all pixels and split into the pixels
   whose centre sees a diffuse surface or the sky first ("direct") and the
   rest (seen through mirrors or glass), and the CPU time per sample
-  (``threads=1``, process time, setup included);
+  (``threads=1`` in this process, no worker processes, whose CPU time
+  process_time would not see; process time, setup included);
 - ``--heuristics``: BIDIR's relMSE with the POWER and the BALANCE heuristic
   on the same seeds (the cost is the same).
 These are the equal-sample numbers quoted in the README's BIDIR section.
@@ -68,8 +69,9 @@ def main(argv=None):
             e_all, e_dir, e_spec, cpu = [], [], [], 0.0
             for seed in range(a.seeds):
                 c0 = time.process_time()
+                # in this process (no worker processes), so process_time counts the work
                 img = render(sd, RenderSettings(method=method, samples=a.spp, seed=seed, threads=1,
-                                                **kw)).image.astype(np.float64)
+                                                **kw), processes=False).image.astype(np.float64)
                 cpu += time.process_time() - c0
                 e = rel_err(img, ref)
                 e_all.append(e.mean())

@@ -12,12 +12,15 @@ Per tree, method and scene: camera samples per CPU-second of the rendering
 thread inside the batches, the share of batch time inside Embree, the ratio
 to the base.  Then, at the same seed, the two trees' images compared (max
 absolute and max relative difference; "identical" when bit-identical).
-``--profile``: a cProfile of one render of this tree per scene and method
-(top functions by internal time) instead of the timing table.
+``--profile``: a cProfile of one render of this tree (``--profile-tree
+base``: of the other) per scene and method (top functions by internal
+time) instead of the timing table; ``--sections``: both trees' thread-CPU
+time per step of the tracer (its own methods, the accel's, region's and
+camera's queries, wrapped on the render's instances through ``prepare``).
 
     .venv/bin/python bench/bench_bidir_lean.py --base /tmp/base \\
         [--size 320x240] [--big-size 160x120] [--samples 4] [--repeats 3] \\
-        [--methods BIDIR,VCM] [--scenes default,grid] [--profile]
+        [--methods BIDIR,VCM] [--scenes default,grid] [--profile | --sections]
 """
 import os
 
@@ -119,6 +122,7 @@ def main():
     ap.add_argument("--scenes", default="default,grid")
     ap.add_argument("--profile", action="store_true")
     ap.add_argument("--top", type=int, default=25)
+    ap.add_argument("--profile-tree", default="new", choices=("new", "base"))
     ap.add_argument("--sections", action="store_true",
                     help="per-step thread-CPU times of both trees (median of the repeats)")
     ap.add_argument("--callers", default="", help="--profile: print the callers of these functions")
@@ -136,18 +140,18 @@ def main():
     if a.profile:
         for sc in wanted:
             for m in methods:
-                tree = trees["new"]
-                render(tree, conv[("new", sc)], m, 1, 0)                 # warm up
+                tree = trees[a.profile_tree]
+                render(tree, conv[(a.profile_tree, sc)], m, 1, 0)       # warm up
                 # the batches run on the render's own thread: profile inside them
                 R = tree["renderer"]
                 timed = R._run_batch
                 pr = cProfile.Profile()
                 R._run_batch = lambda *x, **k: pr.runcall(timed, *x, **k)
                 try:
-                    _, res = render(tree, conv[("new", sc)], m, a.samples, 0)
+                    _, res = render(tree, conv[(a.profile_tree, sc)], m, a.samples, 0)
                 finally:
                     R._run_batch = timed
-                print(f"== {sc} {m}: {res['rate']:.0f} samples/CPU-s (profiled), "
+                print(f"== {a.profile_tree} {sc} {m}: {res['rate']:.0f} samples/CPU-s (profiled), "
                       f"Embree {res['share']:.1%}")
                 st = pstats.Stats(pr)
                 st.sort_stats("tottime").print_stats(a.top)
