@@ -18,7 +18,7 @@ k = s + t - 2 surface vertices):
 Sun lamps (lights.py) are further lights beside the environment: a photon
 comes from light j with the split's probability Q_j, NEE picks light j with
 P_j, and each light enters the weights with its own p_e = Q_j p_j(w) p(y|w)
-and p_d = P_j p_j(w) (``_sun_emission``, ``_escape_suns``, ``_nee_suns``).
+and p_d = P_j p_j(w) (``_sun_emission``, ``_escape_suns``, ``_nee``).
 
 Weights: the balance heuristic by default, or the power heuristic
 (``settings.bidir_heuristic``; measured a tie overall, see settings.py),
@@ -75,6 +75,10 @@ from .lights import EmissionSplit
 from .texture import surface_color
 from .scene_data import NON_DELTA
 from .light_tracer import bin_rgb, dot3, finite_rows, max3
+from .accel import Accel
+
+_PLAIN_SPAWN = Accel.spawn
+_PLAIN_SURFACE = Accel.surface
 
 LUMA = np.array([0.2126, 0.7152, 0.0722])
 MAX_STRATEGY_DEPTH = 4          # per-strategy images for path depths k = 0 .. 4
@@ -186,7 +190,7 @@ def _diffuse_terms(rec, wo, wi, ng, ns, mode=bsdf.RADIANCE):
         # mostly Lambert: evaluate every lane (cheaper than gathering the
         # Lambert lanes) and clear the others
         f, pf, pr = _lambert_terms(rec[:, :3], wo, wi, ng, ns, mode)
-        other = ~diffuse
+        other = np.flatnonzero(~diffuse)
         f[other] = 0.0
         pf[other] = 0.0
         pr[other] = 0.0
@@ -206,19 +210,40 @@ def _diffuse_terms(rec, wo, wi, ng, ns, mode=bsdf.RADIANCE):
     return f, pf, pr
 
 
+def _sign(c):
+    """``np.where(c >= 0, 1.0, -1.0)`` (the same values, NaN included: -1) by
+    arithmetic on the mask, several times faster than ``where`` here."""
+    s = np.greater_equal(c, 0.0).astype(np.float64)
+    s *= 2.0
+    s -= 1.0
+    return s
+
+
+def _facing(wo, ng, ns):
+    """``bsdf.facing`` with ``_sign``: the same values."""
+    ngf = ng * _sign(bsdf.dot(wo, ng))[:, None]
+    nsf = ns * _sign(bsdf.dot(ns, ngf))[:, None]
+    return ngf, nsf
+
+
 def _lambert_terms(color, wo, wi, ng, ns, mode):
     """``bsdf.diffuse_eval``, ``diffuse_pdf(wo, wi)`` and ``diffuse_pdf(wi, wo)``
     of two-sided Lambert lanes with one normal flip: where wi is on wo's
     geometric side both directions flip the normals alike, elsewhere all
-    three are 0."""
+    three are 0.
+
+    The flipped normals are never formed: a dot product with ``n * s``
+    (s = +-1) is ``s`` times the one with ``n``, exactly (every product
+    flips sign, and rounding is symmetric), so the signs multiply the
+    scalar dot products instead of (n, 3) normals (values as before, up to
+    the sign of a zero)."""
     d_o = dot3(wo, ng)
-    s = np.where(d_o >= 0, 1.0, -1.0)
-    ngf = ng * s[:, None]
-    s_n = np.where(dot3(ns, ngf) >= 0, 1.0, -1.0)
-    nsf = ns * s_n[:, None]
-    same = dot3(wi, ngf) > 0
-    ci = dot3(wi, nsf)
-    co = dot3(wo, nsf)
+    s = _sign(d_o)                                 # ngf = s ng
+    s_n = _sign(s * dot3(ns, ng))                  # nsf = s_n ns
+    wi_ng = dot3(wi, ng)
+    same = s * wi_ng > 0                           # wi . ngf > 0
+    ci = s_n * dot3(wi, ns)
+    co = s_n * dot3(wo, ns)
     pf = np.where(same, np.maximum(ci, 0.0) * bsdf.INV_PI, 0.0)
     pr = np.where(same & (d_o != 0), np.maximum(co, 0.0) * bsdf.INV_PI, 0.0)
     if mode == bsdf.RADIANCE:
@@ -226,13 +251,204 @@ def _lambert_terms(color, wo, wi, ng, ns, mode):
     else:
         den = np.abs(d_o)
         c = np.where(same & (den > 1e-12) & (co > 0),
-                     np.abs(co) * np.abs(dot3(wi, ng)) / np.maximum(den, 1e-300), 0.0) * bsdf.INV_PI
+                     np.abs(co) * np.abs(wi_ng) / np.maximum(den, 1e-300), 0.0) * bsdf.INV_PI
     return color * c[:, None], pf, pr
 
 
-def _sample(rec, ior, wo, ng, ns, u, mode):
-    color, kind, alpha = _split(rec)
-    return bsdf.sample(kind, color, ior, wo, ng, ns, u, mode, alpha=alpha)
+def _sample_rev(rec, ior, wo, ng, ns, u, mode, delta):
+    """``bsdf.sample`` (wi, weight, pdf, delta, valid) plus the reverse pdf
+    of wo given wi (``_diffuse_terms(rec, wo, wi, ng, ns)[2]``, 0 at delta
+    lanes) that the MIS update needs, in one pass: the same formulas lane by
+    lane (so the same values), but each kind's lanes gathered once with
+    ``take`` (no boolean masks), a kind covering every lane (or Lambert on
+    at least half of them) not gathered at all, and the GGX reverse pdf taken from the sampling's own
+    ``glossy_terms`` call instead of a second evaluation.  ``delta``: the
+    lanes' delta flags (from the per-material table)."""
+    n = len(wo)
+    kind = rec[:, 3]
+    wi = np.empty((n, 3))
+    weight = np.empty((n, 3))
+    pdf = np.zeros(n)
+    rev = np.zeros(n)
+    ngf, nsf = _facing(wo, ng, ns)
+    kinds = [(k, np.flatnonzero(kind == k)) for k in (bsdf.DIFFUSE, bsdf.GLOSSY, bsdf.MIRROR,
+                                                       bsdf.GLASS)]
+    covered = 0
+    glass_lanes = None
+    # mostly Lambert: its formulas on every lane (cheaper than gathering and
+    # scattering its lanes), the other kinds' lanes overwritten below
+    lambert_all = 2 * len(kinds[0][1]) >= n
+    for k, m in kinds:
+        if not len(m):
+            continue
+        covered += len(m)
+        if len(m) == n or (k == bsdf.DIFFUSE and lambert_all):
+            t = lambda a: a                              # noqa: E731
+            put = slice(None)
+        else:
+            t = lambda a, m=m: np.take(a, m, axis=0)    # noqa: E731
+            put = m
+        if k == bsdf.DIFFUSE:
+            nsm = t(nsf)
+            um = t(u)
+            d = _cosine_hemisphere(nsm, um[:, 0], um[:, 1])
+            wi[put] = d
+            pdf[put] = np.maximum(bsdf.dot(d, nsm), 0.0) * bsdf.INV_PI
+            w = t(rec[:, :3])
+            wom, ngm, nsr = t(wo), t(ng), t(ns)
+            if mode == bsdf.IMPORTANCE:
+                below = bsdf.dot(wom, nsm) <= 0
+                w = w * np.where(below, 0.0, bsdf.adjoint_factor(wom, d, ngm, nsr))[:, None]
+            weight[put] = w
+            rev[put] = _lambert_rev(wom, d, ngm, nsr)
+        elif k == bsdf.GLOSSY:
+            a = t(rec[:, 4])
+            um = t(u)
+            wom = t(wo)
+            d = bsdf.glossy_sample(a, wom, t(nsf), um[:, 0], um[:, 1])
+            wi[put] = d
+            f, pf, pr = bsdf.glossy_terms(np.ones((len(d), 3)), a, wom, d, t(ng), t(ns), mode)
+            pdf[put] = pf
+            weight[put] = t(rec[:, :3]) * np.where(pf > 0, f[:, 0] / np.maximum(pf, 1e-300),
+                                                   0.0)[:, None]
+            rev[put] = pr
+        elif k == bsdf.MIRROR:
+            if lambert_all:
+                pdf[put] = 0.0
+                rev[put] = 0.0
+            wom, nsm = t(wo), t(nsf)
+            c = bsdf.dot(wom, nsm)
+            d = 2.0 * c[:, None] * nsm - wom
+            wi[put] = d
+            w = t(rec[:, :3])
+            if mode == bsdf.IMPORTANCE:
+                w = w * bsdf.adjoint_factor(wom, d, t(ng), t(ns))[:, None]
+            weight[put] = w
+        else:
+            if lambert_all:
+                pdf[put] = 0.0
+                rev[put] = 0.0
+            glass_lanes = m
+            wom, ngm, nsm = t(wo), t(ng), t(ns)
+            entering = bsdf.dot(wom, ngm) > 0
+            iorm = t(ior)
+            eta = np.where(entering, iorm, 1.0 / iorm)
+            nf = t(nsf)
+            cos_i = np.clip(bsdf.dot(wom, nf), 0.0, 1.0)
+            F, cos_t = bsdf.fresnel_dielectric(cos_i, eta)
+            refl = t(u[:, 2]) < F
+            d_r = 2.0 * cos_i[:, None] * nf - wom
+            d_t = -wom / eta[:, None] + (cos_i / eta - cos_t)[:, None] * nf
+            d = np.where(refl[:, None], d_r, d_t)
+            d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
+            wi[put] = d
+            w = t(rec[:, :3]).copy()
+            if mode == bsdf.RADIANCE:
+                w = w * np.where(refl, 1.0, 1.0 / (eta * eta))[:, None]
+            else:
+                w = w * bsdf.adjoint_factor(wom, d, ngm, nsm)[:, None]
+            weight[put] = w
+    if covered < n:                                      # unknown kinds: as bsdf.sample's zeros
+        other = np.flatnonzero(~np.isin(kind, [bsdf.DIFFUSE, bsdf.GLOSSY, bsdf.MIRROR, bsdf.GLASS]))
+        wi[other] = 0.0
+        weight[other] = 0.0
+        pdf[other] = 0.0
+        rev[other] = 0.0
+    # A sampled direction must leave on the geometric side its lobe implies.
+    side = bsdf.dot(wi, ngf)
+    valid = side > 0
+    if glass_lanes is not None:
+        valid[glass_lanes] |= np.take(side, glass_lanes) < 0
+    valid &= np.isfinite(weight[:, 0]) & np.isfinite(weight[:, 1]) & np.isfinite(weight[:, 2])
+    valid &= delta | (pdf > 0)
+    weight[~valid] = 0.0
+    return wi, weight, pdf, delta, valid, rev
+
+
+def _cosine_hemisphere(n, u1, u2):
+    """``bsdf.cosine_hemisphere`` (with ``bsdf.frame``'s basis) written
+    column by column into one output: the same operations in the same order
+    (so the same values), without the two stacked (n, 3) frame vectors and
+    the three broadcast products."""
+    r = np.sqrt(u1)
+    phi = 2.0 * np.pi * u2
+    x, y = r * np.cos(phi), r * np.sin(phi)
+    z = np.sqrt(np.maximum(0.0, 1.0 - u1))
+    n0, n1, n2 = n[:, 0], n[:, 1], n[:, 2]
+    s = _sign(n2)
+    a = -1.0 / (s + n2)
+    b = n0 * n1 * a
+    out = np.empty((len(n), 3))
+    # t = (1 + s n0^2 a, s b, -s n0), bb = (b, s + n1^2 a, -n1); out = t x + bb y + n z
+    for i, (t_i, b_i) in enumerate(((1.0 + s * n0 ** 2 * a, b), (s * b, s + n1 ** 2 * a),
+                                    (-s * n0, -n1))):
+        c = t_i * x
+        c += b_i * y
+        c += n[:, i] * z
+        out[:, i] = c
+    return out
+
+
+def _lambert_rev(wo, wi, ng, ns):
+    """The reverse pdf of ``_lambert_terms`` alone (same formulas)."""
+    d_o = dot3(wo, ng)
+    s = _sign(d_o)
+    s_n = _sign(s * dot3(ns, ng))
+    same = s * dot3(wi, ng) > 0
+    co = s_n * dot3(wo, ns)
+    return np.where(same & (d_o != 0), np.maximum(co, 0.0) * bsdf.INV_PI, 0.0)
+
+
+def _spawn(accel, p, ng, d):
+    """``accel.spawn`` (ray origins just off the surface on d's side) with the
+    same operations on the same values, about 3x faster: the side's zeros
+    fixed by adding the mask (no ``where``), the scale's row maximum as two
+    ``maximum`` of columns (no short-axis reduction), products in place.
+    A replaced ``spawn`` (a subclass) is called as it is."""
+    if type(accel).spawn is not _PLAIN_SPAWN:
+        return accel.spawn(p, ng, d)
+    x = d[:, 0] * ng[:, 0]
+    x += d[:, 1] * ng[:, 1]
+    x += d[:, 2] * ng[:, 2]
+    side = np.sign(x)
+    side += side == 0                      # sign 0 -> 1 (NaN stays NaN)
+    a = np.abs(p)
+    m = np.maximum(np.maximum(a[:, 0], a[:, 1]), a[:, 2])
+    m *= 4e-7
+    m += accel.eps
+    side *= m
+    out = np.multiply(ng, side[:, None])
+    out += p
+    return out
+
+
+def _surface(accel, h, idx):
+    """``accel.surface(h, idx)`` (position, unit geometric and shading
+    normal, material) with the same operations on the same values, without
+    the (n, 3) ``where`` of the shading normal's normalization (the rare
+    degenerate rows take the geometric normal afterwards).  A replaced
+    ``surface`` (a subclass) is called as it is."""
+    if type(accel).surface is not _PLAIN_SURFACE:
+        return accel.surface(h, idx)
+    prim = np.take(h.prim, idx)
+    u = np.take(h.u, idx)[:, None]
+    v = np.take(h.v, idx)[:, None]
+    p = np.take(accel.p0, prim, axis=0)
+    e = np.take(accel.e1, prim, axis=0)
+    p += np.multiply(e, u, out=e)
+    e = np.take(accel.e2, prim, axis=0)
+    p += np.multiply(e, v, out=e)
+    nc = np.take(accel.ns, prim, axis=0)                   # (n, 3 corners, 3)
+    ns = np.multiply(nc[:, 0], 1.0 - u - v)
+    ns += np.multiply(nc[:, 1], u, out=nc[:, 1])
+    ns += np.multiply(nc[:, 2], v, out=nc[:, 2])
+    ln = np.sqrt(np.einsum("ij,ij->i", ns, ns))
+    ng = np.take(accel.ng, prim, axis=0)
+    ns /= np.maximum(ln, 1e-300)[:, None]
+    bad = np.flatnonzero(~(ln > 1e-12))
+    if len(bad):
+        ns[bad] = ng[bad]
+    return p, ng, ns, np.take(accel.material, prim)
 
 
 def _pick(idx, *arrays):
@@ -329,14 +545,14 @@ class BidirTracer:
         # LIGHT's light-choice dimension (sampler.EMISSION_LIGHT).
         rows = np.arange(n)
         u = rng.draw(smp.EMISSION, 4, rows)
-        w, p_w = self.directions.sample(u[:, 2:4])
-        y, p_y = self.region.sample(w, u[:, 0:2])
         if self.split is not None:
-            u_dir = np.column_stack([u[:, 2:4], rng.draw(smp.EMISSION_LIGHT, 1, rows)[:, 0]])
-            w, p_w, Le, y, p_y, p_nee_all, delta_all = self._sun_emission(u_dir, u[:, 0:2], w, p_w,
-                                                                          y, p_y)
+            # the light first, then its direction, then one plane sample for all
+            w, p_w, Le, p_nee_all, delta_all = self._sun_emission(
+                u[:, 2:4], rng.draw(smp.EMISSION_LIGHT, 1, rows)[:, 0])
         else:
+            w, p_w = self.directions.sample(u[:, 2:4])
             Le = env.eval(w)
+        y, p_y = self.region.sample(w, u[:, 0:2])
         p_e = p_w * p_y
         ok = (p_e > 0) & (max3(Le) > 0)
         lane = np.nonzero(ok)[0]
@@ -367,19 +583,21 @@ class BidirTracer:
                                                                    depth, dvcm, dvc, dvm)
             depth = depth + 1
             dist = np.take(h.t, idx)
-            p, ng, ns, mid = accel.surface(h, idx)
+            p, ng, ns, mid = _surface(accel, h, idx)
             prim = np.take(h.prim, idx)
-            kind, color = ctx.mat_kind[mid], self._records(mid, h, idx)
+            color = self._records(mid, h, idx)
             wo = -d
             # 2. Arrive at x: area measure (the first vertex has no distance term).
+            v = int(depth[0])                              # every lane of a bounce has one depth
             cos_in = np.maximum(np.abs(dot3(ng, d)), _TINY)
-            if not self.cos_x_in_weights:                 # wrong variant (tests only)
-                cos_in = np.where(depth > 1, cos_in, 1.0)
-            dvcm = np.where(depth > 1, dvcm * mis(dist * dist), dvcm) / mis(cos_in)
+            if not self.cos_x_in_weights and v == 1:       # wrong variant (tests only)
+                cos_in = np.ones_like(cos_in)
+            dvcm = (dvcm * mis(dist * dist) if v > 1 else dvcm) / mis(cos_in)
             dvc = dvc / mis(cos_in)
             dvm = dvm / mis(cos_in)
 
-            m = np.nonzero(np.take(self._non_delta, mid))[0]
+            nd_mask = np.take(self._non_delta, mid)
+            m = np.flatnonzero(nd_mask)
             if len(m):
                 (lm, dm, pm, ngm, nsm, cm, wom, bm, dvcm_m, dvc_m, prim_m,
                  dvm_m) = _pick(m, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim, dvm)
@@ -388,43 +606,42 @@ class BidirTracer:
                 self._splat(acc, lm, dm, pm, ngm, nsm, cm, wom, bm, dvcm_m, dvc_m, prim_m, N)
 
             # 4. Continue (adjoint BSDF sampling), Russian roulette on the emitted flux.
-            go = depth < max_vertices
-            u = rng.draw(smp.bsdf_dims(int(depth[0])), 4, lane)      # depth is the same on all lanes
-            wi, weight, pdf, delta, valid = _sample(color, ctx.mat_ior[mid], wo, ng, ns, u,
-                                                    bsdf.IMPORTANCE)
+            go = v < max_vertices
+            u = rng.draw(smp.bsdf_dims(v), 4, lane)
+            wi, weight, pdf, delta, valid, rev = _sample_rev(color, np.take(ctx.mat_ior, mid), wo,
+                                                             ng, ns, u, bsdf.IMPORTANCE, ~nd_mask)
             beta = beta * weight
             rel = max3(beta) / np.maximum(beta_ref, 1e-300)
-            q = np.where(depth >= RR_START, np.minimum(rel, 0.95), 1.0)
-            survive = go & valid & (rel > 0) & (u[:, 3] < q)
-            beta = beta / np.where(q > 0, q, 1.0)[:, None]
-            dvcm, dvc, dvm = self._scatter_update(dvcm, dvc, wo, wi, ng, ns, pdf, delta, dvm,
-                                                  color)
+            if v >= RR_START:
+                q = np.minimum(rel, 0.95)
+                survive = go & valid & (rel > 0) & (u[:, 3] < q)
+                beta = beta / np.where(q > 0, q, 1.0)[:, None]
+            else:                                          # q = 1 (beta / 1 is beta)
+                survive = go & valid & (rel > 0) & (u[:, 3] < 1.0)
+            dvcm, dvc, dvm = self._scatter_update(dvcm, dvc, ng, wi, pdf, delta, dvm, rev)
             sel = np.nonzero(survive)[0]
             lane, beta, beta_ref, depth, dvcm, dvc, dvm, d, ps, ngs, prim = _pick(
                 sel, lane, beta, beta_ref, depth, dvcm, dvc, dvm, wi, p, ng, prim)
-            o = accel.spawn(ps, ngs, d)
+            o = _spawn(accel, ps, ngs, d)
         return verts.finish()
 
-    def _scatter_update(self, dvcm, dvc, wo, wi, ng, ns, pdf, delta, dvm, rec):
-        """MIS quantities after sampling wi at a vertex reached along -wo
-        (``rec``: the vertex's material records; dVM as SmallVCM's: it only
+    def _scatter_update(self, dvcm, dvc, ng, wi, pdf, delta, dvm, rev):
+        """MIS quantities after sampling wi at a vertex (``rev``: the pdf of
+        the way back given wi, from ``_sample_rev``; dVM as SmallVCM's: it only
         enters merge weights, so BIDIR, with vc_weight = vm_weight = 0,
         carries it unused)."""
         mis = self._mis
         cos_out = np.abs(dot3(ng, wi))
         safe = np.where(pdf > 0, pdf, 1.0)
-        nd = np.nonzero(~delta)[0]                         # pdf of wo given wi
-        if len(nd) == len(delta):
-            rev = _diffuse_terms(rec, wo, wi, ng, ns)[2]
-        else:
-            rev = np.zeros(len(delta))
-            if len(nd):
-                rev[nd] = _diffuse_terms(*(np.take(a, nd, axis=0) for a in (rec, wo, wi, ng, ns)))[2]
         g = mis(cos_out / safe)
         mrev = mis(rev)
-        new_dvc = np.where(delta, dvc * mis(cos_out), g * (dvc * mrev + dvcm + self.vm_weight))
-        new_dvm = np.where(delta, dvm * mis(cos_out), g * (dvm * mrev + dvcm * self.vc_weight + 1.0))
-        new_dvcm = np.where(delta, 0.0, mis(1.0 / safe))
+        new_dvc = g * (dvc * mrev + dvcm + self.vm_weight)
+        new_dvm = g * (dvm * mrev + dvcm * self.vc_weight + 1.0)
+        new_dvcm = mis(1.0 / safe)
+        if delta.any():                  # (the where() only where a lane is delta)
+            new_dvc = np.where(delta, dvc * mis(cos_out), new_dvc)
+            new_dvm = np.where(delta, dvm * mis(cos_out), new_dvm)
+            new_dvcm = np.where(delta, 0.0, new_dvcm)
         return new_dvcm, new_dvc, new_dvm
 
     def _splat(self, acc, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim, N):
@@ -443,7 +660,7 @@ class BidirTracer:
         f, rev_all = np.take(f, live, axis=0), np.take(rev_all, live)
         sel = np.take(front, live)
         ps, ngs, wcs, ds, prs = _pick(sel, p, ng, wc, dist, prim)
-        origin = accel.spawn(ps, ngs, wcs)
+        origin = _spawn(accel, ps, ngs, wcs)
         tmax = cam.connection_tmax(origin, ds)
         vis = np.nonzero(~accel.occluded(origin, wcs, tmax, prs))[0]
         if not len(vis):
@@ -497,23 +714,23 @@ class BidirTracer:
             h = accel.intersect(o, d, prim)
 
             # 1. s = 0: escaped rays see the environment.
-            miss = np.nonzero(~h.hit)[0]
+            miss = np.flatnonzero(~h.hit)
             if len(miss):
-                wm = d[miss]
+                wm = np.take(d, miss, axis=0)
                 Le = env.eval(wm)
-                weight = np.ones(len(miss))
-                deep = depth[miss] > 0
-                if deep.any():
-                    k = miss[deep]
+                lane_m, beta_m, jd = np.take(lane, miss), np.take(beta, miss, axis=0), np.take(depth, miss)
+                dvcm_m, dvc_m = np.take(dvcm, miss), np.take(dvc, miss)
+                x_m = np.take(x_prev, miss, axis=0)
+                if int(depth[0]) > 0:          # (all lanes of a bounce have one depth)
                     P0, Q0 = self._light_probs(0)
-                    w_cam = (mis(P0 * ctx.env_sampler.pdf(wm[deep])) * dvcm[k] * (not self.drop_nee_from_weights)
-                             + mis(Q0 * self._emission_pdf(wm[deep], x_prev[k])) * dvc[k])
-                    weight[deep] = 1.0 / (1.0 + w_cam)
-                jd = depth[miss]
-                acc.camera(lane[miss], beta[miss] * Le * weight[:, None], 0, jd + 2)
+                    w_cam = (mis(P0 * ctx.env_sampler.pdf(wm)) * dvcm_m * (not self.drop_nee_from_weights)
+                             + mis(Q0 * self._emission_pdf(wm, x_m)) * dvc_m)
+                    weight = 1.0 / (1.0 + w_cam)
+                else:
+                    weight = np.ones(len(miss))
+                acc.camera(lane_m, beta_m * Le * weight[:, None], 0, jd + 2)
                 if self.split is not None:
-                    self._escape_suns(acc, lane[miss], wm, beta[miss], depth[miss], dvcm[miss],
-                                      dvc[miss], x_prev[miss])
+                    self._escape_suns(acc, lane_m, wm, beta_m, jd, dvcm_m, dvc_m, x_m)
 
             keep = h.hit & (depth < max_vertices)
             idx = np.nonzero(keep)[0]
@@ -522,19 +739,21 @@ class BidirTracer:
             lane, d, beta, depth, dvcm, dvc, dvm = _pick(idx, lane, d, beta, depth, dvcm, dvc, dvm)
             depth = depth + 1
             dist = np.take(h.t, idx)
-            p, ng, ns, mid = accel.surface(h, idx)
+            p, ng, ns, mid = _surface(accel, h, idx)
             prim = np.take(h.prim, idx)
-            kind, color = ctx.mat_kind[mid], self._records(mid, h, idx)
+            color = self._records(mid, h, idx)
             wo = -d
+            v = int(depth[0])                              # every lane of a bounce has one depth
             cos_in = np.maximum(np.abs(dot3(ng, d)), _TINY)
             if cam.orthographic:
-                dvcm = dvcm * np.where(depth == 1, 1.0, mis(dist * dist)) / mis(cos_in)
+                dvcm = (dvcm if v == 1 else dvcm * mis(dist * dist)) / mis(cos_in)
             else:
                 dvcm = dvcm * mis(dist * dist) / mis(cos_in)
             dvc = dvc / mis(cos_in)
             dvm = dvm / mis(cos_in)
 
-            m = np.nonzero(np.take(self._non_delta, mid))[0]
+            nd_mask = np.take(self._non_delta, mid)
+            m = np.flatnonzero(nd_mask)
             if len(m):
                 # 2. s = 1: next event estimation to the environment.
                 (lm, dm, pm, ngm, nsm, cm, wom, bm, dvcm_m, dvc_m, prim_m,
@@ -547,61 +766,118 @@ class BidirTracer:
                 self._merge(acc, lm, dm, pm, ngm, nsm, cm, wom, bm, dvcm_m, dvm_m, max_vertices)
 
             # 4. Continue: BSDF sampling, Russian roulette as in PATH.
-            u = rng.draw(smp.bsdf_dims(int(depth[0])), 4, lane)
-            wi, weight, pdf, delta, valid = _sample(color, ctx.mat_ior[mid], wo, ng, ns, u,
-                                                    bsdf.RADIANCE)
+            u = rng.draw(smp.bsdf_dims(v), 4, lane)
+            wi, weight, pdf, delta, valid, rev = _sample_rev(color, np.take(ctx.mat_ior, mid), wo,
+                                                             ng, ns, u, bsdf.RADIANCE, ~nd_mask)
             beta = beta * weight
             bmax = max3(beta)
-            q = np.where(depth >= RR_START, np.minimum(bmax, 0.95), 1.0)
-            survive = valid & (bmax > 0) & (u[:, 3] < q)
-            beta = beta / np.where(q > 0, q, 1.0)[:, None]
-            dvcm, dvc, dvm = self._scatter_update(dvcm, dvc, wo, wi, ng, ns, pdf, delta, dvm,
-                                                  color)
+            if v >= RR_START:
+                q = np.minimum(bmax, 0.95)
+                survive = valid & (bmax > 0) & (u[:, 3] < q)
+                beta = beta / np.where(q > 0, q, 1.0)[:, None]
+            else:                                          # q = 1 (beta / 1 is beta)
+                survive = valid & (bmax > 0) & (u[:, 3] < 1.0)
+            dvcm, dvc, dvm = self._scatter_update(dvcm, dvc, ng, wi, pdf, delta, dvm, rev)
             sel = np.nonzero(survive)[0]
             lane, beta, depth, dvcm, dvc, dvm, x_prev, d, ngs, prim = _pick(
                 sel, lane, beta, depth, dvcm, dvc, dvm, p, wi, ng, prim)
-            o = accel.spawn(x_prev, ngs, d)
+            o = _spawn(accel, x_prev, ngs, d)
 
     def _nee(self, acc, rng, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim):
+        """s = 1: one light per vertex (the world, or with suns the light the
+        draw's third column picks), every light's lanes in one pass: one BSDF
+        evaluation, one shadow query and one plane-pdf evaluation for all
+        (the world's and each sun's lanes used to be traced separately).
+        Per light j: p_nee = P_j p_j(w), p_e = Q_j p_j(w) p(y|w) as before."""
         ctx = self.ctx
         accel, env = ctx.accel, ctx.env
         mis = self._mis
         u_nee = rng.draw(smp.camera_nee(int(depth[0])), 3, lane)   # direction pair, light choice
-        wl, p_nee = ctx.env_sampler.sample(u_nee[:, :2])
-        if self.split is not None:
-            self._nee_suns(acc, u_nee, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim)
-            P0, Q0 = self._light_probs(0)
-            p_nee = np.where(self._nee_choice(u_nee) == 0, P0 * p_nee, 0.0)   # the world's share
-        # the BSDF only where the world was chosen (p_nee > 0)
-        cand = np.nonzero(p_nee > 0)[0]
+        n = len(lane)
+        if self.split is None:
+            wl, pn = ctx.env_sampler.sample(u_nee[:, :2])
+            cand = np.flatnonzero(pn > 0)
+            groups = [(0, cand, None)]
+        else:
+            which = self._nee_choice(u_nee)
+            world = np.flatnonzero(which == 0)
+            wl = np.empty((n, 3))
+            pn = np.zeros(n)
+            pj = np.zeros(n)                                   # the sun's own p_j(w)
+            groups = []
+            P0, _ = self._light_probs(0)
+            if len(world):
+                ww, pw = ctx.env_sampler.sample(np.take(u_nee[:, :2], world, axis=0))
+                wl[world] = ww
+                pn[world] = P0 * pw
+                groups.append((0, world, None))
+            for k, sun in enumerate(ctx.suns):
+                m = np.flatnonzero(which == k + 1)
+                if not len(m):
+                    continue
+                P, _ = self._light_probs(k + 1)
+                wk, pk = sun.sample(np.take(u_nee, m, axis=0))
+                wl[m] = wk
+                pj[m] = pk
+                pn[m] = P * pk
+                groups.append((k + 1, m, sun))
+            # the world's lanes with p_nee > 0 and every sun's lanes
+            keep = np.ones(n, bool)
+            if len(world):
+                keep[world] = np.take(pn, world) > 0
+            cand = np.flatnonzero(keep)
         if not len(cand):
             return
         pc, ngc, wlc, colc, woc, nsc = _pick(cand, p, ng, wl, color, wo, ns)
         f, p_dir, p_rev = _diffuse_terms(colc, woc, wlc, ngc, nsc)     # camera samples wl; wo given wl
-        live = np.nonzero(max3(f) > 0)[0]
+        live = np.flatnonzero(max3(f) > 0)
         if not len(live):
             return
         wll = np.take(wlc, live, axis=0)
         ngl = np.take(ngc, live, axis=0)
         cl = np.take(cand, live)
-        origin = accel.spawn(np.take(pc, live, axis=0), ngl, wll)
-        vis = np.nonzero(~accel.occluded(origin, wll, np.full(len(live), np.inf), np.take(prim, cl)))[0]
+        origin = _spawn(accel, np.take(pc, live, axis=0), ngl, wll)
+        vis = np.flatnonzero(~accel.occluded(origin, wll, np.full(len(live), np.inf), np.take(prim, cl)))
         if not len(vis):
             return
         fv = np.take(live, vis)                               # into f, p_dir, p_rev
         sel = np.take(cl, vis)                                # into the vertex arrays
-        wv, pn = np.take(wll, vis, axis=0), np.take(p_nee, sel)
+        wv, pnv = np.take(wll, vis, axis=0), np.take(pn, sel)
         p_dir, p_rev = np.take(p_dir, fv), np.take(p_rev, fv)
         cos_x = np.abs(dot3(np.take(ngl, vis, axis=0), wv)) if self.cos_x_in_weights else 1.0
-        w_light = mis(p_dir / pn)
-        Q0 = self._light_probs(0)[1]
-        w_cam = (mis(Q0 * self._emission_pdf(wv, np.take(p, sel, axis=0)) * cos_x / pn)
-                 * (self.vm_weight + np.take(dvcm, sel) + np.take(dvc, sel) * mis(p_rev)))
-        weight = 1.0 / (w_light + 1.0 + w_cam)
+        rp = self.pdf_region.pdf(wv, np.take(p, sel, axis=0))  # p(y|w) at the camera vertex
+        m_rev = self.vm_weight + np.take(dvcm, sel) + np.take(dvc, sel) * mis(p_rev)
         contrib = np.take(beta, sel, axis=0)
         contrib *= np.take(f, fv, axis=0)
-        contrib *= env.eval(wv)
-        contrib *= (weight / pn)[:, None]
+        if self.split is None:
+            w_light = mis(p_dir / pnv)
+            Q0 = self._light_probs(0)[1]
+            p_e = Q0 * (self.directions.pdf(wv) * rp)
+            Le = env.eval(wv)
+        else:
+            # per visible lane, by light: the same expressions as one light at a time
+            w_light = np.empty(len(sel))
+            p_e = np.empty(len(sel))
+            Le = np.empty((len(sel), 3))
+            which_v = np.take(which, sel)
+            for j, _, sun in groups:
+                g = np.flatnonzero(which_v == j)
+                if not len(g):
+                    continue
+                P, Q = self._light_probs(j)
+                pg, wg, rg = np.take(pnv, g), np.take(wv, g, axis=0), np.take(rp, g)
+                if sun is None:
+                    w_light[g] = mis(np.take(p_dir, g) / pg)
+                    p_e[g] = Q * (self.directions.pdf(wg) * rg)
+                    Le[g] = env.eval(wg)
+                else:
+                    w_light[g] = 0.0 if sun.delta else mis(np.take(p_dir, g) / pg)
+                    p_e[g] = Q * np.take(np.take(pj, sel), g) * rg
+                    Le[g] = sun.irradiance if sun.delta else sun.eval(wg)
+        w_cam = mis(p_e * cos_x / pnv) * m_rev
+        weight = 1.0 / (w_light + 1.0 + w_cam)
+        contrib *= Le
+        contrib *= (weight / pnv)[:, None]
         acc.camera(np.take(lane, sel), contrib, 1, np.take(depth, sel) + 1)
 
     # -- Sun lamps (lights.py) ------------------------------------------------------
@@ -617,27 +893,37 @@ class BidirTracer:
         from .lights import _choose
         return _choose(self.ctx.lights.nee_probs, u[:, 2])
 
-    def _sun_emission(self, u_dir, u_pos, w, p_w, y, p_y):
-        """Photons of the suns: (w, Q_j p_j(w), Le, y, p_y, p_d = P_j p_j(w), delta)."""
+    def _sun_emission(self, u_dir, u_light):
+        """Photons of the world and the suns: the light j from ``u_light``
+        (the split's Q_j), its direction from ``u_dir``:
+        (w, Q_j p_j(w), Le, p_d = P_j p_j(w), delta).  Each light's lanes are
+        sampled alone (the world's direction sampler no longer runs on the
+        suns' lanes); the plane point is the caller's, for all lanes at once."""
         ctx = self.ctx
-        which = self.split.choose(u_dir[:, 2])
-        Le = np.zeros((len(w), 3))
+        n = len(u_dir)
+        which = self.split.choose(u_light)
+        w = np.empty((n, 3))
+        p_w = np.zeros(n)
+        p_d = np.zeros(n)
+        Le = np.zeros((n, 3))
+        delta = np.zeros(n, bool)
         P0, Q0 = self._light_probs(0)
-        p_d = P0 * ctx.env_sampler.pdf(w)
-        delta = np.zeros(len(w), bool)
-        world = which == 0
-        Le[world] = ctx.env.eval(w[world])
-        p_w = Q0 * p_w
+        world = np.flatnonzero(which == 0)
+        if len(world):
+            ww, pw = self.directions.sample(np.take(u_dir, world, axis=0))
+            w[world] = ww
+            p_w[world] = Q0 * pw
+            p_d[world] = P0 * ctx.env_sampler.pdf(ww)
+            Le[world] = ctx.env.eval(ww)
         for k, sun in enumerate(ctx.suns):
-            m = np.nonzero(which == k + 1)[0]
+            m = np.flatnonzero(which == k + 1)
             if not len(m):
                 continue
             P, Q = self._light_probs(k + 1)
-            wk, pk = sun.sample(u_dir[m])
+            wk, pk = sun.sample(np.take(u_dir, m, axis=0))
             w[m], p_w[m], p_d[m], delta[m] = wk, Q * pk, P * pk, sun.delta
             Le[m] = sun.irradiance if sun.delta else sun.eval(wk)
-            y[m], p_y[m] = self.region.sample(wk, u_pos[m])
-        return w, p_w, Le, y, p_y, p_d, delta
+        return w, p_w, Le, p_d, delta
 
     def _escape_suns(self, acc, lane, wm, beta, depth, dvcm, dvc, x_prev):
         """s = 0 for the suns with a cone: each its own light in the weights."""
@@ -662,38 +948,6 @@ class BidirTracer:
             acc.camera(lane[inside], beta[inside] * sun.eval(wv) * weight[:, None], 0,
                        depth[inside] + 2)
 
-    def _nee_suns(self, acc, u, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim):
-        """s = 1 to the sun the NEE draw picked (the world's share is _nee's)."""
-        ctx = self.ctx
-        mis = self._mis
-        which = self._nee_choice(u)
-        for k, sun in enumerate(ctx.suns):
-            m = np.nonzero(which == k + 1)[0]
-            if not len(m):
-                continue
-            P, Q = self._light_probs(k + 1)
-            wl, pk = sun.sample(u[m])
-            f, p_dir, p_rev = _diffuse_terms(color[m], wo[m], wl, ng[m], ns[m])
-            live = np.nonzero(max3(f) > 0)[0]
-            if not len(live):
-                continue
-            mm = m[live]
-            wl, pk, f, p_dir, p_rev = wl[live], pk[live], f[live], p_dir[live], p_rev[live]
-            origin = ctx.accel.spawn(p[mm], ng[mm], wl)
-            vis = ~ctx.accel.occluded(origin, wl, np.full(len(mm), np.inf), prim[mm])
-            if not vis.any():
-                continue
-            sel = mm[vis]
-            wv, pn = wl[vis], P * pk[vis]
-            cos_x = np.abs(dot3(ng[sel], wv)) if self.cos_x_in_weights else 1.0
-            w_light = 0.0 if sun.delta else mis(p_dir[vis] / pn)
-            p_e = Q * pk[vis] * self.pdf_region.pdf(wv, p[sel])
-            w_cam = mis(p_e * cos_x / pn) * (self.vm_weight + dvcm[sel] + dvc[sel] * mis(p_rev[vis]))
-            weight = 1.0 / (w_light + 1.0 + w_cam)
-            Le = sun.irradiance if sun.delta else sun.eval(wv)
-            contrib = beta[sel] * f[vis] * Le * (weight / pn)[:, None]
-            acc.camera(lane[sel], contrib, 1, depth[sel] + 1)
-
     def _connect(self, acc, verts, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim,
                  max_vertices):
         """Connect each diffuse camera vertex to every stored vertex i of its
@@ -703,14 +957,17 @@ class BidirTracer:
         accel = ctx.accel
         mis = self._mis
         V = verts.slot.shape[1]
-        slots = np.arange(1, V + 1)
-        slot = np.take(verts.slot, lane, axis=0)
-        pair = (slot >= 0) & (depth[:, None] + slots[None, :] <= max_vertices)
-        c, j = np.nonzero(pair)                     # camera vertex, light slot (i - 1)
+        # light vertices i = 1 .. max_vertices - depth (one depth per bounce):
+        # the first columns of the slot table, gathered for the lane's rows
+        cols = min(V, max_vertices - int(depth[0]))
+        if cols <= 0:
+            return
+        slot = np.take(verts.slot[:, :cols], lane, axis=0)
+        c, j = np.nonzero(slot >= 0)                # camera vertex, light slot (i - 1)
         if not len(c):
             return
         L = np.take(lane, c)
-        flat = np.take(slot.reshape(-1), c * V + j)    # the light vertex's row
+        flat = np.take(slot.reshape(-1), c * cols + j)    # the light vertex's row
         g = verts.rows
         xl, ngl, nsl, wol = g("p", flat), g("ng", flat), g("ns", flat), g("wo", flat)
         t = lambda a, i=c: np.take(a, i, axis=0)     # noqa: E731
@@ -731,8 +988,8 @@ class BidirTracer:
         # Visibility between the two vertices, each end moved off its surface.
         s_ = lambda a: np.take(a, sel, axis=0)       # noqa: E731
         dn, ngc, ngl = s_(dirn), s_(ngc), s_(ngl)
-        a = accel.spawn(s_(xc), ngc, dn)
-        b = accel.spawn(s_(xl), ngl, s_(ndirn))
+        a = _spawn(accel, s_(xc), ngc, dn)
+        b = _spawn(accel, s_(xl), ngl, s_(ndirn))
         ab = b - a
         tmax = np.sqrt(dot3(ab, ab)) * (1.0 - 1e-5)
         vis = np.nonzero(~accel.occluded(a, dn, tmax, np.take(prim, np.take(c, sel))))[0]
