@@ -243,6 +243,29 @@ class Accel:
             blocked[b] = prim >= 0
         return blocked
 
+    def occluded3_tmax(self, o: np.ndarray, d: np.ndarray, tmax: np.ndarray, skip) -> np.ndarray:
+        """``occluded`` (anything closer than ``tmax``) for lanes: o (3, n)
+        float64, d (3, n) float32, ``skip`` the triangle each ray leaves.  An
+        occlusion query up to ``tmax`` first; only the rays it reports blocked
+        are traced again, to their closest hit past the skipped triangle."""
+        n = d.shape[1]
+        if self._scene is None or n == 0:
+            return np.zeros(n, bool)
+        if type(self).intersect is not _PLAIN_INTERSECT:      # replaced (a test's probe): use it
+            return self.occluded(np.ascontiguousarray(o.T), d.T.astype(np.float64), tmax, skip)
+        o32 = _aos32(o)
+        d32 = _aos32(d)
+        t0 = time.perf_counter()
+        blocked = self._scene.run(o32, d32, dists=np.minimum(tmax, 1e37).astype(np.float32),
+                                  query="OCCLUDED") != -1
+        self._account(time.perf_counter() - t0, n)
+        b = np.nonzero(blocked)[0]
+        if len(b) and skip is not None:
+            h = self.intersect(np.ascontiguousarray(o.take(b, axis=1).T),
+                               d32.take(b, axis=0).astype(np.float64), skip.take(b))
+            blocked[b] = h.hit & (h.t < tmax.take(b))
+        return blocked
+
     def surface3(self, prim: np.ndarray, u: np.ndarray, v: np.ndarray):
         """Hit records as lanes: position (3, n) float64, unit geometric and
         shading normals (3, n) float32, material id (n,)."""

@@ -478,3 +478,68 @@ def sample3(bounds, color, ior, alpha, wo, ng, ns, u):
     valid &= np.isfinite(weight).all(axis=0)
     valid[b0:b2] &= pdf[b0:b2] > 0
     return wi, weight, pdf, valid
+
+
+# -- (3, n) float32 lanes in IMPORTANCE mode (the light paths of LIGHT) ------------
+# ``sample`` and ``diffuse_eval`` / ``glossy_terms`` in IMPORTANCE mode, on
+# lanes sorted by kind as above: the radiance kernels' directions and pdfs,
+# the flux weights with the adjoint factor for shading normals, and no
+# 1/eta^2 at refraction (Veach 1997, sec. 5.2-5.3).
+
+_GRAZE32 = F32(1e-12)
+
+
+def adjoint3(wo, wi, ng, ns):
+    """``adjoint_factor`` for (3, n) lanes: |wo.ns| |wi.ng| / (|wo.ng| |wi.ns|),
+    0 where the denominator is below 1e-12."""
+    num = np.abs(dot3(wo, ns))
+    num *= np.abs(dot3(wi, ng))
+    den = np.abs(dot3(wo, ng))
+    den *= np.abs(dot3(wi, ns))
+    ok = den > _GRAZE32
+    return np.where(ok, num / np.where(ok, den, _ONE), _ZERO)
+
+
+def sample3_importance(bounds, color, ior, alpha, wo, ng, ns, u):
+    """``sample`` (IMPORTANCE) for (3, n) lanes sorted by kind (``sample3``'s
+    arguments and results): the directions and pdfs of ``sample3``; the
+    weights carry the adjoint factor, DIFFUSE lanes whose wo lies below the
+    shading hemisphere carry nothing, and refraction does not scale flux."""
+    b0, b1, b2, b3, b4 = bounds
+    wi, weight, pdf, valid = sample3(bounds, color, ior, alpha, wo, ng, ns, u)
+    if b4 > b3:
+        weight[:, b3:b4] = color[:, b3:b4]            # flux is not scaled by 1/eta^2
+    adj = adjoint3(wo, wi, ng, ns)
+    if b1 > b0:
+        s = slice(b0, b1)
+        _, nsf = facing3(wo[:, s], ng[:, s], ns[:, s])
+        adj[s][dot3(wo[:, s], nsf) <= 0] = 0          # light from below the shading side
+    weight *= adj
+    return wi, weight, pdf, valid
+
+
+def connect3(color, alpha, wo, wi, ng, ns, n_diffuse):
+    """f |cos| (3, m) in IMPORTANCE mode for a fixed pair (wo towards the
+    light, wi towards the camera) at the non-delta lanes: DIFFUSE on
+    [0, n_diffuse) (``diffuse_eval``), GLOSSY on the rest (``glossy_terms``'
+    f with the adjoint factor); no pdfs (LIGHT's camera connections have no
+    MIS weight)."""
+    m = wo.shape[1]
+    ngf, nsf = facing3(wo, ng, ns)
+    f = np.empty((3, m), F32)
+    if n_diffuse:
+        s = slice(0, n_diffuse)
+        w, v = wo[:, s], wi[:, s]
+        den = np.abs(dot3(w, ng[:, s]))
+        c = np.abs(dot3(w, ns[:, s]))
+        c *= np.abs(dot3(v, ng[:, s]))
+        ok = (den > _GRAZE32) & (dot3(w, nsf[:, s]) > 0) & (dot3(v, ngf[:, s]) > 0)
+        c = np.where(ok, c / np.where(ok, den, _ONE), _ZERO)
+        c *= _INV_PI32
+        np.multiply(color[:, s], c, out=f[:, s])
+    if n_diffuse < m:
+        s = slice(n_diffuse, m)
+        fc, _ = _glossy3(alpha[s], wo[:, s], wi[:, s], ngf[:, s], nsf[:, s])
+        fc *= adjoint3(wo[:, s], wi[:, s], ng[:, s], ns[:, s])
+        np.multiply(color[:, s], fc, out=f[:, s])
+    return f

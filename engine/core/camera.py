@@ -132,6 +132,65 @@ class Camera:
         to_cam = -v / safe[:, None]
         return iy * self.width + ix, ok, cos_theta, dist, to_cam
 
+    def project3(self, p: np.ndarray):
+        """``project`` for lanes: p (3, n) float64.  Returns (pixel index,
+        inside mask, cos_theta (float64), distance (float64), unit direction
+        p -> camera (3, n) float32); the same pixels as ``project``."""
+        if self.orthographic:
+            pix, ok, cos_t, dist, to_cam = self._project_ortho(np.ascontiguousarray(p.T))
+            return pix, ok, cos_t, dist, np.ascontiguousarray(to_cam.T, np.float32)
+        o = self.origin
+        R = self.R
+        vx, vy, vz = p[0] - o[0], p[1] - o[1], p[2] - o[2]
+        dist = vx * vx
+        dist += vy * vy
+        dist += vz * vz
+        np.sqrt(dist, out=dist)
+        # camera space: pc = R^T v
+        x = R[0, 0] * vx + R[1, 0] * vy
+        x += R[2, 0] * vz
+        y = R[0, 1] * vx + R[1, 1] * vy
+        y += R[2, 1] * vz
+        z = R[0, 2] * vx + R[1, 2] * vy
+        z += R[2, 2] * vz
+        np.negative(z, out=z)                 # depth along the forward axis
+        ok = z > 1e-9 * np.maximum(dist, 1e-30)
+        zs = np.where(ok, z, 1.0)
+        x /= zs
+        y /= zs
+        A, b = self._A, self._b
+        fx = A[0, 0] * x + A[0, 1] * y
+        fx += b[0] + 1.0
+        fx *= 0.5 * self.width
+        fy = A[1, 0] * x + A[1, 1] * y
+        fy += b[1] + 1.0
+        fy *= 0.5 * self.height
+        ok &= (fx >= 0) & (fx < self.width) & (fy >= 0) & (fy < self.height)
+        ix = np.clip(fx, 0, self.width - 1).astype(np.int64)
+        iy = np.clip(fy, 0, self.height - 1).astype(np.int64)
+        safe = np.maximum(dist, 1e-30)
+        cos_theta = np.where(ok, z / safe, 0.0)
+        inv = -1.0 / safe
+        to_cam = np.empty((3, len(dist)), np.float32)
+        np.multiply(vx, inv, out=to_cam[0], casting="unsafe")
+        np.multiply(vy, inv, out=to_cam[1], casting="unsafe")
+        np.multiply(vz, inv, out=to_cam[2], casting="unsafe")
+        iy *= self.width
+        iy += ix
+        return iy, ok, cos_theta, dist, to_cam
+
+    def connection_tmax3(self, origin: np.ndarray, dist: np.ndarray) -> np.ndarray:
+        """``connection_tmax`` for lanes: origin (3, n) float64."""
+        if self.orthographic:
+            return np.maximum(dist, 0.0) * (1.0 - 1e-6)
+        o = self.origin
+        d = (origin[0] - o[0]) ** 2
+        d += (origin[1] - o[1]) ** 2
+        d += (origin[2] - o[2]) ** 2
+        np.sqrt(d, out=d)
+        d *= 1.0 - 1e-6
+        return d
+
     def _project_ortho(self, p: np.ndarray):
         pc = (p - self.origin) @ self.R                 # camera space
         ndc = pc[:, :2] @ self._A.T + pc[:, 2:3] * self.P[:2, 2] + self.P[:2, 3]

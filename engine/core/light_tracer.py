@@ -25,8 +25,9 @@ import numpy as np
 
 from . import bsdf, plane
 from . import sampler as smp
-from .texture import surface_color
-from .path_tracer import RR_START
+from .texture import surface_color, surface_color3
+from .path_tracer import RR_START, _sort_by_kind, _tables
+from .environment import lanes_env, lanes_sampler
 from .lights import EmissionSplit
 from .scene_data import NON_DELTA
 
@@ -36,6 +37,8 @@ LOW_SHARE_MIN_PATHS = 4096     # ... out of at least this many
 VIEW_PROBE = 64     # at most VIEW_PROBE^2 pixel-centre rays find what the light tracer covers
 MAX_BOXES = 32      # BOXES tests every photon's line against each box: keep K small
 EMISSION_LAYOUT = "4D"   # "4D": point and direction from one Sobol draw; "PAIRS": padded pairs
+F32 = np.float32
+FLUX32_MAX = 1e30    # float32 flux lanes below this emitted flux (room for the BSDF weights)
 
 
 def cluster_boxes(boxes: np.ndarray, k: int) -> np.ndarray:
@@ -198,30 +201,44 @@ class LightTracer:
         """Trace ``n`` light paths; ``rng`` is a ``sampler.Stream`` over the
         photons (lane 0, index = photon number in the render) or a Generator.
 
-        Lean lanes (issue 11): every live path has made the same number of
-        bounces, so the depth is one Python int (no per-lane depth array,
-        roulette and the bounce limit are scalar decisions); dead lanes are
-        compacted with ``take`` once per bounce; camera connections evaluate
-        only f (``connection_f``: no pdfs, LIGHT has no MIS); splats are
-        binned once at the end, in one ``bincount`` over (pixel, channel)."""
+        Lean lanes (issue 11), as the camera loop (path_tracer.py): the loop
+        state is stored one row per component, (3, n) float32 for directions,
+        normals, colours and the flux, float64 for positions only; after each
+        intersection the hit lanes are sorted by material kind
+        (``bsdf.KIND_ORDER``), so the non-delta vertices that connect to the
+        camera are a prefix and the BSDF kernels run on slices.  Every live
+        path has made the same number of bounces, so the depth is one Python
+        int; camera connections evaluate only f (``bsdf.connect3``: LIGHT has
+        no MIS); splats are binned once at the end, one ``bincount`` per
+        channel.  A test's replacement of ``bsdf_eval`` / ``bsdf_sample``
+        (the (n, 3) interface of ``connection_f`` / ``bsdf.sample``) is
+        called through a converting view."""
         ctx = self.ctx
         rng = smp.as_stream(rng, n)
         accel, cam = ctx.accel, ctx.camera
         npix = cam.num_pixels
         max_vertices = ctx.settings.max_bounces + 1
-        non_delta = self._non_delta
+        T = _tables(ctx)
         splat_pix, splat_val = [], []                # splats of all bounces, binned at the end
 
         # 1.-2. Emission: direction, then a point on the plane region.
-        w, p_w, Le, y, p_y = self._emit(rng, n)
-        ok = (p_w > 0) & (p_y > 0) & (max3(Le) > 0)
+        w3, p_w, Le, y, p_y = self._emit(rng, n)
+        scale = p_w.astype(np.float64)
+        scale *= p_y
+        ok = (scale > 0) & (Le.max(axis=0) > 0)
+        np.divide(1.0, scale, out=scale, where=ok)
         lane = np.nonzero(ok)[0]                     # emitted path index
-        # Loop state, one entry per live light path.
-        o = np.take(y, lane, axis=0)                 # ray origin
-        d = np.negative(np.take(w, lane, axis=0))    # ray direction (photon travels along -w)
-        beta = np.take(Le, lane, axis=0)
-        beta /= (np.take(p_w, lane) * np.take(p_y, lane))[:, None]   # flux carried
-        beta_ref = max3(beta)                        # emitted flux, for roulette
+        # Loop state, one column per live light path.
+        beta = Le.take(lane, axis=1).astype(np.float64)
+        beta *= scale.take(lane)                      # flux carried
+        # float32 lanes unless the flux is beyond their range
+        dt = F32 if not len(lane) or float(beta.max()) < FLUX32_MAX else np.float64
+        beta = beta.astype(dt)
+        tiny = np.finfo(dt).tiny
+        o = y.take(lane, axis=1)                     # ray origin (3, m) float64
+        d = np.negative(w3.take(lane, axis=1))       # ray direction (photon travels along -w)
+        beta_ref = beta.max(axis=0)                  # emitted flux, for roulette
+        np.maximum(beta_ref, tiny, out=beta_ref)
         depth = 0                                    # surface vertices so far (all lanes)
         prim = None                                  # triangle each ray leaves (None: the plane)
         reached = np.zeros(n, bool)
@@ -230,148 +247,179 @@ class LightTracer:
 
         while len(lane):
             ctx.check_cancel()
-            h = accel.intersect(o, d, prim)
-            idx = np.nonzero(h.hit)[0]
+            hp, hu, hv = accel.intersect3(o, d, prim)
+            hit = hp >= 0
+            idx, bounds = _sort_by_kind(hit, hp, T)
             if depth == 0:
                 hit_scene = len(idx)
             if not len(idx):
                 break
             depth += 1
-            if len(idx) < len(lane):
-                lane, d = np.take(lane, idx), np.take(d, idx, axis=0)
-                beta, beta_ref = np.take(beta, idx, axis=0), np.take(beta_ref, idx)
-            p, ng, ns, mid = accel.surface(h, idx)
-            prim = np.take(h.prim, idx)
-            kind = np.take(ctx.mat_kind, mid)
-            color = hit_colors(ctx, mid, h, idx)
-            alpha = np.take(ctx.mat_alpha, mid)
+            lane = lane.take(idx)
+            d = d.take(idx, axis=1)
+            beta = beta.take(idx, axis=1)
+            beta_ref = beta_ref.take(idx)
+            prim = hp.take(idx)
+            hu = hu.take(idx)
+            hv = hv.take(idx)
+            p, ng, ns, mid = accel.surface3(prim, hu, hv)
+            color = surface_color3(ctx, mid, lambda rows: accel.uv3(prim.take(rows), hu.take(rows),
+                                                                     hv.take(rows)))
             wo = np.negative(d, out=d)               # towards the light (d is not used again)
+            b0, b1, b2, b3, b4 = bounds
+            alpha = T.alpha.take(mid) if b2 > b1 else None
 
-            # 3. Connect non-delta (diffuse, glossy) vertices to the camera:
-            # project first, so the BSDF is evaluated only where the point is
-            # in the image and in front of the camera.
-            m = np.nonzero(np.take(non_delta, mid))[0]
-            if len(m):
-                pm = p if len(m) == len(lane) else np.take(p, m, axis=0)
-                pix, inside, cos_c, dist, wc = cam.project(pm)
+            # 3. Connect the non-delta (diffuse, glossy) vertices, the prefix
+            # [0, b2), to the camera: project first, so the BSDF is evaluated
+            # only where the point is in the image and in front of the camera.
+            if b2 > 0:
+                pm = p[:, :b2] if b2 < len(lane) else p
+                pix, inside, cos_c, dist, wc = cam.project3(pm)
                 front = np.nonzero(inside & (cos_c > 0))[0]
-                mf = np.take(m, front)
-                t = lambda a: np.take(a, mf, axis=0)          # noqa: E731
-                wcf = np.take(wc, front, axis=0)
-                f, _, _ = self.bsdf_eval(t(kind), t(color), t(alpha), t(wo), wcf, t(ng), t(ns),
-                                         bsdf.IMPORTANCE)
-                live = np.nonzero(max3(f) > 0)[0]
-                if len(live):
-                    mm = np.take(mf, live)
-                    wcl = np.take(wcf, live, axis=0)
-                    lv = np.take(front, live)                    # into the projected arrays
-                    origin = accel.spawn(np.take(pm, lv, axis=0), np.take(ng, mm, axis=0), wcl)
-                    tmax = cam.connection_tmax(origin, np.take(dist, lv))
-                    vis = np.nonzero(~accel.occluded(origin, wcl, tmax, np.take(prim, mm)))[0]
-                    if len(vis):
-                        fl = np.take(live, vis)                  # into f
-                        lv = np.take(lv, vis)
-                        sel = np.take(mm, vis)
-                        scale = cam.importance(np.take(dist, lv), np.take(cos_c, lv))
-                        contrib = np.take(beta, sel, axis=0)
-                        contrib *= np.take(f, fl, axis=0)
-                        contrib *= scale[:, None]
-                        spix = np.take(pix, lv)
-                        fin = finite_rows(contrib)
-                        if not fin.all():                 # dropped, counted (film.py)
-                            nonfinite += int((~fin).sum())
-                            sel, spix, contrib = sel[fin], spix[fin], contrib[fin]
-                        splat_pix.append(spix)
-                        splat_val.append(contrib)
-                        reached[np.take(lane, sel)] = True
+                if len(front):
+                    nd = int(np.searchsorted(front, b1))         # DIFFUSE lanes of front
+                    t = lambda a: a.take(front, axis=1)          # noqa: E731
+                    wcf = t(wc)
+                    f = self._connect(mid.take(front), t(color),
+                                      alpha.take(front) if alpha is not None else None,
+                                      t(wo), wcf, t(ng), t(ns), nd)
+                    live = np.nonzero(f.max(axis=0) > 0)[0]
+                    if len(live):
+                        mm = front.take(live)                    # into the lanes
+                        wcl = wcf.take(live, axis=1)
+                        origin = accel.spawn3(p.take(mm, axis=1), ng.take(mm, axis=1), wcl)
+                        dm = dist.take(mm)
+                        tmax = cam.connection_tmax3(origin, dm)
+                        vis = np.nonzero(~accel.occluded3_tmax(origin, wcl, tmax,
+                                                               prim.take(mm)))[0]
+                        if len(vis):
+                            fl = live.take(vis)                  # into f
+                            sel = mm.take(vis)                   # into the lanes
+                            # float64: the camera factor is unbounded near the lens
+                            contrib = beta.take(sel, axis=1).astype(np.float64)
+                            contrib *= f.take(fl, axis=1)
+                            contrib *= cam.importance(dist.take(sel), cos_c.take(sel))
+                            spix = pix.take(sel)
+                            c = contrib[0] + contrib[1]
+                            c += contrib[2]
+                            fin = np.isfinite(c)
+                            if not fin.all():                 # dropped, counted (film.py)
+                                nonfinite += int(len(fin) - np.count_nonzero(fin))
+                                keep = np.nonzero(fin)[0]
+                                sel, spix = sel.take(keep), spix.take(keep)
+                                contrib = contrib.take(keep, axis=1)
+                            splat_pix.append(spix)
+                            splat_val.append(contrib)
+                            reached[lane.take(sel)] = True
 
-            # 4. Continue the light path (adjoint BSDF sampling).
+            # 4. Continue the light path (adjoint BSDF sampling: direction
+            # pair, lobe choice, roulette; only the columns this vertex uses).
             if depth >= max_vertices:
                 break
-            u = rng.draw(smp.bsdf_dims(depth), 4, lane)
-            wi, weight, _, _, valid = self.bsdf_sample(kind, color, ctx.mat_ior[mid], wo, ng, ns, u,
-                                                      bsdf.IMPORTANCE, alpha=alpha)
+            cols = 4 if depth >= RR_START else (3 if b4 > b3 else 2)
+            u = rng.draw32(smp.bsdf_dims(depth), cols, lane)
+            wi, weight, valid = self._sample(bounds, mid, color, alpha, wo, ng, ns, u)
             beta *= weight
             # 5. Russian roulette relative to the emitted flux.
-            rel = max3(beta)
-            rel /= np.maximum(beta_ref, 1e-300)
+            rel = beta.max(axis=0)
             survive = valid & (rel > 0)
             if depth >= RR_START:
+                rel /= beta_ref
                 q = np.minimum(rel, 0.95)
-                survive &= u[:, 3] < q
-                beta /= np.where(q > 0, q, 1.0)[:, None]
+                survive &= u[3] < q
+                beta /= np.where(q > 0, q, 1.0).astype(dt)
             sel = np.nonzero(survive)[0]
             if len(sel) < len(lane):
-                lane, beta, beta_ref = np.take(lane, sel), np.take(beta, sel, axis=0), np.take(beta_ref, sel)
-                d = np.take(wi, sel, axis=0)
-                o = accel.spawn(np.take(p, sel, axis=0), np.take(ng, sel, axis=0), d)
-                prim = np.take(prim, sel)
+                lane, beta, beta_ref = lane.take(sel), beta.take(sel, axis=1), beta_ref.take(sel)
+                d = wi.take(sel, axis=1)
+                p, ng = p.take(sel, axis=1), ng.take(sel, axis=1)
+                prim = prim.take(sel)
             else:
                 d = wi
-                o = accel.spawn(p, ng, d)
+            o = accel.spawn3(p, ng, d)
 
         image = np.zeros((npix, 3))
         splats, splat_sum, splat_max = 0, 0.0, 0.0
         if splat_pix:
-            px, val = np.concatenate(splat_pix), np.concatenate(splat_val)
-            image = bin_rgb(px, val, npix)
-            lum = val @ LUMA
+            px = np.concatenate(splat_pix)
+            val = np.concatenate(splat_val, axis=1)
+            for ch in range(3):
+                image[:, ch] = np.bincount(px, weights=val[ch], minlength=npix)
+            lum = LUMA @ val
             splats, splat_sum, splat_max = len(lum), float(lum.sum()), float(lum.max(initial=0.0))
         return LightBatch(image=image, paths=n, hit_scene=hit_scene,
                           reached_camera=int(reached.sum()), splats=splats,
                           splat_sum=splat_sum, splat_max=splat_max, nonfinite=nonfinite)
 
+    # The BSDF of the light paths on lanes: the lane kernels, or a test's
+    # replacement of the (n, 3) hooks through a converting view.
+    def _connect(self, mid, color, alpha, wo, wi, ng, ns, nd):
+        if self.bsdf_eval is connection_f:
+            return bsdf.connect3(color, alpha, wo, wi, ng, ns, nd)
+        a = [np.ascontiguousarray(x.T, np.float64) for x in (color, wo, wi, ng, ns)]
+        f, _, _ = self.bsdf_eval(np.take(self.ctx.mat_kind, mid), a[0],
+                                 np.take(self.ctx.mat_alpha, mid), *a[1:], bsdf.IMPORTANCE)
+        return np.ascontiguousarray(f.T)
+
+    def _sample(self, bounds, mid, color, alpha, wo, ng, ns, u):
+        T = _tables(self.ctx)
+        if self.bsdf_sample is bsdf.sample:
+            ior = T.ior.take(mid) if bounds[4] > bounds[3] else None
+            wi, weight, _, valid = bsdf.sample3_importance(bounds, color, ior, alpha, wo, ng, ns, u)
+            return wi, weight, valid
+        ctx = self.ctx
+        u4 = np.zeros((u.shape[1], 4))
+        u4[:, :u.shape[0]] = u.T
+        a = [np.ascontiguousarray(x.T, np.float64) for x in (color, wo, ng, ns)]
+        wi, weight, _, _, valid = self.bsdf_sample(np.take(ctx.mat_kind, mid), a[0],
+                                                   np.take(ctx.mat_ior, mid), *a[1:], u4,
+                                                   bsdf.IMPORTANCE,
+                                                   alpha=np.take(ctx.mat_alpha, mid))
+        return np.ascontiguousarray(wi.T, F32), np.ascontiguousarray(weight.T), valid
+
     def _emit(self, rng, n):
-        """(w, p_w, Le, y, p_y) of ``n`` photons: one 4D draw per photon, so
-        the photons of a pass (and of all passes so far) are stratified
-        jointly over the plane point and the direction (sampler.py): columns
-        0-1 are the plane point, with the BOXES box / HULL face chosen by
-        column 0 and what is left of it reused in the face
-        (plane._FaceRegion); columns 2-3 the direction.  Sun lamps: the
-        split picks each photon's light first (``EMISSION_LIGHT``), so the
-        world's direction sampler runs on the world's photons only and the
-        region is sampled once, for every photon, in its own direction
-        (p_w includes the split's probability).  A delta sun: p_w = P_sun
-        and Le its irradiance."""
+        """(w (3, n) float32, p_w (n,), Le (3, n), y (3, n) float64, p_y (n,))
+        of ``n`` photons: one 4D draw per photon, so the photons of a pass
+        (and of all passes so far) are stratified jointly over the plane
+        point and the direction (sampler.py): rows 0-1 are the plane point,
+        with the BOXES box / HULL face chosen by row 0 and what is left of
+        it reused in the face (plane._FaceRegion); rows 2-3 the direction.
+        Sun lamps: the split picks each photon's light first
+        (``EMISSION_LIGHT``), so the world's direction sampler runs on the
+        world's photons only and the region is sampled once, for every
+        photon, in its own direction (p_w includes the split's
+        probability).  A delta sun: p_w = P_sun and Le its irradiance.
+        The world's directions and radiance come from the lane kernels
+        (``TableSampler.sample3`` and ``Environment.eval_ut3`` from the
+        sampled (u, t)); the region samples in float64."""
         rows = np.arange(n)
         if self.emission == "4D":
-            u = rng.draw(smp.EMISSION, 4, rows)
-            u_pos, u_dir = u[:, 0:2], u[:, 2:4]
+            u = rng.draw32(smp.EMISSION, 4, rows)
+            u_pos, u_dir = u[0:2], u[2:4]
         else:                                      # two padded pairs
-            u_dir = rng.draw(smp.EMISSION, 2, rows)
-            u_pos = rng.draw(smp.EMISSION + 4, 2, rows)
+            u_dir = rng.draw32(smp.EMISSION, 2, rows)
+            u_pos = rng.draw32(smp.EMISSION + 4, 2, rows)
         if self.split is None:
-            w, p_w = self.directions.sample(u_dir)
-            Le = self.ctx.env.eval(w)
+            w3, p_w, Le = self._world_directions(u_dir)
+            w = w3.T.astype(np.float64)
         else:
-            w, p_w, Le = self._sun_directions(rng, rows, u_dir)
-        y, p_y = self.region.sample(w, u_pos)
-        return w, p_w, Le, y, p_y
+            w, p_w, Le = self._sun_directions(rng, rows, u_dir.T.astype(np.float64))
+            w3 = np.ascontiguousarray(w.T, F32)
+            Le = np.ascontiguousarray(Le.T)
+        y, p_y = self.region.sample(w, u_pos.T.astype(np.float64))
+        return w3, p_w, Le, np.ascontiguousarray(y.T), p_y
 
-    def _sun_directions(self, rng, rows, u_dir):
-        """Directions of the photons the split gives to the world (its
-        direction sampler) and to each sun (a direction in its cone, or its
-        one direction): (w, p_w = P_light p_light(w), Le)."""
-        ctx = self.ctx
-        n = len(rows)
-        which = self.split.choose(rng.draw(smp.EMISSION_LIGHT, 1, rows)[:, 0])
-        w = np.zeros((n, 3))
-        p_w = np.zeros(n)
-        Le = np.zeros((n, 3))
-        world = np.nonzero(which == 0)[0]
-        if len(world):
-            ww, pw = self.directions.sample(np.take(u_dir, world, axis=0))
-            w[world], p_w[world], Le[world] = ww, pw, ctx.env.eval(ww)
-        for k, sun in enumerate(ctx.suns):
-            m = np.nonzero(which == k + 1)[0]
-            if not len(m):
-                continue
-            wk, pk = sun.sample(np.take(u_dir, m, axis=0))
-            w[m], p_w[m] = wk, pk
-            Le[m] = sun.irradiance if sun.delta else sun.eval(wk)
-        if self.split_in_pdf:
-            p_w *= self.split.probs[which]
-        return w, p_w, Le
+    def _world_directions(self, u_dir):
+        """(w (3, n) float32, p_w, Le (3, n)) of the world's photons from the
+        (2, n) uniforms ``u_dir``."""
+        env = self.ctx.env
+        w3, p_w, uu, tt = lanes_sampler(self.directions).sample3(u_dir[0], u_dir[1])
+        lenv = lanes_env(env)
+        if uu is not None and lenv.lanes_ut:
+            Le = lenv.eval_ut3(uu, tt)
+        else:
+            Le = lenv.eval3(w3)
+        return w3, p_w, Le
 
     # -- statistics ----------------------------------------------------------
     def record(self, b: LightBatch):
