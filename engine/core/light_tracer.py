@@ -421,6 +421,31 @@ class LightTracer:
             Le = lenv.eval3(w3)
         return w3, p_w, Le
 
+    def _sun_directions(self, rng, rows, u_dir):
+        """Directions of the photons the split gives to the world (its
+        direction sampler) and to each sun (a direction in its cone, or its
+        one direction): (w, p_w = P_light p_light(w), Le)."""
+        ctx = self.ctx
+        n = len(rows)
+        which = self.split.choose(rng.draw(smp.EMISSION_LIGHT, 1, rows)[:, 0])
+        w = np.zeros((n, 3))
+        p_w = np.zeros(n)
+        Le = np.zeros((n, 3))
+        world = np.nonzero(which == 0)[0]
+        if len(world):
+            ww, pw = self.directions.sample(np.take(u_dir, world, axis=0))
+            w[world], p_w[world], Le[world] = ww, pw, ctx.env.eval(ww)
+        for k, sun in enumerate(ctx.suns):
+            m = np.nonzero(which == k + 1)[0]
+            if not len(m):
+                continue
+            wk, pk = sun.sample(np.take(u_dir, m, axis=0))
+            w[m], p_w[m] = wk, pk
+            Le[m] = sun.irradiance if sun.delta else sun.eval(wk)
+        if self.split_in_pdf:
+            p_w *= self.split.probs[which]
+        return w, p_w, Le
+
     # -- statistics ----------------------------------------------------------
     def record(self, b: LightBatch):
         t = self._totals
