@@ -375,30 +375,40 @@ class _FaceRegion(_Region):
         """(n,) ``c(y)``: how many boxes the line through ``y`` along ``w``
         crosses (closed boxes widened by ``hit_tol``).  A slab test written
         as its separating axes (see ``__init__``): no division, so lines
-        parallel to a face need no special case.  The three axes' tests of
-        a box are ANDed as column blocks and the boxes counted with a
-        float32 product (no per-row reductions)."""
+        parallel to a face need no special case.  Lean (issue 11): computed
+        on (3, n) rows, so every term is a (3K, m) matrix product and a
+        per-line value broadcasts along contiguous rows; the three axes'
+        tests of a box are ANDed as row blocks and the boxes summed along
+        the outer axis (no per-row reductions)."""
         w, y = self._args(w, y)
         n, K = w.shape[0], len(self.boxes)
-        d = y - self.center
-        d -= ((w * d) @ _ONES3)[:, None] * w              # foot on the centre plane
-        P = np.cross(d, w)                                # (y - center) x w
-        aw = np.abs(w)
+        wt = np.ascontiguousarray(w.T)
+        d = np.subtract(y.T, self.center[:, None])
+        s = wt[0] * d[0]
+        s += wt[1] * d[1]
+        s += wt[2] * d[2]
+        d -= wt * s                                       # foot on the centre plane
+        P = np.empty((3, n))                              # (y - center) x w
+        for i in range(3):
+            j, k = (i + 1) % 3, (i + 2) % 3
+            np.multiply(d[j], wt[k], out=P[i])
+            P[i] -= d[k] * wt[j]
+        aw = np.abs(wt)
+        sat_c, sat_h = self._sat_c.T, self._sat_h.T       # (3K, 3)
         out = np.empty(n, np.int64)
         step = max(1, _CHUNK_ELEMS // (3 * K))
-        ones = np.ones(K, np.float32)
-        for s in range(0, n, step):
-            sl = slice(s, s + step)
-            m = len(P[sl])
-            G = w[sl] @ self._sat_c                       # (m, 3K): (c x w)_i per box
-            B = aw[sl] @ self._sat_h                      # |w_k| h_j + |w_j| h_k
-            G3 = G.reshape(m, 3, K)
-            G3 -= P[sl][:, :, None]
+        for s0 in range(0, n, step):
+            sl = slice(s0, s0 + step)
+            G = sat_c @ wt[:, sl]                         # (3K, m): (c x w)_i per box
+            B = sat_h @ aw[:, sl]                         # |w_k| h_j + |w_j| h_k
+            m = G.shape[1]
+            G3 = G.reshape(3, K, m)
+            G3 -= P[:, None, sl]
             np.abs(G, out=G)
             le = G <= B
-            inside = le[:, :K] & le[:, K:2 * K]
-            inside &= le[:, 2 * K:]
-            out[sl] = inside.astype(np.float32) @ ones
+            inside = le[:K] & le[K:2 * K]
+            inside &= le[2 * K:]
+            out[sl] = np.count_nonzero(inside, axis=0) if K > 1 else inside[0]
         return out
 
     def sample(self, w, u):
