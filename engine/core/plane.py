@@ -278,6 +278,8 @@ class _FaceRegion(_Region):
         self._sat_h = H.reshape(3, 3 * K)
         # (3, K): column k is F_1 + .. + F_k, so |w| @ it is A_1(w) + .. + A_k(w)
         self._cum_face_t = np.ascontiguousarray(np.cumsum(self.face_areas, axis=0).T)
+        self._lo_rows = np.ascontiguousarray(self.boxes[:, 0, :].T)     # (3, K)
+        self._hi_rows = np.ascontiguousarray(self.boxes[:, 1, :].T)
 
     def area(self, w):
         """``sum_k A_k(w) = sum_i |w_i| sum_k F_ki``."""
@@ -301,56 +303,57 @@ class _FaceRegion(_Region):
         axis are an order of magnitude slower); the face choice among three
         is two comparisons."""
         n, K = w.shape[0], len(self.boxes)
-        u0 = u[:, 0]
-        aw = np.abs(w)
+        wt = np.ascontiguousarray(w.T)                   # (3, n) rows (no copy for w = rows.T)
+        u0 = np.ascontiguousarray(u[:, 0])
         if K == 1:
             k = None
-            lo = np.broadcast_to(self.boxes[0, 0], (n, 3))
-            hi = np.broadcast_to(self.boxes[0, 1], (n, 3))
+            lo = np.broadcast_to(self.boxes[0, 0][:, None], (3, n))
+            hi = np.broadcast_to(self.boxes[0, 1][:, None], (3, n))
         else:
+            aw = np.abs(wt)
+            cum_rows = self._cum_face_t.T                 # (K, 3)
             k = np.empty(n, np.intp)
             u0 = np.empty(n)
             step = max(1, _CHUNK_ELEMS // K)
-            ones = np.ones(K - 1, np.float32)
             for s in range(0, n, step):
                 sl = slice(s, s + step)
-                cum = aw[sl] @ self._cum_face_t            # (m, K) A_1 + .. + A_k
-                target = u[sl, 0] * cum[:, -1]
-                below_t = cum[:, :-1] <= target[:, None]
-                ks = (below_t.astype(np.float32) @ ones).astype(np.intp)
-                m = len(ks)
-                flat = np.arange(m) * K + ks
+                cum = cum_rows @ aw[:, sl]                # (K, m) A_1 + .. + A_k
+                m = cum.shape[1]
+                target = u[sl, 0] * cum[-1]
+                ks = np.count_nonzero(cum[:-1] <= target, axis=0)
+                flat = ks * m + np.arange(m)
                 top = np.take(cum, flat)
-                below = np.where(ks > 0, np.take(cum, flat - 1), 0.0)
+                below = np.where(ks > 0, np.take(cum, np.maximum(flat - m, 0)), 0.0)
                 chosen = top - below
                 bad = np.flatnonzero(chosen <= 0.0)          # rounding at u -> 1
                 if len(bad):
-                    Ak = np.diff(cum[bad], axis=1, prepend=0.0)
+                    Ak = np.diff(cum[:, bad].T, axis=1, prepend=0.0)
                     ks[bad] = K - 1 - np.argmax(Ak[:, ::-1] > 0.0, axis=1)
-                    fb = bad * K + ks[bad]
+                    fb = ks[bad] * m + bad
                     top[bad] = np.take(cum, fb)
-                    below[bad] = np.where(ks[bad] > 0, np.take(cum, fb - 1), 0.0)
+                    below[bad] = np.where(ks[bad] > 0, np.take(cum, np.maximum(fb - m, 0)), 0.0)
                     chosen = top - below
                 k[sl] = ks
                 u0[sl] = (target - below) / chosen
             np.clip(u0, 0.0, np.nextafter(1.0, 0.0), out=u0)
-            lo = np.take(self.boxes[:, 0, :], k, axis=0)
-            hi = np.take(self.boxes[:, 1, :], k, axis=0)
-        wt = self._face_weights(w, k)                    # (n, 3) |w_i| F_ki
-        c0 = wt[:, 0]
-        c1 = c0 + wt[:, 1]
-        ws = c1 + wt[:, 2]
+            lo = self._lo_rows.take(k, axis=1)
+            hi = self._hi_rows.take(k, axis=1)
+        wf = self._face_weights(w, k)                    # (n, 3) |w_i| F_ki
+        c0 = np.ascontiguousarray(wf[:, 0])
+        c1 = c0 + wf[:, 1]
+        ws = c1 + wf[:, 2]
         target = u0 * ws
         # face i: the interval [c_{i-1}, c_i) holding target (an empty one never)
         i = (target >= c0).astype(np.intp) + (target >= c1)
         flat = np.arange(n) * 3 + i
-        chosen = np.take(wt, flat)
+        wfc = np.ascontiguousarray(wf)
+        chosen = np.take(wfc, flat)
         bad = np.flatnonzero(chosen <= 0.0)              # rounding at u -> 1
         if len(bad):
-            wb = wt[bad]
+            wb = wfc[bad]
             i[bad] = 2 - np.argmax(wb[:, ::-1] > 0.0, axis=1)
             flat = np.arange(n) * 3 + i
-            chosen = np.take(wt, flat)
+            chosen = np.take(wfc, flat)
         if u.shape[1] == 2:
             # two columns: the choices are folded into u0, and what is left of
             # it (uniform on [0, 1), independent of the choice) is the first
@@ -361,15 +364,17 @@ class _FaceRegion(_Region):
             second = u[:, 1]
         else:
             first, second = u[:, 1], u[:, 2]
-        x = np.empty((n, 3))
+        x = np.empty((3, n))
         for a in range(3):
             # axis a is the face normal (i == a), or the first / second
             # in-face axis, cyclically after i
             ua = np.where(i == (a + 2) % 3, first, second)
-            inface = lo[:, a] + ua * (hi[:, a] - lo[:, a])
-            onface = np.where(w[:, a] >= 0.0, hi[:, a], lo[:, a])   # normal sign(w_a) e_a
-            x[:, a] = np.where(i == a, onface, inface)
-        return x
+            inface = hi[a] - lo[a]
+            inface *= ua
+            inface += lo[a]
+            onface = np.where(wt[a] >= 0.0, hi[a], lo[a])   # normal sign(w_a) e_a
+            np.copyto(x[a], np.where(i == a, onface, inface))
+        return x.T
 
     def count(self, w, y):
         """(n,) ``c(y)``: how many boxes the line through ``y`` along ``w``
