@@ -376,10 +376,20 @@ class Stream:
     def __init__(self, sampler: _Sampler, lanes, index):
         self.sampler = sampler
         lanes = _u32(np.atleast_1d(lanes))
-        self.lane_seed = lane_seeds(sampler.seed, lanes)
         idx = _u32(np.asarray(index))
         rev = reverse_bits(idx.reshape(-1)).reshape(idx.shape)
         self._shared_index = idx.ndim == 0
+        # One lane id for every row (light paths: lane 0, index = photon): the
+        # lane's seed, and with the samplers' own code every per-lane hash of
+        # it, is computed once and broadcast (the same numbers).
+        self._one_seed = None
+        if (idx.ndim and len(lanes) > 1 and type(sampler) in _FAST_SHARED
+                and not set(vars(sampler)) - {"seed", "qmc_dims", "_fallback"}
+                and lanes[0] == lanes[-1] and not np.any(lanes != lanes[0])):
+            self._one_seed = lane_seeds(sampler.seed, lanes[:1])
+            self.lane_seed = np.broadcast_to(self._one_seed, lanes.shape)
+        else:
+            self.lane_seed = lane_seeds(sampler.seed, lanes)
         if idx.ndim == 0:
             idx, rev = np.broadcast_to(idx, lanes.shape), np.broadcast_to(rev, lanes.shape)
         if idx.shape != lanes.shape:
@@ -390,6 +400,10 @@ class Stream:
         return len(self.lane_seed)
 
     def _rows(self, rows):
+        if self._one_seed is not None:          # (1,): broadcast by the samplers' own code
+            if rows is None:
+                return self._one_seed, self.index, self.rev_index
+            return self._one_seed, self.index.take(rows), self.rev_index.take(rows)
         if rows is None:
             return self.lane_seed, self.index, self.rev_index
         ls = self.lane_seed.take(rows)
@@ -400,7 +414,7 @@ class Stream:
     def draw(self, dim: int, n: int, rows=None) -> np.ndarray:
         """(len(rows), n) uniforms of dimensions dim .. dim + n - 1 for ``rows``."""
         ls, idx, rev = self._rows(rows)
-        if not len(ls):
+        if not len(idx):
             return np.zeros((0, n))
         return self.sampler.uniforms(ls, idx, rev, int(dim), int(n))
 
@@ -408,12 +422,15 @@ class Stream:
         """The same uniforms as ``draw``, as (n, len(rows)) float32 in [0, 1):
         one row per dimension."""
         ls, idx, rev = self._rows(rows)
-        if not len(ls):
+        if not len(idx):
             return np.zeros((n, 0), np.float32)
         if self.sampler._own_uniforms():
             return self.sampler.uniforms32(ls, idx, rev, int(dim), int(n))
         u = self.sampler.uniforms(ls, idx, rev, int(dim), int(n))
         return np.minimum(np.ascontiguousarray(u.T, np.float32), ONE_BELOW)
+
+
+_FAST_SHARED = (SobolSampler, RandomSampler)
 
 
 class GeneratorStream:
