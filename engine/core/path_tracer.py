@@ -160,6 +160,13 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
         if v >= max_vertices:
             break
         idx, bounds = _sort_by_kind(hit, hp, T)
+        if first_diffuse_ends and v == 0 and bounds[2] > 0:
+            # 2. E D... paths are the light tracer's: end them here, before
+            # their hit records are made (the non-delta lanes are the prefix
+            # [0, b2) of the sorted hits).
+            k = bounds[2]
+            idx = idx[k:]
+            bounds = [0, 0, 0, bounds[3] - k, bounds[4] - k]
         if not len(idx):
             break
         lane = lane.take(idx)
@@ -174,15 +181,6 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
                                                                  hv.take(rows)))
         wo = np.negative(d)
 
-        if first_diffuse_ends and v == 1 and bounds[2] > 0:
-            # 2. E D... paths are the light tracer's: end them here (the
-            # non-delta lanes are the prefix [0, b2)).
-            k = bounds[2]
-            lane, beta, prim, mid = lane[k:], beta[:, k:], prim[k:], mid[k:]
-            p, ng, ns, color, wo = p[:, k:], ng[:, k:], ns[:, k:], color[:, k:], wo[:, k:]
-            bounds = [0, 0, 0, bounds[3] - k, bounds[4] - k]
-            if not len(lane):
-                break
         b0, b1, b2, b3, b4 = bounds
         alpha = T.alpha.take(mid) if b2 > b1 else None
 
