@@ -268,25 +268,33 @@ class Accel:
 
     def surface3(self, prim: np.ndarray, u: np.ndarray, v: np.ndarray):
         """Hit records as lanes: position (3, n) float64, unit geometric and
-        shading normals (3, n) float32, material id (n,)."""
-        P = self._pos_rows.take(prim, axis=1)                 # (9, n)
-        p = P[0:3]
-        e = P[3:6]
+        shading normals (3, n) float32, material id (n,).  Gathered three
+        table rows at a time into two reused buffers (``take(out=)``), so no
+        (9, n) or (12, n) block is alive at once: a smaller working set."""
+        n = len(prim)
+        rows = self._pos_rows
+        p = np.empty((3, n))
+        e = np.empty((3, n))
+        rows[0:3].take(prim, axis=1, out=p, mode="clip")
+        rows[3:6].take(prim, axis=1, out=e, mode="clip")
         e *= u
         p += e
-        e = P[6:9]
+        rows[6:9].take(prim, axis=1, out=e, mode="clip")
         e *= v
         p += e
-        N = self._nrm_rows.take(prim, axis=1)                 # (12, n)
-        ng = N[0:3]
+        nrm = self._nrm_rows
+        ng = np.empty((3, n), np.float32)
+        ns = np.empty((3, n), np.float32)
+        c = np.empty((3, n), np.float32)
+        nrm[0:3].take(prim, axis=1, out=ng, mode="clip")
         w = np.float32(1.0) - u
         w -= v
-        ns = N[3:6]
+        nrm[3:6].take(prim, axis=1, out=ns, mode="clip")
         ns *= w
-        c = N[6:9]
+        nrm[6:9].take(prim, axis=1, out=c, mode="clip")
         c *= u
         ns += c
-        c = N[9:12]
+        nrm[9:12].take(prim, axis=1, out=c, mode="clip")
         c *= v
         ns += c
         ln = ns[0] * ns[0]

@@ -1,0 +1,155 @@
+"""The light paths' lane kernels ((3, n) float32, issue 11) against the (n, 3)
+float64 reference implementations they stand beside: the adjoint BSDF
+(sampling and camera connections), the camera projection, the shadow ray to
+the camera, and the light streams' shared lane seed.
+
+Deterministic checks (no Monte Carlo): the same inputs through both, equal
+to float32 precision (or exactly, where the arithmetic is the same); each
+comparison is also shown to catch a deliberately wrong input.
+"""
+import numpy as np
+import pytest
+
+from engine.core import bsdf, sampler as S
+from engine.core.accel import Accel
+from engine.core.camera import Camera
+from engine.core.light_tracer import connection_f
+from engine.core.scene_data import DIFFUSE, GLOSSY
+
+import scenes as T
+
+F32 = np.float32
+
+
+def _lanes(a):
+    return np.ascontiguousarray(a.T, F32)
+
+
+def _frame_inputs(n, rng):
+    ng = rng.normal(size=(n, 3))
+    ng /= np.linalg.norm(ng, axis=1, keepdims=True)
+    ns = ng + 0.3 * rng.normal(size=(n, 3))
+    ns /= np.linalg.norm(ns, axis=1, keepdims=True)
+    wo = rng.normal(size=(n, 3))
+    wo /= np.linalg.norm(wo, axis=1, keepdims=True)
+    return wo, ng, ns
+
+
+@pytest.mark.parametrize("wrong", [False, True])
+def test_sample3_importance_is_sample_in_importance_mode(wrong):
+    """``wrong``: the radiance kernel's weights (no adjoint factor, 1/eta^2)."""
+    rng = np.random.default_rng(16)
+    counts = (700, 500, 300, 400)                        # KIND_ORDER: D, G, M, Glass
+    kind = np.repeat(np.array(bsdf.KIND_ORDER), counts)
+    n = len(kind)
+    wo, ng, ns = _frame_inputs(n, rng)
+    color = rng.random((n, 3)) * 0.9 + 0.05
+    ior = np.full(n, 1.5)
+    alpha = np.full(n, 0.2)
+    u = rng.random((n, 4)).astype(F32).astype(np.float64)
+    wi, weight, pdf, delta, valid = bsdf.sample(kind, color, ior, wo, ng, ns, u, bsdf.IMPORTANCE,
+                                                alpha=alpha)
+    b = np.concatenate([[0], np.cumsum(counts)])
+    kernel = bsdf.sample3 if wrong else bsdf.sample3_importance
+    wi3, w3, p3, v3 = kernel(b, _lanes(color), ior.astype(F32), alpha.astype(F32),
+                             _lanes(wo), _lanes(ng), _lanes(ns), _lanes(u))
+    ok = valid & v3
+    assert np.allclose(wi3.T[ok], wi[ok], atol=2e-4)
+    assert (valid != v3).mean() < 2e-3 and np.allclose(p3[ok], pdf[ok], rtol=2e-3, atol=1e-5)
+    # diffuse light from below the shading hemisphere carries nothing
+    below = (kind == DIFFUSE) & (np.einsum("ij,ij->i", wo, bsdf.facing(wo, ng, ns)[1]) <= 0)
+    assert below.sum() > 20
+    same = np.allclose(w3.T[ok], weight[ok], rtol=2e-3, atol=1e-5)
+    assert same != wrong
+
+
+@pytest.mark.parametrize("wrong", [False, True])
+def test_connect3_is_connection_f(wrong):
+    """``wrong``: the radiance form (f |wi.ns|) for the same pair."""
+    rng = np.random.default_rng(17)
+    nd, ngl = 900, 600
+    kind = np.repeat(np.array([DIFFUSE, GLOSSY]), [nd, ngl])
+    n = len(kind)
+    wo, ng, ns = _frame_inputs(n, rng)
+    wi = rng.normal(size=(n, 3))
+    wi /= np.linalg.norm(wi, axis=1, keepdims=True)
+    color = rng.random((n, 3))
+    alpha = np.full(n, 0.3)
+    f, _, _ = connection_f(kind, color, alpha, wo, wi, ng, ns, bsdf.IMPORTANCE)
+    if wrong:
+        f3, _ = bsdf.eval3(_lanes(color), alpha.astype(F32), _lanes(wo), _lanes(wi),
+                           _lanes(ng), _lanes(ns), nd)
+    else:
+        f3 = bsdf.connect3(_lanes(color), alpha.astype(F32), _lanes(wo), _lanes(wi),
+                           _lanes(ng), _lanes(ns), nd)
+    assert (f > 0).any(axis=1).mean() > 0.2
+    assert np.allclose(f3.T, f, rtol=2e-3, atol=1e-5) != wrong
+
+
+def _camera():
+    return Camera(T.look_at((3.0, -4.0, 2.5), (0.0, 0.3, 0.2), width=64, height=48))
+
+
+@pytest.mark.parametrize("wrong", [False, True])
+def test_project3_is_project(wrong):
+    """The same pixels, masks, cosines and distances; ``wrong`` projects
+    points moved by a pixel's worth."""
+    cam = _camera()
+    rng = np.random.default_rng(18)
+    p = rng.normal(size=(20000, 3)) * 2.0
+    pix, ok, cos_t, dist, to_cam = cam.project(p)
+    q = p + (0.0, 0.02, 0.0) if wrong else p
+    pix3, ok3, cos3, dist3, to3 = cam.project3(np.ascontiguousarray(q.T))
+    assert ok.mean() > 0.2
+    # the same pixel except where round-off moves a point across a pixel edge
+    agree = (ok == ok3).mean() > 0.999 and (pix[ok & ok3] == pix3[ok & ok3]).mean() > 0.999
+    assert agree != wrong
+    if not wrong:
+        assert np.allclose(cos3, cos_t) and np.allclose(dist3, dist)
+        assert np.allclose(to3.T, to_cam, atol=1e-6)
+        o = np.ascontiguousarray(p.T)
+        assert np.allclose(cam.connection_tmax3(o, dist3), cam.connection_tmax(p, dist))
+
+
+@pytest.mark.parametrize("wrong", [False, True])
+def test_occluded3_tmax_is_occluded(wrong):
+    """Shadow rays from points around a box towards the camera, some blocked
+    by the box and some not; ``wrong`` asks the lanes query for twice the
+    distance, so blockers behind the camera count."""
+    scene = T.assemble([(*T.box((-1, -1, -1), (1, 1, 1)), 0), (*T.box((-1.5, 4.5, -1), (1.5, 6.0, 1)), 0)],
+                       T.look_at((0, 10, 0), (0, 0, 0)))
+    accel = Accel(scene)
+    rng = np.random.default_rng(19)
+    n = 4000
+    o = rng.uniform(-3, 3, size=(n, 3))
+    target = np.array([0.0, 5.2, 0.0]) + rng.normal(size=(n, 3)) * 2.0
+    d = target - o
+    dist = np.linalg.norm(d, axis=1)
+    d /= dist[:, None]
+    d = d.astype(F32).astype(np.float64)
+    tmax = 0.5 * dist
+    skip = np.zeros(n, np.int64)                    # a triangle of the first box
+    ref = accel.occluded(o, d, tmax, skip)
+    got = accel.occluded3_tmax(np.ascontiguousarray(o.T), _lanes(d),
+                               2.0 * tmax if wrong else tmax, skip)
+    assert 0.1 < ref.mean() < 0.9
+    assert ((got == ref).mean() > 0.999) != wrong
+
+
+def test_a_shared_lane_stream_is_the_per_lane_stream():
+    """Light paths (one lane, an index per photon): the lane's seed hashed
+    once gives the same numbers as per row; a different lane does not."""
+    for kind in ("SOBOL", "RANDOM"):
+        s = S.make_sampler(kind, 7)
+        n = 3000
+        photons = np.arange(500, 500 + n)
+        shared = s.stream(np.zeros(n, np.int64), photons)
+        assert shared._one_seed is not None
+        rows = np.arange(0, n, 3)
+        for dim, k in ((0, 4), (12, 2), (S.QMC_DIMS + 4, 4)):
+            per_row = [s.stream(np.zeros(1, np.int64), photons[i:i + 1]).draw32(dim, k)[:, 0]
+                       for i in rows[:50]]
+            assert np.array_equal(shared.draw32(dim, k, rows)[:, :50], np.array(per_row).T)
+            assert np.array_equal(shared.draw(dim, k, rows), shared.draw32(dim, k, rows).T)
+        other = s.stream(np.ones(n, np.int64), photons)
+        assert not np.array_equal(shared.draw32(0, 4), other.draw32(0, 4))
