@@ -326,8 +326,8 @@ class Accel:
         scale = np.maximum(np.maximum(a[0], a[1]), a[2])
         scale *= 4e-7
         scale += self.eps
-        scale = np.where(c < 0, -scale, scale)
-        o = ng * scale
+        scale *= 1.0 - 2.0 * (c < 0)      # -scale where d leaves below ng (not np.where,
+        o = ng * scale                     # which branches per element: bsdf._sign3)
         o += p
         return o
 

@@ -299,7 +299,13 @@ def dot3(a, b):
 
 
 def _sign3(c):
-    return np.where(c >= 0, _ONE, -_ONE)
+    """1 where c >= 0, else -1 (NaN: -1), as float32.  Arithmetic, not
+    ``np.where``: numpy 1.26's where branches per element and costs 5-10x
+    more on a random mask (the facing of random lanes)."""
+    s = (c >= 0).astype(F32)
+    s *= F32(2.0)
+    s -= _ONE
+    return s
 
 
 def facing3(wo, ng, ns):
@@ -340,7 +346,9 @@ def _ggx_lambda3(c, alpha):
 def _ggx_d3(cos_h, alpha):
     a2 = alpha * alpha
     den = cos_h * cos_h * (a2 - _ONE) + _ONE
-    return np.where(cos_h > 0, a2 / (F32(np.pi) * np.maximum(den * den, _TINY32)), _ZERO)
+    d = a2 / (F32(np.pi) * np.maximum(den * den, _TINY32))     # finite: den^2 >= tiny
+    d *= cos_h > 0                     # 0 below the surface (a product: see _sign3)
+    return d
 
 
 def _glossy3(alpha, wo, wi, ngf, nsf):
@@ -354,9 +362,10 @@ def _glossy3(alpha, wo, wi, ngf, nsf):
     co = np.maximum(co, F32(1e-9))
     lo = _ggx_lambda3(co, alpha)
     li = _ggx_lambda3(np.maximum(ci, F32(1e-9)), alpha)
-    q = D / (F32(4.0) * co)
-    fc = np.where(ok, q / (_ONE + lo + li), _ZERO)
-    pdf = np.where(ok, q / (_ONE + lo), _ZERO)
+    q = D / (F32(4.0) * co)            # finite (co >= 1e-9, D <= 1 / (pi alpha^2))
+    q *= ok                            # 0 off the lobe (a product: see _sign3)
+    fc = q / (_ONE + lo + li)
+    pdf = q / (_ONE + lo)
     return fc, pdf
 
 
@@ -447,8 +456,10 @@ def sample3(bounds, color, ior, alpha, wo, ng, ns, u):
         wi[:, s] = d
         fc, p = _glossy3(alpha[s], w, d, ngf[:, s], nf)
         pdf[s] = p
-        np.multiply(color[:, s], np.where(p > 0, fc / np.where(p > 0, p, _ONE), _ZERO),
-                    out=weight[:, s])
+        pos = p > 0                                   # fc / p, 0 where p = 0 (p >= 0)
+        r = fc / (p + ~pos)
+        r *= pos
+        np.multiply(color[:, s], r, out=weight[:, s])
     if b3 > b2:                                       # MIRROR
         s = slice(b2, b3)
         nf, w = nsf[:, s], wo[:, s]
@@ -497,7 +508,9 @@ def adjoint3(wo, wi, ng, ns):
     den = np.abs(dot3(wo, ng))
     den *= np.abs(dot3(wi, ns))
     ok = den > _GRAZE32
-    return np.where(ok, num / np.where(ok, den, _ONE), _ZERO)
+    r = num / (den + ~ok)              # num / den, and 0 where den <= 1e-12 (products:
+    r *= ok                            # see _sign3)
+    return r
 
 
 def sample3_importance(bounds, color, ior, alpha, wo, ng, ns, u):
@@ -534,7 +547,8 @@ def connect3(color, alpha, wo, wi, ng, ns, n_diffuse):
         c = np.abs(dot3(w, ns[:, s]))
         c *= np.abs(dot3(v, ng[:, s]))
         ok = (den > _GRAZE32) & (dot3(w, nsf[:, s]) > 0) & (dot3(v, ngf[:, s]) > 0)
-        c = np.where(ok, c / np.where(ok, den, _ONE), _ZERO)
+        c /= den + ~ok                    # c / den, 0 off ok (products: see _sign3)
+        c *= ok
         c *= _INV_PI32
         np.multiply(color[:, s], c, out=f[:, s])
     if n_diffuse < m:

@@ -155,7 +155,8 @@ class Camera:
         z += R[2, 2] * vz
         np.negative(z, out=z)                 # depth along the forward axis
         ok = z > 1e-9 * np.maximum(dist, 1e-30)
-        zs = np.where(ok, z, 1.0)
+        zs = z * ok                           # z, and 1 where not ok (products, not
+        zs += ~ok                             # np.where: see bsdf._sign3)
         x /= zs
         y /= zs
         A, b = self._A, self._b
@@ -169,7 +170,8 @@ class Camera:
         ix = np.clip(fx, 0, self.width - 1).astype(np.int64)
         iy = np.clip(fy, 0, self.height - 1).astype(np.int64)
         safe = np.maximum(dist, 1e-30)
-        cos_theta = np.where(ok, z / safe, 0.0)
+        cos_theta = z / safe
+        cos_theta *= ok
         inv = -1.0 / safe
         to_cam = np.empty((3, len(dist)), np.float32)
         np.multiply(vx, inv, out=to_cam[0], casting="unsafe")

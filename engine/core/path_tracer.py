@@ -55,8 +55,10 @@ def _power32(a, b):
     a2 = a * a
     s = b * b
     s += a2
-    ok = s > 0
-    return np.where(ok, a2 / np.where(ok, s, F32(1.0)), F32(0.0))
+    ok = s > 0                  # a2 / s, 0 where s = 0 (s >= 0); products, not np.where,
+    a2 /= s + ~ok               # which branches per element (bsdf._sign3)
+    a2 *= ok
+    return a2
 
 
 class _Tables:
@@ -88,7 +90,7 @@ def _tables(ctx):
 def _sort_by_kind(hit, prim, T):
     """Indices of the hit lanes grouped by kind rank, and the bounds
     (b0 .. b4) of each rank's slice."""
-    rank = T.tri_rank.take(np.where(hit, prim, 0))
+    rank = T.tri_rank.take(np.maximum(prim, 0))          # prim is -1 on a miss
     bounds = [0]
     parts = []
     for r in range(4):
@@ -154,7 +156,11 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
                 Le = env.eval3(dm)
             Le *= beta.take(mi, axis=1)
             if mis:
-                Le *= np.where(pp > 0, _power32(pp, p_env), F32(1.0))
+                nd = pp > 0                      # MIS after a non-delta bounce, else 1
+                w = _power32(pp, p_env)
+                w *= nd
+                w += ~nd
+                Le *= w
             L[:, lane.take(mi)] += Le            # lanes are distinct
 
         if v >= max_vertices:

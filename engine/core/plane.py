@@ -57,6 +57,19 @@ _CHUNK_ELEMS = 1 << 18   # bound on (rows x boxes) temporaries in BOXES
 _ONES3 = np.ones(3)
 
 
+def _select(m, a, b):
+    """``np.where(m, a, b)`` for float64 arrays of one shape, exactly, by bit
+    masks: numpy 1.26's where branches per element and costs 2-3x more on a
+    random mask (the face choice of random photons)."""
+    mask = m.astype(np.uint64)
+    np.negative(mask, out=mask)                          # all ones where m
+    r = np.ascontiguousarray(a, np.float64).view(np.uint64) & mask
+    np.invert(mask, out=mask)
+    mask &= np.ascontiguousarray(b, np.float64).view(np.uint64)
+    r |= mask
+    return r.view(np.float64)
+
+
 # --------------------------------------------------------------------------
 # small helpers
 # --------------------------------------------------------------------------
@@ -358,7 +371,8 @@ class _FaceRegion(_Region):
             # two columns: the choices are folded into u0, and what is left of
             # it (uniform on [0, 1), independent of the choice) is the first
             # in-face coordinate, so a stratified pair stays stratified
-            below = np.where(i == 0, 0.0, np.where(i == 1, c0, c1))
+            below = _select(i == 1, c0, c1)
+            below *= i != 0
             first = np.clip((target - below) / np.maximum(chosen, 1e-300), 0.0,
                             np.nextafter(1.0, 0.0))
             second = u[:, 1]
@@ -368,12 +382,12 @@ class _FaceRegion(_Region):
         for a in range(3):
             # axis a is the face normal (i == a), or the first / second
             # in-face axis, cyclically after i
-            ua = np.where(i == (a + 2) % 3, first, second)
+            ua = _select(i == (a + 2) % 3, first, second)
             inface = hi[a] - lo[a]
             inface *= ua
             inface += lo[a]
-            onface = np.where(wt[a] >= 0.0, hi[a], lo[a])   # normal sign(w_a) e_a
-            np.copyto(x[a], np.where(i == a, onface, inface))
+            onface = _select(wt[a] >= 0.0, hi[a], lo[a])    # normal sign(w_a) e_a
+            np.copyto(x[a], _select(i == a, onface, inface))
         return x.T
 
     def count(self, w, y):
