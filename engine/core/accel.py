@@ -243,27 +243,58 @@ class Accel:
             blocked[b] = prim >= 0
         return blocked
 
+    def occluded3_tmax(self, o: np.ndarray, d: np.ndarray, tmax: np.ndarray, skip) -> np.ndarray:
+        """``occluded`` (anything closer than ``tmax``) for lanes: o (3, n)
+        float64, d (3, n) float32, ``skip`` the triangle each ray leaves.  An
+        occlusion query up to ``tmax`` first; only the rays it reports blocked
+        are traced again, to their closest hit past the skipped triangle."""
+        n = d.shape[1]
+        if self._scene is None or n == 0:
+            return np.zeros(n, bool)
+        if type(self).intersect is not _PLAIN_INTERSECT:      # replaced (a test's probe): use it
+            return self.occluded(np.ascontiguousarray(o.T), d.T.astype(np.float64), tmax, skip)
+        o32 = _aos32(o)
+        d32 = _aos32(d)
+        t0 = time.perf_counter()
+        blocked = self._scene.run(o32, d32, dists=np.minimum(tmax, 1e37).astype(np.float32),
+                                  query="OCCLUDED") != -1
+        self._account(time.perf_counter() - t0, n)
+        b = np.nonzero(blocked)[0]
+        if len(b) and skip is not None:
+            h = self.intersect(np.ascontiguousarray(o.take(b, axis=1).T),
+                               d32.take(b, axis=0).astype(np.float64), skip.take(b))
+            blocked[b] = h.hit & (h.t < tmax.take(b))
+        return blocked
+
     def surface3(self, prim: np.ndarray, u: np.ndarray, v: np.ndarray):
         """Hit records as lanes: position (3, n) float64, unit geometric and
-        shading normals (3, n) float32, material id (n,)."""
-        P = self._pos_rows.take(prim, axis=1)                 # (9, n)
-        p = P[0:3]
-        e = P[3:6]
+        shading normals (3, n) float32, material id (n,).  Gathered three
+        table rows at a time into two reused buffers (``take(out=)``), so no
+        (9, n) or (12, n) block is alive at once: a smaller working set."""
+        n = len(prim)
+        rows = self._pos_rows
+        p = np.empty((3, n))
+        e = np.empty((3, n))
+        rows[0:3].take(prim, axis=1, out=p, mode="clip")
+        rows[3:6].take(prim, axis=1, out=e, mode="clip")
         e *= u
         p += e
-        e = P[6:9]
+        rows[6:9].take(prim, axis=1, out=e, mode="clip")
         e *= v
         p += e
-        N = self._nrm_rows.take(prim, axis=1)                 # (12, n)
-        ng = N[0:3]
+        nrm = self._nrm_rows
+        ng = np.empty((3, n), np.float32)
+        ns = np.empty((3, n), np.float32)
+        c = np.empty((3, n), np.float32)
+        nrm[0:3].take(prim, axis=1, out=ng, mode="clip")
         w = np.float32(1.0) - u
         w -= v
-        ns = N[3:6]
+        nrm[3:6].take(prim, axis=1, out=ns, mode="clip")
         ns *= w
-        c = N[6:9]
+        nrm[6:9].take(prim, axis=1, out=c, mode="clip")
         c *= u
         ns += c
-        c = N[9:12]
+        nrm[9:12].take(prim, axis=1, out=c, mode="clip")
         c *= v
         ns += c
         ln = ns[0] * ns[0]
@@ -295,8 +326,8 @@ class Accel:
         scale = np.maximum(np.maximum(a[0], a[1]), a[2])
         scale *= 4e-7
         scale += self.eps
-        scale = np.where(c < 0, -scale, scale)
-        o = ng * scale
+        scale *= 1.0 - 2.0 * (c < 0)      # -scale where d leaves below ng (not np.where,
+        o = ng * scale                     # which branches per element: bsdf._sign3)
         o += p
         return o
 

@@ -299,7 +299,13 @@ def dot3(a, b):
 
 
 def _sign3(c):
-    return np.where(c >= 0, _ONE, -_ONE)
+    """1 where c >= 0, else -1 (NaN: -1), as float32.  Arithmetic, not
+    ``np.where``: numpy 1.26's where branches per element and costs 5-10x
+    more on a random mask (the facing of random lanes)."""
+    s = (c >= 0).astype(F32)
+    s *= F32(2.0)
+    s -= _ONE
+    return s
 
 
 def facing3(wo, ng, ns):
@@ -340,7 +346,9 @@ def _ggx_lambda3(c, alpha):
 def _ggx_d3(cos_h, alpha):
     a2 = alpha * alpha
     den = cos_h * cos_h * (a2 - _ONE) + _ONE
-    return np.where(cos_h > 0, a2 / (F32(np.pi) * np.maximum(den * den, _TINY32)), _ZERO)
+    d = a2 / (F32(np.pi) * np.maximum(den * den, _TINY32))     # finite: den^2 >= tiny
+    d *= cos_h > 0                     # 0 below the surface (a product: see _sign3)
+    return d
 
 
 def _glossy3(alpha, wo, wi, ngf, nsf):
@@ -354,9 +362,10 @@ def _glossy3(alpha, wo, wi, ngf, nsf):
     co = np.maximum(co, F32(1e-9))
     lo = _ggx_lambda3(co, alpha)
     li = _ggx_lambda3(np.maximum(ci, F32(1e-9)), alpha)
-    q = D / (F32(4.0) * co)
-    fc = np.where(ok, q / (_ONE + lo + li), _ZERO)
-    pdf = np.where(ok, q / (_ONE + lo), _ZERO)
+    q = D / (F32(4.0) * co)            # finite (co >= 1e-9, D <= 1 / (pi alpha^2))
+    q *= ok                            # 0 off the lobe (a product: see _sign3)
+    fc = q / (_ONE + lo + li)
+    pdf = q / (_ONE + lo)
     return fc, pdf
 
 
@@ -447,8 +456,10 @@ def sample3(bounds, color, ior, alpha, wo, ng, ns, u):
         wi[:, s] = d
         fc, p = _glossy3(alpha[s], w, d, ngf[:, s], nf)
         pdf[s] = p
-        np.multiply(color[:, s], np.where(p > 0, fc / np.where(p > 0, p, _ONE), _ZERO),
-                    out=weight[:, s])
+        pos = p > 0                                   # fc / p, 0 where p = 0 (p >= 0)
+        r = fc / (p + ~pos)
+        r *= pos
+        np.multiply(color[:, s], r, out=weight[:, s])
     if b3 > b2:                                       # MIRROR
         s = slice(b2, b3)
         nf, w = nsf[:, s], wo[:, s]
@@ -478,3 +489,71 @@ def sample3(bounds, color, ior, alpha, wo, ng, ns, u):
     valid &= np.isfinite(weight).all(axis=0)
     valid[b0:b2] &= pdf[b0:b2] > 0
     return wi, weight, pdf, valid
+
+
+# -- (3, n) float32 lanes in IMPORTANCE mode (the light paths of LIGHT) ------------
+# ``sample`` and ``diffuse_eval`` / ``glossy_terms`` in IMPORTANCE mode, on
+# lanes sorted by kind as above: the radiance kernels' directions and pdfs,
+# the flux weights with the adjoint factor for shading normals, and no
+# 1/eta^2 at refraction (Veach 1997, sec. 5.2-5.3).
+
+_GRAZE32 = F32(1e-12)
+
+
+def adjoint3(wo, wi, ng, ns):
+    """``adjoint_factor`` for (3, n) lanes: |wo.ns| |wi.ng| / (|wo.ng| |wi.ns|),
+    0 where the denominator is below 1e-12."""
+    num = np.abs(dot3(wo, ns))
+    num *= np.abs(dot3(wi, ng))
+    den = np.abs(dot3(wo, ng))
+    den *= np.abs(dot3(wi, ns))
+    ok = den > _GRAZE32
+    r = num / (den + ~ok)              # num / den, and 0 where den <= 1e-12 (products:
+    r *= ok                            # see _sign3)
+    return r
+
+
+def sample3_importance(bounds, color, ior, alpha, wo, ng, ns, u):
+    """``sample`` (IMPORTANCE) for (3, n) lanes sorted by kind (``sample3``'s
+    arguments and results): the directions and pdfs of ``sample3``; the
+    weights carry the adjoint factor, DIFFUSE lanes whose wo lies below the
+    shading hemisphere carry nothing, and refraction does not scale flux."""
+    b0, b1, b2, b3, b4 = bounds
+    wi, weight, pdf, valid = sample3(bounds, color, ior, alpha, wo, ng, ns, u)
+    if b4 > b3:
+        weight[:, b3:b4] = color[:, b3:b4]            # flux is not scaled by 1/eta^2
+    adj = adjoint3(wo, wi, ng, ns)
+    if b1 > b0:
+        s = slice(b0, b1)
+        _, nsf = facing3(wo[:, s], ng[:, s], ns[:, s])
+        adj[s][dot3(wo[:, s], nsf) <= 0] = 0          # light from below the shading side
+    weight *= adj
+    return wi, weight, pdf, valid
+
+
+def connect3(color, alpha, wo, wi, ng, ns, n_diffuse):
+    """f |cos| (3, m) in IMPORTANCE mode for a fixed pair (wo towards the
+    light, wi towards the camera) at the non-delta lanes: DIFFUSE on
+    [0, n_diffuse) (``diffuse_eval``), GLOSSY on the rest (``glossy_terms``'
+    f with the adjoint factor); no pdfs (LIGHT's camera connections have no
+    MIS weight)."""
+    m = wo.shape[1]
+    ngf, nsf = facing3(wo, ng, ns)
+    f = np.empty((3, m), F32)
+    if n_diffuse:
+        s = slice(0, n_diffuse)
+        w, v = wo[:, s], wi[:, s]
+        den = np.abs(dot3(w, ng[:, s]))
+        c = np.abs(dot3(w, ns[:, s]))
+        c *= np.abs(dot3(v, ng[:, s]))
+        ok = (den > _GRAZE32) & (dot3(w, nsf[:, s]) > 0) & (dot3(v, ngf[:, s]) > 0)
+        c /= den + ~ok                    # c / den, 0 off ok (products: see _sign3)
+        c *= ok
+        c *= _INV_PI32
+        np.multiply(color[:, s], c, out=f[:, s])
+    if n_diffuse < m:
+        s = slice(n_diffuse, m)
+        fc, _ = _glossy3(alpha[s], wo[:, s], wi[:, s], ngf[:, s], nsf[:, s])
+        fc *= adjoint3(wo[:, s], wi[:, s], ng[:, s], ns[:, s])
+        np.multiply(color[:, s], fc, out=f[:, s])
+    return f

@@ -57,6 +57,19 @@ _CHUNK_ELEMS = 1 << 18   # bound on (rows x boxes) temporaries in BOXES
 _ONES3 = np.ones(3)
 
 
+def _select(m, a, b):
+    """``np.where(m, a, b)`` for float64 arrays of one shape, exactly, by bit
+    masks: numpy 1.26's where branches per element and costs 2-3x more on a
+    random mask (the face choice of random photons)."""
+    mask = m.astype(np.uint64)
+    np.negative(mask, out=mask)                          # all ones where m
+    r = np.ascontiguousarray(a, np.float64).view(np.uint64) & mask
+    np.invert(mask, out=mask)
+    mask &= np.ascontiguousarray(b, np.float64).view(np.uint64)
+    r |= mask
+    return r.view(np.float64)
+
+
 # --------------------------------------------------------------------------
 # small helpers
 # --------------------------------------------------------------------------
@@ -278,6 +291,8 @@ class _FaceRegion(_Region):
         self._sat_h = H.reshape(3, 3 * K)
         # (3, K): column k is F_1 + .. + F_k, so |w| @ it is A_1(w) + .. + A_k(w)
         self._cum_face_t = np.ascontiguousarray(np.cumsum(self.face_areas, axis=0).T)
+        self._lo_rows = np.ascontiguousarray(self.boxes[:, 0, :].T)     # (3, K)
+        self._hi_rows = np.ascontiguousarray(self.boxes[:, 1, :].T)
 
     def area(self, w):
         """``sum_k A_k(w) = sum_i |w_i| sum_k F_ki``."""
@@ -301,104 +316,118 @@ class _FaceRegion(_Region):
         axis are an order of magnitude slower); the face choice among three
         is two comparisons."""
         n, K = w.shape[0], len(self.boxes)
-        u0 = u[:, 0]
-        aw = np.abs(w)
+        wt = np.ascontiguousarray(w.T)                   # (3, n) rows (no copy for w = rows.T)
+        u0 = np.ascontiguousarray(u[:, 0])
         if K == 1:
             k = None
-            lo = np.broadcast_to(self.boxes[0, 0], (n, 3))
-            hi = np.broadcast_to(self.boxes[0, 1], (n, 3))
+            lo = np.broadcast_to(self.boxes[0, 0][:, None], (3, n))
+            hi = np.broadcast_to(self.boxes[0, 1][:, None], (3, n))
         else:
+            aw = np.abs(wt)
+            cum_rows = self._cum_face_t.T                 # (K, 3)
             k = np.empty(n, np.intp)
             u0 = np.empty(n)
             step = max(1, _CHUNK_ELEMS // K)
-            ones = np.ones(K - 1, np.float32)
             for s in range(0, n, step):
                 sl = slice(s, s + step)
-                cum = aw[sl] @ self._cum_face_t            # (m, K) A_1 + .. + A_k
-                target = u[sl, 0] * cum[:, -1]
-                below_t = cum[:, :-1] <= target[:, None]
-                ks = (below_t.astype(np.float32) @ ones).astype(np.intp)
-                m = len(ks)
-                flat = np.arange(m) * K + ks
+                cum = cum_rows @ aw[:, sl]                # (K, m) A_1 + .. + A_k
+                m = cum.shape[1]
+                target = u[sl, 0] * cum[-1]
+                ks = np.count_nonzero(cum[:-1] <= target, axis=0)
+                flat = ks * m + np.arange(m)
                 top = np.take(cum, flat)
-                below = np.where(ks > 0, np.take(cum, flat - 1), 0.0)
+                below = np.where(ks > 0, np.take(cum, np.maximum(flat - m, 0)), 0.0)
                 chosen = top - below
                 bad = np.flatnonzero(chosen <= 0.0)          # rounding at u -> 1
                 if len(bad):
-                    Ak = np.diff(cum[bad], axis=1, prepend=0.0)
+                    Ak = np.diff(cum[:, bad].T, axis=1, prepend=0.0)
                     ks[bad] = K - 1 - np.argmax(Ak[:, ::-1] > 0.0, axis=1)
-                    fb = bad * K + ks[bad]
+                    fb = ks[bad] * m + bad
                     top[bad] = np.take(cum, fb)
-                    below[bad] = np.where(ks[bad] > 0, np.take(cum, fb - 1), 0.0)
+                    below[bad] = np.where(ks[bad] > 0, np.take(cum, np.maximum(fb - m, 0)), 0.0)
                     chosen = top - below
                 k[sl] = ks
                 u0[sl] = (target - below) / chosen
             np.clip(u0, 0.0, np.nextafter(1.0, 0.0), out=u0)
-            lo = np.take(self.boxes[:, 0, :], k, axis=0)
-            hi = np.take(self.boxes[:, 1, :], k, axis=0)
-        wt = self._face_weights(w, k)                    # (n, 3) |w_i| F_ki
-        c0 = wt[:, 0]
-        c1 = c0 + wt[:, 1]
-        ws = c1 + wt[:, 2]
+            lo = self._lo_rows.take(k, axis=1)
+            hi = self._hi_rows.take(k, axis=1)
+        wf = self._face_weights(w, k)                    # (n, 3) |w_i| F_ki
+        c0 = np.ascontiguousarray(wf[:, 0])
+        c1 = c0 + wf[:, 1]
+        ws = c1 + wf[:, 2]
         target = u0 * ws
         # face i: the interval [c_{i-1}, c_i) holding target (an empty one never)
         i = (target >= c0).astype(np.intp) + (target >= c1)
         flat = np.arange(n) * 3 + i
-        chosen = np.take(wt, flat)
+        wfc = np.ascontiguousarray(wf)
+        chosen = np.take(wfc, flat)
         bad = np.flatnonzero(chosen <= 0.0)              # rounding at u -> 1
         if len(bad):
-            wb = wt[bad]
+            wb = wfc[bad]
             i[bad] = 2 - np.argmax(wb[:, ::-1] > 0.0, axis=1)
             flat = np.arange(n) * 3 + i
-            chosen = np.take(wt, flat)
+            chosen = np.take(wfc, flat)
         if u.shape[1] == 2:
             # two columns: the choices are folded into u0, and what is left of
             # it (uniform on [0, 1), independent of the choice) is the first
             # in-face coordinate, so a stratified pair stays stratified
-            below = np.where(i == 0, 0.0, np.where(i == 1, c0, c1))
+            below = _select(i == 1, c0, c1)
+            below *= i != 0
             first = np.clip((target - below) / np.maximum(chosen, 1e-300), 0.0,
                             np.nextafter(1.0, 0.0))
             second = u[:, 1]
         else:
             first, second = u[:, 1], u[:, 2]
-        x = np.empty((n, 3))
+        x = np.empty((3, n))
         for a in range(3):
             # axis a is the face normal (i == a), or the first / second
             # in-face axis, cyclically after i
-            ua = np.where(i == (a + 2) % 3, first, second)
-            inface = lo[:, a] + ua * (hi[:, a] - lo[:, a])
-            onface = np.where(w[:, a] >= 0.0, hi[:, a], lo[:, a])   # normal sign(w_a) e_a
-            x[:, a] = np.where(i == a, onface, inface)
-        return x
+            ua = _select(i == (a + 2) % 3, first, second)
+            inface = hi[a] - lo[a]
+            inface *= ua
+            inface += lo[a]
+            onface = _select(wt[a] >= 0.0, hi[a], lo[a])    # normal sign(w_a) e_a
+            np.copyto(x[a], _select(i == a, onface, inface))
+        return x.T
 
     def count(self, w, y):
         """(n,) ``c(y)``: how many boxes the line through ``y`` along ``w``
         crosses (closed boxes widened by ``hit_tol``).  A slab test written
         as its separating axes (see ``__init__``): no division, so lines
-        parallel to a face need no special case.  The three axes' tests of
-        a box are ANDed as column blocks and the boxes counted with a
-        float32 product (no per-row reductions)."""
+        parallel to a face need no special case.  Lean (issue 11): computed
+        on (3, n) rows, so every term is a (3K, m) matrix product and a
+        per-line value broadcasts along contiguous rows; the three axes'
+        tests of a box are ANDed as row blocks and the boxes summed along
+        the outer axis (no per-row reductions)."""
         w, y = self._args(w, y)
         n, K = w.shape[0], len(self.boxes)
-        d = y - self.center
-        d -= ((w * d) @ _ONES3)[:, None] * w              # foot on the centre plane
-        P = np.cross(d, w)                                # (y - center) x w
-        aw = np.abs(w)
+        wt = np.ascontiguousarray(w.T)
+        d = np.subtract(y.T, self.center[:, None])
+        s = wt[0] * d[0]
+        s += wt[1] * d[1]
+        s += wt[2] * d[2]
+        d -= wt * s                                       # foot on the centre plane
+        P = np.empty((3, n))                              # (y - center) x w
+        for i in range(3):
+            j, k = (i + 1) % 3, (i + 2) % 3
+            np.multiply(d[j], wt[k], out=P[i])
+            P[i] -= d[k] * wt[j]
+        aw = np.abs(wt)
+        sat_c, sat_h = self._sat_c.T, self._sat_h.T       # (3K, 3)
         out = np.empty(n, np.int64)
         step = max(1, _CHUNK_ELEMS // (3 * K))
-        ones = np.ones(K, np.float32)
-        for s in range(0, n, step):
-            sl = slice(s, s + step)
-            m = len(P[sl])
-            G = w[sl] @ self._sat_c                       # (m, 3K): (c x w)_i per box
-            B = aw[sl] @ self._sat_h                      # |w_k| h_j + |w_j| h_k
-            G3 = G.reshape(m, 3, K)
-            G3 -= P[sl][:, :, None]
+        for s0 in range(0, n, step):
+            sl = slice(s0, s0 + step)
+            G = sat_c @ wt[:, sl]                         # (3K, m): (c x w)_i per box
+            B = sat_h @ aw[:, sl]                         # |w_k| h_j + |w_j| h_k
+            m = G.shape[1]
+            G3 = G.reshape(3, K, m)
+            G3 -= P[:, None, sl]
             np.abs(G, out=G)
             le = G <= B
-            inside = le[:, :K] & le[:, K:2 * K]
-            inside &= le[:, 2 * K:]
-            out[sl] = inside.astype(np.float32) @ ones
+            inside = le[:K] & le[K:2 * K]
+            inside &= le[2 * K:]
+            out[sl] = np.count_nonzero(inside, axis=0) if K > 1 else inside[0]
         return out
 
     def sample(self, w, u):
