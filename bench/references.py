@@ -24,6 +24,8 @@ settings, samples, seconds, noise and the command line.  The Cycles
 helpers (``cycles_render``) are shared with ``bench/chart.py``.
 
 Usage: python bench/references.py [--scenes a,b] [--seconds 8] [--no-cycles]
+       [--vcm-radius R] [--vcm-alpha A]   (the VCM reference's r_0 in scene units,
+                                           0 = automatic, and alpha)
 """
 from __future__ import annotations
 
@@ -57,8 +59,8 @@ MAX_BOUNCES = 8
 def reference_method(name: str) -> dict:
     from bench.scenes import SPECS
     if SPECS[name].reference == "VCM":
-        # S D S paths: only merging converges (consistent; automatic radius
-        # shrinking with alpha 0.75 over the reference's many passes)
+        # S D S paths: only merging converges (consistent: the radius shrinks
+        # with alpha over the reference's many passes; --vcm-radius sets r_0)
         return dict(method="VCM", plane_domain="BOXES", direction_sampling="PRODUCT")
     if SPECS[name].caustics:
         return dict(method="LIGHT", **LIGHT_REF)
@@ -137,7 +139,7 @@ def cycles_render(scene, samples: int, seed: int = 0, times: dict | None = None)
 
 # ---------------------------------------------------------------------------
 
-def _planelight_halves(name, seconds, seeds=(1001, 2002), how=None):
+def _planelight_halves(name, seconds, seeds=(1001, 2002), how=None, extra=None):
     from bench import scenes
     from engine.core.renderer import render
     from engine.core.settings import RenderSettings
@@ -146,7 +148,7 @@ def _planelight_halves(name, seconds, seeds=(1001, 2002), how=None):
     halves = []
     for seed in seeds:
         s = RenderSettings(samples=1_000_000, time_limit=seconds, seed=seed,
-                           max_bounces=MAX_BOUNCES, **how)
+                           max_bounces=MAX_BOUNCES, **how, **(extra or {}))
         t0 = time.perf_counter()
         r = render(sd, s)
         halves.append((r.image.astype(np.float64), r.stats["samples_per_pixel"],
@@ -167,18 +169,22 @@ def _combine(halves):
                       nonfinite=metrics.nonfinite_count(a) + metrics.nonfinite_count(b))
 
 
-def make_reference(name: str, seconds: float, cycles: bool, cycles_samples: int, log=print):
+def make_reference(name: str, seconds: float, cycles: bool, cycles_samples: int, log=print,
+                   vcm=None):
+    """``vcm``: VCM settings for a VCM reference (vcm_radius, vcm_alpha)."""
     from bench import scenes
     os.makedirs(REF_DIR, exist_ok=True)
     secs = seconds * TIME_FACTOR.get(name, 1.0)
     t0 = time.perf_counter()
-    how, halves = _planelight_halves(name, secs)
+    extra = dict(vcm or {}) if reference_method(name)["method"] == "VCM" else {}
+    how, halves = _planelight_halves(name, secs, extra=extra)
     mean, rec = _combine(halves)
     write_half_exr(os.path.join(REF_DIR, f"{name}.planelight.exr"), mean.astype(np.float32))
     used = mean
     rec["used"] = dict(source=how["method"].lower(), weights=[1.0, 0.0],
                        mean_noise_mse=rec["mean_noise_mse"])
     rec.update(how)
+    rec.update(extra)
     rec.update(width=REF_W, height=REF_H, max_bounces=MAX_BOUNCES, seeds=[1001, 2002],
                time_limit_per_half=secs, breaks=scenes.SPECS[name].breaks,
                caustics=scenes.SPECS[name].caustics, mean_luminance=float(
@@ -230,6 +236,9 @@ def main(argv=None):
                     help="Planelight time per half (x TIME_FACTOR for slow scenes)")
     ap.add_argument("--cycles-samples", type=int, default=64, help="Cycles samples per half")
     ap.add_argument("--no-cycles", action="store_true")
+    ap.add_argument("--vcm-radius", type=float, default=0.0,
+                    help="VCM references: r_0 in scene units (0: automatic)")
+    ap.add_argument("--vcm-alpha", type=float, default=0.75, help="VCM references: alpha")
     a = ap.parse_args(argv)
     names = [n for n in a.scenes.split(",") if n]
     db = {"scenes": {}}
@@ -240,7 +249,8 @@ def main(argv=None):
     for i, name in enumerate(names):
         print(f"[{i + 1}/{len(names)}] reference {name}", flush=True)
         rec = make_reference(name, a.seconds, not a.no_cycles, a.cycles_samples,
-                             log=lambda s: print(s, flush=True))
+                             log=lambda s: print(s, flush=True),
+                             vcm=dict(vcm_radius=a.vcm_radius, vcm_alpha=a.vcm_alpha))
         rec["command"] = "python bench/references.py " + " ".join(
             argv if argv is not None else sys.argv[1:])
         rec["made"] = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())

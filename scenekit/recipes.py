@@ -83,12 +83,27 @@ def bench_caustic(scene):
     P.camera(scene, (0.0, -3.6, 2.6), (0, 0.1, 0.25))
 
 
+# bench_caustic's caustic lies around (-0.22, -0.31, 0): the ball lens's
+# centre moved along the sun direction (0.25, 0.35, 0.9) down to the plate.
+CAUSTIC_CENTRE = (-0.222, -0.311, 0.0)
+VIEWER_RADIUS = 0.3
+VIEWER_DISTANCE = 2.0 * VIEWER_RADIUS     # from the caustic, towards the camera
+
+
 def bench_caustic_glass(scene):
     """bench_caustic's plate, ball lens and sun, plus a second glass ball
-    between the camera and the caustic: the caustic is seen through glass
-    (camera, glass, plate, glass, sun: S D S paths, issue 13)."""
+    (radius 0.3) on the line from the caustic to the camera, 0.6 from the
+    caustic: a ball lens of focal length 1.5 R (IOR 1.5) at 2 R from the
+    caustic images it about 3x magnified and inverted, so the view through
+    the viewer ball is mostly the caustic (camera, glass, plate, glass, sun:
+    S D S paths, issue 13).  The viewer ball is below the light from the
+    lens and in front of the caustic, so it shades neither."""
     bench_caustic(scene)
-    _ball(scene, "Viewer", (-0.15, -2.3, 1.05), 0.45, _glass("viewer", 1.5))
+    cam = (0.0, -3.6, 2.6)                                     # bench_caustic's camera
+    v = [c - p for c, p in zip(cam, CAUSTIC_CENTRE)]
+    n = math.sqrt(sum(x * x for x in v))
+    centre = tuple(p + VIEWER_DISTANCE * x / n for p, x in zip(CAUSTIC_CENTRE, v))
+    _ball(scene, "Viewer", centre, VIEWER_RADIUS, _glass("viewer", 1.5))
 
 
 def bench_mirror(scene):

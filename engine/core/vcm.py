@@ -119,6 +119,12 @@ class VcmTracer(BidirTracer):
         # Test hooks for deliberately wrong estimators (tests/test_vcm.py):
         self.kernel_area_scale = 1.0            # merge normalized by scale x pi r^2 (wrong if != 1)
         self.merge_weighted = True              # False: merges counted with weight 1
+        # No merging at the primary camera vertex (see ``_primary``); True:
+        # SmallVCM's rule (every diffuse camera vertex merges).
+        self.merge_at_primary = False
+        self.primary_in_weights = False         # True (wrong, tests only): the skipped
+        #                                         primary merges still counted in the weights
+        self._camera_first = False              # the next camera _scatter_update is x1 -> x2
         self._passes = {}
         self._passes_lock = threading.Lock()
         self._last_pass = 0                     # highest pass traced (for the summary)
@@ -202,11 +208,80 @@ class VcmTracer(BidirTracer):
             self._last_pass = max(self._last_pass, int(pass_index))
         return b
 
+    # -- no merging at the primary camera vertex ----------------------------------------
+    # A merge at x1 (the camera ray's first hit) estimates the same light as
+    # the light subpaths' t = 1 splats of the same photons, blurred over r: with
+    # r = k pixel footprints its weight against them is pi k^2 : 1, so it takes
+    # most of their share and blurs it (bias at every edge of the image, no new
+    # paths).  So x1 never merges, and every weight that counts a merge at x1
+    # leaves it out; these are BidirTracer's hooks, which see whole wavefront
+    # steps (one depth per call, the camera's first step at depth 1):
+    # - the t = 1 splat (its light vertex is x1): no vm term;
+    # - NEE and connections from x1 (camera side): no vm term;
+    # - the camera's MIS update x1 -> x2: no vm term in dVC, no "+1" in dVM.
+    # The light subpaths' own vm terms count merges at vertices >= 2 from the
+    # camera and stay.  With merge_at_primary = True this is SmallVCM's VCM.
+    def _primary(self):
+        return not self.merge_at_primary and not self.primary_in_weights
+
+    def _splat(self, acc, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim, N):
+        if not self._primary():
+            return super()._splat(acc, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim, N)
+        vm, self.vm_weight = self.vm_weight, 0.0
+        try:
+            super()._splat(acc, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim, N)
+        finally:
+            self.vm_weight = vm
+
+    def _trace_camera(self, pixels, rng, verts, acc):
+        self._camera_first = True
+        try:
+            super()._trace_camera(pixels, rng, verts, acc)
+        finally:
+            self._camera_first = False
+
+    def _nee(self, acc, rng, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim):
+        if not (self._primary() and len(depth) and depth[0] == 1):
+            return super()._nee(acc, rng, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim)
+        vm, self.vm_weight = self.vm_weight, 0.0          # the world's and the suns' NEE
+        try:
+            super()._nee(acc, rng, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim)
+        finally:
+            self.vm_weight = vm
+
+    def _connect(self, acc, verts, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim,
+                 max_vertices):
+        if self._primary() and len(depth) and depth[0] == 1:
+            # the camera side's weight is mis(.) (vm + dVCM + dVC mis(.)) and
+            # dVC = 0 at x1; the light side keeps its vm term (a merge at the
+            # light vertex, 2 vertices from the camera)
+            dvcm = dvcm - self.vm_weight
+        super()._connect(acc, verts, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim,
+                         max_vertices)
+
+    def _scatter_update(self, dvcm, dvc, wo, wi, ng, ns, pdf, delta, dvm, rec):
+        if not (self._camera_first and self._primary()):
+            self._camera_first = False
+            return super()._scatter_update(dvcm, dvc, wo, wi, ng, ns, pdf, delta, dvm, rec)
+        self._camera_first = False
+        vm, self.vm_weight = self.vm_weight, 0.0
+        try:
+            new_dvcm, new_dvc, new_dvm = super()._scatter_update(dvcm, dvc, wo, wi, ng, ns, pdf,
+                                                                 delta, dvm, rec)
+        finally:
+            self.vm_weight = vm
+        # dVM = g (dVM mrev + dVCM vc + 1) at a non-delta x1: drop the 1 (g as bidir's)
+        g = self._mis(np.abs(dot3(ng, wi)) / np.where(pdf > 0, pdf, 1.0))
+        new_dvm = np.where(delta, new_dvm, new_dvm - g)
+        return new_dvcm, new_dvc, new_dvm
+
     # -- the merge ---------------------------------------------------------------------
     def _merge(self, acc, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvm, max_vertices):
         ph = self._photons
         if not ph.count:
             return
+        if not self.merge_at_primary and len(depth) and depth[0] == 1:
+            return                                      # no merging at x1 (``_primary``)
         mis = self._mis
         r = self.pass_r
         norm = 1.0 / (self.kernel_area_scale * np.pi * r * r * float(self.ctx.camera.num_pixels))
