@@ -4,10 +4,17 @@ Statistical checks follow DESIGN.md sec. 8 (K seeds, region means, 4
 combined standard errors).  Wrong variants are set on one render's own
 tracer through ``render(prepare=...)``:
 - ``kernel_area_scale``: merges normalized by 1.25 x pi r^2 instead of pi r^2;
-- ``merge_weighted = False``: merges added with weight 1 (no VCM weight).
+- ``merge_weighted = False``: merges added with weight 1 (no VCM weight);
+- ``primary_in_weights = True``: no merges at the primary camera vertex x1
+  (the default) but the other strategies' weights still count them.
 The furnace is the sharp test for merging: on a sphere the photons within
 a ball of radius r lie on a cap of area exactly pi r^2, so merging there is
-unbiased at any radius and a large radius gives merges a large share.
+unbiased at any radius and a large radius gives merges a large share.  By
+default VCM does not merge at x1 (``merge_at_primary = False``); on the
+furnace sphere alone every merge would be at x1, so the furnace tests of
+merging itself use SmallVCM's rule (``merge_at_primary = True``), and the
+mirror furnace (the sphere also seen in a mirror: merges at x2) tests the
+default rule.
 """
 import functools
 
@@ -56,37 +63,110 @@ def furnace_bidir():
     return bidir_regions("furnace_scene", samples=8)
 
 
+PRIMARY = dict(merge_at_primary=True)      # SmallVCM's rule: x1 merges too
+
+
 def _furnace_vcm(**attrs):
-    return vcm_regions("furnace_scene", samples=8, vcm_radius=0.3,
-                       prepare=_set(**attrs) if attrs else None)
+    return vcm_regions("furnace_scene", samples=8, vcm_radius=0.3, prepare=_set(**attrs))
 
 
 def test_furnace_at_a_large_radius_agrees():
-    a, b = _furnace_vcm(), furnace_bidir()
+    a, b = _furnace_vcm(**PRIMARY), furnace_bidir()
     assert agree(a, b), z_scores(a, b)
 
 
 @pytest.mark.parametrize("attrs", [dict(kernel_area_scale=1.25), dict(merge_weighted=False)],
                          ids=["kernel_area_x1.25", "unweighted_merge"])
 def test_furnace_check_rejects_wrong_merges(attrs):
-    a, b = _furnace_vcm(**attrs), furnace_bidir()
+    a, b = _furnace_vcm(**PRIMARY, **attrs), furnace_bidir()
     print(f"furnace VCM {attrs}: max z {np.abs(z_scores(a, b)).max():.1f}")
     assert not agree(a, b)
 
 
+# --- no merging at the primary camera vertex (the default) ----------------------------
+def _furnace_image(method, seed=4, **attrs):
+    return render(scenes.furnace_scene(), RenderSettings(method=method, samples=4, seed=seed,
+                                                         vcm_radius=0.3),
+                  prepare=_set(**attrs) if attrs else None, processes=False).image
+
+
+def test_without_merges_beyond_x1_vcm_is_bidir():
+    """On the furnace sphere alone (convex: every camera vertex is x1) the
+    default VCM merges nowhere, and every weight that counts a merge at x1
+    has left it out: the image is BIDIR's, sample for sample.  The wrong
+    variant (x1 merges skipped but still in the weights) loses their share."""
+    b = _furnace_image("BIDIR")
+    np.testing.assert_allclose(_furnace_image("VCM"), b, rtol=1e-9, atol=1e-12)
+    wrong = _furnace_image("VCM", primary_in_weights=True)
+    print(f"furnace: mean BIDIR {b.mean():.4f}, x1 merges skipped but weighted {wrong.mean():.4f}")
+    assert wrong.mean() < 0.9 * b.mean()
+
+
+def mirror_furnace(width=24, height=18):
+    """The furnace sphere (albedo 0.8, uniform sky 1) above a perfect mirror
+    floor, the camera looking down at the mirror: the top of the image sees
+    the sphere (x1), the bottom its reflection (x1 the mirror, x2 the
+    sphere, where the default VCM merges; light tracing cannot reach it)."""
+    V, F, N = scenes.uv_sphere((0, 0, 1.2), 1.0)
+    M = scenes.quad(size=12.0)
+    cam = scenes.look_at((0, -4.5, 0.9), (0, 0, -0.6), fov_deg=45, width=width, height=height)
+    mats = scenes.materials((scenes.DIFFUSE, (0.8,) * 3), (scenes.MIRROR, (1.0,) * 3))
+    return scenes.assemble([(V, F, N, 0), (*M, 1)], cam,
+                           scenes.EnvironmentData(color=np.ones(3)), mats)
+
+
+@functools.lru_cache(maxsize=None)
+def mirror_furnace_bidir():
+    return region_means(render_seeds(mirror_furnace(), K=K, method="BIDIR", samples=16, seed=1),
+                        GRID)
+
+
+def _mirror_vcm(**attrs):
+    # r = 0.5: the cap is still exact on the unit sphere, and the merges at
+    # x2 carry 10-15 % of the reflection (16 samples: a 1.25x kernel area
+    # shows at z ~ 6, measured 4.4 at 8)
+    return region_means(render_seeds(mirror_furnace(), K=K, method="VCM", samples=16, seed=2,
+                                     vcm_radius=0.5, prepare=_set(**attrs) if attrs else None),
+                        GRID)
+
+
+def test_mirror_furnace_at_a_large_radius_agrees():
+    a, b = _mirror_vcm(), mirror_furnace_bidir()
+    assert agree(a, b), z_scores(a, b)
+
+
+@pytest.mark.parametrize("attrs", [dict(kernel_area_scale=1.25), dict(merge_weighted=False),
+                                   dict(primary_in_weights=True)],
+                         ids=["kernel_area_x1.25", "unweighted_merge", "x1_merges_in_weights"])
+def test_mirror_furnace_check_rejects_wrong_merges(attrs):
+    a, b = _mirror_vcm(**attrs), mirror_furnace_bidir()
+    print(f"mirror furnace VCM {attrs}: max z {np.abs(z_scores(a, b)).max():.1f}")
+    assert not agree(a, b)
+
+
 # --- the weights sum to one: per-strategy images ------------------------------------
-def test_strategy_images_with_merges_sum_to_the_image():
-    r = render(scenes.scene_sun_diffuse(), RenderSettings(
-        method="VCM", samples=4, seed=3, max_bounces=6, bidir_strategy_images=True))
+@pytest.mark.parametrize("rule", ["default", "merge_at_primary"])
+def test_strategy_images_with_merges_sum_to_the_image(rule):
+    scene, attrs = ((mirror_furnace(), {}) if rule == "default"
+                    else (scenes.scene_sun_diffuse(), PRIMARY))
+    r = render(scene, RenderSettings(method="VCM", samples=4, seed=3, max_bounces=6,
+                                     bidir_strategy_images=True,
+                                     vcm_radius=0.5 if rule == "default" else 0.0),
+               prepare=_set(**attrs) if attrs else None)
     assert_clean(r)
     total = sum(r.strategies.values())
     assert np.allclose(total, r.image, rtol=1e-5, atol=1e-6)
     merge = r.strategies["merge"]
+    print(f"{rule}: merge share {merge.mean() / r.image.mean():.3f}")
     assert merge.mean() > 0.05 * r.image.mean()            # merges carry a real share here
     assert not np.allclose(total - merge, r.image, rtol=1e-5, atol=1e-6)
 
 
-# --- consistency on the caustic seen through glass ----------------------------------
+# --- consistency on the caustic ------------------------------------------------------
+# scene_caustic's caustic is seen directly (E D S S L), where BIDIR's light
+# tracing makes a reference that converges; the default VCM leaves those x1
+# merges to light tracing, so these tests merge at x1 (SmallVCM's rule): the
+# merge estimator and the radius schedule are the same at every depth.
 @functools.lru_cache(maxsize=None)
 def caustic_reference():
     imgs = render_seeds(scenes.scene_caustic(), K=K, method="BIDIR", samples=16, seed=1)
@@ -95,8 +175,10 @@ def caustic_reference():
 
 def test_bias_at_a_fixed_radius_falls_as_the_radius_shrinks():
     ref = region_means(caustic_reference(), GRID)
-    big = vcm_regions("scene_caustic", samples=8, vcm_radius=0.4, vcm_alpha=1.0)
-    small = vcm_regions("scene_caustic", samples=8, vcm_radius=0.1, vcm_alpha=1.0)
+    big = vcm_regions("scene_caustic", samples=8, vcm_radius=0.4, vcm_alpha=1.0,
+                      prepare=_set(**PRIMARY))
+    small = vcm_regions("scene_caustic", samples=8, vcm_radius=0.1, vcm_alpha=1.0,
+                        prepare=_set(**PRIMARY))
     zb, zs = np.abs(z_scores(big, ref)), np.abs(z_scores(small, ref))
     bias_big = np.abs(big.mean(0) - ref.mean(0)).max()
     bias_small = np.abs(small.mean(0) - ref.mean(0)).max()
@@ -114,7 +196,7 @@ def _mse_vs_passes(passes, alpha, r0, seeds=2):
     out = []
     for p in passes:
         imgs = render_seeds(scenes.scene_caustic(), K=seeds, method="VCM", samples=p, seed=50 + p,
-                            vcm_radius=r0, vcm_alpha=alpha)
+                            vcm_radius=r0, vcm_alpha=alpha, prepare=_set(**PRIMARY))
         out.append(max(((imgs - ref) ** 2).mean() - ref_var, 1e-12))
     return np.array(out)
 
