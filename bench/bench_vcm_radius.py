@@ -8,7 +8,11 @@ time T (BIDIR's median time at the largest budget); with several seeds the
 relMSE at each rung is the mean over the seeds.
 
     .venv/bin/python bench/bench_vcm_radius.py [--budgets 0.25,0.5,1,2] [--seeds 1]
-        [--scenes all|a,b] [--factors 1,0.5,0.25] [--base 2] [--primary]
+        [--scenes all|a,b] [--factors p1,1,0.5,0.25] [--base 2]
+
+A factor written ``p<k>`` (e.g. ``p1``) runs VCM with merges at the primary
+camera vertex too (``merge_at_primary``, SmallVCM's rule, the VCM before
+issue 13's fix); plain factors run the default (no merges at x1).
 
 Prints, per scene and factor, VCM / BIDIR relMSE at equal CPU time (issue
 13 wants <= 1.5) and, for caustic_glass, the CPU time VCM needs to reach
@@ -48,11 +52,9 @@ def main():
     ap.add_argument("--budgets", default="0.25,0.5,1,2")
     ap.add_argument("--seeds", type=int, default=1)
     ap.add_argument("--scenes", default="all")
-    ap.add_argument("--factors", default="1,0.5,0.25")
+    ap.add_argument("--factors", default="p1,1,0.5,0.25")
     ap.add_argument("--base", type=float, default=None,
                     help="RADIUS_PIXELS the factors refer to (default: vcm.RADIUS_PIXELS)")
-    ap.add_argument("--primary", action="store_true",
-                    help="VCM merges at the primary camera vertex too (SmallVCM's rule)")
     a = ap.parse_args()
     from bench import metrics, scenes
     from bench.chart import _log_error_at, _time_to_reach
@@ -61,11 +63,11 @@ def main():
     from engine.core.camera import Camera
     from engine.core.accel import Accel
     budgets = [float(b) for b in a.budgets.split(",")]
-    factors = [float(f) for f in a.factors.split(",")]
+    factors = a.factors.split(",")
     base = vcm.RADIUS_PIXELS if a.base is None else a.base
     names = scenes.NAMES if a.scenes == "all" else a.scenes.split(",")
     print(f"budgets {budgets} s, {a.seeds} seed(s), r0 = k x {base:g} pixel footprints, "
-          f"merges at the primary vertex: {a.primary}; load average {os.getloadavg()[0]:.2f} at "
+          f"(p: merges at the primary vertex too); load average {os.getloadavg()[0]:.2f} at "
           f"{time.strftime('%H:%M UTC', time.gmtime())}", flush=True)
     table = []
     for name in names:
@@ -73,12 +75,13 @@ def main():
         ref = metrics.downsample(load_reference(name)[0], 2)
         r_auto = vcm.automatic_radius(Camera(sd.camera), Accel(sd).box) * base / vcm.RADIUS_PIXELS
         rows = {}
-        for label, method, k in [("BIDIR", "BIDIR", 0.0)] + [(f"{f:g}", "VCM", f) for f in factors]:
+        for label, method, k in [("BIDIR", "BIDIR", 0.0)] + [(f, "VCM", f) for f in factors]:
             rungs = []
             for b in budgets:
                 errs, cpus, spp = [], [], []
                 for seed in range(a.seeds):
-                    img, cpu, n = run(sd, method, b, seed + 1, r_auto * k, a.primary)
+                    img, cpu, n = run(sd, method, b, seed + 1, r_auto * float(k.lstrip("p")) if k else 0.0,
+                                      str(k).startswith("p"))
                     errs.append(metrics.rel_mse(img, ref))
                     cpus.append(cpu)
                     spp.append(n)
@@ -89,10 +92,10 @@ def main():
         eb = _log_error_at(rows["BIDIR"], T)
         line = [f"{name:<14} T {T:5.2f} s  BIDIR {np.exp(eb):.3g} ({rows['BIDIR'][-1]['spp']:.0f} spp)"]
         for f in factors:
-            ev = _log_error_at(rows[f"{f:g}"], T)
+            ev = _log_error_at(rows[f], T)
             ratio = float(np.exp(ev - eb))
-            t_reach = _time_to_reach(rows[f"{f:g}"], eb) / T
-            line.append(f"k={f:g}: {ratio:.2f}x ({rows[f'{f:g}'][-1]['spp']:.0f} spp, time to "
+            t_reach = _time_to_reach(rows[f], eb) / T
+            line.append(f"k={f}: {ratio:.2f}x ({rows[f][-1]['spp']:.0f} spp, time to "
                         f"BIDIR's error {t_reach:.2f})")
             table.append((name, f, ratio, t_reach))
         print("  ".join(line), flush=True)
@@ -103,7 +106,7 @@ def main():
         if rs:
             g = float(np.exp(np.mean(np.log([r for _, r in rs]))))
             worst = max(rs, key=lambda x: x[1])
-            print(f"  k={f:g} ({base * f:g} footprints): geomean {g:.2f}, worst {worst[0]} "
+            print(f"  k={f} ({base * float(f.lstrip('p')):g} footprints): geomean {g:.2f}, worst {worst[0]} "
                   f"{worst[1]:.2f}")
     print(f"load average {os.getloadavg()[0]:.2f} at {time.strftime('%H:%M UTC', time.gmtime())}")
 
