@@ -204,6 +204,15 @@ def _mse_vs_passes(passes, alpha, r0, seeds=2):
 PASSES = (2, 8, 32)
 
 
+def two_footprints(scene):
+    """r_0 of two pixel footprints at the scene's centre (the automatic radius
+    when the slope below was measured), whatever ``vcm.RADIUS_PIXELS`` is."""
+    from engine.core.accel import Accel
+    from engine.core.camera import Camera
+    r = vcm.automatic_radius(Camera(scene.camera), Accel(scene).box)
+    return r * 2.0 / vcm.RADIUS_PIXELS
+
+
 def _slope(passes, mse):
     return np.polyfit(np.log(passes), np.log(mse), 1)[0]
 
@@ -216,9 +225,9 @@ def test_error_falls_with_the_passes(alpha):
     """MSE against the BIDIR reference (its own noise subtracted) at 2, 8 and
     32 passes: the log-log slope.  A fixed radius (alpha = 1, the same
     seeds) must fail: its error stalls at the merging bias."""
-    mse = _mse_vs_passes(PASSES, alpha, 0.0)
+    mse = _mse_vs_passes(PASSES, alpha, two_footprints(scenes.scene_caustic()))
     s = _slope(PASSES, mse)
-    print(f"caustic VCM (automatic radius, alpha {alpha}): MSE {np.round(mse, 2)} at passes {PASSES}, "
+    print(f"caustic VCM (r_0 two footprints, alpha {alpha}): MSE {np.round(mse, 2)} at passes {PASSES}, "
           f"log-log slope {s:.2f}")
     if alpha < 1:
         assert s < SLOPE

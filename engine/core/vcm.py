@@ -31,6 +31,11 @@ area).  Radius of pass i (0-based): r_i = r_0 (i + 1)^((alpha - 1) / 2)
 (Knaus and Zwicker 2011), so the bias vanishes as passes accumulate.
 Automatic r_0: ``RADIUS_PIXELS`` pixel footprints at the distance from the
 camera to the centre of the scene's bounds (orthographic: the pixel's side).
+
+No merging at the primary camera vertex x1 (``merge_at_primary = False``):
+there a merge only blurs the t = 1 splats of the same photons (see
+``VcmTracer._primary``); merges start at x2 (behind glass or a mirror, or
+after a diffuse bounce), where light tracing cannot reach the camera.
 """
 from __future__ import annotations
 
@@ -44,7 +49,10 @@ from .bidir import BidirBatch, BidirTracer, _Accum, _LightVertices, _diffuse_ter
 from .hashgrid import HashGrid
 from .light_tracer import dot3, max3
 
-RADIUS_PIXELS = 2.0          # automatic r_0, in pixel footprints
+RADIUS_PIXELS = 1.0          # automatic r_0, in pixel footprints (bench/bench_vcm_radius.py:
+                             # 0.5 and 1 tie within noise on most bench scenes, 2 is worst
+                             # on sparse, where merges at x2 blur the light between the
+                             # ball and its tile)
 MAX_PAIRS = 1 << 17          # (camera vertex, photon) candidates per merge batch
 
 
