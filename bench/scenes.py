@@ -61,8 +61,9 @@ SUITE = [
               "UNIFORM, tests the importance samplers on real data", False),
     SceneSpec("courtyard", "Blender's courtyard.exr (soft, no dominant sun) with a mirror "
               "sphere: LIGHT's advantage vanishes, PATH should win", False),
-    SceneSpec("caustic_glass", "the caustic scene seen partly through a second glass ball "
-              "(E S D S L): no connection reaches it; breaks every method but VCM", True, "VCM"),
+    SceneSpec("caustic_glass", "the caustic scene with a second glass ball in front of the "
+              "caustic, a 3x magnifier (E S D S L): no connection reaches it; breaks every "
+              "method but VCM", True, "VCM"),
     SceneSpec("textured", "sunrise.exr and a Sun lamp (2 deg) over image-textured surfaces "
               "and a rough GGX metal sphere (glossy vertices): per-hit texel lookups, the "
               "world/sun photon split and glossy connections cost every method", False),
