@@ -27,10 +27,11 @@ from .scene_data import SceneData
 from .settings import RenderSettings
 
 # Batch sizes, chosen by measurement at ONE and TWO workers (bench/bench_batch2w.py,
-# issue 11): each worker's samples per job-CPU-second rise with the batch up to 32k
-# pixels at 2 workers as at 1 (PATH 2 w: 8k 0.52-0.55M, 16k 0.54-0.61M, 32k
-# 0.68-0.76M; LIGHT and BIDIR flat or rising from 16k to 25.6k-32k); smaller batches
-# do not scale better (per-call overhead outweighs the smaller working set).
+# issue 11; 4 runs, load 3-10): each worker's samples per job-CPU-second rise with the
+# batch up to 32k pixels at 2 workers as at 1 (PATH, per worker at 2 w: 8k 0.52-0.55M,
+# 16k 0.54-0.69M, 25.6k 0.65-0.76M, 32k 0.68-0.76M; LIGHT and BIDIR flat or rising
+# from 16k to 25.6k-32k); smaller batches do not scale better (the per-call overhead
+# outweighs the smaller working set).
 BATCH_PIXELS = 1 << 15      # largest batch: the best rate; bounds memory and a batch's time
 MIN_BATCHES = 3             # split a pass in a few (the first image sooner; 320x240: 25.6k) ...
 MIN_BATCH_PIXELS = 1 << 13  # ... but not below 8k pixels, where per-call overhead costs >10 %
