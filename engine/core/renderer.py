@@ -31,7 +31,8 @@ from .settings import RenderSettings
 # batch up to 32k pixels at 2 workers as at 1 (PATH, per worker at 2 w: 8k 0.52-0.55M,
 # 16k 0.54-0.69M, 25.6k 0.65-0.76M, 32k 0.68-0.76M; LIGHT and BIDIR flat or rising
 # from 16k to 25.6k-32k); smaller batches do not scale better (the per-call overhead
-# outweighs the smaller working set).
+# outweighs the smaller working set).  Idle machine (14:12, load 1.4-1.6), 25.6k
+# against 16k: 2 workers PATH 1.74M against 1.61M samples/s, LIGHT 1.12M against 0.93M.
 BATCH_PIXELS = 1 << 15      # largest batch: the best rate; bounds memory and a batch's time
 MIN_BATCHES = 3             # split a pass in a few (the first image sooner; 320x240: 25.6k) ...
 MIN_BATCH_PIXELS = 1 << 13  # ... but not below 8k pixels, where per-call overhead costs >10 %
