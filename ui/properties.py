@@ -104,11 +104,12 @@ class PlanelightRenderSettings(bpy.types.PropertyGroup):
     vcm_radius: FloatProperty(
         name="Merge Radius",
         description="Initial photon merging radius in scene units; it shrinks with every pass "
-                    "(0 = automatic, a few pixel footprints at the scene's distance)",
+                    "(0 = automatic: one pixel footprint at the scene's distance)",
         default=_DEFAULTS.vcm_radius, min=0.0, soft_max=1.0, subtype='DISTANCE', unit='LENGTH')
     vcm_alpha: FloatProperty(
         name="Radius Shrink",
-        description="Progressive radius exponent alpha: r_i = r_0 i^((alpha - 1) / 2); "
+        description="Progressive radius exponent alpha: pass i (from 0) merges within "
+                    "r_0 (i + 1)^((alpha - 1) / 2); "
                     "below 1 the estimate converges (1 = fixed radius, biased)",
         default=_DEFAULTS.vcm_alpha, min=0.01, max=1.0)
     # Developer settings (Python API only, not drawn on the panels).

@@ -42,7 +42,7 @@ class RenderSettings:
     # Owen-scrambled Sobol (DESIGN.md sec. 10); RANDOM: independent uniforms.
     sampler: str = "SOBOL"
     # VCM (engine/core/vcm.py): initial merge radius in scene units (0 = automatic,
-    # a few pixel footprints) and its shrink rate, r_i = r_0 (i + 1)^((alpha - 1) / 2).
+    # one pixel footprint) and its shrink rate, r_i = r_0 (i + 1)^((alpha - 1) / 2).
     vcm_radius: float = 0.0
     vcm_alpha: float = 0.75
 
