@@ -13,6 +13,8 @@ from engine.core.distribution import Distribution2D
 from engine.core.environment import Environment, eval_and_pdf3, ut_to_dir3
 from engine.core.scene_data import DIFFUSE, GLASS, GLOSSY, MIRROR, EnvironmentData
 
+from lane_inputs import frame_inputs, kind_mix, lanes
+
 F32 = np.float32
 
 
@@ -108,37 +110,14 @@ def test_world_lanes_are_the_reference(closest, mapping):
 
 
 # --- BSDFs ---------------------------------------------------------------------------
-def _frame_inputs(n, rng):
-    ng = rng.normal(size=(n, 3))
-    ng /= np.linalg.norm(ng, axis=1, keepdims=True)
-    ns = ng + 0.3 * rng.normal(size=(n, 3))
-    ns /= np.linalg.norm(ns, axis=1, keepdims=True)
-    wo = rng.normal(size=(n, 3))
-    wo /= np.linalg.norm(wo, axis=1, keepdims=True)
-    return wo, ng, ns
-
-
-def _lanes(a):
-    return np.ascontiguousarray(a.T, F32)
-
-
 @pytest.mark.parametrize("swap", [False, True])
 def test_sample3_is_sample(swap):
-    rng = np.random.default_rng(6)
-    counts = (700, 500, 300, 400)                        # KIND_ORDER: D, G, M, Glass
-    kind = np.repeat(np.array(bsdf.KIND_ORDER), counts)
-    n = len(kind)
-    wo, ng, ns = _frame_inputs(n, rng)
-    color = rng.random((n, 3)) * 0.9 + 0.05
-    ior = np.full(n, 1.5)
-    alpha = np.full(n, 0.2)
-    u = rng.random((n, 4)).astype(F32).astype(np.float64)
+    kind, wo, ng, ns, color, ior, alpha, u, b = kind_mix(np.random.default_rng(6))
     wi, weight, pdf, delta, valid = bsdf.sample(kind, color, ior, wo, ng, ns, u, bsdf.RADIANCE,
                                                 alpha=alpha)
-    b = np.concatenate([[0], np.cumsum(counts)])
-    u3 = _lanes(u[:, [1, 0, 2, 3]] if swap else u)
-    wi3, w3, p3, v3 = bsdf.sample3(b, _lanes(color), ior.astype(F32), alpha.astype(F32),
-                                   _lanes(wo), _lanes(ng), _lanes(ns), u3)
+    u3 = lanes(u[:, [1, 0, 2, 3]] if swap else u)
+    wi3, w3, p3, v3 = bsdf.sample3(b, lanes(color), ior.astype(F32), alpha.astype(F32),
+                                   lanes(wo), lanes(ng), lanes(ns), u3)
     ok = valid & v3
     same = (np.allclose(wi3.T[ok], wi[ok], atol=2e-4)
             and np.allclose(w3.T[ok], weight[ok], rtol=2e-3, atol=1e-5)
@@ -153,14 +132,14 @@ def test_eval3_is_eval_terms(wrong):
     nd, ngl = 900, 600
     kind = np.repeat(np.array([DIFFUSE, GLOSSY]), [nd, ngl])
     n = len(kind)
-    wo, ng, ns = _frame_inputs(n, rng)
+    wo, ng, ns = frame_inputs(n, rng)
     wi = rng.normal(size=(n, 3))
     wi /= np.linalg.norm(wi, axis=1, keepdims=True)
     color = rng.random((n, 3))
     alpha = np.full(n, 0.3)
     f, pf, _ = bsdf.eval_terms(kind, color, alpha, wo, wi, ng, ns)
-    f3, p3 = bsdf.eval3(_lanes(color), alpha.astype(F32), _lanes(wo), _lanes(-wi if wrong else wi),
-                        _lanes(ng), _lanes(ns), nd)
+    f3, p3 = bsdf.eval3(lanes(color), alpha.astype(F32), lanes(wo), lanes(-wi if wrong else wi),
+                        lanes(ng), lanes(ns), nd)
     same = np.allclose(f3.T, f, rtol=2e-3, atol=1e-5) and np.allclose(p3, pf, rtol=2e-3, atol=1e-5)
     assert same != wrong
     assert MIRROR not in kind and GLASS not in kind

@@ -17,42 +17,20 @@ from engine.core.light_tracer import connection_f
 from engine.core.scene_data import DIFFUSE, GLOSSY
 
 import scenes as T
+from lane_inputs import frame_inputs, kind_mix, lanes
 
 F32 = np.float32
-
-
-def _lanes(a):
-    return np.ascontiguousarray(a.T, F32)
-
-
-def _frame_inputs(n, rng):
-    ng = rng.normal(size=(n, 3))
-    ng /= np.linalg.norm(ng, axis=1, keepdims=True)
-    ns = ng + 0.3 * rng.normal(size=(n, 3))
-    ns /= np.linalg.norm(ns, axis=1, keepdims=True)
-    wo = rng.normal(size=(n, 3))
-    wo /= np.linalg.norm(wo, axis=1, keepdims=True)
-    return wo, ng, ns
 
 
 @pytest.mark.parametrize("wrong", [False, True])
 def test_sample3_importance_is_sample_in_importance_mode(wrong):
     """``wrong``: the radiance kernel's weights (no adjoint factor, 1/eta^2)."""
-    rng = np.random.default_rng(16)
-    counts = (700, 500, 300, 400)                        # KIND_ORDER: D, G, M, Glass
-    kind = np.repeat(np.array(bsdf.KIND_ORDER), counts)
-    n = len(kind)
-    wo, ng, ns = _frame_inputs(n, rng)
-    color = rng.random((n, 3)) * 0.9 + 0.05
-    ior = np.full(n, 1.5)
-    alpha = np.full(n, 0.2)
-    u = rng.random((n, 4)).astype(F32).astype(np.float64)
+    kind, wo, ng, ns, color, ior, alpha, u, b = kind_mix(np.random.default_rng(16))
     wi, weight, pdf, delta, valid = bsdf.sample(kind, color, ior, wo, ng, ns, u, bsdf.IMPORTANCE,
                                                 alpha=alpha)
-    b = np.concatenate([[0], np.cumsum(counts)])
     kernel = bsdf.sample3 if wrong else bsdf.sample3_importance
-    wi3, w3, p3, v3 = kernel(b, _lanes(color), ior.astype(F32), alpha.astype(F32),
-                             _lanes(wo), _lanes(ng), _lanes(ns), _lanes(u))
+    wi3, w3, p3, v3 = kernel(b, lanes(color), ior.astype(F32), alpha.astype(F32),
+                             lanes(wo), lanes(ng), lanes(ns), lanes(u))
     ok = valid & v3
     assert np.allclose(wi3.T[ok], wi[ok], atol=2e-4)
     assert (valid != v3).mean() < 2e-3 and np.allclose(p3[ok], pdf[ok], rtol=2e-3, atol=1e-5)
@@ -70,18 +48,18 @@ def test_connect3_is_connection_f(wrong):
     nd, ngl = 900, 600
     kind = np.repeat(np.array([DIFFUSE, GLOSSY]), [nd, ngl])
     n = len(kind)
-    wo, ng, ns = _frame_inputs(n, rng)
+    wo, ng, ns = frame_inputs(n, rng)
     wi = rng.normal(size=(n, 3))
     wi /= np.linalg.norm(wi, axis=1, keepdims=True)
     color = rng.random((n, 3))
     alpha = np.full(n, 0.3)
     f, _, _ = connection_f(kind, color, alpha, wo, wi, ng, ns, bsdf.IMPORTANCE)
     if wrong:
-        f3, _ = bsdf.eval3(_lanes(color), alpha.astype(F32), _lanes(wo), _lanes(wi),
-                           _lanes(ng), _lanes(ns), nd)
+        f3, _ = bsdf.eval3(lanes(color), alpha.astype(F32), lanes(wo), lanes(wi),
+                           lanes(ng), lanes(ns), nd)
     else:
-        f3 = bsdf.connect3(_lanes(color), alpha.astype(F32), _lanes(wo), _lanes(wi),
-                           _lanes(ng), _lanes(ns), nd)
+        f3 = bsdf.connect3(lanes(color), alpha.astype(F32), lanes(wo), lanes(wi),
+                           lanes(ng), lanes(ns), nd)
     assert (f > 0).any(axis=1).mean() > 0.2
     assert np.allclose(f3.T, f, rtol=2e-3, atol=1e-5) != wrong
 
@@ -130,7 +108,7 @@ def test_occluded3_tmax_is_occluded(wrong):
     tmax = 0.5 * dist
     skip = np.zeros(n, np.int64)                    # a triangle of the first box
     ref = accel.occluded(o, d, tmax, skip)
-    got = accel.occluded3_tmax(np.ascontiguousarray(o.T), _lanes(d),
+    got = accel.occluded3_tmax(np.ascontiguousarray(o.T), lanes(d),
                                2.0 * tmax if wrong else tmax, skip)
     assert 0.1 < ref.mean() < 0.9
     assert ((got == ref).mean() > 0.999) != wrong
