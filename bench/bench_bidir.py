@@ -8,19 +8,27 @@ committed reference averaged down 2x:
   whose centre sees a diffuse surface or the sky first ("direct") and the
   rest (seen through mirrors or glass), and the CPU time per sample
   (``threads=1`` in this process, no worker processes, whose CPU time
-  process_time would not see; process time, setup included);
+  process_time would not see; process time, setup included; one BLAS
+  thread, as in a worker: numpy's OpenBLAS pool otherwise adds a second
+  core's CPU to every thread render, e.g. 62 against 33 ms per BIDIR sample
+  on sky_sun, for 1.0-1.5x less wall time);
 - ``--heuristics``: BIDIR's relMSE with the POWER and the BALANCE heuristic
   on the same seeds (the cost is the same).
 These are the equal-sample numbers quoted in the README's BIDIR section.
 """
 from __future__ import annotations
 
-import argparse
 import os
-import sys
-import time
 
-import numpy as np
+# As in a render worker (worker_main.py): one BLAS thread, set before numpy loads.
+for _k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_k, "1")
+
+import argparse  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if REPO not in sys.path:
