@@ -4,6 +4,7 @@ as the reference implementations take them, and their (3, n) float32 lanes."""
 import numpy as np
 
 from engine.core import bsdf
+from engine.core.scene_data import DIFFUSE, GLOSSY
 
 F32 = np.float32
 
@@ -39,3 +40,15 @@ def kind_mix(rng, counts=(700, 500, 300, 400)):
     u = rng.random((n, 4)).astype(F32).astype(np.float64)
     b = np.concatenate([[0], np.cumsum(counts)])
     return kind, wo, ng, ns, color, ior, alpha, u, b
+
+
+def pair_mix(rng, nd=900, ngl=600):
+    """Diffuse then glossy lanes with a second direction wi, for the BSDF
+    evaluation kernels: (kind, wo, wi, ng, ns, color, alpha)."""
+    kind = np.repeat(np.array([DIFFUSE, GLOSSY]), [nd, ngl])
+    n = len(kind)
+    wo, ng, ns = frame_inputs(n, rng)
+    wi = unit_rows(rng, n)
+    color = rng.random((n, 3))
+    alpha = np.full(n, 0.3)
+    return kind, wo, wi, ng, ns, color, alpha

@@ -11,9 +11,9 @@ import pytest
 from engine.core import bsdf, sampler as S
 from engine.core.distribution import Distribution2D
 from engine.core.environment import Environment, eval_and_pdf3, ut_to_dir3
-from engine.core.scene_data import DIFFUSE, GLASS, GLOSSY, MIRROR, EnvironmentData
+from engine.core.scene_data import GLASS, MIRROR, EnvironmentData
 
-from lane_inputs import frame_inputs, kind_mix, lanes
+from lane_inputs import kind_mix, lanes, pair_mix
 
 F32 = np.float32
 
@@ -128,15 +128,8 @@ def test_sample3_is_sample(swap):
 
 @pytest.mark.parametrize("wrong", [False, True])
 def test_eval3_is_eval_terms(wrong):
-    rng = np.random.default_rng(7)
-    nd, ngl = 900, 600
-    kind = np.repeat(np.array([DIFFUSE, GLOSSY]), [nd, ngl])
-    n = len(kind)
-    wo, ng, ns = frame_inputs(n, rng)
-    wi = rng.normal(size=(n, 3))
-    wi /= np.linalg.norm(wi, axis=1, keepdims=True)
-    color = rng.random((n, 3))
-    alpha = np.full(n, 0.3)
+    nd = 900
+    kind, wo, wi, ng, ns, color, alpha = pair_mix(np.random.default_rng(7), nd)
     f, pf, _ = bsdf.eval_terms(kind, color, alpha, wo, wi, ng, ns)
     f3, p3 = bsdf.eval3(lanes(color), alpha.astype(F32), lanes(wo), lanes(-wi if wrong else wi),
                         lanes(ng), lanes(ns), nd)

@@ -14,10 +14,10 @@ from engine.core import bsdf, sampler as S
 from engine.core.accel import Accel
 from engine.core.camera import Camera
 from engine.core.light_tracer import connection_f
-from engine.core.scene_data import DIFFUSE, GLOSSY
+from engine.core.scene_data import DIFFUSE
 
 import scenes as T
-from lane_inputs import frame_inputs, kind_mix, lanes
+from lane_inputs import kind_mix, lanes, pair_mix
 
 F32 = np.float32
 
@@ -44,15 +44,8 @@ def test_sample3_importance_is_sample_in_importance_mode(wrong):
 @pytest.mark.parametrize("wrong", [False, True])
 def test_connect3_is_connection_f(wrong):
     """``wrong``: the radiance form (f |wi.ns|) for the same pair."""
-    rng = np.random.default_rng(17)
-    nd, ngl = 900, 600
-    kind = np.repeat(np.array([DIFFUSE, GLOSSY]), [nd, ngl])
-    n = len(kind)
-    wo, ng, ns = frame_inputs(n, rng)
-    wi = rng.normal(size=(n, 3))
-    wi /= np.linalg.norm(wi, axis=1, keepdims=True)
-    color = rng.random((n, 3))
-    alpha = np.full(n, 0.3)
+    nd = 900
+    kind, wo, wi, ng, ns, color, alpha = pair_mix(np.random.default_rng(17), nd)
     f, _, _ = connection_f(kind, color, alpha, wo, wi, ng, ns, bsdf.IMPORTANCE)
     if wrong:
         f3, _ = bsdf.eval3(lanes(color), alpha.astype(F32), lanes(wo), lanes(wi),
