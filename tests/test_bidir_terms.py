@@ -124,14 +124,38 @@ def _accel_hits(seed=2):
     return ctx.accel, ctx.accel.intersect(o, d), rng
 
 
-def test_spawn_and_surface_equal_accel():
-    """_surface and _spawn: Accel.surface's and Accel.spawn's values exactly,
-    on a scene with interpolated shading normals; a subclass that replaces
-    them is called instead (the helpers never bypass a replaced method)."""
+def _surface_reference(accel, h, idx):
+    """Accel.surface's values written plainly: barycentric position, the
+    corners' shading normals interpolated and normalized, the geometric
+    normal where that length vanishes."""
+    prim = h.prim[idx]
+    u, v = h.u[idx][:, None], h.v[idx][:, None]
+    p = accel.p0[prim] + accel.e1[prim] * u + accel.e2[prim] * v
+    nc = accel.ns[prim]
+    ns = nc[:, 0] * (1.0 - u - v) + nc[:, 1] * u + nc[:, 2] * v
+    ln = np.sqrt(np.einsum("ij,ij->i", ns, ns))[:, None]
+    ng = accel.ng[prim]
+    ns = np.where(ln > 1e-12, ns / np.maximum(ln, 1e-300), ng)
+    return p, ng, ns, accel.material[prim]
+
+
+def _spawn_reference(accel, p, ng, d):
+    side = np.sign(d[:, 0] * ng[:, 0] + d[:, 1] * ng[:, 1] + d[:, 2] * ng[:, 2])
+    side = np.where(side == 0, 1.0, side)
+    scale = accel.eps + 4e-7 * np.abs(p).max(axis=1, keepdims=True)
+    return p + ng * (side[:, None] * scale)
+
+
+def test_spawn_and_surface_equal_their_plain_formulas():
+    """Accel.surface and Accel.spawn (in-place products, no where(), no
+    short-axis max: BIDIR's and VCM's hot path) give the plain formulas'
+    values exactly, on a scene with interpolated shading normals, with
+    rays along +ng, -ng and the tangent plane, and with degenerate shading
+    normals (zero length: the geometric normal)."""
     accel, h, rng = _accel_hits()
     idx = np.flatnonzero(h.hit)
     assert len(idx) > 1000
-    got, ref = bidir_mod._surface(accel, h, idx), accel.surface(h, idx)
+    got, ref = accel.surface(h, idx), _surface_reference(accel, h, idx)
     for a, b in zip(got, ref):
         _assert_same(a, b)
     p, ng, ns, _ = ref
@@ -139,20 +163,15 @@ def test_spawn_and_surface_equal_accel():
     d = _unit(rng.normal(size=p.shape))
     d[:10] = ng[:10] * np.tile([1.0, -1.0], 5)[:, None]    # along +ng and -ng
     d[10] = np.cross(ng[10], [0.0, 0.0, 1.0])            # tangent: d.ng 0 (or rounding)
-    o = bidir_mod._spawn(accel, p, ng, d)
-    _assert_same(o, accel.spawn(p, ng, d))
+    o = accel.spawn(p, ng, d)
+    _assert_same(o, _spawn_reference(accel, p, ng, d))
     assert (np.abs(o - p).max(axis=1) > 0).all()
-
-    class Marked(type(accel)):
-        def spawn(self, p, ng, d):
-            return np.zeros_like(p)
-
-        def surface(self, h, idx=None):
-            return "replaced"
-
-    accel.__class__ = Marked
-    try:
-        assert not bidir_mod._spawn(accel, p, ng, d).any()
-        assert bidir_mod._surface(accel, h, idx) == "replaced"
+    saved = accel.ns
+    try:                                                 # degenerate shading normals
+        accel.ns = np.zeros_like(saved)
+        got, ref = accel.surface(h, idx), _surface_reference(accel, h, idx)
+        for a, b in zip(got, ref):
+            _assert_same(a, b)
+        _assert_same(got[2], got[1])
     finally:
-        accel.__class__ = Marked.__mro__[1]
+        accel.ns = saved

@@ -176,9 +176,14 @@ class Accel:
         ns = np.multiply(nc[:, 0], 1.0 - u - v)
         ns += np.multiply(nc[:, 1], u, out=nc[:, 1])
         ns += np.multiply(nc[:, 2], v, out=nc[:, 2])
-        ln = np.sqrt(np.einsum("ij,ij->i", ns, ns))[:, None]
+        ln = np.sqrt(np.einsum("ij,ij->i", ns, ns))
         ng = np.take(self.ng, prim, axis=0)
-        ns = np.where(ln > 1e-12, ns / np.maximum(ln, 1e-300), ng)
+        # normalized in place; the rare degenerate rows (zero or NaN length)
+        # take the geometric normal afterwards (no (n, 3) where)
+        ns /= np.maximum(ln, 1e-300)[:, None]
+        bad = np.flatnonzero(~(ln > 1e-12))
+        if len(bad):
+            ns[bad] = ng[bad]
         return p, ng, ns, np.take(self.material, prim)
 
     # -- (3, n) lanes: positions float64, directions and normals float32 -------
@@ -350,11 +355,23 @@ class Accel:
         return (1.0 - u - v) * c[:, 0] + u * c[:, 1] + v * c[:, 2]
 
     def spawn(self, p: np.ndarray, ng: np.ndarray, d: np.ndarray) -> np.ndarray:
-        """Ray origin just off the surface on the side that d leaves towards."""
-        side = np.sign(d[:, 0] * ng[:, 0] + d[:, 1] * ng[:, 1] + d[:, 2] * ng[:, 2])
-        side = np.where(side == 0, 1.0, side)
-        scale = self.eps + 4e-7 * np.abs(p).max(axis=1, keepdims=True)
-        return p + ng * (side[:, None] * scale)
+        """Ray origin just off the surface on the side that d leaves towards:
+        p + ng side (eps + 4e-7 max |p_k|), side = sign(d.ng) with 0 -> +1.
+        The side's zeros are fixed by adding the mask (no ``where``), the
+        row maximum is two ``maximum`` of columns (no short-axis reduction)."""
+        x = d[:, 0] * ng[:, 0]
+        x += d[:, 1] * ng[:, 1]
+        x += d[:, 2] * ng[:, 2]
+        side = np.sign(x)
+        side += side == 0                      # sign 0 -> 1 (NaN stays NaN)
+        a = np.abs(p)
+        m = np.maximum(np.maximum(a[:, 0], a[:, 1]), a[:, 2])
+        m *= 4e-7
+        m += self.eps
+        side *= m
+        out = np.multiply(ng, side[:, None])
+        out += p
+        return out
 
 
 _PLAIN_INTERSECT = Accel.intersect

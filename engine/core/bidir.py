@@ -75,10 +75,7 @@ from .lights import EmissionSplit
 from .texture import surface_color
 from .scene_data import NON_DELTA
 from .light_tracer import bin_rgb, dot3, finite_rows, max3
-from .accel import Accel
 
-_PLAIN_SPAWN = Accel.spawn
-_PLAIN_SURFACE = Accel.surface
 
 LUMA = np.array([0.2126, 0.7152, 0.0722])
 MAX_STRATEGY_DEPTH = 4          # per-strategy images for path depths k = 0 .. 4
@@ -399,58 +396,6 @@ def _lambert_rev(wo, wi, ng, ns):
     return np.where(same & (d_o != 0), np.maximum(co, 0.0) * bsdf.INV_PI, 0.0)
 
 
-def _spawn(accel, p, ng, d):
-    """``accel.spawn`` (ray origins just off the surface on d's side) with the
-    same operations on the same values, about 3x faster: the side's zeros
-    fixed by adding the mask (no ``where``), the scale's row maximum as two
-    ``maximum`` of columns (no short-axis reduction), products in place.
-    A replaced ``spawn`` (a subclass) is called as it is."""
-    if type(accel).spawn is not _PLAIN_SPAWN:
-        return accel.spawn(p, ng, d)
-    x = d[:, 0] * ng[:, 0]
-    x += d[:, 1] * ng[:, 1]
-    x += d[:, 2] * ng[:, 2]
-    side = np.sign(x)
-    side += side == 0                      # sign 0 -> 1 (NaN stays NaN)
-    a = np.abs(p)
-    m = np.maximum(np.maximum(a[:, 0], a[:, 1]), a[:, 2])
-    m *= 4e-7
-    m += accel.eps
-    side *= m
-    out = np.multiply(ng, side[:, None])
-    out += p
-    return out
-
-
-def _surface(accel, h, idx):
-    """``accel.surface(h, idx)`` (position, unit geometric and shading
-    normal, material) with the same operations on the same values, without
-    the (n, 3) ``where`` of the shading normal's normalization (the rare
-    degenerate rows take the geometric normal afterwards).  A replaced
-    ``surface`` (a subclass) is called as it is."""
-    if type(accel).surface is not _PLAIN_SURFACE:
-        return accel.surface(h, idx)
-    prim = np.take(h.prim, idx)
-    u = np.take(h.u, idx)[:, None]
-    v = np.take(h.v, idx)[:, None]
-    p = np.take(accel.p0, prim, axis=0)
-    e = np.take(accel.e1, prim, axis=0)
-    p += np.multiply(e, u, out=e)
-    e = np.take(accel.e2, prim, axis=0)
-    p += np.multiply(e, v, out=e)
-    nc = np.take(accel.ns, prim, axis=0)                   # (n, 3 corners, 3)
-    ns = np.multiply(nc[:, 0], 1.0 - u - v)
-    ns += np.multiply(nc[:, 1], u, out=nc[:, 1])
-    ns += np.multiply(nc[:, 2], v, out=nc[:, 2])
-    ln = np.sqrt(np.einsum("ij,ij->i", ns, ns))
-    ng = np.take(accel.ng, prim, axis=0)
-    ns /= np.maximum(ln, 1e-300)[:, None]
-    bad = np.flatnonzero(~(ln > 1e-12))
-    if len(bad):
-        ns[bad] = ng[bad]
-    return p, ng, ns, np.take(accel.material, prim)
-
-
 def _pick(idx, *arrays):
     """``np.take(a, idx, axis=0)`` of each array (``take`` gathers rows
     several times faster than fancy indexing); ``idx`` covering every lane in
@@ -583,7 +528,7 @@ class BidirTracer:
                                                                    depth, dvcm, dvc, dvm)
             depth = depth + 1
             dist = np.take(h.t, idx)
-            p, ng, ns, mid = _surface(accel, h, idx)
+            p, ng, ns, mid = accel.surface(h, idx)
             prim = np.take(h.prim, idx)
             color = self._records(mid, h, idx)
             wo = -d
@@ -622,7 +567,7 @@ class BidirTracer:
             sel = np.nonzero(survive)[0]
             lane, beta, beta_ref, depth, dvcm, dvc, dvm, d, ps, ngs, prim = _pick(
                 sel, lane, beta, beta_ref, depth, dvcm, dvc, dvm, wi, p, ng, prim)
-            o = _spawn(accel, ps, ngs, d)
+            o = accel.spawn(ps, ngs, d)
         return verts.finish()
 
     def _scatter_update(self, dvcm, dvc, ng, wi, pdf, delta, dvm, rev):
@@ -660,7 +605,7 @@ class BidirTracer:
         f, rev_all = np.take(f, live, axis=0), np.take(rev_all, live)
         sel = np.take(front, live)
         ps, ngs, wcs, ds, prs = _pick(sel, p, ng, wc, dist, prim)
-        origin = _spawn(accel, ps, ngs, wcs)
+        origin = accel.spawn(ps, ngs, wcs)
         tmax = cam.connection_tmax(origin, ds)
         vis = np.nonzero(~accel.occluded(origin, wcs, tmax, prs))[0]
         if not len(vis):
@@ -739,7 +684,7 @@ class BidirTracer:
             lane, d, beta, depth, dvcm, dvc, dvm = _pick(idx, lane, d, beta, depth, dvcm, dvc, dvm)
             depth = depth + 1
             dist = np.take(h.t, idx)
-            p, ng, ns, mid = _surface(accel, h, idx)
+            p, ng, ns, mid = accel.surface(h, idx)
             prim = np.take(h.prim, idx)
             color = self._records(mid, h, idx)
             wo = -d
@@ -781,7 +726,7 @@ class BidirTracer:
             sel = np.nonzero(survive)[0]
             lane, beta, depth, dvcm, dvc, dvm, x_prev, d, ngs, prim = _pick(
                 sel, lane, beta, depth, dvcm, dvc, dvm, p, wi, ng, prim)
-            o = _spawn(accel, x_prev, ngs, d)
+            o = accel.spawn(x_prev, ngs, d)
 
     def _nee(self, acc, rng, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim):
         """s = 1: one light per vertex (the world, or with suns the light the
@@ -836,7 +781,7 @@ class BidirTracer:
         wll = np.take(wlc, live, axis=0)
         ngl = np.take(ngc, live, axis=0)
         cl = np.take(cand, live)
-        origin = _spawn(accel, np.take(pc, live, axis=0), ngl, wll)
+        origin = accel.spawn(np.take(pc, live, axis=0), ngl, wll)
         vis = np.flatnonzero(~accel.occluded(origin, wll, np.full(len(live), np.inf), np.take(prim, cl)))
         if not len(vis):
             return
@@ -988,8 +933,8 @@ class BidirTracer:
         # Visibility between the two vertices, each end moved off its surface.
         s_ = lambda a: np.take(a, sel, axis=0)       # noqa: E731
         dn, ngc, ngl = s_(dirn), s_(ngc), s_(ngl)
-        a = _spawn(accel, s_(xc), ngc, dn)
-        b = _spawn(accel, s_(xl), ngl, s_(ndirn))
+        a = accel.spawn(s_(xc), ngc, dn)
+        b = accel.spawn(s_(xl), ngl, s_(ndirn))
         ab = b - a
         tmax = np.sqrt(dot3(ab, ab)) * (1.0 - 1e-5)
         vis = np.nonzero(~accel.occluded(a, dn, tmax, np.take(prim, np.take(c, sel))))[0]
