@@ -98,17 +98,34 @@ def test_sample_rev_equals_bsdf_sample(kinds, mode):
         assert not np.allclose(rev_ref[nd], ref[2][nd])
 
 
-def test_cosine_hemisphere_and_sign_equal_bsdf():
+def _cosine_hemisphere_reference(n, u1, u2):
+    r = np.sqrt(u1)
+    phi = 2.0 * np.pi * u2
+    x, y = r * np.cos(phi), r * np.sin(phi)
+    z = np.sqrt(np.maximum(0.0, 1.0 - u1))
+    t, b = bsdf.frame(n)
+    return t * x[:, None] + b * y[:, None] + n * z[:, None]
+
+
+def _facing_reference(wo, ng, ns):
+    ngf = ng * np.where(bsdf.dot(wo, ng) >= 0, 1.0, -1.0)[:, None]
+    return ngf, ns * np.where(bsdf.dot(ns, ngf) >= 0, 1.0, -1.0)[:, None]
+
+
+def test_cosine_hemisphere_sign_and_facing_equal_their_plain_formulas():
+    """bsdf.cosine_hemisphere (column by column), bsdf.sign (mask
+    arithmetic) and bsdf.facing give the plain formulas' values exactly,
+    poles, signed zeros, NaN and infinities included."""
     rng = np.random.default_rng(4)
     n = _unit(rng.normal(size=(2000, 3)))
     n[:5] = [[0, 0, 1], [0, 0, -1], [1, 0, 0], [0, 0, 0.0], [0.6, 0, -0.8]]
     n[3, 2] = -0.0
     u1, u2 = rng.random(2000), rng.random(2000)
-    _assert_same(bidir_mod._cosine_hemisphere(n, u1, u2), bsdf.cosine_hemisphere(n, u1, u2))
+    _assert_same(bsdf.cosine_hemisphere(n, u1, u2), _cosine_hemisphere_reference(n, u1, u2))
     x = np.array([1.0, -1.0, 0.0, -0.0, np.nan, np.inf, -np.inf, 1e-320, -1e-320])
-    _assert_same(bidir_mod._sign(x), np.where(x >= 0, 1.0, -1.0))
+    _assert_same(bsdf.sign(x), np.where(x >= 0, 1.0, -1.0))
     wo = _unit(rng.normal(size=(2000, 3)))
-    for a, b in zip(bidir_mod._facing(wo, n, _unit(n + 0.3 * wo)), bsdf.facing(wo, n, _unit(n + 0.3 * wo))):
+    for a, b in zip(bsdf.facing(wo, n, _unit(n + 0.3 * wo)), _facing_reference(wo, n, _unit(n + 0.3 * wo))):
         _assert_same(a, b)
 
 

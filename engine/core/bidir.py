@@ -207,22 +207,6 @@ def _diffuse_terms(rec, wo, wi, ng, ns, mode=bsdf.RADIANCE):
     return f, pf, pr
 
 
-def _sign(c):
-    """``np.where(c >= 0, 1.0, -1.0)`` (the same values, NaN included: -1) by
-    arithmetic on the mask, several times faster than ``where`` here."""
-    s = np.greater_equal(c, 0.0).astype(np.float64)
-    s *= 2.0
-    s -= 1.0
-    return s
-
-
-def _facing(wo, ng, ns):
-    """``bsdf.facing`` with ``_sign``: the same values."""
-    ngf = ng * _sign(bsdf.dot(wo, ng))[:, None]
-    nsf = ns * _sign(bsdf.dot(ns, ngf))[:, None]
-    return ngf, nsf
-
-
 def _lambert_terms(color, wo, wi, ng, ns, mode):
     """``bsdf.diffuse_eval``, ``diffuse_pdf(wo, wi)`` and ``diffuse_pdf(wi, wo)``
     of two-sided Lambert lanes with one normal flip: where wi is on wo's
@@ -235,8 +219,8 @@ def _lambert_terms(color, wo, wi, ng, ns, mode):
     scalar dot products instead of (n, 3) normals (values as before, up to
     the sign of a zero)."""
     d_o = dot3(wo, ng)
-    s = _sign(d_o)                                 # ngf = s ng
-    s_n = _sign(s * dot3(ns, ng))                  # nsf = s_n ns
+    s = bsdf.sign(d_o)                                 # ngf = s ng
+    s_n = bsdf.sign(s * dot3(ns, ng))                  # nsf = s_n ns
     wi_ng = dot3(wi, ng)
     same = s * wi_ng > 0                           # wi . ngf > 0
     ci = s_n * dot3(wi, ns)
@@ -267,7 +251,7 @@ def _sample_rev(rec, ior, wo, ng, ns, u, mode, delta):
     weight = np.empty((n, 3))
     pdf = np.zeros(n)
     rev = np.zeros(n)
-    ngf, nsf = _facing(wo, ng, ns)
+    ngf, nsf = bsdf.facing(wo, ng, ns)
     kinds = [(k, np.flatnonzero(kind == k)) for k in (bsdf.DIFFUSE, bsdf.GLOSSY, bsdf.MIRROR,
                                                        bsdf.GLASS)]
     covered = 0
@@ -288,7 +272,7 @@ def _sample_rev(rec, ior, wo, ng, ns, u, mode, delta):
         if k == bsdf.DIFFUSE:
             nsm = t(nsf)
             um = t(u)
-            d = _cosine_hemisphere(nsm, um[:, 0], um[:, 1])
+            d = bsdf.cosine_hemisphere(nsm, um[:, 0], um[:, 1])
             wi[put] = d
             pdf[put] = np.maximum(bsdf.dot(d, nsm), 0.0) * bsdf.INV_PI
             w = t(rec[:, :3])
@@ -362,35 +346,11 @@ def _sample_rev(rec, ior, wo, ng, ns, u, mode, delta):
     return wi, weight, pdf, delta, valid, rev
 
 
-def _cosine_hemisphere(n, u1, u2):
-    """``bsdf.cosine_hemisphere`` (with ``bsdf.frame``'s basis) written
-    column by column into one output: the same operations in the same order
-    (so the same values), without the two stacked (n, 3) frame vectors and
-    the three broadcast products."""
-    r = np.sqrt(u1)
-    phi = 2.0 * np.pi * u2
-    x, y = r * np.cos(phi), r * np.sin(phi)
-    z = np.sqrt(np.maximum(0.0, 1.0 - u1))
-    n0, n1, n2 = n[:, 0], n[:, 1], n[:, 2]
-    s = _sign(n2)
-    a = -1.0 / (s + n2)
-    b = n0 * n1 * a
-    out = np.empty((len(n), 3))
-    # t = (1 + s n0^2 a, s b, -s n0), bb = (b, s + n1^2 a, -n1); out = t x + bb y + n z
-    for i, (t_i, b_i) in enumerate(((1.0 + s * n0 ** 2 * a, b), (s * b, s + n1 ** 2 * a),
-                                    (-s * n0, -n1))):
-        c = t_i * x
-        c += b_i * y
-        c += n[:, i] * z
-        out[:, i] = c
-    return out
-
-
 def _lambert_rev(wo, wi, ng, ns):
     """The reverse pdf of ``_lambert_terms`` alone (same formulas)."""
     d_o = dot3(wo, ng)
-    s = _sign(d_o)
-    s_n = _sign(s * dot3(ns, ng))
+    s = bsdf.sign(d_o)
+    s_n = bsdf.sign(s * dot3(ns, ng))
     same = s * dot3(wi, ng) > 0
     co = s_n * dot3(wo, ns)
     return np.where(same & (d_o != 0), np.maximum(co, 0.0) * bsdf.INV_PI, 0.0)

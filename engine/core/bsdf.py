@@ -38,9 +38,19 @@ def dot(a, b):
     return r
 
 
+def sign(c):
+    """``np.where(c >= 0, 1.0, -1.0)`` (the same values, NaN included: -1) by
+    arithmetic on the mask: numpy 1.26's where is several times slower on
+    a random mask."""
+    s = np.greater_equal(c, 0.0).astype(np.float64)
+    s *= 2.0
+    s -= 1.0
+    return s
+
+
 def frame(n):
     """Orthonormal (t, b) perpendicular to unit n (Duff et al. 2017)."""
-    s = np.where(n[:, 2] >= 0, 1.0, -1.0)
+    s = sign(n[:, 2])
     a = -1.0 / (s + n[:, 2])
     b = n[:, 0] * n[:, 1] * a
     t = np.stack([1.0 + s * n[:, 0] ** 2 * a, s * b, -s * n[:, 0]], axis=-1)
@@ -49,19 +59,32 @@ def frame(n):
 
 
 def cosine_hemisphere(n, u1, u2):
+    """Cosine-weighted directions about unit n: t x + b y + n z in ``frame``'s
+    basis, written column by column into one output (no stacked (n, 3) frame
+    vectors, no broadcast products)."""
     r = np.sqrt(u1)
     phi = 2.0 * np.pi * u2
     x, y = r * np.cos(phi), r * np.sin(phi)
     z = np.sqrt(np.maximum(0.0, 1.0 - u1))
-    t, b = frame(n)
-    return t * x[:, None] + b * y[:, None] + n * z[:, None]
+    n0, n1, n2 = n[:, 0], n[:, 1], n[:, 2]
+    s = sign(n2)
+    a = -1.0 / (s + n2)
+    b = n0 * n1 * a
+    out = np.empty((len(n), 3))
+    # t = (1 + s n0^2 a, s b, -s n0), bb = (b, s + n1^2 a, -n1) as in frame()
+    for i, (t_i, b_i) in enumerate(((1.0 + s * n0 ** 2 * a, b), (s * b, s + n1 ** 2 * a),
+                                    (-s * n0, -n1))):
+        c = t_i * x
+        c += b_i * y
+        c += n[:, i] * z
+        out[:, i] = c
+    return out
 
 
 def facing(wo, ng, ns):
     """Geometric and shading normals flipped to the side of wo."""
-    s = np.where(dot(wo, ng) >= 0, 1.0, -1.0)[:, None]
-    ngf = ng * s
-    nsf = ns * np.where(dot(ns, ngf) >= 0, 1.0, -1.0)[:, None]
+    ngf = ng * sign(dot(wo, ng))[:, None]
+    nsf = ns * sign(dot(ns, ngf))[:, None]
     return ngf, nsf
 
 
