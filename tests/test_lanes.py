@@ -10,7 +10,7 @@ import pytest
 
 from engine.core import bsdf, sampler as S
 from engine.core.distribution import Distribution2D
-from engine.core.environment import Environment, eval_and_pdf3, ut_to_dir3
+from engine.core.environment import Environment, eval_and_pdf3
 from engine.core.scene_data import GLASS, MIRROR, EnvironmentData
 
 from lane_inputs import kind_mix, lanes, pair_mix

@@ -162,10 +162,6 @@ def material_records(ctx):
     return np.column_stack([ctx.mat_color, ctx.mat_kind.astype(np.float64), ctx.mat_alpha])
 
 
-def _split(rec):
-    return rec[:, :3], rec[:, 3].astype(np.int64), rec[:, 4]
-
-
 def _diffuse_terms(rec, wo, wi, ng, ns, mode=bsdf.RADIANCE):
     """f |cos| (as ``bsdf.eval_terms``), the pdf of sampling wi from wo and the
     reverse pdf of wo from wi, for the non-delta kinds (DIFFUSE, GLOSSY) of

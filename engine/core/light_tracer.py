@@ -25,7 +25,7 @@ import numpy as np
 
 from . import bsdf, plane
 from . import sampler as smp
-from .texture import surface_color, surface_color3
+from .texture import surface_color3
 from .path_tracer import RR_START, _sort_by_kind, _tables
 from .environment import lanes_env, lanes_sampler
 from .lights import EmissionSplit
@@ -82,18 +82,6 @@ def connection_f(kind, color, alpha, wo, wi, ng, ns, mode=bsdf.IMPORTANCE):
         f[m] = bsdf.glossy_terms(*(np.take(a, m, axis=0) for a in (color, alpha, wo, wi, ng, ns)),
                                  mode)[0]
     return f, None, None
-
-
-def hit_colors(ctx, mid, h, idx):
-    """BSDF colours at the hits ``idx`` of ``h`` (materials ``mid``): the
-    material constants, with ``texture.surface_color`` (UVs and a lookup)
-    on the textured hits only."""
-    color = np.take(ctx.mat_color, mid, axis=0)
-    if ctx.textures:
-        tx = np.nonzero(np.take(ctx.mat_texture, mid) >= 0)[0]
-        if len(tx):
-            color[tx] = surface_color(ctx, np.take(mid, tx), ctx.accel.uv(h, np.take(idx, tx)))
-    return color
 
 
 def max3(a):
