@@ -179,11 +179,23 @@ def test_workers_receive_textures_uvs_and_suns(method):
     assert not np.array_equal(a.image, no_sun.image)
 
 
-def _accels_alive():
-    """ids of the Accel instances alive in this process (the parent's BVHs)."""
-    import gc
+def _track_accels(monkeypatch):
+    """The Accel instances built in this process (the parent's BVHs) from now
+    on, as a list of weak references that a wrapped ``Accel.__init__`` appends
+    to (appending is safe while another thread reads the list).  (Not
+    ``gc.get_objects()``: called while the thread render's workers run, it can
+    catch a tuple still being built from a generator and make CPython raise
+    SystemError in that worker.)"""
+    import weakref
     from engine.core.accel import Accel
-    return {id(o) for o in gc.get_objects() if isinstance(o, Accel)}
+    refs = []
+    init = Accel.__init__
+
+    def tracked(self, *args, **kwargs):
+        init(self, *args, **kwargs)
+        refs.append(weakref.ref(self))
+    monkeypatch.setattr(Accel, "__init__", tracked)
+    return refs
 
 
 # Stats that differ between the two modes by nature (clock, mode, per-worker setup).
@@ -194,7 +206,7 @@ _MODE_STATS = {"wall_seconds", "setup_seconds", "samples_per_second", "rays_per_
 
 
 @pytest.mark.parametrize("method", ["PATH", "LIGHT", "BIDIR", "VCM"])
-def test_parent_builds_no_bvh_on_processes(method):
+def test_parent_builds_no_bvh_on_processes(method, monkeypatch):
     """On processes the parent builds no Accel (no Embree scene, no second setup):
     the Accel instances alive in the parent are counted from the render's own
     progress callback, while the passes run.  The image, the statistics (the
@@ -209,13 +221,14 @@ def test_parent_builds_no_bvh_on_processes(method):
                                              (MIRROR, (0.9, 0.8, 0.7))))
     s = RenderSettings(method=method, samples=2, threads=2, seed=11, max_bounces=4)
     out = {}
+    refs = _track_accels(monkeypatch)
     for processes in (True, False):
-        before = _accels_alive()
+        before = len(refs)
         seen = []
 
         def progress(frac, line):
-            if not seen:
-                seen.append(len(_accels_alive() - before))
+            if not seen:                # built since this render began, still alive
+                seen.append(sum(r() is not None for r in refs[before:]))
 
         r = render(sc, s, processes=processes, progress=progress)
         assert r.stats["worker_mode"] == ("processes" if processes else "threads")
