@@ -197,6 +197,38 @@ def scene_caustic(width=24, height=18, sun=2.0e5, sun_cos=0.99995):
     return assemble(parts, cam, EnvironmentData(image=img), mats)
 
 
+def scene_caustic_glass(width=24, height=18, sun_cos=0.999, irradiance=63.0, viewer_r=0.3):
+    """scene_caustic's ball lens and floor, with the caustic seen through a
+    second glass ball (the viewer, radius 0.3) at 2 R from the caustic's
+    centre on its line to the camera: a ball lens 2 R away images the
+    caustic about 3x magnified, and a narrow camera (14 deg) looks at the
+    viewer, so most pixels see camera, glass, floor, glass, sun (E S D S L):
+    no connection reaches those paths, only merging and, by chance, the
+    camera path hitting the sun.  The sun is larger than scene_caustic's
+    (2.6 deg radius, about the same nominal irradiance) so that PATH, which
+    reaches the sun through the lens by BSDF sampling, converges to a
+    reference that does not merge.  The viewer is below the light from the
+    lens and in front of the caustic, so it shades neither."""
+    from envmaps import sky_with_sun
+    sun = np.array((0.0, 0.5, 0.866))
+    sun /= np.linalg.norm(sun)
+    lens_c, lens_r, ior = np.array((0.0, 0.0, 0.65)), 0.5, 1.5
+    focus = lens_c - sun * (ior * lens_r / (2 * (ior - 1)))      # a ball lens' focal length
+    focus[2] = 0.0
+    eye = np.array((0.0, -3.2, 2.0))
+    to_eye = (eye - focus) / np.linalg.norm(eye - focus)
+    viewer_c = focus + 2 * viewer_r * to_eye
+    cam = look_at(eye, viewer_c, fov_deg=14, width=width, height=height)
+    mats = materials((DIFFUSE, (0.8, 0.8, 0.8)), (GLASS, (1.0, 1.0, 1.0), ior))
+    V, F, N = quad(size=5.0)
+    radiance = irradiance / (2 * np.pi * (1 - sun_cos))
+    img = sky_with_sun(h=256, w=512, sun_dir=tuple(sun), sun_radiance=radiance, sun_cos=sun_cos)
+    img = np.where(img > 100, img, img * 0.05).astype(np.float32)
+    parts = [(V, F, N, 0), (*uv_sphere(tuple(lens_c), lens_r, 64, 32), 1),
+             (*uv_sphere(tuple(viewer_c), viewer_r, 48, 24), 1)]
+    return assemble(parts, cam, EnvironmentData(image=img), mats)
+
+
 def scene_shading_normals(width=24, height=18):
     """A coarse ball (5 x 3 facets) with smooth normals filling the view:
     shading and geometric normals differ by up to ~40 degrees."""

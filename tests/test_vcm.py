@@ -14,7 +14,10 @@ default VCM does not merge at x1 (``merge_at_primary = False``); on the
 furnace sphere alone every merge would be at x1, so the furnace tests of
 merging itself use SmallVCM's rule (``merge_at_primary = True``), and the
 mirror furnace (the sphere also seen in a mirror: merges at x2) tests the
-default rule.
+default rule.  Consistency is tested twice: on scene_caustic's directly
+seen caustic (x1 merges, SmallVCM's rule, against BIDIR) and on
+scene_caustic_glass, the caustic seen through a glass ball (merges at x3,
+the default rule, against PATH).
 """
 import functools
 
@@ -233,6 +236,96 @@ def test_error_falls_with_the_passes(alpha):
         assert s < SLOPE
     else:
         assert not s < SLOPE
+
+
+# --- consistency on a caustic seen through glass (the default rule) ------------------
+# scene_caustic_glass: most pixels see the caustic through a glass ball
+# (E S D S L), so VCM merges at the floor vertex x3, behind two refractions,
+# under its default rule.  The reference is PATH (no merging, unbiased):
+# its camera paths reach the 2.6 deg sun through the lens by BSDF sampling.
+# BIDIR agrees with it there but is noisier per CPU second.
+def auto_radius(scene):
+    from engine.core.accel import Accel
+    from engine.core.camera import Camera
+    return vcm.automatic_radius(Camera(scene.camera), Accel(scene).box)
+
+
+@functools.lru_cache(maxsize=None)
+def glass_view_reference():
+    return render_seeds(scenes.scene_caustic_glass(), K=K, method="PATH", samples=512, seed=1)
+
+
+def glass_view_vcm(radius_footprints, samples=32, alpha=1.0, seed=2, prepare=None):
+    sc = scenes.scene_caustic_glass()
+    return region_means(render_seeds(sc, K=K, method="VCM", samples=samples, seed=seed,
+                                     vcm_radius=auto_radius(sc) * radius_footprints,
+                                     vcm_alpha=alpha, prepare=prepare), GRID)
+
+
+def test_glass_view_bias_at_a_fixed_radius_falls_as_the_radius_shrinks():
+    """At a fixed radius (alpha = 1) of one pixel footprint (the automatic
+    r_0) VCM's view through the glass is biased (the caustic blurred over r
+    on a floor patch the viewer magnifies 3x: measured -21 % in the
+    brightest regions, z 9.7); at a quarter of it the bias is a fifth of that
+    and the check cannot tell VCM from the reference."""
+    ref = region_means(glass_view_reference(), GRID)
+    big, small = glass_view_vcm(1.0), glass_view_vcm(0.25)
+    bias_big = np.abs(big.mean(0) - ref.mean(0)).max()
+    bias_small = np.abs(small.mean(0) - ref.mean(0)).max()
+    print(f"through glass, fixed r = 1 footprint: max z {z_scores(big, ref).max():.1f}, bias "
+          f"{bias_big:.1f}; 0.25: max z {z_scores(small, ref).max():.1f}, bias {bias_small:.1f}")
+    assert not agree(big, ref)
+    assert agree(small, ref)
+    assert bias_small < 0.5 * bias_big
+
+
+@pytest.mark.parametrize("attrs", [dict(kernel_area_scale=1.25), dict(merge_weighted=False)],
+                         ids=["kernel_area_1.25", "unweighted_merges"])
+def test_glass_view_check_rejects_wrong_merges(attrs):
+    """The small-radius agreement above has power: merges normalized by
+    1.25 pi r^2 (measured max z 6.8) or added without their VCM weight (9.0)
+    fail it, with the same seeds."""
+    ref = region_means(glass_view_reference(), GRID)
+    bad = glass_view_vcm(0.25, prepare=_set(**attrs))
+    print(f"{attrs}: max z {z_scores(bad, ref).max():.1f}")
+    assert not agree(bad, ref)
+
+
+GLASS_PASSES = (4, 16, 64, 256)
+GLASS_SLOPE = -0.45      # measured -0.64 and -0.59 (two seed sets) shrinking, -0.29 and -0.25 fixed
+
+
+@pytest.mark.parametrize("alpha", [0.75, 1.0], ids=["shrinking", "wrong_fixed_radius"])
+def test_glass_view_error_falls_with_the_passes(alpha):
+    """Per-pixel MSE against the PATH reference (its own noise subtracted) at
+    4 to 256 passes from r_0 = the automatic radius: the log-log slope.  The
+    merges sit behind the viewer ball (default rule).  A fixed radius must
+    fail: its error stalls at the merging bias."""
+    sc = scenes.scene_caustic_glass()
+    ref_imgs = glass_view_reference()
+    ref = ref_imgs.mean(axis=0)
+    ref_var = ref_imgs.var(axis=0, ddof=1).mean() / len(ref_imgs)
+    mse = []
+    for p in GLASS_PASSES:
+        imgs = render_seeds(sc, K=2, method="VCM", samples=p, seed=50 + p,
+                            vcm_radius=auto_radius(sc), vcm_alpha=alpha)
+        mse.append(max(((imgs - ref) ** 2).mean() - ref_var, 1e-12))
+    s = _slope(GLASS_PASSES, np.array(mse))
+    print(f"through glass, VCM alpha {alpha}: MSE {np.round(mse)} at passes {GLASS_PASSES}, "
+          f"slope {s:.2f} (reference noise {ref_var:.0f})")
+    if alpha < 1:
+        assert s < GLASS_SLOPE
+    else:
+        assert not s < GLASS_SLOPE
+
+
+def test_glass_view_reference_is_sound():
+    """The PATH reference agrees with BIDIR (no merging either) on every
+    region, so the checks above measure VCM, not the reference."""
+    ref = region_means(glass_view_reference(), GRID)
+    b = region_means(render_seeds(scenes.scene_caustic_glass(), K=K, method="BIDIR",
+                                  samples=32, seed=3), GRID)
+    assert agree(b, ref), z_scores(b, ref)
 
 
 # --- settings, schedule, determinism -------------------------------------------------
