@@ -30,6 +30,10 @@ Decisions (also written into results.json under "config"):
   Blender's fixed cost per render (scene sync, world importance map; ~1 s
   at 80x60 here, amortised in a real render) is left out.  The raw wall and
   CPU times are kept as "wall" and "cpu", the fitted overhead as "setup".
+- Order: per scene, budget by budget, every Planelight method at a budget
+  back to back (then Cycles' whole ladder), so the ratios between methods
+  at a budget are measured side by side: a change in the shared machine's
+  load between budgets reaches all of them alike.
 - Errors: RMSE, relMSE, NaN/Inf pixels, firefly share as defined in
   bench/metrics.py.  Planelight's film turns NaN/Inf into 0 before it hands
   out an image, so the bench counts non-finite pixels in the film's raw
@@ -242,68 +246,71 @@ def run(mode="quick", scene_names=None, out=OUT, cycles=True, log=print, random_
         floor = float(rec.get("used", {}).get("mean_noise_mse", rec.get("mean_noise_mse", 0.0)))
         floor /= factor ** 2
         refs[name] = dict(ref=ref, floor=floor)
-        sd = None
+        sd = scenes.export(name, W, H)
         strips[name] = {}
-        for method, dom, dirn, smp in methods:
-            mname = method_name(method, dom, dirn, smp)
-            timer = None
-            if method == "CYCLES":
-                bscene = scenes.build(name, W, H)
-                timer = CyclesTimer()
-                if mode == "tiny":
-                    cyc_samples = list(range(1, len(budgets) + 1))
-                else:
-                    def _cpu(n):
-                        tm = {}
-                        cycles_render(bscene, n, seed=777, times=tm)
-                        return tm["cpu"]
-                    timer.calibrate(_cpu)
-                    # equal CPU time: each rung gets the median CPU time the
-                    # Planelight methods used at that budget in this scene
-                    cpu_at = [float(np.median([r["cpu"] for r in runs if r["scene"] == name
-                                               and r["budget"] == B and r["method"] != "CYCLES"]
-                                              or [B])) for B in budgets]
-                    cyc_samples = timer.ladder(cpu_at)
-            elif sd is None:
-                sd = scenes.export(name, W, H)
+
+        def record(mname, budget, bi, img, info):
+            nonlocal k, spent_budget
+            k += 1
+            nonfinite = metrics.nonfinite_count(img)
+            if info["raw_nonfinite"]:
+                nonfinite = max(nonfinite, info["raw_nonfinite"])
+            row = dict(scene=name, method=mname, budget=budget, seed=100 + bi,
+                       width=W, height=H, **info,
+                       mse=metrics.mse(img, ref), rmse=metrics.rmse(img, ref),
+                       rel_mse=metrics.rel_mse(img, ref), nonfinite=nonfinite,
+                       firefly_share=metrics.firefly_share(img, ref))
+            runs.append(row)
+            if bi == len(budgets) - 1:
+                strips[name][mname] = img
+            spent_budget += budget
+            el = time.perf_counter() - t_start
+            left = max(0.0, el / max(spent_budget, 1e-9) * (total_budget - spent_budget))
+            shown_t = f"{info['wall']:.2f}s wall/{info['cpu']:.2f}s cpu"
+            log(f"[{k}/{cells}] {name:9s} {mname:22s} budget {budget:5.2f}s -> {shown_t}, "
+                f"{row['samples']:.0f} spp, relMSE {row['rel_mse']:.3g}, "
+                f"fireflies {row['firefly_share']:.2%} | elapsed {_fmt_s(el)}, "
+                f"~{_fmt_s(left)} left")
+            return len(runs) - 1
+
+        # Planelight: budget by budget, every method at a budget back to back,
+        # so a change in the machine's load between budgets reaches all
+        # methods alike (their ratios at a budget are measured side by side).
+        for bi, budget in enumerate(budgets):
+            for method, dom, dirn, smp in methods:
+                if method != "CYCLES":
+                    img, info = run_planelight(sd, method, dom, dirn, budget, 100 + bi, smp)
+                    record(method_name(method, dom, dirn, smp), budget, bi, img, info)
+        if cycles:
+            bscene = scenes.build(name, W, H)
+            timer = CyclesTimer()
+            if mode == "tiny":
+                cyc_samples = list(range(1, len(budgets) + 1))
+            else:
+                def _cpu(n):
+                    tm = {}
+                    cycles_render(bscene, n, seed=777, times=tm)
+                    return tm["cpu"]
+                timer.calibrate(_cpu)
+                # equal CPU time: each rung gets the median CPU time the
+                # Planelight methods used at that budget in this scene
+                cpu_at = [float(np.median([r["cpu"] for r in runs if r["scene"] == name
+                                           and r["budget"] == B and r["method"] != "CYCLES"]
+                                          or [B])) for B in budgets]
+                cyc_samples = timer.ladder(cpu_at)
             cyc_runs = []
             for bi, budget in enumerate(budgets):
-                k += 1
-                seed = 100 + bi
-                if method == "CYCLES":
-                    n = cyc_samples[bi]
-                    tm = {}
-                    img, wall = cycles_render(bscene, n, seed=seed, times=tm)
-                    timer.add(n, tm["cpu"])
-                    info = dict(wall=wall, cpu=tm["cpu"], time=None, samples=float(n), setup=None,
-                                raw_nonfinite=None)
-                    cyc_runs.append(len(runs))
-                else:
-                    img, info = run_planelight(sd, method, dom, dirn, budget, seed, smp)
-                nonfinite = metrics.nonfinite_count(img)
-                if info["raw_nonfinite"]:
-                    nonfinite = max(nonfinite, info["raw_nonfinite"])
-                row = dict(scene=name, method=mname, budget=budget, seed=seed,
-                           width=W, height=H, **info,
-                           mse=metrics.mse(img, ref), rmse=metrics.rmse(img, ref),
-                           rel_mse=metrics.rel_mse(img, ref), nonfinite=nonfinite,
-                           firefly_share=metrics.firefly_share(img, ref))
-                runs.append(row)
-                if bi == len(budgets) - 1:
-                    strips[name][mname] = img
-                spent_budget += budget
-                el = time.perf_counter() - t_start
-                left = max(0.0, el / max(spent_budget, 1e-9) * (total_budget - spent_budget))
-                shown_t = f"{info['wall']:.2f}s wall/{info['cpu']:.2f}s cpu"
-                log(f"[{k}/{cells}] {name:9s} {mname:22s} budget {budget:5.2f}s -> {shown_t}, "
-                    f"{row['samples']:.0f} spp, relMSE {row['rel_mse']:.3g}, "
-                    f"fireflies {row['firefly_share']:.2%} | elapsed {_fmt_s(el)}, "
-                    f"~{_fmt_s(left)} left")
-            if timer is not None:
-                a, b = timer.fit()
-                for i in cyc_runs:
-                    runs[i]["time"] = b * runs[i]["samples"]
-                    runs[i]["setup"] = a
+                n = cyc_samples[bi]
+                tm = {}
+                img, wall = cycles_render(bscene, n, seed=100 + bi, times=tm)
+                timer.add(n, tm["cpu"])
+                info = dict(wall=wall, cpu=tm["cpu"], time=None, samples=float(n), setup=None,
+                            raw_nonfinite=None)
+                cyc_runs.append(record("CYCLES", budget, bi, img, info))
+            a, b = timer.fit()
+            for i in cyc_runs:
+                runs[i]["time"] = b * runs[i]["samples"]
+                runs[i]["setup"] = a
 
     # stability
     stability = {}
