@@ -243,16 +243,24 @@ def bin_probabilities(region, w, rect, nb, sub):
 
 
 def chi2_pvalue(region, w, n=60000, seed=1, nb=10, sub=32):
-    """Pearson chi-square of the sample histogram against n * (integral of
-    the pdf over each bin).  Not renormalised, so a pdf with the wrong scale
-    fails too.  Bins with expected count < 5 are pooled into one cell; if
-    even the pool expects < 5 it may hold at most E + 4 sqrt(E) + n / 1000
-    samples instead of entering the statistic: such bins hold slivers
-    thinner than the integration grid (a padded flat box seen edge-on next
-    to thick boxes, about 1e-4 of the mass), which the midpoint rule misses.
-    A sample outside the rectangle, where the pdf is 0, gives p = 0."""
+    """The chi-square p-value (``points_pvalue``) of n points from
+    ``region.sample`` with (n, 3) uniforms."""
     rng = np.random.default_rng(seed)
     y, _ = region.sample(np.broadcast_to(w, (n, 3)), rng.random((n, 3)))
+    return points_pvalue(region, w, y, nb, sub)
+
+
+def points_pvalue(region, w, y, nb=10, sub=32):
+    """Pearson chi-square of the histogram of the points ``y`` (on the plane
+    of ``w``) against n * (integral of the pdf over each bin).  Not
+    renormalised, so a pdf with the wrong scale fails too.  Bins with
+    expected count < 5 are pooled into one cell; if even the pool expects
+    < 5 it may hold at most E + 4 sqrt(E) + n / 1000 samples instead of
+    entering the statistic: such bins hold slivers thinner than the
+    integration grid (a padded flat box seen edge-on next to thick boxes,
+    about 1e-4 of the mass), which the midpoint rule misses.  A sample
+    outside the rectangle, where the pdf is 0, gives p = 0."""
+    n = len(y)
     rect = bounding_rect(region, w)
     q = plane_coords(region.center, w, y)
     H, _, _ = np.histogram2d(q[:, 0], q[:, 1], bins=nb,

@@ -9,7 +9,6 @@ checks of tests/test_plane.py and tests/test_environment.py, run on the pair
 interface.  Wrong variants: the choice's uniform reused unchanged as the
 in-face coordinate, and the column drawn with the row's uniform.
 """
-import math
 
 import numpy as np
 import pytest
@@ -22,29 +21,13 @@ CASES = [("HULL", "box"), ("HULL", "flat"), ("BOXES", "sparse"), ("BOXES", "over
 
 
 def pair_chi2_pvalue(region, w, sample=None, n=60000, seed=5, nb=10, sub=32):
-    """tests/test_plane.chi2_pvalue with (n, 2) uniforms."""
+    """tests/test_plane.chi2_pvalue with (n, 2) uniforms (and the returned
+    pdf checked against ``region.pdf``)."""
     rng = np.random.default_rng(seed)
     sample = sample or region.sample
     y, p = sample(np.broadcast_to(w, (n, 3)), rng.random((n, 2)))
     assert np.allclose(p, region.pdf(np.broadcast_to(w, (n, 3)), y))
-    rect = tp.bounding_rect(region, w)
-    q = tp.plane_coords(region.center, w, y)
-    H, _, _ = np.histogram2d(q[:, 0], q[:, 1], bins=nb,
-                             range=[[rect[0], rect[1]], [rect[2], rect[3]]])
-    if H.sum() != n:
-        return 0.0
-    E = n * tp.bin_probabilities(region, w, rect, nb, sub).ravel()
-    O = H.ravel()
-    big = E >= 5.0
-    chi = float(np.sum((O[big] - E[big]) ** 2 / E[big]))
-    cells = int(big.sum())
-    o_small, e_small = O[~big].sum(), E[~big].sum()
-    if e_small >= 5.0:
-        cells += 1
-        chi += (o_small - e_small) ** 2 / e_small
-    elif o_small > e_small + 4 * math.sqrt(e_small) + n / 1000:
-        return 0.0
-    return tp.chi2_sf(chi, max(cells - 1, 1))
+    return tp.points_pvalue(region, w, y, nb, sub)
 
 
 @pytest.mark.parametrize("kind,scene", CASES, ids=[f"{k}-{s}" for k, s in CASES])

@@ -45,11 +45,6 @@ def _keep(idx, *arrays):
     return tuple(np.take(a, idx, axis=0) for a in arrays)
 
 
-def power_heuristic(a, b):
-    a2, b2 = a * a, b * b
-    return np.where(a2 + b2 > 0, a2 / np.maximum(a2 + b2, 1e-300), 0.0)
-
-
 def _power32(a, b):
     """Power heuristic a^2 / (a^2 + b^2) on float32 lanes (0 where both are 0)."""
     a2 = a * a

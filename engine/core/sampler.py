@@ -113,11 +113,6 @@ def bsdf_dims(v: int) -> int:
     return 8 * v + 4
 
 
-def light_connect(v: int) -> int:
-    """Reserved for a connection at light vertex v >= 1 (BIDIR)."""
-    return 8 * v
-
-
 # -- uint32 helpers --------------------------------------------------------------
 def _u32(x) -> np.ndarray:
     """uint32 of integers, modulo 2^32 (an integer array's cast wraps the same way)."""

@@ -43,7 +43,6 @@ import os
 import sys
 import threading
 import time
-import traceback
 from dataclasses import asdict, fields, is_dataclass
 
 import numpy as np
@@ -521,7 +520,3 @@ def shutdown():
 
 
 atexit.register(shutdown)
-
-
-def worker_error() -> str:
-    return traceback.format_exc()
