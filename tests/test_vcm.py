@@ -182,11 +182,16 @@ def test_bias_at_a_fixed_radius_falls_as_the_radius_shrinks():
                       prepare=_set(**PRIMARY))
     small = vcm_regions("scene_caustic", samples=8, vcm_radius=0.1, vcm_alpha=1.0,
                         prepare=_set(**PRIMARY))
-    zb, zs = np.abs(z_scores(big, ref)), np.abs(z_scores(small, ref))
+    assert_bias_falls(big, small, ref, "caustic, fixed radius 0.4", "0.1")
+
+
+def assert_bias_falls(big, small, ref, big_label, small_label):
+    """The larger fixed radius disagrees with the reference, the smaller one
+    agrees, and its largest region bias is under half the larger's."""
     bias_big = np.abs(big.mean(0) - ref.mean(0)).max()
     bias_small = np.abs(small.mean(0) - ref.mean(0)).max()
-    print(f"caustic, fixed radius 0.4: max z {zb.max():.1f}, bias {bias_big:.3f}; "
-          f"0.1: max z {zs.max():.1f}, bias {bias_small:.3f}")
+    print(f"{big_label}: max z {z_scores(big, ref).max():.1f}, bias {bias_big:.3g}; "
+          f"{small_label}: max z {z_scores(small, ref).max():.1f}, bias {bias_small:.3g}")
     assert not agree(big, ref)
     assert agree(small, ref)
     assert bias_small < 0.5 * bias_big
@@ -269,14 +274,8 @@ def test_glass_view_bias_at_a_fixed_radius_falls_as_the_radius_shrinks():
     brightest regions, z 9.7); at a quarter of it the bias is a fifth of that
     and the check cannot tell VCM from the reference."""
     ref = region_means(glass_view_reference(), GRID)
-    big, small = glass_view_vcm(1.0), glass_view_vcm(0.25)
-    bias_big = np.abs(big.mean(0) - ref.mean(0)).max()
-    bias_small = np.abs(small.mean(0) - ref.mean(0)).max()
-    print(f"through glass, fixed r = 1 footprint: max z {z_scores(big, ref).max():.1f}, bias "
-          f"{bias_big:.1f}; 0.25: max z {z_scores(small, ref).max():.1f}, bias {bias_small:.1f}")
-    assert not agree(big, ref)
-    assert agree(small, ref)
-    assert bias_small < 0.5 * bias_big
+    assert_bias_falls(glass_view_vcm(1.0), glass_view_vcm(0.25), ref,
+                      "through glass, fixed r = 1 footprint", "0.25")
 
 
 @pytest.mark.parametrize("attrs", [dict(kernel_area_scale=1.25), dict(merge_weighted=False)],
