@@ -1,4 +1,6 @@
 """Determinism, cancellation, time limit and degenerate input in the core."""
+import time
+
 import numpy as np
 import pytest
 
@@ -87,8 +89,11 @@ def test_time_limit_stops_the_render(threads):
 def test_time_limit_stops_a_vcm_render_on_processes(threads):
     """VCM's worker jobs are whole passes (3 batches each inside the worker):
     1 fake second a pass, the limit seen at the check after the 12th pass;
-    then only the passes already given to the workers finish (queued ones
-    are skipped).  The frozen clock renders every sample."""
+    then at most the passes already given to the workers finish (this fake
+    clock is the parent's alone, so only the parent's flag stops the
+    workers, and a worker may have taken its queued pass before it is
+    raised: the next test checks the skipping itself).  The frozen clock
+    renders every sample."""
     clock = BatchClock(step=1.0)
     r = _time_limited(clock, time_limit=10.5, samples=100000, threads=threads, method="VCM")
     assert r.stats["worker_mode"] == "processes" and not r.cancelled
@@ -100,6 +105,25 @@ def test_time_limit_stops_a_vcm_render_on_processes(threads):
     frozen = BatchClock(step=0.0)
     assert _time_limited(frozen, time_limit=10.5, samples=5, threads=threads,
                          method="VCM").passes == 5
+
+
+@pytest.mark.timeout(120)
+def test_vcm_workers_skip_their_queued_passes_once_the_limit_is_over():
+    """On the real clock the workers see the time limit themselves: a limit
+    that is over before any job starts renders exactly the first pass (it
+    always completes).  The control: with a clock the workers cannot see
+    (the same clock wrapped), only the parent's flag stops them, and it
+    comes too late for the second pass, which the other worker started at
+    once (and a lone worker takes from its queue as soon as it has sent the
+    first)."""
+    sc = scenes.scene_sun_diffuse(width=32, height=24)
+    s = RenderSettings(samples=1000, time_limit=1e-9, threads=2, method="VCM")
+    r = render(sc, s, batch_pixels=256)
+    assert r.stats["worker_mode"] == "processes" and not r.cancelled
+    assert r.passes == 1 and r.stats["light_paths"] == 32 * 24
+    assert_clean(r)
+    late = render(sc, s, batch_pixels=256, clock=lambda: time.perf_counter())
+    assert late.passes >= 2
 
 
 @pytest.mark.timeout(120)

@@ -363,7 +363,9 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
             if pool.run(scene, s, kind, jobs, slot, consume_remote,
                         polled_cancel, on_cancel,
                         on_ready=lambda: st.__setitem__("t_render", clock()),
-                        skip_queued=whole_passes):
+                        skip_queued=whole_passes,
+                        # the workers see the limit on the real clock only
+                        time_limit=s.time_limit if clock is time.perf_counter else 0.0):
                 st["cancelled"] = True
         except Cancelled:               # Esc while the workers set the render up
             return _cancelled_result(scene, clock() - t_start)

@@ -136,7 +136,10 @@ def _main(conn, engine_dir, control_name, workers):
             job, s, recs = m[1], m[2], m[3]
             for kind, small in recs or ():      # worker 0: earlier jobs' statistics, in job order
                 renderer.record_remote(tracer, kind, small)
-            if control.buf[1] != 0:             # the time limit is over: queued jobs are skipped
+            # the time limit is over: queued jobs are skipped (the parent's flag;
+            # whole passes: also this worker's own look at the deadline, since
+            # it takes a queued job before the parent has read the last one)
+            if control.buf[1] != 0 or (job[0] > 0 and time.perf_counter() >= W.deadline(control.buf)):
                 conn.send(("skipped",))
                 continue
             r0, e0, c0 = accel.rays, accel.embree_seconds, time.process_time()

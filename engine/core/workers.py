@@ -39,7 +39,9 @@ from __future__ import annotations
 
 import atexit
 import hashlib
+import math
 import os
+import struct
 import sys
 import threading
 import time
@@ -320,7 +322,7 @@ class WorkerPool:
 
     # -- one render ------------------------------------------------------------------
     def run(self, scene, settings, sampler_kind, jobs, slot_bytes, consume, cancelled,
-            on_cancel, on_ready=None, skip_queued=False):
+            on_cancel, on_ready=None, skip_queued=False, time_limit=0.0):
         """Run ``jobs`` [(pass, batch, start, stop)] in order; ``consume(job, arrays,
         encoded, dt, stats)`` is called in job order.  ``cancelled()`` polled while
         waiting (while the workers set the render up, too: then Cancelled is
@@ -329,6 +331,12 @@ class WorkerPool:
         limit), the jobs a worker has not started yet are skipped, not run
         (whole-pass jobs, VCM: a queued pass can take seconds); without it the
         jobs in flight all finish (batches: a fraction of a second each).
+        ``time_limit`` > 0 (with ``skip_queued``): the workers also skip, by
+        themselves, every job after the first that they would start once
+        ``time_limit`` seconds of ``time.perf_counter`` (one clock for all
+        processes) have passed since ``on_ready``: a worker takes its queued
+        job as soon as it has sent the last one, before the parent has read
+        that result and could raise the flag.
         Returns True if the render was cancelled inside a worker.
         Afterwards ``last_cpu`` holds the workers' CPU seconds and
         ``last_report`` worker 0's context warnings and tracer statistics."""
@@ -339,6 +347,7 @@ class WorkerPool:
         with self._lock:
             self.control.buf[0] = 0
             self.control.buf[1] = 0
+            set_deadline(self.control.buf, math.inf)
             self.last_report = {}
             try:
                 for _ in range(self.count * slots_per_worker):
@@ -361,6 +370,8 @@ class WorkerPool:
                         self.last_report["context_warnings"] = msg[1]["warnings"]
                 if on_ready is not None:
                     on_ready()          # the render's clock starts when every worker is set up
+                if skip_queued and time_limit > 0:
+                    set_deadline(self.control.buf, time.perf_counter() + time_limit)
                 return self._loop(jobs, blocks, slots_per_worker, consume, cancelled, on_cancel,
                                   skip_queued)
             finally:
@@ -443,6 +454,19 @@ class WorkerPool:
                 if cancelled():         # unless it was Esc (then they stop early)
                     self.control.buf[0] = 1
         return hit_cancel
+
+
+DEADLINE_AT = 8          # the control block's bytes 8-15: the time limit's end (float64)
+
+
+def set_deadline(buf, t):
+    struct.pack_into("d", buf, DEADLINE_AT, t)
+
+
+def deadline(buf) -> float:
+    """The end of this render's time limit in ``time.perf_counter`` seconds
+    (inf: none, or the parent's clock is not the real one)."""
+    return struct.unpack_from("d", buf, DEADLINE_AT)[0]
 
 
 _POOL = None
