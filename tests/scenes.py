@@ -229,6 +229,36 @@ def scene_caustic_glass(width=24, height=18, sun_cos=0.999, irradiance=63.0, vie
     return assemble(parts, cam, EnvironmentData(image=img), mats)
 
 
+def scene_bowl(width=24, height=18, rho=0.8, ring=14, n_u=128, n_v=64):
+    """A diffuse unit sphere (albedo ``rho``, a thin shell) with the cap
+    above ring ``ring`` of ``n_v`` cut away, under a uniform sky of radiance
+    1, the camera above the opening looking in: every pixel sees the inside.
+
+    The inside has a known answer.  From a point on a sphere every other
+    patch of it subtends a form factor of its area / (4 pi R^2), so the open
+    cap (a fraction f of the sphere) acts as a Lambertian emitter of radiance
+    1 with form factor f everywhere inside, and the inside itself as one of
+    form factor 1 - f: every inside point has the same radiance, and paths
+    with k surface vertices give ``bowl_answer`` rho f (rho (1 - f))^(k - 1).
+    And a merge is exact there: the part of a sphere within a ball of radius
+    r about one of its points has area pi r^2 (photons within r of the
+    opening's rim excepted)."""
+    V, F, N = uv_sphere((0, 0, 0), 1.0, n_u, n_v)
+    z_cut = np.cos(np.pi * ring / n_v)
+    keep = ~(V[F][:, :, 2] >= z_cut - 1e-6).all(axis=1)
+    cam = look_at((0, 0, 3.0), (0, 0, 0), fov_deg=24, width=width, height=height)
+    sc = assemble([(V, F[keep], N[keep], 0)], cam, EnvironmentData(color=np.ones(3)),
+                  materials((DIFFUSE, (rho,) * 3)))
+    sc.bowl = dict(rho=rho, f=(1 - z_cut) / 2)
+    return sc
+
+
+def bowl_answer(scene, depths):
+    """Radiance inside ``scene_bowl`` carried by paths of ``depths`` surface vertices."""
+    rho, f = scene.bowl["rho"], scene.bowl["f"]
+    return sum(rho * f * (rho * (1 - f)) ** (k - 1) for k in depths)
+
+
 def scene_shading_normals(width=24, height=18):
     """A coarse ball (5 x 3 facets) with smooth normals filling the view:
     shading and geometric normals differ by up to ~40 degrees."""
