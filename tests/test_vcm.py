@@ -212,13 +212,18 @@ def _mse_vs_passes(passes, alpha, r0, seeds=2):
 PASSES = (2, 8, 32)
 
 
-def two_footprints(scene):
-    """r_0 of two pixel footprints at the scene's centre (the automatic radius
-    when the slope below was measured), whatever ``vcm.RADIUS_PIXELS`` is."""
+def footprint(scene):
+    """One pixel footprint at the scene's centre, whatever ``vcm.RADIUS_PIXELS``
+    (the automatic r_0 is that many footprints)."""
     from engine.core.accel import Accel
     from engine.core.camera import Camera
-    r = vcm.automatic_radius(Camera(scene.camera), Accel(scene).box)
-    return r * 2.0 / vcm.RADIUS_PIXELS
+    return vcm.automatic_radius(Camera(scene.camera), Accel(scene).box) / vcm.RADIUS_PIXELS
+
+
+def two_footprints(scene):
+    """r_0 of two pixel footprints (the automatic radius when the slope below
+    was measured)."""
+    return 2.0 * footprint(scene)
 
 
 def _slope(passes, mse):
@@ -249,12 +254,6 @@ def test_error_falls_with_the_passes(alpha):
 # under its default rule.  The reference is PATH (no merging, unbiased):
 # its camera paths reach the 2.6 deg sun through the lens by BSDF sampling.
 # BIDIR agrees with it there but is noisier per CPU second.
-def auto_radius(scene):
-    from engine.core.accel import Accel
-    from engine.core.camera import Camera
-    return vcm.automatic_radius(Camera(scene.camera), Accel(scene).box)
-
-
 @functools.lru_cache(maxsize=None)
 def glass_view_reference():
     return render_seeds(scenes.scene_caustic_glass(), K=K, method="PATH", samples=512, seed=1)
@@ -263,7 +262,7 @@ def glass_view_reference():
 def glass_view_vcm(radius_footprints, samples=32, alpha=1.0, seed=2, prepare=None):
     sc = scenes.scene_caustic_glass()
     return region_means(render_seeds(sc, K=K, method="VCM", samples=samples, seed=seed,
-                                     vcm_radius=auto_radius(sc) * radius_footprints,
+                                     vcm_radius=footprint(sc) * radius_footprints,
                                      vcm_alpha=alpha, prepare=prepare), GRID)
 
 
@@ -297,7 +296,7 @@ GLASS_SLOPE = -0.45      # measured -0.64 and -0.59 (two seed sets) shrinking, -
 @pytest.mark.parametrize("alpha", [0.75, 1.0], ids=["shrinking", "wrong_fixed_radius"])
 def test_glass_view_error_falls_with_the_passes(alpha):
     """Per-pixel MSE against the PATH reference (its own noise subtracted) at
-    4 to 256 passes from r_0 = the automatic radius: the log-log slope.  The
+    4 to 256 passes from r_0 = one footprint: the log-log slope.  The
     merges sit behind the viewer ball (default rule).  A fixed radius must
     fail: its error stalls at the merging bias."""
     sc = scenes.scene_caustic_glass()
@@ -307,7 +306,7 @@ def test_glass_view_error_falls_with_the_passes(alpha):
     mse = []
     for p in GLASS_PASSES:
         imgs = render_seeds(sc, K=2, method="VCM", samples=p, seed=50 + p,
-                            vcm_radius=auto_radius(sc), vcm_alpha=alpha)
+                            vcm_radius=footprint(sc), vcm_alpha=alpha)
         mse.append(max(((imgs - ref) ** 2).mean() - ref_var, 1e-12))
     s = _slope(GLASS_PASSES, np.array(mse))
     print(f"through glass, VCM alpha {alpha}: MSE {np.round(mse)} at passes {GLASS_PASSES}, "
