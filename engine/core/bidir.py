@@ -72,9 +72,13 @@ from . import bsdf, plane
 from . import sampler as smp
 from .path_tracer import RR_START
 from .lights import EmissionSplit
-from .texture import surface_color
+from .texture import surface_color, surface_color3
+from .path_tracer import _sort_by_kind, _tables
 from .scene_data import NON_DELTA
-from .light_tracer import bin_rgb, dot3, finite_rows, max3
+from .light_tracer import FLUX32_MAX, bin_rgb, dot3, finite_rows, max3
+
+
+F32 = np.float32
 
 
 LUMA = np.array([0.2126, 0.7152, 0.0722])
@@ -352,6 +356,11 @@ def _lambert_rev(wo, wi, ng, ns):
     return np.where(same & (d_o != 0), np.maximum(co, 0.0) * bsdf.INV_PI, 0.0)
 
 
+def _rows64(a):
+    """(3, n) lanes as (n, 3) float64 rows (what ``_LightVertices`` holds)."""
+    return np.ascontiguousarray(a.T, np.float64)
+
+
 def _pick(idx, *arrays):
     """``np.take(a, idx, axis=0)`` of each array (``take`` gathers rows
     several times faster than fancy indexing); ``idx`` covering every lane in
@@ -433,12 +442,21 @@ class BidirTracer:
 
     # -- light subpaths ------------------------------------------------------------
     def _trace_light(self, n, rng, acc):
+        """The light subpaths on lanes (issue 11, as LIGHT's loop): directions,
+        normals, colours and flux as (3, n) float32 rows (the flux float64 if
+        it is beyond float32's range), positions float64, the hit lanes sorted
+        by material kind (``bsdf.KIND_ORDER``) so the non-delta vertices
+        (stored, splatted) are the prefix [0, b2) and the BSDF kernels run on
+        slices.  The MIS quantities stay float64 per lane.  The stored
+        vertices are handed to ``_LightVertices`` as (n, 3) float64 rows (the
+        connections and VCM's photons read them so)."""
         ctx = self.ctx
         accel, cam, env = ctx.accel, ctx.camera, ctx.env
         max_vertices = ctx.settings.max_bounces + 1
         mis = self._mis
         N = float(cam.num_pixels)                      # light subpaths per pass
         verts = _LightVertices(n, max_vertices)
+        T = _tables(ctx)
 
         # 1. Emission: direction w ~ p(w), point y ~ p(y|w); flux L / (p(w) p(y|w)).
         # One 4D draw, as LIGHT's: plane point (with the region choice) in
@@ -458,11 +476,15 @@ class BidirTracer:
         ok = (p_e > 0) & (max3(Le) > 0)
         lane = np.nonzero(ok)[0]
         p_e = p_e[lane]
-        # Loop state, one entry per live light subpath.
-        o = y[lane]                                    # ray origin
-        d = -w[lane]                                   # ray direction
-        beta = Le[lane] / p_e[:, None]                 # flux carried
-        beta_ref = max3(beta)                          # emitted flux, for roulette
+        # Loop state, one column per live light subpath.
+        o = np.ascontiguousarray(y[lane].T)           # ray origin (3, m) float64
+        d = np.ascontiguousarray(w[lane].T, F32)
+        np.negative(d, out=d)                          # the photon travels along -w
+        beta64 = np.ascontiguousarray((Le[lane] / p_e[:, None]).T)    # flux carried
+        beta_ref = beta64.max(axis=0)                  # emitted flux, for roulette
+        np.maximum(beta_ref, 1e-300, out=beta_ref)
+        dt = F32 if not len(lane) or float(beta64.max()) < FLUX32_MAX else np.float64
+        beta = beta64.astype(dt)
         p_nee = ctx.env_sampler.pdf(w[lane]) if self.split is None else p_nee_all[lane]
         dvcm = mis(p_nee / p_e)                        # background light: cos at light = 1
         if self.drop_nee_from_weights:
@@ -471,68 +493,91 @@ class BidirTracer:
         if self.split is not None:
             dvc = np.where(delta_all[lane], 0.0, dvc)  # a delta sun: no s = 0 strategy
         dvm = dvc * self.vc_weight
-        depth = np.zeros(len(lane), np.int64)          # surface vertices so far
+        v = 0                                          # surface vertices so far (all lanes)
         prim = None
 
         while len(lane):
             ctx.check_cancel()
-            h = accel.intersect(o, d, prim)
-            idx = np.nonzero(h.hit)[0]
+            hp, hu, hv = accel.intersect3(o, d, prim)
+            idx, bounds = _sort_by_kind(hp >= 0, hp, T)
             if not len(idx):
                 break
-            lane, d, beta, beta_ref, depth, dvcm, dvc, dvm = _pick(idx, lane, d, beta, beta_ref,
-                                                                   depth, dvcm, dvc, dvm)
-            depth = depth + 1
-            dist = np.take(h.t, idx)
-            p, ng, ns, mid = accel.surface(h, idx)
-            prim = np.take(h.prim, idx)
-            color = self._records(mid, h, idx)
-            wo = -d
+            v += 1
+            lane, beta_ref, dvcm, dvc, dvm = (a.take(idx) for a in (lane, beta_ref, dvcm, dvc, dvm))
+            d, beta, o = (a.take(idx, axis=1) for a in (d, beta, o))
+            prim, hu, hv = hp.take(idx), hu.take(idx), hv.take(idx)
+            p, ng, ns, mid = accel.surface3(prim, hu, hv)
+            color = surface_color3(ctx, mid, lambda r: accel.uv3(prim.take(r), hu.take(r),
+                                                                 hv.take(r)))
+            wo = np.negative(d, out=d)                     # towards the light
+            b0, b1, b2, b3, b4 = bounds
+            alpha = T.alpha.take(mid) if b2 > b1 else None
             # 2. Arrive at x: area measure (the first vertex has no distance term).
-            v = int(depth[0])                              # every lane of a bounce has one depth
-            cos_in = np.maximum(np.abs(dot3(ng, d)), _TINY)
+            cos_in = np.maximum(np.abs(bsdf.dot3(ng, wo)), F32(_TINY)).astype(np.float64)
             if not self.cos_x_in_weights and v == 1:       # wrong variant (tests only)
                 cos_in = np.ones_like(cos_in)
-            dvcm = (dvcm * mis(dist * dist) if v > 1 else dvcm) / mis(cos_in)
-            dvc = dvc / mis(cos_in)
-            dvm = dvm / mis(cos_in)
+            m_in = mis(cos_in)
+            if v > 1:
+                e = p - o
+                dist2 = e[0] * e[0]
+                dist2 += e[1] * e[1]
+                dist2 += e[2] * e[2]
+                dvcm = dvcm * mis(dist2)
+            dvcm = dvcm / m_in
+            dvc = dvc / m_in
+            dvm = dvm / m_in
 
-            nd_mask = np.take(self._non_delta, mid)
-            m = np.flatnonzero(nd_mask)
-            if len(m):
-                (lm, dm, pm, ngm, nsm, cm, wom, bm, dvcm_m, dvc_m, prim_m,
-                 dvm_m) = _pick(m, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim, dvm)
-                verts.store(lm, dm, pm, ngm, nsm, cm, wom, bm, dvcm_m, dvc_m, prim_m, dvm_m)
-                # 3. t = 1: connect to the pinhole.
-                self._splat(acc, lm, dm, pm, ngm, nsm, cm, wom, bm, dvcm_m, dvc_m, prim_m, N)
+            if b2:
+                # the non-delta prefix: stored, and (3.) t = 1: connected to the pinhole
+                s = slice(0, b2)
+                rec = np.take(self.mat_rec, mid[s], axis=0)
+                if ctx.textures:
+                    rec[:, :3] = color[:, s].T
+                lm, prm = lane[s], prim[s]
+                verts.store(lm, np.full(b2, v), _rows64(p[:, s]), _rows64(ng[:, s]),
+                            _rows64(ns[:, s]), rec, _rows64(wo[:, s]), _rows64(beta[:, s]),
+                            dvcm[s], dvc[s], prm, dvm[s])
+                self._splat(acc, lm, v, p[:, s], ng[:, s], ns[:, s], color[:, s],
+                            alpha[s] if alpha is not None else None, wo[:, s],
+                            beta[:, s], dvcm[s], dvc[s], prm, N, b1)
 
             # 4. Continue (adjoint BSDF sampling), Russian roulette on the emitted flux.
-            go = v < max_vertices
-            u = rng.draw(smp.bsdf_dims(v), 4, lane)
-            wi, weight, pdf, delta, valid, rev = _sample_rev(color, np.take(ctx.mat_ior, mid), wo,
-                                                             ng, ns, u, bsdf.IMPORTANCE, ~nd_mask)
-            beta = beta * weight
-            rel = max3(beta) / np.maximum(beta_ref, 1e-300)
+            if v >= max_vertices:
+                break
+            cols = 4 if v >= RR_START else (3 if b4 > b3 else 2)
+            u = rng.draw32(smp.bsdf_dims(v), cols, lane)
+            ior = T.ior.take(mid) if b4 > b3 else None
+            wi, weight, pdf, valid = bsdf.sample3_importance(bounds, color, ior, alpha, wo, ng, ns,
+                                                             u)
+            rev = np.zeros(len(lane), F32)
+            if b2:
+                rev[:b2] = bsdf.reverse3(alpha[:b2] if alpha is not None else None, wo[:, :b2], wi[:, :b2], ng[:, :b2],
+                                         ns[:, :b2], b1)
+            beta *= weight
+            rel = beta.max(axis=0) / beta_ref
+            survive = valid & (rel > 0)
             if v >= RR_START:
                 q = np.minimum(rel, 0.95)
-                survive = go & valid & (rel > 0) & (u[:, 3] < q)
-                beta = beta / np.where(q > 0, q, 1.0)[:, None]
-            else:                                          # q = 1 (beta / 1 is beta)
-                survive = go & valid & (rel > 0) & (u[:, 3] < 1.0)
-            dvcm, dvc, dvm = self._scatter_update(dvcm, dvc, ng, wi, pdf, delta, dvm, rev)
+                survive &= u[3] < q
+                beta /= np.where(q > 0, q, 1.0).astype(dt)
+            delta = np.zeros(len(lane), bool)
+            delta[b2:] = True
+            cos_out = np.abs(bsdf.dot3(ng, wi)).astype(np.float64)
+            dvcm, dvc, dvm = self._scatter_update(dvcm, dvc, cos_out, pdf.astype(np.float64),
+                                                  delta, dvm, rev)
             sel = np.nonzero(survive)[0]
-            lane, beta, beta_ref, depth, dvcm, dvc, dvm, d, ps, ngs, prim = _pick(
-                sel, lane, beta, beta_ref, depth, dvcm, dvc, dvm, wi, p, ng, prim)
-            o = accel.spawn(ps, ngs, d)
+            lane, beta_ref, dvcm, dvc, dvm, prim = (a.take(sel) for a in
+                                                     (lane, beta_ref, dvcm, dvc, dvm, prim))
+            beta, d, p, ng = (a.take(sel, axis=1) for a in (beta, wi, p, ng))
+            o = accel.spawn3(p, ng, d)
         return verts.finish()
 
-    def _scatter_update(self, dvcm, dvc, ng, wi, pdf, delta, dvm, rev):
-        """MIS quantities after sampling wi at a vertex (``rev``: the pdf of
-        the way back given wi, from ``_sample_rev``; dVM as SmallVCM's: it only
-        enters merge weights, so BIDIR, with vc_weight = vm_weight = 0,
-        carries it unused)."""
+    def _scatter_update(self, dvcm, dvc, cos_out, pdf, delta, dvm, rev):
+        """MIS quantities after sampling wi at a vertex (``cos_out`` = |ng.wi|,
+        ``rev``: the pdf of the way back given wi, from ``_sample_rev``; dVM
+        as SmallVCM's: it only enters merge weights, so BIDIR, with
+        vc_weight = vm_weight = 0, carries it unused)."""
         mis = self._mis
-        cos_out = np.abs(dot3(ng, wi))
         safe = np.where(pdf > 0, pdf, 1.0)
         g = mis(cos_out / safe)
         mrev = mis(rev)
@@ -545,42 +590,57 @@ class BidirTracer:
             new_dvcm = np.where(delta, 0.0, new_dvcm)
         return new_dvcm, new_dvc, new_dvm
 
-    def _splat(self, acc, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim, N):
+    def _splat(self, acc, lane, depth, p, ng, ns, color, alpha, wo, beta, dvcm, dvc, prim, N,
+               n_diffuse):
+        """t = 1 on lanes: the non-delta light vertices of one bounce (depth
+        ``depth``; p (3, m) float64, the rest (3, m) float32 rows, DIFFUSE on
+        [0, n_diffuse), GLOSSY after it, ``alpha`` the GLOSSY lanes' roughness)
+        connected to the pinhole: LIGHT's ``project3`` / ``connect3`` /
+        ``occluded3_tmax`` path, plus the reverse pdf and the weight."""
         ctx = self.ctx
         accel, cam = ctx.accel, ctx.camera
         mis = self._mis
-        pix, inside, cos_c, dist, wc = cam.project(p)
+        pix, inside, cos_c, dist, wc = cam.project3(p)
         # the BSDF only where x is in the image, in front of the camera
         front = np.nonzero(inside & (cos_c > 0))[0]
         if not len(front):
             return
-        f, _, rev_all = _diffuse_terms(*_pick(front, color, wo, wc, ng, ns), bsdf.IMPORTANCE)
-        live = np.nonzero(max3(f) > 0)[0]
+        nd = int(np.searchsorted(front, n_diffuse))          # DIFFUSE lanes of front
+        t = lambda a: a.take(front, axis=1)                  # noqa: E731
+        wof, wcf, ngf, nsf = t(wo), t(wc), t(ng), t(ns)
+        al = alpha.take(front) if alpha is not None else None
+        f = bsdf.connect3(t(color), al, wof, wcf, ngf, nsf, nd)
+        live = np.nonzero(f.max(axis=0) > 0)[0]
         if not len(live):
             return
-        f, rev_all = np.take(f, live, axis=0), np.take(rev_all, live)
-        sel = np.take(front, live)
-        ps, ngs, wcs, ds, prs = _pick(sel, p, ng, wc, dist, prim)
-        origin = accel.spawn(ps, ngs, wcs)
-        tmax = cam.connection_tmax(origin, ds)
-        vis = np.nonzero(~accel.occluded(origin, wcs, tmax, prs))[0]
+        sel = front.take(live)                               # into the lanes
+        wcl, ngl = wcf.take(live, axis=1), ngf.take(live, axis=1)
+        origin = accel.spawn3(p.take(sel, axis=1), ngl, wcl)
+        ds = dist.take(sel)
+        tmax = cam.connection_tmax3(origin, ds)
+        vis = np.nonzero(~accel.occluded3_tmax(origin, wcl, tmax, prim.take(sel)))[0]
         if not len(vis):
             return
-        sel = np.take(sel, vis)
-        dd, cc, wcs, ngs = np.take(ds, vis), np.take(cos_c, sel), np.take(wcs, vis, axis=0), np.take(ngs, vis, axis=0)
+        fl = live.take(vis)                                  # into the front lanes
+        sel = sel.take(vis)
+        wcv, ngv = wcl.take(vis, axis=1), ngl.take(vis, axis=1)
+        ndv = int(np.searchsorted(fl, nd))
+        rev = bsdf.reverse3(al.take(fl) if al is not None else None, wof.take(fl, axis=1), wcv,
+                            ngv, nsf.take(fl, axis=1), ndv)  # pdf of wo given the camera direction
         # Camera pdf of choosing x (per unit area at x) for one sample per pixel:
         # the importance times the cosine at x (pinhole 1/(A_pix cos^3 d^2),
         # orthographic 1/A_pix).
-        importance = cam.importance(dd, cc)
-        cam_pdf_a = np.abs(dot3(ngs, wcs)) * importance
-        rev = np.take(rev_all, vis)                           # pdf of wo given the camera direction
-        w_light = mis(cam_pdf_a / N) * (self.vm_weight + np.take(dvcm, sel) + np.take(dvc, sel) * mis(rev))
-        weight = 1.0 / (1.0 + w_light)
-        scale = weight * importance
-        contrib = np.take(beta, sel, axis=0)
-        contrib *= np.take(f, vis, axis=0)
-        contrib *= scale[:, None]
-        acc.splat(np.take(pix, sel), contrib, np.take(depth, sel), np.take(lane, sel))
+        importance = cam.importance(ds.take(vis), cos_c.take(sel))
+        cam_pdf_a = np.abs(bsdf.dot3(ngv, wcv)) * importance
+        w_light = mis(cam_pdf_a / N) * (self.vm_weight + dvcm.take(sel)
+                                        + dvc.take(sel) * mis(rev.astype(np.float64)))
+        scale = importance / (1.0 + w_light)
+        # float64: the camera factor is unbounded near the lens
+        contrib = beta.take(sel, axis=1).astype(np.float64)
+        contrib *= f.take(fl, axis=1)
+        contrib *= scale
+        acc.splat(pix.take(sel), np.ascontiguousarray(contrib.T), np.full(len(sel), depth),
+                  lane.take(sel))
 
     # -- camera subpaths -------------------------------------------------------------
     def _trace_camera(self, pixels, rng, verts, acc):
@@ -678,7 +738,8 @@ class BidirTracer:
                 beta = beta / np.where(q > 0, q, 1.0)[:, None]
             else:                                          # q = 1 (beta / 1 is beta)
                 survive = valid & (bmax > 0) & (u[:, 3] < 1.0)
-            dvcm, dvc, dvm = self._scatter_update(dvcm, dvc, ng, wi, pdf, delta, dvm, rev)
+            dvcm, dvc, dvm = self._scatter_update(dvcm, dvc, np.abs(dot3(ng, wi)), pdf, delta, dvm,
+                                                  rev)
             sel = np.nonzero(survive)[0]
             lane, beta, depth, dvcm, dvc, dvm, x_prev, d, ngs, prim = _pick(
                 sel, lane, beta, depth, dvcm, dvc, dvm, p, wi, ng, prim)

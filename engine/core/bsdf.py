@@ -580,3 +580,29 @@ def connect3(color, alpha, wo, wi, ng, ns, n_diffuse):
         fc *= adjoint3(wo[:, s], wi[:, s], ng[:, s], ns[:, s])
         np.multiply(color[:, s], fc, out=f[:, s])
     return f
+
+
+def reverse3(alpha, wo, wi, ng, ns, n_diffuse):
+    """The reverse pdf (of sampling wo given wi) of the non-delta lanes, as
+    (m,) float32: DIFFUSE on [0, n_diffuse) (two-sided Lambert: |wo.ns| / pi
+    on wo's facing side), GLOSSY on the rest (``glossy_terms``' ``pdf_rev``);
+    0 where wi is not on wo's geometric side (and, Lambert, where wo grazes
+    the geometric surface exactly), as BIDIR's (n, 3) forms.  ``_glossy3``
+    with the two directions swapped is that pdf (its half vector, D and
+    Smith term are symmetric), the side test added."""
+    m = wo.shape[1]
+    ngf, nsf = facing3(wo, ng, ns)
+    rev = np.empty(m, F32)
+    if n_diffuse:
+        s = slice(0, n_diffuse)
+        c = np.maximum(dot3(wo[:, s], nsf[:, s]), _ZERO)
+        c *= _INV_PI32
+        c *= dot3(wi[:, s], ngf[:, s]) > 0          # products, not np.where (see _sign3)
+        c *= dot3(wo[:, s], ng[:, s]) != 0
+        rev[s] = c
+    if n_diffuse < m:
+        s = slice(n_diffuse, m)
+        _, p = _glossy3(alpha[s], wi[:, s], wo[:, s], ngf[:, s], nsf[:, s])
+        p *= dot3(wi[:, s], ngf[:, s]) > 0
+        rev[s] = p
+    return rev

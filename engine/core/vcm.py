@@ -298,12 +298,12 @@ class VcmTracer(BidirTracer):
     def _primary(self):
         return not self.merge_at_primary and not self.primary_in_weights
 
-    def _splat(self, acc, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim, N):
+    def _splat(self, acc, *lanes):
         if not self._primary():
-            return super()._splat(acc, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim, N)
+            return super()._splat(acc, *lanes)
         vm, self.vm_weight = self.vm_weight, 0.0
         try:
-            super()._splat(acc, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim, N)
+            super()._splat(acc, *lanes)
         finally:
             self.vm_weight = vm
 
@@ -333,19 +333,19 @@ class VcmTracer(BidirTracer):
         super()._connect(acc, verts, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim,
                          max_vertices)
 
-    def _scatter_update(self, dvcm, dvc, ng, wi, pdf, delta, dvm, rev):
+    def _scatter_update(self, dvcm, dvc, cos_out, pdf, delta, dvm, rev):
         if not (self._camera_first and self._primary()):
             self._camera_first = False
-            return super()._scatter_update(dvcm, dvc, ng, wi, pdf, delta, dvm, rev)
+            return super()._scatter_update(dvcm, dvc, cos_out, pdf, delta, dvm, rev)
         self._camera_first = False
         vm, self.vm_weight = self.vm_weight, 0.0
         try:
-            new_dvcm, new_dvc, new_dvm = super()._scatter_update(dvcm, dvc, ng, wi, pdf, delta,
+            new_dvcm, new_dvc, new_dvm = super()._scatter_update(dvcm, dvc, cos_out, pdf, delta,
                                                                  dvm, rev)
         finally:
             self.vm_weight = vm
         # dVM = g (dVM mrev + dVCM vc + 1) at a non-delta x1: drop the 1 (g as bidir's)
-        g = self._mis(np.abs(dot3(ng, wi)) / np.where(pdf > 0, pdf, 1.0))
+        g = self._mis(cos_out / np.where(pdf > 0, pdf, 1.0))
         new_dvm = np.where(delta, new_dvm, new_dvm - g)
         return new_dvcm, new_dvc, new_dvm
 
