@@ -644,106 +644,132 @@ class BidirTracer:
 
     # -- camera subpaths -------------------------------------------------------------
     def _trace_camera(self, pixels, rng, verts, acc):
+        """The camera subpaths on lanes (as PATH's loop): directions, normals,
+        colours and throughput (3, n) float32, positions float64, the hit
+        lanes sorted by kind so the non-delta vertices are the prefix
+        [0, b2); the MIS quantities float64 per lane.  The strategies at a
+        vertex (``_nee``, ``_connect``, ``_merge``) get that prefix as (n, 3)
+        float64 rows."""
         ctx = self.ctx
         cam, accel, env = ctx.camera, ctx.accel, ctx.env
         max_vertices = ctx.settings.max_bounces + 1
         mis = self._mis
         N = float(cam.num_pixels)
         n = len(pixels)
+        T = _tables(ctx)
 
-        # Loop state, one entry per live camera lane.
+        # Loop state, one column per live camera lane.
         lane = np.arange(n)                            # index into the batch (= light subpath)
         jit = rng.draw(smp.CAMERA_FILM, 2, lane)
-        o, d = cam.generate_rays((pixels % cam.width) + jit[:, 0], (pixels // cam.width) + jit[:, 1])
-        beta = np.ones((n, 3))                         # path throughput
-        depth = np.zeros(n, np.int64)                  # surface vertices so far
+        o, d = cam.generate_rays3((pixels % cam.width) + jit[:, 0],
+                                  (pixels // cam.width) + jit[:, 1])
+        beta = np.ones((3, n), F32)                    # path throughput
         if cam.orthographic:
             # Parallel rays: the camera's density is 1/A_pix per unit area
             # perpendicular to them, so the first hit's area pdf is cos/A_pix
             # (no distance term: see the first-hit update below).
             dvcm = np.full(n, mis(N * cam.pixel_area))
         else:
-            cos_cam = np.abs(d @ cam.forward)
+            cos_cam = np.abs(cam.forward.astype(F32) @ d).astype(np.float64)
             dvcm = mis(N * cam.pixel_area * cos_cam ** 3)  # N / (camera pdf per solid angle)
         dvc = np.zeros(n)
         dvm = np.zeros(n)
-        x_prev = np.zeros((n, 3))                      # last vertex (for p(y|w) on escape)
+        x_prev = None                                  # last vertex (for p(y|w) on escape)
+        v = 0                                          # surface vertices so far (all lanes)
         prim = None
 
         while len(lane):
             ctx.check_cancel()
-            h = accel.intersect(o, d, prim)
+            hp, hu, hv = accel.intersect3(o, d, prim)
+            hit = hp >= 0
 
             # 1. s = 0: escaped rays see the environment.
-            miss = np.flatnonzero(~h.hit)
+            miss = np.flatnonzero(~hit)
             if len(miss):
-                wm = np.take(d, miss, axis=0)
-                Le = env.eval(wm)
-                lane_m, beta_m, jd = np.take(lane, miss), np.take(beta, miss, axis=0), np.take(depth, miss)
-                dvcm_m, dvc_m = np.take(dvcm, miss), np.take(dvc, miss)
-                x_m = np.take(x_prev, miss, axis=0)
-                if int(depth[0]) > 0:          # (all lanes of a bounce have one depth)
+                wm = _rows64(d.take(miss, axis=1))
+                lane_m, beta_m = lane.take(miss), _rows64(beta.take(miss, axis=1))
+                val = env.eval(wm) * beta_m
+                dvcm_m, dvc_m = dvcm.take(miss), dvc.take(miss)
+                jd = np.full(len(miss), v)
+                x_m = None
+                if v > 0:
+                    x_m = _rows64(x_prev.take(miss, axis=1))
                     P0, Q0 = self._light_probs(0)
                     w_cam = (mis(P0 * ctx.env_sampler.pdf(wm)) * dvcm_m * (not self.drop_nee_from_weights)
                              + mis(Q0 * self._emission_pdf(wm, x_m)) * dvc_m)
-                    weight = 1.0 / (1.0 + w_cam)
-                else:
-                    weight = np.ones(len(miss))
-                acc.camera(lane_m, beta_m * Le * weight[:, None], 0, jd + 2)
+                    val *= (1.0 / (1.0 + w_cam))[:, None]
+                acc.camera(lane_m, val, 0, jd + 2)
                 if self.split is not None:
                     self._escape_suns(acc, lane_m, wm, beta_m, jd, dvcm_m, dvc_m, x_m)
 
-            keep = h.hit & (depth < max_vertices)
-            idx = np.nonzero(keep)[0]
+            if v >= max_vertices:
+                break
+            idx, bounds = _sort_by_kind(hit, hp, T)
             if not len(idx):
                 break
-            lane, d, beta, depth, dvcm, dvc, dvm = _pick(idx, lane, d, beta, depth, dvcm, dvc, dvm)
-            depth = depth + 1
-            dist = np.take(h.t, idx)
-            p, ng, ns, mid = accel.surface(h, idx)
-            prim = np.take(h.prim, idx)
-            color = self._records(mid, h, idx)
-            wo = -d
-            v = int(depth[0])                              # every lane of a bounce has one depth
-            cos_in = np.maximum(np.abs(dot3(ng, d)), _TINY)
-            if cam.orthographic:
-                dvcm = (dvcm if v == 1 else dvcm * mis(dist * dist)) / mis(cos_in)
-            else:
-                dvcm = dvcm * mis(dist * dist) / mis(cos_in)
-            dvc = dvc / mis(cos_in)
-            dvm = dvm / mis(cos_in)
+            v += 1
+            lane, dvcm, dvc, dvm = (a.take(idx) for a in (lane, dvcm, dvc, dvm))
+            d, beta = d.take(idx, axis=1), beta.take(idx, axis=1)
+            o = o[:, None] if o.ndim == 1 else o.take(idx, axis=1)
+            prim, hu, hv = hp.take(idx), hu.take(idx), hv.take(idx)
+            p, ng, ns, mid = accel.surface3(prim, hu, hv)
+            color = surface_color3(ctx, mid, lambda r: accel.uv3(prim.take(r), hu.take(r),
+                                                                 hv.take(r)))
+            wo = np.negative(d, out=d)                     # towards the previous vertex
+            b0, b1, b2, b3, b4 = bounds
+            alpha = T.alpha.take(mid) if b2 > b1 else None
+            m_in = mis(np.maximum(np.abs(bsdf.dot3(ng, wo)), F32(_TINY)).astype(np.float64))
+            if not (cam.orthographic and v == 1):
+                e = p - o
+                dist2 = e[0] * e[0]
+                dist2 += e[1] * e[1]
+                dist2 += e[2] * e[2]
+                dvcm = dvcm * mis(dist2)
+            dvcm = dvcm / m_in
+            dvc = dvc / m_in
+            dvm = dvm / m_in
 
-            nd_mask = np.take(self._non_delta, mid)
-            m = np.flatnonzero(nd_mask)
-            if len(m):
+            if b2:
+                s = slice(0, b2)
+                rec = np.take(self.mat_rec, mid[s], axis=0)
+                if ctx.textures:
+                    rec[:, :3] = color[:, s].T
+                lm, dm, prm = lane[s], np.full(b2, v), prim[s]
+                pm, ngm, nsm, wom, bm = (_rows64(a[:, s]) for a in (p, ng, ns, wo, beta))
+                dvcm_m, dvc_m, dvm_m = dvcm[s], dvc[s], dvm[s]
                 # 2. s = 1: next event estimation to the environment.
-                (lm, dm, pm, ngm, nsm, cm, wom, bm, dvcm_m, dvc_m, prim_m,
-                 dvm_m) = _pick(m, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim, dvm)
-                self._nee(acc, rng, lm, dm, pm, ngm, nsm, cm, wom, bm, dvcm_m, dvc_m, prim_m)
+                self._nee(acc, rng, lm, dm, pm, ngm, nsm, rec, wom, bm, dvcm_m, dvc_m, prm)
                 # 3. s >= 2, t >= 2: connect to the light subpath of the same lane.
-                self._connect(acc, verts, lm, dm, pm, ngm, nsm, cm, wom, bm, dvcm_m, dvc_m,
-                              prim_m, max_vertices)
+                self._connect(acc, verts, lm, dm, pm, ngm, nsm, rec, wom, bm, dvcm_m, dvc_m,
+                              prm, max_vertices)
                 # 3b. Merging with the pass's photons (VCM only).
-                self._merge(acc, lm, dm, pm, ngm, nsm, cm, wom, bm, dvcm_m, dvm_m, max_vertices)
+                self._merge(acc, lm, dm, pm, ngm, nsm, rec, wom, bm, dvcm_m, dvm_m, max_vertices)
 
             # 4. Continue: BSDF sampling, Russian roulette as in PATH.
-            u = rng.draw(smp.bsdf_dims(v), 4, lane)
-            wi, weight, pdf, delta, valid, rev = _sample_rev(color, np.take(ctx.mat_ior, mid), wo,
-                                                             ng, ns, u, bsdf.RADIANCE, ~nd_mask)
-            beta = beta * weight
-            bmax = max3(beta)
+            cols = 4 if v >= RR_START else (3 if b4 > b3 else 2)
+            u = rng.draw32(smp.bsdf_dims(v), cols, lane)
+            ior = T.ior.take(mid) if b4 > b3 else None
+            wi, weight, pdf, valid = bsdf.sample3(bounds, color, ior, alpha, wo, ng, ns, u)
+            rev = np.zeros(len(lane), F32)
+            if b2:
+                rev[:b2] = bsdf.reverse3(alpha[:b2] if alpha is not None else None, wo[:, :b2],
+                                         wi[:, :b2], ng[:, :b2], ns[:, :b2], b1)
+            beta *= weight
+            bmax = beta.max(axis=0)
+            survive = valid & (bmax > 0)
             if v >= RR_START:
-                q = np.minimum(bmax, 0.95)
-                survive = valid & (bmax > 0) & (u[:, 3] < q)
-                beta = beta / np.where(q > 0, q, 1.0)[:, None]
-            else:                                          # q = 1 (beta / 1 is beta)
-                survive = valid & (bmax > 0) & (u[:, 3] < 1.0)
-            dvcm, dvc, dvm = self._scatter_update(dvcm, dvc, np.abs(dot3(ng, wi)), pdf, delta, dvm,
-                                                  rev)
+                q = np.minimum(bmax, F32(0.95))
+                survive &= u[3] < q
+                beta /= q + (q <= 0)                        # q, and 1 where q = 0
+            delta = np.zeros(len(lane), bool)
+            delta[b2:] = True
+            cos_out = np.abs(bsdf.dot3(ng, wi)).astype(np.float64)
+            dvcm, dvc, dvm = self._scatter_update(dvcm, dvc, cos_out, pdf.astype(np.float64),
+                                                  delta, dvm, rev)
             sel = np.nonzero(survive)[0]
-            lane, beta, depth, dvcm, dvc, dvm, x_prev, d, ngs, prim = _pick(
-                sel, lane, beta, depth, dvcm, dvc, dvm, p, wi, ng, prim)
-            o = accel.spawn(x_prev, ngs, d)
+            lane, dvcm, dvc, dvm, prim = (a.take(sel) for a in (lane, dvcm, dvc, dvm, prim))
+            beta, d, x_prev, ng = (a.take(sel, axis=1) for a in (beta, wi, p, ng))
+            o = accel.spawn3(x_prev, ng, d)
 
     def _nee(self, acc, rng, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim):
         """s = 1: one light per vertex (the world, or with suns the light the
