@@ -69,35 +69,6 @@ def _assert_same(a, b):
     assert np.array_equal(a, b, equal_nan=True), float(np.nanmax(np.abs(a - b)))
 
 
-@pytest.mark.parametrize("kinds", [[DIFFUSE], [DIFFUSE, DIFFUSE, DIFFUSE, GLOSSY, MIRROR, GLASS],
-                                   [DIFFUSE, GLOSSY, MIRROR, GLASS, GLASS, MIRROR], [GLOSSY],
-                                   [MIRROR, GLASS]])
-@pytest.mark.parametrize("mode", [bsdf.RADIANCE, bsdf.IMPORTANCE])
-def test_sample_rev_equals_bsdf_sample(kinds, mode):
-    """_sample_rev gives bsdf.sample's (wi, weight, pdf, delta, valid) value
-    for value (each kind's lanes gathered with take, or Lambert on all lanes
-    when it holds at least half of them), and the reverse pdf that
-    _diffuse_terms gives for the sampled direction (0 on delta lanes)."""
-    rec, kind, color, alpha, wo, _, ng, ns = _lanes(3000, kinds, seed=11)
-    u = np.random.default_rng(12).random((len(wo), 4))
-    ior = np.full(len(wo), 1.5)
-    delta = bsdf.is_delta(kind)
-    ref = bsdf.sample(kind, color, ior, wo, ng, ns, u, mode, alpha=alpha)
-    got = bidir_mod._sample_rev(rec, ior, wo, ng, ns, u, mode, delta)
-    for a, b in zip(got[:5], ref):
-        _assert_same(a, b)
-    wi = ref[0]
-    rev_ref = np.where(delta, 0.0, bidir_mod._diffuse_terms(rec, wo, wi, ng, ns)[2])
-    _assert_same(got[5], rev_ref)
-    # teeth: the reverse pdf is not the forward one, and lanes are not all void
-    valid = ref[4]
-    assert valid.mean() > 0.3
-    if (~delta).any():
-        nd = ~delta & valid
-        assert (rev_ref[nd] > 0).mean() > 0.5
-        assert not np.allclose(rev_ref[nd], ref[2][nd])
-
-
 def _cosine_hemisphere_reference(n, u1, u2):
     r = np.sqrt(u1)
     phi = 2.0 * np.pi * u2

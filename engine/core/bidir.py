@@ -74,6 +74,7 @@ from .path_tracer import RR_START
 from .lights import EmissionSplit
 from .texture import surface_color, surface_color3
 from .path_tracer import _sort_by_kind, _tables
+from .environment import eval_and_pdf3, lanes_env, lanes_sampler
 from .scene_data import NON_DELTA
 from .light_tracer import FLUX32_MAX, bin_rgb, dot3, finite_rows, max3
 
@@ -530,13 +531,12 @@ class BidirTracer:
             if b2:
                 # the non-delta prefix: stored, and (3.) t = 1: connected to the pinhole
                 s = slice(0, b2)
-                rec = np.take(self.mat_rec, mid[s], axis=0)
-                if ctx.textures:
-                    rec[:, :3] = color[:, s].T
                 lm, prm = lane[s], prim[s]
-                verts.store(lm, np.full(b2, v), _rows64(p[:, s]), _rows64(ng[:, s]),
-                            _rows64(ns[:, s]), rec, _rows64(wo[:, s]), _rows64(beta[:, s]),
-                            dvcm[s], dvc[s], prm, dvm[s])
+                glossy = np.zeros(b2, bool)
+                glossy[b1:] = True
+                verts.store(lm, v, p[:, s], ng[:, s], ns[:, s], color[:, s],
+                            alpha[s] if alpha is not None else np.zeros(b2, F32), glossy,
+                            wo[:, s], beta[:, s].copy(), dvcm[s], dvc[s], dvm[s], prm)
                 self._splat(acc, lm, v, p[:, s], ng[:, s], ns[:, s], color[:, s],
                             alpha[s] if alpha is not None else None, wo[:, s],
                             beta[:, s], dvcm[s], dvc[s], prm, N, b1)
@@ -686,21 +686,28 @@ class BidirTracer:
             # 1. s = 0: escaped rays see the environment.
             miss = np.flatnonzero(~hit)
             if len(miss):
-                wm = _rows64(d.take(miss, axis=1))
-                lane_m, beta_m = lane.take(miss), _rows64(beta.take(miss, axis=1))
-                val = env.eval(wm) * beta_m
+                wm3 = d.take(miss, axis=1)
+                wm = _rows64(wm3)
+                lane_m, beta_m = lane.take(miss), beta.take(miss, axis=1)
                 dvcm_m, dvc_m = dvcm.take(miss), dvc.take(miss)
                 jd = np.full(len(miss), v)
                 x_m = None
                 if v > 0:
+                    # the radiance and the NEE pdf from one (u, t) lookup
+                    Le, p_nee = eval_and_pdf3(env, ctx.env_sampler, wm3)
                     x_m = _rows64(x_prev.take(miss, axis=1))
                     P0, Q0 = self._light_probs(0)
-                    w_cam = (mis(P0 * ctx.env_sampler.pdf(wm)) * dvcm_m * (not self.drop_nee_from_weights)
-                             + mis(Q0 * self._emission_pdf(wm, x_m)) * dvc_m)
-                    val *= (1.0 / (1.0 + w_cam))[:, None]
-                acc.camera(lane_m, val, 0, jd + 2)
+                    p_e = lanes_sampler(self.directions).pdf3(wm3).astype(np.float64)
+                    p_e *= self.pdf_region.pdf(wm, x_m)
+                    w_cam = (mis(P0 * p_nee.astype(np.float64)) * dvcm_m
+                             * (not self.drop_nee_from_weights) + mis(Q0 * p_e) * dvc_m)
+                    val = Le * beta_m
+                    val *= 1.0 / (1.0 + w_cam)
+                else:
+                    val = lanes_env(env).eval3(wm3) * beta_m
+                acc.camera(lane_m, _rows64(val), 0, jd + 2)
                 if self.split is not None:
-                    self._escape_suns(acc, lane_m, wm, beta_m, jd, dvcm_m, dvc_m, x_m)
+                    self._escape_suns(acc, lane_m, wm, _rows64(beta_m), jd, dvcm_m, dvc_m, x_m)
 
             if v >= max_vertices:
                 break
@@ -731,19 +738,16 @@ class BidirTracer:
 
             if b2:
                 s = slice(0, b2)
-                rec = np.take(self.mat_rec, mid[s], axis=0)
-                if ctx.textures:
-                    rec[:, :3] = color[:, s].T
-                lm, dm, prm = lane[s], np.full(b2, v), prim[s]
-                pm, ngm, nsm, wom, bm = (_rows64(a[:, s]) for a in (p, ng, ns, wo, beta))
+                cv = _CameraVertices(lane[s], v, p[:, s], ng[:, s], ns[:, s], color[:, s],
+                                     alpha[s] if alpha is not None else None, b1, wo[:, s],
+                                     beta[:, s], prim[s], mid[s])
                 dvcm_m, dvc_m, dvm_m = dvcm[s], dvc[s], dvm[s]
                 # 2. s = 1: next event estimation to the environment.
-                self._nee(acc, rng, lm, dm, pm, ngm, nsm, rec, wom, bm, dvcm_m, dvc_m, prm)
+                self._nee(acc, rng, cv, dvcm_m, dvc_m)
                 # 3. s >= 2, t >= 2: connect to the light subpath of the same lane.
-                self._connect(acc, verts, lm, dm, pm, ngm, nsm, rec, wom, bm, dvcm_m, dvc_m,
-                              prm, max_vertices)
+                self._connect(acc, verts, cv, dvcm_m, dvc_m, max_vertices)
                 # 3b. Merging with the pass's photons (VCM only).
-                self._merge(acc, lm, dm, pm, ngm, nsm, rec, wom, bm, dvcm_m, dvm_m, max_vertices)
+                self._merge(acc, cv, dvcm_m, dvm_m, max_vertices)
 
             # 4. Continue: BSDF sampling, Russian roulette as in PATH.
             cols = 4 if v >= RR_START else (3 if b4 > b3 else 2)
@@ -771,16 +775,18 @@ class BidirTracer:
             beta, d, x_prev, ng = (a.take(sel, axis=1) for a in (beta, wi, p, ng))
             o = accel.spawn3(x_prev, ng, d)
 
-    def _nee(self, acc, rng, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim):
+    def _nee(self, acc, rng, cv, dvcm, dvc):
         """s = 1: one light per vertex (the world, or with suns the light the
         draw's third column picks), every light's lanes in one pass: one BSDF
-        evaluation, one shadow query and one plane-pdf evaluation for all
-        (the world's and each sun's lanes used to be traced separately).
-        Per light j: p_nee = P_j p_j(w), p_e = Q_j p_j(w) p(y|w) as before."""
+        evaluation (``bsdf.terms3`` on the camera vertices' lanes), one shadow
+        query and one plane-pdf evaluation for all.  Per light j:
+        p_nee = P_j p_j(w), p_e = Q_j p_j(w) p(y|w).  ``cv``: the non-delta
+        camera vertices of one bounce (``_CameraVertices``)."""
         ctx = self.ctx
         accel, env = ctx.accel, ctx.env
         mis = self._mis
-        u_nee = rng.draw(smp.camera_nee(int(depth[0])), 3, lane)   # direction pair, light choice
+        lane = cv.lane
+        u_nee = rng.draw(smp.camera_nee(cv.depth), 3, lane)   # direction pair, light choice
         n = len(lane)
         if self.split is None:
             wl, pn = ctx.env_sampler.sample(u_nee[:, :2])
@@ -816,27 +822,34 @@ class BidirTracer:
             cand = np.flatnonzero(keep)
         if not len(cand):
             return
-        pc, ngc, wlc, colc, woc, nsc = _pick(cand, p, ng, wl, color, wo, ns)
-        f, p_dir, p_rev = _diffuse_terms(colc, woc, wlc, ngc, nsc)     # camera samples wl; wo given wl
-        live = np.flatnonzero(max3(f) > 0)
+        t = lambda a: a.take(cand, axis=1)                    # noqa: E731
+        wl3 = np.ascontiguousarray(np.take(wl, cand, axis=0).T, F32)
+        ngc = t(cv.ng)
+        nd = int(np.searchsorted(cand, cv.nd))                # (the lanes are sorted by kind)
+        f, p_dir, p_rev = bsdf.terms3(t(cv.color), cv.alpha.take(cand) if cv.alpha is not None
+                                      else None, t(cv.wo), wl3, ngc, t(cv.ns),
+                                      slice(nd, len(cand)))   # camera samples wl; wo given wl
+        live = np.flatnonzero(f.max(axis=0) > 0)
         if not len(live):
             return
-        wll = np.take(wlc, live, axis=0)
-        ngl = np.take(ngc, live, axis=0)
-        cl = np.take(cand, live)
-        origin = accel.spawn(np.take(pc, live, axis=0), ngl, wll)
-        vis = np.flatnonzero(~accel.occluded(origin, wll, np.full(len(live), np.inf), np.take(prim, cl)))
+        cl = cand.take(live)
+        wll, ngl = wl3.take(live, axis=1), ngc.take(live, axis=1)
+        origin = accel.spawn3(cv.p.take(cl, axis=1), ngl, wll)
+        vis = np.flatnonzero(~accel.occluded3(origin, wll, cv.prim.take(cl)))
         if not len(vis):
             return
-        fv = np.take(live, vis)                               # into f, p_dir, p_rev
-        sel = np.take(cl, vis)                                # into the vertex arrays
-        wv, pnv = np.take(wll, vis, axis=0), np.take(pn, sel)
-        p_dir, p_rev = np.take(p_dir, fv), np.take(p_rev, fv)
-        cos_x = np.abs(dot3(np.take(ngl, vis, axis=0), wv)) if self.cos_x_in_weights else 1.0
-        rp = self.pdf_region.pdf(wv, np.take(p, sel, axis=0))  # p(y|w) at the camera vertex
-        m_rev = self.vm_weight + np.take(dvcm, sel) + np.take(dvc, sel) * mis(p_rev)
-        contrib = np.take(beta, sel, axis=0)
-        contrib *= np.take(f, fv, axis=0)
+        fv = live.take(vis)                                   # into f, p_dir, p_rev
+        sel = cl.take(vis)                                    # into the vertex lanes
+        wv, pnv = np.take(wl, sel, axis=0), np.take(pn, sel)
+        p_dir = p_dir.take(fv).astype(np.float64)
+        p_rev = p_rev.take(fv).astype(np.float64)
+        cos_x = (np.abs(bsdf.dot3(ngl.take(vis, axis=1), wll.take(vis, axis=1))).astype(np.float64)
+                 if self.cos_x_in_weights else 1.0)
+        rp = self.pdf_region.pdf(wv, _rows64(cv.p.take(sel, axis=1)))  # p(y|w) at the camera vertex
+        m_rev = self.vm_weight + dvcm.take(sel) + dvc.take(sel) * mis(p_rev)
+        c3 = cv.beta.take(sel, axis=1).astype(np.float64)
+        c3 *= f.take(fv, axis=1)
+        contrib = _rows64(c3)
         if self.split is None:
             w_light = mis(p_dir / pnv)
             Q0 = self._light_probs(0)[1]
@@ -866,7 +879,7 @@ class BidirTracer:
         weight = 1.0 / (w_light + 1.0 + w_cam)
         contrib *= Le
         contrib *= (weight / pnv)[:, None]
-        acc.camera(np.take(lane, sel), contrib, 1, np.take(depth, sel) + 1)
+        acc.camera(lane.take(sel), contrib, 1, np.full(len(sel), cv.depth + 1))
 
     # -- Sun lamps (lights.py) ------------------------------------------------------
     def _light_probs(self, j):
@@ -936,75 +949,96 @@ class BidirTracer:
             acc.camera(lane[inside], beta[inside] * sun.eval(wv) * weight[:, None], 0,
                        depth[inside] + 2)
 
-    def _connect(self, acc, verts, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim,
-                 max_vertices):
-        """Connect each diffuse camera vertex to every stored vertex i of its
-        lane's light subpath with i + depth <= max_vertices: all pairs of the
-        bounce at once (one visibility query)."""
+    def _connect(self, acc, verts, cv, dvcm, dvc, max_vertices):
+        """Connect each diffuse camera vertex (``cv``, one bounce) to every
+        stored vertex i of its lane's light subpath with i + depth <=
+        max_vertices: all pairs of the bounce at once, on lanes (both ends'
+        BSDFs by ``bsdf.terms3``, one visibility query)."""
         ctx = self.ctx
         accel = ctx.accel
         mis = self._mis
         V = verts.slot.shape[1]
         # light vertices i = 1 .. max_vertices - depth (one depth per bounce):
         # the first columns of the slot table, gathered for the lane's rows
-        cols = min(V, max_vertices - int(depth[0]))
+        cols = min(V, max_vertices - cv.depth)
         if cols <= 0:
             return
-        slot = np.take(verts.slot[:, :cols], lane, axis=0)
+        slot = np.take(verts.slot[:, :cols], cv.lane, axis=0)
         c, j = np.nonzero(slot >= 0)                # camera vertex, light slot (i - 1)
         if not len(c):
             return
-        L = np.take(lane, c)
-        flat = np.take(slot.reshape(-1), c * cols + j)    # the light vertex's row
+        flat = np.take(slot.reshape(-1), c * cols + j)    # the light vertex's column
         g = verts.rows
         xl, ngl, nsl, wol = g("p", flat), g("ng", flat), g("ns", flat), g("wo", flat)
-        t = lambda a, i=c: np.take(a, i, axis=0)     # noqa: E731
-        xc, ngc, nsc, woc = t(p), t(ng), t(ns), t(wo)
+        t = lambda a, i=c: a.take(i, axis=1)         # noqa: E731
+        xc, ngc, nsc, woc = t(cv.p), t(cv.ng), t(cv.ns), t(cv.wo)
         v = xl - xc
-        dist2 = dot3(v, v)
+        dist2 = v[0] * v[0]
+        dist2 += v[1] * v[1]
+        dist2 += v[2] * v[2]
         dist = np.sqrt(dist2)
         ok = dist > _TINY * accel.extent
-        dirn = v / np.where(ok, dist, 1.0)[:, None]              # camera vertex -> light vertex
-        f_c, pc_dir, pc_rev = _diffuse_terms(t(color), woc, dirn, ngc, nsc)      # camera vertex
+        v /= dist + ~ok                               # camera vertex -> light vertex (1 off ok)
+        dirn = v.astype(F32)
+        k = len(c)
+        nd = int(np.searchsorted(c, cv.nd))           # c ascending: the camera's kinds sorted
+        f_c, pc_dir, pc_rev = bsdf.terms3(t(cv.color), cv.alpha.take(c) if cv.alpha is not None
+                                          else None, woc, dirn, ngc, nsc, slice(nd, k))
         ndirn = np.negative(dirn)
-        f_l, pl_dir, pl_rev = _diffuse_terms(g("color", flat), wol, ndirn, ngl, nsl,
-                                             bsdf.IMPORTANCE)                      # light vertex
-        ok &= (max3(f_c) > 0) & (max3(f_l) > 0)
+        gl = np.flatnonzero(g("glossy", flat))
+        f_l, pl_dir, pl_rev = bsdf.terms3(g("color", flat), g("alpha", flat) if len(gl) else None,
+                                          wol, ndirn, ngl, nsl, gl, bsdf.IMPORTANCE)
+        ok &= (f_c.max(axis=0) > 0) & (f_l.max(axis=0) > 0)
         sel = np.nonzero(ok)[0]
         if not len(sel):
             return
         # Visibility between the two vertices, each end moved off its surface.
-        s_ = lambda a: np.take(a, sel, axis=0)       # noqa: E731
+        s_ = lambda a: a.take(sel, axis=1)           # noqa: E731
         dn, ngc, ngl = s_(dirn), s_(ngc), s_(ngl)
-        a = accel.spawn(s_(xc), ngc, dn)
-        b = accel.spawn(s_(xl), ngl, s_(ndirn))
-        ab = b - a
-        tmax = np.sqrt(dot3(ab, ab)) * (1.0 - 1e-5)
-        vis = np.nonzero(~accel.occluded(a, dn, tmax, np.take(prim, np.take(c, sel))))[0]
+        a = accel.spawn3(s_(xc), ngc, dn)
+        b = accel.spawn3(s_(xl), ngl, s_(ndirn))
+        b -= a
+        tmax = b[0] * b[0]
+        tmax += b[1] * b[1]
+        tmax += b[2] * b[2]
+        np.sqrt(tmax, out=tmax)
+        tmax *= 1.0 - 1e-5
+        vis = np.nonzero(~accel.occluded3_tmax(a, dn, tmax, cv.prim.take(c.take(sel))))[0]
         if not len(vis):
             return
-        sel = np.take(sel, vis)
-        c, L, flat = np.take(c, sel), np.take(L, sel), np.take(flat, sel)
-        j = np.take(j, sel)
-        dn, ngc, ngl = np.take(dn, vis, axis=0), np.take(ngc, vis, axis=0), np.take(ngl, vis, axis=0)
-        d2 = np.take(dist2, sel)
-        cos_c = np.abs(dot3(ngc, dn))
-        cos_l = np.abs(dot3(ngl, dn))
-        pc_dir, pc_rev, pl_dir, pl_rev = (np.take(x, sel) for x in (pc_dir, pc_rev, pl_dir, pl_rev))
+        sel = sel.take(vis)
+        c, flat, j = c.take(sel), flat.take(sel), j.take(sel)
+        dn, ngc, ngl = dn.take(vis, axis=1), ngc.take(vis, axis=1), ngl.take(vis, axis=1)
+        d2 = dist2.take(sel)
+        cos_c = np.abs(bsdf.dot3(ngc, dn)).astype(np.float64)
+        cos_l = np.abs(bsdf.dot3(ngl, dn)).astype(np.float64)
+        pc_dir, pc_rev, pl_dir, pl_rev = (x.take(sel).astype(np.float64)
+                                          for x in (pc_dir, pc_rev, pl_dir, pl_rev))
         w_light = mis(pc_dir * cos_l / d2) * (self.vm_weight + g("dvcm", flat)
                                               + g("dvc", flat) * mis(pl_rev))
-        w_cam = mis(pl_dir * cos_c / d2) * (self.vm_weight + np.take(dvcm, c)
-                                            + np.take(dvc, c) * mis(pc_rev))
+        w_cam = mis(pl_dir * cos_c / d2) * (self.vm_weight + dvcm.take(c)
+                                            + dvc.take(c) * mis(pc_rev))
         weight = 1.0 / (w_light + 1.0 + w_cam)
-        contrib = np.take(beta, c, axis=0)
-        contrib *= np.take(f_c, sel, axis=0)
-        contrib *= np.take(f_l, sel, axis=0)
+        contrib = cv.beta.take(c, axis=1).astype(np.float64)
+        contrib *= f_c.take(sel, axis=1)
+        contrib *= f_l.take(sel, axis=1)
         contrib *= g("beta", flat)
-        contrib *= (weight / d2)[:, None]
-        acc.camera(L, contrib, j + 2, depth[c] + 1, distinct=False)
+        contrib *= weight / d2
+        acc.camera(cv.lane.take(c), _rows64(contrib), j + 2, np.full(len(c), cv.depth + 1),
+                   distinct=False)
 
-    def _merge(self, acc, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvm, max_vertices):
+    def _merge(self, acc, cv, dvcm, dvm, max_vertices):
         """Photon merging at diffuse camera vertices: none in BIDIR (engine/core/vcm.py)."""
+
+    def _camera_rows(self, cv):
+        """The camera vertices ``cv`` as BIDIR's (n, 3) float64 rows: (lane,
+        depth, p, ng, ns, material record, wo, beta) (VCM's merge reads them
+        so)."""
+        rec = np.take(self.mat_rec, cv.mid, axis=0)
+        if self.ctx.textures:
+            rec[:, :3] = cv.color.T
+        return (cv.lane, np.full(len(cv.lane), cv.depth), _rows64(cv.p), _rows64(cv.ng),
+                _rows64(cv.ns), rec, _rows64(cv.wo), _rows64(cv.beta))
 
     # -- statistics (the renderer's interface) ---------------------------------------------
     def record(self, b: BidirBatch):
@@ -1026,15 +1060,22 @@ class BidirTracer:
 
 
 class _LightVertices:
-    """The non-delta light vertices of a batch: flat rows in the order they
+    """The non-delta light vertices of a batch as lanes, in the order they
     were stored (``store`` keeps references to each bounce's arrays and
     concatenates them once, in ``finish``: no scatter into (paths, depth)
-    arrays), and ``slot`` (paths, V): the row of vertex (path, depth - 1),
-    -1 where there is none."""
+    arrays), and ``slot`` (paths, V): the column of vertex (path, depth - 1),
+    -1 where there is none.  Fields: position p (3, k) float64; normals ng,
+    ns, direction wo towards the previous light vertex and colour (3, k)
+    float32; flux arriving beta (3, k) (float32, or float64 for flux beyond
+    float32's range); GGX alpha (k,) float32 and the GLOSSY flag (k,); the
+    MIS quantities at arrival (k,) float64; the triangle (k,)."""
 
-    RECORD = 5                           # width of a material record (material_records)
-    FIELDS = ("p", "ng", "ns", "color", "wo", "beta", "dvcm", "dvc", "dvm", "prim")
-    _EMPTY = {"p": (3,), "ng": (3,), "ns": (3,), "color": (RECORD,), "wo": (3,), "beta": (3,)}
+    FIELDS = ("p", "ng", "ns", "color", "alpha", "glossy", "wo", "beta", "dvcm", "dvc", "dvm",
+              "prim")
+    _EMPTY = {"p": ((3, 0), np.float64), "ng": ((3, 0), F32), "ns": ((3, 0), F32),
+              "color": ((3, 0), F32), "alpha": ((0,), F32), "glossy": ((0,), bool),
+              "wo": ((3, 0), F32), "beta": ((3, 0), F32), "dvcm": ((0,), np.float64),
+              "dvc": ((0,), np.float64), "dvm": ((0,), np.float64), "prim": ((0,), np.int64)}
 
     def __init__(self, n, max_vertices):
         V = max(max_vertices, 1)
@@ -1046,40 +1087,55 @@ class _LightVertices:
     def valid(self):
         return self.slot >= 0
 
-    def store(self, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim, dvm):
-        """Vertices of one bounce: position, geometric and shading normal,
-        material record, direction towards the previous light vertex, flux
-        arriving, MIS quantities at arrival, triangle."""
+    def store(self, lane, depth, p, ng, ns, color, alpha, glossy, wo, beta, dvcm, dvc, dvm, prim):
+        """Vertices of one bounce (all at ``depth``), the fields as lanes."""
         k = len(lane)
         self.slot.reshape(-1)[lane * self.slot.shape[1] + (depth - 1)] = self.count + np.arange(k)
         self.count += k
-        for name, value in zip(self.FIELDS, (p, ng, ns, color, wo, beta, dvcm, dvc, dvm, prim)):
+        for name, value in zip(self.FIELDS, (p, ng, ns, color, alpha, glossy, wo, beta, dvcm, dvc,
+                                             dvm, prim)):
             self._parts[name].append(value)
 
     def finish(self):
         for name in self.FIELDS:
             parts = self._parts[name]
             if parts:
-                setattr(self, name, parts[0] if len(parts) == 1 else np.concatenate(parts))
+                setattr(self, name, np.ascontiguousarray(parts[0]) if len(parts) == 1
+                        else np.concatenate(parts, axis=-1))
             else:
-                setattr(self, name, np.zeros((0,) + self._EMPTY.get(name, ()),
-                                             np.int64 if name == "prim" else np.float64))
+                shape, dt = self._EMPTY[name]
+                setattr(self, name, np.zeros(shape, dt))
         del self._parts
         return self
 
     @classmethod
     def view(cls, slot, arrays):
-        """Vertices given as flat arrays (``arrays[name]``) and a slot table."""
+        """Vertices given as flat lane arrays (``arrays[name]``) and a slot table."""
         v = cls.__new__(cls)
         v.slot = slot
-        v.count = len(arrays["p"])
+        v.count = arrays["p"].shape[-1]
         for name in cls.FIELDS:
             setattr(v, name, arrays[name])
         return v
 
     def rows(self, name, flat):
-        """Field ``name`` of the rows ``flat`` (a ``take``)."""
-        return np.take(getattr(self, name), flat, axis=0)
+        """Field ``name`` of the vertices ``flat`` (a ``take`` along the last axis)."""
+        return getattr(self, name).take(flat, axis=-1)
+
+
+class _CameraVertices:
+    """The non-delta camera vertices of one bounce as lanes (the strategies'
+    argument): batch lane, depth (one int), position (3, m) float64,
+    normals, colour, wo, throughput (3, m) float32, GGX alpha (m,) or None,
+    ``nd``: DIFFUSE lanes are [0, nd), GLOSSY the rest; triangle, material."""
+
+    __slots__ = ("lane", "depth", "p", "ng", "ns", "color", "alpha", "nd", "wo", "beta", "prim",
+                 "mid")
+
+    def __init__(self, lane, depth, p, ng, ns, color, alpha, nd, wo, beta, prim, mid):
+        self.lane, self.depth, self.p, self.ng, self.ns = lane, depth, p, ng, ns
+        self.color, self.alpha, self.nd, self.wo, self.beta = color, alpha, nd, wo, beta
+        self.prim, self.mid = prim, mid
 
 
 class _Accum:

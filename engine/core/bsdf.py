@@ -606,3 +606,51 @@ def reverse3(alpha, wo, wi, ng, ns, n_diffuse):
         p *= dot3(wi[:, s], ngf[:, s]) > 0
         rev[s] = p
     return rev
+
+
+def terms3(color, alpha, wo, wi, ng, ns, glossy, mode=RADIANCE):
+    """f |cos| (3, m), the pdf of sampling wi from wo and the reverse pdf of
+    wo from wi ((m,) float32) of non-delta lanes, as BIDIR's
+    ``_diffuse_terms`` (one facing, the flips as sign products): two-sided
+    Lambert on every lane but ``glossy`` (a slice or an index array of the
+    GLOSSY lanes; ``alpha`` indexed like the lanes, or None without GLOSSY
+    lanes), GGX there (``glossy_terms``: f, pdf_fwd, pdf_rev); IMPORTANCE
+    mode: f with the adjoint shading-normal factor.  All three are 0 where
+    wi is not on wo's geometric side."""
+    d_o = dot3(wo, ng)
+    s = _sign3(d_o)
+    ngf = ng * s
+    nsf = ns * _sign3(dot3(ns, ngf))
+    wi_ng = dot3(wi, ng)
+    same = s * wi_ng > 0                          # wi . ngf > 0
+    ci = dot3(wi, nsf)
+    co = dot3(wo, nsf)
+    pf = np.maximum(ci, _ZERO)
+    pf *= _INV_PI32
+    pf *= same                                    # products, not np.where (see _sign3)
+    pr = np.maximum(co, _ZERO)
+    pr *= _INV_PI32
+    pr *= same & (d_o != 0)
+    if mode == RADIANCE:
+        c = pf
+    else:
+        den = np.abs(d_o)
+        ok = same & (den > _GRAZE32) & (co > 0)
+        c = np.abs(co)
+        c *= np.abs(wi_ng)
+        c /= den + ~ok                            # c / den, 0 off ok
+        c *= ok
+        c *= _INV_PI32
+    f = color * c
+    g = glossy
+    if alpha is not None and (len(g) if not isinstance(g, slice) else g.stop > g.start):
+        a = alpha[g]
+        fc, p = _glossy3(a, wo[:, g], wi[:, g], ngf[:, g], nsf[:, g])
+        _, q = _glossy3(a, wi[:, g], wo[:, g], ngf[:, g], nsf[:, g])    # the swapped pdf
+        q *= same[g]
+        if mode != RADIANCE:
+            fc *= adjoint3(wo[:, g], wi[:, g], ng[:, g], ns[:, g])
+        f[:, g] = color[:, g] * fc
+        pf[g] = p
+        pr[g] = q
+    return f, pf, pr

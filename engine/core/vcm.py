@@ -46,7 +46,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import bsdf
-from .bidir import BidirBatch, BidirTracer, _Accum, _LightVertices, _diffuse_terms
+from .bidir import BidirBatch, BidirTracer, _Accum, _LightVertices, _diffuse_terms, _rows64
 from .hashgrid import HashGrid
 from .light_tracer import dot3, max3
 
@@ -90,7 +90,7 @@ class _Photons:
     """The diffuse light vertices of one pass as flat arrays, plus the slot
     table (lane, depth - 1) -> flat index (-1: none) for connections."""
 
-    FIELDS = ("p", "ng", "ns", "color", "wo", "beta", "dvcm", "dvc", "dvm", "prim")
+    FIELDS = _LightVertices.FIELDS       # lanes: (3, k) or (k,), as _LightVertices
 
     def __init__(self, npix, V):
         self.slot = np.full((npix, V), -1, np.int64)
@@ -109,10 +109,10 @@ class _Photons:
 
     def finish(self, radius):
         for f in self.FIELDS:
-            setattr(self, f, np.concatenate(self.parts[f]) if self.parts[f] else None)
+            setattr(self, f, np.concatenate(self.parts[f], axis=-1) if self.parts[f] else None)
         self.depth = np.concatenate(self.depth_parts) if self.depth_parts else np.zeros(0, np.int64)
         del self.parts, self.depth_parts
-        self.grid = HashGrid(self.p if self.count else np.zeros((0, 3)), radius)
+        self.grid = HashGrid(self.p.T if self.count else np.zeros((0, 3)), radius)
 
     def lane_view(self, lanes) -> _LightVertices:
         """BIDIR's light vertices for the camera batch ``lanes``: the pass's
@@ -314,24 +314,22 @@ class VcmTracer(BidirTracer):
         finally:
             self._camera_first = False
 
-    def _nee(self, acc, rng, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim):
-        if not (self._primary() and len(depth) and depth[0] == 1):
-            return super()._nee(acc, rng, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim)
+    def _nee(self, acc, rng, cv, dvcm, dvc):
+        if not (self._primary() and cv.depth == 1):
+            return super()._nee(acc, rng, cv, dvcm, dvc)
         vm, self.vm_weight = self.vm_weight, 0.0          # the world's and the suns' NEE
         try:
-            super()._nee(acc, rng, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim)
+            super()._nee(acc, rng, cv, dvcm, dvc)
         finally:
             self.vm_weight = vm
 
-    def _connect(self, acc, verts, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim,
-                 max_vertices):
-        if self._primary() and len(depth) and depth[0] == 1:
+    def _connect(self, acc, verts, cv, dvcm, dvc, max_vertices):
+        if self._primary() and cv.depth == 1:
             # the camera side's weight is mis(.) (vm + dVCM + dVC mis(.)) and
             # dVC = 0 at x1; the light side keeps its vm term (a merge at the
             # light vertex, 2 vertices from the camera)
             dvcm = dvcm - self.vm_weight
-        super()._connect(acc, verts, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim,
-                         max_vertices)
+        super()._connect(acc, verts, cv, dvcm, dvc, max_vertices)
 
     def _scatter_update(self, dvcm, dvc, cos_out, pdf, delta, dvm, rev):
         if not (self._camera_first and self._primary()):
@@ -350,12 +348,13 @@ class VcmTracer(BidirTracer):
         return new_dvcm, new_dvc, new_dvm
 
     # -- the merge ---------------------------------------------------------------------
-    def _merge(self, acc, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvm, max_vertices):
+    def _merge(self, acc, cv, dvcm, dvm, max_vertices):
         ph = self._photons
         if not ph.count:
             return
-        if not self.merge_at_primary and len(depth) and depth[0] == 1:
+        if not self.merge_at_primary and cv.depth == 1:
             return                                      # no merging at x1 (``_primary``)
+        lane, depth, p, ng, ns, color, wo, beta = self._camera_rows(cv)
         mis = self._mis
         r = self.pass_r
         norm = 1.0 / (self.kernel_area_scale * np.pi * r * r * float(self.ctx.camera.num_pixels))
@@ -365,7 +364,7 @@ class VcmTracer(BidirTracer):
                 c, j = c[ok], j[ok]
             if not len(c):
                 continue
-            wi = np.take(ph.wo, j, axis=0)                  # the photon came from wi
+            wi = _rows64(ph.wo.take(j, axis=1))             # the photon came from wi
             woc, ngc, nsc = (np.take(a, c, axis=0) for a in (wo, ng, ns))
             # The camera vertex's BSDF (diffuse or glossy, from its material
             # record): f |wi.ns|, the pdf of wi given wo and of wo given wi.
@@ -387,7 +386,7 @@ class VcmTracer(BidirTracer):
                 weight = np.ones(len(c))
             value = np.take(beta, c, axis=0)
             value *= f
-            value *= np.take(ph.beta, j, axis=0)
+            value *= _rows64(ph.beta.take(j, axis=1))
             value *= (weight * norm)[:, None]
             acc.merge(np.take(lane, c), value)
 
