@@ -66,6 +66,9 @@ def build_scenes(wanted, size, big_size, big):
 
 SECTIONS = ("_trace_light", "_trace_camera", "_splat", "_nee", "_nee_suns", "_connect", "_merge",
             "_sun_emission", "_records", "_scatter_update")
+# the accel's and camera's queries, (n, 3) rows and (3, n) lanes (whichever a tree has)
+ACCEL_QUERIES = ("intersect", "intersect3", "occluded", "occluded3", "occluded3_tmax", "surface",
+                 "surface3", "spawn", "spawn3")
 
 
 def section_timers(times):
@@ -90,7 +93,7 @@ def section_timers(times):
         # (VCM traces on per-pass copies of its tracer: its own steps are not timed)
         for name in SECTIONS if not hasattr(tracer, "_for_pass") else ():
             wrap(tracer, name, name)
-        for name in ("intersect", "occluded", "surface", "spawn"):
+        for name in ACCEL_QUERIES:
             wrap(ctx.accel, name, "accel." + name)
         wrap(tracer.region, "sample", "region.sample")
         if tracer.pdf_region is not tracer.region:
@@ -98,6 +101,7 @@ def section_timers(times):
         else:
             wrap(tracer.region, "pdf", "region.pdf")
         wrap(ctx.camera, "project", "camera.project")
+        wrap(ctx.camera, "project3", "camera.project3")
     return prepare
 
 

@@ -72,11 +72,10 @@ from . import bsdf, plane
 from . import sampler as smp
 from .path_tracer import RR_START
 from .lights import EmissionSplit
-from .texture import surface_color, surface_color3
+from .texture import surface_color3
 from .path_tracer import _sort_by_kind, _tables
 from .environment import eval_and_pdf3, lanes_env, lanes_sampler
-from .scene_data import NON_DELTA
-from .light_tracer import FLUX32_MAX, bin_rgb, dot3, finite_rows, max3
+from .light_tracer import FLUX32_MAX, bin_rgb, finite_rows, max3
 
 
 F32 = np.float32
@@ -161,215 +160,9 @@ class StrategyFilm:
         return out
 
 
-def material_records(ctx):
-    """(M, 5) per material: rgb, kind, GGX alpha.  BIDIR carries this record
-    where it carries a colour, so the BSDF-term helpers see the material."""
-    return np.column_stack([ctx.mat_color, ctx.mat_kind.astype(np.float64), ctx.mat_alpha])
-
-
-def _diffuse_terms(rec, wo, wi, ng, ns, mode=bsdf.RADIANCE):
-    """f |cos| (as ``bsdf.eval_terms``), the pdf of sampling wi from wo and the
-    reverse pdf of wo from wi, for the non-delta kinds (DIFFUSE, GLOSSY) of
-    the material records ``rec``.  Where wi is on the other geometric side
-    all three are 0.
-
-    Lean (issue 11): DIFFUSE lanes are evaluated here in one pass that flips
-    the normals once (``eval_terms`` flips them three times: in
-    ``diffuse_eval`` and in both ``diffuse_pdf``), with the same formulas
-    (tests/test_bidir_terms.py compares the two); GLOSSY lanes go to
-    ``bsdf.glossy_terms``; lanes of one kind skip the masks."""
-    kind = rec[:, 3]
-    diffuse = kind == bsdf.DIFFUSE
-    nd = int(np.count_nonzero(diffuse))
-    n = len(rec)
-    if nd == n:
-        return _lambert_terms(rec[:, :3], wo, wi, ng, ns, mode)
-    if 2 * nd >= n:
-        # mostly Lambert: evaluate every lane (cheaper than gathering the
-        # Lambert lanes) and clear the others
-        f, pf, pr = _lambert_terms(rec[:, :3], wo, wi, ng, ns, mode)
-        other = np.flatnonzero(~diffuse)
-        f[other] = 0.0
-        pf[other] = 0.0
-        pr[other] = 0.0
-    else:
-        f = np.zeros((n, 3))
-        pf = np.zeros(n)
-        pr = np.zeros(n)
-        if nd:
-            m = np.nonzero(diffuse)[0]
-            f[m], pf[m], pr[m] = _lambert_terms(*(np.take(a, m, axis=0) for a in
-                                                  (rec[:, :3], wo, wi, ng, ns)), mode)
-    m = np.nonzero(kind == bsdf.GLOSSY)[0]
-    if len(m):
-        t = lambda a: np.take(a, m, axis=0)          # noqa: E731
-        f[m], pf[m], pr[m] = bsdf.glossy_terms(t(rec[:, :3]), t(rec[:, 4]), t(wo), t(wi), t(ng),
-                                               t(ns), mode)
-    return f, pf, pr
-
-
-def _lambert_terms(color, wo, wi, ng, ns, mode):
-    """``bsdf.diffuse_eval``, ``diffuse_pdf(wo, wi)`` and ``diffuse_pdf(wi, wo)``
-    of two-sided Lambert lanes with one normal flip: where wi is on wo's
-    geometric side both directions flip the normals alike, elsewhere all
-    three are 0.
-
-    The flipped normals are never formed: a dot product with ``n * s``
-    (s = +-1) is ``s`` times the one with ``n``, exactly (every product
-    flips sign, and rounding is symmetric), so the signs multiply the
-    scalar dot products instead of (n, 3) normals (values as before, up to
-    the sign of a zero)."""
-    d_o = dot3(wo, ng)
-    s = bsdf.sign(d_o)                                 # ngf = s ng
-    s_n = bsdf.sign(s * dot3(ns, ng))                  # nsf = s_n ns
-    wi_ng = dot3(wi, ng)
-    same = s * wi_ng > 0                           # wi . ngf > 0
-    ci = s_n * dot3(wi, ns)
-    co = s_n * dot3(wo, ns)
-    pf = np.where(same, np.maximum(ci, 0.0) * bsdf.INV_PI, 0.0)
-    pr = np.where(same & (d_o != 0), np.maximum(co, 0.0) * bsdf.INV_PI, 0.0)
-    if mode == bsdf.RADIANCE:
-        c = pf
-    else:
-        den = np.abs(d_o)
-        c = np.where(same & (den > 1e-12) & (co > 0),
-                     np.abs(co) * np.abs(wi_ng) / np.maximum(den, 1e-300), 0.0) * bsdf.INV_PI
-    return color * c[:, None], pf, pr
-
-
-def _sample_rev(rec, ior, wo, ng, ns, u, mode, delta):
-    """``bsdf.sample`` (wi, weight, pdf, delta, valid) plus the reverse pdf
-    of wo given wi (``_diffuse_terms(rec, wo, wi, ng, ns)[2]``, 0 at delta
-    lanes) that the MIS update needs, in one pass: the same formulas lane by
-    lane (so the same values), but each kind's lanes gathered once with
-    ``take`` (no boolean masks), a kind covering every lane (or Lambert on
-    at least half of them) not gathered at all, and the GGX reverse pdf taken from the sampling's own
-    ``glossy_terms`` call instead of a second evaluation.  ``delta``: the
-    lanes' delta flags (from the per-material table)."""
-    n = len(wo)
-    kind = rec[:, 3]
-    wi = np.empty((n, 3))
-    weight = np.empty((n, 3))
-    pdf = np.zeros(n)
-    rev = np.zeros(n)
-    ngf, nsf = bsdf.facing(wo, ng, ns)
-    kinds = [(k, np.flatnonzero(kind == k)) for k in (bsdf.DIFFUSE, bsdf.GLOSSY, bsdf.MIRROR,
-                                                       bsdf.GLASS)]
-    covered = 0
-    glass_lanes = None
-    # mostly Lambert: its formulas on every lane (cheaper than gathering and
-    # scattering its lanes), the other kinds' lanes overwritten below
-    lambert_all = 2 * len(kinds[0][1]) >= n
-    for k, m in kinds:
-        if not len(m):
-            continue
-        covered += len(m)
-        if len(m) == n or (k == bsdf.DIFFUSE and lambert_all):
-            t = lambda a: a                              # noqa: E731
-            put = slice(None)
-        else:
-            t = lambda a, m=m: np.take(a, m, axis=0)    # noqa: E731
-            put = m
-        if k == bsdf.DIFFUSE:
-            nsm = t(nsf)
-            um = t(u)
-            d = bsdf.cosine_hemisphere(nsm, um[:, 0], um[:, 1])
-            wi[put] = d
-            pdf[put] = np.maximum(bsdf.dot(d, nsm), 0.0) * bsdf.INV_PI
-            w = t(rec[:, :3])
-            wom, ngm, nsr = t(wo), t(ng), t(ns)
-            if mode == bsdf.IMPORTANCE:
-                below = bsdf.dot(wom, nsm) <= 0
-                w = w * np.where(below, 0.0, bsdf.adjoint_factor(wom, d, ngm, nsr))[:, None]
-            weight[put] = w
-            rev[put] = _lambert_rev(wom, d, ngm, nsr)
-        elif k == bsdf.GLOSSY:
-            a = t(rec[:, 4])
-            um = t(u)
-            wom = t(wo)
-            d = bsdf.glossy_sample(a, wom, t(nsf), um[:, 0], um[:, 1])
-            wi[put] = d
-            f, pf, pr = bsdf.glossy_terms(np.ones((len(d), 3)), a, wom, d, t(ng), t(ns), mode)
-            pdf[put] = pf
-            weight[put] = t(rec[:, :3]) * np.where(pf > 0, f[:, 0] / np.maximum(pf, 1e-300),
-                                                   0.0)[:, None]
-            rev[put] = pr
-        elif k == bsdf.MIRROR:
-            if lambert_all:
-                pdf[put] = 0.0
-                rev[put] = 0.0
-            wom, nsm = t(wo), t(nsf)
-            c = bsdf.dot(wom, nsm)
-            d = 2.0 * c[:, None] * nsm - wom
-            wi[put] = d
-            w = t(rec[:, :3])
-            if mode == bsdf.IMPORTANCE:
-                w = w * bsdf.adjoint_factor(wom, d, t(ng), t(ns))[:, None]
-            weight[put] = w
-        else:
-            if lambert_all:
-                pdf[put] = 0.0
-                rev[put] = 0.0
-            glass_lanes = m
-            wom, ngm, nsm = t(wo), t(ng), t(ns)
-            entering = bsdf.dot(wom, ngm) > 0
-            iorm = t(ior)
-            eta = np.where(entering, iorm, 1.0 / iorm)
-            nf = t(nsf)
-            cos_i = np.clip(bsdf.dot(wom, nf), 0.0, 1.0)
-            F, cos_t = bsdf.fresnel_dielectric(cos_i, eta)
-            refl = t(u[:, 2]) < F
-            d_r = 2.0 * cos_i[:, None] * nf - wom
-            d_t = -wom / eta[:, None] + (cos_i / eta - cos_t)[:, None] * nf
-            d = np.where(refl[:, None], d_r, d_t)
-            d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
-            wi[put] = d
-            w = t(rec[:, :3]).copy()
-            if mode == bsdf.RADIANCE:
-                w = w * np.where(refl, 1.0, 1.0 / (eta * eta))[:, None]
-            else:
-                w = w * bsdf.adjoint_factor(wom, d, ngm, nsm)[:, None]
-            weight[put] = w
-    if covered < n:                                      # unknown kinds: as bsdf.sample's zeros
-        other = np.flatnonzero(~np.isin(kind, [bsdf.DIFFUSE, bsdf.GLOSSY, bsdf.MIRROR, bsdf.GLASS]))
-        wi[other] = 0.0
-        weight[other] = 0.0
-        pdf[other] = 0.0
-        rev[other] = 0.0
-    # A sampled direction must leave on the geometric side its lobe implies.
-    side = bsdf.dot(wi, ngf)
-    valid = side > 0
-    if glass_lanes is not None:
-        valid[glass_lanes] |= np.take(side, glass_lanes) < 0
-    valid &= np.isfinite(weight[:, 0]) & np.isfinite(weight[:, 1]) & np.isfinite(weight[:, 2])
-    valid &= delta | (pdf > 0)
-    weight[~valid] = 0.0
-    return wi, weight, pdf, delta, valid, rev
-
-
-def _lambert_rev(wo, wi, ng, ns):
-    """The reverse pdf of ``_lambert_terms`` alone (same formulas)."""
-    d_o = dot3(wo, ng)
-    s = bsdf.sign(d_o)
-    s_n = bsdf.sign(s * dot3(ns, ng))
-    same = s * dot3(wi, ng) > 0
-    co = s_n * dot3(wo, ns)
-    return np.where(same & (d_o != 0), np.maximum(co, 0.0) * bsdf.INV_PI, 0.0)
-
-
 def _rows64(a):
-    """(3, n) lanes as (n, 3) float64 rows (what ``_LightVertices`` holds)."""
+    """(3, n) lanes as (n, 3) float64 rows (the film, the region and the environment take them)."""
     return np.ascontiguousarray(a.T, np.float64)
-
-
-def _pick(idx, *arrays):
-    """``np.take(a, idx, axis=0)`` of each array (``take`` gathers rows
-    several times faster than fancy indexing); ``idx`` covering every lane in
-    order (nothing to compact) returns the arrays themselves."""
-    n = len(arrays[0])
-    if len(idx) == n and (n == 0 or (idx[0] == 0 and idx[-1] == n - 1)):
-        return arrays
-    return tuple(np.take(a, idx, axis=0) for a in arrays)
 
 
 class BidirTracer:
@@ -385,8 +178,6 @@ class BidirTracer:
         self.directions = ctx.env.sampler(s.direction_sampling, area=self.region.area)
         self.mis_exponent = 1.0 if s.bidir_heuristic == "BALANCE" else 2.0
         self.keep_strategies = bool(s.bidir_strategy_images)
-        self.mat_rec = material_records(ctx)
-        self._non_delta = np.isin(ctx.mat_kind, NON_DELTA)     # per material
         # Test hooks for deliberately wrong weights (tests/test_bidir.py):
         self.drop_nee_from_weights = False     # s = 1 left out of the other strategies' weights
         self.cos_x_in_weights = True           # |cos theta_x| in the first light vertex's density
@@ -404,27 +195,12 @@ class BidirTracer:
         self.split = EmissionSplit(ctx.env, ctx.suns, self.region.area) if ctx.suns else None
         self.split_in_pdf = True
 
-    def _records(self, mid, h, idx):
-        """Material records at the hits, with the textured colours."""
-        rec = np.take(self.mat_rec, mid, axis=0)
-        if self.ctx.textures:
-            # only the textured hits need their UVs and a lookup
-            tx = np.nonzero(np.take(self.ctx.mat_texture, mid) >= 0)[0]
-            if len(tx):
-                mt = np.take(mid, tx)
-                rec[tx, :3] = surface_color(self.ctx, mt, self.ctx.accel.uv(h, np.take(idx, tx)))
-        return rec
-
     # -- MIS helpers -----------------------------------------------------------
     def _mis(self, x):
         """A pdf ratio raised to the heuristic's exponent (1: balance, 2: power)."""
         if self.mis_exponent == 1.0:
             return x
         return x * x if self.mis_exponent == 2.0 else x ** self.mis_exponent
-
-    def _emission_pdf(self, w, x):
-        """p_e(w, x) = p(w) p(y|w) at the projection of x along w (camera side)."""
-        return self.directions.pdf(w) * self.pdf_region.pdf(w, x)
 
     # -- one batch ---------------------------------------------------------------
     def trace(self, pixels, rng, light=None) -> BidirBatch:
@@ -448,9 +224,8 @@ class BidirTracer:
         it is beyond float32's range), positions float64, the hit lanes sorted
         by material kind (``bsdf.KIND_ORDER``) so the non-delta vertices
         (stored, splatted) are the prefix [0, b2) and the BSDF kernels run on
-        slices.  The MIS quantities stay float64 per lane.  The stored
-        vertices are handed to ``_LightVertices`` as (n, 3) float64 rows (the
-        connections and VCM's photons read them so)."""
+        slices.  The MIS quantities stay float64 per lane.  The emission
+        (once per batch) samples the region with (n, 3) float64 rows."""
         ctx = self.ctx
         accel, cam, env = ctx.accel, ctx.camera, ctx.env
         max_vertices = ctx.settings.max_bounces + 1
@@ -470,8 +245,7 @@ class BidirTracer:
             w, p_w, Le, p_nee_all, delta_all = self._sun_emission(
                 u[:, 2:4], rng.draw(smp.EMISSION_LIGHT, 1, rows)[:, 0])
         else:
-            w, p_w = self.directions.sample(u[:, 2:4])
-            Le = env.eval(w)
+            w, p_w, Le, p_nee_all = self._world_photons(u[:, 2:4])
         y, p_y = self.region.sample(w, u[:, 0:2])
         p_e = p_w * p_y
         ok = (p_e > 0) & (max3(Le) > 0)
@@ -486,7 +260,7 @@ class BidirTracer:
         np.maximum(beta_ref, 1e-300, out=beta_ref)
         dt = F32 if not len(lane) or float(beta64.max()) < FLUX32_MAX else np.float64
         beta = beta64.astype(dt)
-        p_nee = ctx.env_sampler.pdf(w[lane]) if self.split is None else p_nee_all[lane]
+        p_nee = p_nee_all[lane]
         dvcm = mis(p_nee / p_e)                        # background light: cos at light = 1
         if self.drop_nee_from_weights:
             dvcm = np.zeros_like(dvcm)
@@ -574,7 +348,7 @@ class BidirTracer:
 
     def _scatter_update(self, dvcm, dvc, cos_out, pdf, delta, dvm, rev):
         """MIS quantities after sampling wi at a vertex (``cos_out`` = |ng.wi|,
-        ``rev``: the pdf of the way back given wi, from ``_sample_rev``; dVM
+        ``rev``: the pdf of the way back given wi, ``bsdf.reverse3``; dVM
         as SmallVCM's: it only enters merge weights, so BIDIR, with
         vc_weight = vm_weight = 0, carries it unused)."""
         mis = self._mis
@@ -648,8 +422,8 @@ class BidirTracer:
         colours and throughput (3, n) float32, positions float64, the hit
         lanes sorted by kind so the non-delta vertices are the prefix
         [0, b2); the MIS quantities float64 per lane.  The strategies at a
-        vertex (``_nee``, ``_connect``, ``_merge``) get that prefix as (n, 3)
-        float64 rows."""
+        vertex (``_nee``, ``_connect``, ``_merge``) get that prefix as
+        ``_CameraVertices`` lanes."""
         ctx = self.ctx
         cam, accel, env = ctx.camera, ctx.accel, ctx.env
         max_vertices = ctx.settings.max_bounces + 1
@@ -894,6 +668,16 @@ class BidirTracer:
         from .lights import _choose
         return _choose(self.ctx.lights.nee_probs, u[:, 2])
 
+    def _world_photons(self, u_dir):
+        """(w, p(w), Le, p_nee(w)) of the world's photons from the (n, 2)
+        uniforms ``u_dir``, as (n, 3) float64 rows.  (LIGHT's float32 lane
+        kernels here would round the photons' directions: a photon that
+        moves by a float32 step can hit another triangle or leave a merge
+        radius, which changes single pixels far beyond rounding.)"""
+        ctx = self.ctx
+        w, p_w = self.directions.sample(u_dir)
+        return w, p_w, ctx.env.eval(w), ctx.env_sampler.pdf(w)
+
     def _sun_emission(self, u_dir, u_light):
         """Photons of the world and the suns: the light j from ``u_light``
         (the split's Q_j), its direction from ``u_dir``:
@@ -911,11 +695,11 @@ class BidirTracer:
         P0, Q0 = self._light_probs(0)
         world = np.flatnonzero(which == 0)
         if len(world):
-            ww, pw = self.directions.sample(np.take(u_dir, world, axis=0))
+            ww, pw, Lw, pd = self._world_photons(np.take(u_dir, world, axis=0))
             w[world] = ww
             p_w[world] = Q0 * pw
-            p_d[world] = P0 * ctx.env_sampler.pdf(ww)
-            Le[world] = ctx.env.eval(ww)
+            p_d[world] = P0 * pd
+            Le[world] = Lw
         for k, sun in enumerate(ctx.suns):
             m = np.flatnonzero(which == k + 1)
             if not len(m):
@@ -1029,16 +813,6 @@ class BidirTracer:
 
     def _merge(self, acc, cv, dvcm, dvm, max_vertices):
         """Photon merging at diffuse camera vertices: none in BIDIR (engine/core/vcm.py)."""
-
-    def _camera_rows(self, cv):
-        """The camera vertices ``cv`` as BIDIR's (n, 3) float64 rows: (lane,
-        depth, p, ng, ns, material record, wo, beta) (VCM's merge reads them
-        so)."""
-        rec = np.take(self.mat_rec, cv.mid, axis=0)
-        if self.ctx.textures:
-            rec[:, :3] = cv.color.T
-        return (cv.lane, np.full(len(cv.lane), cv.depth), _rows64(cv.p), _rows64(cv.ng),
-                _rows64(cv.ns), rec, _rows64(cv.wo), _rows64(cv.beta))
 
     # -- statistics (the renderer's interface) ---------------------------------------------
     def record(self, b: BidirBatch):

@@ -46,9 +46,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import bsdf
-from .bidir import BidirBatch, BidirTracer, _Accum, _LightVertices, _diffuse_terms, _rows64
+from .bidir import BidirBatch, BidirTracer, _Accum, _LightVertices, _rows64
 from .hashgrid import HashGrid
-from .light_tracer import dot3, max3
 
 RADIUS_PIXELS = 1.0          # automatic r_0, in pixel footprints (bench/bench_vcm_radius.py:
                              # 0.5 and 1 tie within noise on most bench scenes, 2 is worst
@@ -354,41 +353,45 @@ class VcmTracer(BidirTracer):
             return
         if not self.merge_at_primary and cv.depth == 1:
             return                                      # no merging at x1 (``_primary``)
-        lane, depth, p, ng, ns, color, wo, beta = self._camera_rows(cv)
         mis = self._mis
         r = self.pass_r
         norm = 1.0 / (self.kernel_area_scale * np.pi * r * r * float(self.ctx.camera.num_pixels))
-        for c, j in ph.grid.pairs(p, MAX_PAIRS):
-            ok = np.take(depth, c) + np.take(ph.depth, j) - 1 <= max_vertices
+        # every camera vertex of the call has depth cv.depth: a photon of depth i merges when
+        # cv.depth + i - 1 <= max_vertices
+        for c, j in ph.grid.pairs(_rows64(cv.p), MAX_PAIRS):
+            ok = ph.depth.take(j) <= max_vertices + 1 - cv.depth
             if not ok.all():
                 c, j = c[ok], j[ok]
             if not len(c):
                 continue
-            wi = _rows64(ph.wo.take(j, axis=1))             # the photon came from wi
-            woc, ngc, nsc = (np.take(a, c, axis=0) for a in (wo, ng, ns))
-            # The camera vertex's BSDF (diffuse or glossy, from its material
-            # record): f |wi.ns|, the pdf of wi given wo and of wo given wi.
-            fcos, pdf_dir, pdf_rev = _diffuse_terms(np.take(color, c, axis=0), woc, wi, ngc, nsc)
-            _, nsf = bsdf.facing(woc, ngc, nsc)
-            cos_i = dot3(wi, nsf)
-            keep = np.nonzero((max3(fcos) > 0) & (cos_i > 1e-12))[0]
+            wi = ph.wo.take(j, axis=1)                      # the photon came from wi
+            t = lambda a: a.take(c, axis=1)                 # noqa: E731
+            woc, ngc, nsc = t(cv.wo), t(cv.ng), t(cv.ns)
+            # The camera vertex's BSDF (diffuse, or GGX on the lanes past cv.nd):
+            # f |wi.ns|, the pdf of wi given wo and of wo given wi.
+            fcos, pdf_dir, pdf_rev = bsdf.terms3(t(cv.color), cv.alpha.take(c) if cv.alpha is not
+                                                 None else None, woc, wi, ngc, nsc,
+                                                 np.flatnonzero(c >= cv.nd))
+            _, nsf = bsdf.facing3(woc, ngc, nsc)
+            cos_i = bsdf.dot3(wi, nsf)
+            keep = np.nonzero((fcos.max(axis=0) > 0) & (cos_i > 1e-12))[0]
             if not len(keep):
                 continue
-            c, j = np.take(c, keep), np.take(j, keep)
-            pdf_dir, pdf_rev = np.take(pdf_dir, keep), np.take(pdf_rev, keep)
-            f = np.take(fcos, keep, axis=0)
-            f /= np.take(cos_i, keep)[:, None]              # the BSDF without the cosine
+            c, j = c.take(keep), j.take(keep)
+            pdf_dir = pdf_dir.take(keep).astype(np.float64)
+            pdf_rev = pdf_rev.take(keep).astype(np.float64)
             if self.merge_weighted:
-                w_light = np.take(ph.dvcm, j) * self.vc_weight + np.take(ph.dvm, j) * mis(pdf_dir)
-                w_cam = np.take(dvcm, c) * self.vc_weight + np.take(dvm, c) * mis(pdf_rev)
+                w_light = ph.dvcm.take(j) * self.vc_weight + ph.dvm.take(j) * mis(pdf_dir)
+                w_cam = dvcm.take(c) * self.vc_weight + dvm.take(c) * mis(pdf_rev)
                 weight = 1.0 / (w_light + 1.0 + w_cam)
             else:                                           # wrong variant (tests only)
                 weight = np.ones(len(c))
-            value = np.take(beta, c, axis=0)
-            value *= f
-            value *= _rows64(ph.beta.take(j, axis=1))
-            value *= (weight * norm)[:, None]
-            acc.merge(np.take(lane, c), value)
+            value = cv.beta.take(c, axis=1).astype(np.float64)
+            value *= fcos.take(keep, axis=1)
+            value /= cos_i.take(keep)                       # the BSDF without the cosine
+            value *= ph.beta.take(j, axis=1)
+            value *= weight * norm
+            acc.merge(cv.lane.take(c), _rows64(value))
 
     def summary(self) -> dict:
         out = super().summary()
