@@ -72,9 +72,13 @@ from . import bsdf, plane
 from . import sampler as smp
 from .path_tracer import RR_START
 from .lights import EmissionSplit
-from .texture import surface_color
-from .scene_data import NON_DELTA
-from .light_tracer import bin_rgb, dot3, finite_rows, max3
+from .texture import surface_color3
+from .path_tracer import _sort_by_kind, _tables
+from .environment import eval_and_pdf3, lanes_env, lanes_sampler
+from .light_tracer import FLUX32_MAX, bin_rgb, finite_rows, max3
+
+
+F32 = np.float32
 
 
 LUMA = np.array([0.2126, 0.7152, 0.0722])
@@ -156,210 +160,9 @@ class StrategyFilm:
         return out
 
 
-def material_records(ctx):
-    """(M, 5) per material: rgb, kind, GGX alpha.  BIDIR carries this record
-    where it carries a colour, so the BSDF-term helpers see the material."""
-    return np.column_stack([ctx.mat_color, ctx.mat_kind.astype(np.float64), ctx.mat_alpha])
-
-
-def _diffuse_terms(rec, wo, wi, ng, ns, mode=bsdf.RADIANCE):
-    """f |cos| (as ``bsdf.eval_terms``), the pdf of sampling wi from wo and the
-    reverse pdf of wo from wi, for the non-delta kinds (DIFFUSE, GLOSSY) of
-    the material records ``rec``.  Where wi is on the other geometric side
-    all three are 0.
-
-    Lean (issue 11): DIFFUSE lanes are evaluated here in one pass that flips
-    the normals once (``eval_terms`` flips them three times: in
-    ``diffuse_eval`` and in both ``diffuse_pdf``), with the same formulas
-    (tests/test_bidir_terms.py compares the two); GLOSSY lanes go to
-    ``bsdf.glossy_terms``; lanes of one kind skip the masks."""
-    kind = rec[:, 3]
-    diffuse = kind == bsdf.DIFFUSE
-    nd = int(np.count_nonzero(diffuse))
-    n = len(rec)
-    if nd == n:
-        return _lambert_terms(rec[:, :3], wo, wi, ng, ns, mode)
-    if 2 * nd >= n:
-        # mostly Lambert: evaluate every lane (cheaper than gathering the
-        # Lambert lanes) and clear the others
-        f, pf, pr = _lambert_terms(rec[:, :3], wo, wi, ng, ns, mode)
-        other = np.flatnonzero(~diffuse)
-        f[other] = 0.0
-        pf[other] = 0.0
-        pr[other] = 0.0
-    else:
-        f = np.zeros((n, 3))
-        pf = np.zeros(n)
-        pr = np.zeros(n)
-        if nd:
-            m = np.nonzero(diffuse)[0]
-            f[m], pf[m], pr[m] = _lambert_terms(*(np.take(a, m, axis=0) for a in
-                                                  (rec[:, :3], wo, wi, ng, ns)), mode)
-    m = np.nonzero(kind == bsdf.GLOSSY)[0]
-    if len(m):
-        t = lambda a: np.take(a, m, axis=0)          # noqa: E731
-        f[m], pf[m], pr[m] = bsdf.glossy_terms(t(rec[:, :3]), t(rec[:, 4]), t(wo), t(wi), t(ng),
-                                               t(ns), mode)
-    return f, pf, pr
-
-
-def _lambert_terms(color, wo, wi, ng, ns, mode):
-    """``bsdf.diffuse_eval``, ``diffuse_pdf(wo, wi)`` and ``diffuse_pdf(wi, wo)``
-    of two-sided Lambert lanes with one normal flip: where wi is on wo's
-    geometric side both directions flip the normals alike, elsewhere all
-    three are 0.
-
-    The flipped normals are never formed: a dot product with ``n * s``
-    (s = +-1) is ``s`` times the one with ``n``, exactly (every product
-    flips sign, and rounding is symmetric), so the signs multiply the
-    scalar dot products instead of (n, 3) normals (values as before, up to
-    the sign of a zero)."""
-    d_o = dot3(wo, ng)
-    s = bsdf.sign(d_o)                                 # ngf = s ng
-    s_n = bsdf.sign(s * dot3(ns, ng))                  # nsf = s_n ns
-    wi_ng = dot3(wi, ng)
-    same = s * wi_ng > 0                           # wi . ngf > 0
-    ci = s_n * dot3(wi, ns)
-    co = s_n * dot3(wo, ns)
-    pf = np.where(same, np.maximum(ci, 0.0) * bsdf.INV_PI, 0.0)
-    pr = np.where(same & (d_o != 0), np.maximum(co, 0.0) * bsdf.INV_PI, 0.0)
-    if mode == bsdf.RADIANCE:
-        c = pf
-    else:
-        den = np.abs(d_o)
-        c = np.where(same & (den > 1e-12) & (co > 0),
-                     np.abs(co) * np.abs(wi_ng) / np.maximum(den, 1e-300), 0.0) * bsdf.INV_PI
-    return color * c[:, None], pf, pr
-
-
-def _sample_rev(rec, ior, wo, ng, ns, u, mode, delta):
-    """``bsdf.sample`` (wi, weight, pdf, delta, valid) plus the reverse pdf
-    of wo given wi (``_diffuse_terms(rec, wo, wi, ng, ns)[2]``, 0 at delta
-    lanes) that the MIS update needs, in one pass: the same formulas lane by
-    lane (so the same values), but each kind's lanes gathered once with
-    ``take`` (no boolean masks), a kind covering every lane (or Lambert on
-    at least half of them) not gathered at all, and the GGX reverse pdf taken from the sampling's own
-    ``glossy_terms`` call instead of a second evaluation.  ``delta``: the
-    lanes' delta flags (from the per-material table)."""
-    n = len(wo)
-    kind = rec[:, 3]
-    wi = np.empty((n, 3))
-    weight = np.empty((n, 3))
-    pdf = np.zeros(n)
-    rev = np.zeros(n)
-    ngf, nsf = bsdf.facing(wo, ng, ns)
-    kinds = [(k, np.flatnonzero(kind == k)) for k in (bsdf.DIFFUSE, bsdf.GLOSSY, bsdf.MIRROR,
-                                                       bsdf.GLASS)]
-    covered = 0
-    glass_lanes = None
-    # mostly Lambert: its formulas on every lane (cheaper than gathering and
-    # scattering its lanes), the other kinds' lanes overwritten below
-    lambert_all = 2 * len(kinds[0][1]) >= n
-    for k, m in kinds:
-        if not len(m):
-            continue
-        covered += len(m)
-        if len(m) == n or (k == bsdf.DIFFUSE and lambert_all):
-            t = lambda a: a                              # noqa: E731
-            put = slice(None)
-        else:
-            t = lambda a, m=m: np.take(a, m, axis=0)    # noqa: E731
-            put = m
-        if k == bsdf.DIFFUSE:
-            nsm = t(nsf)
-            um = t(u)
-            d = bsdf.cosine_hemisphere(nsm, um[:, 0], um[:, 1])
-            wi[put] = d
-            pdf[put] = np.maximum(bsdf.dot(d, nsm), 0.0) * bsdf.INV_PI
-            w = t(rec[:, :3])
-            wom, ngm, nsr = t(wo), t(ng), t(ns)
-            if mode == bsdf.IMPORTANCE:
-                below = bsdf.dot(wom, nsm) <= 0
-                w = w * np.where(below, 0.0, bsdf.adjoint_factor(wom, d, ngm, nsr))[:, None]
-            weight[put] = w
-            rev[put] = _lambert_rev(wom, d, ngm, nsr)
-        elif k == bsdf.GLOSSY:
-            a = t(rec[:, 4])
-            um = t(u)
-            wom = t(wo)
-            d = bsdf.glossy_sample(a, wom, t(nsf), um[:, 0], um[:, 1])
-            wi[put] = d
-            f, pf, pr = bsdf.glossy_terms(np.ones((len(d), 3)), a, wom, d, t(ng), t(ns), mode)
-            pdf[put] = pf
-            weight[put] = t(rec[:, :3]) * np.where(pf > 0, f[:, 0] / np.maximum(pf, 1e-300),
-                                                   0.0)[:, None]
-            rev[put] = pr
-        elif k == bsdf.MIRROR:
-            if lambert_all:
-                pdf[put] = 0.0
-                rev[put] = 0.0
-            wom, nsm = t(wo), t(nsf)
-            c = bsdf.dot(wom, nsm)
-            d = 2.0 * c[:, None] * nsm - wom
-            wi[put] = d
-            w = t(rec[:, :3])
-            if mode == bsdf.IMPORTANCE:
-                w = w * bsdf.adjoint_factor(wom, d, t(ng), t(ns))[:, None]
-            weight[put] = w
-        else:
-            if lambert_all:
-                pdf[put] = 0.0
-                rev[put] = 0.0
-            glass_lanes = m
-            wom, ngm, nsm = t(wo), t(ng), t(ns)
-            entering = bsdf.dot(wom, ngm) > 0
-            iorm = t(ior)
-            eta = np.where(entering, iorm, 1.0 / iorm)
-            nf = t(nsf)
-            cos_i = np.clip(bsdf.dot(wom, nf), 0.0, 1.0)
-            F, cos_t = bsdf.fresnel_dielectric(cos_i, eta)
-            refl = t(u[:, 2]) < F
-            d_r = 2.0 * cos_i[:, None] * nf - wom
-            d_t = -wom / eta[:, None] + (cos_i / eta - cos_t)[:, None] * nf
-            d = np.where(refl[:, None], d_r, d_t)
-            d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
-            wi[put] = d
-            w = t(rec[:, :3]).copy()
-            if mode == bsdf.RADIANCE:
-                w = w * np.where(refl, 1.0, 1.0 / (eta * eta))[:, None]
-            else:
-                w = w * bsdf.adjoint_factor(wom, d, ngm, nsm)[:, None]
-            weight[put] = w
-    if covered < n:                                      # unknown kinds: as bsdf.sample's zeros
-        other = np.flatnonzero(~np.isin(kind, [bsdf.DIFFUSE, bsdf.GLOSSY, bsdf.MIRROR, bsdf.GLASS]))
-        wi[other] = 0.0
-        weight[other] = 0.0
-        pdf[other] = 0.0
-        rev[other] = 0.0
-    # A sampled direction must leave on the geometric side its lobe implies.
-    side = bsdf.dot(wi, ngf)
-    valid = side > 0
-    if glass_lanes is not None:
-        valid[glass_lanes] |= np.take(side, glass_lanes) < 0
-    valid &= np.isfinite(weight[:, 0]) & np.isfinite(weight[:, 1]) & np.isfinite(weight[:, 2])
-    valid &= delta | (pdf > 0)
-    weight[~valid] = 0.0
-    return wi, weight, pdf, delta, valid, rev
-
-
-def _lambert_rev(wo, wi, ng, ns):
-    """The reverse pdf of ``_lambert_terms`` alone (same formulas)."""
-    d_o = dot3(wo, ng)
-    s = bsdf.sign(d_o)
-    s_n = bsdf.sign(s * dot3(ns, ng))
-    same = s * dot3(wi, ng) > 0
-    co = s_n * dot3(wo, ns)
-    return np.where(same & (d_o != 0), np.maximum(co, 0.0) * bsdf.INV_PI, 0.0)
-
-
-def _pick(idx, *arrays):
-    """``np.take(a, idx, axis=0)`` of each array (``take`` gathers rows
-    several times faster than fancy indexing); ``idx`` covering every lane in
-    order (nothing to compact) returns the arrays themselves."""
-    n = len(arrays[0])
-    if len(idx) == n and (n == 0 or (idx[0] == 0 and idx[-1] == n - 1)):
-        return arrays
-    return tuple(np.take(a, idx, axis=0) for a in arrays)
+def _rows64(a):
+    """(3, n) lanes as (n, 3) float64 rows (the film, the region and the environment take them)."""
+    return np.ascontiguousarray(a.T, np.float64)
 
 
 class BidirTracer:
@@ -375,8 +178,6 @@ class BidirTracer:
         self.directions = ctx.env.sampler(s.direction_sampling, area=self.region.area)
         self.mis_exponent = 1.0 if s.bidir_heuristic == "BALANCE" else 2.0
         self.keep_strategies = bool(s.bidir_strategy_images)
-        self.mat_rec = material_records(ctx)
-        self._non_delta = np.isin(ctx.mat_kind, NON_DELTA)     # per material
         # Test hooks for deliberately wrong weights (tests/test_bidir.py):
         self.drop_nee_from_weights = False     # s = 1 left out of the other strategies' weights
         self.cos_x_in_weights = True           # |cos theta_x| in the first light vertex's density
@@ -394,27 +195,12 @@ class BidirTracer:
         self.split = EmissionSplit(ctx.env, ctx.suns, self.region.area) if ctx.suns else None
         self.split_in_pdf = True
 
-    def _records(self, mid, h, idx):
-        """Material records at the hits, with the textured colours."""
-        rec = np.take(self.mat_rec, mid, axis=0)
-        if self.ctx.textures:
-            # only the textured hits need their UVs and a lookup
-            tx = np.nonzero(np.take(self.ctx.mat_texture, mid) >= 0)[0]
-            if len(tx):
-                mt = np.take(mid, tx)
-                rec[tx, :3] = surface_color(self.ctx, mt, self.ctx.accel.uv(h, np.take(idx, tx)))
-        return rec
-
     # -- MIS helpers -----------------------------------------------------------
     def _mis(self, x):
         """A pdf ratio raised to the heuristic's exponent (1: balance, 2: power)."""
         if self.mis_exponent == 1.0:
             return x
         return x * x if self.mis_exponent == 2.0 else x ** self.mis_exponent
-
-    def _emission_pdf(self, w, x):
-        """p_e(w, x) = p(w) p(y|w) at the projection of x along w (camera side)."""
-        return self.directions.pdf(w) * self.pdf_region.pdf(w, x)
 
     # -- one batch ---------------------------------------------------------------
     def trace(self, pixels, rng, light=None) -> BidirBatch:
@@ -433,12 +219,20 @@ class BidirTracer:
 
     # -- light subpaths ------------------------------------------------------------
     def _trace_light(self, n, rng, acc):
+        """The light subpaths on lanes (issue 11, as LIGHT's loop): directions,
+        normals, colours and flux as (3, n) float32 rows (the flux float64 if
+        it is beyond float32's range), positions float64, the hit lanes sorted
+        by material kind (``bsdf.KIND_ORDER``) so the non-delta vertices
+        (stored, splatted) are the prefix [0, b2) and the BSDF kernels run on
+        slices.  The MIS quantities stay float64 per lane.  The emission
+        (once per batch) samples the region with (n, 3) float64 rows."""
         ctx = self.ctx
         accel, cam, env = ctx.accel, ctx.camera, ctx.env
         max_vertices = ctx.settings.max_bounces + 1
         mis = self._mis
         N = float(cam.num_pixels)                      # light subpaths per pass
         verts = _LightVertices(n, max_vertices)
+        T = _tables(ctx)
 
         # 1. Emission: direction w ~ p(w), point y ~ p(y|w); flux L / (p(w) p(y|w)).
         # One 4D draw, as LIGHT's: plane point (with the region choice) in
@@ -451,19 +245,22 @@ class BidirTracer:
             w, p_w, Le, p_nee_all, delta_all = self._sun_emission(
                 u[:, 2:4], rng.draw(smp.EMISSION_LIGHT, 1, rows)[:, 0])
         else:
-            w, p_w = self.directions.sample(u[:, 2:4])
-            Le = env.eval(w)
+            w, p_w, Le, p_nee_all = self._world_photons(u[:, 2:4])
         y, p_y = self.region.sample(w, u[:, 0:2])
         p_e = p_w * p_y
         ok = (p_e > 0) & (max3(Le) > 0)
         lane = np.nonzero(ok)[0]
         p_e = p_e[lane]
-        # Loop state, one entry per live light subpath.
-        o = y[lane]                                    # ray origin
-        d = -w[lane]                                   # ray direction
-        beta = Le[lane] / p_e[:, None]                 # flux carried
-        beta_ref = max3(beta)                          # emitted flux, for roulette
-        p_nee = ctx.env_sampler.pdf(w[lane]) if self.split is None else p_nee_all[lane]
+        # Loop state, one column per live light subpath.
+        o = np.ascontiguousarray(y[lane].T)           # ray origin (3, m) float64
+        d = np.ascontiguousarray(w[lane].T, F32)
+        np.negative(d, out=d)                          # the photon travels along -w
+        beta64 = np.ascontiguousarray((Le[lane] / p_e[:, None]).T)    # flux carried
+        beta_ref = beta64.max(axis=0)                  # emitted flux, for roulette
+        np.maximum(beta_ref, 1e-300, out=beta_ref)
+        dt = F32 if not len(lane) or float(beta64.max()) < FLUX32_MAX else np.float64
+        beta = beta64.astype(dt)
+        p_nee = p_nee_all[lane]
         dvcm = mis(p_nee / p_e)                        # background light: cos at light = 1
         if self.drop_nee_from_weights:
             dvcm = np.zeros_like(dvcm)
@@ -471,68 +268,90 @@ class BidirTracer:
         if self.split is not None:
             dvc = np.where(delta_all[lane], 0.0, dvc)  # a delta sun: no s = 0 strategy
         dvm = dvc * self.vc_weight
-        depth = np.zeros(len(lane), np.int64)          # surface vertices so far
+        v = 0                                          # surface vertices so far (all lanes)
         prim = None
 
         while len(lane):
             ctx.check_cancel()
-            h = accel.intersect(o, d, prim)
-            idx = np.nonzero(h.hit)[0]
+            hp, hu, hv = accel.intersect3(o, d, prim)
+            idx, bounds = _sort_by_kind(hp >= 0, hp, T)
             if not len(idx):
                 break
-            lane, d, beta, beta_ref, depth, dvcm, dvc, dvm = _pick(idx, lane, d, beta, beta_ref,
-                                                                   depth, dvcm, dvc, dvm)
-            depth = depth + 1
-            dist = np.take(h.t, idx)
-            p, ng, ns, mid = accel.surface(h, idx)
-            prim = np.take(h.prim, idx)
-            color = self._records(mid, h, idx)
-            wo = -d
+            v += 1
+            lane, beta_ref, dvcm, dvc, dvm = (a.take(idx) for a in (lane, beta_ref, dvcm, dvc, dvm))
+            d, beta, o = (a.take(idx, axis=1) for a in (d, beta, o))
+            prim, hu, hv = hp.take(idx), hu.take(idx), hv.take(idx)
+            p, ng, ns, mid = accel.surface3(prim, hu, hv)
+            color = surface_color3(ctx, mid, lambda r: accel.uv3(prim.take(r), hu.take(r),
+                                                                 hv.take(r)))
+            wo = np.negative(d, out=d)                     # towards the light
+            b0, b1, b2, b3, b4 = bounds
+            alpha = T.alpha.take(mid) if b2 > b1 else None
             # 2. Arrive at x: area measure (the first vertex has no distance term).
-            v = int(depth[0])                              # every lane of a bounce has one depth
-            cos_in = np.maximum(np.abs(dot3(ng, d)), _TINY)
+            cos_in = np.maximum(np.abs(bsdf.dot3(ng, wo)), F32(_TINY)).astype(np.float64)
             if not self.cos_x_in_weights and v == 1:       # wrong variant (tests only)
                 cos_in = np.ones_like(cos_in)
-            dvcm = (dvcm * mis(dist * dist) if v > 1 else dvcm) / mis(cos_in)
-            dvc = dvc / mis(cos_in)
-            dvm = dvm / mis(cos_in)
+            m_in = mis(cos_in)
+            if v > 1:
+                e = p - o
+                dist2 = e[0] * e[0]
+                dist2 += e[1] * e[1]
+                dist2 += e[2] * e[2]
+                dvcm = dvcm * mis(dist2)
+            dvcm = dvcm / m_in
+            dvc = dvc / m_in
+            dvm = dvm / m_in
 
-            nd_mask = np.take(self._non_delta, mid)
-            m = np.flatnonzero(nd_mask)
-            if len(m):
-                (lm, dm, pm, ngm, nsm, cm, wom, bm, dvcm_m, dvc_m, prim_m,
-                 dvm_m) = _pick(m, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim, dvm)
-                verts.store(lm, dm, pm, ngm, nsm, cm, wom, bm, dvcm_m, dvc_m, prim_m, dvm_m)
-                # 3. t = 1: connect to the pinhole.
-                self._splat(acc, lm, dm, pm, ngm, nsm, cm, wom, bm, dvcm_m, dvc_m, prim_m, N)
+            if b2:
+                # the non-delta prefix: stored, and (3.) t = 1: connected to the pinhole
+                s = slice(0, b2)
+                lm, prm = lane[s], prim[s]
+                glossy = np.zeros(b2, bool)
+                glossy[b1:] = True
+                verts.store(lm, v, p[:, s], ng[:, s], ns[:, s], color[:, s],
+                            alpha[s] if alpha is not None else np.zeros(b2, F32), glossy,
+                            wo[:, s], beta[:, s].copy(), dvcm[s], dvc[s], dvm[s], prm)
+                self._splat(acc, lm, v, p[:, s], ng[:, s], ns[:, s], color[:, s],
+                            alpha[s] if alpha is not None else None, wo[:, s],
+                            beta[:, s], dvcm[s], dvc[s], prm, N, b1)
 
             # 4. Continue (adjoint BSDF sampling), Russian roulette on the emitted flux.
-            go = v < max_vertices
-            u = rng.draw(smp.bsdf_dims(v), 4, lane)
-            wi, weight, pdf, delta, valid, rev = _sample_rev(color, np.take(ctx.mat_ior, mid), wo,
-                                                             ng, ns, u, bsdf.IMPORTANCE, ~nd_mask)
-            beta = beta * weight
-            rel = max3(beta) / np.maximum(beta_ref, 1e-300)
+            if v >= max_vertices:
+                break
+            cols = 4 if v >= RR_START else (3 if b4 > b3 else 2)
+            u = rng.draw32(smp.bsdf_dims(v), cols, lane)
+            ior = T.ior.take(mid) if b4 > b3 else None
+            wi, weight, pdf, valid = bsdf.sample3_importance(bounds, color, ior, alpha, wo, ng, ns,
+                                                             u)
+            rev = np.zeros(len(lane), F32)
+            if b2:
+                rev[:b2] = bsdf.reverse3(alpha[:b2] if alpha is not None else None, wo[:, :b2], wi[:, :b2], ng[:, :b2],
+                                         ns[:, :b2], b1)
+            beta *= weight
+            rel = beta.max(axis=0) / beta_ref
+            survive = valid & (rel > 0)
             if v >= RR_START:
                 q = np.minimum(rel, 0.95)
-                survive = go & valid & (rel > 0) & (u[:, 3] < q)
-                beta = beta / np.where(q > 0, q, 1.0)[:, None]
-            else:                                          # q = 1 (beta / 1 is beta)
-                survive = go & valid & (rel > 0) & (u[:, 3] < 1.0)
-            dvcm, dvc, dvm = self._scatter_update(dvcm, dvc, ng, wi, pdf, delta, dvm, rev)
+                survive &= u[3] < q
+                beta /= np.where(q > 0, q, 1.0).astype(dt)
+            delta = np.zeros(len(lane), bool)
+            delta[b2:] = True
+            cos_out = np.abs(bsdf.dot3(ng, wi)).astype(np.float64)
+            dvcm, dvc, dvm = self._scatter_update(dvcm, dvc, cos_out, pdf.astype(np.float64),
+                                                  delta, dvm, rev)
             sel = np.nonzero(survive)[0]
-            lane, beta, beta_ref, depth, dvcm, dvc, dvm, d, ps, ngs, prim = _pick(
-                sel, lane, beta, beta_ref, depth, dvcm, dvc, dvm, wi, p, ng, prim)
-            o = accel.spawn(ps, ngs, d)
+            lane, beta_ref, dvcm, dvc, dvm, prim = (a.take(sel) for a in
+                                                     (lane, beta_ref, dvcm, dvc, dvm, prim))
+            beta, d, p, ng = (a.take(sel, axis=1) for a in (beta, wi, p, ng))
+            o = accel.spawn3(p, ng, d)
         return verts.finish()
 
-    def _scatter_update(self, dvcm, dvc, ng, wi, pdf, delta, dvm, rev):
-        """MIS quantities after sampling wi at a vertex (``rev``: the pdf of
-        the way back given wi, from ``_sample_rev``; dVM as SmallVCM's: it only
-        enters merge weights, so BIDIR, with vc_weight = vm_weight = 0,
-        carries it unused)."""
+    def _scatter_update(self, dvcm, dvc, cos_out, pdf, delta, dvm, rev):
+        """MIS quantities after sampling wi at a vertex (``cos_out`` = |ng.wi|,
+        ``rev``: the pdf of the way back given wi, ``bsdf.reverse3``; dVM
+        as SmallVCM's: it only enters merge weights, so BIDIR, with
+        vc_weight = vm_weight = 0, carries it unused)."""
         mis = self._mis
-        cos_out = np.abs(dot3(ng, wi))
         safe = np.where(pdf > 0, pdf, 1.0)
         g = mis(cos_out / safe)
         mrev = mis(rev)
@@ -545,155 +364,203 @@ class BidirTracer:
             new_dvcm = np.where(delta, 0.0, new_dvcm)
         return new_dvcm, new_dvc, new_dvm
 
-    def _splat(self, acc, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim, N):
+    def _splat(self, acc, lane, depth, p, ng, ns, color, alpha, wo, beta, dvcm, dvc, prim, N,
+               n_diffuse):
+        """t = 1 on lanes: the non-delta light vertices of one bounce (depth
+        ``depth``; p (3, m) float64, the rest (3, m) float32 rows, DIFFUSE on
+        [0, n_diffuse), GLOSSY after it, ``alpha`` the GLOSSY lanes' roughness)
+        connected to the pinhole: LIGHT's ``project3`` / ``connect3`` /
+        ``occluded3_tmax`` path, plus the reverse pdf and the weight."""
         ctx = self.ctx
         accel, cam = ctx.accel, ctx.camera
         mis = self._mis
-        pix, inside, cos_c, dist, wc = cam.project(p)
+        pix, inside, cos_c, dist, wc = cam.project3(p)
         # the BSDF only where x is in the image, in front of the camera
         front = np.nonzero(inside & (cos_c > 0))[0]
         if not len(front):
             return
-        f, _, rev_all = _diffuse_terms(*_pick(front, color, wo, wc, ng, ns), bsdf.IMPORTANCE)
-        live = np.nonzero(max3(f) > 0)[0]
+        nd = int(np.searchsorted(front, n_diffuse))          # DIFFUSE lanes of front
+        t = lambda a: a.take(front, axis=1)                  # noqa: E731
+        wof, wcf, ngf, nsf = t(wo), t(wc), t(ng), t(ns)
+        al = alpha.take(front) if alpha is not None else None
+        f = bsdf.connect3(t(color), al, wof, wcf, ngf, nsf, nd)
+        live = np.nonzero(f.max(axis=0) > 0)[0]
         if not len(live):
             return
-        f, rev_all = np.take(f, live, axis=0), np.take(rev_all, live)
-        sel = np.take(front, live)
-        ps, ngs, wcs, ds, prs = _pick(sel, p, ng, wc, dist, prim)
-        origin = accel.spawn(ps, ngs, wcs)
-        tmax = cam.connection_tmax(origin, ds)
-        vis = np.nonzero(~accel.occluded(origin, wcs, tmax, prs))[0]
+        sel = front.take(live)                               # into the lanes
+        wcl, ngl = wcf.take(live, axis=1), ngf.take(live, axis=1)
+        origin = accel.spawn3(p.take(sel, axis=1), ngl, wcl)
+        ds = dist.take(sel)
+        tmax = cam.connection_tmax3(origin, ds)
+        vis = np.nonzero(~accel.occluded3_tmax(origin, wcl, tmax, prim.take(sel)))[0]
         if not len(vis):
             return
-        sel = np.take(sel, vis)
-        dd, cc, wcs, ngs = np.take(ds, vis), np.take(cos_c, sel), np.take(wcs, vis, axis=0), np.take(ngs, vis, axis=0)
+        fl = live.take(vis)                                  # into the front lanes
+        sel = sel.take(vis)
+        wcv, ngv = wcl.take(vis, axis=1), ngl.take(vis, axis=1)
+        ndv = int(np.searchsorted(fl, nd))
+        rev = bsdf.reverse3(al.take(fl) if al is not None else None, wof.take(fl, axis=1), wcv,
+                            ngv, nsf.take(fl, axis=1), ndv)  # pdf of wo given the camera direction
         # Camera pdf of choosing x (per unit area at x) for one sample per pixel:
         # the importance times the cosine at x (pinhole 1/(A_pix cos^3 d^2),
         # orthographic 1/A_pix).
-        importance = cam.importance(dd, cc)
-        cam_pdf_a = np.abs(dot3(ngs, wcs)) * importance
-        rev = np.take(rev_all, vis)                           # pdf of wo given the camera direction
-        w_light = mis(cam_pdf_a / N) * (self.vm_weight + np.take(dvcm, sel) + np.take(dvc, sel) * mis(rev))
-        weight = 1.0 / (1.0 + w_light)
-        scale = weight * importance
-        contrib = np.take(beta, sel, axis=0)
-        contrib *= np.take(f, vis, axis=0)
-        contrib *= scale[:, None]
-        acc.splat(np.take(pix, sel), contrib, np.take(depth, sel), np.take(lane, sel))
+        importance = cam.importance(ds.take(vis), cos_c.take(sel))
+        cam_pdf_a = np.abs(bsdf.dot3(ngv, wcv)) * importance
+        w_light = mis(cam_pdf_a / N) * (self.vm_weight + dvcm.take(sel)
+                                        + dvc.take(sel) * mis(rev.astype(np.float64)))
+        scale = importance / (1.0 + w_light)
+        # float64: the camera factor is unbounded near the lens
+        contrib = beta.take(sel, axis=1).astype(np.float64)
+        contrib *= f.take(fl, axis=1)
+        contrib *= scale
+        acc.splat(pix.take(sel), np.ascontiguousarray(contrib.T), np.full(len(sel), depth),
+                  lane.take(sel))
 
     # -- camera subpaths -------------------------------------------------------------
     def _trace_camera(self, pixels, rng, verts, acc):
+        """The camera subpaths on lanes (as PATH's loop): directions, normals,
+        colours and throughput (3, n) float32, positions float64, the hit
+        lanes sorted by kind so the non-delta vertices are the prefix
+        [0, b2); the MIS quantities float64 per lane.  The strategies at a
+        vertex (``_nee``, ``_connect``, ``_merge``) get that prefix as
+        ``_CameraVertices`` lanes."""
         ctx = self.ctx
         cam, accel, env = ctx.camera, ctx.accel, ctx.env
         max_vertices = ctx.settings.max_bounces + 1
         mis = self._mis
         N = float(cam.num_pixels)
         n = len(pixels)
+        T = _tables(ctx)
 
-        # Loop state, one entry per live camera lane.
+        # Loop state, one column per live camera lane.
         lane = np.arange(n)                            # index into the batch (= light subpath)
         jit = rng.draw(smp.CAMERA_FILM, 2, lane)
-        o, d = cam.generate_rays((pixels % cam.width) + jit[:, 0], (pixels // cam.width) + jit[:, 1])
-        beta = np.ones((n, 3))                         # path throughput
-        depth = np.zeros(n, np.int64)                  # surface vertices so far
+        o, d = cam.generate_rays3((pixels % cam.width) + jit[:, 0],
+                                  (pixels // cam.width) + jit[:, 1])
+        beta = np.ones((3, n), F32)                    # path throughput
         if cam.orthographic:
             # Parallel rays: the camera's density is 1/A_pix per unit area
             # perpendicular to them, so the first hit's area pdf is cos/A_pix
             # (no distance term: see the first-hit update below).
             dvcm = np.full(n, mis(N * cam.pixel_area))
         else:
-            cos_cam = np.abs(d @ cam.forward)
+            cos_cam = np.abs(cam.forward.astype(F32) @ d).astype(np.float64)
             dvcm = mis(N * cam.pixel_area * cos_cam ** 3)  # N / (camera pdf per solid angle)
         dvc = np.zeros(n)
         dvm = np.zeros(n)
-        x_prev = np.zeros((n, 3))                      # last vertex (for p(y|w) on escape)
+        x_prev = None                                  # last vertex (for p(y|w) on escape)
+        v = 0                                          # surface vertices so far (all lanes)
         prim = None
 
         while len(lane):
             ctx.check_cancel()
-            h = accel.intersect(o, d, prim)
+            hp, hu, hv = accel.intersect3(o, d, prim)
+            hit = hp >= 0
 
             # 1. s = 0: escaped rays see the environment.
-            miss = np.flatnonzero(~h.hit)
+            miss = np.flatnonzero(~hit)
             if len(miss):
-                wm = np.take(d, miss, axis=0)
-                Le = env.eval(wm)
-                lane_m, beta_m, jd = np.take(lane, miss), np.take(beta, miss, axis=0), np.take(depth, miss)
-                dvcm_m, dvc_m = np.take(dvcm, miss), np.take(dvc, miss)
-                x_m = np.take(x_prev, miss, axis=0)
-                if int(depth[0]) > 0:          # (all lanes of a bounce have one depth)
+                wm3 = d.take(miss, axis=1)
+                wm = _rows64(wm3)
+                lane_m, beta_m = lane.take(miss), beta.take(miss, axis=1)
+                dvcm_m, dvc_m = dvcm.take(miss), dvc.take(miss)
+                jd = np.full(len(miss), v)
+                x_m = None
+                if v > 0:
+                    # the radiance and the NEE pdf from one (u, t) lookup
+                    Le, p_nee = eval_and_pdf3(env, ctx.env_sampler, wm3)
+                    x_m = _rows64(x_prev.take(miss, axis=1))
                     P0, Q0 = self._light_probs(0)
-                    w_cam = (mis(P0 * ctx.env_sampler.pdf(wm)) * dvcm_m * (not self.drop_nee_from_weights)
-                             + mis(Q0 * self._emission_pdf(wm, x_m)) * dvc_m)
-                    weight = 1.0 / (1.0 + w_cam)
+                    p_e = lanes_sampler(self.directions).pdf3(wm3).astype(np.float64)
+                    p_e *= self.pdf_region.pdf(wm, x_m)
+                    w_cam = (mis(P0 * p_nee.astype(np.float64)) * dvcm_m
+                             * (not self.drop_nee_from_weights) + mis(Q0 * p_e) * dvc_m)
+                    val = Le * beta_m
+                    val *= 1.0 / (1.0 + w_cam)
                 else:
-                    weight = np.ones(len(miss))
-                acc.camera(lane_m, beta_m * Le * weight[:, None], 0, jd + 2)
+                    val = lanes_env(env).eval3(wm3) * beta_m
+                acc.camera(lane_m, _rows64(val), 0, jd + 2)
                 if self.split is not None:
-                    self._escape_suns(acc, lane_m, wm, beta_m, jd, dvcm_m, dvc_m, x_m)
+                    self._escape_suns(acc, lane_m, wm, _rows64(beta_m), jd, dvcm_m, dvc_m, x_m)
 
-            keep = h.hit & (depth < max_vertices)
-            idx = np.nonzero(keep)[0]
+            if v >= max_vertices:
+                break
+            idx, bounds = _sort_by_kind(hit, hp, T)
             if not len(idx):
                 break
-            lane, d, beta, depth, dvcm, dvc, dvm = _pick(idx, lane, d, beta, depth, dvcm, dvc, dvm)
-            depth = depth + 1
-            dist = np.take(h.t, idx)
-            p, ng, ns, mid = accel.surface(h, idx)
-            prim = np.take(h.prim, idx)
-            color = self._records(mid, h, idx)
-            wo = -d
-            v = int(depth[0])                              # every lane of a bounce has one depth
-            cos_in = np.maximum(np.abs(dot3(ng, d)), _TINY)
-            if cam.orthographic:
-                dvcm = (dvcm if v == 1 else dvcm * mis(dist * dist)) / mis(cos_in)
-            else:
-                dvcm = dvcm * mis(dist * dist) / mis(cos_in)
-            dvc = dvc / mis(cos_in)
-            dvm = dvm / mis(cos_in)
+            v += 1
+            lane, dvcm, dvc, dvm = (a.take(idx) for a in (lane, dvcm, dvc, dvm))
+            d, beta = d.take(idx, axis=1), beta.take(idx, axis=1)
+            o = o[:, None] if o.ndim == 1 else o.take(idx, axis=1)
+            prim, hu, hv = hp.take(idx), hu.take(idx), hv.take(idx)
+            p, ng, ns, mid = accel.surface3(prim, hu, hv)
+            color = surface_color3(ctx, mid, lambda r: accel.uv3(prim.take(r), hu.take(r),
+                                                                 hv.take(r)))
+            wo = np.negative(d, out=d)                     # towards the previous vertex
+            b0, b1, b2, b3, b4 = bounds
+            alpha = T.alpha.take(mid) if b2 > b1 else None
+            m_in = mis(np.maximum(np.abs(bsdf.dot3(ng, wo)), F32(_TINY)).astype(np.float64))
+            if not (cam.orthographic and v == 1):
+                e = p - o
+                dist2 = e[0] * e[0]
+                dist2 += e[1] * e[1]
+                dist2 += e[2] * e[2]
+                dvcm = dvcm * mis(dist2)
+            dvcm = dvcm / m_in
+            dvc = dvc / m_in
+            dvm = dvm / m_in
 
-            nd_mask = np.take(self._non_delta, mid)
-            m = np.flatnonzero(nd_mask)
-            if len(m):
+            if b2:
+                s = slice(0, b2)
+                cv = _CameraVertices(lane[s], v, p[:, s], ng[:, s], ns[:, s], color[:, s],
+                                     alpha[s] if alpha is not None else None, b1, wo[:, s],
+                                     beta[:, s], prim[s], mid[s])
+                dvcm_m, dvc_m, dvm_m = dvcm[s], dvc[s], dvm[s]
                 # 2. s = 1: next event estimation to the environment.
-                (lm, dm, pm, ngm, nsm, cm, wom, bm, dvcm_m, dvc_m, prim_m,
-                 dvm_m) = _pick(m, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim, dvm)
-                self._nee(acc, rng, lm, dm, pm, ngm, nsm, cm, wom, bm, dvcm_m, dvc_m, prim_m)
+                self._nee(acc, rng, cv, dvcm_m, dvc_m)
                 # 3. s >= 2, t >= 2: connect to the light subpath of the same lane.
-                self._connect(acc, verts, lm, dm, pm, ngm, nsm, cm, wom, bm, dvcm_m, dvc_m,
-                              prim_m, max_vertices)
+                self._connect(acc, verts, cv, dvcm_m, dvc_m, max_vertices)
                 # 3b. Merging with the pass's photons (VCM only).
-                self._merge(acc, lm, dm, pm, ngm, nsm, cm, wom, bm, dvcm_m, dvm_m, max_vertices)
+                self._merge(acc, cv, dvcm_m, dvm_m, max_vertices)
 
             # 4. Continue: BSDF sampling, Russian roulette as in PATH.
-            u = rng.draw(smp.bsdf_dims(v), 4, lane)
-            wi, weight, pdf, delta, valid, rev = _sample_rev(color, np.take(ctx.mat_ior, mid), wo,
-                                                             ng, ns, u, bsdf.RADIANCE, ~nd_mask)
-            beta = beta * weight
-            bmax = max3(beta)
+            cols = 4 if v >= RR_START else (3 if b4 > b3 else 2)
+            u = rng.draw32(smp.bsdf_dims(v), cols, lane)
+            ior = T.ior.take(mid) if b4 > b3 else None
+            wi, weight, pdf, valid = bsdf.sample3(bounds, color, ior, alpha, wo, ng, ns, u)
+            rev = np.zeros(len(lane), F32)
+            if b2:
+                rev[:b2] = bsdf.reverse3(alpha[:b2] if alpha is not None else None, wo[:, :b2],
+                                         wi[:, :b2], ng[:, :b2], ns[:, :b2], b1)
+            beta *= weight
+            bmax = beta.max(axis=0)
+            survive = valid & (bmax > 0)
             if v >= RR_START:
-                q = np.minimum(bmax, 0.95)
-                survive = valid & (bmax > 0) & (u[:, 3] < q)
-                beta = beta / np.where(q > 0, q, 1.0)[:, None]
-            else:                                          # q = 1 (beta / 1 is beta)
-                survive = valid & (bmax > 0) & (u[:, 3] < 1.0)
-            dvcm, dvc, dvm = self._scatter_update(dvcm, dvc, ng, wi, pdf, delta, dvm, rev)
+                q = np.minimum(bmax, F32(0.95))
+                survive &= u[3] < q
+                beta /= q + (q <= 0)                        # q, and 1 where q = 0
+            delta = np.zeros(len(lane), bool)
+            delta[b2:] = True
+            cos_out = np.abs(bsdf.dot3(ng, wi)).astype(np.float64)
+            dvcm, dvc, dvm = self._scatter_update(dvcm, dvc, cos_out, pdf.astype(np.float64),
+                                                  delta, dvm, rev)
             sel = np.nonzero(survive)[0]
-            lane, beta, depth, dvcm, dvc, dvm, x_prev, d, ngs, prim = _pick(
-                sel, lane, beta, depth, dvcm, dvc, dvm, p, wi, ng, prim)
-            o = accel.spawn(x_prev, ngs, d)
+            lane, dvcm, dvc, dvm, prim = (a.take(sel) for a in (lane, dvcm, dvc, dvm, prim))
+            beta, d, x_prev, ng = (a.take(sel, axis=1) for a in (beta, wi, p, ng))
+            o = accel.spawn3(x_prev, ng, d)
 
-    def _nee(self, acc, rng, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim):
+    def _nee(self, acc, rng, cv, dvcm, dvc):
         """s = 1: one light per vertex (the world, or with suns the light the
         draw's third column picks), every light's lanes in one pass: one BSDF
-        evaluation, one shadow query and one plane-pdf evaluation for all
-        (the world's and each sun's lanes used to be traced separately).
-        Per light j: p_nee = P_j p_j(w), p_e = Q_j p_j(w) p(y|w) as before."""
+        evaluation (``bsdf.terms3`` on the camera vertices' lanes), one shadow
+        query and one plane-pdf evaluation for all.  Per light j:
+        p_nee = P_j p_j(w), p_e = Q_j p_j(w) p(y|w).  ``cv``: the non-delta
+        camera vertices of one bounce (``_CameraVertices``)."""
         ctx = self.ctx
         accel, env = ctx.accel, ctx.env
         mis = self._mis
-        u_nee = rng.draw(smp.camera_nee(int(depth[0])), 3, lane)   # direction pair, light choice
+        lane = cv.lane
+        u_nee = rng.draw(smp.camera_nee(cv.depth), 3, lane)   # direction pair, light choice
         n = len(lane)
         if self.split is None:
             wl, pn = ctx.env_sampler.sample(u_nee[:, :2])
@@ -729,27 +596,34 @@ class BidirTracer:
             cand = np.flatnonzero(keep)
         if not len(cand):
             return
-        pc, ngc, wlc, colc, woc, nsc = _pick(cand, p, ng, wl, color, wo, ns)
-        f, p_dir, p_rev = _diffuse_terms(colc, woc, wlc, ngc, nsc)     # camera samples wl; wo given wl
-        live = np.flatnonzero(max3(f) > 0)
+        t = lambda a: a.take(cand, axis=1)                    # noqa: E731
+        wl3 = np.ascontiguousarray(np.take(wl, cand, axis=0).T, F32)
+        ngc = t(cv.ng)
+        nd = int(np.searchsorted(cand, cv.nd))                # (the lanes are sorted by kind)
+        f, p_dir, p_rev = bsdf.terms3(t(cv.color), cv.alpha.take(cand) if cv.alpha is not None
+                                      else None, t(cv.wo), wl3, ngc, t(cv.ns),
+                                      slice(nd, len(cand)))   # camera samples wl; wo given wl
+        live = np.flatnonzero(f.max(axis=0) > 0)
         if not len(live):
             return
-        wll = np.take(wlc, live, axis=0)
-        ngl = np.take(ngc, live, axis=0)
-        cl = np.take(cand, live)
-        origin = accel.spawn(np.take(pc, live, axis=0), ngl, wll)
-        vis = np.flatnonzero(~accel.occluded(origin, wll, np.full(len(live), np.inf), np.take(prim, cl)))
+        cl = cand.take(live)
+        wll, ngl = wl3.take(live, axis=1), ngc.take(live, axis=1)
+        origin = accel.spawn3(cv.p.take(cl, axis=1), ngl, wll)
+        vis = np.flatnonzero(~accel.occluded3(origin, wll, cv.prim.take(cl)))
         if not len(vis):
             return
-        fv = np.take(live, vis)                               # into f, p_dir, p_rev
-        sel = np.take(cl, vis)                                # into the vertex arrays
-        wv, pnv = np.take(wll, vis, axis=0), np.take(pn, sel)
-        p_dir, p_rev = np.take(p_dir, fv), np.take(p_rev, fv)
-        cos_x = np.abs(dot3(np.take(ngl, vis, axis=0), wv)) if self.cos_x_in_weights else 1.0
-        rp = self.pdf_region.pdf(wv, np.take(p, sel, axis=0))  # p(y|w) at the camera vertex
-        m_rev = self.vm_weight + np.take(dvcm, sel) + np.take(dvc, sel) * mis(p_rev)
-        contrib = np.take(beta, sel, axis=0)
-        contrib *= np.take(f, fv, axis=0)
+        fv = live.take(vis)                                   # into f, p_dir, p_rev
+        sel = cl.take(vis)                                    # into the vertex lanes
+        wv, pnv = np.take(wl, sel, axis=0), np.take(pn, sel)
+        p_dir = p_dir.take(fv).astype(np.float64)
+        p_rev = p_rev.take(fv).astype(np.float64)
+        cos_x = (np.abs(bsdf.dot3(ngl.take(vis, axis=1), wll.take(vis, axis=1))).astype(np.float64)
+                 if self.cos_x_in_weights else 1.0)
+        rp = self.pdf_region.pdf(wv, _rows64(cv.p.take(sel, axis=1)))  # p(y|w) at the camera vertex
+        m_rev = self.vm_weight + dvcm.take(sel) + dvc.take(sel) * mis(p_rev)
+        c3 = cv.beta.take(sel, axis=1).astype(np.float64)
+        c3 *= f.take(fv, axis=1)
+        contrib = _rows64(c3)
         if self.split is None:
             w_light = mis(p_dir / pnv)
             Q0 = self._light_probs(0)[1]
@@ -779,7 +653,7 @@ class BidirTracer:
         weight = 1.0 / (w_light + 1.0 + w_cam)
         contrib *= Le
         contrib *= (weight / pnv)[:, None]
-        acc.camera(np.take(lane, sel), contrib, 1, np.take(depth, sel) + 1)
+        acc.camera(lane.take(sel), contrib, 1, np.full(len(sel), cv.depth + 1))
 
     # -- Sun lamps (lights.py) ------------------------------------------------------
     def _light_probs(self, j):
@@ -793,6 +667,16 @@ class BidirTracer:
     def _nee_choice(self, u):
         from .lights import _choose
         return _choose(self.ctx.lights.nee_probs, u[:, 2])
+
+    def _world_photons(self, u_dir):
+        """(w, p(w), Le, p_nee(w)) of the world's photons from the (n, 2)
+        uniforms ``u_dir``, as (n, 3) float64 rows.  (LIGHT's float32 lane
+        kernels here would round the photons' directions: a photon that
+        moves by a float32 step can hit another triangle or leave a merge
+        radius, which changes single pixels far beyond rounding.)"""
+        ctx = self.ctx
+        w, p_w = self.directions.sample(u_dir)
+        return w, p_w, ctx.env.eval(w), ctx.env_sampler.pdf(w)
 
     def _sun_emission(self, u_dir, u_light):
         """Photons of the world and the suns: the light j from ``u_light``
@@ -811,11 +695,11 @@ class BidirTracer:
         P0, Q0 = self._light_probs(0)
         world = np.flatnonzero(which == 0)
         if len(world):
-            ww, pw = self.directions.sample(np.take(u_dir, world, axis=0))
+            ww, pw, Lw, pd = self._world_photons(np.take(u_dir, world, axis=0))
             w[world] = ww
             p_w[world] = Q0 * pw
-            p_d[world] = P0 * ctx.env_sampler.pdf(ww)
-            Le[world] = ctx.env.eval(ww)
+            p_d[world] = P0 * pd
+            Le[world] = Lw
         for k, sun in enumerate(ctx.suns):
             m = np.flatnonzero(which == k + 1)
             if not len(m):
@@ -849,74 +733,85 @@ class BidirTracer:
             acc.camera(lane[inside], beta[inside] * sun.eval(wv) * weight[:, None], 0,
                        depth[inside] + 2)
 
-    def _connect(self, acc, verts, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim,
-                 max_vertices):
-        """Connect each diffuse camera vertex to every stored vertex i of its
-        lane's light subpath with i + depth <= max_vertices: all pairs of the
-        bounce at once (one visibility query)."""
+    def _connect(self, acc, verts, cv, dvcm, dvc, max_vertices):
+        """Connect each diffuse camera vertex (``cv``, one bounce) to every
+        stored vertex i of its lane's light subpath with i + depth <=
+        max_vertices: all pairs of the bounce at once, on lanes (both ends'
+        BSDFs by ``bsdf.terms3``, one visibility query)."""
         ctx = self.ctx
         accel = ctx.accel
         mis = self._mis
         V = verts.slot.shape[1]
         # light vertices i = 1 .. max_vertices - depth (one depth per bounce):
         # the first columns of the slot table, gathered for the lane's rows
-        cols = min(V, max_vertices - int(depth[0]))
+        cols = min(V, max_vertices - cv.depth)
         if cols <= 0:
             return
-        slot = np.take(verts.slot[:, :cols], lane, axis=0)
+        slot = np.take(verts.slot[:, :cols], cv.lane, axis=0)
         c, j = np.nonzero(slot >= 0)                # camera vertex, light slot (i - 1)
         if not len(c):
             return
-        L = np.take(lane, c)
-        flat = np.take(slot.reshape(-1), c * cols + j)    # the light vertex's row
+        flat = np.take(slot.reshape(-1), c * cols + j)    # the light vertex's column
         g = verts.rows
         xl, ngl, nsl, wol = g("p", flat), g("ng", flat), g("ns", flat), g("wo", flat)
-        t = lambda a, i=c: np.take(a, i, axis=0)     # noqa: E731
-        xc, ngc, nsc, woc = t(p), t(ng), t(ns), t(wo)
+        t = lambda a, i=c: a.take(i, axis=1)         # noqa: E731
+        xc, ngc, nsc, woc = t(cv.p), t(cv.ng), t(cv.ns), t(cv.wo)
         v = xl - xc
-        dist2 = dot3(v, v)
+        dist2 = v[0] * v[0]
+        dist2 += v[1] * v[1]
+        dist2 += v[2] * v[2]
         dist = np.sqrt(dist2)
         ok = dist > _TINY * accel.extent
-        dirn = v / np.where(ok, dist, 1.0)[:, None]              # camera vertex -> light vertex
-        f_c, pc_dir, pc_rev = _diffuse_terms(t(color), woc, dirn, ngc, nsc)      # camera vertex
+        v /= dist + ~ok                               # camera vertex -> light vertex (1 off ok)
+        dirn = v.astype(F32)
+        k = len(c)
+        nd = int(np.searchsorted(c, cv.nd))           # c ascending: the camera's kinds sorted
+        f_c, pc_dir, pc_rev = bsdf.terms3(t(cv.color), cv.alpha.take(c) if cv.alpha is not None
+                                          else None, woc, dirn, ngc, nsc, slice(nd, k))
         ndirn = np.negative(dirn)
-        f_l, pl_dir, pl_rev = _diffuse_terms(g("color", flat), wol, ndirn, ngl, nsl,
-                                             bsdf.IMPORTANCE)                      # light vertex
-        ok &= (max3(f_c) > 0) & (max3(f_l) > 0)
+        gl = np.flatnonzero(g("glossy", flat))
+        f_l, pl_dir, pl_rev = bsdf.terms3(g("color", flat), g("alpha", flat) if len(gl) else None,
+                                          wol, ndirn, ngl, nsl, gl, bsdf.IMPORTANCE)
+        ok &= (f_c.max(axis=0) > 0) & (f_l.max(axis=0) > 0)
         sel = np.nonzero(ok)[0]
         if not len(sel):
             return
         # Visibility between the two vertices, each end moved off its surface.
-        s_ = lambda a: np.take(a, sel, axis=0)       # noqa: E731
+        s_ = lambda a: a.take(sel, axis=1)           # noqa: E731
         dn, ngc, ngl = s_(dirn), s_(ngc), s_(ngl)
-        a = accel.spawn(s_(xc), ngc, dn)
-        b = accel.spawn(s_(xl), ngl, s_(ndirn))
-        ab = b - a
-        tmax = np.sqrt(dot3(ab, ab)) * (1.0 - 1e-5)
-        vis = np.nonzero(~accel.occluded(a, dn, tmax, np.take(prim, np.take(c, sel))))[0]
+        a = accel.spawn3(s_(xc), ngc, dn)
+        b = accel.spawn3(s_(xl), ngl, s_(ndirn))
+        b -= a
+        tmax = b[0] * b[0]
+        tmax += b[1] * b[1]
+        tmax += b[2] * b[2]
+        np.sqrt(tmax, out=tmax)
+        tmax *= 1.0 - 1e-5
+        vis = np.nonzero(~accel.occluded3_tmax(a, dn, tmax, cv.prim.take(c.take(sel))))[0]
         if not len(vis):
             return
-        sel = np.take(sel, vis)
-        c, L, flat = np.take(c, sel), np.take(L, sel), np.take(flat, sel)
-        j = np.take(j, sel)
-        dn, ngc, ngl = np.take(dn, vis, axis=0), np.take(ngc, vis, axis=0), np.take(ngl, vis, axis=0)
-        d2 = np.take(dist2, sel)
-        cos_c = np.abs(dot3(ngc, dn))
-        cos_l = np.abs(dot3(ngl, dn))
-        pc_dir, pc_rev, pl_dir, pl_rev = (np.take(x, sel) for x in (pc_dir, pc_rev, pl_dir, pl_rev))
+        sel = sel.take(vis)
+        c, flat, j = c.take(sel), flat.take(sel), j.take(sel)
+        dn, ngc, ngl = dn.take(vis, axis=1), ngc.take(vis, axis=1), ngl.take(vis, axis=1)
+        d2 = dist2.take(sel)
+        cos_c = np.abs(bsdf.dot3(ngc, dn)).astype(np.float64)
+        cos_l = np.abs(bsdf.dot3(ngl, dn)).astype(np.float64)
+        pc_dir, pc_rev, pl_dir, pl_rev = (x.take(sel).astype(np.float64)
+                                          for x in (pc_dir, pc_rev, pl_dir, pl_rev))
         w_light = mis(pc_dir * cos_l / d2) * (self.vm_weight + g("dvcm", flat)
                                               + g("dvc", flat) * mis(pl_rev))
-        w_cam = mis(pl_dir * cos_c / d2) * (self.vm_weight + np.take(dvcm, c)
-                                            + np.take(dvc, c) * mis(pc_rev))
+        w_cam = mis(pl_dir * cos_c / d2) * (self.vm_weight + dvcm.take(c)
+                                            + dvc.take(c) * mis(pc_rev))
         weight = 1.0 / (w_light + 1.0 + w_cam)
-        contrib = np.take(beta, c, axis=0)
-        contrib *= np.take(f_c, sel, axis=0)
-        contrib *= np.take(f_l, sel, axis=0)
+        contrib = cv.beta.take(c, axis=1).astype(np.float64)
+        contrib *= f_c.take(sel, axis=1)
+        contrib *= f_l.take(sel, axis=1)
         contrib *= g("beta", flat)
-        contrib *= (weight / d2)[:, None]
-        acc.camera(L, contrib, j + 2, depth[c] + 1, distinct=False)
+        contrib *= weight / d2
+        acc.camera(cv.lane.take(c), _rows64(contrib), j + 2, np.full(len(c), cv.depth + 1),
+                   distinct=False)
 
-    def _merge(self, acc, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvm, max_vertices):
+    def _merge(self, acc, cv, dvcm, dvm, max_vertices):
         """Photon merging at diffuse camera vertices: none in BIDIR (engine/core/vcm.py)."""
 
     # -- statistics (the renderer's interface) ---------------------------------------------
@@ -939,15 +834,22 @@ class BidirTracer:
 
 
 class _LightVertices:
-    """The non-delta light vertices of a batch: flat rows in the order they
+    """The non-delta light vertices of a batch as lanes, in the order they
     were stored (``store`` keeps references to each bounce's arrays and
     concatenates them once, in ``finish``: no scatter into (paths, depth)
-    arrays), and ``slot`` (paths, V): the row of vertex (path, depth - 1),
-    -1 where there is none."""
+    arrays), and ``slot`` (paths, V): the column of vertex (path, depth - 1),
+    -1 where there is none.  Fields: position p (3, k) float64; normals ng,
+    ns, direction wo towards the previous light vertex and colour (3, k)
+    float32; flux arriving beta (3, k) (float32, or float64 for flux beyond
+    float32's range); GGX alpha (k,) float32 and the GLOSSY flag (k,); the
+    MIS quantities at arrival (k,) float64; the triangle (k,)."""
 
-    RECORD = 5                           # width of a material record (material_records)
-    FIELDS = ("p", "ng", "ns", "color", "wo", "beta", "dvcm", "dvc", "dvm", "prim")
-    _EMPTY = {"p": (3,), "ng": (3,), "ns": (3,), "color": (RECORD,), "wo": (3,), "beta": (3,)}
+    FIELDS = ("p", "ng", "ns", "color", "alpha", "glossy", "wo", "beta", "dvcm", "dvc", "dvm",
+              "prim")
+    _EMPTY = {"p": ((3, 0), np.float64), "ng": ((3, 0), F32), "ns": ((3, 0), F32),
+              "color": ((3, 0), F32), "alpha": ((0,), F32), "glossy": ((0,), bool),
+              "wo": ((3, 0), F32), "beta": ((3, 0), F32), "dvcm": ((0,), np.float64),
+              "dvc": ((0,), np.float64), "dvm": ((0,), np.float64), "prim": ((0,), np.int64)}
 
     def __init__(self, n, max_vertices):
         V = max(max_vertices, 1)
@@ -959,40 +861,55 @@ class _LightVertices:
     def valid(self):
         return self.slot >= 0
 
-    def store(self, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim, dvm):
-        """Vertices of one bounce: position, geometric and shading normal,
-        material record, direction towards the previous light vertex, flux
-        arriving, MIS quantities at arrival, triangle."""
+    def store(self, lane, depth, p, ng, ns, color, alpha, glossy, wo, beta, dvcm, dvc, dvm, prim):
+        """Vertices of one bounce (all at ``depth``), the fields as lanes."""
         k = len(lane)
         self.slot.reshape(-1)[lane * self.slot.shape[1] + (depth - 1)] = self.count + np.arange(k)
         self.count += k
-        for name, value in zip(self.FIELDS, (p, ng, ns, color, wo, beta, dvcm, dvc, dvm, prim)):
+        for name, value in zip(self.FIELDS, (p, ng, ns, color, alpha, glossy, wo, beta, dvcm, dvc,
+                                             dvm, prim)):
             self._parts[name].append(value)
 
     def finish(self):
         for name in self.FIELDS:
             parts = self._parts[name]
             if parts:
-                setattr(self, name, parts[0] if len(parts) == 1 else np.concatenate(parts))
+                setattr(self, name, np.ascontiguousarray(parts[0]) if len(parts) == 1
+                        else np.concatenate(parts, axis=-1))
             else:
-                setattr(self, name, np.zeros((0,) + self._EMPTY.get(name, ()),
-                                             np.int64 if name == "prim" else np.float64))
+                shape, dt = self._EMPTY[name]
+                setattr(self, name, np.zeros(shape, dt))
         del self._parts
         return self
 
     @classmethod
     def view(cls, slot, arrays):
-        """Vertices given as flat arrays (``arrays[name]``) and a slot table."""
+        """Vertices given as flat lane arrays (``arrays[name]``) and a slot table."""
         v = cls.__new__(cls)
         v.slot = slot
-        v.count = len(arrays["p"])
+        v.count = arrays["p"].shape[-1]
         for name in cls.FIELDS:
             setattr(v, name, arrays[name])
         return v
 
     def rows(self, name, flat):
-        """Field ``name`` of the rows ``flat`` (a ``take``)."""
-        return np.take(getattr(self, name), flat, axis=0)
+        """Field ``name`` of the vertices ``flat`` (a ``take`` along the last axis)."""
+        return getattr(self, name).take(flat, axis=-1)
+
+
+class _CameraVertices:
+    """The non-delta camera vertices of one bounce as lanes (the strategies'
+    argument): batch lane, depth (one int), position (3, m) float64,
+    normals, colour, wo, throughput (3, m) float32, GGX alpha (m,) or None,
+    ``nd``: DIFFUSE lanes are [0, nd), GLOSSY the rest; triangle, material."""
+
+    __slots__ = ("lane", "depth", "p", "ng", "ns", "color", "alpha", "nd", "wo", "beta", "prim",
+                 "mid")
+
+    def __init__(self, lane, depth, p, ng, ns, color, alpha, nd, wo, beta, prim, mid):
+        self.lane, self.depth, self.p, self.ng, self.ns = lane, depth, p, ng, ns
+        self.color, self.alpha, self.nd, self.wo, self.beta = color, alpha, nd, wo, beta
+        self.prim, self.mid = prim, mid
 
 
 class _Accum:

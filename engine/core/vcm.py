@@ -46,9 +46,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import bsdf
-from .bidir import BidirBatch, BidirTracer, _Accum, _LightVertices, _diffuse_terms
+from .bidir import BidirBatch, BidirTracer, _Accum, _LightVertices, _rows64
 from .hashgrid import HashGrid
-from .light_tracer import dot3, max3
 
 RADIUS_PIXELS = 1.0          # automatic r_0, in pixel footprints (bench/bench_vcm_radius.py:
                              # 0.5 and 1 tie within noise on most bench scenes, 2 is worst
@@ -90,7 +89,7 @@ class _Photons:
     """The diffuse light vertices of one pass as flat arrays, plus the slot
     table (lane, depth - 1) -> flat index (-1: none) for connections."""
 
-    FIELDS = ("p", "ng", "ns", "color", "wo", "beta", "dvcm", "dvc", "dvm", "prim")
+    FIELDS = _LightVertices.FIELDS       # lanes: (3, k) or (k,), as _LightVertices
 
     def __init__(self, npix, V):
         self.slot = np.full((npix, V), -1, np.int64)
@@ -109,10 +108,10 @@ class _Photons:
 
     def finish(self, radius):
         for f in self.FIELDS:
-            setattr(self, f, np.concatenate(self.parts[f]) if self.parts[f] else None)
+            setattr(self, f, np.concatenate(self.parts[f], axis=-1) if self.parts[f] else None)
         self.depth = np.concatenate(self.depth_parts) if self.depth_parts else np.zeros(0, np.int64)
         del self.parts, self.depth_parts
-        self.grid = HashGrid(self.p if self.count else np.zeros((0, 3)), radius)
+        self.grid = HashGrid(self.p.T if self.count else np.zeros((0, 3)), radius)
 
     def lane_view(self, lanes) -> _LightVertices:
         """BIDIR's light vertices for the camera batch ``lanes``: the pass's
@@ -298,12 +297,12 @@ class VcmTracer(BidirTracer):
     def _primary(self):
         return not self.merge_at_primary and not self.primary_in_weights
 
-    def _splat(self, acc, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim, N):
+    def _splat(self, acc, *lanes):
         if not self._primary():
-            return super()._splat(acc, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim, N)
+            return super()._splat(acc, *lanes)
         vm, self.vm_weight = self.vm_weight, 0.0
         try:
-            super()._splat(acc, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim, N)
+            super()._splat(acc, *lanes)
         finally:
             self.vm_weight = vm
 
@@ -314,82 +313,85 @@ class VcmTracer(BidirTracer):
         finally:
             self._camera_first = False
 
-    def _nee(self, acc, rng, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim):
-        if not (self._primary() and len(depth) and depth[0] == 1):
-            return super()._nee(acc, rng, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim)
+    def _nee(self, acc, rng, cv, dvcm, dvc):
+        if not (self._primary() and cv.depth == 1):
+            return super()._nee(acc, rng, cv, dvcm, dvc)
         vm, self.vm_weight = self.vm_weight, 0.0          # the world's and the suns' NEE
         try:
-            super()._nee(acc, rng, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim)
+            super()._nee(acc, rng, cv, dvcm, dvc)
         finally:
             self.vm_weight = vm
 
-    def _connect(self, acc, verts, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim,
-                 max_vertices):
-        if self._primary() and len(depth) and depth[0] == 1:
+    def _connect(self, acc, verts, cv, dvcm, dvc, max_vertices):
+        if self._primary() and cv.depth == 1:
             # the camera side's weight is mis(.) (vm + dVCM + dVC mis(.)) and
             # dVC = 0 at x1; the light side keeps its vm term (a merge at the
             # light vertex, 2 vertices from the camera)
             dvcm = dvcm - self.vm_weight
-        super()._connect(acc, verts, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvc, prim,
-                         max_vertices)
+        super()._connect(acc, verts, cv, dvcm, dvc, max_vertices)
 
-    def _scatter_update(self, dvcm, dvc, ng, wi, pdf, delta, dvm, rev):
+    def _scatter_update(self, dvcm, dvc, cos_out, pdf, delta, dvm, rev):
         if not (self._camera_first and self._primary()):
             self._camera_first = False
-            return super()._scatter_update(dvcm, dvc, ng, wi, pdf, delta, dvm, rev)
+            return super()._scatter_update(dvcm, dvc, cos_out, pdf, delta, dvm, rev)
         self._camera_first = False
         vm, self.vm_weight = self.vm_weight, 0.0
         try:
-            new_dvcm, new_dvc, new_dvm = super()._scatter_update(dvcm, dvc, ng, wi, pdf, delta,
+            new_dvcm, new_dvc, new_dvm = super()._scatter_update(dvcm, dvc, cos_out, pdf, delta,
                                                                  dvm, rev)
         finally:
             self.vm_weight = vm
         # dVM = g (dVM mrev + dVCM vc + 1) at a non-delta x1: drop the 1 (g as bidir's)
-        g = self._mis(np.abs(dot3(ng, wi)) / np.where(pdf > 0, pdf, 1.0))
+        g = self._mis(cos_out / np.where(pdf > 0, pdf, 1.0))
         new_dvm = np.where(delta, new_dvm, new_dvm - g)
         return new_dvcm, new_dvc, new_dvm
 
     # -- the merge ---------------------------------------------------------------------
-    def _merge(self, acc, lane, depth, p, ng, ns, color, wo, beta, dvcm, dvm, max_vertices):
+    def _merge(self, acc, cv, dvcm, dvm, max_vertices):
         ph = self._photons
         if not ph.count:
             return
-        if not self.merge_at_primary and len(depth) and depth[0] == 1:
+        if not self.merge_at_primary and cv.depth == 1:
             return                                      # no merging at x1 (``_primary``)
         mis = self._mis
         r = self.pass_r
         norm = 1.0 / (self.kernel_area_scale * np.pi * r * r * float(self.ctx.camera.num_pixels))
-        for c, j in ph.grid.pairs(p, MAX_PAIRS):
-            ok = np.take(depth, c) + np.take(ph.depth, j) - 1 <= max_vertices
+        # every camera vertex of the call has depth cv.depth: a photon of depth i merges when
+        # cv.depth + i - 1 <= max_vertices
+        for c, j in ph.grid.pairs(_rows64(cv.p), MAX_PAIRS):
+            ok = ph.depth.take(j) <= max_vertices + 1 - cv.depth
             if not ok.all():
                 c, j = c[ok], j[ok]
             if not len(c):
                 continue
-            wi = np.take(ph.wo, j, axis=0)                  # the photon came from wi
-            woc, ngc, nsc = (np.take(a, c, axis=0) for a in (wo, ng, ns))
-            # The camera vertex's BSDF (diffuse or glossy, from its material
-            # record): f |wi.ns|, the pdf of wi given wo and of wo given wi.
-            fcos, pdf_dir, pdf_rev = _diffuse_terms(np.take(color, c, axis=0), woc, wi, ngc, nsc)
-            _, nsf = bsdf.facing(woc, ngc, nsc)
-            cos_i = dot3(wi, nsf)
-            keep = np.nonzero((max3(fcos) > 0) & (cos_i > 1e-12))[0]
+            wi = ph.wo.take(j, axis=1)                      # the photon came from wi
+            t = lambda a: a.take(c, axis=1)                 # noqa: E731
+            woc, ngc, nsc = t(cv.wo), t(cv.ng), t(cv.ns)
+            # The camera vertex's BSDF (diffuse, or GGX on the lanes past cv.nd):
+            # f |wi.ns|, the pdf of wi given wo and of wo given wi.
+            fcos, pdf_dir, pdf_rev = bsdf.terms3(t(cv.color), cv.alpha.take(c) if cv.alpha is not
+                                                 None else None, woc, wi, ngc, nsc,
+                                                 np.flatnonzero(c >= cv.nd))
+            _, nsf = bsdf.facing3(woc, ngc, nsc)
+            cos_i = bsdf.dot3(wi, nsf)
+            keep = np.nonzero((fcos.max(axis=0) > 0) & (cos_i > 1e-12))[0]
             if not len(keep):
                 continue
-            c, j = np.take(c, keep), np.take(j, keep)
-            pdf_dir, pdf_rev = np.take(pdf_dir, keep), np.take(pdf_rev, keep)
-            f = np.take(fcos, keep, axis=0)
-            f /= np.take(cos_i, keep)[:, None]              # the BSDF without the cosine
+            c, j = c.take(keep), j.take(keep)
+            pdf_dir = pdf_dir.take(keep).astype(np.float64)
+            pdf_rev = pdf_rev.take(keep).astype(np.float64)
             if self.merge_weighted:
-                w_light = np.take(ph.dvcm, j) * self.vc_weight + np.take(ph.dvm, j) * mis(pdf_dir)
-                w_cam = np.take(dvcm, c) * self.vc_weight + np.take(dvm, c) * mis(pdf_rev)
+                w_light = ph.dvcm.take(j) * self.vc_weight + ph.dvm.take(j) * mis(pdf_dir)
+                w_cam = dvcm.take(c) * self.vc_weight + dvm.take(c) * mis(pdf_rev)
                 weight = 1.0 / (w_light + 1.0 + w_cam)
             else:                                           # wrong variant (tests only)
                 weight = np.ones(len(c))
-            value = np.take(beta, c, axis=0)
-            value *= f
-            value *= np.take(ph.beta, j, axis=0)
-            value *= (weight * norm)[:, None]
-            acc.merge(np.take(lane, c), value)
+            value = cv.beta.take(c, axis=1).astype(np.float64)
+            value *= fcos.take(keep, axis=1)
+            value /= cos_i.take(keep)                       # the BSDF without the cosine
+            value *= ph.beta.take(j, axis=1)
+            value *= weight * norm
+            acc.merge(cv.lane.take(c), _rows64(value))
 
     def summary(self) -> dict:
         out = super().summary()
