@@ -147,7 +147,8 @@ def test_mirror_furnace_check_rejects_wrong_merges(attrs):
     assert not agree(a, b)
 
 
-# --- the weights sum to one: per-strategy images ------------------------------------
+# --- the strategy images split the image exactly (bookkeeping: the weights
+# themselves meet a known answer in test_vcm_bowl.py) ---------------------------
 @pytest.mark.parametrize("rule", ["default", "merge_at_primary"])
 def test_strategy_images_with_merges_sum_to_the_image(rule):
     scene, attrs = ((mirror_furnace(), {}) if rule == "default"
@@ -159,7 +160,7 @@ def test_strategy_images_with_merges_sum_to_the_image(rule):
     assert_clean(r)
     total = sum(r.strategies.values())
     assert np.allclose(total, r.image, rtol=1e-5, atol=1e-6)
-    merge = r.strategies["merge"]
+    merge = sum(img for k, img in r.strategies.items() if k[0] == "merge")
     print(f"{rule}: merge share {merge.mean() / r.image.mean():.3f}")
     assert merge.mean() > 0.05 * r.image.mean()            # merges carry a real share here
     assert not np.allclose(total - merge, r.image, rtol=1e-5, atol=1e-6)

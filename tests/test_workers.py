@@ -302,7 +302,7 @@ def test_vcm_whole_passes_equal_the_threads_batches():
         assert r.stats["batch_pixels"] == 512 and r.passes == 3 and not r.cancelled
         out[(workers, processes)] = r
     ref = out[(2, False)]
-    assert ref.strategies["merge"].mean() > 0
+    assert sum(img.mean() for k, img in ref.strategies.items() if k[0] == "merge") > 0
     for k, r in out.items():
         assert np.array_equal(r.image, ref.image), k
         assert r.strategies.keys() == ref.strategies.keys()

@@ -101,6 +101,7 @@ def strategy_list(max_depth=MAX_STRATEGY_DEPTH):
 STRATEGIES = strategy_list()
 _SID = {st: i for i, st in enumerate(STRATEGIES)}
 REST = len(STRATEGIES)          # bucket for depths above MAX_STRATEGY_DEPTH
+MERGE_BUCKETS = MAX_STRATEGY_DEPTH + 1      # VCM's merges by depth 1 .. 4, then the rest
 
 
 def _sid(s, t):
@@ -121,7 +122,8 @@ class BidirBatch:
     reached_camera: int        # light subpaths with an unoccluded splat
     strategy_camera: np.ndarray = None     # (n, S + 1, 3) per-strategy radiance, or None
     strategy_splat: np.ndarray = None      # (pixels, S + 1, 3) per-strategy splats, or None
-    strategy_merge: np.ndarray = None      # (n, 3) merged radiance per lane (VCM), or None
+    strategy_merge: np.ndarray = None      # (n, MERGE_BUCKETS, 3) merged radiance per lane
+                                           # by path depth (VCM), or None
     counts: dict = field(default_factory=dict)
     nonfinite: int = 0         # splats dropped because they were NaN or Inf
 
@@ -143,7 +145,7 @@ class StrategyFilm:
         self.light_paths += b.paths
         if b.strategy_merge is not None:
             if self.merge_sum is None:
-                self.merge_sum = np.zeros((len(self.camera_count), 3))
+                self.merge_sum = np.zeros((len(self.camera_count), MERGE_BUCKETS, 3))
             self.merge_sum[pixels] += b.strategy_merge
 
     def images(self, width, height):
@@ -154,9 +156,12 @@ class StrategyFilm:
         img = np.nan_to_num(img, nan=0.0, posinf=0.0, neginf=0.0)
         out = {st: img[:, i].reshape(height, width, 3) for i, st in enumerate(STRATEGIES)}
         out["rest"] = img[:, REST].reshape(height, width, 3)
-        if self.merge_sum is not None:                 # VCM: all merges, every depth
-            m = self.merge_sum / np.maximum(self.camera_count, 1)[:, None]
-            out["merge"] = np.nan_to_num(m, nan=0.0, posinf=0.0, neginf=0.0).reshape(height, width, 3)
+        if self.merge_sum is not None:                 # VCM: merges by path depth
+            m = self.merge_sum / np.maximum(self.camera_count, 1)[:, None, None]
+            m = np.nan_to_num(m, nan=0.0, posinf=0.0, neginf=0.0)
+            for i in range(MERGE_BUCKETS):
+                key = ("merge", i + 1) if i < MAX_STRATEGY_DEPTH else ("merge", "rest")
+                out[key] = m[:, i].reshape(height, width, 3)
         return out
 
 
@@ -923,7 +928,7 @@ class _Accum:
         self.reached = np.zeros(n, bool)
         self.keep = keep_strategies
         self.strat = np.zeros((n, REST + 1, 3)) if keep_strategies else None
-        self.merged = np.zeros((n, 3)) if keep_strategies and merging else None
+        self.merged = np.zeros((n, MERGE_BUCKETS, 3)) if keep_strategies and merging else None
         self.nonfinite = 0                       # NaN/Inf splats, dropped before binning
 
     def camera(self, lane, value, s, t, distinct=True):
@@ -935,12 +940,13 @@ class _Accum:
             sid = _sid(np.broadcast_to(s, lane.shape), t)
             np.add.at(self.strat, (lane, sid), value)
 
-    def merge(self, lane, value):
-        """Merged radiance (VCM), lanes repeated."""
-        col = bin_rgb(lane, value, self.n)
-        self.radiance += col
+    def merge(self, lane, value, depth):
+        """Merged radiance (VCM), lanes repeated; ``depth``: each merged path's
+        surface vertices (the strategy images keep merges by depth)."""
+        self.radiance += bin_rgb(lane, value, self.n)
         if self.merged is not None:
-            self.merged += col
+            bucket = np.minimum(depth, MAX_STRATEGY_DEPTH + 1) - 1
+            np.add.at(self.merged, (lane, bucket), value)
 
     def splat(self, pix, value, depth_light, lane):
         fin = finite_rows(value)

@@ -12,12 +12,13 @@ factors 0 that class is BIDIR exactly.
 A pass has two phases:
 1. the light subpaths of all N = pixels lanes (photon number pass x pixels
    + pixel, as LIGHT and BIDIR), traced in chunks of the batch size; their
-   t = 1 splats are summed into the pass's image, their diffuse vertices
+   t = 1 splats are summed into the pass's image, their non-specular vertices
    kept as flat arrays (at most the pass's own light vertices) and put in a
    ``hashgrid.HashGrid`` of the pass's radius;
 2. camera batches: BIDIR's strategies (connections to the light subpath of
    the same lane, gathered from the flat arrays), plus a merge at every
-   diffuse camera vertex with the photons within r, in bounded batches of
+   non-specular camera vertex after the first (x1 never merges: ``_primary``)
+   with the photons within r, in bounded batches of
    (camera vertex, photon) pairs.
 The first camera batch of a pass to run builds phase 1 (under a lock; the
 other batches of the pass wait for it); a pass's photons are dropped when
@@ -141,10 +142,13 @@ class VcmTracer(BidirTracer):
         self.kernel_area_scale = 1.0            # merge normalized by scale x pi r^2 (wrong if != 1)
         self.merge_weighted = True              # False: merges counted with weight 1
         # No merging at the primary camera vertex (see ``_primary``); True:
-        # SmallVCM's rule (every diffuse camera vertex merges).
+        # SmallVCM's rule (every non-specular camera vertex merges).
         self.merge_at_primary = False
         self.primary_in_weights = False         # True (wrong, tests only): the skipped
         #                                         primary merges still counted in the weights
+        # (wrong, tests only) the weights that still count them, by name:
+        # "splat", "nee", "connect", "update_dvc", "update_dvm"
+        self.primary_kept_in = ()
         self._camera_first = False              # the next camera _scatter_update is x1 -> x2
         self._passes = {}
         self._passes_lock = threading.Lock()
@@ -265,7 +269,7 @@ class VcmTracer(BidirTracer):
             if keep:
                 if strat_camera is None:
                     strat_camera = np.zeros((npix,) + acc.strat.shape[1:])
-                    strat_merge = np.zeros((npix, 3))
+                    strat_merge = np.zeros((npix,) + acc.merged.shape[1:])
                 strat_camera[cut] = acc.strat
                 strat_merge[cut] = acc.merged
             del acc
@@ -294,11 +298,13 @@ class VcmTracer(BidirTracer):
     # - the camera's MIS update x1 -> x2: no vm term in dVC, no "+1" in dVM.
     # The light subpaths' own vm terms count merges at vertices >= 2 from the
     # camera and stay.  With merge_at_primary = True this is SmallVCM's VCM.
-    def _primary(self):
-        return not self.merge_at_primary and not self.primary_in_weights
+    def _primary(self, term):
+        """Does ``term``'s weight leave out the (skipped) merges at x1?"""
+        return (not self.merge_at_primary and not self.primary_in_weights
+                and term not in self.primary_kept_in)
 
     def _splat(self, acc, *lanes):
-        if not self._primary():
+        if not self._primary("splat"):
             return super()._splat(acc, *lanes)
         vm, self.vm_weight = self.vm_weight, 0.0
         try:
@@ -314,7 +320,7 @@ class VcmTracer(BidirTracer):
             self._camera_first = False
 
     def _nee(self, acc, rng, cv, dvcm, dvc):
-        if not (self._primary() and cv.depth == 1):
+        if not (self._primary("nee") and cv.depth == 1):
             return super()._nee(acc, rng, cv, dvcm, dvc)
         vm, self.vm_weight = self.vm_weight, 0.0          # the world's and the suns' NEE
         try:
@@ -323,7 +329,7 @@ class VcmTracer(BidirTracer):
             self.vm_weight = vm
 
     def _connect(self, acc, verts, cv, dvcm, dvc, max_vertices):
-        if self._primary() and cv.depth == 1:
+        if self._primary("connect") and cv.depth == 1:
             # the camera side's weight is mis(.) (vm + dVCM + dVC mis(.)) and
             # dVC = 0 at x1; the light side keeps its vm term (a merge at the
             # light vertex, 2 vertices from the camera)
@@ -331,19 +337,22 @@ class VcmTracer(BidirTracer):
         super()._connect(acc, verts, cv, dvcm, dvc, max_vertices)
 
     def _scatter_update(self, dvcm, dvc, cos_out, pdf, delta, dvm, rev):
-        if not (self._camera_first and self._primary()):
-            self._camera_first = False
+        first, self._camera_first = self._camera_first, False
+        drop_dvc, drop_dvm = first and self._primary("update_dvc"), first and self._primary("update_dvm")
+        if not (drop_dvc or drop_dvm):
             return super()._scatter_update(dvcm, dvc, cos_out, pdf, delta, dvm, rev)
-        self._camera_first = False
-        vm, self.vm_weight = self.vm_weight, 0.0
+        vm = self.vm_weight
+        if drop_dvc:
+            self.vm_weight = 0.0
         try:
             new_dvcm, new_dvc, new_dvm = super()._scatter_update(dvcm, dvc, cos_out, pdf, delta,
                                                                  dvm, rev)
         finally:
             self.vm_weight = vm
-        # dVM = g (dVM mrev + dVCM vc + 1) at a non-delta x1: drop the 1 (g as bidir's)
-        g = self._mis(cos_out / np.where(pdf > 0, pdf, 1.0))
-        new_dvm = np.where(delta, new_dvm, new_dvm - g)
+        if drop_dvm:
+            # dVM = g (dVM mrev + dVCM vc + 1) at a non-delta x1: drop the 1 (g as bidir's)
+            g = self._mis(cos_out / np.where(pdf > 0, pdf, 1.0))
+            new_dvm = np.where(delta, new_dvm, new_dvm - g)
         return new_dvcm, new_dvc, new_dvm
 
     # -- the merge ---------------------------------------------------------------------
@@ -391,7 +400,7 @@ class VcmTracer(BidirTracer):
             value /= cos_i.take(keep)                       # the BSDF without the cosine
             value *= ph.beta.take(j, axis=1)
             value *= weight * norm
-            acc.merge(cv.lane.take(c), _rows64(value))
+            acc.merge(cv.lane.take(c), _rows64(value), cv.depth + ph.depth.take(j) - 1)
 
     def summary(self) -> dict:
         out = super().summary()
