@@ -610,8 +610,8 @@ def reverse3(alpha, wo, wi, ng, ns, n_diffuse):
 
 def terms3(color, alpha, wo, wi, ng, ns, glossy, mode=RADIANCE):
     """f |cos| (3, m), the pdf of sampling wi from wo and the reverse pdf of
-    wo from wi ((m,) float32) of non-delta lanes, as BIDIR's
-    ``_diffuse_terms`` (one facing, the flips as sign products): two-sided
+    wo from wi ((m,) float32) of non-delta lanes, ``eval_terms``' values on
+    lanes (one facing, the flips as sign products): two-sided
     Lambert on every lane but ``glossy`` (a slice or an index array of the
     GLOSSY lanes; ``alpha`` indexed like the lanes, or None without GLOSSY
     lanes), GGX there (``glossy_terms``: f, pdf_fwd, pdf_rev); IMPORTANCE
