@@ -33,6 +33,11 @@ def main():
     ap.add_argument("--samples", type=int, default=4)
     ap.add_argument("--top", type=int, default=30)
     ap.add_argument("--sort", default="tottime")
+    ap.add_argument("--callers", default=None,
+                    help="also print the callers of the functions matching this pattern "
+                         "(e.g. take)")
+    ap.add_argument("--callees", default=None,
+                    help="also print the callees of the functions matching this pattern")
     args = ap.parse_args()
     W, H = (int(v) for v in args.size.split("x"))
     tree = bench_lean.load_tree(args.tree, "prof_tree")
@@ -60,7 +65,12 @@ def main():
     print(f"{args.method} {args.scene} {W}x{H} {args.samples} spp, batches of {size}: "
           f"{args.samples * npix / cpu:.0f} samples per CPU-s under the profiler, Embree "
           f"{emb:.3f} s of {cpu:.3f} s CPU; load {os.getloadavg()[0]:.2f}")
-    pstats.Stats(pr).strip_dirs().sort_stats(args.sort).print_stats(args.top)
+    st = pstats.Stats(pr).strip_dirs().sort_stats(args.sort)
+    st.print_stats(args.top)
+    if args.callers:
+        st.print_callers(args.callers)
+    if args.callees:
+        st.print_callees(args.callees)
 
 
 if __name__ == "__main__":

@@ -253,24 +253,39 @@ class LightSet:
         n = u.shape[1]
         which = _choose(self.nee_probs, u[2])
         sampler = lanes_sampler(self.env_sampler)
-        w, pe, uu, tt = sampler.sample3(u[0], u[1])
-        delta = np.zeros(n, bool)
-        sun_lanes = []
-        for k, s in enumerate(self.suns):
-            m = np.nonzero(which == k + 1)[0]
-            if len(m):
-                w[:, m] = s.sample3(u[0].take(m), u[1].take(m))
-                delta[m] = s.delta
-                sun_lanes.append(m)
         P = self._pdf_probs().astype(F32)
         dt = self.lanes_dtype
+        delta = np.zeros(n, bool)
+        world = np.nonzero(which == 0)[0]
+        if len(world) == n:                  # every lane chose the world
+            w, pe, uu, tt = sampler.sample3(u[0], u[1])
+            sun_lanes = []
+        else:
+            # the world's sample only on the lanes that chose it (every step
+            # of sample3 / eval_ut3 is per lane: the same values as on all lanes)
+            w = np.empty((3, n), F32)
+            pe = np.zeros(n, F32)
+            ww, pw, uu, tt = sampler.sample3(u[0].take(world), u[1].take(world))
+            w[:, world] = ww
+            pe[world] = pw
+            sun_lanes = []
+            for k, s in enumerate(self.suns):
+                m = np.nonzero(which == k + 1)[0]
+                if len(m):
+                    w[:, m] = s.sample3(u[0].take(m), u[1].take(m))
+                    delta[m] = s.delta
+                    sun_lanes.append(m)
         # (u, t) comes only from the core's own TableSampler (lanes_sampler
         # wraps any other), and eval_ut3 only from the core's own Environment
         if uu is not None and type(self.env) is Environment:
-            L = self.env.eval_ut3(uu, tt).astype(dt, copy=False)
             p_env = pe
-            if sun_lanes:
-                m = np.concatenate(sun_lanes)
+            if not sun_lanes:
+                L = self.env.eval_ut3(uu, tt).astype(dt, copy=False)
+            else:
+                L = np.empty((3, n), dt)
+                if len(world):
+                    L[:, world] = self.env.eval_ut3(uu, tt)
+                m = sun_lanes[0] if len(sun_lanes) == 1 else np.concatenate(sun_lanes)
                 Ls, ps = eval_and_pdf3(self.env, self.env_sampler, w.take(m, axis=1))
                 L[:, m] = Ls
                 p_env[m] = ps
