@@ -180,6 +180,26 @@ def _choose(probs, u):
     return np.minimum(np.searchsorted(c / c[-1], u, side="right"), len(probs) - 1)
 
 
+def _choose32(probs, u, round_up=True):
+    """``_choose`` for float32 u, by comparisons instead of a search: the
+    float64 cumulative thresholds rounded up to float32 (u >= c exactly
+    where u >= c rounded up, as u is a float32), and the index counts the
+    thresholds at or below u (the last, 1, is above every u < 1), so the
+    indices are the same (as int8, for up to 16 lights).  ``round_up=False``:
+    the thresholds rounded to nearest (the tests' deliberately wrong variant)."""
+    c = np.cumsum(probs)
+    c = c / c[-1]
+    if len(c) > 16:
+        return _choose(probs, u)
+    c32 = c.astype(F32)
+    up = (c32 < c) & round_up
+    c32[up] = np.nextafter(c32[up], F32(np.inf))
+    which = np.zeros(len(u), np.int8)
+    for t in c32[:-1]:
+        which += u >= t
+    return which
+
+
 class LightSet:
     """The world plus the suns: NEE light choice and the mixture pdf."""
 
@@ -251,7 +271,7 @@ class LightSet:
         and its pdf from the sample (no second lookup); the others evaluate
         the world at their direction."""
         n = u.shape[1]
-        which = _choose(self.nee_probs, u[2])
+        which = _choose32(self.nee_probs, u[2]) if u.dtype == F32 else _choose(self.nee_probs, u[2])
         sampler = lanes_sampler(self.env_sampler)
         P = self._pdf_probs().astype(F32)
         dt = self.lanes_dtype
@@ -299,9 +319,10 @@ class LightSet:
                 if len(inside):
                     L[:, inside] += s._radiance32
                     p[inside] += P[k + 1] * s._pdf32
-        ok = p > 0
-        weight = np.where(ok, L / np.where(ok, p, F32(1.0)), F32(0.0)).astype(dt, copy=False)
-        p_mix = np.where(delta, F32(0.0), p)
+        weight = np.zeros(L.shape, np.result_type(L.dtype, p.dtype, dt))
+        np.divide(L, p, out=weight, where=p > 0)              # L / p, 0 where p = 0
+        weight = weight.astype(dt, copy=False)
+        p_mix = p if not sun_lanes else np.where(delta, F32(0.0), p)
         for k, s in enumerate(self.suns):
             if s.delta:
                 m = np.nonzero(which == k + 1)[0]

@@ -131,8 +131,13 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
     pdf_prev = np.zeros(n, F32)                  # pdf of the last BSDF sample, 0: delta or camera
     prim = None                                  # triangle each ray leaves (None: the camera)
     v = 0                                        # surface vertices so far (the same on every lane)
+    # One gather per bounce: the rays (o, d, prim) are compacted to the
+    # survivors of the last bounce for intersect3, the rest of the state
+    # (lane, beta, pdf_prev) is gathered once, by the survivor index ``sel``
+    # (None: every lane) composed with this bounce's miss or kind-sort index.
+    sel = None
 
-    while len(lane):
+    while d.shape[1]:
         ctx.check_cancel()
         hp, hu, hv = accel.intersect3(o, d, prim)
         hit = hp >= 0
@@ -141,7 +146,8 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
         mi = np.nonzero(~hit)[0]
         if len(mi):
             dm = d.take(mi, axis=1)
-            pp = pdf_prev.take(mi)
+            gm = mi if sel is None else sel.take(mi)
+            pp = pdf_prev.take(gm)
             mis = v > 0 and bool((pp > 0).any())           # any lane after a non-delta bounce
             if suns:                             # the world and the suns' cones (lights.py)
                 Le, p_env = lights.eval_escape3(dm)
@@ -149,14 +155,14 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
                 Le, p_env = eval_and_pdf3(ctx.env, ctx.env_sampler, dm)
             else:
                 Le = env.eval3(dm)
-            Le *= beta.take(mi, axis=1)
+            Le *= beta.take(gm, axis=1)
             if mis:
                 nd = pp > 0                      # MIS after a non-delta bounce, else 1
                 w = _power32(pp, p_env)
                 w *= nd
                 w += ~nd
                 Le *= w
-            L[:, lane.take(mi)] += Le            # lanes are distinct
+            L[:, lane.take(gm)] += Le            # lanes are distinct
 
         if v >= max_vertices:
             break
@@ -170,9 +176,10 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
             bounds = [0, 0, 0, bounds[3] - k, bounds[4] - k]
         if not len(idx):
             break
-        lane = lane.take(idx)
+        g = idx if sel is None else sel.take(idx)
+        lane = lane.take(g)
+        beta = beta.take(g, axis=1)
         d = d.take(idx, axis=1)
-        beta = beta.take(idx, axis=1)
         prim = hp.take(idx)
         hu = hu.take(idx)
         hv = hv.take(idx)
@@ -208,12 +215,10 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
             survive &= u[3] < q
             beta /= np.where(q > 0, q, F32(1.0))
         sel = np.nonzero(survive)[0]
+        pdf_prev = pdf                           # lane, beta, pdf_prev: gathered by sel next bounce
         if len(sel) == len(lane):                # every lane goes on: no compaction
-            pdf_prev, d = pdf, wi
+            sel, d = None, wi
         else:
-            lane = lane.take(sel)
-            beta = beta.take(sel, axis=1)
-            pdf_prev = pdf.take(sel)
             d = wi.take(sel, axis=1)
             prim = prim.take(sel)
             p = p.take(sel, axis=1)
