@@ -224,8 +224,8 @@ class Environment:
         y0 = np.floor(y)
         fx = x - x0
         fy = y - y0
-        c0 = x0.astype(np.int64)
-        c0 %= wd
+        c0 = x0.astype(np.int64)           # u in [0, 1]: c0 in [-1, wd - 1]
+        np.add(c0, wd, out=c0, where=c0 < 0)   # c0 mod wd (3x faster than %)
         yi = y0.astype(np.int64)
         r1 = yi + 1
         np.maximum(yi, 0, out=yi)          # t in [0, 1]: yi >= -1, yi + 1 <= h

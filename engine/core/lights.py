@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .environment import (LUMA, Environment, eval_and_pdf3, lanes_sampler,
+from .environment import (LUMA, Environment, eval_and_pdf3, lanes_env, lanes_sampler,
                           ut_to_dir)
 
 F32 = np.float32
@@ -250,18 +250,24 @@ class LightSet:
         return np.result_type(getattr(self.env, "lanes_dtype", np.float64),
                               *[s.lanes_dtype for s in self.suns])
 
-    def eval_escape3(self, w):
-        """``eval_escape`` for (3, n) float32 directions: (radiance (3, n), p_mix (n,))."""
+    def eval_escape3(self, w, pdf=True):
+        """``eval_escape`` for (3, n) float32 directions: (radiance (3, n), p_mix (n,));
+        ``pdf=False``: (radiance, None), the same radiance without the pdf
+        (escapes that no MIS weight needs: camera rays, after delta bounces)."""
         P = self._pdf_probs().astype(F32)
-        L, p = eval_and_pdf3(self.env, self.env_sampler, w)
+        if pdf:
+            L, p = eval_and_pdf3(self.env, self.env_sampler, w)
+            p *= P[0]
+        else:
+            L, p = lanes_env(self.env).eval3(w), None
         L = L.astype(self.lanes_dtype, copy=False)
-        p *= P[0]
         for k, s in enumerate(self.suns):
             if not s.delta:
                 inside = np.nonzero(s.inside3(w))[0]
                 if len(inside):
                     L[:, inside] += s._radiance32
-                    p[inside] += P[k + 1] * s._pdf32
+                    if pdf:
+                        p[inside] += P[k + 1] * s._pdf32
         return L, p
 
     def sample_nee3(self, u):

@@ -150,7 +150,7 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
             pp = pdf_prev.take(gm)
             mis = v > 0 and bool((pp > 0).any())           # any lane after a non-delta bounce
             if suns:                             # the world and the suns' cones (lights.py)
-                Le, p_env = lights.eval_escape3(dm)
+                Le, p_env = lights.eval_escape3(dm, pdf=mis)
             elif mis:
                 Le, p_env = eval_and_pdf3(ctx.env, ctx.env_sampler, dm)
             else:
