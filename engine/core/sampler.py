@@ -239,12 +239,15 @@ def sobol_reversed_dims(rev_index: np.ndarray, n: int) -> np.ndarray:
     the indices whose bit-reversed forms are ``rev_index``: the xor of one
     (256, n) table row per byte of the index (tables that stay in L1)."""
     r = np.asarray(rev_index, U32)
-    t = _ROWS[n]
+    # three dimensions are gathered as four (16-byte rows: numpy's take
+    # copies those with a fast path, 12-byte rows one memmove each; about
+    # 20 % faster), the fourth dropped
+    t = _ROWS[4 if n == 3 else n]
     x = t[0].take(r & U32(255), axis=0)
     x ^= t[1].take((r >> U32(8)) & U32(255), axis=0)
     x ^= t[2].take((r >> U32(16)) & U32(255), axis=0)
     x ^= t[3].take(r >> U32(24), axis=0)
-    return np.ascontiguousarray(x.T)
+    return np.ascontiguousarray(x.T[:n])
 
 
 # Reversal and conversion to float32 in one step: the top 24 bits of
