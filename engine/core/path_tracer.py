@@ -86,17 +86,14 @@ def _sort_by_kind(hit, prim, T):
     """Indices of the hit lanes grouped by kind rank, and the bounds
     (b0 .. b4) of each rank's slice."""
     rank = T.tri_rank.take(np.maximum(prim, 0))          # prim is -1 on a miss
+    np.copyto(rank, 4, where=~hit)                       # misses after every kind
+    # a stable sort keeps each rank's lanes in increasing order (the order
+    # of one nonzero per rank); int8 keys sort by radix: half the time
+    idx = np.argsort(rank, kind="stable")
     bounds = [0]
-    parts = []
-    for r in range(4):
-        if r in T.ranks:
-            k = np.nonzero(hit & (rank == r))[0]
-            parts.append(k)
-            bounds.append(bounds[-1] + len(k))
-        else:
-            bounds.append(bounds[-1])
-    idx = parts[0] if len(parts) == 1 else np.concatenate(parts)
-    return idx, bounds
+    for c in np.bincount(rank, minlength=5)[:4].tolist():
+        bounds.append(bounds[-1] + c)
+    return idx[:bounds[4]], bounds
 
 
 def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
