@@ -311,6 +311,21 @@ class Environment:
         return self._samplers[key]
 
 
+def put_cols(dst: np.ndarray, idx: np.ndarray, src: np.ndarray) -> None:
+    """dst[:, idx] = src for (m, n) lanes, one row at a time (a 1-d fancy
+    assignment per row: about 3x faster than the 2-d one, the same values)."""
+    for ch in range(dst.shape[0]):
+        dst[ch][idx] = src[ch]
+
+
+def add_cols(dst: np.ndarray, idx: np.ndarray, src: np.ndarray) -> None:
+    """dst[:, idx] += src (idx distinct; src (m, k) or (m, 1)), one row at a
+    time (about 3x faster than the 2-d fancy add, the same values)."""
+    for ch in range(dst.shape[0]):
+        r = dst[ch]
+        r[idx] += src[ch]
+
+
 def eval_and_pdf3(env, sampler, w: np.ndarray):
     """(radiance (3, n), pdf (n,)) of the world at (3, n) float32 directions,
     one (u, t) computation for both when env is an ``Environment`` and

@@ -34,8 +34,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .environment import (LUMA, Environment, eval_and_pdf3, lanes_env, lanes_sampler,
-                          ut_to_dir)
+from .environment import (LUMA, Environment, add_cols, eval_and_pdf3, lanes_env, lanes_sampler,
+                          put_cols, ut_to_dir)
 
 F32 = np.float32
 
@@ -265,7 +265,7 @@ class LightSet:
             if not s.delta:
                 inside = np.nonzero(s.inside3(w))[0]
                 if len(inside):
-                    L[:, inside] += s._radiance32
+                    add_cols(L, inside, s._radiance32)
                     if pdf:
                         p[inside] += P[k + 1] * s._pdf32
         return L, p
@@ -292,13 +292,13 @@ class LightSet:
             w = np.empty((3, n), F32)
             pe = np.zeros(n, F32)
             ww, pw, uu, tt = sampler.sample3(u[0].take(world), u[1].take(world))
-            w[:, world] = ww
+            put_cols(w, world, ww)
             pe[world] = pw
             sun_lanes = []
             for k, s in enumerate(self.suns):
                 m = np.nonzero(which == k + 1)[0]
                 if len(m):
-                    w[:, m] = s.sample3(u[0].take(m), u[1].take(m))
+                    put_cols(w, m, s.sample3(u[0].take(m), u[1].take(m)))
                     delta[m] = s.delta
                     sun_lanes.append(m)
         # (u, t) comes only from the core's own TableSampler (lanes_sampler
@@ -310,10 +310,10 @@ class LightSet:
             else:
                 L = np.empty((3, n), dt)
                 if len(world):
-                    L[:, world] = self.env.eval_ut3(uu, tt)
+                    put_cols(L, world, self.env.eval_ut3(uu, tt))
                 m = sun_lanes[0] if len(sun_lanes) == 1 else np.concatenate(sun_lanes)
                 Ls, ps = eval_and_pdf3(self.env, self.env_sampler, w.take(m, axis=1))
-                L[:, m] = Ls
+                put_cols(L, m, Ls)
                 p_env[m] = ps
         else:
             L, p_env = eval_and_pdf3(self.env, self.env_sampler, w)
@@ -323,7 +323,7 @@ class LightSet:
             if not s.delta:
                 inside = np.nonzero(s.inside3(w))[0]
                 if len(inside):
-                    L[:, inside] += s._radiance32
+                    add_cols(L, inside, s._radiance32)
                     p[inside] += P[k + 1] * s._pdf32
         weight = np.zeros(L.shape, np.result_type(L.dtype, p.dtype, dt))
         np.divide(L, p, out=weight, where=p > 0)              # L / p, 0 where p = 0

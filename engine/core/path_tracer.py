@@ -31,7 +31,7 @@ import numpy as np
 
 from . import bsdf
 from . import sampler as smp
-from .environment import eval_and_pdf3, lanes_env, lanes_sampler
+from .environment import add_cols, eval_and_pdf3, lanes_env, lanes_sampler
 from .texture import surface_color3
 from .scene_data import DIFFUSE, GLASS, GLOSSY, MIRROR
 
@@ -159,7 +159,7 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
                 w *= nd
                 w += ~nd
                 Le *= w
-            L[:, lane.take(gm)] += Le            # lanes are distinct
+            add_cols(L, lane.take(gm), Le)       # lanes are distinct
 
         if v >= max_vertices:
             break
@@ -263,7 +263,7 @@ def _nee_world(ctx, env, env_sampler, rng, v, b1, m, lane, p, ng, ns, wo, color,
     Le *= f.take(sel, axis=1)
     Le *= beta.take(sel, axis=1)
     Le *= _power32(pe, pb.take(sel)) / pe
-    L[:, lane.take(sel)] += Le
+    add_cols(L, lane.take(sel), Le)
 
 
 def _nee_lights(ctx, rng, v, b1, m, lane, p, ng, ns, wo, color, alpha, beta, prim, L):
@@ -282,4 +282,4 @@ def _nee_lights(ctx, rng, v, b1, m, lane, p, ng, ns, wo, color, alpha, beta, pri
     c *= f.take(sel, axis=1)
     c *= beta.take(sel, axis=1)
     c *= mis
-    L[:, lane.take(sel)] += c
+    add_cols(L, lane.take(sel), c)
