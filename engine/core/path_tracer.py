@@ -39,12 +39,6 @@ RR_START = 3        # vertices before Russian roulette may end a path
 F32 = np.float32
 
 
-def _keep(idx, *arrays):
-    """Compact lanes: each array's rows at ``idx`` (take(axis=0): a few times
-    faster than fancy indexing on these (n,) and (n, 3) arrays, DESIGN.md sec. 13)."""
-    return tuple(np.take(a, idx, axis=0) for a in arrays)
-
-
 def _power32(a, b):
     """Power heuristic a^2 / (a^2 + b^2) on float32 lanes (0 where both are 0)."""
     a2 = a * a
