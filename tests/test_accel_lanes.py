@@ -1,9 +1,8 @@
 """The accel's and the orthographic camera's lane kernels ((3, n) lanes,
 issue 11) against the (n, 3) float64 queries they stand beside: hit records
 (``surface3``), ray origins off a surface (``spawn3``), closest hits that
-skip the triangle a ray leaves (``intersect3``), and the orthographic
-camera's projection and shadow-ray length (``project3``,
-``connection_tmax3``; the pinhole ones are in test_light_lanes.py).
+skip the triangle a ray leaves (``intersect3``); the cameras' projections,
+pinhole and orthographic, are in test_light_lanes.py.
 
 Deterministic checks: the same inputs through both, equal to float32
 precision (or exactly, where the arithmetic is the same); each comparison
@@ -13,11 +12,9 @@ import numpy as np
 import pytest
 
 from engine.core.accel import Accel
-from engine.core.camera import Camera
 
 import scenes as T
 from lane_inputs import lanes
-from test_camera_ortho import ortho_camera
 
 F32 = np.float32
 
@@ -104,25 +101,3 @@ def test_intersect3_with_a_skip_is_intersect(wrong):
         both = agree & ref.hit
         assert np.allclose(u3[both], ref.u[both], atol=1e-4)
         assert np.allclose(v3[both], ref.v[both], atol=1e-4)
-
-
-@pytest.mark.parametrize("wrong", [False, True])
-def test_orthographic_project3_is_project(wrong):
-    """An orthographic camera: the same pixels, masks, cosines and distances,
-    and the same shadow-ray lengths to the view plane; ``wrong`` projects
-    points moved by a pixel's worth."""
-    cam = Camera(ortho_camera((3.0, -4.0, 2.5), (0.0, 0.3, 0.2), scale=6.0, width=64, height=48))
-    assert cam.orthographic
-    rng = np.random.default_rng(36)
-    p = rng.normal(size=(20000, 3)) * 2.0
-    pix, ok, cos_t, dist, to_cam = cam.project(p)
-    q = p + (0.0, 0.1, 0.0) if wrong else p
-    pix3, ok3, cos3, dist3, to3 = cam.project3(np.ascontiguousarray(q.T))
-    assert ok.mean() > 0.2
-    agree = (ok == ok3).mean() > 0.999 and (pix[ok & ok3] == pix3[ok & ok3]).mean() > 0.999
-    assert agree != wrong
-    if not wrong:
-        assert np.allclose(cos3, cos_t) and np.allclose(dist3, dist)
-        assert np.allclose(to3.T, to_cam, atol=1e-6)
-        o = np.ascontiguousarray(p.T)
-        assert np.allclose(cam.connection_tmax3(o, dist3), cam.connection_tmax(p, dist))

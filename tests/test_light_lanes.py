@@ -61,15 +61,29 @@ def _camera():
     return Camera(T.look_at((3.0, -4.0, 2.5), (0.0, 0.3, 0.2), width=64, height=48))
 
 
+def _ortho_camera():
+    from test_camera_ortho import ortho_camera
+    cam = Camera(ortho_camera((3.0, -4.0, 2.5), (0.0, 0.3, 0.2), scale=6.0, width=64, height=48))
+    assert cam.orthographic
+    return cam
+
+
+# (camera, seed of the points, a pixel's worth of displacement for ``wrong``)
+PROJECTIONS = {"pinhole": (_camera, 18, 0.02), "orthographic": (_ortho_camera, 36, 0.1)}
+
+
 @pytest.mark.parametrize("wrong", [False, True])
-def test_project3_is_project(wrong):
-    """The same pixels, masks, cosines and distances; ``wrong`` projects
-    points moved by a pixel's worth."""
-    cam = _camera()
-    rng = np.random.default_rng(18)
+@pytest.mark.parametrize("kind", list(PROJECTIONS))
+def test_project3_is_project(kind, wrong):
+    """The same pixels, masks, cosines and distances, and the same
+    shadow-ray lengths to the camera, for a pinhole and an orthographic
+    camera; ``wrong`` projects points moved by a pixel's worth."""
+    make, seed, shift = PROJECTIONS[kind]
+    cam = make()
+    rng = np.random.default_rng(seed)
     p = rng.normal(size=(20000, 3)) * 2.0
     pix, ok, cos_t, dist, to_cam = cam.project(p)
-    q = p + (0.0, 0.02, 0.0) if wrong else p
+    q = p + (0.0, shift, 0.0) if wrong else p
     pix3, ok3, cos3, dist3, to3 = cam.project3(np.ascontiguousarray(q.T))
     assert ok.mean() > 0.2
     # the same pixel except where round-off moves a point across a pixel edge
