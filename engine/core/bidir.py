@@ -293,19 +293,10 @@ class BidirTracer:
             b0, b1, b2, b3, b4 = bounds
             alpha = T.alpha.take(mid) if b2 > b1 else None
             # 2. Arrive at x: area measure (the first vertex has no distance term).
-            cos_in = np.maximum(np.abs(bsdf.dot3(ng, wo)), F32(_TINY)).astype(np.float64)
+            cos_in = _cos_in(ng, wo)
             if not self.cos_x_in_weights and v == 1:       # wrong variant (tests only)
                 cos_in = np.ones_like(cos_in)
-            m_in = mis(cos_in)
-            if v > 1:
-                e = p - o
-                dist2 = e[0] * e[0]
-                dist2 += e[1] * e[1]
-                dist2 += e[2] * e[2]
-                dvcm = dvcm * mis(dist2)
-            dvcm = dvcm / m_in
-            dvc = dvc / m_in
-            dvm = dvm / m_in
+            dvcm, dvc, dvm = _arrive(mis, cos_in, p, o if v > 1 else None, dvcm, dvc, dvm)
 
             if b2:
                 # the non-delta prefix: stored, and (3.) t = 1: connected to the pinhole
@@ -504,16 +495,8 @@ class BidirTracer:
             wo = np.negative(d, out=d)                     # towards the previous vertex
             b0, b1, b2, b3, b4 = bounds
             alpha = T.alpha.take(mid) if b2 > b1 else None
-            m_in = mis(np.maximum(np.abs(bsdf.dot3(ng, wo)), F32(_TINY)).astype(np.float64))
-            if not (cam.orthographic and v == 1):
-                e = p - o
-                dist2 = e[0] * e[0]
-                dist2 += e[1] * e[1]
-                dist2 += e[2] * e[2]
-                dvcm = dvcm * mis(dist2)
-            dvcm = dvcm / m_in
-            dvc = dvc / m_in
-            dvm = dvm / m_in
+            far = cam.orthographic and v == 1        # rays from the orthographic view plane
+            dvcm, dvc, dvm = _arrive(mis, _cos_in(ng, wo), p, None if far else o, dvcm, dvc, dvm)
 
             if b2:
                 s = slice(0, b2)
@@ -915,6 +898,25 @@ class _CameraVertices:
         self.lane, self.depth, self.p, self.ng, self.ns = lane, depth, p, ng, ns
         self.color, self.alpha, self.nd, self.wo, self.beta = color, alpha, nd, wo, beta
         self.prim, self.mid = prim, mid
+
+
+def _cos_in(ng, wo):
+    """|ng . wo| at a vertex just reached (kept off 0), float64 for the weights."""
+    return np.maximum(np.abs(bsdf.dot3(ng, wo)), F32(_TINY)).astype(np.float64)
+
+
+def _arrive(mis, cos_in, p, o, dvcm, dvc, dvm):
+    """The MIS quantities on arriving at vertices p (3, n) from o (3, n):
+    dVCM times mis(|p - o|^2) (``o`` None: the previous vertex is at infinity,
+    no distance term), then all three over mis(cos_in)."""
+    m_in = mis(cos_in)
+    if o is not None:
+        e = p - o
+        dist2 = e[0] * e[0]
+        dist2 += e[1] * e[1]
+        dist2 += e[2] * e[2]
+        dvcm = dvcm * mis(dist2)
+    return dvcm / m_in, dvc / m_in, dvm / m_in
 
 
 class _Accum:
