@@ -133,6 +133,15 @@ def wrong_light_tracer(edit):
     return make
 
 
+def tracer_attrs(**attrs):
+    """A ``prepare`` hook for render(): sets ``attrs`` on that render's own
+    tracer only (VCM's and BIDIR's wrong-variant switches)."""
+    def prepare(ctx, tracer):
+        for k, v in attrs.items():
+            setattr(tracer, k, v)
+    return prepare
+
+
 def flux_scaled(factor=1.05):
     """A light tracer whose every light path carries ``factor`` times its flux
     (beta0, through a plane pdf divided by ``factor``): the light-traced part

@@ -28,18 +28,11 @@ import scenes
 from engine.core import vcm
 from engine.core.renderer import render
 from engine.core.settings import RenderSettings
-from stats import agree, assert_clean, region_means, render_seeds, z_scores
+from stats import agree, assert_clean, region_means, render_seeds, tracer_attrs, z_scores
 
 K = 8
 GRID = (2, 3)
 SMALL_RADIUS = 0.05          # scene units; the scenes are 2-6 units wide
-
-
-def _set(**attrs):
-    def prepare(ctx, tracer):
-        for k, v in attrs.items():
-            setattr(tracer, k, v)
-    return prepare
 
 
 @functools.lru_cache(maxsize=None)
@@ -70,7 +63,7 @@ PRIMARY = dict(merge_at_primary=True)      # SmallVCM's rule: x1 merges too
 
 
 def _furnace_vcm(**attrs):
-    return vcm_regions("furnace_scene", samples=8, vcm_radius=0.3, prepare=_set(**attrs))
+    return vcm_regions("furnace_scene", samples=8, vcm_radius=0.3, prepare=tracer_attrs(**attrs))
 
 
 def test_furnace_at_a_large_radius_agrees():
@@ -90,7 +83,7 @@ def test_furnace_check_rejects_wrong_merges(attrs):
 def _furnace_image(method, seed=4, **attrs):
     return render(scenes.furnace_scene(), RenderSettings(method=method, samples=4, seed=seed,
                                                          vcm_radius=0.3),
-                  prepare=_set(**attrs) if attrs else None, processes=False).image
+                  prepare=tracer_attrs(**attrs) if attrs else None, processes=False).image
 
 
 def test_without_merges_beyond_x1_vcm_is_bidir():
@@ -129,7 +122,7 @@ def _mirror_vcm(**attrs):
     # x2 carry 10-15 % of the reflection (16 samples: a 1.25x kernel area
     # shows at z ~ 6, measured 4.4 at 8)
     return region_means(render_seeds(mirror_furnace(), K=K, method="VCM", samples=16, seed=2,
-                                     vcm_radius=0.5, prepare=_set(**attrs) if attrs else None),
+                                     vcm_radius=0.5, prepare=tracer_attrs(**attrs) if attrs else None),
                         GRID)
 
 
@@ -156,7 +149,7 @@ def test_strategy_images_with_merges_sum_to_the_image(rule):
     r = render(scene, RenderSettings(method="VCM", samples=4, seed=3, max_bounces=6,
                                      bidir_strategy_images=True,
                                      vcm_radius=0.5 if rule == "default" else 0.0),
-               prepare=_set(**attrs) if attrs else None)
+               prepare=tracer_attrs(**attrs) if attrs else None)
     assert_clean(r)
     total = sum(r.strategies.values())
     assert np.allclose(total, r.image, rtol=1e-5, atol=1e-6)
@@ -180,9 +173,9 @@ def caustic_reference():
 def test_bias_at_a_fixed_radius_falls_as_the_radius_shrinks():
     ref = region_means(caustic_reference(), GRID)
     big = vcm_regions("scene_caustic", samples=8, vcm_radius=0.4, vcm_alpha=1.0,
-                      prepare=_set(**PRIMARY))
+                      prepare=tracer_attrs(**PRIMARY))
     small = vcm_regions("scene_caustic", samples=8, vcm_radius=0.1, vcm_alpha=1.0,
-                        prepare=_set(**PRIMARY))
+                        prepare=tracer_attrs(**PRIMARY))
     assert_bias_falls(big, small, ref, "caustic, fixed radius 0.4", "0.1")
 
 
@@ -205,7 +198,7 @@ def _mse_vs_passes(passes, alpha, r0, seeds=2):
     out = []
     for p in passes:
         imgs = render_seeds(scenes.scene_caustic(), K=seeds, method="VCM", samples=p, seed=50 + p,
-                            vcm_radius=r0, vcm_alpha=alpha, prepare=_set(**PRIMARY))
+                            vcm_radius=r0, vcm_alpha=alpha, prepare=tracer_attrs(**PRIMARY))
         out.append(max(((imgs - ref) ** 2).mean() - ref_var, 1e-12))
     return np.array(out)
 
@@ -285,7 +278,7 @@ def test_glass_view_check_rejects_wrong_merges(attrs):
     1.25 pi r^2 (measured max z 6.8) or added without their VCM weight (9.0)
     fail it, with the same seeds."""
     ref = region_means(glass_view_reference(), GRID)
-    bad = glass_view_vcm(0.25, prepare=_set(**attrs))
+    bad = glass_view_vcm(0.25, prepare=tracer_attrs(**attrs))
     print(f"{attrs}: max z {z_scores(bad, ref).max():.1f}")
     assert not agree(bad, ref)
 

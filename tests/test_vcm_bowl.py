@@ -21,19 +21,12 @@ import numpy as np
 import pytest
 
 import scenes
-from stats import agree, region_means, render_seeds, z_scores
+from stats import agree, region_means, render_seeds, tracer_attrs, z_scores
 
 K = 8
 GRID = (1, 1)                # the whole image: the answer is the same in every pixel
 MAX_BOUNCES = 3              # depths 1..4
 RADIUS = 0.15                # scene units: the sphere's radius is 1
-
-
-def _set(**attrs):
-    def prepare(ctx, tracer):
-        for k, v in attrs.items():
-            setattr(tracer, k, v)
-    return prepare
 
 
 @functools.lru_cache(maxsize=None)
@@ -60,7 +53,7 @@ def test_the_answer_holds_without_merging(method):
 
 @pytest.mark.parametrize("rule", [{}, dict(merge_at_primary=True)], ids=["default", "merge_at_x1"])
 def test_vcm_gives_the_answer_under_both_rules(rule):
-    a = regions("VCM", seed=3, vcm_radius=RADIUS, prepare=_set(**rule) if rule else None)
+    a = regions("VCM", seed=3, vcm_radius=RADIUS, prepare=tracer_attrs(**rule) if rule else None)
     print(f"bowl VCM {rule}: mean {a.mean():.5f} against {answer():.5f}, "
           f"max z {z_scores(a, answer()).max():.1f}")
     assert agree(a, answer())
@@ -73,7 +66,7 @@ def test_the_answer_rejects_wrong_weights(attrs):
     """Measured (same seeds): unweighted merges +86 % (z 67), x1 merges left
     in the weights -26 % (z -113), merges normalized by 1.25 pi r^2 -4.6 %
     (z -17)."""
-    a = regions("VCM", seed=3, vcm_radius=RADIUS, prepare=_set(**attrs))
+    a = regions("VCM", seed=3, vcm_radius=RADIUS, prepare=tracer_attrs(**attrs))
     print(f"bowl VCM {attrs}: mean {a.mean():.5f} against {answer():.5f}, "
           f"max z {z_scores(a, answer()).max():.1f}")
     assert not agree(a, answer())
@@ -104,7 +97,7 @@ def depth_means(seed=5, **attrs):
         r = render(bowl(), RenderSettings(method="VCM", samples=16, seed=seed * 1000 + k,
                                           max_bounces=MAX_BOUNCES, vcm_radius=RADIUS,
                                           bidir_strategy_images=True),
-                   prepare=_set(**attrs) if attrs else None)
+                   prepare=tracer_attrs(**attrs) if attrs else None)
         out.append(_by_depth(r).mean(axis=(1, 2, 3)))
     return np.array(out)
 
