@@ -1,5 +1,9 @@
 """BIDIR (engine/core/bidir.py) agrees with PATH and LIGHT; its weights sum to one.
 
+These checks pin one light subpath per pixel (``bidir_light_fraction=1``,
+issue 10's estimator); the automatic light fraction and thinned light
+subpaths have their own checks in test_bidir_fraction.py.
+
 Statistical checks follow DESIGN.md sec. 8: K independent seeds, region
 means, |a - b| < 4 combined standard errors.  Each is paired with a
 deliberately wrong BIDIR that must fail the same check; the wrong variants
@@ -58,7 +62,7 @@ def path_regions(name, samples=16, max_bounces=8):
 
 
 def bidir_regions(name, plane="BOXES", direction="PRODUCT", samples=SAMPLES, seed=13, **kw):
-    imgs = render_seeds(getattr(scenes, name)(), K=K, method="BIDIR", samples=samples,
+    imgs = render_seeds(getattr(scenes, name)(), K=K, method="BIDIR", bidir_light_fraction=1.0, samples=samples,
                         plane_domain=plane, direction_sampling=direction, seed=seed, **kw)
     return region_means(imgs, GRID)
 
@@ -89,7 +93,7 @@ def test_agrees_with_light(name, plane):
 def _furnace(samples=8, **kw):
     """Sphere rings (centre, middle, rim; the sphere is ~8.5 pixels in radius)
     and a background corner."""
-    imgs = render_seeds(scenes.furnace_scene(), K=K, method="BIDIR", samples=samples, seed=21, **kw)
+    imgs = render_seeds(scenes.furnace_scene(), K=K, method="BIDIR", bidir_light_fraction=1.0, samples=samples, seed=21, **kw)
     H, W = imgs.shape[1:3]
     yy, xx = np.mgrid[0:H, 0:W]
     r = np.hypot(yy + 0.5 - H / 2, xx + 0.5 - W / 2)
@@ -130,7 +134,7 @@ def test_rejects_disk_pdf_in_weights(name, plane):
 # --- the weights sum to one -------------------------------------------------------
 def _strategies(seed, max_bounces=3, samples=4, name="scene_sun_diffuse", prepare=None, **kw):
     return render(getattr(scenes, name)(), RenderSettings(
-        method="BIDIR", samples=samples, seed=seed, max_bounces=max_bounces,
+        method="BIDIR", bidir_light_fraction=1.0, samples=samples, seed=seed, max_bounces=max_bounces,
         bidir_strategy_images=True, **kw), prepare=prepare)
 
 
@@ -220,7 +224,7 @@ def _vast_ground(half=5e5, width=24, height=18):
 def test_vast_ground_plane_agrees_with_path_where_light_is_black():
     sc = _vast_ground()
     path = region_means(render_seeds(sc, K=K, method="PATH", samples=8, seed=41), GRID)
-    bd = region_means(render_seeds(sc, K=K, method="BIDIR", samples=8, seed=43), GRID)
+    bd = region_means(render_seeds(sc, K=K, method="BIDIR", bidir_light_fraction=1.0, samples=8, seed=43), GRID)
     assert agree(path, bd), z_scores(path, bd)
     light = render(sc, RenderSettings(method="LIGHT", samples=8, seed=45))
     assert light.stats["photon_camera_share"] < 1e-3          # LIGHT alone: next to no photon
@@ -231,7 +235,7 @@ def test_vast_ground_plane_agrees_with_path_where_light_is_black():
 def test_vast_ground_check_rejects_nee_dropped_from_weights():
     sc = _vast_ground()
     path = region_means(render_seeds(sc, K=K, method="PATH", samples=8, seed=41), GRID)
-    bd = region_means(render_seeds(sc, K=K, method="BIDIR", samples=8, seed=43,
+    bd = region_means(render_seeds(sc, K=K, method="BIDIR", bidir_light_fraction=1.0, samples=8, seed=43,
                                    prepare=wrong_bidir("drop_nee")), GRID)
     print(f"vast ground, NEE dropped from weights: max z {z_scores(path, bd).max():.1f}")
     assert not agree(path, bd)
@@ -240,7 +244,7 @@ def test_vast_ground_check_rejects_nee_dropped_from_weights():
 # --- determinism -------------------------------------------------------------------
 def test_same_seed_same_image_at_any_thread_count():
     sc = scenes.scene_sun_diffuse()
-    imgs = [render(sc, RenderSettings(method="BIDIR", samples=2, seed=9, threads=t)).image
+    imgs = [render(sc, RenderSettings(method="BIDIR", bidir_light_fraction=1.0, samples=2, seed=9, threads=t)).image
             for t in (1, 3)]
     assert np.array_equal(imgs[0], imgs[1])
 
@@ -249,27 +253,27 @@ def test_same_seed_same_image_at_any_thread_count():
 def test_bad_input_renders_finite():
     from test_robustness_core import _bad_texel_env, two_object_scene
     out = render(two_object_scene(32, 24, env=_bad_texel_env()),
-                 RenderSettings(method="BIDIR", samples=4, seed=1))
+                 RenderSettings(method="BIDIR", bidir_light_fraction=1.0, samples=4, seed=1))
     assert np.isfinite(out.image).all() and out.image.min() >= 0 and out.image.mean() > 0.05
     black = render(two_object_scene(32, 24, env=EnvironmentData(color=np.zeros(3))),
-                   RenderSettings(method="BIDIR", samples=2))
+                   RenderSettings(method="BIDIR", bidir_light_fraction=1.0, samples=2))
     assert np.isfinite(black.image).all() and not black.image.any()
     with np.errstate(over="ignore"):
         huge = render(two_object_scene(16, 12, env=EnvironmentData(
             image=np.full((8, 16, 3), 3e38, np.float32), strength=100.0)),
-            RenderSettings(method="BIDIR", samples=1))
+            RenderSettings(method="BIDIR", bidir_light_fraction=1.0, samples=1))
     assert np.isfinite(huge.image).all()
 
 
 def test_empty_scene_and_no_bounces():
     cam = scenes.look_at((0, -4, 1), (0, 0, 0), width=16, height=12)
     empty = scenes.assemble([], cam, EnvironmentData(color=np.full(3, 0.7)))
-    out = render(empty, RenderSettings(method="BIDIR", samples=2))
+    out = render(empty, RenderSettings(method="BIDIR", bidir_light_fraction=1.0, samples=2))
     assert np.allclose(out.image, 0.7)
     # max_bounces = 0: direct light only; s = 0, s = 1 and t = 1 share it
     sc = scenes.scene_sun_diffuse()
     a = region_means(render_seeds(sc, K=K, method="PATH", samples=8, max_bounces=0, seed=51), GRID)
-    b = region_means(render_seeds(sc, K=K, method="BIDIR", samples=8, max_bounces=0, seed=53), GRID)
+    b = region_means(render_seeds(sc, K=K, method="BIDIR", bidir_light_fraction=1.0, samples=8, max_bounces=0, seed=53), GRID)
     assert agree(a, b), z_scores(a, b)
 
 

@@ -144,12 +144,12 @@ def test_orthographic_bidir_agrees_with_path_and_a_wrong_pixel_area_fails():
     (importance 1/A_pix, first-hit area pdf cos/A_pix)."""
     scene = ortho_sun_scene()
     path = region_means(render_seeds(scene, K=K, method="PATH", samples=SAMPLES, seed=5), GRID)
-    bidir = region_means(render_seeds(scene, K=K, method="BIDIR", samples=SAMPLES, seed=7), GRID)
+    bidir = region_means(render_seeds(scene, K=K, method="BIDIR", bidir_light_fraction=1.0, samples=SAMPLES, seed=7), GRID)
     z = z_scores(bidir, path)
 
     def wrong_area(ctx, tracer):                  # this render's camera instance only
         ctx.camera.pixel_area *= 1.15
-    wrong = region_means(render_seeds(scene, K=K, method="BIDIR", samples=SAMPLES, seed=7,
+    wrong = region_means(render_seeds(scene, K=K, method="BIDIR", bidir_light_fraction=1.0, samples=SAMPLES, seed=7,
                                       prepare=wrong_area), GRID)
     zw = z_scores(wrong, path)
     print(f"ortho BIDIR vs PATH: max z {z.max():.2f}; pixel area x1.15: max z {zw.max():.2f}")

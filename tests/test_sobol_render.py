@@ -38,7 +38,9 @@ def _regions(name, method, make_sampler, seed0, samples=SAMPLES):
     imgs = []
     for k in range(K):
         seed = seed0 + k
-        r = render(sc, RenderSettings(method=method, samples=samples, seed=seed),
+        # BIDIR with its light subpaths on every lane (c = 1): their sampling is tested
+        kw = {"bidir_light_fraction": 1.0} if method == "BIDIR" else {}
+        r = render(sc, RenderSettings(method=method, samples=samples, seed=seed, **kw),
                    sampler=make_sampler(seed))
         assert np.isfinite(r.image).all()
         imgs.append(r.image.astype(np.float64))

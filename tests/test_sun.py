@@ -157,6 +157,8 @@ VCM_SMALL = {"vcm_radius": 0.006}
 
 def _renders(scene, method, prepare=None, seed=1):
     kw = VCM_SMALL if method == "VCM" else {}
+    if method == "BIDIR":         # the bidirectional estimator's sun code (c = 1; the
+        kw = {"bidir_light_fraction": 1.0}   # automatic c is test_bidir_fraction's)
     return render_seeds(scene, K=K, method=method, samples=SPP, seed=seed, prepare=prepare, **kw)
 
 

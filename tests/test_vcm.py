@@ -37,7 +37,7 @@ SMALL_RADIUS = 0.05          # scene units; the scenes are 2-6 units wide
 
 @functools.lru_cache(maxsize=None)
 def bidir_regions(name, samples=4, seed=1):
-    return region_means(render_seeds(getattr(scenes, name)(), K=K, method="BIDIR",
+    return region_means(render_seeds(getattr(scenes, name)(), K=K, method="BIDIR", bidir_light_fraction=1.0,
                                      samples=samples, seed=seed), GRID)
 
 
@@ -82,7 +82,7 @@ def test_furnace_check_rejects_wrong_merges(attrs):
 # --- no merging at the primary camera vertex (the default) ----------------------------
 def _furnace_image(method, seed=4, **attrs):
     return render(scenes.furnace_scene(), RenderSettings(method=method, samples=4, seed=seed,
-                                                         vcm_radius=0.3),
+                                                         vcm_radius=0.3, bidir_light_fraction=1.0),
                   prepare=tracer_attrs(**attrs) if attrs else None, processes=False).image
 
 
@@ -113,7 +113,7 @@ def mirror_furnace(width=24, height=18):
 
 @functools.lru_cache(maxsize=None)
 def mirror_furnace_bidir():
-    return region_means(render_seeds(mirror_furnace(), K=K, method="BIDIR", samples=16, seed=1),
+    return region_means(render_seeds(mirror_furnace(), K=K, method="BIDIR", bidir_light_fraction=1.0, samples=16, seed=1),
                         GRID)
 
 
@@ -166,7 +166,7 @@ def test_strategy_images_with_merges_sum_to_the_image(rule):
 # merge estimator and the radius schedule are the same at every depth.
 @functools.lru_cache(maxsize=None)
 def caustic_reference():
-    imgs = render_seeds(scenes.scene_caustic(), K=K, method="BIDIR", samples=16, seed=1)
+    imgs = render_seeds(scenes.scene_caustic(), K=K, method="BIDIR", bidir_light_fraction=1.0, samples=16, seed=1)
     return imgs
 
 
@@ -315,7 +315,7 @@ def test_glass_view_reference_is_sound():
     """The PATH reference agrees with BIDIR (no merging either) on every
     region, so the checks above measure VCM, not the reference."""
     ref = region_means(glass_view_reference(), GRID)
-    b = region_means(render_seeds(scenes.scene_caustic_glass(), K=K, method="BIDIR",
+    b = region_means(render_seeds(scenes.scene_caustic_glass(), K=K, method="BIDIR", bidir_light_fraction=1.0,
                                   samples=32, seed=3), GRID)
     assert agree(b, ref), z_scores(b, ref)
 

@@ -95,6 +95,10 @@ class PLANELIGHT_RENDER_PT_developer(PlanelightPanel, bpy.types.Panel):
         col = layout.column()
         col.prop(pl, "bidir_heuristic")
         col.prop(pl, "bidir_strategy_images")
+        col.prop(pl, "bidir_light_auto")
+        sub = col.column()
+        sub.active = pl.method == "BIDIR" and not pl.bidir_light_auto
+        sub.prop(pl, "bidir_light_fraction")
 
 
 class PLANELIGHT_DATA_PT_light(bpy.types.Panel):

@@ -122,6 +122,16 @@ class PlanelightRenderSettings(bpy.types.PropertyGroup):
         description="Developer: also keep the weighted contribution of every strategy (s, t) "
                     "of path depths 0-4 as separate images",
         default=_DEFAULTS.bidir_strategy_images)
+    bidir_light_auto: BoolProperty(
+        name="Automatic Light Paths",
+        description="Developer: BIDIR chooses its light paths per pixel from a pilot of two "
+                    "passes (none where the camera strategies carry the light)",
+        default=_DEFAULTS.bidir_light_fraction < 0)
+    bidir_light_fraction: FloatProperty(
+        name="Light Paths per Pixel",
+        description="Developer: BIDIR's light paths per pixel and pass when not automatic "
+                    "(1 = one per pixel, 0 = none)",
+        default=1.0, min=0.0, max=1.0)
 
     def to_render_settings(self) -> RenderSettings:
         """The core's plain settings object (no bpy types inside)."""
@@ -131,6 +141,8 @@ class PlanelightRenderSettings(bpy.types.PropertyGroup):
             plane_domain=self.plane_domain, direction_sampling=self.direction_sampling,
             threads=int(self.threads), bidir_heuristic=self.bidir_heuristic,
             bidir_strategy_images=bool(self.bidir_strategy_images),
+            bidir_light_fraction=(-1.0 if self.bidir_light_auto
+                                  else float(self.bidir_light_fraction)),
             sampler=self.sampler, vcm_radius=float(self.vcm_radius),
             vcm_alpha=float(self.vcm_alpha))
 

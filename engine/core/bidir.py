@@ -85,6 +85,25 @@ LUMA = np.array([0.2126, 0.7152, 0.0722])
 MAX_STRATEGY_DEPTH = 4          # per-strategy images for path depths k = 0 .. 4
 _TINY = 1e-12
 
+# Light subpaths per lane and pass that the pilot chooses from (LightFractionPilot).
+LIGHT_FRACTIONS = (0.0, 1.0 / 16, 1.0 / 8, 1.0 / 4, 1.0 / 2, 1.0)
+PILOT_PASSES = 2                # passes at c = 1 before the choice (at least 2: a variance)
+# The pilot's cost model, microseconds of one core per counted unit (least
+# squares over 72 renders: 8 bench scenes at 80x60, 160x120 and 320x240,
+# c = 0, 1/4, 1, 4 spp, one thread; bench/bench_bidir.py --work; the model is
+# within 0.6-1.4x of the measured time): a camera vertex (with its NEE) and a
+# camera bounce's fixed numpy cost on PATH's loop (c = 0) and on BIDIR's; a
+# light vertex or splat; a light-side call sequence (a light loop iteration,
+# or a camera bounce's connections), whose fixed cost any c > 0 pays however
+# few lanes carry a light subpath.
+COST_PATH_VERTEX = 0.32
+COST_PATH_CALL = 1230.0
+COST_BIDIR_VERTEX = 0.53
+COST_BIDIR_CALL = 960.0
+COST_LIGHT_VERTEX = 0.50
+COST_LIGHT_CALL = 1120.0
+REL_EPS = 1e-2                  # as bench/metrics.rel_mse
+
 
 # --------------------------------------------------------------------------
 # strategies for the per-strategy images (pbrt's (s, t) naming)
@@ -126,6 +145,94 @@ class BidirBatch:
                                            # by path depth (VCM), or None
     counts: dict = field(default_factory=dict)
     nonfinite: int = 0         # splats dropped because they were NaN or Inf
+    moments: np.ndarray = None             # (pixels, len(LIGHT_FRACTIONS)) pilot moments, or None
+    work: tuple = (0, 0, 0, 0, 0)          # (camera, light, connection units; light, camera calls)
+
+
+class LightFractionPilot:
+    """Chooses BIDIR's light subpath probability c per render (efficiency-aware
+    allocation in the spirit of Grittmann et al. 2022, "Efficiency-aware
+    multiple importance sampling for bidirectional rendering algorithms").
+
+    A light subpath on only a fraction c of the lanes (``_trace_light``'s
+    thinning) scales the sample count of every strategy that needs one (t = 1
+    and the connections) by c, while s = 0 and s = 1 keep theirs; the balance
+    heuristic with those counts stays unbiased for any c in [0, 1].  The first
+    ``passes`` passes run at c = 1.  For a contribution F of a path whose
+    weights give the camera-only strategies the share q of the denominator,
+    the same path under c contributes F / (q + c (1 - q)), and its second
+    moment per pass is estimated by E[F^2 / (q + c (1 - q))] over the pilot's
+    samples (the pilot's density is the c = 1 denominator).  Per pixel
+    (luminance):
+
+        V(c) = V(1) + M(c) - M(1),   V(1) the pilot passes' sample variance,
+        E(c) = sum over pixels of V(c) / (I^2 + REL_EPS)    (relMSE per pass),
+        cost(0) = COST_PATH_VERTEX camera vertices + COST_PATH_CALL bounces
+                  (PATH's loop),
+        cost(c) = COST_BIDIR_VERTEX camera vertices + COST_BIDIR_CALL bounces
+                  + c COST_LIGHT_VERTEX light vertices
+                  + COST_LIGHT_CALL light-side calls,
+
+    and the choice is the c of LIGHT_FRACTIONS with the least cost(c) E(c):
+    the relMSE at equal time, up to a constant.  Cross terms between the
+    strategies of one pass enter only through V(1) (the M's treat each
+    contribution as its own sample).  The work is counted (vertices, pairs),
+    not timed, so a seed gives the same choice, and image, on any machine.
+    With the power heuristic the same formula is an approximation."""
+
+    def __init__(self, npix, passes=PILOT_PASSES):
+        if passes < 2:
+            raise ValueError("the pilot needs at least 2 passes")
+        self.npix, self.passes = npix, passes
+        self.done = 0
+        self._cur = np.zeros(npix)
+        self._s1 = np.zeros(npix)
+        self._s2 = np.zeros(npix)
+        self._mom = np.zeros((npix, len(LIGHT_FRACTIONS)))
+        self._work = np.zeros(5)
+        self.choice = None                 # c, once the pilot's passes are in
+        self.report = {}
+
+    def add(self, pixels, b: BidirBatch):
+        """One pilot job's result (in job order)."""
+        self._cur[pixels] += b.radiance @ LUMA
+        self._cur += (b.image @ LUMA) / self.npix       # film: light_sum / (pixels per pass)
+        self._mom += b.moments
+        self._work += np.asarray(b.work, np.float64)
+
+    def end_pass(self):
+        self._s1 += self._cur
+        self._s2 += self._cur * self._cur
+        self._cur[:] = 0.0
+        self.done += 1
+        if self.done == self.passes:
+            self.choice = self.decide()
+
+    def decide(self) -> float:
+        P = float(self.done)
+        mean = self._s1 / P
+        var1 = np.maximum((self._s2 - self._s1 * mean) / (P - 1.0), 0.0)
+        mom = self._mom / P
+        with np.errstate(invalid="ignore"):
+            var = var1[:, None] + (mom - mom[:, -1:])
+        var = np.where(np.isnan(var), np.inf, np.maximum(var, 0.0))
+        err = (var / (mean * mean + REL_EPS)[:, None]).sum(axis=0)
+        w = self._work / P
+        cost = np.array([COST_PATH_VERTEX * w[0] + COST_PATH_CALL * w[4] if c == 0 else
+                         COST_BIDIR_VERTEX * w[0] + COST_BIDIR_CALL * w[4]
+                         + c * COST_LIGHT_VERTEX * w[1] + COST_LIGHT_CALL * w[3]
+                         for c in LIGHT_FRACTIONS])
+        eff = err * cost
+        eff = np.where(np.isfinite(eff), eff, np.inf)
+        best = len(LIGHT_FRACTIONS) - 1                 # ties: the larger c
+        for k in range(len(LIGHT_FRACTIONS) - 2, -1, -1):
+            if eff[k] < eff[best]:
+                best = k
+        self.report = {"fractions": list(LIGHT_FRACTIONS),
+                       "relmse_per_pass": [float(x) for x in err],
+                       "cost_per_pass": [float(x) for x in cost],
+                       "work_per_pass": [float(x) for x in self._work / P]}
+        return float(LIGHT_FRACTIONS[best])
 
 
 class StrategyFilm:
@@ -186,12 +293,14 @@ class BidirTracer:
         # Test hooks for deliberately wrong weights (tests/test_bidir.py):
         self.drop_nee_from_weights = False     # s = 1 left out of the other strategies' weights
         self.cos_x_in_weights = True           # |cos theta_x| in the first light vertex's density
+        self.fraction_in_weights = True        # the light fraction c in the s = 0, 1 weights
+        self.dvcc_in_moments = True            # the pilot's camera-only share past x1's s = 1 term
         # Merging hooks (engine/core/vcm.py): with vm_weight = vc_weight = 0 these
         # are BIDIR's weights exactly (x + 0.0 == x); VCM sets them per pass to
         # mis(eta) and mis(1 / eta), eta = pi r^2 N (SmallVCM's factors).
         self.vm_weight = 0.0                   # merging, seen from a connection's weight
         self.vc_weight = 0.0                   # connections, seen from a merge's weight
-        self._totals = dict(paths=0, reached_camera=0)
+        self._totals = dict(paths=0, reached_camera=0, work=[0, 0, 0, 0, 0])
         # Sun lamps (lights.py): photons split between the world and the suns
         # (EmissionSplit, probabilities Q_j), NEE picks a light by
         # ctx.lights.nee_probs (P_j).  Per light j: p_e = Q_j p_j(w) p(y|w),
@@ -201,6 +310,11 @@ class BidirTracer:
         self.split_in_pdf = True
 
     # -- MIS helpers -----------------------------------------------------------
+    def _c(self, acc):
+        """The light fraction as the camera-side weights see it (1 in the
+        wrong variant ``fraction_in_weights = False``, tests only)."""
+        return acc.c if self.fraction_in_weights else 1.0
+
     def _mis(self, x):
         """A pdf ratio raised to the heuristic's exponent (1: balance, 2: power)."""
         if self.mis_exponent == 1.0:
@@ -208,16 +322,24 @@ class BidirTracer:
         return x * x if self.mis_exponent == 2.0 else x ** self.mis_exponent
 
     # -- one batch ---------------------------------------------------------------
-    def trace(self, pixels, rng, light=None) -> BidirBatch:
+    def trace(self, pixels, rng, light=None, fraction=1.0, moments=False) -> BidirBatch:
         """``rng``: the camera stream of ``pixels`` (or a Generator);
         ``light``: the light stream of the lanes' photons (None: ``rng``,
-        which must then be a Generator)."""
+        which must then be a Generator).  ``fraction``: the probability c
+        that a lane has a light subpath (``LightFractionPilot``; 1: every
+        lane, the issue's one light subpath per pixel; 0: none, only the
+        camera strategies s = 0 and s = 1 remain).  ``moments``: also keep
+        the pilot's per-pixel moments (``BidirBatch.moments``; the pilot
+        runs at c = 1, tests at other c > 0)."""
         ctx = self.ctx
         n = len(pixels)
         npix = ctx.camera.num_pixels
         camera = smp.as_stream(rng, n)
         light = camera if light is None else smp.as_stream(light, n)
-        acc = _Accum(n, npix, self.keep_strategies)
+        if moments and not fraction > 0.0:
+            raise ValueError("moments need light subpaths (fraction > 0)")
+        acc = _Accum(n, npix, self.keep_strategies, fraction=float(fraction),
+                     pixels=pixels if moments else None)
         verts = self._trace_light(n, light, acc)
         self._trace_camera(pixels, camera, verts, acc)
         return acc.batch(n)
@@ -237,6 +359,9 @@ class BidirTracer:
         mis = self._mis
         N = float(cam.num_pixels)                      # light subpaths per pass
         verts = _LightVertices(n, max_vertices)
+        c = acc.c
+        if c <= 0.0:                                   # no light subpaths (LightFractionPilot)
+            return verts.finish()
         T = _tables(ctx)
 
         # 1. Emission: direction w ~ p(w), point y ~ p(y|w); flux L / (p(w) p(y|w)).
@@ -254,7 +379,15 @@ class BidirTracer:
         y, p_y = self.region.sample(w, u[:, 0:2])
         p_e = p_w * p_y
         ok = (p_e > 0) & (max3(Le) > 0)
+        if c < 1.0:
+            # Thinning: lane l has a light subpath with probability c, drawn
+            # apart from the subpath (sampler.EMISSION_SELECT); c enters the
+            # subpath's emission density, c p(w) p(y|w), so the flux is
+            # divided by c and every weight sees c (the camera side's p_e too).
+            ok &= rng.draw(smp.EMISSION_SELECT, 1, rows)[:, 0] < c
+            p_e = p_e * c
         lane = np.nonzero(ok)[0]
+        acc.work[1] += len(lane)
         p_e = p_e[lane]
         # Loop state, one column per live light subpath.
         o = np.ascontiguousarray(y[lane].T)           # ray origin (3, m) float64
@@ -273,17 +406,23 @@ class BidirTracer:
         if self.split is not None:
             dvc = np.where(delta_all[lane], 0.0, dvc)  # a delta sun: no s = 0 strategy
         dvm = dvc * self.vc_weight
+        # the pilot: dvc's part from the camera-only strategies (s = 0, 1): its
+        # start values, carried like dvc; dVCM adds to it at the first vertex only
+        dvcc = dvc if acc.mom is not None else None
         v = 0                                          # surface vertices so far (all lanes)
         prim = None
 
         while len(lane):
             ctx.check_cancel()
+            acc.work[3] += 1
             hp, hu, hv = accel.intersect3(o, d, prim)
             idx, bounds = _sort_by_kind(hp >= 0, hp, T)
             if not len(idx):
                 break
             v += 1
             lane, beta_ref, dvcm, dvc, dvm = (a.take(idx) for a in (lane, beta_ref, dvcm, dvc, dvm))
+            if dvcc is not None:
+                dvcc = dvcc.take(idx)
             d, beta, o = (a.take(idx, axis=1) for a in (d, beta, o))
             prim, hu, hv = hp.take(idx), hu.take(idx), hv.take(idx)
             p, ng, ns, mid = accel.surface3(prim, hu, hv)
@@ -296,6 +435,8 @@ class BidirTracer:
             cos_in = _cos_in(ng, wo)
             if not self.cos_x_in_weights and v == 1:       # wrong variant (tests only)
                 cos_in = np.ones_like(cos_in)
+            if dvcc is not None:
+                dvcc = dvcc / mis(cos_in)
             dvcm, dvc, dvm = _arrive(mis, cos_in, p, o if v > 1 else None, dvcm, dvc, dvm)
 
             if b2:
@@ -306,10 +447,12 @@ class BidirTracer:
                 glossy[b1:] = True
                 verts.store(lm, v, p[:, s], ng[:, s], ns[:, s], color[:, s],
                             alpha[s] if alpha is not None else np.zeros(b2, F32), glossy,
-                            wo[:, s], beta[:, s].copy(), dvcm[s], dvc[s], dvm[s], prm)
+                            wo[:, s], beta[:, s].copy(), dvcm[s], dvc[s], dvm[s], prm,
+                            dvcc[s] if dvcc is not None else None)
                 self._splat(acc, lm, v, p[:, s], ng[:, s], ns[:, s], color[:, s],
                             alpha[s] if alpha is not None else None, wo[:, s],
-                            beta[:, s], dvcm[s], dvc[s], prm, N, b1)
+                            beta[:, s], dvcm[s], dvc[s], prm, N, b1,
+                            dvcc[s] if dvcc is not None else None)
 
             # 4. Continue (adjoint BSDF sampling), Russian roulette on the emitted flux.
             if v >= max_vertices:
@@ -333,14 +476,31 @@ class BidirTracer:
             delta = np.zeros(len(lane), bool)
             delta[b2:] = True
             cos_out = np.abs(bsdf.dot3(ng, wi)).astype(np.float64)
+            if dvcc is not None:
+                dvcc = self._scatter_camera_part(dvcc, dvcm if v == 1 else 0.0, cos_out,
+                                                 pdf.astype(np.float64), delta, rev)
             dvcm, dvc, dvm = self._scatter_update(dvcm, dvc, cos_out, pdf.astype(np.float64),
                                                   delta, dvm, rev)
             sel = np.nonzero(survive)[0]
             lane, beta_ref, dvcm, dvc, dvm, prim = (a.take(sel) for a in
                                                      (lane, beta_ref, dvcm, dvc, dvm, prim))
+            if dvcc is not None:
+                dvcc = dvcc.take(sel)
+            acc.work[1] += len(sel)
             beta, d, p, ng = (a.take(sel, axis=1) for a in (beta, wi, p, ng))
             o = accel.spawn3(p, ng, d)
         return verts.finish()
+
+    def _scatter_camera_part(self, dvcc, dvcm_first, cos_out, pdf, delta, rev):
+        """The pilot's camera-only part of dVC after sampling wi (as
+        ``_scatter_update``'s dVC, with dVCM counted only at the first light
+        vertex, where it is the s = 1 term)."""
+        mis = self._mis
+        safe = np.where(pdf > 0, pdf, 1.0)
+        out = mis(cos_out / safe) * (dvcc * mis(rev) + dvcm_first)
+        if delta.any():
+            out = np.where(delta, dvcc * mis(cos_out), out)
+        return out
 
     def _scatter_update(self, dvcm, dvc, cos_out, pdf, delta, dvm, rev):
         """MIS quantities after sampling wi at a vertex (``cos_out`` = |ng.wi|,
@@ -361,7 +521,7 @@ class BidirTracer:
         return new_dvcm, new_dvc, new_dvm
 
     def _splat(self, acc, lane, depth, p, ng, ns, color, alpha, wo, beta, dvcm, dvc, prim, N,
-               n_diffuse):
+               n_diffuse, dvcc=None):
         """t = 1 on lanes: the non-delta light vertices of one bounce (depth
         ``depth``; p (3, m) float64, the rest (3, m) float32 rows, DIFFUSE on
         [0, n_diffuse), GLOSSY after it, ``alpha`` the GLOSSY lanes' roughness)
@@ -386,6 +546,7 @@ class BidirTracer:
         sel = front.take(live)                               # into the lanes
         wcl, ngl = wcf.take(live, axis=1), ngf.take(live, axis=1)
         origin = accel.spawn3(p.take(sel, axis=1), ngl, wcl)
+        acc.work[1] += len(sel)
         ds = dist.take(sel)
         tmax = cam.connection_tmax3(origin, ds)
         vis = np.nonzero(~accel.occluded3_tmax(origin, wcl, tmax, prim.take(sel)))[0]
@@ -409,6 +570,12 @@ class BidirTracer:
         contrib = beta.take(sel, axis=1).astype(np.float64)
         contrib *= f.take(fl, axis=1)
         contrib *= scale
+        if acc.mom is not None:      # the camera-only share: s = 1 (first vertex), s = 0
+            cam_part = mis(cam_pdf_a / N) * ((dvcm.take(sel) if depth == 1 else 0.0)
+                                             + dvcc.take(sel) * mis(rev.astype(np.float64))
+                                             * self.dvcc_in_moments)
+            # a splat is N times its pixel's per-pass estimate (film: light_sum / paths)
+            acc.moment(pix.take(sel), contrib.T / N, cam_part / (1.0 + w_light), splat=True)
         acc.splat(pix.take(sel), np.ascontiguousarray(contrib.T), np.full(len(sel), depth),
                   lane.take(sel))
 
@@ -469,13 +636,18 @@ class BidirTracer:
                     P0, Q0 = self._light_probs(0)
                     p_e = lanes_sampler(self.directions).pdf3(wm3).astype(np.float64)
                     p_e *= self.pdf_region.pdf(wm, x_m)
-                    w_cam = (mis(P0 * p_nee.astype(np.float64)) * dvcm_m
-                             * (not self.drop_nee_from_weights) + mis(Q0 * p_e) * dvc_m)
+                    w_nee = (mis(P0 * p_nee.astype(np.float64)) * dvcm_m
+                             * (not self.drop_nee_from_weights))
+                    w_cam = w_nee + mis(self._c(acc) * Q0 * p_e) * dvc_m
                     val = Le * beta_m
                     val *= 1.0 / (1.0 + w_cam)
+                    q = (1.0 + w_nee) / (1.0 + w_cam)
                 else:
                     val = lanes_env(env).eval3(wm3) * beta_m
+                    q = 1.0
                 acc.camera(lane_m, _rows64(val), 0, jd + 2)
+                if acc.mom is not None:
+                    acc.moment(lane_m, _rows64(val), q)
                 if self.split is not None:
                     self._escape_suns(acc, lane_m, wm, _rows64(beta_m), jd, dvcm_m, dvc_m, x_m)
 
@@ -485,6 +657,8 @@ class BidirTracer:
             if not len(idx):
                 break
             v += 1
+            acc.work[0] += len(idx)
+            acc.work[4] += 1
             lane, dvcm, dvc, dvm = (a.take(idx) for a in (lane, dvcm, dvc, dvm))
             d, beta = d.take(idx, axis=1), beta.take(idx, axis=1)
             o = o[:, None] if o.ndim == 1 else o.take(idx, axis=1)
@@ -597,6 +771,7 @@ class BidirTracer:
         cl = cand.take(live)
         wll, ngl = wl3.take(live, axis=1), ngc.take(live, axis=1)
         origin = accel.spawn3(cv.p.take(cl, axis=1), ngl, wll)
+        acc.work[0] += len(cl)
         vis = np.flatnonzero(~accel.occluded3(origin, wll, cv.prim.take(cl)))
         if not len(vis):
             return
@@ -637,11 +812,13 @@ class BidirTracer:
                     w_light[g] = 0.0 if sun.delta else mis(np.take(p_dir, g) / pg)
                     p_e[g] = Q * np.take(np.take(pj, sel), g) * rg
                     Le[g] = sun.irradiance if sun.delta else sun.eval(wg)
-        w_cam = mis(p_e * cos_x / pnv) * m_rev
+        w_cam = mis(self._c(acc) * p_e * cos_x / pnv) * m_rev
         weight = 1.0 / (w_light + 1.0 + w_cam)
         contrib *= Le
         contrib *= (weight / pnv)[:, None]
         acc.camera(lane.take(sel), contrib, 1, np.full(len(sel), cv.depth + 1))
+        if acc.mom is not None:
+            acc.moment(lane.take(sel), contrib, (1.0 + w_light) * weight)
 
     # -- Sun lamps (lights.py) ------------------------------------------------------
     def _light_probs(self, j):
@@ -711,15 +888,19 @@ class BidirTracer:
             wv = wm[inside]
             p_j = sun.pdf(wv)
             weight = np.ones(len(inside))
+            q = np.ones(len(inside))
             deep = depth[inside] > 0
             if deep.any():
                 i = inside[deep]
-                p_e = Q * p_j[deep] * self.pdf_region.pdf(wv[deep], x_prev[i])
-                w_cam = (mis(P * p_j[deep]) * dvcm[i] * (not self.drop_nee_from_weights)
-                         + mis(p_e) * dvc[i])
+                p_e = self._c(acc) * Q * p_j[deep] * self.pdf_region.pdf(wv[deep], x_prev[i])
+                w_nee = mis(P * p_j[deep]) * dvcm[i] * (not self.drop_nee_from_weights)
+                w_cam = w_nee + mis(p_e) * dvc[i]
                 weight[deep] = 1.0 / (1.0 + w_cam)
-            acc.camera(lane[inside], beta[inside] * sun.eval(wv) * weight[:, None], 0,
-                       depth[inside] + 2)
+                q[deep] = (1.0 + w_nee) / (1.0 + w_cam)
+            val = beta[inside] * sun.eval(wv) * weight[:, None]
+            acc.camera(lane[inside], val, 0, depth[inside] + 2)
+            if acc.mom is not None:
+                acc.moment(lane[inside], val, q)
 
     def _connect(self, acc, verts, cv, dvcm, dvc, max_vertices):
         """Connect each diffuse camera vertex (``cv``, one bounce) to every
@@ -739,6 +920,8 @@ class BidirTracer:
         c, j = np.nonzero(slot >= 0)                # camera vertex, light slot (i - 1)
         if not len(c):
             return
+        acc.work[2] += len(c)
+        acc.work[3] += 1
         flat = np.take(slot.reshape(-1), c * cols + j)    # the light vertex's column
         g = verts.rows
         xl, ngl, nsl, wol = g("p", flat), g("ng", flat), g("ns", flat), g("wo", flat)
@@ -786,8 +969,8 @@ class BidirTracer:
         cos_l = np.abs(bsdf.dot3(ngl, dn)).astype(np.float64)
         pc_dir, pc_rev, pl_dir, pl_rev = (x.take(sel).astype(np.float64)
                                           for x in (pc_dir, pc_rev, pl_dir, pl_rev))
-        w_light = mis(pc_dir * cos_l / d2) * (self.vm_weight + g("dvcm", flat)
-                                              + g("dvc", flat) * mis(pl_rev))
+        g_l = mis(pc_dir * cos_l / d2)
+        w_light = g_l * (self.vm_weight + g("dvcm", flat) + g("dvc", flat) * mis(pl_rev))
         w_cam = mis(pl_dir * cos_c / d2) * (self.vm_weight + dvcm.take(c)
                                             + dvc.take(c) * mis(pc_rev))
         weight = 1.0 / (w_light + 1.0 + w_cam)
@@ -796,8 +979,13 @@ class BidirTracer:
         contrib *= f_l.take(sel, axis=1)
         contrib *= g("beta", flat)
         contrib *= weight / d2
-        acc.camera(cv.lane.take(c), _rows64(contrib), j + 2, np.full(len(c), cv.depth + 1),
+        rows = _rows64(contrib)
+        acc.camera(cv.lane.take(c), rows, j + 2, np.full(len(c), cv.depth + 1),
                    distinct=False)
+        if acc.mom is not None:      # the camera-only share: s = 1 (light vertex 1), s = 0
+            cam_part = g_l * (np.where(j == 0, g("dvcm", flat), 0.0)
+                              + g("dvcc", flat) * mis(pl_rev) * self.dvcc_in_moments)
+            acc.moment(cv.lane.take(c), rows, cam_part * weight)
 
     def _merge(self, acc, cv, dvcm, dvm, max_vertices):
         """Photon merging at diffuse camera vertices: none in BIDIR (engine/core/vcm.py)."""
@@ -806,6 +994,7 @@ class BidirTracer:
     def record(self, b: BidirBatch):
         self._totals["paths"] += b.paths
         self._totals["reached_camera"] += b.reached_camera
+        self._totals["work"] = [a + int(x) for a, x in zip(self._totals["work"], b.work)]
 
     def warnings(self) -> list:
         return []
@@ -818,6 +1007,9 @@ class BidirTracer:
             "plane_domain": self.ctx.settings.plane_domain,
             "direction_sampling": self.ctx.settings.direction_sampling,
             "mis": "BALANCE" if self.mis_exponent == 1.0 else "POWER",
+            # work units (camera vertices and NEE rays, light vertices and splats,
+            # connection pairs): the pilot's cost model
+            "work": list(t["work"]),
         }
 
 
@@ -844,19 +1036,25 @@ class _LightVertices:
         self.slot = np.full((n, V), -1, np.int64)
         self.count = 0
         self._parts = {f: [] for f in self.FIELDS}
+        self._dvcc = []                  # the pilot's camera-only part of dVC (not in FIELDS)
+        self.dvcc = None
 
     @property
     def valid(self):
         return self.slot >= 0
 
-    def store(self, lane, depth, p, ng, ns, color, alpha, glossy, wo, beta, dvcm, dvc, dvm, prim):
-        """Vertices of one bounce (all at ``depth``), the fields as lanes."""
+    def store(self, lane, depth, p, ng, ns, color, alpha, glossy, wo, beta, dvcm, dvc, dvm, prim,
+              dvcc=None):
+        """Vertices of one bounce (all at ``depth``), the fields as lanes
+        (``dvcc``: the pilot's camera-only part of dVC, or None)."""
         k = len(lane)
         self.slot.reshape(-1)[lane * self.slot.shape[1] + (depth - 1)] = self.count + np.arange(k)
         self.count += k
         for name, value in zip(self.FIELDS, (p, ng, ns, color, alpha, glossy, wo, beta, dvcm, dvc,
                                              dvm, prim)):
             self._parts[name].append(value)
+        if dvcc is not None:
+            self._dvcc.append(dvcc)
 
     def finish(self):
         for name in self.FIELDS:
@@ -867,7 +1065,9 @@ class _LightVertices:
             else:
                 shape, dt = self._EMPTY[name]
                 setattr(self, name, np.zeros(shape, dt))
-        del self._parts
+        if self._dvcc:
+            self.dvcc = np.concatenate(self._dvcc)
+        del self._parts, self._dvcc
         return self
 
     @classmethod
@@ -878,6 +1078,7 @@ class _LightVertices:
         v.count = arrays["p"].shape[-1]
         for name in cls.FIELDS:
             setattr(v, name, arrays[name])
+        v.dvcc = None
         return v
 
     def rows(self, name, flat):
@@ -923,8 +1124,13 @@ class _Accum:
     """Sums of one batch: camera-side radiance per lane, splats per pixel,
     and (optionally) the same split by strategy (s, t)."""
 
-    def __init__(self, n, npix, keep_strategies, merging=False):
+    def __init__(self, n, npix, keep_strategies, merging=False, fraction=1.0, pixels=None):
         self.n, self.npix = n, npix
+        self.c = fraction                        # light subpath probability per lane
+        self.work = [0, 0, 0, 0, 0]              # camera, light, connection units; light, camera calls
+        # the pilot (LightFractionPilot): pixels of the lanes, moments per pixel
+        self.pixels = pixels
+        self.mom = np.zeros((npix, len(LIGHT_FRACTIONS))) if pixels is not None else None
         self.radiance = np.zeros((n, 3))
         self.splat_pix, self.splat_val, self.splat_sid = [], [], []
         self.reached = np.zeros(n, bool)
@@ -949,6 +1155,25 @@ class _Accum:
         if self.merged is not None:
             bucket = np.minimum(depth, MAX_STRATEGY_DEPTH + 1) - 1
             np.add.at(self.merged, (lane, bucket), value)
+
+    def moment(self, where, rows, q, splat=False):
+        """The pilot's moments of contributions ``rows`` (m, 3) at lanes (or,
+        ``splat``, pixels) ``where``, whose weights give the share ``q`` to the
+        camera-only strategies: per candidate c, lum^2 / (q + (c / c0) (1 - q))
+        with c0 this batch's fraction (``LightFractionPilot``)."""
+        lum = rows @ LUMA
+        fin = np.isfinite(lum)
+        if not fin.all():
+            where, lum = where[fin], lum[fin]
+            q = np.broadcast_to(q, fin.shape)[fin]
+        q = np.clip(np.broadcast_to(np.asarray(q, np.float64), lum.shape), 0.0, 1.0)
+        pix = where if splat else self.pixels[where]
+        sq = lum * lum
+        with np.errstate(divide="ignore", invalid="ignore"):
+            for k, c in enumerate(LIGHT_FRACTIONS):
+                den = q + (c / self.c) * (1.0 - q)
+                val = np.where(sq > 0, sq / den, 0.0)
+                self.mom[:, k] += np.bincount(pix, weights=val, minlength=self.npix)
 
     def splat(self, pix, value, depth_light, lane):
         fin = finite_rows(value)
@@ -978,4 +1203,5 @@ class _Accum:
         return BidirBatch(radiance=self.radiance, image=image, paths=n,
                           reached_camera=int(self.reached.sum()),
                           strategy_camera=self.strat, strategy_splat=strat_splat,
-                          strategy_merge=self.merged, nonfinite=self.nonfinite)
+                          strategy_merge=self.merged, nonfinite=self.nonfinite,
+                          moments=self.mom, work=tuple(self.work))

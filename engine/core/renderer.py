@@ -13,6 +13,7 @@ the same split), so it sums the same numbers as the threads' batches.
 """
 from __future__ import annotations
 
+import copy
 import os
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -53,20 +54,37 @@ class RenderResult:
 class _Jobs:
     """The render's jobs (pass, batch, first pixel, end pixel) in order, made
     on demand: a time-limited render asks for 10^6 samples and a list of
-    every job cost the parent seconds before the first pass."""
+    every job cost the parent seconds before the first pass.  BIDIR's jobs
+    add (light fraction c, pilot moments?): ``fraction`` is a number, or a
+    ``bidir.LightFractionPilot`` whose pilot passes run at c = 1 with
+    moments and whose later passes wait (``ready``) for its choice."""
 
-    def __init__(self, total, per_pass, starts, size, npix):
+    def __init__(self, total, per_pass, starts, size, npix, fraction=None):
         self.total, self.per_pass, self.starts, self.size, self.npix = (
             total, per_pass, starts, size, npix)
+        self.fraction = fraction
 
     def __len__(self):
         return self.total
+
+    def ready(self, j) -> bool:
+        """False while job j needs the pilot's choice and it is not made yet."""
+        f = self.fraction
+        return not hasattr(f, "choice") or j // self.per_pass < f.passes or f.choice is not None
 
     def __getitem__(self, j):
         if not 0 <= j < self.total:
             raise IndexError(j)
         pass_index, b = divmod(j, self.per_pass)
-        return (pass_index, b, self.starts[b], min(self.starts[b] + self.size, self.npix))
+        job = (pass_index, b, self.starts[b], min(self.starts[b] + self.size, self.npix))
+        f = self.fraction
+        if f is None:
+            return job
+        if hasattr(f, "choice"):
+            if pass_index < f.passes:
+                return job + (1.0, True)
+            return job + (f.choice, False)
+        return job + (float(f), False)
 
 
 class _PassJobs:
@@ -117,15 +135,21 @@ def _run_job(ctx, tracer, job):
         t0 = time.perf_counter()
         b = tracer.trace_pass(pass_index, job[4])
         return (b.radiance, b), time.perf_counter() - t0
-    return _run_batch(ctx, tracer, pass_index, batch, np.arange(start, stop))
+    return _run_batch(ctx, tracer, pass_index, batch, np.arange(start, stop), None, *job[4:])
 
 
-def _run_batch(ctx, tracer, pass_index, batch, pixels, chunk=None):
+def _run_batch(ctx, tracer, pass_index, batch, pixels, chunk=None, fraction=1.0, moments=False):
     """``chunk``: VCM's light subpaths per chunk (vcm.light_chunk of the batch
-    size: the same as ``trace_pass`` on the same split)."""
+    size: the same as ``trace_pass`` on the same split).  ``fraction``,
+    ``moments``: BIDIR's light fraction and pilot flag (the job's fields)."""
     t0 = time.perf_counter()
     camera = ctx.sampler.stream(pixels, pass_index)
     if tracer is None:
+        radiance = trace_camera_paths(ctx, pixels, camera)
+        out = (radiance, None)
+    elif ctx.settings.method == "BIDIR" and fraction == 0.0 and not tracer.keep_strategies:
+        # c = 0: no light subpaths, so BIDIR's strategies are PATH's two (s = 0
+        # and s = 1), and the batch runs PATH's camera loop (its MIS weights)
         radiance = trace_camera_paths(ctx, pixels, camera)
         out = (radiance, None)
     elif ctx.settings.method == "BIDIR":
@@ -133,7 +157,7 @@ def _run_batch(ctx, tracer, pass_index, batch, pixels, chunk=None):
         # pass x pixels + pixel of the one light sequence, as in LIGHT.
         photons = pass_index * ctx.camera.num_pixels + pixels
         light = ctx.sampler.stream(np.zeros(len(pixels), np.int64), photons)
-        b = tracer.trace(pixels, camera, light)
+        b = tracer.trace(pixels, camera, light, fraction=fraction, moments=moments)
         out = (b.radiance, b)
     elif ctx.settings.method == "VCM":
         # the light subpaths of the whole pass (and its photon grid) are
@@ -280,6 +304,16 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
     if s.method in ("BIDIR", "VCM") and s.bidir_strategy_images:
         from .bidir import StrategyFilm
         strategy_film = StrategyFilm(npix)
+    # BIDIR's light fraction: fixed, or chosen by a pilot (bidir.LightFractionPilot)
+    fraction = pilot = None
+    if s.method == "BIDIR":
+        from .bidir import PILOT_PASSES, LightFractionPilot
+        if s.bidir_light_fraction >= 0:
+            fraction = s.bidir_light_fraction
+        elif s.samples > PILOT_PASSES:
+            fraction = pilot = LightFractionPilot(npix, PILOT_PASSES)
+        else:
+            fraction = 1.0          # too few passes to choose: one light subpath per pixel
     # The split depends on the image only, never on the thread count (determinism).
     size = batch_size(npix, batch_pixels, min_batches)
     starts = list(range(0, npix, size))
@@ -316,8 +350,13 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
                 tracer.record(light)
         if strategy_film is not None:
             strategy_film.add(pix, light)
+        in_pilot = pilot is not None and st["done"] // per_pass < pilot.passes
+        if in_pilot:
+            pilot.add(pix, light)
         st["done"] += 1
         done = st["done"]
+        if in_pilot and done % per_pass == 0:
+            pilot.end_pass()
         if cancel is not None and not st["cancelled"] and cancel():
             st["cancelled"] = True
             if ctx is not None:
@@ -334,6 +373,15 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
             st["passes"] += 1
             if update is not None:
                 update(film.image())
+        if in_pilot and pilot.choice is not None and pilot.choice < 1.0:
+            # The passes at the chosen c start a film of their own: the pilot's
+            # passes (c = 1) are another estimator, kept only as the image while
+            # no pass at c is complete (an equal-weight mix would carry their
+            # variance, many times PATH's where c = 0 wins).
+            st["pilot_films"] = (copy.deepcopy(film), copy.deepcopy(strategy_film))
+            film.__init__(cam.width, cam.height)
+            if strategy_film is not None:
+                strategy_film.__init__(npix)
         return stop_requested()
 
     if pool is not None:
@@ -342,7 +390,7 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
             jobs = _PassJobs(s.samples, npix, size)
             slot = packed_size([np.zeros((npix, 3)), np.zeros((npix, 3))])
         else:
-            jobs = _Jobs(total_batches, per_pass, starts, size, npix)
+            jobs = _Jobs(total_batches, per_pass, starts, size, npix, fraction)
             slot = packed_size([np.zeros((size, 3)), np.zeros((npix, 3))])
 
         def consume_remote(job, arrays, encoded, dt, wstats):
@@ -385,15 +433,17 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         if s.method == "VCM":       # the light chunks of trace_pass on processes
             from .vcm import light_chunk
             chunk = light_chunk(size)
+        jobs = _Jobs(total_batches, per_pass, starts, size, npix, fraction)
         with ThreadPoolExecutor(max_workers=workers) as tp:
             pending = []
             nxt = 0                                   # next job to submit
             while nxt < total_batches or pending:
-                while nxt < total_batches and len(pending) < 2 * workers and not stop_requested():
-                    pass_index, b = divmod(nxt, per_pass)
-                    pix = np.arange(starts[b], min(starts[b] + size, npix))
-                    pending.append((pix, tp.submit(_run_batch, ctx, tracer, pass_index, b, pix,
-                                                      chunk)))
+                while (nxt < total_batches and len(pending) < 2 * workers and not stop_requested()
+                       and jobs.ready(nxt)):
+                    job = jobs[nxt]
+                    pix = np.arange(job[2], job[3])
+                    pending.append((pix, tp.submit(_run_batch, ctx, tracer, job[0], job[1], pix,
+                                                      chunk, *job[4:])))
                     nxt += 1
                 if not pending:
                     break
@@ -411,6 +461,15 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         st["cpu"] = time.process_time() - c0
 
     wall = clock() - st["t_render"]
+    bidir_stats = {}
+    if fraction is not None:
+        # BIDIR: light subpaths per pixel and pass after the pilot (None: the
+        # render ended inside the pilot), and the pilot's estimates
+        bidir_stats = {"bidir_light_fraction": pilot.choice if pilot is not None
+                       else float(fraction),
+                       "bidir_pilot": pilot.report if pilot is not None else None}
+    if "pilot_films" in st and (film.camera_count == 0).any():
+        film, strategy_film = st["pilot_films"]      # no whole pass at the chosen c
     image = film.image()
     samples_done = float(film.camera_count.sum())
     busy = st["busy"]
@@ -424,6 +483,7 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         "threads": workers,
         "workers": workers,
         "worker_mode": "processes" if pool is not None else "threads",
+
         # processes: every worker's CPU in this render, with the start and the
         # geometry load (BVH) when this render paid them (worker_setup_cpu_seconds)
         "worker_cpu_seconds": st["cpu"],
@@ -443,6 +503,7 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
                                                                    or []),
         "texture_bytes": int(sum(t.nbytes for t in getattr(scene, "textures", []) or [])),
     }
+    stats.update(bidir_stats)
     if pool is not None and pool.setup:
         ws = [dict(x) for x in pool.setup]
         stats["worker_setup"] = ws

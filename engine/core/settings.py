@@ -39,6 +39,10 @@ class RenderSettings:
     # the furnace; geometric mean of the ratios 0.99.  A tie; BALANCE kept.
     bidir_heuristic: str = "BALANCE"
     bidir_strategy_images: bool = False
+    # BIDIR's light subpaths per pixel and pass, c (bidir.LightFractionPilot):
+    # < 0 = automatic (a pilot of PILOT_PASSES passes at c = 1 picks c from
+    # bidir.LIGHT_FRACTIONS), or a fixed c in [0, 1] (1: one per pixel).
+    bidir_light_fraction: float = -1.0
     # Owen-scrambled Sobol (DESIGN.md sec. 10); RANDOM: independent uniforms.
     sampler: str = "SOBOL"
     # VCM (engine/core/vcm.py): initial merge radius in scene units (0 = automatic,
@@ -55,6 +59,9 @@ class RenderSettings:
             raise ValueError(f"unknown direction_sampling {self.direction_sampling!r}")
         if self.bidir_heuristic not in MIS_HEURISTICS:
             raise ValueError(f"unknown bidir_heuristic {self.bidir_heuristic!r}")
+        if not (math.isfinite(self.bidir_light_fraction) and self.bidir_light_fraction <= 1):
+            raise ValueError("bidir_light_fraction must be a number <= 1 (< 0: automatic), "
+                             f"got {self.bidir_light_fraction!r}")
         if self.sampler not in SAMPLERS:
             raise ValueError(f"unknown sampler {self.sampler!r}; expected one of {SAMPLERS}")
         if not (self.vcm_radius >= 0 and math.isfinite(self.vcm_radius)):

@@ -404,5 +404,6 @@ class VcmTracer(BidirTracer):
 
     def summary(self) -> dict:
         out = super().summary()
+        out.pop("work", None)       # BIDIR's pilot cost model (VCM has no pilot)
         out.update(vcm_radius0=self.r0, vcm_alpha=self.alpha, vcm_radius_last=self.radius(self._last_pass))
         return out

@@ -402,13 +402,15 @@ class WorkerPool:
 
     def _loop(self, jobs, blocks, spw, consume, cancelled, on_cancel, skip_queued=False):
         free = [(w, s) for s in range(spw) for w in range(self.count)]
+        ready = getattr(jobs, "ready", None)
         pending = []
         nxt = 0
         stop = False
         hit_cancel = False
         skipped = False         # a job was skipped: no later job is consumed (job order)
         while True:
-            while nxt < len(jobs) and free and not stop:
+            # (BIDIR: the passes after the pilot wait for its choice, _Jobs.ready)
+            while nxt < len(jobs) and free and not stop and (ready is None or ready(nxt)):
                 w, s = free.pop(0)
                 recs = None
                 if w == 0 and self._records:     # worker 0's tracer: the totals, in job order

@@ -130,6 +130,23 @@ def test_panels_draw_every_setting(pl):
     assert drawn["VCM"]["vcm_radius"] is True and drawn["VCM"]["vcm_alpha"] is True
     assert drawn["BIDIR"]["vcm_radius"] is False
     assert drawn["VCM"]["plane_domain"] is True
+    # the fixed light fraction is greyed out while BIDIR chooses it (the default)
+    assert drawn["BIDIR"]["bidir_light_auto"] is True
+    assert drawn["BIDIR"]["bidir_light_fraction"] is False
+
+
+def test_light_fraction_setting_reaches_the_core(pl):
+    scene = S.fresh()
+    p = scene.planelight
+    assert p.to_render_settings().bidir_light_fraction < 0          # automatic
+    p.bidir_light_auto = False
+    p.bidir_light_fraction = 0.25
+    assert p.to_render_settings().bidir_light_fraction == 0.25
+    p.method = "BIDIR"
+    log = []
+    for cls in pl.ui.panels.CLASSES:
+        cls.draw(type("P", (), {"layout": _FakeLayout(log)})(), bpy.context)
+    assert dict(log)["bidir_light_fraction"] is True
 
 
 def test_manifest():

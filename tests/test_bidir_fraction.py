@@ -1,0 +1,179 @@
+"""BIDIR's light fraction c (engine/core/bidir.py, LightFractionPilot).
+
+A lane carries a light subpath with probability c; c enters the light
+subpath's emission density and the camera strategies' weights, so every c in
+[0, 1] renders the same image in expectation.  The pilot picks c per render
+from the moments of its c = 1 passes.  Checks (DESIGN.md sec. 8: K seeds,
+region means, 4 combined standard errors), each with a wrong variant that
+must fail it:
+
+- thinned BIDIR (c = 1/4) agrees with PATH; with c left out of the s = 0 and
+  s = 1 weights (``fraction_in_weights = False``) it does not;
+- the automatic c agrees with PATH, and with strategy images the images sum
+  to the image (the pilot's passes are not in it when c < 1);
+- the pilot's prediction of the second moment at c (from c = 1 samples)
+  matches the moment measured at c; with the camera-only share of dVC left
+  out (``dvcc_in_moments = False``) it does not;
+- c = 0 renders PATH's image (PATH's loop), and the choice follows the light:
+  c = 0 where PATH's strategies carry it, c > 0 on a caustic;
+- the choice and the image do not depend on the worker count.
+"""
+import functools
+
+import numpy as np
+import pytest
+
+import scenes
+from engine.core import bidir as bidir_mod
+from engine.core.context import RenderContext
+from engine.core.renderer import render
+from engine.core.settings import RenderSettings
+from stats import agree, mean_se, region_means, render_seeds, z_scores
+
+K = 8
+GRID = (2, 3)
+
+
+@functools.lru_cache(maxsize=None)
+def path_regions(name, samples=16):
+    return region_means(render_seeds(getattr(scenes, name)(), K=K, method="PATH",
+                                     samples=samples, seed=7), GRID)
+
+
+def bidir_regions(name, fraction, samples=8, seed=13, prepare=None):
+    return region_means(render_seeds(getattr(scenes, name)(), K=K, method="BIDIR",
+                                     samples=samples, seed=seed, bidir_light_fraction=fraction,
+                                     prepare=prepare), GRID)
+
+
+def no_fraction_in_weights(ctx, tracer):
+    tracer.fraction_in_weights = False
+
+
+# --- thinned light subpaths --------------------------------------------------------
+@pytest.mark.parametrize("name", ["scene_sun_diffuse", "scene_glass"])
+def test_thinned_agrees_with_path(name):
+    a, b = path_regions(name), bidir_regions(name, 0.25)
+    assert agree(a, b), z_scores(a, b)
+
+
+def test_thinned_rejects_fraction_left_out_of_camera_weights():
+    a = path_regions("scene_sun_diffuse")
+    b = bidir_regions("scene_sun_diffuse", 0.25, prepare=no_fraction_in_weights)
+    print(f"c = 1/4 left out of the s = 0, 1 weights: max z {z_scores(a, b).max():.1f}")
+    assert not agree(a, b)
+
+
+def test_fraction_zero_is_path():
+    sc = scenes.scene_sun_diffuse()
+    p = render(sc, RenderSettings(method="PATH", samples=4, seed=3)).image
+    b = render(sc, RenderSettings(method="BIDIR", samples=4, seed=3, bidir_light_fraction=0.0))
+    assert np.array_equal(p, b.image)
+    assert b.stats["bidir_light_fraction"] == 0.0
+
+
+def test_fraction_zero_on_bidirs_own_loop_agrees_with_path():
+    """With strategy images c = 0 runs BIDIR's camera loop (balance weights of
+    s = 0 and s = 1 only), not PATH's."""
+    a = path_regions("scene_sun_diffuse")
+    imgs = np.stack([render(scenes.scene_sun_diffuse(), RenderSettings(
+        method="BIDIR", samples=8, seed=600 + k, bidir_light_fraction=0.0,
+        bidir_strategy_images=True)).image for k in range(K)])
+    b = region_means(imgs, GRID)
+    assert agree(a, b), z_scores(a, b)
+
+
+# --- the automatic choice ------------------------------------------------------------
+def test_automatic_fraction_agrees_with_path():
+    a = path_regions("scene_sun_diffuse")
+    b = bidir_regions("scene_sun_diffuse", -1.0, samples=8)
+    assert agree(a, b), z_scores(a, b)
+
+
+@pytest.mark.parametrize("fraction", [-1.0, 0.25])
+def test_strategy_images_sum_to_the_image(fraction):
+    r = render(scenes.scene_sun_diffuse(), RenderSettings(
+        method="BIDIR", samples=6, seed=5, max_bounces=3, bidir_strategy_images=True,
+        bidir_light_fraction=fraction))
+    total = sum(r.strategies.values())
+    assert np.allclose(total, r.image, rtol=1e-5, atol=1e-6)
+
+
+def test_choice_follows_the_light():
+    """PATH's strategies carry a furnace (c = 0); a caustic of a small bright
+    sun through glass needs the light subpaths (c > 0)."""
+    f = render(scenes.furnace_scene(), RenderSettings(method="BIDIR", samples=4, seed=1))
+    c = render(scenes.scene_caustic(), RenderSettings(method="BIDIR", samples=4, seed=1))
+    print("furnace", f.stats["bidir_pilot"], "caustic", c.stats["bidir_pilot"])
+    assert f.stats["bidir_light_fraction"] == 0.0
+    assert c.stats["bidir_light_fraction"] > 0.0
+
+
+def test_too_few_passes_keep_one_light_subpath_per_pixel():
+    r = render(scenes.furnace_scene(), RenderSettings(method="BIDIR", samples=2, seed=1))
+    assert r.stats["bidir_light_fraction"] == 1.0 and r.stats["bidir_pilot"] is None
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_same_choice_and_image_on_processes_and_threads(workers):
+    sc = scenes.scene_caustic()
+    s = RenderSettings(method="BIDIR", samples=5, seed=4, threads=workers)
+    a = render(sc, s, processes=True)
+    b = render(sc, s, processes=False)
+    assert a.stats["bidir_light_fraction"] == b.stats["bidir_light_fraction"]
+    assert np.array_equal(a.image, b.image)
+
+
+def test_bad_fraction_is_refused():
+    for bad in (1.5, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="bidir_light_fraction"):
+            RenderSettings(method="BIDIR", bidir_light_fraction=bad).validated()
+
+
+# --- the pilot's moments -----------------------------------------------------------------
+def _moment_totals(c0, batches, dvcc=True, name="scene_sparse"):
+    """Per batch (one pass of every pixel, fresh uniforms): the moment
+    sums over pixels for each candidate c, from samples taken at c0."""
+    sc = getattr(scenes, name)()
+    ctx = RenderContext(sc, RenderSettings(method="BIDIR", max_bounces=3))
+    tr = bidir_mod.BidirTracer(ctx)
+    tr.dvcc_in_moments = dvcc
+    pix = np.arange(ctx.camera.num_pixels)
+    rng = np.random.default_rng(int(c0 * 1000) + 17)
+    return np.stack([tr.trace(pix, rng, None, fraction=c0, moments=True).moments.sum(axis=0)
+                     for _ in range(batches)])
+
+
+@functools.lru_cache(maxsize=None)
+def _predicted(dvcc=True):
+    return _moment_totals(1.0, 400, dvcc)
+
+
+@functools.lru_cache(maxsize=None)
+def _measured(c):
+    k = bidir_mod.LIGHT_FRACTIONS.index(c)
+    return _moment_totals(c, 400)[:, k]
+
+
+@pytest.mark.parametrize("c", [0.25, 0.5])
+def test_pilot_predicts_the_moment_at_c(c):
+    """E_1[F^2 / (q + c (1 - q))] (the pilot, c = 1) = E_c[F^2] (measured at c),
+    on the sparse scene, where the light strategies carry much of the floor
+    (the prediction at c = 1/4 is 2.3 % above the c = 1 moment, the wrong
+    variant's 0.9 % more; standard error 0.1 %)."""
+    k = bidir_mod.LIGHT_FRACTIONS.index(c)
+    pred, meas = _predicted()[:, k], _measured(c)
+    (mp, sp), (mm, sm) = mean_se(pred[:, None]), mean_se(meas[:, None])
+    z = abs(mp - mm) / np.hypot(sp, sm)
+    print(f"c = {c}: predicted {mp[0]:.4g} +- {sp[0]:.2g}, measured {mm[0]:.4g} +- {sm[0]:.2g}, "
+          f"z {z[0]:.2f}")
+    assert z[0] < 4
+
+
+def test_moment_check_rejects_camera_share_without_dvcc():
+    k = bidir_mod.LIGHT_FRACTIONS.index(0.25)
+    pred, meas = _predicted(False)[:, k], _measured(0.25)
+    (mp, sp), (mm, sm) = mean_se(pred[:, None]), mean_se(meas[:, None])
+    z = abs(mp - mm) / np.hypot(sp, sm)
+    print(f"no dvcc: predicted {mp[0]:.4g}, measured {mm[0]:.4g}, z {z[0]:.2f}")
+    assert z[0] > 4
