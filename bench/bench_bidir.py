@@ -25,7 +25,8 @@ pilot's choice.
 each scene at each size (default 80x60,160x120,320x240), and a least-squares
 fit of the time to the counted work (camera vertices and bounces on PATH's
 loop at c = 0; on BIDIR's loop, light vertices and light-side calls at
-c > 0), printed with each render's model/measured ratio.
+c > 0; camera samples for both), printed with each render's
+model/measured ratio.
 """
 from __future__ import annotations
 
@@ -130,16 +131,16 @@ def work_fit(names, sizes):
                     r = render(sd, RenderSettings(method="BIDIR", samples=4, threads=1, seed=seed,
                                                   bidir_light_fraction=c), processes=False)
                     ts.append(time.process_time() - t0 - r.stats["setup_seconds"])
-                w = np.array(r.stats.get("work", [0] * 5), np.float64)
+                w = np.array(r.stats.get("work", [0] * 6), np.float64)
                 if c == 1.0:
                     full = w
                 if c == 0.0:         # PATH's loop counts nothing: c = 1's camera counts
-                    w = full * np.array([1, 0, 0, 0, 1])
+                    w = full * np.array([1, 0, 0, 0, 1, 1])
                 rows.append((name, W, H, c, float(np.median(ts)), w))
-    groups = [("c = 0 (PATH's loop)", [r for r in rows if r[3] == 0], [0, 4],
-               ["COST_PATH_VERTEX", "COST_PATH_CALL"]),
-              ("c > 0", [r for r in rows if r[3] > 0], [0, 4, 1, 3],
-               ["COST_BIDIR_VERTEX", "COST_BIDIR_CALL", "COST_LIGHT_VERTEX",
+    groups = [("c = 0 (PATH's loop)", [r for r in rows if r[3] == 0], [5, 0, 4],
+               ["COST_PATH_SAMPLE", "COST_PATH_VERTEX", "COST_PATH_CALL"]),
+              ("c > 0", [r for r in rows if r[3] > 0], [5, 0, 4, 1, 3],
+               ["COST_BIDIR_SAMPLE", "COST_BIDIR_VERTEX", "COST_BIDIR_CALL", "COST_LIGHT_VERTEX",
                 "COST_LIGHT_CALL"])]
     for label, sel, cols, names_ in groups:
         # light vertices as counted at that c (the pilot counts them at c = 1 and scales by c)

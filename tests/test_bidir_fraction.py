@@ -1,8 +1,8 @@
 """BIDIR's light fraction c (engine/core/bidir.py, LightFractionPilot).
 
-A lane carries a light subpath with probability c; c enters the light
-subpath's emission density and the camera strategies' weights, so every c in
-[0, 1] renders the same image in expectation.  The pilot picks c per render
+A pass traces light subpaths with probability c (``light_pass``); c enters
+the light subpaths' emission density and the camera strategies' weights, so
+every c in [0, 1] renders the same image in expectation.  The pilot picks c per render
 from the moments of its c = 1 passes.  Checks (DESIGN.md sec. 8: K seeds,
 region means, 4 combined standard errors), each with a wrong variant that
 must fail it:
@@ -101,12 +101,22 @@ def test_strategy_images_sum_to_the_image(fraction):
 
 def test_choice_follows_the_light():
     """PATH's strategies carry a furnace (c = 0); a caustic of a small bright
-    sun through glass needs the light subpaths (c > 0)."""
+    sun through glass needs the light subpaths (c = 1)."""
     f = render(scenes.furnace_scene(), RenderSettings(method="BIDIR", samples=4, seed=1))
     c = render(scenes.scene_caustic(), RenderSettings(method="BIDIR", samples=4, seed=1))
     print("furnace", f.stats["bidir_pilot"], "caustic", c.stats["bidir_pilot"])
     assert f.stats["bidir_light_fraction"] == 0.0
-    assert c.stats["bidir_light_fraction"] > 0.0
+    assert c.stats["bidir_light_fraction"] == 1.0
+
+
+def test_choice_is_the_predicted_efficiency():
+    """The pilot's choice is c = 1 exactly when its predicted error x cost,
+    times QMC_MARGIN, is below c = 0's."""
+    for sc in (scenes.furnace_scene(), scenes.scene_caustic(), scenes.scene_sparse(),
+               scenes.scene_sun_diffuse()):
+        rep = render(sc, RenderSettings(method="BIDIR", samples=3, seed=2)).stats["bidir_pilot"]
+        eff = np.array(rep["relmse_per_pass"]) * np.array(rep["cost_per_pass"])
+        assert rep["choice"] == (1.0 if eff[-1] * bidir_mod.QMC_MARGIN < eff[0] else 0.0)
 
 
 def test_too_few_passes_keep_one_light_subpath_per_pixel():
@@ -140,7 +150,9 @@ def _moment_totals(c0, batches, dvcc=True, name="scene_sparse"):
     tr.dvcc_in_moments = dvcc
     pix = np.arange(ctx.camera.num_pixels)
     rng = np.random.default_rng(int(c0 * 1000) + 17)
-    return np.stack([tr.trace(pix, rng, None, fraction=c0, moments=True).moments.sum(axis=0)
+    # each batch a pass: with light subpaths with probability c0 (light_pass's marginal)
+    return np.stack([tr.trace(pix, rng, None, fraction=c0, moments=True,
+                              light_paths=bool(rng.random() < c0)).moments.sum(axis=0)
                      for _ in range(batches)])
 
 
@@ -152,7 +164,23 @@ def _predicted(dvcc=True):
 @functools.lru_cache(maxsize=None)
 def _measured(c):
     k = bidir_mod.LIGHT_FRACTIONS.index(c)
-    return _moment_totals(c, 400)[:, k]
+    return _moment_totals(c, 400 if c == 0.5 else 1600)[:, k]
+
+
+def test_light_pass_schedule():
+    """Each pass has light subpaths with probability c over the seeds, and
+    any run of P passes holds floor(c P) or ceil(c P) of them."""
+    for c in (0.0625, 0.25, 0.5):
+        hits = np.array([[bidir_mod.light_pass(seed, p, c) for p in range(64)]
+                         for seed in range(400)])
+        per_pass = hits.mean(axis=0)
+        se = np.sqrt(c * (1 - c) / 400)
+        assert (np.abs(per_pass - c) < 4.5 * se).all(), (c, per_pass)
+        for P in (3, 8, 17):
+            runs = np.stack([hits[:, a:a + P].sum(axis=1) for a in range(0, 64 - P)])
+            assert runs.min() >= np.floor(c * P) and runs.max() <= np.ceil(c * P)
+    assert all(bidir_mod.light_pass(3, p, 1.0) for p in range(5))
+    assert not any(bidir_mod.light_pass(3, p, 0.0) for p in range(5))
 
 
 @pytest.mark.parametrize("c", [0.25, 0.5])
@@ -160,7 +188,8 @@ def test_pilot_predicts_the_moment_at_c(c):
     """E_1[F^2 / (q + c (1 - q))] (the pilot, c = 1) = E_c[F^2] (measured at c),
     on the sparse scene, where the light strategies carry much of the floor
     (the prediction at c = 1/4 is 2.3 % above the c = 1 moment, the wrong
-    variant's 0.9 % more; standard error 0.1 %)."""
+    variant's 0.9 % more; standard errors 0.05 % and, measured with light
+    subpaths in a quarter of the passes, 0.1 %)."""
     k = bidir_mod.LIGHT_FRACTIONS.index(c)
     pred, meas = _predicted()[:, k], _measured(c)
     (mp, sp), (mm, sm) = mean_se(pred[:, None]), mean_se(meas[:, None])

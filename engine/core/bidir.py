@@ -85,24 +85,51 @@ LUMA = np.array([0.2126, 0.7152, 0.0722])
 MAX_STRATEGY_DEPTH = 4          # per-strategy images for path depths k = 0 .. 4
 _TINY = 1e-12
 
-# Light subpaths per lane and pass that the pilot chooses from (LightFractionPilot).
+# Fractions of the passes with light subpaths whose error the pilot predicts;
+# it chooses between 0 and 1 (LightFractionPilot.decide).
 LIGHT_FRACTIONS = (0.0, 1.0 / 16, 1.0 / 8, 1.0 / 4, 1.0 / 2, 1.0)
+# c = 1 is chosen only if its predicted error x cost is below c = 0's by this
+# factor: the prediction treats samples as independent, while c = 0 (PATH's
+# loop under Owen-scrambled Sobol) converges faster than 1/N (PATH SOBOL over
+# RANDOM relMSE at equal time, chart of 2026-12-15 18:23 UTC: 0.04-0.94,
+# median 0.21, on the 11 scenes without caustics), so near a tie the
+# camera-only estimator is the better bet.
+QMC_MARGIN = 1.25
 PILOT_PASSES = 2                # passes at c = 1 before the choice (at least 2: a variance)
 # The pilot's cost model, microseconds of one core per counted unit (least
 # squares over 72 renders: 8 bench scenes at 80x60, 160x120 and 320x240,
-# c = 0, 1/4, 1, 4 spp, one thread; bench/bench_bidir.py --work; the model is
-# within 0.6-1.4x of the measured time): a camera vertex (with its NEE) and a
-# camera bounce's fixed numpy cost on PATH's loop (c = 0) and on BIDIR's; a
-# light vertex or splat; a light-side call sequence (a light loop iteration,
-# or a camera bounce's connections), whose fixed cost any c > 0 pays however
-# few lanes carry a light subpath.
-COST_PATH_VERTEX = 0.32
-COST_PATH_CALL = 1230.0
-COST_BIDIR_VERTEX = 0.53
-COST_BIDIR_CALL = 960.0
-COST_LIGHT_VERTEX = 0.50
-COST_LIGHT_CALL = 1120.0
+# c = 0, 1/4, 1, 4 spp, one thread; ``bench/bench_bidir.py <scenes> --work``,
+# 18:41 UTC; the model is within 0.67-1.44x of each measured time): per camera
+# sample, camera vertex (with its NEE) and camera bounce (its fixed numpy
+# cost) on PATH's loop (c = 0) and on BIDIR's; per light vertex or splat and
+# per light-side call sequence (a light loop iteration, or a camera bounce's
+# connections), paid in the passes with light subpaths.
+COST_PATH_SAMPLE = 0.28
+COST_PATH_VERTEX = 0.39
+COST_PATH_CALL = 1190.0
+COST_BIDIR_SAMPLE = 0.69
+COST_BIDIR_VERTEX = 0.63
+COST_BIDIR_CALL = 170.0
+COST_LIGHT_VERTEX = 0.53
+COST_LIGHT_CALL = 1670.0
 REL_EPS = 1e-2                  # as bench/metrics.rel_mse
+
+
+def light_pass(seed: int, pass_index: int, c: float) -> bool:
+    """Whether pass ``pass_index`` traces light subpaths at fraction c: a
+    stratified schedule, pass p has them iff floor((p + 1) c + phi) >
+    floor(p c + phi) with an offset phi in [0, 1) hashed from the seed.  Each
+    pass has them with probability c over phi (what the 1/c in the flux needs),
+    and any P consecutive passes hold floor(c P) or ceil(c P) of them.  Whole
+    passes, not lanes: a pass without light subpaths skips the light loop's
+    fixed numpy cost, which lane thinning would still pay."""
+    if c >= 1.0:
+        return True
+    if c <= 0.0:
+        return False
+    phi = smp.mix_int(int(seed) * 0x2C1B3C6D + 0x1D872B41) / 2.0 ** 32
+    p = int(pass_index)
+    return int(np.floor((p + 1) * c + phi)) > int(np.floor(p * c + phi))
 
 
 # --------------------------------------------------------------------------
@@ -146,7 +173,7 @@ class BidirBatch:
     counts: dict = field(default_factory=dict)
     nonfinite: int = 0         # splats dropped because they were NaN or Inf
     moments: np.ndarray = None             # (pixels, len(LIGHT_FRACTIONS)) pilot moments, or None
-    work: tuple = (0, 0, 0, 0, 0)          # (camera, light, connection units; light, camera calls)
+    work: tuple = (0, 0, 0, 0, 0, 0)       # counted work (_Accum.work), the pilot's cost model
 
 
 class LightFractionPilot:
@@ -154,9 +181,9 @@ class LightFractionPilot:
     allocation in the spirit of Grittmann et al. 2022, "Efficiency-aware
     multiple importance sampling for bidirectional rendering algorithms").
 
-    A light subpath on only a fraction c of the lanes (``_trace_light``'s
-    thinning) scales the sample count of every strategy that needs one (t = 1
-    and the connections) by c, while s = 0 and s = 1 keep theirs; the balance
+    Light subpaths in only a fraction c of the passes (``light_pass``) scale
+    the sample count of every strategy that needs one (t = 1 and the
+    connections) by c, while s = 0 and s = 1 keep theirs; the balance
     heuristic with those counts stays unbiased for any c in [0, 1].  The first
     ``passes`` passes run at c = 1.  For a contribution F of a path whose
     weights give the camera-only strategies the share q of the denominator,
@@ -167,14 +194,22 @@ class LightFractionPilot:
 
         V(c) = V(1) + M(c) - M(1),   V(1) the pilot passes' sample variance,
         E(c) = sum over pixels of V(c) / (I^2 + REL_EPS)    (relMSE per pass),
-        cost(0) = COST_PATH_VERTEX camera vertices + COST_PATH_CALL bounces
-                  (PATH's loop),
-        cost(c) = COST_BIDIR_VERTEX camera vertices + COST_BIDIR_CALL bounces
-                  + c COST_LIGHT_VERTEX light vertices
-                  + COST_LIGHT_CALL light-side calls,
+        cost(0) = COST_PATH_SAMPLE samples + COST_PATH_VERTEX camera vertices
+                  + COST_PATH_CALL bounces   (PATH's loop),
+        cost(c) = COST_BIDIR_SAMPLE samples + COST_BIDIR_VERTEX camera vertices
+                  + COST_BIDIR_CALL bounces
+                  + c (COST_LIGHT_VERTEX light vertices
+                       + COST_LIGHT_CALL light-side calls)  (c of the passes),
 
-    and the choice is the c of LIGHT_FRACTIONS with the least cost(c) E(c):
-    the relMSE at equal time, up to a constant.  Cross terms between the
+    and the choice is c = 1 if cost(1) E(1) QMC_MARGIN < cost(0) E(0), else
+    c = 0 (cost E: the relMSE at equal time, up to a constant).  The other
+    fractions are predicted and reported, not chosen: measured at equal time
+    (1 s, 3 seeds, 80x60) their predicted gains did not hold (sky_sun
+    c = 1/16: predicted 0.83x c = 0's error x cost, measured 2.4x c = 0's
+    error; sparse: c = 1/8 predicted 0.55x c = 1's, c = 1/4 measured 2x
+    c = 1's error): the prediction leaves out Sobol's faster convergence of
+    the camera strategies, and the cost model is within 0.67-1.44x; between
+    0 and 1 the predicted ratios are far enough apart.  Cross terms between the
     strategies of one pass enter only through V(1) (the M's treat each
     contribution as its own sample).  The work is counted (vertices, pairs),
     not timed, so a seed gives the same choice, and image, on any machine.
@@ -189,7 +224,7 @@ class LightFractionPilot:
         self._s1 = np.zeros(npix)
         self._s2 = np.zeros(npix)
         self._mom = np.zeros((npix, len(LIGHT_FRACTIONS)))
-        self._work = np.zeros(5)
+        self._work = np.zeros(6)
         self.choice = None                 # c, once the pilot's passes are in
         self.report = {}
 
@@ -218,21 +253,22 @@ class LightFractionPilot:
         var = np.where(np.isnan(var), np.inf, np.maximum(var, 0.0))
         err = (var / (mean * mean + REL_EPS)[:, None]).sum(axis=0)
         w = self._work / P
-        cost = np.array([COST_PATH_VERTEX * w[0] + COST_PATH_CALL * w[4] if c == 0 else
-                         COST_BIDIR_VERTEX * w[0] + COST_BIDIR_CALL * w[4]
-                         + c * COST_LIGHT_VERTEX * w[1] + COST_LIGHT_CALL * w[3]
+        cost = np.array([COST_PATH_SAMPLE * w[5] + COST_PATH_VERTEX * w[0]
+                         + COST_PATH_CALL * w[4] if c == 0 else
+                         COST_BIDIR_SAMPLE * w[5] + COST_BIDIR_VERTEX * w[0]
+                         + COST_BIDIR_CALL * w[4]
+                         + c * (COST_LIGHT_VERTEX * w[1] + COST_LIGHT_CALL * w[3])
                          for c in LIGHT_FRACTIONS])
         eff = err * cost
         eff = np.where(np.isfinite(eff), eff, np.inf)
-        best = len(LIGHT_FRACTIONS) - 1                 # ties: the larger c
-        for k in range(len(LIGHT_FRACTIONS) - 2, -1, -1):
-            if eff[k] < eff[best]:
-                best = k
+        i0, i1 = LIGHT_FRACTIONS.index(0.0), LIGHT_FRACTIONS.index(1.0)
+        choice = 1.0 if eff[i1] * QMC_MARGIN < eff[i0] else 0.0
         self.report = {"fractions": list(LIGHT_FRACTIONS),
                        "relmse_per_pass": [float(x) for x in err],
                        "cost_per_pass": [float(x) for x in cost],
-                       "work_per_pass": [float(x) for x in self._work / P]}
-        return float(LIGHT_FRACTIONS[best])
+                       "work_per_pass": [float(x) for x in self._work / P],
+                       "choice": choice}
+        return choice
 
 
 class StrategyFilm:
@@ -300,7 +336,7 @@ class BidirTracer:
         # mis(eta) and mis(1 / eta), eta = pi r^2 N (SmallVCM's factors).
         self.vm_weight = 0.0                   # merging, seen from a connection's weight
         self.vc_weight = 0.0                   # connections, seen from a merge's weight
-        self._totals = dict(paths=0, reached_camera=0, work=[0, 0, 0, 0, 0])
+        self._totals = dict(paths=0, reached_camera=0, work=[0] * 6)
         # Sun lamps (lights.py): photons split between the world and the suns
         # (EmissionSplit, probabilities Q_j), NEE picks a light by
         # ctx.lights.nee_probs (P_j).  Per light j: p_e = Q_j p_j(w) p(y|w),
@@ -322,15 +358,17 @@ class BidirTracer:
         return x * x if self.mis_exponent == 2.0 else x ** self.mis_exponent
 
     # -- one batch ---------------------------------------------------------------
-    def trace(self, pixels, rng, light=None, fraction=1.0, moments=False) -> BidirBatch:
+    def trace(self, pixels, rng, light=None, fraction=1.0, moments=False,
+              light_paths=True) -> BidirBatch:
         """``rng``: the camera stream of ``pixels`` (or a Generator);
         ``light``: the light stream of the lanes' photons (None: ``rng``,
         which must then be a Generator).  ``fraction``: the probability c
-        that a lane has a light subpath (``LightFractionPilot``; 1: every
-        lane, the issue's one light subpath per pixel; 0: none, only the
-        camera strategies s = 0 and s = 1 remain).  ``moments``: also keep
-        the pilot's per-pixel moments (``BidirBatch.moments``; the pilot
-        runs at c = 1, tests at other c > 0)."""
+        that a pass has light subpaths (``LightFractionPilot``; 1: every
+        pass, one light subpath per pixel; 0: none, only the camera
+        strategies s = 0 and s = 1 remain); ``light_paths``: whether this
+        pass has them (``light_pass``; the weights use c either way).
+        ``moments``: also keep the pilot's per-pixel moments
+        (``BidirBatch.moments``; the pilot runs at c = 1, tests at others)."""
         ctx = self.ctx
         n = len(pixels)
         npix = ctx.camera.num_pixels
@@ -340,6 +378,7 @@ class BidirTracer:
             raise ValueError("moments need light subpaths (fraction > 0)")
         acc = _Accum(n, npix, self.keep_strategies, fraction=float(fraction),
                      pixels=pixels if moments else None)
+        acc.light = bool(light_paths)
         verts = self._trace_light(n, light, acc)
         self._trace_camera(pixels, camera, verts, acc)
         return acc.batch(n)
@@ -360,7 +399,7 @@ class BidirTracer:
         N = float(cam.num_pixels)                      # light subpaths per pass
         verts = _LightVertices(n, max_vertices)
         c = acc.c
-        if c <= 0.0:                                   # no light subpaths (LightFractionPilot)
+        if c <= 0.0 or not acc.light:                  # no light subpaths in this pass
             return verts.finish()
         T = _tables(ctx)
 
@@ -380,11 +419,10 @@ class BidirTracer:
         p_e = p_w * p_y
         ok = (p_e > 0) & (max3(Le) > 0)
         if c < 1.0:
-            # Thinning: lane l has a light subpath with probability c, drawn
-            # apart from the subpath (sampler.EMISSION_SELECT); c enters the
-            # subpath's emission density, c p(w) p(y|w), so the flux is
-            # divided by c and every weight sees c (the camera side's p_e too).
-            ok &= rng.draw(smp.EMISSION_SELECT, 1, rows)[:, 0] < c
+            # Thinning: this pass has light subpaths with probability c
+            # (``light_pass``); c enters their emission density, c p(w) p(y|w),
+            # so the flux is divided by c and every weight sees c (the camera
+            # side's p_e too, in every pass, with light subpaths or without).
             p_e = p_e * c
         lane = np.nonzero(ok)[0]
         acc.work[1] += len(lane)
@@ -1126,8 +1164,11 @@ class _Accum:
 
     def __init__(self, n, npix, keep_strategies, merging=False, fraction=1.0, pixels=None):
         self.n, self.npix = n, npix
-        self.c = fraction                        # light subpath probability per lane
-        self.work = [0, 0, 0, 0, 0]              # camera, light, connection units; light, camera calls
+        self.c = fraction                        # light subpath probability per pass
+        self.light = True                        # this pass has light subpaths
+        # camera vertices, light vertices, connection pairs; light-side calls,
+        # camera bounces; camera samples (LightFractionPilot's cost model)
+        self.work = [0, 0, 0, 0, 0, n]
         # the pilot (LightFractionPilot): pixels of the lanes, moments per pixel
         self.pixels = pixels
         self.mom = np.zeros((npix, len(LIGHT_FRACTIONS))) if pixels is not None else None

@@ -157,7 +157,9 @@ def _run_batch(ctx, tracer, pass_index, batch, pixels, chunk=None, fraction=1.0,
         # pass x pixels + pixel of the one light sequence, as in LIGHT.
         photons = pass_index * ctx.camera.num_pixels + pixels
         light = ctx.sampler.stream(np.zeros(len(pixels), np.int64), photons)
-        b = tracer.trace(pixels, camera, light, fraction=fraction, moments=moments)
+        from .bidir import light_pass
+        b = tracer.trace(pixels, camera, light, fraction=fraction, moments=moments,
+                         light_paths=light_pass(ctx.settings.seed, pass_index, fraction))
         out = (b.radiance, b)
     elif ctx.settings.method == "VCM":
         # the light subpaths of the whole pass (and its photon grid) are

@@ -52,8 +52,7 @@ pass x photons per pass + i):
                  box, HULL face) folded into x, direction pair (as NEE);
                  4-5 the plane point of the "PAIRS" emission layout;
                  6 the emitting light (world or a sun, lights.py), only
-                 when the scene has suns; 7 whether the lane has a light
-                 subpath at all (BIDIR's thinning, light fraction < 1)
+                 when the scene has suns; 7 reserved
     8v + 0..3    vertex v >= 1: reserved for a connection (BIDIR)
     8v + 4..7    vertex v, BSDF: direction (x, y), lobe choice, roulette
 A bidirectional integrator uses the camera layout for its camera subpath
@@ -100,7 +99,6 @@ SLOT = 4
 CAMERA_FILM = 0
 EMISSION = 0
 EMISSION_LIGHT = 6      # light paths: which light emits (world or a sun), one column
-EMISSION_SELECT = 7     # light paths: BIDIR's thinning draw (the lane's subpath exists if u < c)
 QMC_VERTICES = 4
 QMC_DIMS = 8 * (QMC_VERTICES + 1)
 
