@@ -119,6 +119,23 @@ def test_choice_is_the_predicted_efficiency():
         assert rep["choice"] == (1.0 if eff[-1] * bidir_mod.QMC_MARGIN < eff[0] else 0.0)
 
 
+def test_pilot_samples_are_not_reused():
+    """The pilot takes the last two sample indices: where it chooses c = 0 the
+    image is PATH's of the first samples - 2, bit for bit (no sample of the
+    pilot, on which the choice depends, is in it); where it chooses c = 1 the
+    image holds the samples 0 .. S - 1 of a c = 1 render."""
+    f = scenes.furnace_scene()
+    auto = render(f, RenderSettings(method="BIDIR", samples=6, seed=8))
+    assert auto.stats["bidir_light_fraction"] == 0.0
+    path = render(f, RenderSettings(method="PATH", samples=4, seed=8))
+    assert np.array_equal(auto.image, path.image)
+    c = scenes.scene_caustic()
+    auto = render(c, RenderSettings(method="BIDIR", samples=6, seed=8))
+    assert auto.stats["bidir_light_fraction"] == 1.0
+    one = render(c, RenderSettings(method="BIDIR", samples=6, seed=8, bidir_light_fraction=1.0))
+    np.testing.assert_allclose(auto.image, one.image, rtol=1e-6, atol=1e-7)
+
+
 def test_too_few_passes_keep_one_light_subpath_per_pixel():
     r = render(scenes.furnace_scene(), RenderSettings(method="BIDIR", samples=2, seed=1))
     assert r.stats["bidir_light_fraction"] == 1.0 and r.stats["bidir_pilot"] is None

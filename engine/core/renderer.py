@@ -76,8 +76,17 @@ class _Jobs:
         if not 0 <= j < self.total:
             raise IndexError(j)
         pass_index, b = divmod(j, self.per_pass)
-        job = (pass_index, b, self.starts[b], min(self.starts[b] + self.size, self.npix))
         f = self.fraction
+        if hasattr(f, "choice"):
+            # The pilot's passes take the render's last sample indices, the
+            # passes after it the first ones: the choice depends on samples
+            # no later pass uses, the passes at the chosen c keep Sobol's
+            # prefix, and with c = 1 the render's samples are 0 .. S - 1.
+            S = self.total // self.per_pass
+            sample = S - f.passes + pass_index if pass_index < f.passes else pass_index - f.passes
+        else:
+            sample = pass_index
+        job = (sample, b, self.starts[b], min(self.starts[b] + self.size, self.npix))
         if f is None:
             return job
         if hasattr(f, "choice"):
