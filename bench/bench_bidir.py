@@ -24,8 +24,8 @@ pilot's choice.
 1/4, 1 (4 spp, median of 3 seeds, one thread, process time without setup) on
 each scene at each size (default 80x60,160x120,320x240), and a least-squares
 fit of the time to the counted work (camera vertices and bounces on PATH's
-loop at c = 0; on BIDIR's loop, light vertices and light-side calls at
-c > 0; camera samples for both), printed with each render's
+loop at c = 0; on BIDIR's loop, light vertices, connection pairs and
+light-side calls at c > 0; camera samples for both), printed with each render's
 model/measured ratio.
 """
 from __future__ import annotations
@@ -139,9 +139,9 @@ def work_fit(names, sizes):
                 rows.append((name, W, H, c, float(np.median(ts)), w))
     groups = [("c = 0 (PATH's loop)", [r for r in rows if r[3] == 0], [5, 0, 4],
                ["COST_PATH_SAMPLE", "COST_PATH_VERTEX", "COST_PATH_CALL"]),
-              ("c > 0", [r for r in rows if r[3] > 0], [5, 0, 4, 1, 3],
+              ("c > 0", [r for r in rows if r[3] > 0], [5, 0, 4, 1, 2, 3],
                ["COST_BIDIR_SAMPLE", "COST_BIDIR_VERTEX", "COST_BIDIR_CALL", "COST_LIGHT_VERTEX",
-                "COST_LIGHT_CALL"])]
+                "COST_PAIR", "COST_LIGHT_CALL"])]
     for label, sel, cols, names_ in groups:
         # light vertices as counted at that c (the pilot counts them at c = 1 and scales by c)
         A = np.array([[r[5][k] for k in cols] for r in sel])

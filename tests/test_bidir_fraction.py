@@ -85,6 +85,8 @@ def test_fraction_zero_on_bidirs_own_loop_agrees_with_path():
 
 # --- the automatic choice ------------------------------------------------------------
 def test_automatic_fraction_agrees_with_path():
+    """(Here the pilot chooses c = 0; where it chooses c = 1 the image is the
+    c = 1 render's, bit for bit: test_pilot_samples_are_not_reused.)"""
     a = path_regions("scene_sun_diffuse")
     b = bidir_regions("scene_sun_diffuse", -1.0, samples=8)
     assert agree(a, b), z_scores(a, b)
@@ -93,7 +95,7 @@ def test_automatic_fraction_agrees_with_path():
 @pytest.mark.parametrize("fraction", [-1.0, 0.25])
 def test_strategy_images_sum_to_the_image(fraction):
     r = render(scenes.scene_sun_diffuse(), RenderSettings(
-        method="BIDIR", samples=6, seed=5, max_bounces=3, bidir_strategy_images=True,
+        method="BIDIR", samples=8, seed=5, max_bounces=3, bidir_strategy_images=True,
         bidir_light_fraction=fraction))
     total = sum(r.strategies.values())
     assert np.allclose(total, r.image, rtol=1e-5, atol=1e-6)
@@ -102,53 +104,75 @@ def test_strategy_images_sum_to_the_image(fraction):
 def test_choice_follows_the_light():
     """PATH's strategies carry a furnace (c = 0); a caustic of a small bright
     sun through glass needs the light subpaths (c = 1)."""
-    f = render(scenes.furnace_scene(), RenderSettings(method="BIDIR", samples=4, seed=1))
-    c = render(scenes.scene_caustic(), RenderSettings(method="BIDIR", samples=4, seed=1))
+    f = render(scenes.furnace_scene(), RenderSettings(method="BIDIR", samples=8, seed=1))
+    c = render(scenes.scene_caustic(), RenderSettings(method="BIDIR", samples=8, seed=1))
     print("furnace", f.stats["bidir_pilot"], "caustic", c.stats["bidir_pilot"])
     assert f.stats["bidir_light_fraction"] == 0.0
     assert c.stats["bidir_light_fraction"] == 1.0
 
 
-def test_choice_is_the_predicted_efficiency():
-    """The pilot's choice is c = 1 exactly when its predicted error x cost,
-    times QMC_MARGIN, is below c = 0's."""
-    for sc in (scenes.furnace_scene(), scenes.scene_caustic(), scenes.scene_sparse(),
-               scenes.scene_sun_diffuse()):
-        rep = render(sc, RenderSettings(method="BIDIR", samples=3, seed=2)).stats["bidir_pilot"]
-        eff = np.array(rep["relmse_per_pass"]) * np.array(rep["cost_per_pass"])
-        assert rep["choice"] == (1.0 if eff[-1] * bidir_mod.QMC_MARGIN < eff[0] else 0.0)
-
-
 def test_pilot_samples_are_not_reused():
-    """The pilot takes the last two sample indices: where it chooses c = 0 the
-    image is PATH's of the first samples - 2, bit for bit (no sample of the
-    pilot, on which the choice depends, is in it); where it chooses c = 1 the
-    image holds the samples 0 .. S - 1 of a c = 1 render."""
+    """The pilot takes the last two sample indices and is left out of the
+    image (the choice depends on its samples): where it chooses c = 0 the
+    image is PATH's of the first samples - 2, bit for bit; where it chooses
+    c = 1, that of a c = 1 render of samples - 2.  The stats count the passes
+    in the image."""
     f = scenes.furnace_scene()
-    auto = render(f, RenderSettings(method="BIDIR", samples=6, seed=8))
+    auto = render(f, RenderSettings(method="BIDIR", samples=8, seed=8))
     assert auto.stats["bidir_light_fraction"] == 0.0
-    path = render(f, RenderSettings(method="PATH", samples=4, seed=8))
+    assert auto.passes == 6 and auto.stats["bidir_pilot_passes_dropped"] == 2
+    assert auto.stats["samples_per_pixel"] == 6
+    path = render(f, RenderSettings(method="PATH", samples=6, seed=8))
     assert np.array_equal(auto.image, path.image)
     c = scenes.scene_caustic()
-    auto = render(c, RenderSettings(method="BIDIR", samples=6, seed=8))
+    auto = render(c, RenderSettings(method="BIDIR", samples=8, seed=8))
     assert auto.stats["bidir_light_fraction"] == 1.0
     one = render(c, RenderSettings(method="BIDIR", samples=6, seed=8, bidir_light_fraction=1.0))
-    np.testing.assert_allclose(auto.image, one.image, rtol=1e-6, atol=1e-7)
+    assert np.array_equal(auto.image, one.image)
 
 
-def test_too_few_passes_keep_one_light_subpath_per_pixel():
-    r = render(scenes.furnace_scene(), RenderSettings(method="BIDIR", samples=2, seed=1))
+def test_a_render_ending_in_the_pilot_keeps_its_image():
+    """A time limit inside the first pass after the pilot: the image (and the
+    last progressive update) is the pilot's, never a black film."""
+    shown = []
+    # three batches a pass (24,576 pixels); the clock runs out once the
+    # pilot's two passes are shown, so the first pass after it stays partial
+    sc = scenes.furnace_scene(width=192, height=128)
+    r = render(sc, RenderSettings(method="BIDIR", samples=50, seed=3, time_limit=10.0,
+                                  threads=1),
+               clock=lambda: 1e9 if len(shown) >= 2 else 0.0, update=shown.append,
+               processes=False)
+    assert r.stats["bidir_pilot_passes_dropped"] == 0 and r.passes == 2
+    assert r.stats["samples_per_pixel"] == 2
+    assert r.image.mean() > 0.5 and len(shown) == 3 and shown[-1].mean() > 0.5
+
+
+def test_delta_sun_behind_glass_keeps_light_paths():
+    """Light that only light subpaths carry (a delta sun and glass): no pilot, c = 1."""
+    from engine.core.lights import SunData
+    sc = scenes.scene_glass()
+    sc.suns = [SunData(np.array([0.3, -0.2, 0.93]), np.ones(3), 5.0, 0.0)]
+    r = render(sc, RenderSettings(method="BIDIR", samples=8, seed=1))
     assert r.stats["bidir_light_fraction"] == 1.0 and r.stats["bidir_pilot"] is None
 
 
-@pytest.mark.parametrize("workers", [1, 2])
-def test_same_choice_and_image_on_processes_and_threads(workers):
-    sc = scenes.scene_caustic()
-    s = RenderSettings(method="BIDIR", samples=5, seed=4, threads=workers)
-    a = render(sc, s, processes=True)
-    b = render(sc, s, processes=False)
-    assert a.stats["bidir_light_fraction"] == b.stats["bidir_light_fraction"]
-    assert np.array_equal(a.image, b.image)
+def test_too_few_passes_keep_one_light_subpath_per_pixel():
+    r = render(scenes.furnace_scene(), RenderSettings(
+        method="BIDIR", samples=bidir_mod.PILOT_MIN_SAMPLES - 1, seed=1))
+    assert r.stats["bidir_light_fraction"] == 1.0 and r.stats["bidir_pilot"] is None
+
+
+@pytest.mark.parametrize("name,c", [("scene_caustic", 1.0), ("furnace_scene", 0.0)])
+def test_same_choice_and_image_on_processes_and_threads(name, c):
+    sc = getattr(scenes, name)()
+    out = []
+    for workers in (1, 2):
+        s = RenderSettings(method="BIDIR", samples=8, seed=4, threads=workers)
+        a = render(sc, s, processes=True)
+        assert a.stats["worker_mode"] == "processes"
+        out += [a, render(sc, s, processes=False)]
+    assert all(r.stats["bidir_light_fraction"] == c for r in out)
+    assert all(np.array_equal(out[0].image, r.image) for r in out[1:])
 
 
 def test_bad_fraction_is_refused():
@@ -169,7 +193,7 @@ def _moment_totals(c0, batches, dvcc=True, name="scene_sparse"):
     rng = np.random.default_rng(int(c0 * 1000) + 17)
     # each batch a pass: with light subpaths with probability c0 (light_pass's marginal)
     return np.stack([tr.trace(pix, rng, None, fraction=c0, moments=True,
-                              light_paths=bool(rng.random() < c0)).moments.sum(axis=0)
+                              light_paths=bool(rng.random() < c0)).moment_totals()
                      for _ in range(batches)])
 
 

@@ -124,13 +124,14 @@ class PlanelightRenderSettings(bpy.types.PropertyGroup):
         default=_DEFAULTS.bidir_strategy_images)
     bidir_light_auto: BoolProperty(
         name="Automatic Light Paths",
-        description="Developer: BIDIR chooses its light paths per pixel from a pilot of two "
-                    "passes (none where the camera strategies carry the light)",
+        description="Developer: BIDIR chooses per render, from a pilot of two passes, "
+                    "whether its passes trace light paths (none where the camera strategies "
+                    "carry the light)",
         default=_DEFAULTS.bidir_light_fraction < 0)
     bidir_light_fraction: FloatProperty(
-        name="Light Paths per Pixel",
-        description="Developer: BIDIR's light paths per pixel and pass when not automatic "
-                    "(1 = one per pixel, 0 = none)",
+        name="Light Path Fraction",
+        description="Developer: when not automatic, the fraction of BIDIR's passes that trace "
+                    "one light path per pixel (1 = every pass, 0 = none)",
         default=1.0, min=0.0, max=1.0)
 
     def to_render_settings(self) -> RenderSettings:

@@ -96,23 +96,43 @@ LIGHT_FRACTIONS = (0.0, 1.0 / 16, 1.0 / 8, 1.0 / 4, 1.0 / 2, 1.0)
 # camera-only estimator is the better bet.
 QMC_MARGIN = 1.25
 PILOT_PASSES = 2                # passes at c = 1 before the choice (at least 2: a variance)
+PILOT_MIN_SAMPLES = 8           # fewer samples: no pilot (c = 1), it would cost a quarter
 # The pilot's cost model, microseconds of one core per counted unit (least
 # squares over 72 renders: 8 bench scenes at 80x60, 160x120 and 320x240,
 # c = 0, 1/4, 1, 4 spp, one thread; ``bench/bench_bidir.py <scenes> --work``,
-# 18:41 UTC; the model is within 0.67-1.44x of each measured time): per camera
-# sample, camera vertex (with its NEE) and camera bounce (its fixed numpy
-# cost) on PATH's loop (c = 0) and on BIDIR's; per light vertex or splat and
-# per light-side call sequence (a light loop iteration, or a camera bounce's
-# connections), paid in the passes with light subpaths.
-COST_PATH_SAMPLE = 0.28
-COST_PATH_VERTEX = 0.39
-COST_PATH_CALL = 1190.0
-COST_BIDIR_SAMPLE = 0.69
-COST_BIDIR_VERTEX = 0.63
-COST_BIDIR_CALL = 170.0
-COST_LIGHT_VERTEX = 0.53
-COST_LIGHT_CALL = 1670.0
+# 2026-12-15 19:23 UTC; the model is within 0.65-1.47x of each measured
+# time): per camera sample, camera vertex (with its NEE) and camera bounce
+# (its fixed numpy cost) on PATH's loop (c = 0) and on BIDIR's; per light
+# vertex or splat, connection pair and light-side call sequence (a light loop
+# iteration, or a camera bounce's connections), paid in the passes with light
+# subpaths.  The pairs' own cost fitted to -0.03 us, not separable from the
+# light vertices' in these renders: 0.
+COST_PATH_SAMPLE = 0.27
+COST_PATH_VERTEX = 0.34
+COST_PATH_CALL = 1370.0
+COST_BIDIR_SAMPLE = 0.34
+COST_BIDIR_VERTEX = 0.62
+COST_BIDIR_CALL = 1750.0
+COST_LIGHT_VERTEX = 0.63
+COST_LIGHT_CALL = 1110.0
+COST_PAIR = 0.0
 REL_EPS = 1e-2                  # as bench/metrics.rel_mse
+
+
+def light_only_light(scene) -> bool:
+    """True if the scene has light that only light subpaths can carry: a
+    delta sun (angle 0) and a mirror or glass surface, so a caustic of the
+    sun (a path L S ... that no camera strategy samples).  Such scenes keep
+    c = 1: at c = 0 that light would be missing, and a pilot of two passes
+    can miss a small caustic, so its prediction cannot be trusted to see it."""
+    from .lights import MIN_HALF_ANGLE
+    from .scene_data import GLASS, MIRROR
+    delta = any(float(getattr(sd, "angle", 0.0)) / 2 < MIN_HALF_ANGLE and float(sd.strength) > 0
+                for sd in getattr(scene, "suns", None) or [])
+    kinds = np.asarray(scene.materials.kind)
+    used = np.unique(np.asarray(scene.material)) if len(np.asarray(scene.material)) else []
+    specular = bool(np.isin(kinds[used], (MIRROR, GLASS)).any()) if len(used) else False
+    return delta and specular
 
 
 def light_pass(seed: int, pass_index: int, c: float) -> bool:
@@ -172,7 +192,13 @@ class BidirBatch:
                                            # by path depth (VCM), or None
     counts: dict = field(default_factory=dict)
     nonfinite: int = 0         # splats dropped because they were NaN or Inf
-    moments: np.ndarray = None             # (pixels, len(LIGHT_FRACTIONS)) pilot moments, or None
+    moments: np.ndarray = None             # (n, len(LIGHT_FRACTIONS)) pilot moments per lane
+    moment_pix: np.ndarray = None          # (m,) the pixels of the splats' pilot moments
+    moment_val: np.ndarray = None          # (m, len(LIGHT_FRACTIONS)) their moments
+
+    def moment_totals(self):
+        """The pilot's moments summed over the batch's pixels, per candidate c."""
+        return self.moments.sum(axis=0) + self.moment_val.sum(axis=0)
     work: tuple = (0, 0, 0, 0, 0, 0)       # counted work (_Accum.work), the pilot's cost model
 
 
@@ -198,17 +224,18 @@ class LightFractionPilot:
                   + COST_PATH_CALL bounces   (PATH's loop),
         cost(c) = COST_BIDIR_SAMPLE samples + COST_BIDIR_VERTEX camera vertices
                   + COST_BIDIR_CALL bounces
-                  + c (COST_LIGHT_VERTEX light vertices
-                       + COST_LIGHT_CALL light-side calls)  (c of the passes),
+                  + c (COST_LIGHT_VERTEX light vertices + COST_PAIR
+                       connection pairs + COST_LIGHT_CALL light-side calls)
+                  (c of the passes),
 
     and the choice is c = 1 if cost(1) E(1) QMC_MARGIN < cost(0) E(0), else
     c = 0 (cost E: the relMSE at equal time, up to a constant).  The other
-    fractions are predicted and reported, not chosen: measured at equal time
-    (1 s, 3 seeds, 80x60) their predicted gains did not hold (sky_sun
-    c = 1/16: predicted 0.83x c = 0's error x cost, measured 2.4x c = 0's
-    error; sparse: c = 1/8 predicted 0.55x c = 1's, c = 1/4 measured 2x
-    c = 1's error): the prediction leaves out Sobol's faster convergence of
-    the camera strategies, and the cost model is within 0.67-1.44x; between
+    fractions are predicted and reported, not chosen: against equal-time
+    renders (1 s, 3 seeds, 80x60) their predictions were wrong both ways
+    (sparse: c = 1/4 predicted at 0.81x c = 1's error x cost, measured at 2x
+    c = 1's error; textured: c = 1/16 predicted at 0.98x c = 0's, measured at
+    0.34x c = 0's error): the prediction leaves out Sobol's faster convergence of
+    the camera strategies, and the cost model is within 0.65-1.47x; between
     0 and 1 the predicted ratios are far enough apart.  Cross terms between the
     strategies of one pass enter only through V(1) (the M's treat each
     contribution as its own sample).  The work is counted (vertices, pairs),
@@ -232,7 +259,10 @@ class LightFractionPilot:
         """One pilot job's result (in job order)."""
         self._cur[pixels] += b.radiance @ LUMA
         self._cur += (b.image @ LUMA) / self.npix       # film: light_sum / (pixels per pass)
-        self._mom += b.moments
+        self._mom[pixels] += b.moments
+        for k in range(self._mom.shape[1]):
+            self._mom[:, k] += np.bincount(b.moment_pix, weights=b.moment_val[:, k],
+                                           minlength=self.npix)
         self._work += np.asarray(b.work, np.float64)
 
     def end_pass(self):
@@ -257,7 +287,8 @@ class LightFractionPilot:
                          + COST_PATH_CALL * w[4] if c == 0 else
                          COST_BIDIR_SAMPLE * w[5] + COST_BIDIR_VERTEX * w[0]
                          + COST_BIDIR_CALL * w[4]
-                         + c * (COST_LIGHT_VERTEX * w[1] + COST_LIGHT_CALL * w[3])
+                         + c * (COST_LIGHT_VERTEX * w[1] + COST_PAIR * w[2]
+                                + COST_LIGHT_CALL * w[3])
                          for c in LIGHT_FRACTIONS])
         eff = err * cost
         eff = np.where(np.isfinite(eff), eff, np.inf)
@@ -377,7 +408,7 @@ class BidirTracer:
         if moments and not fraction > 0.0:
             raise ValueError("moments need light subpaths (fraction > 0)")
         acc = _Accum(n, npix, self.keep_strategies, fraction=float(fraction),
-                     pixels=pixels if moments else None)
+                     moments=bool(moments))
         acc.light = bool(light_paths)
         verts = self._trace_light(n, light, acc)
         self._trace_camera(pixels, camera, verts, acc)
@@ -1162,16 +1193,17 @@ class _Accum:
     """Sums of one batch: camera-side radiance per lane, splats per pixel,
     and (optionally) the same split by strategy (s, t)."""
 
-    def __init__(self, n, npix, keep_strategies, merging=False, fraction=1.0, pixels=None):
+    def __init__(self, n, npix, keep_strategies, merging=False, fraction=1.0, moments=False):
         self.n, self.npix = n, npix
         self.c = fraction                        # light subpath probability per pass
         self.light = True                        # this pass has light subpaths
         # camera vertices, light vertices, connection pairs; light-side calls,
         # camera bounces; camera samples (LightFractionPilot's cost model)
         self.work = [0, 0, 0, 0, 0, n]
-        # the pilot (LightFractionPilot): pixels of the lanes, moments per pixel
-        self.pixels = pixels
-        self.mom = np.zeros((npix, len(LIGHT_FRACTIONS))) if pixels is not None else None
+        # the pilot (LightFractionPilot): moments of the camera side per lane,
+        # the splats' as (pixel, moments) rows binned by the pilot
+        self.mom = np.zeros((n, len(LIGHT_FRACTIONS))) if moments else None
+        self.mom_splats = []
         self.radiance = np.zeros((n, 3))
         self.splat_pix, self.splat_val, self.splat_sid = [], [], []
         self.reached = np.zeros(n, bool)
@@ -1201,20 +1233,25 @@ class _Accum:
         """The pilot's moments of contributions ``rows`` (m, 3) at lanes (or,
         ``splat``, pixels) ``where``, whose weights give the share ``q`` to the
         camera-only strategies: per candidate c, lum^2 / (q + (c / c0) (1 - q))
-        with c0 this batch's fraction (``LightFractionPilot``)."""
+        with c0 this batch's fraction (``LightFractionPilot``).  Lanes are
+        binned here (the batch's n), splats kept as rows (no image-sized
+        work per call)."""
         lum = rows @ LUMA
         fin = np.isfinite(lum)
         if not fin.all():
             where, lum = where[fin], lum[fin]
             q = np.broadcast_to(q, fin.shape)[fin]
         q = np.clip(np.broadcast_to(np.asarray(q, np.float64), lum.shape), 0.0, 1.0)
-        pix = where if splat else self.pixels[where]
         sq = lum * lum
+        ratio = np.asarray(LIGHT_FRACTIONS) / self.c
         with np.errstate(divide="ignore", invalid="ignore"):
-            for k, c in enumerate(LIGHT_FRACTIONS):
-                den = q + (c / self.c) * (1.0 - q)
-                val = np.where(sq > 0, sq / den, 0.0)
-                self.mom[:, k] += np.bincount(pix, weights=val, minlength=self.npix)
+            den = q[:, None] + ratio[None, :] * (1.0 - q)[:, None]
+            val = np.where(sq[:, None] > 0, sq[:, None] / den, 0.0)        # (m, K)
+        if splat:
+            self.mom_splats.append((np.asarray(where, np.int64), val))
+        else:
+            for k in range(val.shape[1]):
+                self.mom[:, k] += np.bincount(where, weights=val[:, k], minlength=self.n)
 
     def splat(self, pix, value, depth_light, lane):
         fin = finite_rows(value)
@@ -1245,4 +1282,11 @@ class _Accum:
                           reached_camera=int(self.reached.sum()),
                           strategy_camera=self.strat, strategy_splat=strat_splat,
                           strategy_merge=self.merged, nonfinite=self.nonfinite,
-                          moments=self.mom, work=tuple(self.work))
+                          moments=self.mom, work=tuple(self.work),
+                          moment_pix=(np.concatenate([p for p, _ in self.mom_splats])
+                                      if self.mom_splats else
+                                      (np.zeros(0, np.int64) if self.mom is not None else None)),
+                          moment_val=(np.concatenate([v for _, v in self.mom_splats])
+                                      if self.mom_splats else
+                                      (np.zeros((0, len(LIGHT_FRACTIONS)))
+                                       if self.mom is not None else None)))

@@ -165,7 +165,11 @@ def _run_batch(ctx, tracer, pass_index, batch, pixels, chunk=None, fraction=1.0,
         # camera subpaths: the camera stream; light subpaths: photon number
         # pass x pixels + pixel of the one light sequence, as in LIGHT.
         photons = pass_index * ctx.camera.num_pixels + pixels
-        light = ctx.sampler.stream(np.zeros(len(pixels), np.int64), photons)
+        # the pilot's light subpaths: lane 1, a sequence of their own (its
+        # photon numbers near the render's last samples would wrap in uint32
+        # onto a later pass's)
+        lane = np.ones if moments else np.zeros
+        light = ctx.sampler.stream(lane(len(pixels), np.int64), photons)
         from .bidir import light_pass
         b = tracer.trace(pixels, camera, light, fraction=fraction, moments=moments,
                          light_paths=light_pass(ctx.settings.seed, pass_index, fraction))
@@ -318,13 +322,16 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
     # BIDIR's light fraction: fixed, or chosen by a pilot (bidir.LightFractionPilot)
     fraction = pilot = None
     if s.method == "BIDIR":
-        from .bidir import PILOT_PASSES, LightFractionPilot
+        from .bidir import PILOT_MIN_SAMPLES, PILOT_PASSES, LightFractionPilot, light_only_light
         if s.bidir_light_fraction >= 0:
             fraction = s.bidir_light_fraction
-        elif s.samples > PILOT_PASSES:
+        elif s.samples >= PILOT_MIN_SAMPLES and not light_only_light(scene):
             fraction = pilot = LightFractionPilot(npix, PILOT_PASSES)
         else:
-            fraction = 1.0          # too few passes to choose: one light subpath per pixel
+            # too few passes to choose, or light that only light subpaths can
+            # carry (a delta sun seen through a mirror or glass): one light
+            # subpath per pixel in every pass
+            fraction = 1.0
     # The split depends on the image only, never on the thread count (determinism).
     size = batch_size(npix, batch_pixels, min_batches)
     starts = list(range(0, npix, size))
@@ -384,16 +391,24 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
             st["passes"] += 1
             if update is not None:
                 update(film.image())
-        if in_pilot and pilot.choice is not None and pilot.choice < 1.0:
-            # The passes at the chosen c start a film of their own: the pilot's
-            # passes (c = 1) are another estimator, kept only as the image while
-            # no pass at c is complete (an equal-weight mix would carry their
-            # variance, many times PATH's where c = 0 wins).
+        if in_pilot and pilot.choice is not None:
+            # The passes after the pilot start a film of their own: the choice
+            # depends on the pilot's samples, so its passes are kept only as
+            # the image while no later pass is complete (at c = 0 they would
+            # also carry their variance, many times PATH's there).
             st["pilot_films"] = (copy.deepcopy(film), copy.deepcopy(strategy_film))
+            st["pilot_passes"] = st["passes"]
             film.__init__(cam.width, cam.height)
             if strategy_film is not None:
                 strategy_film.__init__(npix)
         return stop_requested()
+
+    def shown_film():
+        """The film of the image: the passes after the pilot, or while none of
+        them is complete, the pilot's (``update`` and the result)."""
+        if "pilot_films" in st and (film.camera_count == 0).any():
+            return st["pilot_films"]
+        return film, strategy_film
 
     if pool is not None:
         from .workers import packed_size
@@ -434,7 +449,7 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
             if pool is not W._POOL:
                 pool.close()
         if stop_requested() and update is not None:
-            update(film.image())
+            update(shown_film()[0].image())
     else:
         # Jobs (pass, batch) in order; up to 2 x workers run ahead, across pass
         # boundaries, so no worker idles while a pass finishes.  Results are
@@ -466,21 +481,27 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
                     continue
                 consume(pix, radiance, light, dt)
             if stop_requested() and update is not None:
-                update(film.image())
+                update(shown_film()[0].image())
         st["rays"] = ctx.accel.rays - r0
         st["embree"] = ctx.accel.embree_seconds - e0
         st["cpu"] = time.process_time() - c0
 
     wall = clock() - st["t_render"]
+    pilot_passes_dropped = 0
+    if "pilot_films" in st:
+        if (film.camera_count == 0).any():
+            film, strategy_film = st["pilot_films"]     # no whole pass after the pilot
+        else:
+            pilot_passes_dropped = st["pilot_passes"]
+            st["passes"] -= pilot_passes_dropped
     bidir_stats = {}
     if fraction is not None:
         # BIDIR: light subpaths per pixel and pass after the pilot (None: the
         # render ended inside the pilot), and the pilot's estimates
         bidir_stats = {"bidir_light_fraction": pilot.choice if pilot is not None
                        else float(fraction),
-                       "bidir_pilot": pilot.report if pilot is not None else None}
-    if "pilot_films" in st and (film.camera_count == 0).any():
-        film, strategy_film = st["pilot_films"]      # no whole pass at the chosen c
+                       "bidir_pilot": pilot.report if pilot is not None else None,
+                       "bidir_pilot_passes_dropped": pilot_passes_dropped}
     image = film.image()
     samples_done = float(film.camera_count.sum())
     busy = st["busy"]
