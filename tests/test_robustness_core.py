@@ -131,7 +131,11 @@ def test_cancel_stops_within_a_bounce(monkeypatch, method, when):
     if when == "setup":
         assert probe.batches_started == 0           # nothing was traced at all
     if when == "later_pass":
-        assert out.passes == 3 and out.image.mean() > 0.05     # the partial image is kept
+        # the partial image is kept: its passes, and (BIDIR) the pilot's two
+        # passes, left out of the image once a pass after them is complete
+        dropped = out.stats.get("bidir_pilot_passes_dropped", 0)
+        assert dropped in ((0, 2) if method == "BIDIR" else (0,))
+        assert out.passes + dropped == 3 and out.image.mean() > 0.05
     else:
         assert out.passes == 0
     say(f"core cancel {method} {when}: latency {1e3 * (t_return - probe.t_flip):.1f} ms, "

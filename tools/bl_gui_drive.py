@@ -128,13 +128,21 @@ def script():
     yield ask("shot", "01_render_properties")
     say("render properties shown")
 
-    # 2. F12, mid-way and finished
+    # 2. F12, mid-way and finished: the mid-way shot once the first pass of
+    # 32 is in (the render's own progress reports), not after a fixed time,
+    # which a fast machine can outrun
     scene.planelight.samples = 32
+    progress = []
+    listener = lambda fraction, text: progress.append(fraction)      # noqa: E731
+    re_mod.PROGRESS_LISTENERS.append(listener)
     with bpy.context.temp_override(window=win):
         bpy.ops.render.render("INVOKE_DEFAULT")
     t0 = time.monotonic()
-    yield lambda: time.monotonic() - t0 > 2.0 or not bpy.app.is_job_running("RENDER")
+    yield lambda: ((progress and max(progress) >= 1.0 / 32) or time.monotonic() - t0 > 30.0
+                   or (time.monotonic() - t0 > 1.0 and not bpy.app.is_job_running("RENDER")))
     OUT["f12_midway_running"] = bpy.app.is_job_running("RENDER")
+    OUT["f12_midway_progress"] = max(progress) if progress else 0.0
+    re_mod.PROGRESS_LISTENERS.remove(listener)
     yield ask("shot", "02_f12_midway")
     yield lambda: not bpy.app.is_job_running("RENDER")
     OUT["f12_seconds"] = time.monotonic() - t0
