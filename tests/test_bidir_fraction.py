@@ -12,8 +12,10 @@ must fail it:
 - the automatic c agrees with PATH, and with strategy images the images sum
   to the image (the pilot's passes are not in it when c < 1);
 - the pilot's prediction of the second moment at c (from c = 1 samples)
-  matches the moment measured at c; with the camera-only share of dVC left
-  out (``dvcc_in_moments = False``) it does not;
+  matches the moment measured at c, and with the same uniforms every single
+  contribution at c = 1/2 is its c = 1 value over q + c (1 - q); with the
+  camera-only share of dVC left out (``dvcc_in_moments = False``) neither
+  holds;
 - c = 0 renders PATH's image (PATH's loop), and the choice follows the light:
   c = 0 where PATH's strategies carry it, c > 0 on a caustic;
 - the choice and the image do not depend on the worker count.
@@ -247,3 +249,48 @@ def test_moment_check_rejects_camera_share_without_dvcc():
     z = abs(mp - mm) / np.hypot(sp, sm)
     print(f"no dvcc: predicted {mp[0]:.4g}, measured {mm[0]:.4g}, z {z[0]:.2f}")
     assert z[0] > 4
+
+
+def _contributions(sc, c, dvcc=True, seed=5):
+    """Every pilot-moment call of one batch traced at light fraction c with
+    light subpaths (fixed uniforms): [(luminance of the rows, q)]."""
+    ctx = RenderContext(sc, RenderSettings(method="BIDIR", max_bounces=4))
+    tr = bidir_mod.BidirTracer(ctx)
+    tr.dvcc_in_moments = dvcc
+    calls = []
+    orig = bidir_mod._Accum.moment
+
+    def record(self, where, rows, q, splat=False):
+        calls.append((rows @ bidir_mod.LUMA, np.broadcast_to(np.asarray(q, float),
+                                                               (len(rows),)).copy()))
+        return orig(self, where, rows, q, splat)
+    bidir_mod._Accum.moment = record
+    try:
+        tr.trace(np.arange(ctx.camera.num_pixels), np.random.default_rng(seed), None,
+                 fraction=c, moments=True, light_paths=True)
+    finally:
+        bidir_mod._Accum.moment = orig
+    return calls
+
+
+@pytest.mark.parametrize("name", ["scene_sun_diffuse", "scene_glass", "scene_mirror",
+                                  "scene_sparse"])
+def test_each_contribution_scales_by_its_camera_share(name):
+    """The same uniforms at c = 1 and c = 1/2: every contribution F_c equals
+    F_1 / (q + c (1 - q)) with q its camera-only share at c = 1 (balance
+    heuristic) -- the identity the pilot's prediction rests on, for every
+    strategy and depth; with dVC's camera-only part left out it fails."""
+    sc = getattr(scenes, name)()
+    one, half = _contributions(sc, 1.0), _contributions(sc, 0.5)
+    assert len(one) == len(half) and sum(len(f) for f, _ in one) > 100
+    f1 = np.concatenate([f for f, _ in one])
+    q1 = np.concatenate([q for _, q in one])
+    fh = np.concatenate([f for f, _ in half])
+    pred = f1 / (q1 + 0.5 * (1 - q1))
+    assert np.allclose(fh, pred, rtol=1e-5, atol=1e-9 * np.abs(f1).max())
+    wrong = _contributions(sc, 1.0, dvcc=False)
+    qw = np.concatenate([q for _, q in wrong])
+    bad = f1 / (qw + 0.5 * (1 - qw))
+    print(f"{name}: max rel error {np.max(np.abs(fh - pred) / (np.abs(fh) + 1e-12)):.2g}, "
+          f"without dVC's camera part {np.max(np.abs(fh - bad) / (np.abs(fh) + 1e-12)):.2g}")
+    assert not np.allclose(fh, bad, rtol=1e-3, atol=1e-9 * np.abs(f1).max())
