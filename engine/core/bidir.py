@@ -125,14 +125,10 @@ def light_only_light(scene) -> bool:
     sun (a path L S ... that no camera strategy samples).  Such scenes keep
     c = 1: at c = 0 that light would be missing, and a pilot of two passes
     can miss a small caustic, so its prediction cannot be trusted to see it."""
-    from .lights import MIN_HALF_ANGLE
-    from .scene_data import GLASS, MIRROR
-    delta = any(float(getattr(sd, "angle", 0.0)) / 2 < MIN_HALF_ANGLE and float(sd.strength) > 0
-                for sd in getattr(scene, "suns", None) or [])
-    kinds = np.asarray(scene.materials.kind)
-    used = np.unique(np.asarray(scene.material)) if len(np.asarray(scene.material)) else []
-    specular = bool(np.isin(kinds[used], (MIRROR, GLASS)).any()) if len(used) else False
-    return delta and specular
+    from .lights import Sun
+    delta = any(Sun(sd).delta and float(sd.strength) > 0 for sd in scene.suns)
+    used = np.unique(np.asarray(scene.material, np.int64))
+    return delta and bool(bsdf.is_delta(np.asarray(scene.materials.kind)[used]).any())
 
 
 def light_pass(seed: int, pass_index: int, c: float) -> bool:
@@ -195,11 +191,11 @@ class BidirBatch:
     moments: np.ndarray = None             # (n, len(LIGHT_FRACTIONS)) pilot moments per lane
     moment_pix: np.ndarray = None          # (m,) the pixels of the splats' pilot moments
     moment_val: np.ndarray = None          # (m, len(LIGHT_FRACTIONS)) their moments
+    work: tuple = (0, 0, 0, 0, 0, 0)       # counted work (_Accum.work), the pilot's cost model
 
     def moment_totals(self):
         """The pilot's moments summed over the batch's pixels, per candidate c."""
         return self.moments.sum(axis=0) + self.moment_val.sum(axis=0)
-    work: tuple = (0, 0, 0, 0, 0, 0)       # counted work (_Accum.work), the pilot's cost model
 
 
 class LightFractionPilot:
@@ -408,8 +404,7 @@ class BidirTracer:
         if moments and not fraction > 0.0:
             raise ValueError("moments need light subpaths (fraction > 0)")
         acc = _Accum(n, npix, self.keep_strategies, fraction=float(fraction),
-                     moments=bool(moments))
-        acc.light = bool(light_paths)
+                     moments=bool(moments), light=bool(light_paths))
         verts = self._trace_light(n, light, acc)
         self._trace_camera(pixels, camera, verts, acc)
         return acc.batch(n)
@@ -546,8 +541,9 @@ class BidirTracer:
             delta[b2:] = True
             cos_out = np.abs(bsdf.dot3(ng, wi)).astype(np.float64)
             if dvcc is not None:
-                dvcc = self._scatter_camera_part(dvcc, dvcm if v == 1 else 0.0, cos_out,
-                                                 pdf.astype(np.float64), delta, rev)
+                # dVC's own update, with dVCM (the s = 1 term) only at the first vertex
+                dvcc = self._scatter_update(dvcm if v == 1 else 0.0, dvcc, cos_out,
+                                            pdf.astype(np.float64), delta, dvcc, rev)[1]
             dvcm, dvc, dvm = self._scatter_update(dvcm, dvc, cos_out, pdf.astype(np.float64),
                                                   delta, dvm, rev)
             sel = np.nonzero(survive)[0]
@@ -559,17 +555,6 @@ class BidirTracer:
             beta, d, p, ng = (a.take(sel, axis=1) for a in (beta, wi, p, ng))
             o = accel.spawn3(p, ng, d)
         return verts.finish()
-
-    def _scatter_camera_part(self, dvcc, dvcm_first, cos_out, pdf, delta, rev):
-        """The pilot's camera-only part of dVC after sampling wi (as
-        ``_scatter_update``'s dVC, with dVCM counted only at the first light
-        vertex, where it is the s = 1 term)."""
-        mis = self._mis
-        safe = np.where(pdf > 0, pdf, 1.0)
-        out = mis(cos_out / safe) * (dvcc * mis(rev) + dvcm_first)
-        if delta.any():
-            out = np.where(delta, dvcc * mis(cos_out), out)
-        return out
 
     def _scatter_update(self, dvcm, dvc, cos_out, pdf, delta, dvm, rev):
         """MIS quantities after sampling wi at a vertex (``cos_out`` = |ng.wi|,
@@ -1193,10 +1178,11 @@ class _Accum:
     """Sums of one batch: camera-side radiance per lane, splats per pixel,
     and (optionally) the same split by strategy (s, t)."""
 
-    def __init__(self, n, npix, keep_strategies, merging=False, fraction=1.0, moments=False):
+    def __init__(self, n, npix, keep_strategies, merging=False, fraction=1.0, moments=False,
+                 light=True):
         self.n, self.npix = n, npix
         self.c = fraction                        # light subpath probability per pass
-        self.light = True                        # this pass has light subpaths
+        self.light = light                       # this pass has light subpaths
         # camera vertices, light vertices, connection pairs; light-side calls,
         # camera bounces; camera samples (LightFractionPilot's cost model)
         self.work = [0, 0, 0, 0, 0, n]
@@ -1265,6 +1251,12 @@ class _Accum:
             self.splat_sid.append(_sid(depth_light + 1, np.ones_like(depth_light)))
 
     def batch(self, n):
+        splat_pix = splat_val = None
+        if self.mom is not None:             # the splats' pilot moments as rows
+            parts = self.mom_splats or [(np.zeros(0, np.int64),
+                                         np.zeros((0, len(LIGHT_FRACTIONS))))]
+            splat_pix = np.concatenate([p for p, _ in parts])
+            splat_val = np.concatenate([v for _, v in parts])
         image = np.zeros((self.npix, 3))
         strat_splat = None
         if self.keep:
@@ -1283,10 +1275,4 @@ class _Accum:
                           strategy_camera=self.strat, strategy_splat=strat_splat,
                           strategy_merge=self.merged, nonfinite=self.nonfinite,
                           moments=self.mom, work=tuple(self.work),
-                          moment_pix=(np.concatenate([p for p, _ in self.mom_splats])
-                                      if self.mom_splats else
-                                      (np.zeros(0, np.int64) if self.mom is not None else None)),
-                          moment_val=(np.concatenate([v for _, v in self.mom_splats])
-                                      if self.mom_splats else
-                                      (np.zeros((0, len(LIGHT_FRACTIONS)))
-                                       if self.mom is not None else None)))
+                          moment_pix=splat_pix, moment_val=splat_val)

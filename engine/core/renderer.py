@@ -63,37 +63,32 @@ class _Jobs:
         self.total, self.per_pass, self.starts, self.size, self.npix = (
             total, per_pass, starts, size, npix)
         self.fraction = fraction
+        self.pilot = fraction if hasattr(fraction, "choice") else None
 
     def __len__(self):
         return self.total
 
     def ready(self, j) -> bool:
         """False while job j needs the pilot's choice and it is not made yet."""
-        f = self.fraction
-        return not hasattr(f, "choice") or j // self.per_pass < f.passes or f.choice is not None
+        p = self.pilot
+        return p is None or j // self.per_pass < p.passes or p.choice is not None
 
     def __getitem__(self, j):
         if not 0 <= j < self.total:
             raise IndexError(j)
         pass_index, b = divmod(j, self.per_pass)
-        f = self.fraction
-        if hasattr(f, "choice"):
-            # The pilot's passes take the render's last sample indices, the
-            # passes after it the first ones: the choice depends on samples
-            # no later pass uses, the passes at the chosen c keep Sobol's
-            # prefix, and with c = 1 the render's samples are 0 .. S - 1.
-            S = self.total // self.per_pass
-            sample = S - f.passes + pass_index if pass_index < f.passes else pass_index - f.passes
-        else:
-            sample = pass_index
+        p = self.pilot
+        if p is None:
+            job = (pass_index, b, self.starts[b], min(self.starts[b] + self.size, self.npix))
+            return job if self.fraction is None else job + (float(self.fraction), False)
+        # The pilot's passes take the render's last sample indices, the passes
+        # after it the first ones: the choice depends on samples no later pass
+        # uses, and the passes at the chosen c keep Sobol's prefix.
+        S = self.total // self.per_pass
+        pilot = pass_index < p.passes
+        sample = S - p.passes + pass_index if pilot else pass_index - p.passes
         job = (sample, b, self.starts[b], min(self.starts[b] + self.size, self.npix))
-        if f is None:
-            return job
-        if hasattr(f, "choice"):
-            if pass_index < f.passes:
-                return job + (1.0, True)
-            return job + (f.choice, False)
-        return job + (float(f), False)
+        return job + ((1.0, True) if pilot else (p.choice, False))
 
 
 class _PassJobs:
@@ -153,12 +148,11 @@ def _run_batch(ctx, tracer, pass_index, batch, pixels, chunk=None, fraction=1.0,
     ``moments``: BIDIR's light fraction and pilot flag (the job's fields)."""
     t0 = time.perf_counter()
     camera = ctx.sampler.stream(pixels, pass_index)
-    if tracer is None:
-        radiance = trace_camera_paths(ctx, pixels, camera)
-        out = (radiance, None)
-    elif ctx.settings.method == "BIDIR" and fraction == 0.0 and not tracer.keep_strategies:
-        # c = 0: no light subpaths, so BIDIR's strategies are PATH's two (s = 0
-        # and s = 1), and the batch runs PATH's camera loop (its MIS weights)
+    if tracer is None or (ctx.settings.method == "BIDIR" and fraction == 0.0
+                          and not tracer.keep_strategies):
+        # PATH; or BIDIR at c = 0: no light subpaths, so its strategies are
+        # PATH's two (s = 0 and s = 1), and the batch runs PATH's camera loop
+        # (its MIS weights)
         radiance = trace_camera_paths(ctx, pixels, camera)
         out = (radiance, None)
     elif ctx.settings.method == "BIDIR":
@@ -489,8 +483,8 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
     wall = clock() - st["t_render"]
     pilot_passes_dropped = 0
     if "pilot_films" in st:
-        if (film.camera_count == 0).any():
-            film, strategy_film = st["pilot_films"]     # no whole pass after the pilot
+        if shown_film() is st["pilot_films"]:           # no whole pass after the pilot
+            film, strategy_film = st["pilot_films"]
         else:
             pilot_passes_dropped = st["pilot_passes"]
             st["passes"] -= pilot_passes_dropped
@@ -515,7 +509,6 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         "threads": workers,
         "workers": workers,
         "worker_mode": "processes" if pool is not None else "threads",
-
         # processes: every worker's CPU in this render, with the start and the
         # geometry load (BVH) when this render paid them (worker_setup_cpu_seconds)
         "worker_cpu_seconds": st["cpu"],

@@ -39,9 +39,9 @@ class RenderSettings:
     # the furnace; geometric mean of the ratios 0.99.  A tie; BALANCE kept.
     bidir_heuristic: str = "BALANCE"
     bidir_strategy_images: bool = False
-    # BIDIR's light subpaths per pixel and pass, c (bidir.LightFractionPilot):
-    # < 0 = automatic (a pilot of PILOT_PASSES passes at c = 1 picks c from
-    # bidir.LIGHT_FRACTIONS), or a fixed c in [0, 1] (1: one per pixel).
+    # The fraction c of BIDIR's passes that trace one light subpath per pixel
+    # (bidir.LightFractionPilot): < 0 = automatic (a pilot of PILOT_PASSES
+    # passes at c = 1 chooses c = 0 or 1), or a fixed c in [0, 1].
     bidir_light_fraction: float = -1.0
     # Owen-scrambled Sobol (DESIGN.md sec. 10); RANDOM: independent uniforms.
     sampler: str = "SOBOL"
