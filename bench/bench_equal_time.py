@@ -12,6 +12,9 @@ The chart measures one seed per budget; this shows how far one run is from
 the mean on scenes whose error is a rare firefly.
 ``--fractions``: BIDIR at the fixed light fractions 0, 1/16, 1/4, 1 (and
 PATH) instead of the methods.
+``--pilot``: the automatic BIDIR's pilot on ``--seeds`` seeds from
+``--seed0`` (8 samples, 80x60): its choice, and per light fraction the
+median of its predicted relMSE x cost over c = 0's.
 ``--where``: one BIDIR render of ``--samples`` passes (seed ``--seed0``)
 with strategy images; prints the pixels holding the most relMSE, each with
 its three largest strategies (s, t).
@@ -55,6 +58,20 @@ def where(name, samples, seed, top=6):
               f"{img[y, x].mean():.3g}, reference {ref[y, x].mean():.3g}, strategies {per}")
 
 
+def pilot(name, seeds, seed0):
+    _, sd = reference(name)
+    chosen, ratios = [], []
+    for seed in range(seed0, seed0 + seeds):
+        r = render(sd, RenderSettings(method="BIDIR", samples=8, seed=seed))
+        rep = r.stats["bidir_pilot"]
+        eff = np.array(rep["relmse_per_pass"]) * np.array(rep["cost_per_pass"])
+        chosen.append(r.stats["bidir_light_fraction"])
+        ratios.append(eff / eff[0])
+    fr = ", ".join(f"{c:g}: {v:.3g}" for c, v in zip(rep["fractions"],
+                                                       np.median(ratios, axis=0)))
+    print(f"{name:14s} chosen {chosen}; predicted error x cost / c = 0's (median): {fr}")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("scenes", nargs="*", default=["caustic", "caustic_glass"])
@@ -64,11 +81,16 @@ def main(argv=None):
     ap.add_argument("--methods", default="PATH,LIGHT,BIDIR,VCM")
     ap.add_argument("--fractions", action="store_true")
     ap.add_argument("--where", action="store_true")
+    ap.add_argument("--pilot", action="store_true")
     ap.add_argument("--samples", type=int, default=142)
     a = ap.parse_args(argv)
     if a.where:
         for name in a.scenes:
             where(name, a.samples, a.seed0)
+        return
+    if a.pilot:
+        for name in a.scenes:
+            pilot(name, a.seeds, a.seed0)
         return
     runs = [(m, {"method": m}) for m in a.methods.split(",")]
     if a.fractions:
