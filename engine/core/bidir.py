@@ -970,13 +970,16 @@ class BidirTracer:
         cols = min(V, max_vertices - cv.depth)
         if cols <= 0:
             return
-        slot = np.take(verts.slot[:, :cols], cv.lane, axis=0)
-        c, j = np.nonzero(slot >= 0)                # camera vertex, light slot (i - 1)
-        if not len(c):
+        # (a whole-row take, then the columns: a take from the column slice's
+        # strided view costs 2x; one flat search and a divmod, 2D nonzero 2x)
+        slot = np.ascontiguousarray(verts.slot.take(cv.lane, axis=0)[:, :cols]).reshape(-1)
+        k = np.flatnonzero(slot >= 0)
+        if not len(k):
             return
+        c, j = np.divmod(k, cols)                   # camera vertex, light slot (i - 1)
         acc.work[2] += len(c)
         acc.work[3] += 1
-        flat = np.take(slot.reshape(-1), c * cols + j)    # the light vertex's column
+        flat = slot.take(k)                         # the light vertex's column
         g = verts.rows
         xl, ngl, nsl, wol = g("p", flat), g("ng", flat), g("ns", flat), g("wo", flat)
         t = lambda a, i=c: a.take(i, axis=1)         # noqa: E731

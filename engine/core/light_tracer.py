@@ -379,7 +379,7 @@ class LightTracer:
         probability).  A delta sun: p_w = P_sun and Le its irradiance.
         The world's directions and radiance come from the lane kernels
         (``TableSampler.sample3`` and ``Environment.eval_ut3`` from the
-        sampled (u, t)); the region samples in float64."""
+        sampled (u, t)), with suns too; the region samples in float64."""
         rows = np.arange(n)
         if self.emission == "4D":
             u = rng.draw32(smp.EMISSION, 4, rows)
@@ -389,12 +389,9 @@ class LightTracer:
             u_pos = rng.draw32(smp.EMISSION + 4, 2, rows)
         if self.split is None:
             w3, p_w, Le = self._world_directions(u_dir)
-            w = w3.T.astype(np.float64)
         else:
-            w, p_w, Le = self._sun_directions(rng, rows, u_dir.T.astype(np.float64))
-            w3 = np.ascontiguousarray(w.T, F32)
-            Le = np.ascontiguousarray(Le.T)
-        y, p_y = self.region.sample(w, u_pos.T.astype(np.float64))
+            w3, p_w, Le = self._sun_directions(rng, rows, u_dir)
+        y, p_y = self.region.sample(w3.T.astype(np.float64), u_pos.T.astype(np.float64))
         return w3, p_w, Le, np.ascontiguousarray(y.T), p_y
 
     def _world_directions(self, u_dir):
@@ -411,28 +408,31 @@ class LightTracer:
 
     def _sun_directions(self, rng, rows, u_dir):
         """Directions of the photons the split gives to the world (its
-        direction sampler) and to each sun (a direction in its cone, or its
-        one direction): (w, p_w = P_light p_light(w), Le)."""
+        direction sampler's lane kernels, as without suns) and to each sun (a
+        direction in its cone, or its one direction), from the (2, n)
+        uniforms ``u_dir``: (w (3, n) float32, p_w = P_light p_light(w),
+        Le (3, n))."""
         ctx = self.ctx
         n = len(rows)
         which = self.split.choose(rng.draw(smp.EMISSION_LIGHT, 1, rows)[:, 0])
-        w = np.zeros((n, 3))
-        p_w = np.zeros(n)
-        Le = np.zeros((n, 3))
         world = np.nonzero(which == 0)[0]
+        w3 = np.zeros((3, n), F32)
+        p_w = np.zeros(n)
+        Le = np.zeros((3, n))              # float64: a sun's radiance may pass float32's range
         if len(world):
-            ww, pw = self.directions.sample(np.take(u_dir, world, axis=0))
-            w[world], p_w[world], Le[world] = ww, pw, ctx.env.eval(ww)
+            ww, pw, Lw = self._world_directions(u_dir.take(world, axis=1))
+            w3[:, world], p_w[world], Le[:, world] = ww, pw, Lw
         for k, sun in enumerate(ctx.suns):
             m = np.nonzero(which == k + 1)[0]
             if not len(m):
                 continue
-            wk, pk = sun.sample(np.take(u_dir, m, axis=0))
-            w[m], p_w[m] = wk, pk
-            Le[m] = sun.irradiance if sun.delta else sun.eval(wk)
+            wk, pk = sun.sample(u_dir.take(m, axis=1).T.astype(np.float64))
+            w3[:, m], p_w[m] = wk.T, pk
+            Le[:, m] = (np.asarray(sun.irradiance, np.float64)[:, None] if sun.delta
+                        else sun.eval(wk).T)
         if self.split_in_pdf:
             p_w *= self.split.probs[which]
-        return w, p_w, Le
+        return w3, p_w, Le
 
     # -- statistics ----------------------------------------------------------
     def record(self, b: LightBatch):

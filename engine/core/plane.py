@@ -53,7 +53,11 @@ KINDS = ("DISK", "RECT", "HULL", "BOXES")
 
 PAD_FRAC = 1e-4          # min box side, relative to the scene size
 _HIT_TOL = 1e-9          # slab tolerance, relative to the scene size
-_CHUNK_ELEMS = 1 << 18   # bound on (rows x boxes) temporaries in BOXES
+_CHUNK_ELEMS = 1 << 18   # bound on (rows x boxes) temporaries in BOXES' sampling
+# ... and in its count: (3K, m) float64 temporaries of 256 KiB stay in a core's
+# L2 cache (measured, K = 8 and 24 boxes, 25600 lines: 2^15 elements 1.6 and
+# 5.8 ms, 2^18 3.6 and 13 ms; 2^13-2^16 within 1.5x of the best)
+_COUNT_CHUNK_ELEMS = 1 << 15
 _ONES3 = np.ones(3)
 
 
@@ -415,7 +419,7 @@ class _FaceRegion(_Region):
         aw = np.abs(wt)
         sat_c, sat_h = self._sat_c.T, self._sat_h.T       # (3K, 3)
         out = np.empty(n, np.int64)
-        step = max(1, _CHUNK_ELEMS // (3 * K))
+        step = max(1, _COUNT_CHUNK_ELEMS // (3 * K))
         for s0 in range(0, n, step):
             sl = slice(s0, s0 + step)
             G = sat_c @ wt[:, sl]                         # (3K, m): (c x w)_i per box
@@ -427,7 +431,8 @@ class _FaceRegion(_Region):
             le = G <= B
             inside = le[:K] & le[K:2 * K]
             inside &= le[2 * K:]
-            out[sl] = np.count_nonzero(inside, axis=0) if K > 1 else inside[0]
+            out[sl] = (np.add.reduce(inside.view(np.uint8), axis=0, dtype=np.uint16) if K > 1
+                       else inside[0])
         return out
 
     def sample(self, w, u):
