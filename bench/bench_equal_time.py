@@ -10,8 +10,8 @@ wall-clock limit (``time_limit``, default settings, worker processes) at
 mean, median, min and max over the seeds and the mean worker CPU seconds.
 The chart measures one seed per budget; this shows how far one run is from
 the mean on scenes whose error is a rare firefly.
-``--fractions``: BIDIR at the fixed light fractions 0, 1/16, 1/4, 1 (and
-PATH) instead of the methods.
+``--fractions``: BIDIR at the fixed light fractions 0, 1/16, 1/4, 1/2, 1
+(and PATH, LIGHT) instead of the methods.
 ``--pilot``: the automatic BIDIR's pilot on ``--seeds`` seeds from
 ``--seed0`` (8 samples, 80x60): its choice, and per light fraction the
 median of its predicted relMSE x cost over c = 0's.
@@ -94,9 +94,9 @@ def main(argv=None):
         return
     runs = [(m, {"method": m}) for m in a.methods.split(",")]
     if a.fractions:
-        runs = [("PATH", {"method": "PATH"})] + [
+        runs = [("PATH", {"method": "PATH"}), ("LIGHT", {"method": "LIGHT"})] + [
             (f"BIDIR c={c:g}", {"method": "BIDIR", "bidir_light_fraction": c})
-            for c in (0.0, 1 / 16, 0.25, 1.0)]
+            for c in (0.0, 1 / 16, 0.25, 0.5, 1.0)]
     for name in a.scenes:
         ref, sd = reference(name)
         for label, kw in runs:

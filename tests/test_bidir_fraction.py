@@ -226,6 +226,48 @@ def test_light_pass_schedule():
     assert not any(bidir_mod.light_pass(3, p, 0.0) for p in range(5))
 
 
+def test_light_passes_take_the_light_sequence_in_order():
+    """The k-th pass with light subpaths takes block k of the light sequence
+    (photon numbers k x pixels + pixel), so the light subpaths of the first K
+    such passes are the sequence's first K blocks, as at c = 1; numbering
+    them by the pass index (the wrong variant) leaves gaps."""
+    for c in (0.0625, 0.25, 0.5, 0.75):
+        for seed in range(50):
+            lit = [p for p in range(96) if bidir_mod.light_pass(seed, p, c)]
+            ks = [bidir_mod.light_pass_index(seed, p, c) for p in lit]
+            assert ks == list(range(len(lit))), (c, seed)
+            assert lit != list(range(len(lit)))        # the pass index would leave gaps
+    assert [bidir_mod.light_pass_index(7, p, 1.0) for p in range(6)] == list(range(6))
+
+
+def test_render_draws_thinned_light_paths_from_the_sequence_prefix():
+    """What the renderer hands the light stream: at c = 1/4 over 12 passes,
+    the photon numbers of the passes with light subpaths are exactly the
+    first (light passes x pixels) numbers of the light sequence."""
+    photons = []
+
+    def prepare(ctx, tracer):
+        real = ctx.sampler.stream
+
+        def spy(lanes, index):
+            if np.ndim(index):                    # the light stream (per-lane photon numbers)
+                photons.append(np.asarray(index).copy())
+            return real(lanes, index)
+        ctx.sampler.stream = spy
+
+    s = RenderSettings(method="BIDIR", samples=12, seed=5, bidir_light_fraction=0.25,
+                       threads=1, max_bounces=2)
+    render(scenes.scene_sparse(), s, prepare=prepare)
+    lit = sum(bidir_mod.light_pass(5, p, 0.25) for p in range(12))
+    got = np.sort(np.concatenate(photons))
+    npix = len(got) // 12
+    assert 0 < lit < 12 and len(photons) == 12
+    # every pass makes the stream; the light passes' numbers are the prefix
+    used = np.sort(np.concatenate([ph for p, ph in enumerate(photons)
+                                   if bidir_mod.light_pass(5, p, 0.25)]))
+    assert np.array_equal(used, np.arange(lit * npix))
+
+
 @pytest.mark.parametrize("c", [0.25, 0.5])
 def test_pilot_predicts_the_moment_at_c(c):
     """E_1[F^2 / (q + c (1 - q))] (the pilot, c = 1) = E_c[F^2] (measured at c),

@@ -143,9 +143,24 @@ def light_pass(seed: int, pass_index: int, c: float) -> bool:
         return True
     if c <= 0.0:
         return False
-    phi = smp.mix_int(int(seed) * 0x2C1B3C6D + 0x1D872B41) / 2.0 ** 32
+    return light_pass_index(seed, int(pass_index) + 1, c) > light_pass_index(seed, pass_index, c)
+
+
+def light_pass_index(seed: int, pass_index: int, c: float) -> int:
+    """How many of the passes before ``pass_index`` trace light subpaths at
+    fraction c (``light_pass``'s schedule: floor(p c + phi)), so the k-th
+    pass with light subpaths draws them from the k-th block of the light
+    sequence.  The light subpaths of the first K such passes are then the
+    sequence's first K blocks, stratified as a whole as at c = 1 (issue 9's
+    low-discrepancy light paths); numbering them by the pass index would
+    scatter them over the sequence and lose that.  At c = 1: the pass index."""
     p = int(pass_index)
-    return int(np.floor((p + 1) * c + phi)) > int(np.floor(p * c + phi))
+    if c >= 1.0:
+        return p
+    if c <= 0.0:
+        return 0
+    phi = smp.mix_int(int(seed) * 0x2C1B3C6D + 0x1D872B41) / 2.0 ** 32
+    return int(np.floor(p * c + phi))
 
 
 # --------------------------------------------------------------------------

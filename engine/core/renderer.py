@@ -157,16 +157,19 @@ def _run_batch(ctx, tracer, pass_index, batch, pixels, chunk=None, fraction=1.0,
         out = (radiance, None)
     elif ctx.settings.method == "BIDIR":
         # camera subpaths: the camera stream; light subpaths: photon number
-        # pass x pixels + pixel of the one light sequence, as in LIGHT.
-        photons = pass_index * ctx.camera.num_pixels + pixels
+        # k x pixels + pixel of the one light sequence, as in LIGHT, with k
+        # the pass's number among the passes with light subpaths (the pass
+        # index at c = 1).
+        from .bidir import light_pass, light_pass_index
+        seed = ctx.settings.seed
+        photons = light_pass_index(seed, pass_index, fraction) * ctx.camera.num_pixels + pixels
         # the pilot's light subpaths: lane 1, a sequence of their own (its
         # photon numbers near the render's last samples would wrap in uint32
         # onto a later pass's)
         lane = np.ones if moments else np.zeros
         light = ctx.sampler.stream(lane(len(pixels), np.int64), photons)
-        from .bidir import light_pass
         b = tracer.trace(pixels, camera, light, fraction=fraction, moments=moments,
-                         light_paths=light_pass(ctx.settings.seed, pass_index, fraction))
+                         light_paths=light_pass(seed, pass_index, fraction))
         out = (b.radiance, b)
     elif ctx.settings.method == "VCM":
         # the light subpaths of the whole pass (and its photon grid) are

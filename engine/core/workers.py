@@ -401,60 +401,91 @@ class WorkerPool:
                     self.close()
 
     def _loop(self, jobs, blocks, spw, consume, cancelled, on_cancel, skip_queued=False):
+        """Hand out the jobs and consume their results in job order.
+
+        A worker's slot is freed as soon as its result has arrived (its arrays
+        are copied out of the slot), not when the result's turn comes: with
+        jobs of unequal cost (BIDIR's passes with and without light subpaths,
+        one pass per job on small images) a worker would otherwise wait for a
+        slower one's earlier job with its own slots full (at c = 1/2 on 80x60:
+        1.45 of 2 CPU-seconds busy).  Results that arrive early wait in
+        ``early``; at most ``count`` of them beyond the slots (each holds a
+        batch's splat image)."""
+        from multiprocessing.connection import wait
         free = [(w, s) for s in range(spw) for w in range(self.count)]
         ready = getattr(jobs, "ready", None)
-        pending = []
-        nxt = 0
+        inflight = [[] for _ in range(self.count)]   # per worker, in the order sent: (job no., slot)
+        early = {}              # job no. -> its message, arrived before its turn
+        ahead = self.count * (spw + 1)   # jobs sent and not yet consumed, at most
+        nxt = head = 0          # next job to send, next to consume
         stop = False
         hit_cancel = False
         skipped = False         # a job was skipped: no later job is consumed (job order)
         while True:
             # (BIDIR: the passes after the pilot wait for its choice, _Jobs.ready)
-            while nxt < len(jobs) and free and not stop and (ready is None or ready(nxt)):
+            while (nxt < len(jobs) and free and not stop and nxt - head < ahead
+                   and (ready is None or ready(nxt))):
                 w, s = free.pop(0)
                 recs = None
                 if w == 0 and self._records:     # worker 0's tracer: the totals, in job order
                     recs, self._records = self._records, []
                 self.conns[w].send(("job", jobs[nxt], s, recs))
-                pending.append((jobs[nxt], w, s))
+                inflight[w].append((nxt, s))
                 nxt += 1
-            if not pending:
+            if head == nxt:
                 break
-            job, w, s = pending.pop(0)
-            conn, proc = self.conns[w], self.procs[w]
-            while not conn.poll(0.02):
-                if not proc.is_alive():
-                    raise RuntimeError(f"render worker {w} died (exit code {proc.exitcode})")
+            # 1. Whatever has arrived (each worker answers its jobs in order).
+            busy = [w for w in range(self.count) if inflight[w]]
+            got = wait([self.conns[w] for w in busy], 0.02)
+            if not got:
+                for w in busy:
+                    if not self.procs[w].is_alive():
+                        raise RuntimeError(f"render worker {w} died "
+                                           f"(exit code {self.procs[w].exitcode})")
                 if not stop and cancelled():
                     stop = True
                     self.control.buf[0] = 1
                     on_cancel()
-            msg = conn.recv()
-            free.append((w, s))
-            if msg[0] == "cancelled":
-                stop = hit_cancel = True
-                self.control.buf[0] = 1
                 continue
-            if msg[0] == "error":
-                raise RuntimeError(f"render worker {w} failed:\n{msg[1]}")
-            if msg[0] == "skipped":
-                skipped = True
-                continue
-            if skipped:                        # finished after a skipped one: dropped
-                continue
-            _, layout, encoded, dt, wstats = msg
-            if layout is None:                 # sent through the pipe (larger than a slot)
-                encoded, arrays = encoded
-            else:
-                arrays = unpack_arrays(layout, blocks[w * spw + s].buf)
-            if encoded is not None:
-                self._records.append(encoded[:2])
-            if consume(job, arrays, encoded, dt, wstats):
-                stop = True             # time limit or Esc: submit no more; jobs in flight
-                if skip_queued:         # finish (skip_queued: the running ones only),
-                    self.control.buf[1] = 1
-                if cancelled():         # unless it was Esc (then they stop early)
+            for w in busy:
+                if self.conns[w] not in got:
+                    continue
+                k, s = inflight[w].pop(0)
+                msg = self.conns[w].recv()
+                if msg[0] == "error":
+                    raise RuntimeError(f"render worker {w} failed:\n{msg[1]}")
+                if msg[0] == "cancelled":
+                    stop = hit_cancel = True
                     self.control.buf[0] = 1
+                elif msg[0] == "done":
+                    _, layout, encoded, dt, wstats = msg
+                    if layout is None:         # sent through the pipe (larger than a slot)
+                        encoded, arrays = encoded
+                    else:                      # copied out of the slot, so it can take a job
+                        arrays = unpack_arrays(layout, blocks[w * spw + s].buf)
+                    msg = ("done", encoded, arrays, dt, wstats)
+                early[k] = (jobs[k], msg)
+                free.append((w, s))
+            # 2. Consume in job order.
+            while head in early:
+                job, msg = early.pop(head)
+                head += 1
+                if msg[0] == "cancelled":
+                    continue
+                if msg[0] == "skipped":
+                    skipped = True
+                    continue
+                if skipped:                        # finished after a skipped one: dropped
+                    continue
+                _, encoded, arrays, dt, wstats = msg
+                if encoded is not None:
+                    self._records.append(encoded[:2])
+                if consume(job, arrays, encoded, dt, wstats):
+                    stop = True             # time limit or Esc: submit no more; jobs in flight
+                    if skip_queued:         # finish (skip_queued: the running ones only),
+                        self.control.buf[1] = 1
+                    if cancelled():         # unless it was Esc (then they stop early)
+                        self.control.buf[0] = 1
         return hit_cancel
 
 
