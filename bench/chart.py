@@ -216,7 +216,11 @@ def _fmt_s(s):
     return f"{int(s // 60)}m{int(s % 60):02d}s" if s >= 60 else f"{s:.0f}s"
 
 
-def run(mode="quick", scene_names=None, out=OUT, cycles=True, log=print, random_rows=True):
+TARGET_SEEDS = {"quick": 4, "full": 4, "tiny": 2}    # seeds of the target table's runs
+
+
+def run(mode="quick", scene_names=None, out=OUT, cycles=True, log=print, random_rows=True,
+        target_seeds=None):
     from bench import scenes
     from bench.references import cycles_render, load_reference
 
@@ -232,10 +236,19 @@ def run(mode="quick", scene_names=None, out=OUT, cycles=True, log=print, random_
         methods.append(("CYCLES", None, None, None))
     os.makedirs(out, exist_ok=True)
 
-    total_budget = len(names) * len(methods) * sum(budgets)
+    if target_seeds is None:
+        target_seeds = TARGET_SEEDS[mode]
+    # issue 10's target table: PATH, every LIGHT row and BIDIR at the largest
+    # budget with target_seeds - 1 more seeds (the ladder's top run is the first)
+    target_methods = [m for m in methods if m[0] in ("PATH", "LIGHT", "BIDIR")
+                      and (m[0] != "PATH" or m[3] == "SOBOL")]
+    extra = max(0, target_seeds - 1)
+    total_budget = len(names) * (len(methods) * sum(budgets)
+                                 + extra * len(target_methods) * budgets[-1])
     spent_budget = 0.0
     t_start = time.perf_counter()
     runs, strips = [], {}
+    target_runs = []
     refs = {}
     cells = len(names) * len(methods) * len(budgets)
     k = 0
@@ -281,6 +294,16 @@ def run(mode="quick", scene_names=None, out=OUT, cycles=True, log=print, random_
                 if method != "CYCLES":
                     img, info = run_planelight(sd, method, dom, dirn, budget, 100 + bi, smp)
                     record(method_name(method, dom, dirn, smp), budget, bi, img, info)
+        # the target table's repeats: seeds 200 + i at the largest budget, back to back
+        for i in range(1, extra + 1):
+            for method, dom, dirn, smp in target_methods:
+                img, info = run_planelight(sd, method, dom, dirn, budgets[-1], 200 + i, smp)
+                mname = method_name(method, dom, dirn, smp)
+                target_runs.append(dict(scene=name, method=mname, budget=budgets[-1],
+                                        seed=200 + i, **info, rel_mse=metrics.rel_mse(img, ref)))
+                spent_budget += budgets[-1]
+                log(f"[target seed {200 + i}] {name:9s} {mname:22s} -> {info['cpu']:.2f}s cpu, "
+                    f"{info['samples']:.0f} spp, relMSE {target_runs[-1]['rel_mse']:.3g}")
         if cycles:
             bscene = scenes.build(name, W, H)
             timer = CyclesTimer()
@@ -329,7 +352,7 @@ def run(mode="quick", scene_names=None, out=OUT, cycles=True, log=print, random_
     machine = _machine()
     machine["loadavg_at_end"] = os.getloadavg() if hasattr(os, "getloadavg") else None
     la = machine["loadavg_at_start"]
-    targets = bidir_targets(runs, names, method_names)
+    targets = bidir_targets(runs, names, method_names, target_runs)
     vtargets = vcm_targets(runs, names, method_names)
     table = (stability_table(stability, names, method_names) + "\n\n" + targets["table"]
              + "\n\n" + vtargets["table"]) + (
@@ -347,7 +370,8 @@ def run(mode="quick", scene_names=None, out=OUT, cycles=True, log=print, random_
                                 "incl. setup; Cycles: samples x fitted per-sample CPU cost (fixed "
                                 "per-render overhead left out)",
                    "metrics": metrics.__doc__},
-        "runs": runs, "stability": stability, "stability_table": table,
+        "runs": runs, "target_runs": target_runs, "stability": stability,
+        "stability_table": table,
         "bidir_targets": targets["rows"], "vcm_targets": vtargets["rows"],
     }
     with open(os.path.join(out, "results.json"), "w") as f:
@@ -379,35 +403,61 @@ def _log_error_at(rs, T):
     return float(np.interp(x, lt, le))
 
 
-def bidir_targets(runs, names, method_names) -> dict:
+def bidir_targets(runs, names, method_names, target_runs=()) -> dict:
     """Issue 10's targets at equal CPU time: per scene, BIDIR's relMSE over
     that of the better of PATH and the best LIGHT variant (<= 1.3 wanted), and
-    over each of them (caustic: <= 0.5 wanted), at the median CPU time of
-    all Planelight runs at the largest budget in that scene."""
+    over each of them (caustic: <= 0.5 wanted), at T, the median CPU time of
+    all Planelight runs at the largest budget in that scene.
+
+    Each method's relMSE at T is the mean over seeds: the ladder's run at
+    the largest budget and the ``target_runs`` of the same budget, each
+    moved to T along slope -1 (relMSE x its time / T; their times are
+    within a few percent of T).  One run is one draw of an error whose
+    spread, on scenes lit through glass by a small sun, covers two orders of
+    magnitude; the mean estimates its expected value, and the best LIGHT
+    variant is the best by that mean (the best of five single draws is
+    biased low).  ``one run``: the same ratio from the ladder alone (log-log
+    interpolated), as before the repeats."""
     lights = [m for m in method_names if m.startswith("LIGHT")]
     rows = []
     if "BIDIR" not in method_names:
         return dict(rows=rows, table="")
+    seeds = 1
     for n in names:
         rn = [r for r in runs if r["scene"] == n and r["method"] != "CYCLES"]
         B = max(r["budget"] for r in rn)
         T = float(np.median([r["time"] for r in rn if r["budget"] == B]))
-        err = {m: float(np.exp(_log_error_at([r for r in rn if r["method"] == m], T)))
-               for m in ["PATH", "BIDIR"] + lights if any(r["method"] == m for r in rn)}
+        ms = [m for m in ["PATH", "BIDIR"] + lights if any(r["method"] == m for r in rn)]
+        one = {m: float(np.exp(_log_error_at([r for r in rn if r["method"] == m], T)))
+               for m in ms}
+        per_seed = {}
+        for m in ms:
+            top = [r for r in rn if r["method"] == m and r["budget"] == B]
+            top += [r for r in target_runs if r["scene"] == n and r["method"] == m
+                    and r["budget"] == B]
+            per_seed[m] = [r["rel_mse"] * r["time"] / T for r in top]
+        err = {m: float(np.mean(v)) for m, v in per_seed.items()}
+        seeds = max(seeds, min(len(v) for v in per_seed.values()))
         best_light = min(lights, key=lambda m: err[m]) if lights else None
         e_l = err[best_light] if best_light else np.inf
         better = min(err["PATH"], e_l)
-        rows.append(dict(scene=n, time=T, path=err["PATH"], light=e_l, light_variant=best_light,
-                         bidir=err["BIDIR"], ratio_to_better=err["BIDIR"] / better,
-                         ratio_to_path=err["BIDIR"] / err["PATH"], ratio_to_light=err["BIDIR"] / e_l))
-    lines = ["BIDIR targets at equal CPU time T (relMSE, log-log interpolated; "
-             "target: BIDIR / better <= 1.3 everywhere, caustic: BIDIR / each <= 0.5)",
+        one_l = min(one[m] for m in lights) if lights else np.inf
+        rows.append(dict(scene=n, time=T, seeds=len(per_seed["BIDIR"]), path=err["PATH"],
+                         light=e_l, light_variant=best_light, bidir=err["BIDIR"],
+                         ratio_to_better=err["BIDIR"] / better,
+                         ratio_to_path=err["BIDIR"] / err["PATH"], ratio_to_light=err["BIDIR"] / e_l,
+                         bidir_spread=[float(min(per_seed["BIDIR"])), float(max(per_seed["BIDIR"]))],
+                         one_run_ratio_to_better=one["BIDIR"] / min(one["PATH"], one_l)))
+    lines = [f"BIDIR targets at equal CPU time T (relMSE, mean of {seeds} seeds at the largest "
+             "budget, each scaled to T; target: BIDIR / better <= 1.3 everywhere, caustic: "
+             "BIDIR / each <= 0.5; one run: the ladder's log-log interpolation alone)",
              f"{'scene':<14}{'T [s]':>7}{'PATH':>10}{'best LIGHT':>11}{'(variant)':>18}{'BIDIR':>10}"
-             f"{'/better':>9}{'/PATH':>8}{'/LIGHT':>8}"]
+             f"{'/better':>9}{'/PATH':>8}{'/LIGHT':>8}{'one run':>9}"]
     for r in rows:
         lines.append(f"{r['scene']:<14}{r['time']:>7.2f}{r['path']:>10.3g}{r['light']:>11.3g}"
                      f"{(r['light_variant'] or '')[6:]:>18}{r['bidir']:>10.3g}"
-                     f"{r['ratio_to_better']:>9.2f}{r['ratio_to_path']:>8.2f}{r['ratio_to_light']:>8.2f}")
+                     f"{r['ratio_to_better']:>9.2f}{r['ratio_to_path']:>8.2f}{r['ratio_to_light']:>8.2f}"
+                     f"{r['one_run_ratio_to_better']:>9.2f}")
     return dict(rows=rows, table="\n".join(lines))
 
 
@@ -577,6 +627,9 @@ def main(argv=None):
     ap.add_argument("--scenes", default="", help="comma-separated subset")
     ap.add_argument("--out", default=OUT)
     ap.add_argument("--no-cycles", action="store_true")
+    ap.add_argument("--target-seeds", type=int, default=None,
+                    help="seeds of the BIDIR target table's runs at the largest budget "
+                         "(default: 4; tiny: 2)")
     ap.add_argument("--no-random", action="store_true",
                     help="skip the RANDOM-sampler rows (PATH, LIGHT BOXES+PRODUCT)")
     a = ap.parse_args(argv)
@@ -585,7 +638,7 @@ def main(argv=None):
     if a.tiny and names is None:
         names = ["furnace", "flat"]
     run(mode, names, a.out, cycles=not a.no_cycles, log=lambda s: print(s, flush=True),
-        random_rows=not a.no_random)
+        random_rows=not a.no_random, target_seeds=a.target_seeds)
 
 
 if __name__ == "__main__":

@@ -105,20 +105,20 @@ def test_strategy_images_sum_to_the_image(fraction):
 
 def test_choice_follows_the_light():
     """PATH's strategies carry a furnace (c = 0); a caustic of a small bright
-    sun through glass needs the light subpaths (c = 1)."""
+    sun through glass needs the light subpaths (c > 0; here 1/4)."""
     f = render(scenes.furnace_scene(), RenderSettings(method="BIDIR", samples=8, seed=1))
     c = render(scenes.scene_caustic(), RenderSettings(method="BIDIR", samples=8, seed=1))
     print("furnace", f.stats["bidir_pilot"], "caustic", c.stats["bidir_pilot"])
     assert f.stats["bidir_light_fraction"] == 0.0
-    assert c.stats["bidir_light_fraction"] == 1.0
+    assert c.stats["bidir_light_fraction"] > 0.0
 
 
 def test_pilot_samples_are_not_reused():
     """The pilot takes the last two sample indices and is left out of the
     image (the choice depends on its samples): where it chooses c = 0 the
     image is PATH's of the first samples - 2, bit for bit; where it chooses
-    c = 1, that of a c = 1 render of samples - 2.  The stats count the passes
-    in the image."""
+    c > 0, that of a render at that c of samples - 2.  The stats count the
+    passes in the image."""
     f = scenes.furnace_scene()
     auto = render(f, RenderSettings(method="BIDIR", samples=8, seed=8))
     assert auto.stats["bidir_light_fraction"] == 0.0
@@ -128,8 +128,9 @@ def test_pilot_samples_are_not_reused():
     assert np.array_equal(auto.image, path.image)
     c = scenes.scene_caustic()
     auto = render(c, RenderSettings(method="BIDIR", samples=8, seed=8))
-    assert auto.stats["bidir_light_fraction"] == 1.0
-    one = render(c, RenderSettings(method="BIDIR", samples=6, seed=8, bidir_light_fraction=1.0))
+    chosen = auto.stats["bidir_light_fraction"]
+    assert chosen > 0.0
+    one = render(c, RenderSettings(method="BIDIR", samples=6, seed=8, bidir_light_fraction=chosen))
     assert np.array_equal(auto.image, one.image)
 
 
@@ -164,7 +165,7 @@ def test_too_few_passes_keep_one_light_subpath_per_pixel():
     assert r.stats["bidir_light_fraction"] == 1.0 and r.stats["bidir_pilot"] is None
 
 
-@pytest.mark.parametrize("name,c", [("scene_caustic", 1.0), ("furnace_scene", 0.0)])
+@pytest.mark.parametrize("name,c", [("scene_caustic", 0.25), ("furnace_scene", 0.0)])
 def test_same_choice_and_image_on_processes_and_threads(name, c):
     sc = getattr(scenes, name)()
     out = []

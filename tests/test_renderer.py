@@ -74,12 +74,14 @@ def _time_limited(clock, time_limit, samples, threads=2, method="PATH"):
 def test_time_limit_stops_the_render(threads):
     """1 fake second a batch and a 10.5 s limit: the limit is seen at the check
     after the 12th batch (the clock has counted 11 when it runs); then only
-    the 2 x threads - 1 other batches already in flight finish."""
+    the batches already sent finish: at most 3 per worker process (its two
+    slots, and one more while an earlier job of another worker is awaited:
+    workers.WorkerPool._loop), so 3 x threads - 1 others."""
     clock = BatchClock(step=1.0)
     r = _time_limited(clock, time_limit=10.5, samples=100000, threads=threads)
     assert not r.cancelled
     limit_batch = 12
-    assert limit_batch <= clock.batches <= limit_batch + 2 * threads - 1, clock.batches
+    assert limit_batch <= clock.batches <= limit_batch + 3 * threads - 1, clock.batches
     assert r.passes == clock.batches // TL_PER_PASS, (r.passes, clock.batches)
     assert r.stats["wall_seconds"] == clock.batches * 1.0      # measured on the given clock
 

@@ -85,10 +85,10 @@ LUMA = np.array([0.2126, 0.7152, 0.0722])
 MAX_STRATEGY_DEPTH = 4          # per-strategy images for path depths k = 0 .. 4
 _TINY = 1e-12
 
-# Fractions of the passes with light subpaths whose error the pilot predicts;
-# it chooses between 0 and 1 (LightFractionPilot.decide).
+# Fractions of the passes with light subpaths whose error the pilot predicts
+# and among which it chooses (LightFractionPilot.decide).
 LIGHT_FRACTIONS = (0.0, 1.0 / 16, 1.0 / 8, 1.0 / 4, 1.0 / 2, 1.0)
-# c = 1 is chosen only if its predicted error x cost is below c = 0's by this
+# A c > 0 is chosen only if its predicted error x cost is below c = 0's by this
 # factor: the prediction treats samples as independent, while c = 0 (PATH's
 # loop under Owen-scrambled Sobol) converges faster than 1/N (PATH SOBOL over
 # RANDOM relMSE at equal time, chart of 2026-12-15 18:23 UTC: 0.04-0.94,
@@ -239,15 +239,17 @@ class LightFractionPilot:
                        connection pairs + COST_LIGHT_CALL light-side calls)
                   (c of the passes),
 
-    and the choice is c = 1 if cost(1) E(1) QMC_MARGIN < cost(0) E(0), else
-    c = 0 (cost E: the relMSE at equal time, up to a constant).  The other
-    fractions are predicted and reported, not chosen: against equal-time
-    renders (1 s, 3 seeds, 80x60) their predictions were wrong both ways
-    (sparse: c = 1/4 predicted at 0.81x c = 1's error x cost, measured at 2x
-    c = 1's error; textured: c = 1/16 predicted at 0.98x c = 0's, measured at
-    0.34x c = 0's error): the prediction leaves out Sobol's faster convergence of
-    the camera strategies, and the cost model is within 0.65-1.47x; between
-    0 and 1 the predicted ratios are far enough apart.  Cross terms between the
+    and the choice is the c > 0 of least cost(c) E(c) if that is below
+    cost(0) E(0) / QMC_MARGIN, else c = 0 (cost E: the relMSE at equal time,
+    up to a constant).  (Until the light passes kept the light sequence's
+    order, ``light_pass_index``, and the workers stopped idling on passes of
+    unequal cost, only 0 or 1 was chosen: the intermediate fractions rendered
+    up to 2x worse than predicted.)  The prediction leaves out Sobol's faster
+    convergence of the camera strategies, and the cost model is within
+    0.65-1.47x.  It also misses rare paths that two passes do not see:
+    textured's c = 0 fireflies (a Sun lamp seen in rough metal) make its
+    c = 0 error 1.6x the prediction, so it keeps c = 0 where c = 1/4 would
+    be 3x better.  Cross terms between the
     strategies of one pass enter only through V(1) (the M's treat each
     contribution as its own sample).  The work is counted (vertices, pairs),
     not timed, so a seed gives the same choice, and image, on any machine.
@@ -303,8 +305,9 @@ class LightFractionPilot:
                          for c in LIGHT_FRACTIONS])
         eff = err * cost
         eff = np.where(np.isfinite(eff), eff, np.inf)
-        i0, i1 = LIGHT_FRACTIONS.index(0.0), LIGHT_FRACTIONS.index(1.0)
-        choice = 1.0 if eff[i1] * QMC_MARGIN < eff[i0] else 0.0
+        i0 = LIGHT_FRACTIONS.index(0.0)
+        best = min((i for i in range(len(LIGHT_FRACTIONS)) if i != i0), key=lambda i: eff[i])
+        choice = float(LIGHT_FRACTIONS[best]) if eff[best] * QMC_MARGIN < eff[i0] else 0.0
         self.report = {"fractions": list(LIGHT_FRACTIONS),
                        "relmse_per_pass": [float(x) for x in err],
                        "cost_per_pass": [float(x) for x in cost],

@@ -77,6 +77,15 @@ def test_tiny_chart_has_every_cell(tmp_path):
         for m in methods:
             assert data["stability"][n][m]["verdict"]
     assert "stability" in data["stability_table"]
+    # issue 10's target table: one more seed of PATH, every LIGHT row and BIDIR
+    # at the largest budget, and each row the mean of both seeds
+    targeted = {m for m in methods if m in ("PATH", "BIDIR") or m.startswith("LIGHT")}
+    assert {(r["scene"], r["method"]) for r in data["target_runs"]} == \
+        {(n, m) for n in names for m in targeted}
+    assert all(r["budget"] == budgets[-1] and r["seed"] == 201 for r in data["target_runs"])
+    assert [r["scene"] for r in data["bidir_targets"]] == names
+    for row in data["bidir_targets"]:
+        assert row["seeds"] == 2 and np.isfinite(row["ratio_to_better"])
     for f in ["results.csv", "overview.png"] + [f"chart_{n}.png" for n in names] + \
              [f"strip_{n}.png" for n in names]:
         assert os.path.getsize(tmp_path / f) > 0, f
