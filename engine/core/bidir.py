@@ -907,13 +907,16 @@ class BidirTracer:
 
     def _world_photons(self, u_dir):
         """(w, p(w), Le, p_nee(w)) of the world's photons from the (n, 2)
-        uniforms ``u_dir``, as (n, 3) float64 rows.  (LIGHT's float32 lane
-        kernels here would round the photons' directions: a photon that
-        moves by a float32 step can hit another triangle or leave a merge
-        radius, which changes single pixels far beyond rounding.)"""
+        uniforms ``u_dir``, as (n, 3) float64 rows, from the lane kernels
+        (``sample3``, ``eval_ut3``, ``pdf3``) as LIGHT's photons: the
+        direction is a float32 one, and the photon travels along exactly it."""
         ctx = self.ctx
-        w, p_w = self.directions.sample(u_dir)
-        return w, p_w, ctx.env.eval(w), ctx.env_sampler.pdf(w)
+        w3, p_w, uu, tt = lanes_sampler(self.directions).sample3(u_dir[:, 0], u_dir[:, 1])
+        lenv = lanes_env(ctx.env)
+        Le = lenv.eval_ut3(uu, tt) if uu is not None and lenv.lanes_ut else lenv.eval3(w3)
+        p_nee = lanes_sampler(ctx.env_sampler).pdf3(w3)
+        return (w3.T.astype(np.float64), p_w.astype(np.float64), Le.T.astype(np.float64),
+                p_nee.astype(np.float64))
 
     def _sun_emission(self, u_dir, u_light):
         """Photons of the world and the suns: the light j from ``u_light``
