@@ -10,7 +10,9 @@ CPU-second (this process plus the workers), rays per second and the share
 of worker time inside Embree.  Then setup cost and memory per worker at 1M
 and 2M triangles.  Prints the load average with every table.
 
-Methods the base lacks get no base rows; the ``--thread-methods`` (VCM by
+``c`` is the light fraction BIDIR chose (its median over the repeats; nan
+for the other methods).  Methods the base lacks get no base rows; the
+``--thread-methods`` (VCM by
 default, which rendered on threads only before its whole-pass worker jobs)
 also get rows of this tree on threads ("thr", processes=False), so the
 processes' 2w/1w stands beside the threads' in the same run.
@@ -138,13 +140,15 @@ def run(tree, data, method, workers, samples, seed, processes):
                 sps_job=spp / job if job else float("nan"),
                 rps=st["rays_per_second"], share=st["embree_share"], wall=st["wall_seconds"],
                 parent_cpu=parent_cpu,
-                setup=st["setup_seconds"])
+                setup=st["setup_seconds"],
+                c=float(st.get("bidir_light_fraction", float("nan"))))   # BIDIR's light fraction
 
 
 def table(label, trees, scenes, methods, samples, repeats, thread_methods=()):
     print(f"\n== {label}: load average {os.getloadavg()[0]:.2f} (start)")
     print(f"{'tree':5s} {'method':6s} {'w':>2s} {'samples/s':>10s} {'samples/cpu-s':>13s} "
-          f"{'/job-cpu-s':>10s} {'rays/s':>10s} {'Embree':>7s} {'wall s':>7s} {'setup s':>7s}")
+          f"{'/job-cpu-s':>10s} {'rays/s':>10s} {'Embree':>7s} {'wall s':>7s} {'setup s':>7s} "
+          f"{'c':>5s}")
     rows = {}
     for rep in range(repeats):
         for method in methods:
@@ -162,7 +166,8 @@ def table(label, trees, scenes, methods, samples, repeats, thread_methods=()):
         med = {k: float(np.median([r[k] for r in rs])) for k in rs[0]}
         rows[(name, method, workers)] = med
         print(f"{name:5s} {method:6s} {workers:2d} {med['sps']:10.0f} {med['sps_cpu']:13.0f} "
-              f"{med['sps_job']:10.0f} {med['rps']:10.0f} {med['share']:7.1%} {med['wall']:7.2f} {med['setup']:7.2f}")
+              f"{med['sps_job']:10.0f} {med['rps']:10.0f} {med['share']:7.1%} {med['wall']:7.2f} {med['setup']:7.2f} "
+              f"{med['c']:5.2f}")
     for method in methods:
         n1, n2 = rows[("new", method, 1)], rows[("new", method, 2)]
         if ("thr", method, 1) in rows:
