@@ -125,8 +125,8 @@ class PlanelightRenderSettings(bpy.types.PropertyGroup):
     bidir_light_auto: BoolProperty(
         name="Automatic Light Paths",
         description="Developer: BIDIR chooses per render, from a pilot of two passes, "
-                    "whether its passes trace light paths (none where the camera strategies "
-                    "carry the light)",
+                    "the fraction of its passes that trace light paths (none where the camera "
+                    "strategies carry the light)",
         default=_DEFAULTS.bidir_light_fraction < 0)
     bidir_light_fraction: FloatProperty(
         name="Light Path Fraction",

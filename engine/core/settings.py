@@ -41,7 +41,7 @@ class RenderSettings:
     bidir_strategy_images: bool = False
     # The fraction c of BIDIR's passes that trace one light subpath per pixel
     # (bidir.LightFractionPilot): < 0 = automatic (a pilot of PILOT_PASSES
-    # passes at c = 1 chooses c = 0 or 1), or a fixed c in [0, 1].
+    # passes at c = 1 chooses c from bidir.LIGHT_FRACTIONS), or a fixed c in [0, 1].
     bidir_light_fraction: float = -1.0
     # Owen-scrambled Sobol (DESIGN.md sec. 10); RANDOM: independent uniforms.
     sampler: str = "SOBOL"
