@@ -247,9 +247,9 @@ class LightFractionPilot:
     up to 2x worse than predicted.)  The prediction leaves out Sobol's faster
     convergence of the camera strategies, and the cost model is within
     0.65-1.47x.  It also misses rare paths that two passes do not see:
-    textured's c = 0 fireflies (a Sun lamp seen in rough metal) make its
-    c = 0 error 1.6x the prediction, so it keeps c = 0 where c = 1/4 would
-    be 3x better.  Cross terms between the
+    textured's c = 0 fireflies (a Sun lamp seen in rough metal), so it
+    keeps c = 0 there where c = 1/4 renders 3x better at equal time
+    (bench/bench_equal_time.py --fractions).  Cross terms between the
     strategies of one pass enter only through V(1) (the M's treat each
     contribution as its own sample).  The work is counted (vertices, pairs),
     not timed, so a seed gives the same choice, and image, on any machine.
