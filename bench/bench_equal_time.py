@@ -1,7 +1,7 @@
 """Equal-time renders over several seeds, and where one render's error sits.
 
     .venv/bin/python bench/bench_equal_time.py [--time 2] [--seeds 6] [--seed0 300]
-        [--methods PATH,LIGHT,BIDIR,VCM] [--fractions] [scene ...]
+        [--methods PATH,LIGHT,BIDIR,VCM] [--fractions] [--split] [scene ...]
     .venv/bin/python bench/bench_equal_time.py --where --samples 142 --seed0 103 caustic
 
 Default: per scene (default caustic caustic_glass) and method, renders at a
@@ -15,6 +15,8 @@ the mean on scenes whose error is a rare firefly.
 ``--pilot``: the automatic BIDIR's pilot on ``--seeds`` seeds from
 ``--seed0`` (8 samples, 80x60): its choice, and per light fraction the
 median of its predicted relMSE x cost over c = 0's.
+``--split``: every method twice, with one glass lobe drawn (``glass_split``
+off, as before Fresnel splitting) and with both lobes split.
 ``--where``: one BIDIR render of ``--samples`` passes (seed ``--seed0``)
 with strategy images; prints the pixels holding the most relMSE, each with
 its three largest strategies (s, t).
@@ -83,6 +85,8 @@ def main(argv=None):
     ap.add_argument("--where", action="store_true")
     ap.add_argument("--pilot", action="store_true")
     ap.add_argument("--samples", type=int, default=142)
+    ap.add_argument("--split", action="store_true",
+                    help="each method with Fresnel splitting off (glass_split=False) and on")
     a = ap.parse_args(argv)
     if a.where:
         for name in a.scenes:
@@ -97,6 +101,9 @@ def main(argv=None):
         runs = [("PATH", {"method": "PATH"}), ("LIGHT", {"method": "LIGHT"})] + [
             (f"BIDIR c={c:g}", {"method": "BIDIR", "bidir_light_fraction": c})
             for c in (0.0, 1 / 16, 0.25, 0.5, 1.0)]
+    if a.split:
+        runs = [(f"{label} {tag}", dict(kw, glass_split=on)) for label, kw in runs
+                for tag, on in (("drawn", False), ("split", True))]
     for name in a.scenes:
         ref, sd = reference(name)
         for label, kw in runs:
@@ -106,7 +113,7 @@ def main(argv=None):
                 es.append(metrics.rel_mse(r.image, ref))
                 cpu.append(r.stats["worker_cpu_seconds"])
             es = np.array(es)
-            print(f"{name:14s} {label:12s} relMSE mean {es.mean():.3g} median {np.median(es):.3g} "
+            print(f"{name:14s} {label:18s} relMSE mean {es.mean():.3g} median {np.median(es):.3g} "
                   f"min {es.min():.3g} max {es.max():.3g}  worker CPU {np.mean(cpu):.2f} s",
                   flush=True)
 

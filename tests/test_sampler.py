@@ -339,6 +339,19 @@ def test_draws_do_not_depend_on_the_batch(kind):
     assert not np.isclose(full, other).any(axis=1).all()
 
 
+@pytest.mark.parametrize("kind", ["SOBOL", "RANDOM"])
+def test_repeated_rows_draw_their_lanes_numbers(kind):
+    """Fresnel splitting repeats camera lanes (more rows than lanes): a
+    repeated row draws exactly its lane's numbers, float64 and float32."""
+    s = S.make_sampler(kind, 4)
+    lanes = np.arange(50, 60)
+    st = s.stream(lanes, 9)
+    rows = np.concatenate([np.arange(10), [2, 7, 7, 0, 9, 3]])       # 16 rows of 10 lanes
+    once = st.draw(6, 3, np.arange(10))
+    assert np.array_equal(st.draw(6, 3, rows), once[rows])
+    assert np.array_equal(st.draw32(6, 3, rows), st.draw32(6, 3, np.arange(10))[:, rows])
+
+
 def test_fallback_past_the_qmc_depth_is_the_random_sampler():
     s, r = S.SobolSampler(8), S.RandomSampler(8)
     lanes = np.arange(64)

@@ -191,15 +191,36 @@ def assert_bias_falls(big, small, ref, big_label, small_label):
     assert bias_small < 0.5 * bias_big
 
 
+def direct_view(scene):
+    """The pixels whose centre sees a diffuse surface or the sky first."""
+    from engine.core.accel import Accel
+    from engine.core.camera import Camera
+    from engine.core.scene_data import DIFFUSE
+    cam, accel = Camera(scene.camera), Accel(scene)
+    pix = np.arange(cam.num_pixels)
+    o, d = cam.generate_rays(pix % cam.width + 0.5, pix // cam.width + 0.5)
+    h = accel.intersect(o, d)
+    kind = np.asarray(scene.materials.kind)[accel.material[h.prim]]
+    return ((~h.hit) | (kind == DIFFUSE)).reshape(cam.height, cam.width)
+
+
 def _mse_vs_passes(passes, alpha, r0, seeds=2):
-    ref_imgs = caustic_reference()
+    """The MSE over the pixels that see the floor or the sky directly, where
+    the caustic and every merge are.  The ball's pixels are left out: there
+    the camera sees the 0.6 deg sun reflected (E S+ L), a rare bright sample
+    of the camera paths alone, the same in every method, whose one hit in a
+    2-seed sample outweighs the rest (measured at 32 passes with Fresnel
+    splitting: 84 % of the MSE in one pixel of the ball, 89 of 105)."""
+    scene = scenes.scene_caustic()
+    mask = direct_view(scene)
+    ref_imgs = caustic_reference()[:, mask]
     ref = ref_imgs.mean(axis=0)
     ref_var = ref_imgs.var(axis=0, ddof=1).mean() / len(ref_imgs)   # the reference's own noise
     out = []
     for p in passes:
-        imgs = render_seeds(scenes.scene_caustic(), K=seeds, method="VCM", samples=p, seed=50 + p,
+        imgs = render_seeds(scene, K=seeds, method="VCM", samples=p, seed=50 + p,
                             vcm_radius=r0, vcm_alpha=alpha, prepare=tracer_attrs(**PRIMARY))
-        out.append(max(((imgs - ref) ** 2).mean() - ref_var, 1e-12))
+        out.append(max(((imgs[:, mask] - ref) ** 2).mean() - ref_var, 1e-12))
     return np.array(out)
 
 

@@ -91,8 +91,9 @@ class PLANELIGHT_RENDER_PT_developer(PlanelightPanel, bpy.types.Panel):
     def draw(self, context):
         layout = split_layout(self.layout)
         pl = context.scene.planelight
-        layout.active = pl.method in {"BIDIR", "VCM"}
+        layout.prop(pl, "glass_split")
         col = layout.column()
+        col.active = pl.method in {"BIDIR", "VCM"}
         col.prop(pl, "bidir_heuristic")
         col.prop(pl, "bidir_strategy_images")
         col.prop(pl, "bidir_light_auto")

@@ -134,6 +134,13 @@ class PlanelightRenderSettings(bpy.types.PropertyGroup):
                     "one light path per pixel (1 = every pass, 0 = none)",
         default=1.0, min=0.0, max=1.0)
 
+    glass_split: BoolProperty(
+        name="Split at Glass",
+        description="Developer: camera paths follow both reflection and refraction at glass "
+                    "they see directly or through glass (fewer fireflies from a sun seen in "
+                    "glass); off: one of them, drawn by its Fresnel probability",
+        default=_DEFAULTS.glass_split)
+
     def to_render_settings(self) -> RenderSettings:
         """The core's plain settings object (no bpy types inside)."""
         return RenderSettings(
@@ -145,7 +152,7 @@ class PlanelightRenderSettings(bpy.types.PropertyGroup):
             bidir_light_fraction=(-1.0 if self.bidir_light_auto
                                   else float(self.bidir_light_fraction)),
             sampler=self.sampler, vcm_radius=float(self.vcm_radius),
-            vcm_alpha=float(self.vcm_alpha))
+            vcm_alpha=float(self.vcm_alpha), glass_split=bool(self.glass_split))
 
 
 def register():

@@ -70,7 +70,7 @@ import numpy as np
 
 from . import bsdf, plane
 from . import sampler as smp
-from .path_tracer import RR_START
+from .path_tracer import RR_START, SPLIT_VERTICES
 from .lights import EmissionSplit
 from .texture import surface_color3
 from .path_tracer import _sort_by_kind, _tables
@@ -686,6 +686,8 @@ class BidirTracer:
         x_prev = None                                  # last vertex (for p(y|w) on escape)
         v = 0                                          # surface vertices so far (all lanes)
         prim = None
+        chain = np.ones(n, bool)                       # every vertex so far delta (E S*)
+        split_vertices = SPLIT_VERTICES if ctx.settings.glass_split else 0
 
         while len(lane):
             ctx.check_cancel()
@@ -731,7 +733,7 @@ class BidirTracer:
             v += 1
             acc.work[0] += len(idx)
             acc.work[4] += 1
-            lane, dvcm, dvc, dvm = (a.take(idx) for a in (lane, dvcm, dvc, dvm))
+            lane, dvcm, dvc, dvm, chain = (a.take(idx) for a in (lane, dvcm, dvc, dvm, chain))
             d, beta = d.take(idx, axis=1), beta.take(idx, axis=1)
             o = o[:, None] if o.ndim == 1 else o.take(idx, axis=1)
             prim, hu, hv = hp.take(idx), hu.take(idx), hv.take(idx)
@@ -761,7 +763,25 @@ class BidirTracer:
             cols = 4 if v >= RR_START else (3 if b4 > b3 else 2)
             u = rng.draw32(smp.bsdf_dims(v), cols, lane)
             ior = T.ior.take(mid) if b4 > b3 else None
-            wi, weight, pdf, valid = bsdf.sample3(bounds, color, ior, alpha, wo, ng, ns, u)
+            # Fresnel splitting on the camera's delta chain (path_tracer.SPLIT_VERTICES)
+            split = chain[b3:b4] if b4 > b3 and v <= split_vertices else None
+            res = bsdf.sample3(bounds, color, ior, alpha, wo, ng, ns, u, split=split,
+                               split_flaw=getattr(ctx, "split_flaw", None))
+            wi, weight, pdf, valid = res[:4]
+            other = None
+            if split is not None and res[4] is not None:
+                rows, wi_o, w_o, ok = res[4]
+                if not ok.all():
+                    rows, wi_o, w_o = rows[ok], wi_o[:, ok], w_o[:, ok]
+                if len(rows):
+                    w_o *= beta.take(rows, axis=1)
+                    # the MIS quantities after a delta vertex (_scatter_update's
+                    # delta rule, applied here directly: VCM's override counts
+                    # its calls to find the first vertex's)
+                    m_o = mis(np.abs(bsdf.dot3(ng.take(rows, axis=1), wi_o)).astype(np.float64))
+                    other = (rows, wi_o, w_o, np.zeros(len(rows)), dvc.take(rows) * m_o,
+                             dvm.take(rows) * m_o)
+            chain[:b2] = False                         # a non-delta vertex ends the chain
             rev = np.zeros(len(lane), F32)
             if b2:
                 rev[:b2] = bsdf.reverse3(alpha[:b2] if alpha is not None else None, wo[:, :b2],
@@ -779,8 +799,23 @@ class BidirTracer:
             dvcm, dvc, dvm = self._scatter_update(dvcm, dvc, cos_out, pdf.astype(np.float64),
                                                   delta, dvm, rev)
             sel = np.nonzero(survive)[0]
-            lane, dvcm, dvc, dvm, prim = (a.take(sel) for a in (lane, dvcm, dvc, dvm, prim))
-            beta, d, x_prev, ng = (a.take(sel, axis=1) for a in (beta, wi, p, ng))
+            if other is None:
+                lane, dvcm, dvc, dvm, prim, chain = (a.take(sel) for a in
+                                                     (lane, dvcm, dvc, dvm, prim, chain))
+                beta, d, x_prev, ng = (a.take(sel, axis=1) for a in (beta, wi, p, ng))
+            else:
+                # the split lanes' other lobes join the survivors: lanes repeat
+                rows, wi_o, w_o, dvcm_o, dvc_o, dvm_o = other
+                lane, prim = (np.concatenate([a.take(sel), a.take(rows)]) for a in (lane, prim))
+                dvcm, dvc, dvm = (np.concatenate([a.take(sel), b]) for a, b in
+                                  ((dvcm, dvcm_o), (dvc, dvc_o), (dvm, dvm_o)))
+                chain = np.concatenate([chain.take(sel), np.ones(len(rows), bool)])
+                beta, d = (np.concatenate([a.take(sel, axis=1), b], axis=1)
+                           for a, b in ((beta, w_o), (wi, wi_o)))
+                x_prev, ng = (np.concatenate([a.take(sel, axis=1), a.take(rows, axis=1)], axis=1)
+                              for a in (p, ng))
+                # (the wrong variant "distinct": repeated lanes added as if distinct)
+                acc.repeats = getattr(ctx, "split_flaw", None) != "distinct"
             o = accel.spawn3(x_prev, ng, d)
 
     def _nee(self, acc, rng, cv, dvcm, dvc):
@@ -1221,9 +1256,10 @@ class _Accum:
         self.strat = np.zeros((n, REST + 1, 3)) if keep_strategies else None
         self.merged = np.zeros((n, MERGE_BUCKETS, 3)) if keep_strategies and merging else None
         self.nonfinite = 0                       # NaN/Inf splats, dropped before binning
+        self.repeats = False                     # camera lanes repeat (Fresnel splitting)
 
     def camera(self, lane, value, s, t, distinct=True):
-        if distinct:
+        if distinct and not self.repeats:
             self.radiance[lane] += value
         else:
             self.radiance += bin_rgb(lane, value, self.n)

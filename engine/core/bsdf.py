@@ -438,13 +438,26 @@ def _vndf3(wo_l, alpha, u1, u2):
     return _normalize3(ne)
 
 
-def sample3(bounds, color, ior, alpha, wo, ng, ns, u):
+def sample3(bounds, color, ior, alpha, wo, ng, ns, u, split=None, split_flaw=None):
     """``sample`` (RADIANCE) for (3, n) lanes sorted by kind: ``bounds`` =
     (b0, b1, b2, b3, b4) with DIFFUSE on [b0, b1), GLOSSY [b1, b2), MIRROR
     [b2, b3), GLASS [b3, b4) (``KIND_ORDER``); ``u`` (>= 2 or 3, n) uniforms
     (direction pair, lobe choice).  Returns (wi (3, n), weight (3, n), pdf (n,),
-    valid (n,)); the pdf is 0 exactly on the delta lanes (MIRROR, GLASS)."""
+    valid (n,)); the pdf is 0 exactly on the delta lanes (MIRROR, GLASS).
+
+    ``split`` (bool over the GLASS lanes [b3, b4), or None): on those lanes
+    both lobes are followed (Fresnel splitting).  The drawn lobe keeps its
+    direction, its weight times the probability of drawing it (F or 1 - F);
+    the other lobe comes back as a fifth result ``(rows, wi, weight, valid)``
+    (``rows`` index the lanes, where 0 < F < 1), its weight times its own
+    probability, so the two weights sum to the BSDF's over both lobes and
+    the estimate keeps its expectation without the draw's variance.
+    ``split_flaw`` (tests only, ``RenderContext.split_flaw``): a deliberately
+    wrong split, "drawn" (the drawn lobe keeps its whole weight) or "eta"
+    (the other lobe's refraction without its 1/eta^2); the loops know a
+    third, "distinct" (repeated lanes summed as if distinct)."""
     b0, b1, b2, b3, b4 = bounds
+    branch = None
     n = wo.shape[1]
     ngf, nsf = facing3(wo, ng, ns)
     wi = np.empty((3, n), F32)
@@ -504,13 +517,34 @@ def sample3(bounds, color, ior, alpha, wo, ng, ns, u):
         d_t = nf * (cos_i / eta - cos_t) - w / eta
         d = np.where(refl, d_r, d_t)
         wi[:, s] = _normalize3(d)
-        np.multiply(color[:, s], np.where(refl, _ONE, _ONE / (eta * eta)), out=weight[:, s])
+        t_scale = _ONE / (eta * eta)                   # radiance through refraction
+        np.multiply(color[:, s], np.where(refl, _ONE, t_scale), out=weight[:, s])
+        if split is not None:
+            F32f = F.astype(F32)
+            k = np.flatnonzero(split & (F > 0) & (F < 1))     # total reflection: one lobe
+            if len(k):
+                rk = refl.take(k)
+                fk = F32f.take(k)
+                p_drawn = np.where(rk, fk, _ONE - fk)
+                rows = k + b3
+                if split_flaw != "drawn":
+                    weight[:, rows] *= p_drawn
+                other = np.where(rk, d_t.take(k, axis=1), d_r.take(k, axis=1))
+                w_other = color[:, rows] * np.where(rk, t_scale.take(k) if split_flaw != "eta"
+                                                    else _ONE, _ONE)
+                w_other *= _ONE - p_drawn
+                wi_o = _normalize3(other)
+                side_o = dot3(wi_o, ngf[:, rows])
+                valid_o = (side_o != 0) & np.isfinite(w_other).all(axis=0)
+                branch = (rows, wi_o, w_other, valid_o)
     side = dot3(wi, ngf)
     valid = side > 0
     if b4 > b3:
         valid[b3:b4] |= side[b3:b4] < 0
     valid &= np.isfinite(weight).all(axis=0)
     valid[b0:b2] &= pdf[b0:b2] > 0
+    if split is not None:
+        return wi, weight, pdf, valid, branch
     return wi, weight, pdf, valid
 
 

@@ -56,6 +56,9 @@ class RenderContext:
         if any(s.power() > 0 for s in self.suns):       # the suns light the scene
             self.warnings = [w for w in self.warnings if not w.startswith("The environment is black")]
         self.lights = LightSet(self.env, self.env_sampler, self.suns)
+        # Test hook (tests/test_glass_split.py): a deliberately wrong Fresnel
+        # split in this context's camera paths (bsdf.sample3's ``split_flaw``).
+        self.split_flaw = None
         self.check_cancel()
         inside = self._camera_enclosed()
         if inside is not None:

@@ -326,6 +326,12 @@ def add_cols(dst: np.ndarray, idx: np.ndarray, src: np.ndarray) -> None:
         r[idx] += src[ch]
 
 
+def add_lanes(dst: np.ndarray, idx: np.ndarray, src: np.ndarray) -> None:
+    """``add_cols`` where ``idx`` may repeat (unbuffered: every entry adds)."""
+    for ch in range(dst.shape[0]):
+        np.add.at(dst[ch], idx, src[ch])
+
+
 def eval_and_pdf3(env, sampler, w: np.ndarray):
     """(radiance (3, n), pdf (n,)) of the world at (3, n) float32 directions,
     one (u, t) computation for both when env is an ``Environment`` and

@@ -31,11 +31,22 @@ import numpy as np
 
 from . import bsdf
 from . import sampler as smp
-from .environment import add_cols, eval_and_pdf3, lanes_env, lanes_sampler
+from .environment import add_cols, add_lanes, eval_and_pdf3, lanes_env, lanes_sampler
 from .texture import surface_color3
 from .scene_data import DIFFUSE, GLASS, GLOSSY, MIRROR
 
 RR_START = 3        # vertices before Russian roulette may end a path
+# Fresnel splitting: at a GLASS vertex among the first SPLIT_VERTICES of a
+# camera path whose earlier vertices are all delta (the chain a pinhole
+# camera sees through glass, E S+), both lobes are traced, each weighted by
+# its probability, in place of drawing one.  Light seen through such a chain
+# (E S+ L: a sun reflected in glass, or seen through a ball after internal
+# reflections) has no other strategy in any method, and drawing the lobe
+# makes it a rare, very bright sample.  Every strategy on such a path samples
+# the chain from the camera side, so its pdfs cancel in the MIS weights.
+# The other lobe joins the loop's lanes as a lane of the same camera sample
+# (the same row of the sample stream), so lanes repeat from then on.
+SPLIT_VERTICES = 4
 F32 = np.float32
 
 
@@ -127,6 +138,9 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
     # (lane, beta, pdf_prev) is gathered once, by the survivor index ``sel``
     # (None: every lane) composed with this bounce's miss or kind-sort index.
     sel = None
+    chain = np.ones(n, bool)                     # every vertex so far delta (E S*)
+    add = add_cols                               # add_lanes once lanes repeat (splitting)
+    split_vertices = SPLIT_VERTICES if ctx.settings.glass_split else 0
 
     while d.shape[1]:
         ctx.check_cancel()
@@ -153,7 +167,7 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
                 w *= nd
                 w += ~nd
                 Le *= w
-            add_cols(L, lane.take(gm), Le)       # lanes are distinct
+            add(L, lane.take(gm), Le)
 
         if v >= max_vertices:
             break
@@ -170,6 +184,7 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
         g = idx if sel is None else sel.take(idx)
         lane = lane.take(g)
         beta = beta.take(g, axis=1)
+        chain = chain.take(g)
         d = d.take(idx, axis=1)
         prim = hp.take(idx)
         hu = hu.take(idx)
@@ -186,17 +201,30 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
         # 3. Next event estimation at the non-delta vertices (the prefix [0, b2)).
         if b2 > 0:
             if suns:
-                _nee_lights(ctx, rng, v, b1, b2, lane, p, ng, ns, wo, color, alpha, beta, prim, L)
+                _nee_lights(ctx, rng, v, b1, b2, lane, p, ng, ns, wo, color, alpha, beta, prim, L,
+                            add)
             else:
                 _nee_world(ctx, env, env_sampler, rng, v, b1, b2, lane, p, ng, ns, wo, color,
-                           alpha, beta, prim, L)
+                           alpha, beta, prim, L, add)
 
         # 4. Sample the BSDF for the next direction (direction pair, lobe
         # choice, roulette: only the columns this vertex uses).
         cols = 4 if v >= RR_START else (3 if b4 > b3 else 2)
         u = rng.draw32(smp.bsdf_dims(v), cols, lane)
         ior = T.ior.take(mid) if b4 > b3 else None
-        wi, weight, pdf, valid = bsdf.sample3(bounds, color, ior, alpha, wo, ng, ns, u)
+        split = chain[b3:b4] if b4 > b3 and v <= split_vertices else None
+        res = bsdf.sample3(bounds, color, ior, alpha, wo, ng, ns, u, split=split,
+                           split_flaw=getattr(ctx, "split_flaw", None))
+        wi, weight, pdf, valid = res[:4]
+        other = None
+        if split is not None and res[4] is not None:
+            rows, wi_o, w_o, ok = res[4]
+            if not ok.all():
+                rows, wi_o, w_o = rows[ok], wi_o[:, ok], w_o[:, ok]
+            if len(rows):
+                w_o *= beta.take(rows, axis=1)
+                other = rows, wi_o, w_o
+        chain[:b2] = False                       # a non-delta vertex ends the chain
         beta *= weight
         bmax = beta.max(axis=0)
         survive = valid & (bmax > 0)
@@ -207,7 +235,21 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
             beta /= np.where(q > 0, q, F32(1.0))
         sel = np.nonzero(survive)[0]
         pdf_prev = pdf                           # lane, beta, pdf_prev: gathered by sel next bounce
-        if len(sel) == len(lane):                # every lane goes on: no compaction
+        if other is not None:
+            # the split lanes' other lobes join the survivors (all gathered now)
+            rows, wi_o, w_o = other
+            lane = np.concatenate([lane.take(sel), lane.take(rows)])
+            beta = np.concatenate([beta.take(sel, axis=1), w_o], axis=1)
+            pdf_prev = np.concatenate([pdf.take(sel), np.zeros(len(rows), F32)])
+            chain = np.concatenate([chain.take(sel), np.ones(len(rows), bool)])
+            d = np.concatenate([wi.take(sel, axis=1), wi_o], axis=1)
+            prim = np.concatenate([prim.take(sel), prim.take(rows)])
+            p = np.concatenate([p.take(sel, axis=1), p.take(rows, axis=1)], axis=1)
+            ng = np.concatenate([ng.take(sel, axis=1), ng.take(rows, axis=1)], axis=1)
+            sel = None
+            # (the wrong variant "distinct": repeated lanes added as if distinct)
+            add = add_cols if getattr(ctx, "split_flaw", None) == "distinct" else add_lanes
+        elif len(sel) == len(lane):              # every lane goes on: no compaction
             sel, d = None, wi
         else:
             d = wi.take(sel, axis=1)
@@ -236,7 +278,7 @@ def _unoccluded(accel, live, m, p, ng, wl, prim):
 
 
 def _nee_world(ctx, env, env_sampler, rng, v, b1, m, lane, p, ng, ns, wo, color, alpha, beta,
-               prim, L):
+               prim, L, add=add_cols):
     """NEE to the environment at the lanes [0, m) (DIFFUSE [0, b1), GLOSSY
     [b1, m)): a direction by luminance, MIS against the BSDF."""
     u = rng.draw32(smp.camera_nee(v), 2, lane[:m])          # the direction pair
@@ -257,10 +299,11 @@ def _nee_world(ctx, env, env_sampler, rng, v, b1, m, lane, p, ng, ns, wo, color,
     Le *= f.take(sel, axis=1)
     Le *= beta.take(sel, axis=1)
     Le *= _power32(pe, pb.take(sel)) / pe
-    add_cols(L, lane.take(sel), Le)
+    add(L, lane.take(sel), Le)
 
 
-def _nee_lights(ctx, rng, v, b1, m, lane, p, ng, ns, wo, color, alpha, beta, prim, L):
+def _nee_lights(ctx, rng, v, b1, m, lane, p, ng, ns, wo, color, alpha, beta, prim, L,
+                add=add_cols):
     """NEE at the lanes [0, m) with the world and the suns
     (``lights.LightSet``): the light by the draw's third row, MIS against
     the mixture pdf, a delta sun unweighted."""
@@ -276,4 +319,4 @@ def _nee_lights(ctx, rng, v, b1, m, lane, p, ng, ns, wo, color, alpha, beta, pri
     c *= f.take(sel, axis=1)
     c *= beta.take(sel, axis=1)
     c *= mis
-    add_cols(L, lane.take(sel), c)
+    add(L, lane.take(sel), c)

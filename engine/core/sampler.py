@@ -406,7 +406,12 @@ class Stream:
             return self.lane_seed, self.index, self.rev_index
         ls = self.lane_seed.take(rows)
         if self._shared_index:          # one sample index for every lane (camera paths)
-            return ls, self.index[:len(rows)], self.rev_index[:len(rows)]
+            m = len(rows)
+            if m <= len(self.index):
+                return ls, self.index[:m], self.rev_index[:m]
+            # more rows than lanes: they repeat (Fresnel splitting, path_tracer)
+            return ls, np.full(m, self.index[0], self.index.dtype), \
+                np.full(m, self.rev_index[0], self.rev_index.dtype)
         return ls, self.index.take(rows), self.rev_index.take(rows)
 
     def draw(self, dim: int, n: int, rows=None) -> np.ndarray:

@@ -49,6 +49,10 @@ class RenderSettings:
     # one pixel footprint) and its shrink rate, r_i = r_0 (i + 1)^((alpha - 1) / 2).
     vcm_radius: float = 0.0
     vcm_alpha: float = 0.75
+    # Fresnel splitting (path_tracer.SPLIT_VERTICES): camera paths trace both
+    # lobes at glass seen through glass or directly, in every method; off:
+    # one lobe drawn by its Fresnel probability, as before.
+    glass_split: bool = True
 
     def validated(self) -> "RenderSettings":
         if self.method not in METHODS:
