@@ -73,7 +73,7 @@ from . import sampler as smp
 from .path_tracer import RR_START, SPLIT_VERTICES
 from .lights import EmissionSplit
 from .texture import surface_color3
-from .path_tracer import _sort_by_kind, _tables
+from .path_tracer import _rr_column, _sort_by_kind, _survival, _tables
 from .environment import eval_and_pdf3, lanes_env, lanes_sampler
 from .light_tracer import FLUX32_MAX, bin_rgb, finite_rows, max3
 
@@ -687,6 +687,7 @@ class BidirTracer:
         v = 0                                          # surface vertices so far (all lanes)
         prim = None
         chain = np.ones(n, bool)                       # every vertex so far delta (E S*)
+        share = None                                   # split lanes' lobe probabilities
         split_vertices = SPLIT_VERTICES if ctx.settings.glass_split else 0
 
         while len(lane):
@@ -734,6 +735,8 @@ class BidirTracer:
             acc.work[0] += len(idx)
             acc.work[4] += 1
             lane, dvcm, dvc, dvm, chain = (a.take(idx) for a in (lane, dvcm, dvc, dvm, chain))
+            if share is not None:
+                share = share.take(idx)
             d, beta = d.take(idx, axis=1), beta.take(idx, axis=1)
             o = o[:, None] if o.ndim == 1 else o.take(idx, axis=1)
             prim, hu, hv = hp.take(idx), hu.take(idx), hv.take(idx)
@@ -760,7 +763,7 @@ class BidirTracer:
                 self._merge(acc, cv, dvcm_m, dvm_m, max_vertices)
 
             # 4. Continue: BSDF sampling, Russian roulette as in PATH.
-            cols = 4 if v >= RR_START else (3 if b4 > b3 else 2)
+            cols = 4 if _rr_column(v, share, b2) else (3 if b4 > b3 else 2)
             u = rng.draw32(smp.bsdf_dims(v), cols, lane)
             ior = T.ior.take(mid) if b4 > b3 else None
             # Fresnel splitting on the camera's delta chain (path_tracer.SPLIT_VERTICES)
@@ -770,9 +773,13 @@ class BidirTracer:
             wi, weight, pdf, valid = res[:4]
             other = None
             if split is not None and res[4] is not None:
-                rows, wi_o, w_o, ok = res[4]
+                rows, wi_o, w_o, ok, p_drawn = res[4]
+                if share is None:
+                    share = np.ones(len(lane), F32)
+                share_o = share.take(rows) * (F32(1.0) - p_drawn)
+                share[rows] *= p_drawn
                 if not ok.all():
-                    rows, wi_o, w_o = rows[ok], wi_o[:, ok], w_o[:, ok]
+                    rows, wi_o, w_o, share_o = rows[ok], wi_o[:, ok], w_o[:, ok], share_o[ok]
                 if len(rows):
                     w_o *= beta.take(rows, axis=1)
                     # the MIS quantities after a delta vertex (_scatter_update's
@@ -780,7 +787,7 @@ class BidirTracer:
                     # its calls to find the first vertex's)
                     m_o = mis(np.abs(bsdf.dot3(ng.take(rows, axis=1), wi_o)).astype(np.float64))
                     other = (rows, wi_o, w_o, np.zeros(len(rows)), dvc.take(rows) * m_o,
-                             dvm.take(rows) * m_o)
+                             dvm.take(rows) * m_o, share_o)
             chain[:b2] = False                         # a non-delta vertex ends the chain
             rev = np.zeros(len(lane), F32)
             if b2:
@@ -789,8 +796,8 @@ class BidirTracer:
             beta *= weight
             bmax = beta.max(axis=0)
             survive = valid & (bmax > 0)
-            if v >= RR_START:
-                q = np.minimum(bmax, F32(0.95))
+            q = _survival(v, bmax, share, b2)               # Russian roulette (as PATH's)
+            if q is not None:
                 survive &= u[3] < q
                 beta /= q + (q <= 0)                        # q, and 1 where q = 0
             delta = np.zeros(len(lane), bool)
@@ -803,9 +810,12 @@ class BidirTracer:
                 lane, dvcm, dvc, dvm, prim, chain = (a.take(sel) for a in
                                                      (lane, dvcm, dvc, dvm, prim, chain))
                 beta, d, x_prev, ng = (a.take(sel, axis=1) for a in (beta, wi, p, ng))
+                if share is not None:
+                    share = share.take(sel)
             else:
                 # the split lanes' other lobes join the survivors: lanes repeat
-                rows, wi_o, w_o, dvcm_o, dvc_o, dvm_o = other
+                rows, wi_o, w_o, dvcm_o, dvc_o, dvm_o, share_o = other
+                share = np.concatenate([share.take(sel), share_o])
                 lane, prim = (np.concatenate([a.take(sel), a.take(rows)]) for a in (lane, prim))
                 dvcm, dvc, dvm = (np.concatenate([a.take(sel), b]) for a, b in
                                   ((dvcm, dvcm_o), (dvc, dvc_o), (dvm, dvm_o)))

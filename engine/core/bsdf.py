@@ -448,9 +448,9 @@ def sample3(bounds, color, ior, alpha, wo, ng, ns, u, split=None, split_flaw=Non
     ``split`` (bool over the GLASS lanes [b3, b4), or None): on those lanes
     both lobes are followed (Fresnel splitting).  The drawn lobe keeps its
     direction, its weight times the probability of drawing it (F or 1 - F);
-    the other lobe comes back as a fifth result ``(rows, wi, weight, valid)``
-    (``rows`` index the lanes, where 0 < F < 1), its weight times its own
-    probability, so the two weights sum to the BSDF's over both lobes and
+    the other lobe comes back as a fifth result ``(rows, wi, weight, valid,
+    p_drawn)`` (``rows`` index the lanes, where 0 < F < 1; ``p_drawn`` the
+    drawn lobe's probability), its weight times its own probability, so the two weights sum to the BSDF's over both lobes and
     the estimate keeps its expectation without the draw's variance.
     ``split_flaw`` (tests only, ``RenderContext.split_flaw``): a deliberately
     wrong split, "drawn" (the drawn lobe keeps its whole weight) or "eta"
@@ -536,7 +536,7 @@ def sample3(bounds, color, ior, alpha, wo, ng, ns, u, split=None, split_flaw=Non
                 wi_o = _normalize3(other)
                 side_o = dot3(wi_o, ngf[:, rows])
                 valid_o = (side_o != 0) & np.isfinite(w_other).all(axis=0)
-                branch = (rows, wi_o, w_other, valid_o)
+                branch = (rows, wi_o, w_other, valid_o, p_drawn)
     side = dot3(wi, ngf)
     valid = side > 0
     if b4 > b3:

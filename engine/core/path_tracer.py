@@ -50,6 +50,38 @@ SPLIT_VERTICES = 4
 F32 = np.float32
 
 
+def _rr_column(v, share, b2):
+    """Does this vertex draw the roulette column (the BSDF draw's fourth)?"""
+    return v >= RR_START or (share is not None and b2 > 0 and bool((share[:b2] < 1).any()))
+
+
+def _survival(v, bmax, share, b2):
+    """Russian roulette's survival probability per lane (None: every lane goes on).
+
+    From RR_START on: min(max throughput, 0.95).  A split lane (``share``,
+    the product of its lobes' probabilities, < 1) leaving its delta chain at
+    a non-delta vertex (the prefix [0, b2)) also survives with probability
+    ``share`` and is reset to 1: past the chain it costs what a drawn lobe
+    would, while the chain's escapes and the first vertex's next event
+    estimate stay split.  Both in one draw: their product, the roulette's
+    q taken on the throughput without the share."""
+    leave = None
+    if share is not None and b2 > 0:
+        sh = share[:b2]
+        if (sh < 1).any():
+            leave = sh.copy()
+            sh[:] = 1
+    if v < RR_START and leave is None:
+        return None
+    q = np.ones(len(bmax), F32)
+    if leave is not None:
+        q[:b2] = leave
+    if v >= RR_START:
+        b = bmax / q                             # the throughput without the share
+        q *= np.minimum(b, F32(0.95))
+    return q
+
+
 def _power32(a, b):
     """Power heuristic a^2 / (a^2 + b^2) on float32 lanes (0 where both are 0)."""
     a2 = a * a
@@ -139,6 +171,7 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
     # (None: every lane) composed with this bounce's miss or kind-sort index.
     sel = None
     chain = np.ones(n, bool)                     # every vertex so far delta (E S*)
+    share = None                                 # split lanes' lobe probabilities (_survival)
     add = add_cols                               # add_lanes once lanes repeat (splitting)
     split_vertices = SPLIT_VERTICES if ctx.settings.glass_split else 0
 
@@ -185,6 +218,8 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
         lane = lane.take(g)
         beta = beta.take(g, axis=1)
         chain = chain.take(g)
+        if share is not None:
+            share = share.take(g)
         d = d.take(idx, axis=1)
         prim = hp.take(idx)
         hu = hu.take(idx)
@@ -209,7 +244,7 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
 
         # 4. Sample the BSDF for the next direction (direction pair, lobe
         # choice, roulette: only the columns this vertex uses).
-        cols = 4 if v >= RR_START else (3 if b4 > b3 else 2)
+        cols = 4 if _rr_column(v, share, b2) else (3 if b4 > b3 else 2)
         u = rng.draw32(smp.bsdf_dims(v), cols, lane)
         ior = T.ior.take(mid) if b4 > b3 else None
         split = chain[b3:b4] if b4 > b3 and v <= split_vertices else None
@@ -218,27 +253,32 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
         wi, weight, pdf, valid = res[:4]
         other = None
         if split is not None and res[4] is not None:
-            rows, wi_o, w_o, ok = res[4]
+            rows, wi_o, w_o, ok, p_drawn = res[4]
+            if share is None:
+                share = np.ones(len(lane), F32)
+            share_o = share.take(rows) * (F32(1.0) - p_drawn)
+            share[rows] *= p_drawn
             if not ok.all():
-                rows, wi_o, w_o = rows[ok], wi_o[:, ok], w_o[:, ok]
+                rows, wi_o, w_o, share_o = rows[ok], wi_o[:, ok], w_o[:, ok], share_o[ok]
             if len(rows):
                 w_o *= beta.take(rows, axis=1)
-                other = rows, wi_o, w_o
+                other = rows, wi_o, w_o, share_o
         chain[:b2] = False                       # a non-delta vertex ends the chain
         beta *= weight
         bmax = beta.max(axis=0)
         survive = valid & (bmax > 0)
-        if v >= RR_START:
+        q = _survival(v, bmax, share, b2)
+        if q is not None:
             # 5. Russian roulette (the BSDF draw's fourth column).
-            q = np.minimum(bmax, F32(0.95))
             survive &= u[3] < q
             beta /= np.where(q > 0, q, F32(1.0))
         sel = np.nonzero(survive)[0]
         pdf_prev = pdf                           # lane, beta, pdf_prev: gathered by sel next bounce
         if other is not None:
             # the split lanes' other lobes join the survivors (all gathered now)
-            rows, wi_o, w_o = other
+            rows, wi_o, w_o, share_o = other
             lane = np.concatenate([lane.take(sel), lane.take(rows)])
+            share = np.concatenate([share.take(sel), share_o])
             beta = np.concatenate([beta.take(sel, axis=1), w_o], axis=1)
             pdf_prev = np.concatenate([pdf.take(sel), np.zeros(len(rows), F32)])
             chain = np.concatenate([chain.take(sel), np.ones(len(rows), bool)])
