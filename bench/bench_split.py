@@ -8,9 +8,10 @@ Per bench scene (default caustic caustic_glass textured) at 80x60, per method,
 same seeds, on one thread in this process (``processes=False``, one BLAS
 thread), so process time counts the work:
 - the per-pixel variance over the seeds, split over drawn: its median and
-  quartiles over the pixels whose centre sees glass or a mirror first
-  ("through glass"), and the median over the others (1 where the camera sees
-  no glass before a diffuse vertex);
+  quartiles over the pixels whose centre sees glass, a mirror or glossy metal
+  first ("through glass"; textured's are its metal sphere: no glass, so
+  splitting changes nothing there), and the median over the others (1 where
+  the camera sees no glass before a diffuse vertex);
 - relMSE against the committed reference (averaged down 2x), mean and median
   over the seeds, through glass and in all;
 - CPU seconds per render (setup included).

@@ -58,27 +58,27 @@ def _rr_column(v, share, b2):
 def _survival(v, bmax, share, b2):
     """Russian roulette's survival probability per lane (None: every lane goes on).
 
-    From RR_START on: min(max throughput, 0.95).  A split lane (``share``,
-    the product of its lobes' probabilities, < 1) leaving its delta chain at
-    a non-delta vertex (the prefix [0, b2)) also survives with probability
-    ``share`` and is reset to 1: past the chain it costs what a drawn lobe
+    From RR_START on: min(max throughput, 0.95), the throughput taken
+    without ``share``: a split lane's throughput carries the product of its
+    lobes' probabilities (``share`` < 1), which is not light lost, and a
+    roulette on it would draw the lobes again.  A split lane leaving its
+    delta chain at a non-delta vertex (the prefix [0, b2)) survives with
+    probability ``share`` (times that roulette from RR_START on, one draw)
+    and its share is reset to 1: past the chain it costs what a drawn lobe
     would, while the chain's escapes and the first vertex's next event
-    estimate stay split.  Both in one draw: their product, the roulette's
-    q taken on the throughput without the share."""
-    leave = None
-    if share is not None and b2 > 0:
-        sh = share[:b2]
-        if (sh < 1).any():
-            leave = sh.copy()
-            sh[:] = 1
-    if v < RR_START and leave is None:
+    estimate stay split."""
+    if share is None:
+        return np.minimum(bmax, F32(0.95)) if v >= RR_START else None
+    leave = share[:b2].copy()
+    leaving = bool((leave < 1).any())
+    if v < RR_START and not leaving:
         return None
     q = np.ones(len(bmax), F32)
-    if leave is not None:
-        q[:b2] = leave
     if v >= RR_START:
-        b = bmax / q                             # the throughput without the share
-        q *= np.minimum(b, F32(0.95))
+        q = np.minimum(bmax / share, F32(0.95))
+    if leaving:
+        q[:b2] *= leave
+        share[:b2] = 1
     return q
 
 
