@@ -83,8 +83,8 @@ def test_split_agrees_with_drawn_lobes(drawn_lobes, method):
 @pytest.mark.parametrize("flaw", FLAWS)
 def test_split_check_rejects_a_wrong_split(drawn_lobes, method, flaw):
     """The agreement check above, on a wrong split: it must fail.  Measured
-    (2026-12-15, these seeds): z of 49-57 (drawn), 8.0-8.7 (eta), 13-14
-    (distinct) against the threshold 4."""
+    (2026-12-16, these seeds, PATH and BIDIR): z of 46 (drawn), 11.5-11.8
+    (eta), 170-210 (distinct) against the threshold 4."""
     scene, ref = drawn_lobes
     wrong = region_means(render_seeds(scene, K, method=method, samples=SAMPLES, glass_split=True,
                                       seed=2, make_context=flawed(flaw)))

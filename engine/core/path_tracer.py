@@ -14,6 +14,11 @@ sun (``LightSet.sample_nee``, the light choice in the NEE draw's third column)
 and escaping rays see the world plus the suns' cones, MIS-weighted against the
 lights' mixture pdf; without suns the loop is exactly the world-only one.
 
+Fresnel splitting (``SPLIT_VERTICES``, ``RenderSettings.glass_split``): on
+the camera's chain of delta vertices both lobes of a glass vertex are
+traced, each weighted by its probability; the other lobe is a further lane
+of the same camera sample, so lanes may repeat (``environment.add_lanes``).
+
 Lean lanes (issue 11): the loop state is stored one row per component,
 (3, n) float32 for directions, throughputs, colours and radiance, float64
 for positions only (``accel.surface3``/``spawn3``), so every numpy call runs
