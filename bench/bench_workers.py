@@ -19,7 +19,11 @@ processes' 2w/1w stands beside the threads' in the same run.
 
     .venv/bin/python bench/bench_workers.py --base /tmp/planelight-base \\
         [--size 320x240] [--samples 2] [--repeats 2] [--big 1000000] \\
-        [--methods PATH,LIGHT,BIDIR,VCM] [--thread-methods VCM]
+        [--methods PATH,LIGHT,BIDIR,VCM] [--thread-methods VCM] [--no-split]
+
+``--no-split``: this tree renders with ``glass_split=False`` (Fresnel
+splitting off), so that on the default scene's glass sphere both trees do
+the same work per sample.
 """
 import argparse
 import importlib.util
@@ -120,9 +124,14 @@ def cpu_children():
     return r.ru_utime + r.ru_stime
 
 
+EXTRA = None            # --no-split: this tree's settings without Fresnel splitting
+NEW_SETTINGS = None     # this tree's settings module (the base has no glass_split)
+
+
 def run(tree, data, method, workers, samples, seed, processes):
     R, S = tree["renderer"], tree["settings"]
-    s = S.RenderSettings(method=method, samples=samples, threads=workers, seed=seed)
+    extra = {} if EXTRA is None or tree["settings"] is not NEW_SETTINGS else EXTRA
+    s = S.RenderSettings(method=method, samples=samples, threads=workers, seed=seed, **extra)
     kw = {} if processes is None else {"processes": processes}
     c0 = time.process_time()
     r = R.render(data, s, **kw)
@@ -259,6 +268,9 @@ def main():
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--big", type=int, default=1_000_000)
     ap.add_argument("--methods", default="PATH,LIGHT,BIDIR,VCM")
+    ap.add_argument("--no-split", action="store_true",
+                    help="this tree with glass_split=False (one glass lobe drawn, as in the "
+                         "base): the same work per sample on the default scene's glass sphere")
     ap.add_argument("--thread-methods", default="VCM",
                     help="methods also rendered by this tree on threads (comma list, or '')")
     ap.add_argument("--skip", default="", help="comma list of: default,big,setup,sweep")
@@ -279,6 +291,10 @@ def main():
     import scenes as tests_scenes
     sys.modules["tests_scenes"] = tests_scenes
     new = {m: importlib.import_module(f"engine.core.{m}") for m in ("renderer", "settings", "scene_data")}
+    global EXTRA, NEW_SETTINGS
+    NEW_SETTINGS = new["settings"]
+    if args.no_split:
+        EXTRA = {"glass_split": False}
     print(f"{os.cpu_count()} cores; base {args.base}")
 
     if "sweep" not in skip:
