@@ -48,20 +48,8 @@ if REPO not in sys.path:
 
 from bench import metrics, scenes  # noqa: E402
 from bench.references import load_reference  # noqa: E402
-from engine.core.context import RenderContext  # noqa: E402
 from engine.core.renderer import render  # noqa: E402
-from engine.core.scene_data import DIFFUSE  # noqa: E402
 from engine.core.settings import RenderSettings  # noqa: E402
-
-
-def direct_view(sd):
-    ctx = RenderContext(sd, RenderSettings())
-    cam = ctx.camera
-    pix = np.arange(cam.num_pixels)
-    o, d = cam.generate_rays(pix % cam.width + 0.5, pix // cam.width + 0.5)
-    h = ctx.accel.intersect(o, d)
-    kind = ctx.mat_kind[ctx.accel.material[h.prim]]
-    return ((~h.hit) | (kind == DIFFUSE)).reshape(cam.height, cam.width)
 
 
 def rel_err(img, ref):
@@ -84,7 +72,7 @@ def main(argv=None):
         ref = metrics.downsample(ref_full, 2)
         H, W = ref.shape[:2]
         sd = scenes.export(name, W, H)
-        mask = direct_view(sd)
+        mask = metrics.direct_view(sd)
         print(f"{name} ({W}x{H}, {a.spp} spp, {a.seeds} seeds)")
         runs = [("PATH", {}), ("LIGHT", {}), ("BIDIR", {})]
         if a.heuristics:

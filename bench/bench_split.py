@@ -36,7 +36,8 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if REPO not in sys.path:
     sys.path.insert(0, REPO)
 
-from bench.bench_bidir import direct_view, rel_err  # noqa: E402
+from bench.bench_bidir import rel_err  # noqa: E402
+from bench.metrics import direct_view  # noqa: E402
 from bench.bench_equal_time import reference  # noqa: E402
 from engine.core.renderer import render  # noqa: E402
 from engine.core.settings import RenderSettings  # noqa: E402

@@ -186,3 +186,19 @@ def display_exposure(ref) -> float:
     y = luminance(_finite(np.asarray(ref, np.float64)))
     med = float(np.median(y[y > 0])) if np.any(y > 0) else 1.0
     return 0.7 / max(med, 1e-6)
+
+
+def direct_view(scene) -> np.ndarray:
+    """(H, W) bool: the pixels whose centre sees a diffuse surface or the sky
+    first (the others see glass, a mirror or glossy metal first), for a core
+    ``SceneData``.  Splits an error into the direct view and the view
+    through specular surfaces (bench_bidir, bench_split, test_vcm)."""
+    from engine.core.accel import Accel
+    from engine.core.camera import Camera
+    from engine.core.scene_data import DIFFUSE
+    cam, accel = Camera(scene.camera), Accel(scene)
+    pix = np.arange(cam.num_pixels)
+    o, d = cam.generate_rays(pix % cam.width + 0.5, pix // cam.width + 0.5)
+    h = accel.intersect(o, d)
+    kind = np.asarray(scene.materials.kind)[accel.material[h.prim]]
+    return ((~h.hit) | (kind == DIFFUSE)).reshape(cam.height, cam.width)

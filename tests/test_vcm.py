@@ -25,6 +25,7 @@ import numpy as np
 import pytest
 
 import scenes
+from bench.metrics import direct_view
 from engine.core import vcm
 from engine.core.renderer import render
 from engine.core.settings import RenderSettings
@@ -189,19 +190,6 @@ def assert_bias_falls(big, small, ref, big_label, small_label):
     assert not agree(big, ref)
     assert agree(small, ref)
     assert bias_small < 0.5 * bias_big
-
-
-def direct_view(scene):
-    """The pixels whose centre sees a diffuse surface or the sky first."""
-    from engine.core.accel import Accel
-    from engine.core.camera import Camera
-    from engine.core.scene_data import DIFFUSE
-    cam, accel = Camera(scene.camera), Accel(scene)
-    pix = np.arange(cam.num_pixels)
-    o, d = cam.generate_rays(pix % cam.width + 0.5, pix // cam.width + 0.5)
-    h = accel.intersect(o, d)
-    kind = np.asarray(scene.materials.kind)[accel.material[h.prim]]
-    return ((~h.hit) | (kind == DIFFUSE)).reshape(cam.height, cam.width)
 
 
 def _mse_vs_passes(passes, alpha, r0, seeds=2):

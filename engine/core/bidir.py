@@ -70,10 +70,10 @@ import numpy as np
 
 from . import bsdf, plane
 from . import sampler as smp
-from .path_tracer import RR_START, SPLIT_VERTICES
+from .path_tracer import RR_START
 from .lights import EmissionSplit
 from .texture import surface_color3
-from .path_tracer import _rr_column, _sort_by_kind, _survival, _tables
+from .path_tracer import _rr_column, _sort_by_kind, _survival, _tables, sample_split
 from .environment import eval_and_pdf3, lanes_env, lanes_sampler
 from .light_tracer import FLUX32_MAX, bin_rgb, finite_rows, max3
 
@@ -688,7 +688,6 @@ class BidirTracer:
         prim = None
         chain = np.ones(n, bool)                       # every vertex so far delta (E S*)
         share = None                                   # split lanes' lobe probabilities
-        split_vertices = SPLIT_VERTICES if ctx.settings.glass_split else 0
 
         while len(lane):
             ctx.check_cancel()
@@ -766,29 +765,17 @@ class BidirTracer:
             cols = 4 if _rr_column(v, share, b2) else (3 if b4 > b3 else 2)
             u = rng.draw32(smp.bsdf_dims(v), cols, lane)
             ior = T.ior.take(mid) if b4 > b3 else None
-            # Fresnel splitting on the camera's delta chain (path_tracer.SPLIT_VERTICES)
-            split = chain[b3:b4] if b4 > b3 and v <= split_vertices else None
-            res = bsdf.sample3(bounds, color, ior, alpha, wo, ng, ns, u, split=split,
-                               split_flaw=getattr(ctx, "split_flaw", None))
-            wi, weight, pdf, valid = res[:4]
-            other = None
-            if split is not None and res[4] is not None:
-                rows, wi_o, w_o, ok, p_drawn = res[4]
-                if share is None:
-                    share = np.ones(len(lane), F32)
-                share_o = share.take(rows) * (F32(1.0) - p_drawn)
-                share[rows] *= p_drawn
-                if not ok.all():
-                    rows, wi_o, w_o, share_o = rows[ok], wi_o[:, ok], w_o[:, ok], share_o[ok]
-                if len(rows):
-                    w_o *= beta.take(rows, axis=1)
-                    # the MIS quantities after a delta vertex (_scatter_update's
-                    # delta rule, applied here directly: VCM's override counts
-                    # its calls to find the first vertex's)
-                    m_o = mis(np.abs(bsdf.dot3(ng.take(rows, axis=1), wi_o)).astype(np.float64))
-                    other = (rows, wi_o, w_o, np.zeros(len(rows)), dvc.take(rows) * m_o,
-                             dvm.take(rows) * m_o, share_o)
-            chain[:b2] = False                         # a non-delta vertex ends the chain
+            # Fresnel splitting on the camera's delta chain (path_tracer.sample_split)
+            wi, weight, pdf, valid, share, other = sample_split(
+                ctx, v, bounds, color, ior, alpha, wo, ng, ns, u, beta, chain, share)
+            if other is not None:
+                rows, wi_o, w_o, share_o = other
+                # the MIS quantities after a delta vertex (_scatter_update's
+                # delta rule, applied here directly: VCM's override counts
+                # its calls to find the first vertex's)
+                m_o = mis(np.abs(bsdf.dot3(ng.take(rows, axis=1), wi_o)).astype(np.float64))
+                other = (rows, wi_o, w_o, np.zeros(len(rows)), dvc.take(rows) * m_o,
+                         dvm.take(rows) * m_o, share_o)
             rev = np.zeros(len(lane), F32)
             if b2:
                 rev[:b2] = bsdf.reverse3(alpha[:b2] if alpha is not None else None, wo[:, :b2],

@@ -520,11 +520,10 @@ def sample3(bounds, color, ior, alpha, wo, ng, ns, u, split=None, split_flaw=Non
         t_scale = _ONE / (eta * eta)                   # radiance through refraction
         np.multiply(color[:, s], np.where(refl, _ONE, t_scale), out=weight[:, s])
         if split is not None:
-            F32f = F.astype(F32)
             k = np.flatnonzero(split & (F > 0) & (F < 1))     # total reflection: one lobe
             if len(k):
                 rk = refl.take(k)
-                fk = F32f.take(k)
+                fk = F.take(k).astype(F32)
                 p_drawn = np.where(rk, fk, _ONE - fk)
                 rows = k + b3
                 if split_flaw != "drawn":

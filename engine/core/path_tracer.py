@@ -55,6 +55,39 @@ SPLIT_VERTICES = 4
 F32 = np.float32
 
 
+def sample_split(ctx, v, bounds, color, ior, alpha, wo, ng, ns, u, beta, chain, share):
+    """``bsdf.sample3`` at the camera vertices of depth ``v`` (lanes sorted by
+    kind, ``bounds``), with Fresnel splitting at the GLASS lanes still on the
+    delta chain (``chain``) up to SPLIT_VERTICES, when ``glass_split`` is on.
+
+    ``share``: each lane's product of split lobe probabilities (None until a
+    lane of the batch splits; then created, and the split lanes' entries
+    times their drawn lobe's).  Returns (wi, weight, pdf, valid, share,
+    other): ``other`` is None or the other lobes (rows, wi, weight times the
+    lane's throughput ``beta``, share) of the lanes that split.  The chain
+    ends at the non-delta lanes [0, b2)."""
+    b0, b1, b2, b3, b4 = bounds
+    split_vertices = SPLIT_VERTICES if ctx.settings.glass_split else 0
+    split = chain[b3:b4] if b4 > b3 and v <= split_vertices else None
+    res = bsdf.sample3(bounds, color, ior, alpha, wo, ng, ns, u, split=split,
+                       split_flaw=getattr(ctx, "split_flaw", None))
+    wi, weight, pdf, valid = res[:4]
+    other = None
+    if split is not None and res[4] is not None:
+        rows, wi_o, w_o, ok, p_drawn = res[4]
+        if share is None:
+            share = np.ones(wo.shape[1], F32)
+        share_o = share.take(rows) * (F32(1.0) - p_drawn)
+        share[rows] *= p_drawn
+        if not ok.all():
+            rows, wi_o, w_o, share_o = rows[ok], wi_o[:, ok], w_o[:, ok], share_o[ok]
+        if len(rows):
+            w_o *= beta.take(rows, axis=1)
+            other = rows, wi_o, w_o, share_o
+    chain[:b2] = False                           # a non-delta vertex ends the chain
+    return wi, weight, pdf, valid, share, other
+
+
 def _rr_column(v, share, b2):
     """Does this vertex draw the roulette column (the BSDF draw's fourth)?"""
     return v >= RR_START or (share is not None and b2 > 0 and bool((share[:b2] < 1).any()))
@@ -178,7 +211,6 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
     chain = np.ones(n, bool)                     # every vertex so far delta (E S*)
     share = None                                 # split lanes' lobe probabilities (_survival)
     add = add_cols                               # add_lanes once lanes repeat (splitting)
-    split_vertices = SPLIT_VERTICES if ctx.settings.glass_split else 0
 
     while d.shape[1]:
         ctx.check_cancel()
@@ -252,23 +284,8 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
         cols = 4 if _rr_column(v, share, b2) else (3 if b4 > b3 else 2)
         u = rng.draw32(smp.bsdf_dims(v), cols, lane)
         ior = T.ior.take(mid) if b4 > b3 else None
-        split = chain[b3:b4] if b4 > b3 and v <= split_vertices else None
-        res = bsdf.sample3(bounds, color, ior, alpha, wo, ng, ns, u, split=split,
-                           split_flaw=getattr(ctx, "split_flaw", None))
-        wi, weight, pdf, valid = res[:4]
-        other = None
-        if split is not None and res[4] is not None:
-            rows, wi_o, w_o, ok, p_drawn = res[4]
-            if share is None:
-                share = np.ones(len(lane), F32)
-            share_o = share.take(rows) * (F32(1.0) - p_drawn)
-            share[rows] *= p_drawn
-            if not ok.all():
-                rows, wi_o, w_o, share_o = rows[ok], wi_o[:, ok], w_o[:, ok], share_o[ok]
-            if len(rows):
-                w_o *= beta.take(rows, axis=1)
-                other = rows, wi_o, w_o, share_o
-        chain[:b2] = False                       # a non-delta vertex ends the chain
+        wi, weight, pdf, valid, share, other = sample_split(
+            ctx, v, bounds, color, ior, alpha, wo, ng, ns, u, beta, chain, share)
         beta *= weight
         bmax = beta.max(axis=0)
         survive = valid & (bmax > 0)
