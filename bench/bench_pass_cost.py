@@ -1,7 +1,7 @@
 """Time per pass at the chart's size: ``_run_batch`` on one core, in process.
 
     .venv/bin/python bench/bench_pass_cost.py [--start DIR] [--passes 30] [--repeats 5]
-        [--runs PATH,LIGHT,BIDIR:1,BIDIR:0.5] [--sections] [scene ...]
+        [--runs PATH,LIGHT,BIDIR:1,BIDIR:0.5] [--sections] [--group] [scene ...]
 
 Per ``bench/scenes.py`` scene (default sparse) at the chart's 80x60, each
 run (a method, BIDIR with a fixed light fraction ``BIDIR:c``) renders
@@ -11,6 +11,9 @@ milliseconds per pass.  ``--start DIR``: another checkout's core too
 (bench_lean.load_tree), interleaved with this tree's, and the ratio.
 ``--sections``: this tree's wall time per pass inside the BIDIR and LIGHT
 tracers' steps and the accel's queries (wrapped on the render's instances).
+``--group``: each run also as the renderer runs it on a small image, whole
+passes per job (``renderer.pass_group``: a job of 6 passes at 80x60),
+interleaved with the one-pass jobs, and the ratio (this tree only).
 """
 import argparse
 import os
@@ -42,11 +45,16 @@ def prepared(tree, sd, method, c):
     return R, got["ctx"], got["tracer"]
 
 
-def passes(R, ctx, tracer, c, n):
+def passes(R, ctx, tracer, c, n, group=1):
+    """Milliseconds of one core per pass over n passes, ``group`` passes a job."""
     pix = np.arange(ctx.camera.num_pixels)
     t0 = time.thread_time()
-    for p in range(n):
-        R._run_batch(ctx, tracer, p, 0, pix, None, c, False)
+    for p in range(0, n, group):
+        k = min(group, n - p)
+        if k > 1:
+            R._run_batch(ctx, tracer, p, 0, pix, None, c, False, k)
+        else:
+            R._run_batch(ctx, tracer, p, 0, pix, None, c, False)
     return (time.thread_time() - t0) / n * 1e3
 
 
@@ -79,6 +87,8 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--runs", default="PATH,LIGHT,BIDIR:1,BIDIR:0.5")
     ap.add_argument("--sections", action="store_true")
+    ap.add_argument("--group", action="store_true",
+                    help="also whole passes per job, as the renderer groups them")
     a = ap.parse_args(argv)
     trees = {"new": bench_lean.load_tree(REPO, "cost_new")}
     if a.start:
@@ -102,12 +112,19 @@ def main(argv=None):
             ready = {t: prepared(tree, bench_lean.convert(sd, tree["scene_data"]), method, c)
                      for t, tree in trees.items()}
             ms = {t: [] for t in trees}
+            if a.group:
+                R, ctx, tr = ready["new"]
+                g = R.pass_group(ctx.camera.num_pixels, method)
+                ready[f"group {g}"] = ready["new"] + (g,)
+                ms[f"group {g}"] = []
             for _ in range(a.repeats):
-                for t, (R, ctx, tr) in ready.items():
-                    ms[t].append(passes(R, ctx, tr, c, a.passes))
+                for t, (R, ctx, tr, *g) in ready.items():
+                    ms[t].append(passes(R, ctx, tr, c, a.passes, *g))
             med = {t: float(np.median(v)) for t, v in ms.items()}
             line = "  ".join(f"{t} {v:7.2f}" for t, v in med.items())
             ratio = f"  new/start {med['new'] / med['start']:.3f}" if "start" in med else ""
+            ratio += "".join(f"  new/{t} {med['new'] / v:.2f}" for t, v in med.items()
+                             if t.startswith("group"))
             print(f"{name:14s} {label:12s} {line}{ratio}", flush=True)
 
 

@@ -258,10 +258,11 @@ def test_render_draws_thinned_light_paths_from_the_sequence_prefix():
 
     s = RenderSettings(method="BIDIR", samples=12, seed=5, bidir_light_fraction=0.25,
                        threads=1, max_bounces=2)
-    render(scenes.scene_sparse(), s, prepare=prepare)
+    sc = scenes.scene_sparse()
+    npix = sc.camera.width * sc.camera.height
+    # one pass a job (a job of several passes hands all its lanes' numbers at once)
+    render(sc, s, prepare=prepare, batch_pixels=npix)
     lit = sum(bidir_mod.light_pass(5, p, 0.25) for p in range(12))
-    got = np.sort(np.concatenate(photons))
-    npix = len(got) // 12
     assert 0 < lit < 12 and len(photons) == 12
     # every pass makes the stream; the light passes' numbers are the prefix
     used = np.sort(np.concatenate([ph for p, ph in enumerate(photons)

@@ -149,15 +149,22 @@ def test_time_limit_check_needs_the_clock_to_run():
 
 @pytest.mark.parametrize("method", ["PATH", "VCM"])
 def test_progress_and_updates_are_reported(method):
-    """An update after every pass (VCM on processes: a job is a pass)."""
+    """An update after every job: on this small image a job is a group of
+    whole passes (PATH: ``pass_group``, 8 here, the last one short), VCM's
+    one pass each on processes."""
+    from engine.core.renderer import pass_group
     sc = scenes.scene_flat()
     seen, images = [], []
-    r = render(sc, RenderSettings(samples=4, method=method),
+    r = render(sc, RenderSettings(samples=20, method=method),
                progress=lambda f, s: seen.append((f, s)), update=images.append)
     assert r.stats["worker_mode"] == "processes"
-    assert len(images) == 4 and images[-1].shape == (18, 24, 3)
+    group = pass_group(24 * 18, method)
+    assert group == (8 if method == "PATH" else 1)
+    assert len(images) == -(-20 // group) and images[-1].shape == (18, 24, 3)
     assert np.array_equal(images[-1], r.image)
-    assert seen[-1][0] == pytest.approx(1.0) and "Pass 4/4" in seen[-1][1]
+    assert seen[-1][0] == pytest.approx(1.0) and "Pass 20/20" in seen[-1][1]
+    assert [f for f, _ in seen] == sorted(f for f, _ in seen)
+    assert r.stats["samples_per_pixel"] == 20
     assert r.stats["rays"] > 0 and 0 < r.stats["embree_share"] <= 1
     assert r.stats["worker_cpu_seconds"] >= r.stats["worker_job_cpu_seconds"] > 0
 
@@ -200,3 +207,30 @@ def test_camera_inside_an_object_is_finite():
     for method in ("PATH", "LIGHT"):
         r = render(sc, RenderSettings(method=method, samples=2))
         assert_clean(r)
+
+
+@pytest.mark.parametrize("method,kw", [("PATH", {}), ("LIGHT", {}),
+                                       ("BIDIR", dict(bidir_light_fraction=0.25)),
+                                       ("BIDIR", dict(bidir_light_fraction=1.0,
+                                                      bidir_strategy_images=True))])
+@pytest.mark.parametrize("processes", [False, True])
+def test_a_job_of_several_passes_renders_what_its_passes_would(method, kw, processes):
+    """On a small image a job is a group of whole passes (``pass_group``) on
+    one set of lanes, each lane drawing its own pass's numbers: the image
+    (and BIDIR's strategy images) is the one of a pass per job, up to the
+    order of the sums.  At c = 1/4 a group mixes passes with and without
+    light subpaths.  Fails if a group's lanes draw one pass's numbers (the
+    passes would repeat one sample) or its sums drop a pass."""
+    sc = scenes.scene_caustic()
+    npix = sc.camera.width * sc.camera.height
+    s = RenderSettings(method=method, samples=11, seed=4, threads=2, **kw)
+    one = render(sc, s, batch_pixels=npix, processes=processes)
+    grouped = render(sc, s, processes=processes)
+    assert one.stats["pass_group"] == 1 and grouped.stats["pass_group"] == 8
+    assert grouped.passes == one.passes == 11
+    assert grouped.stats["samples_per_pixel"] == 11
+    np.testing.assert_allclose(grouped.image, one.image, rtol=1e-6, atol=1e-7)
+    for k in one.strategies:
+        np.testing.assert_allclose(grouped.strategies[k], one.strategies[k], rtol=1e-6,
+                                   atol=1e-7)
+    assert one.image.max() > 0

@@ -105,8 +105,9 @@ def test_no_leaks_after_20_renders_and_a_cancelled_one():
         calls[0] += 1
         return calls[0] > 2
 
-    r = render(_scene(), RenderSettings(samples=50, threads=2), cancel=cancel, processes=True)
-    assert r.cancelled and r.passes < 50
+    # (small image: 8 passes a job, pass_group)
+    r = render(_scene(), RenderSettings(samples=400, threads=2), cancel=cancel, processes=True)
+    assert r.cancelled and r.passes < 400
     assert _shm_blocks(before) == set(W._POOL.blocks_held())
     assert not _zombies()
     # the pool still works after the cancel

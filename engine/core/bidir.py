@@ -253,12 +253,18 @@ class LightFractionPilot:
     strategies of one pass enter only through V(1) (the M's treat each
     contribution as its own sample).  The work is counted (vertices, pairs),
     not timed, so a seed gives the same choice, and image, on any machine.
-    With the power heuristic the same formula is an approximation."""
+    With the power heuristic the same formula is an approximation.
 
-    def __init__(self, npix, passes=PILOT_PASSES):
+    ``group``: the passes per job after the pilot (``renderer.pass_group``:
+    small images run several passes on one set of lanes).  The pilot's own
+    passes run one a job, so their loop iterations (bounces, light-side
+    calls) are divided by ``group`` in the cost: the later passes share each
+    iteration's fixed cost."""
+
+    def __init__(self, npix, passes=PILOT_PASSES, group=1):
         if passes < 2:
             raise ValueError("the pilot needs at least 2 passes")
-        self.npix, self.passes = npix, passes
+        self.npix, self.passes, self.group = npix, passes, max(int(group), 1)
         self.done = 0
         self._cur = np.zeros(npix)
         self._s1 = np.zeros(npix)
@@ -296,6 +302,7 @@ class LightFractionPilot:
         var = np.where(np.isnan(var), np.inf, np.maximum(var, 0.0))
         err = (var / (mean * mean + REL_EPS)[:, None]).sum(axis=0)
         w = self._work / P
+        w[3:5] /= self.group                    # loop iterations shared by a job's passes
         cost = np.array([COST_PATH_SAMPLE * w[5] + COST_PATH_VERTEX * w[0]
                          + COST_PATH_CALL * w[4] if c == 0 else
                          COST_BIDIR_SAMPLE * w[5] + COST_BIDIR_VERTEX * w[0]
@@ -326,9 +333,10 @@ class StrategyFilm:
         self.light_paths = 0
         self.merge_sum = None
 
-    def add(self, pixels, b: BidirBatch):
+    def add(self, pixels, b: BidirBatch, passes=1):
+        """``passes`` > 1: a job of that many passes, its camera images summed per pixel."""
         self.camera_sum[pixels] += b.strategy_camera
-        self.camera_count[pixels] += 1
+        self.camera_count[pixels] += passes
         self.light_sum += b.strategy_splat
         self.light_paths += b.paths
         if b.strategy_merge is not None:
@@ -411,7 +419,8 @@ class BidirTracer:
         that a pass has light subpaths (``LightFractionPilot``; 1: every
         pass, one light subpath per pixel; 0: none, only the camera
         strategies s = 0 and s = 1 remain); ``light_paths``: whether this
-        pass has them (``light_pass``; the weights use c either way).
+        pass has them (``light_pass``; the weights use c either way), or per
+        lane (a job of several passes, ``renderer.pass_group``).
         ``moments``: also keep the pilot's per-pixel moments
         (``BidirBatch.moments``; the pilot runs at c = 1, tests at others)."""
         ctx = self.ctx
@@ -422,7 +431,9 @@ class BidirTracer:
         if moments and not fraction > 0.0:
             raise ValueError("moments need light subpaths (fraction > 0)")
         acc = _Accum(n, npix, self.keep_strategies, fraction=float(fraction),
-                     moments=bool(moments), light=bool(light_paths))
+                     moments=bool(moments),
+                     light=bool(light_paths) if np.ndim(light_paths) == 0
+                     else np.asarray(light_paths, bool))
         verts = self._trace_light(n, light, acc)
         self._trace_camera(pixels, camera, verts, acc)
         return acc.batch(n)
@@ -443,7 +454,7 @@ class BidirTracer:
         N = float(cam.num_pixels)                      # light subpaths per pass
         verts = _LightVertices(n, max_vertices)
         c = acc.c
-        if c <= 0.0 or not acc.light:                  # no light subpaths in this pass
+        if c <= 0.0 or not np.any(acc.light):          # no light subpaths in this pass
             return verts.finish()
         T = _tables(ctx)
 
@@ -451,7 +462,9 @@ class BidirTracer:
         # One 4D draw, as LIGHT's: plane point (with the region choice) in
         # columns 0-1, direction in 2-3; with suns, the emitting light from
         # LIGHT's light-choice dimension (sampler.EMISSION_LIGHT).
-        rows = np.arange(n)
+        # the lanes of the passes with light subpaths (a job of several passes:
+        # some of them; ``acc.light`` per lane)
+        rows = np.arange(n) if np.ndim(acc.light) == 0 else np.flatnonzero(acc.light)
         u = rng.draw(smp.EMISSION, 4, rows)
         if self.split is not None:
             # the light first, then its direction, then one plane sample for all
@@ -468,25 +481,26 @@ class BidirTracer:
             # so the flux is divided by c and every weight sees c (the camera
             # side's p_e too, in every pass, with light subpaths or without).
             p_e = p_e * c
-        lane = np.nonzero(ok)[0]
+        live = np.nonzero(ok)[0]                       # into the emission's rows
+        lane = rows.take(live)                         # the batch's lanes
         acc.work[1] += len(lane)
-        p_e = p_e[lane]
+        p_e = p_e[live]
         # Loop state, one column per live light subpath.
-        o = np.ascontiguousarray(y[lane].T)           # ray origin (3, m) float64
-        d = np.ascontiguousarray(w[lane].T, F32)
+        o = np.ascontiguousarray(y[live].T)           # ray origin (3, m) float64
+        d = np.ascontiguousarray(w[live].T, F32)
         np.negative(d, out=d)                          # the photon travels along -w
-        beta64 = np.ascontiguousarray((Le[lane] / p_e[:, None]).T)    # flux carried
+        beta64 = np.ascontiguousarray((Le[live] / p_e[:, None]).T)    # flux carried
         beta_ref = beta64.max(axis=0)                  # emitted flux, for roulette
         np.maximum(beta_ref, 1e-300, out=beta_ref)
         dt = F32 if not len(lane) or float(beta64.max()) < FLUX32_MAX else np.float64
         beta = beta64.astype(dt)
-        p_nee = p_nee_all[lane]
+        p_nee = p_nee_all[live]
         dvcm = mis(p_nee / p_e)                        # background light: cos at light = 1
         if self.drop_nee_from_weights:
             dvcm = np.zeros_like(dvcm)
         dvc = mis(1.0 / p_e)
         if self.split is not None:
-            dvc = np.where(delta_all[lane], 0.0, dvc)  # a delta sun: no s = 0 strategy
+            dvc = np.where(delta_all[live], 0.0, dvc)  # a delta sun: no s = 0 strategy
         dvm = dvc * self.vc_weight
         # the pilot: dvc's part from the camera-only strategies (s = 0, 1): its
         # start values, carried like dvc; dVCM adds to it at the first vertex only
@@ -1238,7 +1252,8 @@ class _Accum:
                  light=True):
         self.n, self.npix = n, npix
         self.c = fraction                        # light subpath probability per pass
-        self.light = light                       # this pass has light subpaths
+        self.light = light                       # this pass has light subpaths (per lane:
+                                                 # a job of several passes)
         # camera vertices, light vertices, connection pairs; light-side calls,
         # camera bounces; camera samples (LightFractionPilot's cost model)
         self.work = [0, 0, 0, 0, 0, n]

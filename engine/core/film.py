@@ -30,11 +30,17 @@ class Film:
         self.nonfinite_samples = 0       # camera samples that were NaN or Inf (dropped)
         self.nonfinite_splats = 0        # light splats that were NaN or Inf (dropped)
 
-    def add_camera(self, pixels: np.ndarray, radiance: np.ndarray):
+    def add_camera(self, pixels: np.ndarray, radiance: np.ndarray, passes: int = 1):
+        """One camera sample per pixel, or with ``passes`` > 1 the sums of that
+        many (the renderer's pass groups): (pixels, 4) rows, the fourth column
+        the pixel's samples already dropped as non-finite."""
         r = radiance
+        if passes > 1:
+            self.nonfinite_samples += int(r[:, 3].sum())
+            radiance = r[:, :3]
         bad = ~(np.isfinite(r[:, 0]) & np.isfinite(r[:, 1]) & np.isfinite(r[:, 2]))
         if bad.any():
-            self.nonfinite_samples += int(bad.sum())
+            self.nonfinite_samples += int(bad.sum()) * passes
             radiance = np.where(bad[:, None], 0.0, radiance)
         n = len(pixels)
         if n and int(pixels[-1]) - int(pixels[0]) == n - 1 and (
@@ -43,10 +49,10 @@ class Film:
             # and a scatter (the same sums, 10x cheaper in the parent)
             cut = slice(int(pixels[0]), int(pixels[0]) + n)
             self.camera_sum[cut] += radiance
-            self.camera_count[cut] += 1
+            self.camera_count[cut] += passes
         else:
             self.camera_sum[pixels] += radiance
-            self.camera_count[pixels] += 1
+            self.camera_count[pixels] += passes
 
     def add_light(self, splats: np.ndarray, paths: int, nonfinite: int = 0):
         """``nonfinite``: splats of these paths the tracer dropped as NaN or Inf."""

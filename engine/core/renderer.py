@@ -7,7 +7,9 @@ draws is a function of (seed, pixel or photon, sample, dimension) only
 (``sampler``: camera lanes are pixels with sample index = pass, light paths
 are photon number pass x pixels + pixel of one sequence), and results are
 accumulated in batch order, so a seed gives the same image at any thread
-count and batch size (DESIGN.md sec. 7 and 10).  On worker processes a VCM
+count and batch size (DESIGN.md sec. 7 and 10).  A small image's pass is
+one batch, and a job then runs several whole passes on one set of lanes
+(``pass_group``), each lane drawing its own pass's numbers.  On worker processes a VCM
 job is a whole pass (its photons, then its batches inside the worker, in
 the same split), so it sums the same numbers as the threads' batches.
 """
@@ -39,6 +41,10 @@ from .settings import RenderSettings
 BATCH_PIXELS = 1 << 15      # largest batch: the best rate; bounds memory and a batch's time
 MIN_BATCHES = 3             # split a pass in a few (the first image sooner; 320x240: 25.6k) ...
 MIN_BATCH_PIXELS = 1 << 13  # ... but not below 8k pixels, where per-call overhead costs >10 %
+# Small images: whole passes per job up to BATCH_PIXELS lanes (pass_group), at
+# most MAX_PASS_GROUP, so a tiny image still shows its progress (and meets a
+# time limit) within a few passes.
+MAX_PASS_GROUP = 8
 
 
 @dataclass
@@ -52,43 +58,59 @@ class RenderResult:
 
 
 class _Jobs:
-    """The render's jobs (pass, batch, first pixel, end pixel) in order, made
-    on demand: a time-limited render asks for 10^6 samples and a list of
-    every job cost the parent seconds before the first pass.  BIDIR's jobs
-    add (light fraction c, pilot moments?): ``fraction`` is a number, or a
-    ``bidir.LightFractionPilot`` whose pilot passes run at c = 1 with
-    moments and whose later passes wait (``ready``) for its choice."""
+    """The render's jobs (pass, batch, first pixel, end pixel, c, moments,
+    passes) in order, made on demand: a time-limited render asks for 10^6
+    samples and a list of every job cost the parent seconds before the first
+    pass.  ``fraction``: BIDIR's light fraction c (None: another method), a
+    number, or a ``bidir.LightFractionPilot`` whose pilot passes run at c = 1
+    with moments and whose later passes wait (``ready``) for its choice.
+    ``group``: passes per job where a pass is one batch (``pass_group``):
+    consecutive passes, the pilot's one by one."""
 
-    def __init__(self, total, per_pass, starts, size, npix, fraction=None):
-        self.total, self.per_pass, self.starts, self.size, self.npix = (
-            total, per_pass, starts, size, npix)
+    def __init__(self, samples, per_pass, starts, size, npix, fraction=None, group=1):
+        self.samples, self.per_pass, self.starts, self.size, self.npix = (
+            samples, per_pass, starts, size, npix)
         self.fraction = fraction
         self.pilot = fraction if hasattr(fraction, "choice") else None
+        self.group = group if per_pass == 1 else 1
+        self.single = min(self.pilot.passes, samples) if self.pilot is not None else 0
+        rest = samples - self.single
+        self.total = (self.single + -(-rest // self.group)) if self.group > 1 \
+            else samples * per_pass
 
     def __len__(self):
         return self.total
 
+    def _first_pass(self, j):
+        """(first pass, batch, passes) of job j."""
+        if self.group == 1:
+            p, b = divmod(j, self.per_pass)
+            return p, b, 1
+        if j < self.single:
+            return j, 0, 1
+        p = self.single + (j - self.single) * self.group
+        return p, 0, min(self.group, self.samples - p)
+
     def ready(self, j) -> bool:
         """False while job j needs the pilot's choice and it is not made yet."""
         p = self.pilot
-        return p is None or j // self.per_pass < p.passes or p.choice is not None
+        return p is None or self._first_pass(j)[0] < p.passes or p.choice is not None
 
     def __getitem__(self, j):
         if not 0 <= j < self.total:
             raise IndexError(j)
-        pass_index, b = divmod(j, self.per_pass)
+        pass_index, b, passes = self._first_pass(j)
+        start, stop = self.starts[b], min(self.starts[b] + self.size, self.npix)
         p = self.pilot
         if p is None:
-            job = (pass_index, b, self.starts[b], min(self.starts[b] + self.size, self.npix))
-            return job if self.fraction is None else job + (float(self.fraction), False)
+            c = 1.0 if self.fraction is None else float(self.fraction)
+            return (pass_index, b, start, stop, c, False, passes)
         # The pilot's passes take the render's last sample indices, the passes
         # after it the first ones: the choice depends on samples no later pass
         # uses, and the passes at the chosen c keep Sobol's prefix.
-        S = self.total // self.per_pass
         pilot = pass_index < p.passes
-        sample = S - p.passes + pass_index if pilot else pass_index - p.passes
-        job = (sample, b, self.starts[b], min(self.starts[b] + self.size, self.npix))
-        return job + ((1.0, True) if pilot else (p.choice, False))
+        sample = self.samples - p.passes + pass_index if pilot else pass_index - p.passes
+        return (sample, b, start, stop) + ((1.0, True, 1) if pilot else (p.choice, False, passes))
 
 
 class _PassJobs:
@@ -123,6 +145,18 @@ def batch_size(npix: int, batch_pixels: int = BATCH_PIXELS, min_batches: int = M
     return min(batch_pixels, max(MIN_BATCH_PIXELS, -(-npix // max(min_batches, 1))))
 
 
+def pass_group(npix: int, method: str, batch_pixels: int = BATCH_PIXELS) -> int:
+    """Passes per job on an image whose pass is one batch: as many whole
+    passes as fit in ``batch_pixels`` lanes, so a small image (a preview,
+    the chart's 80x60) runs its loops on lanes as long as a large one's
+    and pays the per-call numpy cost once for several passes
+    (``bench/bench_pass_cost.py --group``).  A function of the image size and
+    the method only (determinism).  VCM: 1 (a pass's photons are its own)."""
+    if pass_jobs(method):
+        return 1
+    return max(1, min(MAX_PASS_GROUP, int(batch_pixels) // max(int(npix), 1)))
+
+
 def _cancelled_result(scene, setup_seconds):
     cam = scene.camera
     return RenderResult(image=np.zeros((cam.height, cam.width, 3), np.float32), passes=0,
@@ -142,12 +176,24 @@ def _run_job(ctx, tracer, job):
     return _run_batch(ctx, tracer, pass_index, batch, np.arange(start, stop), None, *job[4:])
 
 
-def _run_batch(ctx, tracer, pass_index, batch, pixels, chunk=None, fraction=1.0, moments=False):
+def _run_batch(ctx, tracer, pass_index, batch, pixels, chunk=None, fraction=1.0, moments=False,
+               passes=1):
     """``chunk``: VCM's light subpaths per chunk (vcm.light_chunk of the batch
     size: the same as ``trace_pass`` on the same split).  ``fraction``,
-    ``moments``: BIDIR's light fraction and pilot flag (the job's fields)."""
+    ``moments``: BIDIR's light fraction and pilot flag (the job's fields).
+    ``passes``: the job's passes from ``pass_index`` on (``pass_group``), on
+    one set of lanes: every pass's pixels, each lane drawing its own pass's
+    numbers, so each pass sums what it would alone; the camera radiance is
+    returned summed over the passes per pixel (``_sum_passes``)."""
     t0 = time.perf_counter()
-    camera = ctx.sampler.stream(pixels, pass_index)
+    k = int(passes)
+    if k > 1:
+        npix = len(pixels)
+        pass_of = np.repeat(np.arange(pass_index, pass_index + k), npix)
+        pixels = np.tile(pixels, k)
+    else:
+        pass_of = pass_index
+    camera = ctx.sampler.stream(pixels, pass_of)
     if tracer is None or (ctx.settings.method == "BIDIR" and fraction == 0.0
                           and not tracer.keep_strategies):
         # PATH; or BIDIR at c = 0: no light subpaths, so its strategies are
@@ -162,14 +208,22 @@ def _run_batch(ctx, tracer, pass_index, batch, pixels, chunk=None, fraction=1.0,
         # index at c = 1).
         from .bidir import light_pass, light_pass_index
         seed = ctx.settings.seed
-        photons = light_pass_index(seed, pass_index, fraction) * ctx.camera.num_pixels + pixels
+        npix = ctx.camera.num_pixels
+        if k > 1:
+            first = np.array([light_pass_index(seed, pass_index + i, fraction) for i in range(k)])
+            photons = np.repeat(first, len(pixels) // k) * npix + pixels
+            light_paths = np.repeat([light_pass(seed, pass_index + i, fraction)
+                                     for i in range(k)], len(pixels) // k)
+        else:
+            photons = light_pass_index(seed, pass_index, fraction) * npix + pixels
+            light_paths = light_pass(seed, pass_index, fraction)
         # the pilot's light subpaths: lane 1, a sequence of their own (its
         # photon numbers near the render's last samples would wrap in uint32
         # onto a later pass's)
         lane = np.ones if moments else np.zeros
         light = ctx.sampler.stream(lane(len(pixels), np.int64), photons)
         b = tracer.trace(pixels, camera, light, fraction=fraction, moments=moments,
-                         light_paths=light_pass(seed, pass_index, fraction))
+                         light_paths=light_paths)
         out = (b.radiance, b)
     elif ctx.settings.method == "VCM":
         # the light subpaths of the whole pass (and its photon grid) are
@@ -178,10 +232,33 @@ def _run_batch(ctx, tracer, pass_index, batch, pixels, chunk=None, fraction=1.0,
         out = (b.radiance, b)
     else:
         radiance = trace_camera_paths(ctx, pixels, camera, first_diffuse_ends=True)
-        photons = pass_index * ctx.camera.num_pixels + pixels      # one sequence (lane 0)
+        photons = pass_of * ctx.camera.num_pixels + pixels         # one sequence (lane 0)
         light = ctx.sampler.stream(np.zeros(len(pixels), np.int64), photons)
         out = (radiance, tracer.trace(len(pixels), light))
+    if k > 1:
+        out = _sum_passes(out, k)
     return out, time.perf_counter() - t0
+
+
+def _sum_passes(out, k):
+    """A job of k passes: the camera radiance summed over the passes per
+    pixel, (pixels, 4), its fourth column the pixel's dropped samples (each
+    pass's non-finite samples are dropped first: ``Film.add_camera``'s rule),
+    and BIDIR's per-strategy camera images summed likewise, so the parent
+    adds one row per pixel."""
+    radiance, b = out
+    r = radiance.reshape(k, -1, radiance.shape[1])
+    bad = ~np.isfinite(r).all(axis=2)
+    if bad.any():
+        r = np.where(bad[:, :, None], 0.0, r)
+    summed = np.concatenate([r.sum(axis=0), bad.sum(axis=0)[:, None]], axis=1)
+    if b is not None and getattr(b, "strategy_camera", None) is not None:
+        sc = b.strategy_camera
+        sc = sc.reshape((k, -1) + sc.shape[1:])
+        b.strategy_camera = np.where(bad[:, :, None, None], 0.0, sc).sum(axis=0)
+    if b is not None and hasattr(b, "radiance"):
+        b.radiance = summed
+    return summed, b
 
 
 def make_tracer(ctx):
@@ -316,6 +393,14 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
     if s.method in ("BIDIR", "VCM") and s.bidir_strategy_images:
         from .bidir import StrategyFilm
         strategy_film = StrategyFilm(npix)
+    # The split depends on the image only, never on the thread count (determinism).
+    size = batch_size(npix, batch_pixels, min_batches)
+    starts = list(range(0, npix, size))
+    # VCM on processes: a job is a whole pass (its batches run inside the worker)
+    whole_passes = pool is not None and pass_jobs(s.method)
+    per_pass = 1 if whole_passes else len(starts)        # jobs per pass
+    # small images: several whole passes per job (pass_group)
+    group = pass_group(npix, s.method, batch_pixels) if per_pass == 1 else 1
     # BIDIR's light fraction: fixed, or chosen by a pilot (bidir.LightFractionPilot)
     fraction = pilot = None
     if s.method == "BIDIR":
@@ -323,20 +408,13 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         if s.bidir_light_fraction >= 0:
             fraction = s.bidir_light_fraction
         elif s.samples >= PILOT_MIN_SAMPLES and not light_only_light(scene):
-            fraction = pilot = LightFractionPilot(npix, PILOT_PASSES)
+            fraction = pilot = LightFractionPilot(npix, PILOT_PASSES, group)
         else:
             # too few passes to choose, or light that only light subpaths can
             # carry (a delta sun seen through a mirror or glass): one light
             # subpath per pixel in every pass
             fraction = 1.0
-    # The split depends on the image only, never on the thread count (determinism).
-    size = batch_size(npix, batch_pixels, min_batches)
-    starts = list(range(0, npix, size))
-    # VCM on processes: a job is a whole pass (its batches run inside the worker)
-    whole_passes = pool is not None and pass_jobs(s.method)
-    per_pass = 1 if whole_passes else len(starts)        # jobs per pass
-    total_batches = s.samples * per_pass                  # jobs in the render
-    st = {"done": 0, "passes": 0, "busy": 0.0, "cancelled": False, "timed_out": False,
+    st = {"done": 0, "pass_end": 0, "passes": 0, "busy": 0.0, "cancelled": False, "timed_out": False,
           "rays": 0, "embree": 0.0, "cpu": 0.0, "job_cpu": 0.0, "setup_cpu": 0.0, "dt_max": 0.0,
           "t_render": clock()}
 
@@ -345,7 +423,7 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
 
     def stats_line():
         el = clock() - st["t_render"]
-        line = (f"Pass {st['done'] // per_pass}/{s.samples} | {el:.1f} s | {workers} "
+        line = (f"Pass {st['pass_end']}/{s.samples} | {el:.1f} s | {workers} "
                 f"{'workers' if pool is not None else 'threads'}")
         if s.time_limit > 0:
             line += f" of {s.time_limit:.0f} s"
@@ -354,22 +432,25 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
     def stop_requested():
         return st["cancelled"] or st["timed_out"]
 
-    def consume(pix, radiance, light, dt):
-        """Accumulate one job's result (called in job order); True: stop submitting."""
+    def consume(pix, radiance, light, dt, passes=1):
+        """Accumulate one job's result (called in job order), a batch of one
+        pass or ``passes`` whole passes; True: stop submitting."""
         st["busy"] += dt
         st["dt_max"] = max(st["dt_max"], dt)
-        film.add_camera(pix, radiance)
+        film.add_camera(pix, radiance, passes)
         if light is not None:
             film.add_light(light.image, light.paths, getattr(light, "nonfinite", 0))
             if tracer is not None:      # on processes, worker 0 keeps the tracer's totals
                 tracer.record(light)
         if strategy_film is not None:
-            strategy_film.add(pix, light)
-        in_pilot = pilot is not None and st["done"] // per_pass < pilot.passes
+            strategy_film.add(pix, light, passes)
+        in_pilot = pilot is not None and st["pass_end"] < pilot.passes   # (one pass a job)
         if in_pilot:
             pilot.add(pix, light)
         st["done"] += 1
         done = st["done"]
+        if done % per_pass == 0:
+            st["pass_end"] += passes
         if in_pilot and done % per_pass == 0:
             pilot.end_pass()
         if cancel is not None and not st["cancelled"] and cancel():
@@ -380,12 +461,12 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         if not st["cancelled"] and done >= per_pass and out_of_time():
             st["timed_out"] = True
         if progress is not None:
-            frac = done / total_batches
+            frac = st["pass_end"] / s.samples if per_pass == 1 else done / len(jobs)
             if s.time_limit > 0:
                 frac = max(frac, min(1.0, (clock() - st["t_render"]) / s.time_limit))
             progress(frac, stats_line())
         if done % per_pass == 0 and not st["cancelled"]:
-            st["passes"] += 1
+            st["passes"] += passes
             if update is not None:
                 update(film.image())
         if in_pilot and pilot.choice is not None:
@@ -413,8 +494,8 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
             jobs = _PassJobs(s.samples, npix, size)
             slot = packed_size([np.zeros((npix, 3)), np.zeros((npix, 3))])
         else:
-            jobs = _Jobs(total_batches, per_pass, starts, size, npix, fraction)
-            slot = packed_size([np.zeros((size, 3)), np.zeros((npix, 3))])
+            jobs = _Jobs(s.samples, per_pass, starts, size, npix, fraction, group)
+            slot = packed_size([np.zeros((size, 4 if group > 1 else 3)), np.zeros((npix, 3))])
 
         def consume_remote(job, arrays, encoded, dt, wstats):
             st["rays"] += wstats["rays"]
@@ -422,7 +503,8 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
             st["cpu"] += wstats["cpu"]
             st["job_cpu"] += wstats["cpu"]
             radiance, light = _decode(encoded, arrays)
-            return consume(np.arange(job[2], job[3]), radiance, light, dt)
+            return consume(np.arange(job[2], job[3]), radiance, light, dt,
+                           job[6] if len(job) > 6 else 1)
 
         def on_cancel():
             st["cancelled"] = True
@@ -456,27 +538,28 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         if s.method == "VCM":       # the light chunks of trace_pass on processes
             from .vcm import light_chunk
             chunk = light_chunk(size)
-        jobs = _Jobs(total_batches, per_pass, starts, size, npix, fraction)
+        jobs = _Jobs(s.samples, per_pass, starts, size, npix, fraction, group)
+        total = len(jobs)
         with ThreadPoolExecutor(max_workers=workers) as tp:
             pending = []
             nxt = 0                                   # next job to submit
-            while nxt < total_batches or pending:
-                while (nxt < total_batches and len(pending) < 2 * workers and not stop_requested()
+            while nxt < total or pending:
+                while (nxt < total and len(pending) < 2 * workers and not stop_requested()
                        and jobs.ready(nxt)):
                     job = jobs[nxt]
                     pix = np.arange(job[2], job[3])
-                    pending.append((pix, tp.submit(_run_batch, ctx, tracer, job[0], job[1], pix,
-                                                      chunk, *job[4:])))
+                    pending.append((pix, job[6], tp.submit(_run_batch, ctx, tracer, job[0], job[1],
+                                                           pix, chunk, *job[4:])))
                     nxt += 1
                 if not pending:
                     break
-                pix, fut = pending.pop(0)
+                pix, passes, fut = pending.pop(0)
                 try:
                     (radiance, light), dt = fut.result()
                 except Cancelled:
                     st["cancelled"] = True
                     continue
-                consume(pix, radiance, light, dt)
+                consume(pix, radiance, light, dt, passes)
             if stop_requested() and update is not None:
                 update(shown_film()[0].image())
         st["rays"] = ctx.accel.rays - r0
@@ -519,6 +602,7 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         # processes: the workers' CPU inside the jobs (without each render's setup)
         "worker_job_cpu_seconds": st["job_cpu"] if pool is not None else st["cpu"],
         "batch_pixels": size,
+        "pass_group": group,                  # whole passes per job (small images)
         "batch_seconds_max": st["dt_max"],    # the longest batch (wall, in its worker)
         "samples_per_second": samples_done / wall if wall > 0 else 0.0,
         "rays": st["rays"],

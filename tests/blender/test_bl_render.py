@@ -67,8 +67,8 @@ def test_progressive_updates_and_progress(engine_module, monkeypatch):
         return real(image, w, h)
     monkeypatch.setattr(engine_module, "_rgba", spy)
     monkeypatch.setattr(engine_module, "UPDATE_INTERVAL", 0.0)
-    S.render_planelight(scene, samples=4)
-    # one update per pass (running estimate) and the final write
+    S.render_planelight(scene, samples=4 * PASSES_PER_JOB)
+    # one update per job (running estimate; a job: PASSES_PER_JOB passes) and the final write
     assert len(frames) == 4 + 1
     assert all(np.isfinite(frames))
 
@@ -138,8 +138,9 @@ class FakeClock:
         return self.t
 
 
-# simple_scene(): 48 x 36 = 1728 pixels, under renderer.MIN_BATCH_PIXELS: 1 batch a pass
-PER_PASS = 1
+# simple_scene(): 48 x 36 = 1728 pixels, under renderer.MIN_BATCH_PIXELS: 1 batch a
+# pass, and a job of 8 whole passes (renderer.pass_group, MAX_PASS_GROUP)
+PASSES_PER_JOB = 8
 
 
 @pytest.mark.timeout(300)
@@ -161,7 +162,7 @@ def test_escape_cancels_quickly_with_valid_partial_image(pl, engine_module, monk
     assert st["cancelled"] is True and asked["batches_at_esc"] == 4
     # Esc honoured: only the batches already in flight (2 x workers) end after it
     assert clock.batches - asked["batches_at_esc"] <= 2 * workers, (clock.batches, asked)
-    assert st["passes"] == 4 // PER_PASS                    # passes completed before Esc
+    assert st["passes"] == 4 * PASSES_PER_JOB               # passes completed before Esc
     S.assert_clean_render(img)
     assert img.mean() > 0.05                                # the partial image is kept
     assert any("cancelled" in m for _, m in engine_module.LAST_REPORTS)
@@ -177,10 +178,11 @@ def test_escape_during_export_renders_nothing(engine_module, monkeypatch):
 
 @pytest.mark.timeout(300)
 def test_time_limit_stops_the_render(pl, engine_module, monkeypatch):
-    """1/8 fake second a batch and a 1 s limit: the limit is seen at the check
-    after the 9th batch (the clock counted 8); only the 2 x workers - 1 other
-    batches in flight end after it."""
+    """1/8 fake second a job (of PASSES_PER_JOB passes) and a 1 s limit: the
+    limit is seen at the check after the 9th job (the clock counted 8); only
+    the 2 x workers - 1 other jobs in flight end after it."""
     scene = simple_scene(48, 36)
+    assert _core(pl, "renderer").pass_group(48 * 36, "PATH") == PASSES_PER_JOB
     clock = FakeClock(monkeypatch, pl, step=0.125)
     scene.planelight.time_limit = 1.0
     scene.planelight.samples = 100000
@@ -189,7 +191,7 @@ def test_time_limit_stops_the_render(pl, engine_module, monkeypatch):
     st = engine_module.LAST_STATS
     assert st["cancelled"] is False
     assert 9 <= clock.batches <= 9 + 2 * workers - 1, clock.batches
-    assert st["passes"] == clock.batches // PER_PASS, (st["passes"], clock.batches)
+    assert st["passes"] == clock.batches * PASSES_PER_JOB, (st["passes"], clock.batches)
     assert st["wall_seconds"] == 0.125 * clock.batches          # on the fake clock
 
 
