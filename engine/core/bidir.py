@@ -99,23 +99,25 @@ PILOT_PASSES = 2                # passes at c = 1 before the choice (at least 2:
 PILOT_MIN_SAMPLES = 8           # fewer samples: no pilot (c = 1), it would cost a quarter
 # The pilot's cost model, microseconds of one core per counted unit (least
 # squares over 72 renders: 8 bench scenes at 80x60, 160x120 and 320x240,
-# c = 0, 1/4, 1, 4 spp, one thread; ``bench/bench_bidir.py <scenes> --work``,
-# 2026-12-15 19:23 UTC; the model is within 0.65-1.47x of each measured
-# time): per camera sample, camera vertex (with its NEE) and camera bounce
-# (its fixed numpy cost) on PATH's loop (c = 0) and on BIDIR's; per light
-# vertex or splat, connection pair and light-side call sequence (a light loop
-# iteration, or a camera bounce's connections), paid in the passes with light
-# subpaths.  The pairs' own cost fitted to -0.03 us, not separable from the
-# light vertices' in these renders: 0.
-COST_PATH_SAMPLE = 0.27
-COST_PATH_VERTEX = 0.34
-COST_PATH_CALL = 1370.0
-COST_BIDIR_SAMPLE = 0.34
-COST_BIDIR_VERTEX = 0.62
-COST_BIDIR_CALL = 1750.0
+# c = 0, 1/4, 1, 4 spp, one thread; ``bench/bench_bidir.py caustic sky_sun
+# furnace mirror sparse interior caustic_glass textured --work``, refitted
+# 2026-12-16 03:20 UTC after Fresnel splitting and pass groups; the model is
+# within 0.58-1.57x of each measured time, textured's texel lookups and
+# caustic_glass's split lanes the most underestimated): per camera sample,
+# camera vertex (with its NEE) and camera bounce (its fixed numpy cost) on
+# PATH's loop (c = 0) and on BIDIR's; per light vertex or splat, connection
+# pair and light-side call sequence (a light loop iteration, or a camera
+# bounce's connections), paid in the passes with light subpaths.  (The fit
+# of 2026-12-15 19:23: 0.27, 0.34, 1370; 0.34, 0.62, 1750; 0.63, 0, 1110.)
+COST_PATH_SAMPLE = 0.44
+COST_PATH_VERTEX = 0.42
+COST_PATH_CALL = 1340.0
+COST_BIDIR_SAMPLE = 0.80
+COST_BIDIR_VERTEX = 0.56
+COST_BIDIR_CALL = 1970.0
 COST_LIGHT_VERTEX = 0.63
-COST_LIGHT_CALL = 1110.0
-COST_PAIR = 0.0
+COST_LIGHT_CALL = 1130.0
+COST_PAIR = 0.14
 REL_EPS = 1e-2                  # as bench/metrics.rel_mse
 
 
