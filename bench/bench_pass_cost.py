@@ -53,7 +53,7 @@ def passes(R, ctx, tracer, c, n, group=1):
         k = min(group, n - p)
         if k > 1:
             R._run_batch(ctx, tracer, p, 0, pix, None, c, False, k)
-        else:
+        else:               # (a --start tree's _run_batch may have no ``passes``)
             R._run_batch(ctx, tracer, p, 0, pix, None, c, False)
     return (time.thread_time() - t0) / n * 1e3
 

@@ -72,7 +72,7 @@ class _Jobs:
             samples, per_pass, starts, size, npix)
         self.fraction = fraction
         self.pilot = fraction if hasattr(fraction, "choice") else None
-        self.group = group if per_pass == 1 else 1
+        self.group = group                  # > 1 only where a pass is one batch (pass_group)
         self.single = min(self.pilot.passes, samples) if self.pilot is not None else 0
         rest = samples - self.single
         self.total = (self.single + -(-rest // self.group)) if self.group > 1 \
@@ -145,14 +145,16 @@ def batch_size(npix: int, batch_pixels: int = BATCH_PIXELS, min_batches: int = M
     return min(batch_pixels, max(MIN_BATCH_PIXELS, -(-npix // max(min_batches, 1))))
 
 
-def pass_group(npix: int, method: str, batch_pixels: int = BATCH_PIXELS) -> int:
-    """Passes per job on an image whose pass is one batch: as many whole
-    passes as fit in ``batch_pixels`` lanes, so a small image (a preview,
-    the chart's 80x60) runs its loops on lanes as long as a large one's
-    and pays the per-call numpy cost once for several passes
-    (``bench/bench_pass_cost.py --group``).  A function of the image size and
-    the method only (determinism).  VCM: 1 (a pass's photons are its own)."""
-    if pass_jobs(method):
+def pass_group(npix: int, method: str, batch_pixels: int = BATCH_PIXELS,
+               min_batches: int = MIN_BATCHES) -> int:
+    """Passes per job: 1 where a pass is several batches (``batch_size``);
+    where it is one batch, as many whole passes as fit in ``batch_pixels``
+    lanes, so a small image (a preview, the chart's 80x60) runs its loops on
+    lanes as long as a large one's and pays the per-call numpy cost once
+    for several passes (``bench/bench_pass_cost.py --group``).  A function of
+    the image size and the method only (determinism).  VCM: 1 (a pass's
+    photons are its own)."""
+    if pass_jobs(method) or batch_size(npix, batch_pixels, min_batches) < npix:
         return 1
     return max(1, min(MAX_PASS_GROUP, int(batch_pixels) // max(int(npix), 1)))
 
@@ -187,9 +189,9 @@ def _run_batch(ctx, tracer, pass_index, batch, pixels, chunk=None, fraction=1.0,
     returned summed over the passes per pixel (``_sum_passes``)."""
     t0 = time.perf_counter()
     k = int(passes)
+    m = len(pixels)                              # one pass's lanes
     if k > 1:
-        npix = len(pixels)
-        pass_of = np.repeat(np.arange(pass_index, pass_index + k), npix)
+        pass_of = np.repeat(np.arange(pass_index, pass_index + k), m)
         pixels = np.tile(pixels, k)
     else:
         pass_of = pass_index
@@ -211,9 +213,9 @@ def _run_batch(ctx, tracer, pass_index, batch, pixels, chunk=None, fraction=1.0,
         npix = ctx.camera.num_pixels
         if k > 1:
             first = np.array([light_pass_index(seed, pass_index + i, fraction) for i in range(k)])
-            photons = np.repeat(first, len(pixels) // k) * npix + pixels
+            photons = np.repeat(first, m) * npix + pixels
             light_paths = np.repeat([light_pass(seed, pass_index + i, fraction)
-                                     for i in range(k)], len(pixels) // k)
+                                     for i in range(k)], m)
         else:
             photons = light_pass_index(seed, pass_index, fraction) * npix + pixels
             light_paths = light_pass(seed, pass_index, fraction)
@@ -399,8 +401,8 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
     # VCM on processes: a job is a whole pass (its batches run inside the worker)
     whole_passes = pool is not None and pass_jobs(s.method)
     per_pass = 1 if whole_passes else len(starts)        # jobs per pass
-    # small images: several whole passes per job (pass_group)
-    group = pass_group(npix, s.method, batch_pixels) if per_pass == 1 else 1
+    # small images: several whole passes per job (a pass is then one batch)
+    group = pass_group(npix, s.method, batch_pixels, min_batches)
     # BIDIR's light fraction: fixed, or chosen by a pilot (bidir.LightFractionPilot)
     fraction = pilot = None
     if s.method == "BIDIR":
@@ -451,8 +453,8 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         done = st["done"]
         if done % per_pass == 0:
             st["pass_end"] += passes
-        if in_pilot and done % per_pass == 0:
-            pilot.end_pass()
+            if in_pilot:
+                pilot.end_pass()
         if cancel is not None and not st["cancelled"] and cancel():
             st["cancelled"] = True
             if ctx is not None:
