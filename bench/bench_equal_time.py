@@ -13,10 +13,19 @@ the mean on scenes whose error is a rare firefly.
 ``--fractions``: BIDIR at the fixed light fractions 0, 1/16, 1/4, 1/2, 1
 (and PATH, LIGHT) instead of the methods.
 ``--pilot``: the automatic BIDIR's pilot on ``--seeds`` seeds from
-``--seed0`` (8 samples, 80x60): its choice, and per light fraction the
+``--seed0`` (8 samples or the pilot's passes + 1, 80x60): its choice, and per light fraction the
 median of its predicted relMSE x cost over c = 0's.
 ``--split``: every method twice, with one glass lobe drawn (``glass_split``
 off, as before Fresnel splitting) and with both lobes split.
+``--pilot-passes N``: the pilot with N passes in place of PILOT_PASSES (its
+module constant, set in this process, where the pilot decides).
+``--pilot-cap``: where the pilot's error estimate comes from, over the
+pixels that see the floor or sky directly (``metrics.direct_view``) and
+the others ("through glass"): its predicted relMSE per pass per light
+fraction with its own denominators (each pixel's pilot mean), with the
+pilot mean box- or median-filtered over 3, 5 and 9 pixels, and with the
+reference's values; then the relMSE per pass measured at c = 1 over
+``--samples`` passes (relMSE x passes, mean and median over the seeds).
 ``--where``: one BIDIR render of ``--samples`` passes (seed ``--seed0``)
 with strategy images; prints the pixels holding the most relMSE, each with
 its three largest strategies (s, t).
@@ -61,10 +70,11 @@ def where(name, samples, seed, top=6):
 
 
 def pilot(name, seeds, seed0):
+    from engine.core.bidir import PILOT_PASSES
     _, sd = reference(name)
     chosen, ratios = [], []
     for seed in range(seed0, seed0 + seeds):
-        r = render(sd, RenderSettings(method="BIDIR", samples=8, seed=seed))
+        r = render(sd, RenderSettings(method="BIDIR", samples=max(8, PILOT_PASSES + 1), seed=seed))
         rep = r.stats["bidir_pilot"]
         eff = np.array(rep["relmse_per_pass"]) * np.array(rep["cost_per_pass"])
         chosen.append(r.stats["bidir_light_fraction"])
@@ -72,6 +82,63 @@ def pilot(name, seeds, seed0):
     fr = ", ".join(f"{c:g}: {v:.3g}" for c, v in zip(rep["fractions"],
                                                        np.median(ratios, axis=0)))
     print(f"{name:14s} chosen {chosen}; predicted error x cost / c = 0's (median): {fr}")
+
+
+def pilot_cap(name, seeds, seed0, samples):
+    from engine.core import bidir
+    ref, sd = reference(name)
+    W = sd.camera.width
+    through = ~metrics.direct_view(sd).ravel()
+    yref = ref.reshape(-1, 3) @ bidir.LUMA
+    est = {}
+    decide = bidir.LightFractionPilot.decide
+
+    def filtered(img, k, how):
+        H = len(img) // W
+        a = np.pad(img.reshape(H, W), k // 2, mode="edge")
+        st = np.stack([a[y:y + H, x:x + W] for y in range(k) for x in range(k)])
+        return (np.median(st, axis=0) if how == "median" else st.mean(axis=0)).ravel()
+
+    def spy(self):
+        # the pilot's own V(c) (bidir.LightFractionPilot.decide), kept per pixel
+        P = float(self.done)
+        mean = self._s1 / P
+        var1 = np.maximum((self._s2 - self._s1 * mean) / (P - 1.0), 0.0)
+        mom = self._mom / P
+        var = np.maximum(var1[:, None] + (mom - mom[:, -1:]), 0.0)
+        dens = {"own": mean, "reference": yref}
+        for k in (3, 5, 9):
+            for how in ("box", "median"):
+                dens[f"{how} {k}x{k}"] = filtered(mean, k, how)
+        for key, den in dens.items():
+            e = var / (den * den + metrics.REL_EPS)[:, None]
+            est.setdefault(key, []).append((e[~through].sum(axis=0), e[through].sum(axis=0)))
+        return decide(self)
+
+    bidir.LightFractionPilot.decide = spy
+    try:
+        for seed in range(seed0, seed0 + seeds):
+            render(sd, RenderSettings(method="BIDIR", samples=8, seed=seed))
+    finally:
+        bidir.LightFractionPilot.decide = decide
+    print(f"{name}: {int(through.sum())} pixels through glass; the pilot's predicted relMSE "
+          f"per pass at c = {', '.join(f'{c:g}' for c in bidir.LIGHT_FRACTIONS)} "
+          f"(mean of {seeds} seeds), direct | through glass:")
+    for key, v in est.items():
+        d, t = np.mean([x[0] for x in v], axis=0), np.mean([x[1] for x in v], axis=0)
+        print(f"  {key:12s} " + " ".join(f"{x:.4g}" for x in d) + " | "
+              + " ".join(f"{x:.4g}" for x in t))
+    m = []
+    for seed in range(seed0, seed0 + seeds):
+        r = render(sd, RenderSettings(method="BIDIR", samples=samples, seed=seed,
+                                      bidir_light_fraction=1.0))
+        y = r.image.reshape(-1, 3).astype(np.float64) @ bidir.LUMA
+        e = (y - yref) ** 2 / (yref ** 2 + metrics.REL_EPS) * samples
+        m.append((e[~through].sum(), e[through].sum()))
+    m = np.array(m)
+    print(f"  measured at c = 1 over {samples} passes: direct mean {m[:, 0].mean():.4g} "
+          f"(median {np.median(m[:, 0]):.4g}) | through glass mean {m[:, 1].mean():.4g} "
+          f"(median {np.median(m[:, 1]):.4g})")
 
 
 def main(argv=None):
@@ -84,10 +151,19 @@ def main(argv=None):
     ap.add_argument("--fractions", action="store_true")
     ap.add_argument("--where", action="store_true")
     ap.add_argument("--pilot", action="store_true")
+    ap.add_argument("--pilot-passes", type=int, default=None)
+    ap.add_argument("--pilot-cap", action="store_true")
     ap.add_argument("--samples", type=int, default=142)
     ap.add_argument("--split", action="store_true",
                     help="each method with Fresnel splitting off (glass_split=False) and on")
     a = ap.parse_args(argv)
+    if a.pilot_passes is not None:
+        from engine.core import bidir
+        bidir.PILOT_PASSES = a.pilot_passes
+    if a.pilot_cap:
+        for name in a.scenes:
+            pilot_cap(name, a.seeds, a.seed0, a.samples)
+        return
     if a.where:
         for name in a.scenes:
             where(name, a.samples, a.seed0)
