@@ -10,6 +10,10 @@ wall-clock limit (``time_limit``, default settings, worker processes) at
 mean, median, min and max over the seeds and the mean worker CPU seconds.
 The chart measures one seed per budget; this shows how far one run is from
 the mean on scenes whose error is a rare firefly.
+Each row also splits the mean relMSE into the pixels that see the floor or
+sky directly and those that see glass or a mirror first
+(``metrics.direct_view``); the two parts add up to the mean.
+``--methods`` takes LIGHT variants as ``LIGHT:<region>:<density>``.
 ``--fractions``: BIDIR at the fixed light fractions 0, 1/16, 1/4, 1/2, 1
 (and PATH, LIGHT) instead of the methods.
 ``--pilot``: the automatic BIDIR's pilot on ``--seeds`` seeds from
@@ -26,6 +30,9 @@ fraction with its own denominators (each pixel's pilot mean), with the
 pilot mean box- or median-filtered over 3, 5 and 9 pixels, and with the
 reference's values; then the relMSE per pass measured at c = 1 over
 ``--samples`` passes (relMSE x passes, mean and median over the seeds).
+``--strategy-spread C``: BIDIR at light fraction C, ``--samples`` passes per
+seed with strategy images; per strategy (s, t) its variance over the seeds
+(reference denominators), direct and through glass.
 ``--where``: one BIDIR render of ``--samples`` passes (seed ``--seed0``)
 with strategy images; prints the pixels holding the most relMSE, each with
 its three largest strategies (s, t).
@@ -141,6 +148,124 @@ def pilot_cap(name, seeds, seed0, samples):
           f"(median {np.median(m[:, 1]):.4g})")
 
 
+def pilot_choice(name, seeds, seed0):
+    """The c the pilot would choose with other per-pixel denominators than its
+    own (each pixel's pilot mean, luminance): box- or median-filtered over
+    3x3 or 5x5 pixels, the smaller of the two pilot passes (with 2 passes),
+    the smaller of the own and the 3x3 box mean, the reference's values, and
+    one pooled denominator (the image's mean of mean^2 + eps for every pixel)."""
+    from engine.core import bidir
+    ref, sd = reference(name)
+    W = sd.camera.width
+    yref = ref.reshape(-1, 3) @ bidir.LUMA
+    decide = bidir.LightFractionPilot.decide
+    picks = {}
+
+    def filtered(img, k, how):
+        H = len(img) // W
+        a = np.pad(img.reshape(H, W), k // 2, mode="edge")
+        st = np.stack([a[y:y + H, x:x + W] for y in range(k) for x in range(k)])
+        return (np.median(st, axis=0) if how == "median" else st.mean(axis=0)).ravel()
+
+    def spy(self):
+        choice = decide(self)
+        P = float(self.done)
+        mean = self._s1 / P
+        var1 = np.maximum((self._s2 - self._s1 * mean) / (P - 1.0), 0.0)
+        mom = self._mom / P
+        var = np.maximum(var1[:, None] + (mom - mom[:, -1:]), 0.0)
+        cost = np.array(self.report["cost_per_pass"])
+        dens = {"own": mean * mean + metrics.REL_EPS, "reference": yref * yref + metrics.REL_EPS}
+        for k in (3, 5):
+            for how in ("box", "median"):
+                f = filtered(mean, k, how)
+                dens[f"{how} {k}x{k}"] = f * f + metrics.REL_EPS
+        box = filtered(mean, 3, "box")
+        dens["min(own, box 3x3)"] = np.minimum(mean, box) ** 2 + metrics.REL_EPS
+        if self.done == 2:
+            low = (self._s1 - np.sqrt(np.maximum(2 * self._s2 - self._s1 ** 2, 0.0))) / 2
+            dens["lower pass"] = low * low + metrics.REL_EPS
+        if getattr(self, "_passes_seen", None):
+            pp = np.sort(np.array(self._passes_seen), axis=0)
+            med = np.median(pp, axis=0)
+            dens["median pass"] = med * med + metrics.REL_EPS
+            trim = pp[:-1].mean(axis=0)
+            dens["all but the top"] = trim * trim + metrics.REL_EPS
+        dens["pooled"] = np.full(len(mean), (mean * mean + metrics.REL_EPS).mean())
+        fr = list(bidir.LIGHT_FRACTIONS)
+        i0 = fr.index(0.0)
+        for key, den in dens.items():
+            eff = (var / den[:, None]).sum(axis=0) * cost
+            eff = np.where(np.isfinite(eff), eff, np.inf)
+            best = min((i for i in range(len(fr)) if i != i0), key=lambda i: eff[i])
+            c = fr[best] if eff[best] * bidir.QMC_MARGIN < eff[i0] else 0.0
+            picks.setdefault(key, []).append(c)
+        picks.setdefault("(as run)", []).append(choice)
+        return choice
+
+    end_pass = bidir.LightFractionPilot.end_pass
+
+    def keep(self):
+        # each pilot pass's image, before end_pass clears it
+        if not hasattr(self, "_passes_seen"):
+            self._passes_seen = []
+        self._passes_seen.append(self._cur.copy())
+        end_pass(self)
+
+    bidir.LightFractionPilot.decide = spy
+    bidir.LightFractionPilot.end_pass = keep
+    try:
+        for seed in range(seed0, seed0 + seeds):
+            render(sd, RenderSettings(method="BIDIR", samples=max(8, bidir.PILOT_PASSES + 1),
+                                      seed=seed))
+    finally:
+        bidir.LightFractionPilot.decide = decide
+        bidir.LightFractionPilot.end_pass = end_pass
+    print(f"{name}: the pilot's choice of c over seeds {seed0}..{seed0 + seeds - 1}, "
+          f"by denominator:")
+    for key, v in picks.items():
+        print(f"  {key:18s} " + " ".join(f"{c:g}" for c in v), flush=True)
+
+
+def strategy_spread(name, seeds, seed0, samples, fraction):
+    """Which strategies carry BIDIR's variance: ``seeds`` renders of ``samples``
+    passes at the light fraction ``fraction`` with strategy images; per
+    strategy (s, t), its relMSE-weighted variance over the seeds (sum over
+    the direct-view and the through-glass pixels / all pixels, the
+    reference's denominators), the largest first."""
+    ref, sd = reference(name)
+    through = ~metrics.direct_view(sd)
+    den = ref[..., :3] ** 2 + metrics.REL_EPS
+    imgs, full = {}, []
+    for seed in range(seed0, seed0 + seeds):
+        r = render(sd, RenderSettings(method="BIDIR", samples=samples, seed=seed,
+                                      bidir_light_fraction=fraction,
+                                      bidir_strategy_images=True))
+        full.append(np.asarray(r.image, np.float64)[..., :3])
+        for k, v in r.strategies.items():
+            imgs.setdefault(k, []).append(np.asarray(v, np.float64)[..., :3])
+    rows = []
+    for k, v in list(imgs.items()) + [("all", full)]:
+        var = (np.var(np.array(v), axis=0, ddof=1) / den).mean(axis=2)
+        rows.append((k, var[~through].sum() / var.size, var[through].sum() / var.size))
+    print(f"{name}: BIDIR c = {fraction:g}, {samples} passes, {seeds} seeds from {seed0}: "
+          f"variance over the seeds / (reference^2 + eps), direct | through glass")
+    for k, d, t in sorted(rows, key=lambda r: -(r[1] + r[2]))[:12]:
+        print(f"  {str(k):10s} {d:.3g} | {t:.3g}")
+
+
+def method_settings(label):
+    """``PATH``, ``BIDIR``, ``LIGHT`` or ``LIGHT:<plane_domain>:<direction_sampling>``
+    (a LIGHT variant of the chart, e.g. ``LIGHT:DISK:LUMINANCE``)."""
+    parts = label.split(":")
+    kw = {"method": parts[0]}
+    if len(parts) == 3:
+        kw.update(plane_domain=parts[1], direction_sampling=parts[2])
+    elif len(parts) != 1:
+        raise SystemExit(f"method {label!r}: want METHOD or LIGHT:REGION:DENSITY")
+    return kw
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("scenes", nargs="*", default=["caustic", "caustic_glass"])
@@ -153,6 +278,10 @@ def main(argv=None):
     ap.add_argument("--pilot", action="store_true")
     ap.add_argument("--pilot-passes", type=int, default=None)
     ap.add_argument("--pilot-cap", action="store_true")
+    ap.add_argument("--pilot-choice", action="store_true",
+                    help="the pilot's choice with other denominators")
+    ap.add_argument("--strategy-spread", type=float, default=None, metavar="C",
+                    help="per strategy, BIDIR's variance over the seeds at light fraction C")
     ap.add_argument("--samples", type=int, default=142)
     ap.add_argument("--split", action="store_true",
                     help="each method with Fresnel splitting off (glass_split=False) and on")
@@ -164,6 +293,14 @@ def main(argv=None):
         for name in a.scenes:
             pilot_cap(name, a.seeds, a.seed0, a.samples)
         return
+    if a.pilot_choice:
+        for name in a.scenes:
+            pilot_choice(name, a.seeds, a.seed0)
+        return
+    if a.strategy_spread is not None:
+        for name in a.scenes:
+            strategy_spread(name, a.seeds, a.seed0, a.samples, a.strategy_spread)
+        return
     if a.where:
         for name in a.scenes:
             where(name, a.samples, a.seed0)
@@ -172,7 +309,7 @@ def main(argv=None):
         for name in a.scenes:
             pilot(name, a.seeds, a.seed0)
         return
-    runs = [(m, {"method": m}) for m in a.methods.split(",")]
+    runs = [(m, method_settings(m)) for m in a.methods.split(",")]
     if a.fractions:
         runs = [("PATH", {"method": "PATH"}), ("LIGHT", {"method": "LIGHT"})] + [
             (f"BIDIR c={c:g}", {"method": "BIDIR", "bidir_light_fraction": c})
@@ -182,16 +319,24 @@ def main(argv=None):
                 for tag, on in (("drawn", False), ("split", True))]
     for name in a.scenes:
         ref, sd = reference(name)
+        through = ~metrics.direct_view(sd)
         for label, kw in runs:
-            es, cpu = [], []
+            es, part, cpu = [], [], []
             for seed in range(a.seed0, a.seed0 + a.seeds):
                 r = render(sd, RenderSettings(samples=10 ** 6, time_limit=a.time, seed=seed, **kw))
                 es.append(metrics.rel_mse(r.image, ref))
+                # the same relMSE per pixel, summed over each part / all pixels:
+                # the parts add up to the total
+                img = np.nan_to_num(np.asarray(r.image, np.float64)[..., :3], nan=0.0,
+                                    posinf=0.0, neginf=0.0)
+                e = ((img - ref[..., :3]) ** 2 / (ref[..., :3] ** 2 + metrics.REL_EPS)).mean(axis=2)
+                part.append((e[~through].sum() / e.size, e[through].sum() / e.size))
                 cpu.append(r.stats["worker_cpu_seconds"])
-            es = np.array(es)
+            es, part = np.array(es), np.array(part)
             print(f"{name:14s} {label:18s} relMSE mean {es.mean():.3g} median {np.median(es):.3g} "
-                  f"min {es.min():.3g} max {es.max():.3g}  worker CPU {np.mean(cpu):.2f} s",
-                  flush=True)
+                  f"min {es.min():.3g} max {es.max():.3g}  worker CPU {np.mean(cpu):.2f} s  "
+                  f"direct {part[:, 0].mean():.3g} through glass {part[:, 1].mean():.3g} "
+                  f"(median {np.median(part[:, 1]):.3g})", flush=True)
 
 
 if __name__ == "__main__":

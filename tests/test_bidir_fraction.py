@@ -114,23 +114,25 @@ def test_choice_follows_the_light():
 
 
 def test_pilot_samples_are_not_reused():
-    """The pilot takes the last two sample indices and is left out of the
-    image (the choice depends on its samples): where it chooses c = 0 the
-    image is PATH's of the first samples - 2, bit for bit; where it chooses
-    c > 0, that of a render at that c of samples - 2.  The stats count the
-    passes in the image."""
+    """The pilot takes the last PILOT_PASSES sample indices and is left out
+    of the image (the choice depends on its samples): where it chooses c = 0
+    the image is PATH's of the first samples - PILOT_PASSES, bit for bit;
+    where it chooses c > 0, that of a render at that c of samples -
+    PILOT_PASSES.  The stats count the passes in the image."""
+    P = bidir_mod.PILOT_PASSES
     f = scenes.furnace_scene()
     auto = render(f, RenderSettings(method="BIDIR", samples=8, seed=8))
     assert auto.stats["bidir_light_fraction"] == 0.0
-    assert auto.passes == 6 and auto.stats["bidir_pilot_passes_dropped"] == 2
-    assert auto.stats["samples_per_pixel"] == 6
-    path = render(f, RenderSettings(method="PATH", samples=6, seed=8))
+    assert auto.passes == 8 - P and auto.stats["bidir_pilot_passes_dropped"] == P
+    assert auto.stats["samples_per_pixel"] == 8 - P
+    path = render(f, RenderSettings(method="PATH", samples=8 - P, seed=8))
     assert np.array_equal(auto.image, path.image)
     c = scenes.scene_caustic()
     auto = render(c, RenderSettings(method="BIDIR", samples=8, seed=8))
     chosen = auto.stats["bidir_light_fraction"]
     assert chosen > 0.0
-    one = render(c, RenderSettings(method="BIDIR", samples=6, seed=8, bidir_light_fraction=chosen))
+    one = render(c, RenderSettings(method="BIDIR", samples=8 - P, seed=8,
+                                   bidir_light_fraction=chosen))
     assert np.array_equal(auto.image, one.image)
 
 
@@ -139,15 +141,16 @@ def test_a_render_ending_in_the_pilot_keeps_its_image():
     last progressive update) is the pilot's, never a black film."""
     shown = []
     # three batches a pass (24,576 pixels); the clock runs out once the
-    # pilot's two passes are shown, so the first pass after it stays partial
+    # pilot's passes are shown, so the first pass after it stays partial
+    P = bidir_mod.PILOT_PASSES
     sc = scenes.furnace_scene(width=192, height=128)
     r = render(sc, RenderSettings(method="BIDIR", samples=50, seed=3, time_limit=10.0,
                                   threads=1),
-               clock=lambda: 1e9 if len(shown) >= 2 else 0.0, update=shown.append,
+               clock=lambda: 1e9 if len(shown) >= P else 0.0, update=shown.append,
                processes=False)
-    assert r.stats["bidir_pilot_passes_dropped"] == 0 and r.passes == 2
-    assert r.stats["samples_per_pixel"] == 2
-    assert r.image.mean() > 0.5 and len(shown) == 3 and shown[-1].mean() > 0.5
+    assert r.stats["bidir_pilot_passes_dropped"] == 0 and r.passes == P
+    assert r.stats["samples_per_pixel"] == P
+    assert r.image.mean() > 0.5 and len(shown) == P + 1 and shown[-1].mean() > 0.5
 
 
 def test_delta_sun_behind_glass_keeps_light_paths():
@@ -165,8 +168,8 @@ def test_too_few_passes_keep_one_light_subpath_per_pixel():
     assert r.stats["bidir_light_fraction"] == 1.0 and r.stats["bidir_pilot"] is None
 
 
-@pytest.mark.parametrize("name,c", [("scene_caustic", 0.25), ("furnace_scene", 0.0)])
-def test_same_choice_and_image_on_processes_and_threads(name, c):
+@pytest.mark.parametrize("name,light", [("scene_caustic", True), ("furnace_scene", False)])
+def test_same_choice_and_image_on_processes_and_threads(name, light):
     sc = getattr(scenes, name)()
     out = []
     for workers in (1, 2):
@@ -174,6 +177,8 @@ def test_same_choice_and_image_on_processes_and_threads(name, c):
         a = render(sc, s, processes=True)
         assert a.stats["worker_mode"] == "processes"
         out += [a, render(sc, s, processes=False)]
+    c = out[0].stats["bidir_light_fraction"]
+    assert (c > 0.0) if light else (c == 0.0)
     assert all(r.stats["bidir_light_fraction"] == c for r in out)
     assert all(np.array_equal(out[0].image, r.image) for r in out[1:])
 

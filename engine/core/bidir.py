@@ -95,8 +95,10 @@ LIGHT_FRACTIONS = (0.0, 1.0 / 16, 1.0 / 8, 1.0 / 4, 1.0 / 2, 1.0)
 # median 0.21, on the 11 scenes without caustics), so near a tie the
 # camera-only estimator is the better bet.
 QMC_MARGIN = 1.25
-PILOT_PASSES = 2                # passes at c = 1 before the choice (at least 2: a variance)
-PILOT_MIN_SAMPLES = 8           # fewer samples: no pilot (c = 1), it would cost a quarter
+# passes at c = 1 before the choice (at least 2: a variance; 3: a median of
+# the passes that one rare bright sample does not move, LightFractionPilot)
+PILOT_PASSES = 3
+PILOT_MIN_SAMPLES = 8           # fewer samples: no pilot (c = 1), it would cost 3 of 7 or more
 # The pilot's cost model, microseconds of one core per counted unit (least
 # squares over 72 renders: 8 bench scenes at 80x60, 160x120 and 320x240,
 # c = 0, 1/4, 1, 4 spp, one thread; ``bench/bench_bidir.py caustic sky_sun
@@ -233,6 +235,7 @@ class LightFractionPilot:
 
         V(c) = V(1) + M(c) - M(1),   V(1) the pilot passes' sample variance,
         E(c) = sum over pixels of V(c) / (I^2 + REL_EPS)    (relMSE per pass),
+               I the median of the pilot's passes,
         cost(0) = COST_PATH_SAMPLE samples + COST_PATH_VERTEX camera vertices
                   + COST_PATH_CALL bounces   (PATH's loop),
         cost(c) = COST_BIDIR_SAMPLE samples + COST_BIDIR_VERTEX camera vertices
@@ -257,6 +260,18 @@ class LightFractionPilot:
     not timed, so a seed gives the same choice, and image, on any machine.
     With the power heuristic the same formula is an approximation.
 
+    The denominator I is the median of the pixel's pilot passes, not their
+    mean.  Where the light is carried by rare bright samples (a caustic seen
+    through glass, which only camera paths sample), a spike sits in the
+    mean and in the variance at once, so V / mean^2 is capped at about the
+    number of passes whatever the true relative variance: the pilot then
+    misses those pixels' error, which the light fraction does not reduce
+    but a cheaper pass does, and chose c = 1 on caustic_glass where c = 0
+    to 1/16 render best (``bench/bench_equal_time.py --pilot-choice
+    --pilot-passes 3``, seeds 201-206: with the mean c = 1 at every seed on
+    caustic and caustic_glass, with the median 1/16-1/4 and 0-1/8; sparse,
+    textured and the nine scenes that choose c = 0 keep their choices).
+
     ``group``: the passes per job after the pilot (``renderer.pass_group``:
     small images run several passes on one set of lanes).  The pilot's own
     passes run one a job, so their loop iterations (bounces, light-side
@@ -271,6 +286,7 @@ class LightFractionPilot:
         self._cur = np.zeros(npix)
         self._s1 = np.zeros(npix)
         self._s2 = np.zeros(npix)
+        self._pass_images = np.zeros((passes, npix))     # luminance per pilot pass
         self._mom = np.zeros((npix, len(LIGHT_FRACTIONS)))
         self._work = np.zeros(6)
         self.choice = None                 # c, once the pilot's passes are in
@@ -289,6 +305,8 @@ class LightFractionPilot:
     def end_pass(self):
         self._s1 += self._cur
         self._s2 += self._cur * self._cur
+        if self.done < len(self._pass_images):
+            self._pass_images[self.done] = self._cur
         self._cur[:] = 0.0
         self.done += 1
         if self.done == self.passes:
@@ -302,7 +320,8 @@ class LightFractionPilot:
         with np.errstate(invalid="ignore"):
             var = var1[:, None] + (mom - mom[:, -1:])
         var = np.where(np.isnan(var), np.inf, np.maximum(var, 0.0))
-        err = (var / (mean * mean + REL_EPS)[:, None]).sum(axis=0)
+        med = np.median(self._pass_images[:self.done], axis=0)
+        err = (var / (med * med + REL_EPS)[:, None]).sum(axis=0)
         w = self._work / P
         w[3:5] /= self.group                    # loop iterations shared by a job's passes
         cost = np.array([COST_PATH_SAMPLE * w[5] + COST_PATH_VERTEX * w[0]
@@ -842,13 +861,15 @@ class BidirTracer:
         accel, env = ctx.accel, ctx.env
         mis = self._mis
         lane = cv.lane
-        u_nee = rng.draw(smp.camera_nee(cv.depth), 3, lane)   # direction pair, light choice
         n = len(lane)
         if self.split is None:
-            wl, pn = ctx.env_sampler.sample(u_nee[:, :2])
-            cand = np.flatnonzero(pn > 0)
-            groups = [(0, cand, None)]
+            # the world alone: the lane kernels (float32 (3, n) directions, the
+            # radiance from the sampled (u, t)), as PATH's next event estimate
+            u32 = rng.draw32(smp.camera_nee(cv.depth), 2, lane)     # the direction pair
+            w3, p32, uu, tt = lanes_sampler(ctx.env_sampler).sample3(u32[0], u32[1])
+            cand = np.flatnonzero(p32 > 0)
         else:
+            u_nee = rng.draw(smp.camera_nee(cv.depth), 3, lane)   # direction pair, light choice
             which = self._nee_choice(u_nee)
             world = np.flatnonzero(which == 0)
             wl = np.empty((n, 3))
@@ -879,7 +900,8 @@ class BidirTracer:
         if not len(cand):
             return
         t = lambda a: a.take(cand, axis=1)                    # noqa: E731
-        wl3 = np.ascontiguousarray(np.take(wl, cand, axis=0).T, F32)
+        wl3 = (w3.take(cand, axis=1) if self.split is None
+               else np.ascontiguousarray(np.take(wl, cand, axis=0).T, F32))
         ngc = t(cv.ng)
         nd = int(np.searchsorted(cand, cv.nd))                # (the lanes are sorted by kind)
         f, p_dir, p_rev = bsdf.terms3(t(cv.color), cv.alpha.take(cand) if cv.alpha is not None
@@ -897,7 +919,11 @@ class BidirTracer:
             return
         fv = live.take(vis)                                   # into f, p_dir, p_rev
         sel = cl.take(vis)                                    # into the vertex lanes
-        wv, pnv = np.take(wl, sel, axis=0), np.take(pn, sel)
+        if self.split is None:
+            w3v = w3.take(sel, axis=1)
+            wv, pnv = w3v.T.astype(np.float64), p32.take(sel).astype(np.float64)
+        else:
+            wv, pnv = np.take(wl, sel, axis=0), np.take(pn, sel)
         p_dir = p_dir.take(fv).astype(np.float64)
         p_rev = p_rev.take(fv).astype(np.float64)
         cos_x = (np.abs(bsdf.dot3(ngl.take(vis, axis=1), wll.take(vis, axis=1))).astype(np.float64)
@@ -909,9 +935,10 @@ class BidirTracer:
         contrib = _rows64(c3)
         if self.split is None:
             w_light = mis(p_dir / pnv)
-            Q0 = self._light_probs(0)[1]
-            p_e = Q0 * (self.directions.pdf(wv) * rp)
-            Le = env.eval(wv)
+            p_e = lanes_sampler(self.directions).pdf3(w3v).astype(np.float64) * rp
+            lenv = lanes_env(env)
+            Le = (lenv.eval_ut3(uu.take(sel), tt.take(sel)) if uu is not None and lenv.lanes_ut
+                  else lenv.eval3(w3v)).T.astype(np.float64)
         else:
             # per visible lane, by light: the same expressions as one light at a time
             w_light = np.empty(len(sel))
