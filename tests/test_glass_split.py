@@ -128,20 +128,21 @@ def test_split_only_on_the_delta_chain():
 
 def test_roulette_sees_the_throughput_without_the_split_share():
     """A split lane's throughput carries its lobes' probabilities (``share``):
-    on the chain, the roulette from RR_START on ignores them (else it would
-    draw the lobes again: a lane with share 0.04 would survive 1 time in
-    25); leaving the chain, the lane survives with its share, once (reset to
-    1), times that roulette."""
+    the roulette from RR_START on ignores them, on the chain and past it
+    (else it would draw the lobes again: a lane with share 0.04 would
+    survive 1 time in 25); before RR_START no lane is rouletted, and the
+    shares are left as they are."""
     from engine.core.path_tracer import RR_START, _survival
     F32 = np.float32
     bmax = np.array([0.5, 0.04 * 0.8, 0.96 * 0.5, 0.04 * 0.9], F32)
     share = np.array([1.0, 0.04, 0.96, 0.04], F32)
-    # lanes 0, 1: non-delta (leaving, the prefix b2 = 2); lanes 2, 3: glass on the chain
-    q = _survival(RR_START, bmax, share.copy(), 2)
-    np.testing.assert_allclose(q, [0.5, 0.04 * 0.8, 0.5, 0.9], rtol=1e-6)
-    before = _survival(RR_START - 1, bmax, share.copy(), 2)
-    np.testing.assert_allclose(before, [1.0, 0.04, 1.0, 1.0], rtol=1e-6)
+    # lanes 0, 1: non-delta (past the chain, the prefix b2 = 2); lanes 2, 3: glass on the chain
     s = share.copy()
-    _survival(1, bmax, s, 2)
-    np.testing.assert_allclose(s, [1.0, 1.0, 0.96, 0.04], rtol=1e-6)   # the leavers' shares reset
-    assert _survival(1, bmax, np.ones(4, F32), 2) is None          # nothing split: no roulette
+    q = _survival(RR_START, bmax, s, 2)
+    np.testing.assert_allclose(q, [0.5, 0.8, 0.5, 0.9], rtol=1e-6)
+    np.testing.assert_array_equal(s, share)
+    assert _survival(RR_START - 1, bmax, s, 2) is None
+    assert _survival(1, bmax, s, 2) is None
+    np.testing.assert_array_equal(s, share)
+    q = _survival(RR_START, bmax, None, 2)                           # nothing split
+    np.testing.assert_allclose(q, np.minimum(bmax, 0.95), rtol=1e-6)

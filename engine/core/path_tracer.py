@@ -90,7 +90,7 @@ def sample_split(ctx, v, bounds, color, ior, alpha, wo, ng, ns, u, beta, chain, 
 
 def _rr_column(v, share, b2):
     """Does this vertex draw the roulette column (the BSDF draw's fourth)?"""
-    return v >= RR_START or (share is not None and b2 > 0 and bool((share[:b2] < 1).any()))
+    return v >= RR_START
 
 
 def _survival(v, bmax, share, b2):
@@ -99,25 +99,27 @@ def _survival(v, bmax, share, b2):
     From RR_START on: min(max throughput, 0.95), the throughput taken
     without ``share``: a split lane's throughput carries the product of its
     lobes' probabilities (``share`` < 1), which is not light lost, and a
-    roulette on it would draw the lobes again.  A split lane leaving its
-    delta chain at a non-delta vertex (the prefix [0, b2)) survives with
-    probability ``share`` (times that roulette from RR_START on, one draw)
-    and its share is reset to 1: past the chain it costs what a drawn lobe
-    would, while the chain's escapes and the first vertex's next event
-    estimate stay split."""
-    if share is None:
-        return np.minimum(bmax, F32(0.95)) if v >= RR_START else None
-    leave = share[:b2].copy()
-    leaving = bool((leave < 1).any())
-    if v < RR_START and not leaving:
+    roulette on it would draw the lobes again.  A split lane keeps its share
+    past the delta chain (``b2`` is the non-delta prefix, unused): it is not
+    rouletted where it leaves the chain.  Until 2026-12-16 it survived there
+    with probability ``share`` (reset to 1), so that past the chain it cost
+    what a drawn lobe would; but the light a split lane finds past the chain
+    through glass again (E S D S L: a caustic, or its reflection in the
+    ball) then came as rare samples 1 / share times brighter.  Keeping the
+    lanes, the relMSE at equal time (8 seeds at 4 s, 80x60, the tree before
+    and this one back to back: ``bench/bench_equal_time.py --time 4 --seeds
+    8 --seed0 201 --methods BIDIR,LIGHT,LIGHT:DISK:LUMINANCE,PATH caustic
+    caustic_glass``) went on caustic from 0.0025 to 0.0014 (BIDIR), 0.0025
+    to 0.0012 (LIGHT), 0.0021 to 0.0014 (LIGHT DISK+LUMINANCE) and 0.019 to
+    0.017 (PATH), on caustic_glass from 0.031 to 0.022, 0.027 to 0.024,
+    0.022 to 0.019 and 0.028 to 0.026.  PATH's error through glass on
+    caustic rose (0.0007 to 0.0009: its split lanes cost more, and there
+    they find little).  Scenes without glass render as before."""
+    if v < RR_START:
         return None
-    q = np.ones(len(bmax), F32)
-    if v >= RR_START:
-        q = np.minimum(bmax / share, F32(0.95))
-    if leaving:
-        q[:b2] *= leave
-        share[:b2] = 1
-    return q
+    if share is None:
+        return np.minimum(bmax, F32(0.95))
+    return np.minimum(bmax / share, F32(0.95))
 
 
 def _power32(a, b):
