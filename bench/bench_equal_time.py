@@ -91,6 +91,19 @@ def pilot(name, seeds, seed0):
     print(f"{name:14s} chosen {chosen}; predicted error x cost / c = 0's (median): {fr}")
 
 
+def filtered(img, W, k, how):
+    """A flat image of width W, box- or median-filtered over k x k pixels."""
+    H = len(img) // W
+    a = np.pad(img.reshape(H, W), k // 2, mode="edge")
+    st = np.stack([a[y:y + H, x:x + W] for y in range(k) for x in range(k)])
+    return (np.median(st, axis=0) if how == "median" else st.mean(axis=0)).ravel()
+
+
+def pilot_mean(pilot):
+    """Each pixel's mean luminance over a ``LightFractionPilot``'s passes so far."""
+    return pilot._pass_images[:pilot.done].mean(axis=0)
+
+
 def pilot_cap(name, seeds, seed0, samples):
     from engine.core import bidir
     ref, sd = reference(name)
@@ -100,23 +113,14 @@ def pilot_cap(name, seeds, seed0, samples):
     est = {}
     decide = bidir.LightFractionPilot.decide
 
-    def filtered(img, k, how):
-        H = len(img) // W
-        a = np.pad(img.reshape(H, W), k // 2, mode="edge")
-        st = np.stack([a[y:y + H, x:x + W] for y in range(k) for x in range(k)])
-        return (np.median(st, axis=0) if how == "median" else st.mean(axis=0)).ravel()
-
     def spy(self):
-        # the pilot's own V(c) (bidir.LightFractionPilot.decide), kept per pixel
-        P = float(self.done)
-        mean = self._s1 / P
-        var1 = np.maximum((self._s2 - self._s1 * mean) / (P - 1.0), 0.0)
-        mom = self._mom / P
-        var = np.maximum(var1[:, None] + (mom - mom[:, -1:]), 0.0)
+        # the pilot's own V(c) (bidir.LightFractionPilot.variance), kept per pixel
+        var = self.variance()
+        mean = pilot_mean(self)
         dens = {"own": mean, "reference": yref}
         for k in (3, 5, 9):
             for how in ("box", "median"):
-                dens[f"{how} {k}x{k}"] = filtered(mean, k, how)
+                dens[f"{how} {k}x{k}"] = filtered(mean, W, k, how)
         for key, den in dens.items():
             e = var / (den * den + metrics.REL_EPS)[:, None]
             est.setdefault(key, []).append((e[~through].sum(axis=0), e[through].sum(axis=0)))
@@ -161,66 +165,39 @@ def pilot_choice(name, seeds, seed0):
     decide = bidir.LightFractionPilot.decide
     picks = {}
 
-    def filtered(img, k, how):
-        H = len(img) // W
-        a = np.pad(img.reshape(H, W), k // 2, mode="edge")
-        st = np.stack([a[y:y + H, x:x + W] for y in range(k) for x in range(k)])
-        return (np.median(st, axis=0) if how == "median" else st.mean(axis=0)).ravel()
-
     def spy(self):
         choice = decide(self)
-        P = float(self.done)
-        mean = self._s1 / P
-        var1 = np.maximum((self._s2 - self._s1 * mean) / (P - 1.0), 0.0)
-        mom = self._mom / P
-        var = np.maximum(var1[:, None] + (mom - mom[:, -1:]), 0.0)
+        var = self.variance()
+        mean = pilot_mean(self)
         cost = np.array(self.report["cost_per_pass"])
         dens = {"own": mean * mean + metrics.REL_EPS, "reference": yref * yref + metrics.REL_EPS}
         for k in (3, 5):
             for how in ("box", "median"):
-                f = filtered(mean, k, how)
+                f = filtered(mean, W, k, how)
                 dens[f"{how} {k}x{k}"] = f * f + metrics.REL_EPS
-        box = filtered(mean, 3, "box")
+        box = filtered(mean, W, 3, "box")
         dens["min(own, box 3x3)"] = np.minimum(mean, box) ** 2 + metrics.REL_EPS
+        pp = np.sort(self._pass_images[:self.done], axis=0)
         if self.done == 2:
-            low = (self._s1 - np.sqrt(np.maximum(2 * self._s2 - self._s1 ** 2, 0.0))) / 2
-            dens["lower pass"] = low * low + metrics.REL_EPS
-        if getattr(self, "_passes_seen", None):
-            pp = np.sort(np.array(self._passes_seen), axis=0)
-            med = np.median(pp, axis=0)
-            dens["median pass"] = med * med + metrics.REL_EPS
-            trim = pp[:-1].mean(axis=0)
-            dens["all but the top"] = trim * trim + metrics.REL_EPS
+            dens["lower pass"] = pp[0] * pp[0] + metrics.REL_EPS
+        med = np.median(pp, axis=0)
+        dens["median pass"] = med * med + metrics.REL_EPS
+        trim = pp[:-1].mean(axis=0)
+        dens["all but the top"] = trim * trim + metrics.REL_EPS
         dens["pooled"] = np.full(len(mean), (mean * mean + metrics.REL_EPS).mean())
-        fr = list(bidir.LIGHT_FRACTIONS)
-        i0 = fr.index(0.0)
         for key, den in dens.items():
-            eff = (var / den[:, None]).sum(axis=0) * cost
-            eff = np.where(np.isfinite(eff), eff, np.inf)
-            best = min((i for i in range(len(fr)) if i != i0), key=lambda i: eff[i])
-            c = fr[best] if eff[best] * bidir.QMC_MARGIN < eff[i0] else 0.0
-            picks.setdefault(key, []).append(c)
+            picks.setdefault(key, []).append(
+                bidir.choose_fraction((var / den[:, None]).sum(axis=0) * cost))
         picks.setdefault("(as run)", []).append(choice)
         return choice
 
-    end_pass = bidir.LightFractionPilot.end_pass
-
-    def keep(self):
-        # each pilot pass's image, before end_pass clears it
-        if not hasattr(self, "_passes_seen"):
-            self._passes_seen = []
-        self._passes_seen.append(self._cur.copy())
-        end_pass(self)
-
     bidir.LightFractionPilot.decide = spy
-    bidir.LightFractionPilot.end_pass = keep
     try:
         for seed in range(seed0, seed0 + seeds):
             render(sd, RenderSettings(method="BIDIR", samples=max(8, bidir.PILOT_PASSES + 1),
                                       seed=seed))
     finally:
         bidir.LightFractionPilot.decide = decide
-        bidir.LightFractionPilot.end_pass = end_pass
     print(f"{name}: the pilot's choice of c over seeds {seed0}..{seed0 + seeds - 1}, "
           f"by denominator:")
     for key, v in picks.items():

@@ -136,13 +136,13 @@ def test_roulette_sees_the_throughput_without_the_split_share():
     F32 = np.float32
     bmax = np.array([0.5, 0.04 * 0.8, 0.96 * 0.5, 0.04 * 0.9], F32)
     share = np.array([1.0, 0.04, 0.96, 0.04], F32)
-    # lanes 0, 1: non-delta (past the chain, the prefix b2 = 2); lanes 2, 3: glass on the chain
+    # lanes 0, 1: non-delta (past the chain); lanes 2, 3: glass on the chain
     s = share.copy()
-    q = _survival(RR_START, bmax, s, 2)
+    q = _survival(RR_START, bmax, s)
     np.testing.assert_allclose(q, [0.5, 0.8, 0.5, 0.9], rtol=1e-6)
     np.testing.assert_array_equal(s, share)
-    assert _survival(RR_START - 1, bmax, s, 2) is None
-    assert _survival(1, bmax, s, 2) is None
+    assert _survival(RR_START - 1, bmax, s) is None
+    assert _survival(1, bmax, s) is None
     np.testing.assert_array_equal(s, share)
-    q = _survival(RR_START, bmax, None, 2)                           # nothing split
+    q = _survival(RR_START, bmax, None)                           # nothing split
     np.testing.assert_allclose(q, np.minimum(bmax, 0.95), rtol=1e-6)

@@ -73,8 +73,8 @@ from . import sampler as smp
 from .path_tracer import RR_START
 from .lights import EmissionSplit
 from .texture import surface_color3
-from .path_tracer import _rr_column, _sort_by_kind, _survival, _tables, sample_split
-from .environment import eval_and_pdf3, lanes_env, lanes_sampler
+from .path_tracer import _sort_by_kind, _survival, _tables, sample_split
+from .environment import eval_and_pdf3, lanes_env, lanes_sampler, sampled_radiance3
 from .light_tracer import FLUX32_MAX, bin_rgb, finite_rows, max3
 
 
@@ -217,6 +217,16 @@ class BidirBatch:
         return self.moments.sum(axis=0) + self.moment_val.sum(axis=0)
 
 
+def choose_fraction(eff) -> float:
+    """The light fraction for predicted error x cost ``eff`` per c of
+    LIGHT_FRACTIONS: the c > 0 of least ``eff`` if it is below c = 0's by
+    QMC_MARGIN, else 0 (non-finite entries never win)."""
+    eff = np.where(np.isfinite(eff), eff, np.inf)
+    i0 = LIGHT_FRACTIONS.index(0.0)
+    best = min((i for i in range(len(LIGHT_FRACTIONS)) if i != i0), key=lambda i: eff[i])
+    return float(LIGHT_FRACTIONS[best]) if eff[best] * QMC_MARGIN < eff[i0] else 0.0
+
+
 class LightFractionPilot:
     """Chooses BIDIR's light subpath probability c per render (efficiency-aware
     allocation in the spirit of Grittmann et al. 2022, "Efficiency-aware
@@ -284,8 +294,6 @@ class LightFractionPilot:
         self.npix, self.passes, self.group = npix, passes, max(int(group), 1)
         self.done = 0
         self._cur = np.zeros(npix)
-        self._s1 = np.zeros(npix)
-        self._s2 = np.zeros(npix)
         self._pass_images = np.zeros((passes, npix))     # luminance per pilot pass
         self._mom = np.zeros((npix, len(LIGHT_FRACTIONS)))
         self._work = np.zeros(6)
@@ -303,23 +311,28 @@ class LightFractionPilot:
         self._work += np.asarray(b.work, np.float64)
 
     def end_pass(self):
-        self._s1 += self._cur
-        self._s2 += self._cur * self._cur
-        if self.done < len(self._pass_images):
-            self._pass_images[self.done] = self._cur
+        self._pass_images[self.done] = self._cur
         self._cur[:] = 0.0
         self.done += 1
         if self.done == self.passes:
             self.choice = self.decide()
 
-    def decide(self) -> float:
+    def variance(self):
+        """(npix, candidates): each pixel's predicted variance per pass V(c)
+        for every c of LIGHT_FRACTIONS, from the pilot's passes so far
+        (inf where a moment is not finite)."""
         P = float(self.done)
-        mean = self._s1 / P
-        var1 = np.maximum((self._s2 - self._s1 * mean) / (P - 1.0), 0.0)
+        x = self._pass_images[:self.done]
+        s1 = x.sum(axis=0)
+        var1 = np.maximum(((x * x).sum(axis=0) - s1 * (s1 / P)) / (P - 1.0), 0.0)
         mom = self._mom / P
         with np.errstate(invalid="ignore"):
             var = var1[:, None] + (mom - mom[:, -1:])
-        var = np.where(np.isnan(var), np.inf, np.maximum(var, 0.0))
+        return np.where(np.isnan(var), np.inf, np.maximum(var, 0.0))
+
+    def decide(self) -> float:
+        P = float(self.done)
+        var = self.variance()
         med = np.median(self._pass_images[:self.done], axis=0)
         err = (var / (med * med + REL_EPS)[:, None]).sum(axis=0)
         w = self._work / P
@@ -331,11 +344,7 @@ class LightFractionPilot:
                          + c * (COST_LIGHT_VERTEX * w[1] + COST_PAIR * w[2]
                                 + COST_LIGHT_CALL * w[3])
                          for c in LIGHT_FRACTIONS])
-        eff = err * cost
-        eff = np.where(np.isfinite(eff), eff, np.inf)
-        i0 = LIGHT_FRACTIONS.index(0.0)
-        best = min((i for i in range(len(LIGHT_FRACTIONS)) if i != i0), key=lambda i: eff[i])
-        choice = float(LIGHT_FRACTIONS[best]) if eff[best] * QMC_MARGIN < eff[i0] else 0.0
+        choice = choose_fraction(err * cost)
         self.report = {"fractions": list(LIGHT_FRACTIONS),
                        "relmse_per_pass": [float(x) for x in err],
                        "cost_per_pass": [float(x) for x in cost],
@@ -797,7 +806,7 @@ class BidirTracer:
                 self._merge(acc, cv, dvcm_m, dvm_m, max_vertices)
 
             # 4. Continue: BSDF sampling, Russian roulette as in PATH.
-            cols = 4 if _rr_column(v, share, b2) else (3 if b4 > b3 else 2)
+            cols = 4 if v >= RR_START else (3 if b4 > b3 else 2)
             u = rng.draw32(smp.bsdf_dims(v), cols, lane)
             ior = T.ior.take(mid) if b4 > b3 else None
             # Fresnel splitting on the camera's delta chain (path_tracer.sample_split)
@@ -818,7 +827,7 @@ class BidirTracer:
             beta *= weight
             bmax = beta.max(axis=0)
             survive = valid & (bmax > 0)
-            q = _survival(v, bmax, share, b2)               # Russian roulette (as PATH's)
+            q = _survival(v, bmax, share)                   # Russian roulette (as PATH's)
             if q is not None:
                 survive &= u[3] < q
                 beta /= q + (q <= 0)                        # q, and 1 where q = 0
@@ -936,9 +945,7 @@ class BidirTracer:
         if self.split is None:
             w_light = mis(p_dir / pnv)
             p_e = lanes_sampler(self.directions).pdf3(w3v).astype(np.float64) * rp
-            lenv = lanes_env(env)
-            Le = (lenv.eval_ut3(uu.take(sel), tt.take(sel)) if uu is not None and lenv.lanes_ut
-                  else lenv.eval3(w3v)).T.astype(np.float64)
+            Le = sampled_radiance3(lanes_env(env), w3, uu, tt, sel).T.astype(np.float64)
         else:
             # per visible lane, by light: the same expressions as one light at a time
             w_light = np.empty(len(sel))
@@ -987,8 +994,7 @@ class BidirTracer:
         direction is a float32 one, and the photon travels along exactly it."""
         ctx = self.ctx
         w3, p_w, uu, tt = lanes_sampler(self.directions).sample3(u_dir[:, 0], u_dir[:, 1])
-        lenv = lanes_env(ctx.env)
-        Le = lenv.eval_ut3(uu, tt) if uu is not None and lenv.lanes_ut else lenv.eval3(w3)
+        Le = sampled_radiance3(lanes_env(ctx.env), w3, uu, tt)
         p_nee = lanes_sampler(ctx.env_sampler).pdf3(w3)
         return (w3.T.astype(np.float64), p_w.astype(np.float64), Le.T.astype(np.float64),
                 p_nee.astype(np.float64))

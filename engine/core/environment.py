@@ -379,6 +379,20 @@ def lanes_env(env):
     return env if type(env) is Environment else _Env3(env)
 
 
+def sampled_radiance3(env, w, uu, tt, rows=None):
+    """Radiance (3, n) of the lanes world ``env`` (``lanes_env``) at the
+    directions w (3, n) a lanes sampler drew, with the lookup coordinates
+    (uu, tt) it returned: from (u, t) when it returned them and env reads
+    them (only the core's own TableSampler returns them, only the core's own
+    Environment has ``lanes_ut``), else by direction.  ``rows``: only those
+    lanes of the draw."""
+    if uu is not None and env.lanes_ut:
+        if rows is not None:
+            uu, tt = uu.take(rows), tt.take(rows)
+        return env.eval_ut3(uu, tt)
+    return env.eval3(w if rows is None else w.take(rows, axis=1))
+
+
 def lanes_sampler(s):
     """s itself if it is one of this module's samplers, else a converting view."""
     return s if type(s) in (TableSampler, UniformSphere) else _Sampler3(s)

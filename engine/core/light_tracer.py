@@ -27,7 +27,7 @@ from . import bsdf, plane
 from . import sampler as smp
 from .texture import surface_color3
 from .path_tracer import RR_START, _sort_by_kind, _tables
-from .environment import lanes_env, lanes_sampler
+from .environment import lanes_env, lanes_sampler, sampled_radiance3
 from .lights import EmissionSplit
 from .scene_data import NON_DELTA
 
@@ -399,12 +399,7 @@ class LightTracer:
         (2, n) uniforms ``u_dir``."""
         env = self.ctx.env
         w3, p_w, uu, tt = lanes_sampler(self.directions).sample3(u_dir[0], u_dir[1])
-        lenv = lanes_env(env)
-        if uu is not None and lenv.lanes_ut:
-            Le = lenv.eval_ut3(uu, tt)
-        else:
-            Le = lenv.eval3(w3)
-        return w3, p_w, Le
+        return w3, p_w, sampled_radiance3(lanes_env(env), w3, uu, tt)
 
     def _sun_directions(self, rng, rows, u_dir):
         """Directions of the photons the split gives to the world (its

@@ -36,7 +36,8 @@ import numpy as np
 
 from . import bsdf
 from . import sampler as smp
-from .environment import add_cols, add_lanes, eval_and_pdf3, lanes_env, lanes_sampler
+from .environment import (add_cols, add_lanes, eval_and_pdf3, lanes_env, lanes_sampler,
+                          sampled_radiance3)
 from .texture import surface_color3
 from .scene_data import DIFFUSE, GLASS, GLOSSY, MIRROR
 
@@ -88,20 +89,14 @@ def sample_split(ctx, v, bounds, color, ior, alpha, wo, ng, ns, u, beta, chain, 
     return wi, weight, pdf, valid, share, other
 
 
-def _rr_column(v, share, b2):
-    """Does this vertex draw the roulette column (the BSDF draw's fourth)?"""
-    return v >= RR_START
-
-
-def _survival(v, bmax, share, b2):
+def _survival(v, bmax, share):
     """Russian roulette's survival probability per lane (None: every lane goes on).
 
     From RR_START on: min(max throughput, 0.95), the throughput taken
     without ``share``: a split lane's throughput carries the product of its
     lobes' probabilities (``share`` < 1), which is not light lost, and a
     roulette on it would draw the lobes again.  A split lane keeps its share
-    past the delta chain (``b2`` is the non-delta prefix, unused): it is not
-    rouletted where it leaves the chain.  Until 2026-12-16 it survived there
+    past the delta chain: it is not rouletted where it leaves the chain.  Until 2026-12-16 it survived there
     with probability ``share`` (reset to 1), so that past the chain it cost
     what a drawn lobe would; but the light a split lane finds past the chain
     through glass again (E S D S L: a caustic, or its reflection in the
@@ -283,7 +278,8 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
 
         # 4. Sample the BSDF for the next direction (direction pair, lobe
         # choice, roulette: only the columns this vertex uses).
-        cols = 4 if _rr_column(v, share, b2) else (3 if b4 > b3 else 2)
+        # (the roulette column from RR_START on)
+        cols = 4 if v >= RR_START else (3 if b4 > b3 else 2)
         u = rng.draw32(smp.bsdf_dims(v), cols, lane)
         ior = T.ior.take(mid) if b4 > b3 else None
         wi, weight, pdf, valid, share, other = sample_split(
@@ -291,7 +287,7 @@ def trace_camera_paths(ctx, pixels, rng, first_diffuse_ends=False):
         beta *= weight
         bmax = beta.max(axis=0)
         survive = valid & (bmax > 0)
-        q = _survival(v, bmax, share, b2)
+        q = _survival(v, bmax, share)
         if q is not None:
             # 5. Russian roulette (the BSDF draw's fourth column).
             survive &= u[3] < q
@@ -354,12 +350,7 @@ def _nee_world(ctx, env, env_sampler, rng, v, b1, m, lane, p, ng, ns, wo, color,
     if not len(sel):
         return
     pe = pe.take(sel)
-    # Only the core's own TableSampler returns (u, t) (lanes_sampler wraps any
-    # other sampler), and only the core's own Environment has lanes_ut.
-    if uu is not None and env.lanes_ut:
-        Le = env.eval_ut3(uu.take(sel), tt.take(sel))       # from the sampled (u, t)
-    else:
-        Le = env.eval3(wl.take(sel, axis=1))
+    Le = sampled_radiance3(env, wl, uu, tt, sel)
     Le *= f.take(sel, axis=1)
     Le *= beta.take(sel, axis=1)
     Le *= _power32(pe, pb.take(sel)) / pe
