@@ -17,7 +17,8 @@ sky directly and those that see glass or a mirror first
 ``--fractions``: BIDIR at the fixed light fractions 0, 1/16, 1/4, 1/2, 1
 (and PATH, LIGHT) instead of the methods.
 ``--pilot``: the automatic BIDIR's pilot on ``--seeds`` seeds from
-``--seed0`` (8 samples or the pilot's passes + 1, 80x60): its choice, and per light fraction the
+``--seed0`` (8 samples or the pilot's passes + 1, 80x60): its choice of c and K (camera
+samples behind mirrors and glass), and per light fraction the
 median of its predicted relMSE x cost over c = 0's.
 ``--split``: every method twice, with one glass lobe drawn (``glass_split``
 off, as before Fresnel splitting) and with both lobes split.
@@ -84,11 +85,12 @@ def pilot(name, seeds, seed0):
         r = render(sd, RenderSettings(method="BIDIR", samples=max(8, PILOT_PASSES + 1), seed=seed))
         rep = r.stats["bidir_pilot"]
         eff = np.array(rep["relmse_per_pass"]) * np.array(rep["cost_per_pass"])
-        chosen.append(r.stats["bidir_light_fraction"])
+        chosen.append((r.stats["bidir_light_fraction"], r.stats["bidir_camera_samples"]))
         ratios.append(eff / eff[0])
     fr = ", ".join(f"{c:g}: {v:.3g}" for c, v in zip(rep["fractions"],
                                                        np.median(ratios, axis=0)))
-    print(f"{name:14s} chosen {chosen}; predicted error x cost / c = 0's (median): {fr}")
+    print(f"{name:14s} chosen (c, K) {chosen}, {rep['delta_pixels']} pixels behind mirrors "
+          f"or glass; predicted error x cost at K = 1 / c = 0's (median): {fr}")
 
 
 def filtered(img, W, k, how):
@@ -117,7 +119,8 @@ def pilot_cap(name, seeds, seed0, samples):
         # the pilot's own V(c) (bidir.LightFractionPilot.variance), kept per pixel
         var = self.variance()
         mean = pilot_mean(self)
-        dens = {"own": mean, "reference": yref}
+        dens = {"mean": mean, "median (own)": np.median(self._pass_images[:self.done], axis=0),
+                "reference": yref}
         for k in (3, 5, 9):
             for how in ("box", "median"):
                 dens[f"{how} {k}x{k}"] = filtered(mean, W, k, how)
@@ -171,10 +174,11 @@ def pilot_choice(name, seeds, seed0):
         mean = pilot_mean(self)
         cost = np.array(self.report["cost_per_pass"])
         dens = {"own": mean * mean + metrics.REL_EPS, "reference": yref * yref + metrics.REL_EPS}
-        for k in (3, 5):
+        for k in (3, 5, 9):
             for how in ("box", "median"):
                 f = filtered(mean, W, k, how)
                 dens[f"{how} {k}x{k}"] = f * f + metrics.REL_EPS
+        box9 = filtered(mean, W, 9, "box")
         box = filtered(mean, W, 3, "box")
         dens["min(own, box 3x3)"] = np.minimum(mean, box) ** 2 + metrics.REL_EPS
         pp = np.sort(self._pass_images[:self.done], axis=0)
@@ -182,6 +186,8 @@ def pilot_choice(name, seeds, seed0):
             dens["lower pass"] = pp[0] * pp[0] + metrics.REL_EPS
         med = np.median(pp, axis=0)
         dens["median pass"] = med * med + metrics.REL_EPS
+        dens["max(median, box 9x9)"] = np.maximum(med, box9) ** 2 + metrics.REL_EPS
+        dens["max(own, box 9x9)"] = np.maximum(mean, box9) ** 2 + metrics.REL_EPS
         trim = pp[:-1].mean(axis=0)
         dens["all but the top"] = trim * trim + metrics.REL_EPS
         dens["pooled"] = np.full(len(mean), (mean * mean + metrics.REL_EPS).mean())

@@ -46,7 +46,7 @@ SUITE = [
     SceneSpec("sky_sun", "baseline (diffuse objects, sky + sun ~1e3): every method converges; "
               "measures plain speed", False),
     SceneSpec("caustic", "glass ball focusing a small bright sun on a plate (E D S S L): "
-              "breaks PATH", True),
+              "breaks PATH", True, "VCM"),
     SceneSpec("mirror", "a mirror seen by the camera (E S D paths): breaks pure light tracing "
               "(LIGHT must cover it with camera rays)", False),
     SceneSpec("sparse", "two small objects far apart: a loose plane region (DISK/RECT/HULL) "

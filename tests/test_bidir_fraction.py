@@ -131,8 +131,14 @@ def test_pilot_samples_are_not_reused():
     auto = render(c, RenderSettings(method="BIDIR", samples=8, seed=8))
     chosen = auto.stats["bidir_light_fraction"]
     assert chosen > 0.0
-    one = render(c, RenderSettings(method="BIDIR", samples=8 - P, seed=8,
-                                   bidir_light_fraction=chosen))
+    k = auto.stats["bidir_camera_samples"]
+    if k == 1:
+        one = render(c, RenderSettings(method="BIDIR", samples=8 - P, seed=8,
+                                       bidir_light_fraction=chosen))
+    else:       # more camera samples behind the glass: a pilot marks those pixels
+        one = render(c, RenderSettings(method="BIDIR", samples=8, seed=8,
+                                       bidir_light_fraction=chosen, bidir_camera_samples=k))
+        assert one.passes == 8 - P and one.stats["bidir_pilot_passes_dropped"] == P
     assert np.array_equal(auto.image, one.image)
 
 

@@ -100,6 +100,9 @@ class PLANELIGHT_RENDER_PT_developer(PlanelightPanel, bpy.types.Panel):
         sub = col.column()
         sub.active = pl.method == "BIDIR" and not pl.bidir_light_auto
         sub.prop(pl, "bidir_light_fraction")
+        sub = col.column()
+        sub.active = pl.method == "BIDIR"
+        sub.prop(pl, "bidir_camera_samples")
 
 
 class PLANELIGHT_DATA_PT_light(bpy.types.Panel):

@@ -124,7 +124,7 @@ class PlanelightRenderSettings(bpy.types.PropertyGroup):
         default=_DEFAULTS.bidir_strategy_images)
     bidir_light_auto: BoolProperty(
         name="Automatic Light Paths",
-        description="Developer: BIDIR chooses per render, from a pilot of two passes, "
+        description="Developer: BIDIR chooses per render, from a pilot of three passes, "
                     "the fraction of its passes that trace light paths (none where the camera "
                     "strategies carry the light)",
         default=_DEFAULTS.bidir_light_fraction < 0)
@@ -133,6 +133,11 @@ class PlanelightRenderSettings(bpy.types.PropertyGroup):
         description="Developer: when not automatic, the fraction of BIDIR's passes that trace "
                     "one light path per pixel (1 = every pass, 0 = none)",
         default=1.0, min=0.0, max=1.0)
+    bidir_camera_samples: IntProperty(
+        name="Camera Samples Behind Glass",
+        description="Developer: BIDIR's camera samples per pass of each pixel that sees a "
+                    "mirror or glass first (0 = chosen by the pilot with the light paths)",
+        default=_DEFAULTS.bidir_camera_samples, min=0, max=8)
 
     glass_split: BoolProperty(
         name="Split at Glass",
@@ -151,6 +156,7 @@ class PlanelightRenderSettings(bpy.types.PropertyGroup):
             bidir_strategy_images=bool(self.bidir_strategy_images),
             bidir_light_fraction=(-1.0 if self.bidir_light_auto
                                   else float(self.bidir_light_fraction)),
+            bidir_camera_samples=int(self.bidir_camera_samples),
             sampler=self.sampler, vcm_radius=float(self.vcm_radius),
             vcm_alpha=float(self.vcm_alpha), glass_split=bool(self.glass_split))
 

@@ -121,6 +121,15 @@ COST_LIGHT_VERTEX = 0.63
 COST_LIGHT_CALL = 1130.0
 COST_PAIR = 0.14
 REL_EPS = 1e-2                  # as bench/metrics.rel_mse
+# Camera samples per pass of a pixel whose camera ray meets a mirror or glass
+# first, among which the pilot chooses (LightFractionPilot.decide, renderer
+# ``camera_lanes``): there the light reaches the camera through a delta
+# vertex, which no light subpath connects to, so c does not reduce that
+# pixel's error and more camera samples do.
+CAMERA_MULTIPLICITIES = (1, 2, 4, 8)
+# The pilot's per-pixel denominator never falls below the mean of its
+# neighbourhood (the pilot mean box-filtered over this many pixels square).
+PILOT_DENOMINATOR_BOX = 9
 
 
 def light_only_light(scene) -> bool:
@@ -211,6 +220,8 @@ class BidirBatch:
     moment_pix: np.ndarray = None          # (m,) the pixels of the splats' pilot moments
     moment_val: np.ndarray = None          # (m, len(LIGHT_FRACTIONS)) their moments
     work: tuple = (0, 0, 0, 0, 0, 0)       # counted work (_Accum.work), the pilot's cost model
+    first_delta: np.ndarray = None         # (n,) the pilot's lanes whose first vertex is delta
+    lane_vertices: np.ndarray = None       # (n,) the pilot's camera vertices per lane
 
     def moment_totals(self):
         """The pilot's moments summed over the batch's pixels, per candidate c."""
@@ -282,22 +293,51 @@ class LightFractionPilot:
     caustic and caustic_glass, with the median 1/16-1/4 and 0-1/8; sparse,
     textured and the nine scenes that choose c = 0 keep their choices).
 
+    The denominator has a floor: the mean of the pixel's neighbourhood
+    (``denominator``, PILOT_DENOMINATOR_BOX).  The median alone is near 0
+    where the light comes in rare spikes, and there V / I^2 came out about
+    230x the relMSE per pass measured against the reference on
+    caustic_glass's pixels behind the viewer ball, so that error swamped
+    every other and the cost alone chose c = 0 (``bench/bench_equal_time.py
+    --pilot-cap``).
+
+    Camera samples behind mirrors and glass: the pixels D whose camera ray
+    met a delta vertex first in any pilot pass get their light through it,
+    which no light subpath connects to, so c barely changes their error and
+    K camera samples per pass divide it by about K (``renderer.camera_lanes``;
+    their cost is K - 1 more camera lanes of D's pilot vertex counts).  The
+    pilot chooses c and K in CAMERA_MULTIPLICITIES together, least
+
+        (E_rest(c) + E_D(c) / K) (cost(c) + (K - 1) cost_D(c)),
+
+    treating all of D's variance as the camera strategies' (its connections
+    through the delta chain are left out).  ``fraction``/``multiplicity``
+    fix c or K (a fixed c comes with a fixed K > 1: the pilot then only
+    marks D).
+
     ``group``: the passes per job after the pilot (``renderer.pass_group``:
     small images run several passes on one set of lanes).  The pilot's own
     passes run one a job, so their loop iterations (bounces, light-side
     calls) are divided by ``group`` in the cost: the later passes share each
     iteration's fixed cost."""
 
-    def __init__(self, npix, passes=PILOT_PASSES, group=1):
+    def __init__(self, npix, passes=PILOT_PASSES, group=1, width=None, fraction=None,
+                 multiplicity=None):
+        """``fraction``, ``multiplicity``: a fixed c, a fixed K (None: chosen)."""
         if passes < 2:
             raise ValueError("the pilot needs at least 2 passes")
+        self.fixed_c, self.fixed_k = fraction, multiplicity
         self.npix, self.passes, self.group = npix, passes, max(int(group), 1)
+        self.width = int(width) if width else npix       # image rows (the denominator's box)
         self.done = 0
         self._cur = np.zeros(npix)
         self._pass_images = np.zeros((passes, npix))     # luminance per pilot pass
         self._mom = np.zeros((npix, len(LIGHT_FRACTIONS)))
         self._work = np.zeros(6)
+        self._delta = np.zeros(npix)       # pilot lanes whose first vertex is delta, per pixel
+        self._verts = np.zeros(npix)       # camera vertices of the pilot's lanes, per pixel
         self.choice = None                 # c, once the pilot's passes are in
+        self.multiplicity = None           # (npix,) camera samples per pass, None: 1 each
         self.report = {}
 
     def add(self, pixels, b: BidirBatch):
@@ -309,6 +349,9 @@ class LightFractionPilot:
             self._mom[:, k] += np.bincount(b.moment_pix, weights=b.moment_val[:, k],
                                            minlength=self.npix)
         self._work += np.asarray(b.work, np.float64)
+        if b.first_delta is not None:
+            self._delta[pixels] += b.first_delta
+            self._verts[pixels] += b.lane_vertices
 
     def end_pass(self):
         self._pass_images[self.done] = self._cur
@@ -330,11 +373,28 @@ class LightFractionPilot:
             var = var1[:, None] + (mom - mom[:, -1:])
         return np.where(np.isnan(var), np.inf, np.maximum(var, 0.0))
 
+    def denominator(self):
+        """(npix,) each pixel's I^2 + REL_EPS: I the median of its pilot
+        passes, but at least the mean of its PILOT_DENOMINATOR_BOX square of
+        pixels.  Where rare bright samples carry the light (through glass)
+        the median of three passes is near 0 and V / I^2 would be hundreds
+        of times the true relative variance; the neighbourhood's mean holds
+        a few hundred samples."""
+        x = self._pass_images[:self.done]
+        med = np.median(x, axis=0)
+        if self.width < self.npix and self.npix % self.width == 0:
+            med = np.maximum(med, box_mean(x.mean(axis=0), self.width, PILOT_DENOMINATOR_BOX))
+        return med * med + REL_EPS
+
     def decide(self) -> float:
         P = float(self.done)
         var = self.variance()
-        med = np.median(self._pass_images[:self.done], axis=0)
-        err = (var / (med * med + REL_EPS)[:, None]).sum(axis=0)
+        e = var / self.denominator()[:, None]
+        # the pixels whose camera ray met a mirror or glass first (in any pilot
+        # pass): their error comes from camera paths, K samples divide it by K
+        D = self._delta > 0
+        err_d = e[D].sum(axis=0)
+        err_n = e[~D].sum(axis=0)
         w = self._work / P
         w[3:5] /= self.group                    # loop iterations shared by a job's passes
         cost = np.array([COST_PATH_SAMPLE * w[5] + COST_PATH_VERTEX * w[0]
@@ -344,13 +404,47 @@ class LightFractionPilot:
                          + c * (COST_LIGHT_VERTEX * w[1] + COST_PAIR * w[2]
                                 + COST_LIGHT_CALL * w[3])
                          for c in LIGHT_FRACTIONS])
-        choice = choose_fraction(err * cost)
+        # one more camera sample of every D pixel (the camera side only)
+        nd, vd = float(D.sum()), float(self._verts[D].sum()) / P
+        extra = np.array([COST_PATH_SAMPLE * nd + COST_PATH_VERTEX * vd if c == 0 else
+                          COST_BIDIR_SAMPLE * nd + COST_BIDIR_VERTEX * vd
+                          for c in LIGHT_FRACTIONS])
+        Ks = CAMERA_MULTIPLICITIES if self.fixed_k is None else (self.fixed_k,)
+        K = np.asarray(Ks, np.float64)
+        eff = ((err_n[:, None] + err_d[:, None] / K[None, :])
+               * (cost[:, None] + (K[None, :] - 1.0) * extra[:, None]))      # (c, K)
+        eff = np.where(np.isfinite(eff), eff, np.inf)
+        best_k = np.argmin(eff, axis=1)
+        rows = np.arange(len(LIGHT_FRACTIONS))
+        if self.fixed_c is None:
+            choice = choose_fraction(eff[rows, best_k])
+            k = int(Ks[best_k[LIGHT_FRACTIONS.index(choice)]])
+        else:                               # a fixed c comes with a fixed K (renderer)
+            choice, k = float(self.fixed_c), int(Ks[0])
+        self.multiplicity = np.where(D, k, 1).astype(np.int8) if k > 1 else None
+        err = err_n + err_d
         self.report = {"fractions": list(LIGHT_FRACTIONS),
                        "relmse_per_pass": [float(x) for x in err],
                        "cost_per_pass": [float(x) for x in cost],
                        "work_per_pass": [float(x) for x in self._work / P],
+                       "delta_pixels": int(nd),
+                       "relmse_per_pass_delta": [float(x) for x in err_d],
+                       "camera_multiplicity": k,
                        "choice": choice}
         return choice
+
+
+def box_mean(img, width, k):
+    """A flat image of ``width`` columns averaged over k x k pixels (k odd),
+    the edges repeated outward: summed-area table, O(pixels)."""
+    a = np.asarray(img, np.float64).reshape(-1, width)
+    r = k // 2
+    a = np.pad(a, r, mode="edge")
+    c = np.zeros((a.shape[0] + 1, a.shape[1] + 1))
+    np.cumsum(np.cumsum(a, axis=0), axis=1, out=c[1:, 1:])
+    H, W = a.shape[0] - 2 * r, a.shape[1] - 2 * r
+    s = c[k:k + H, k:k + W] - c[:H, k:k + W] - c[k:k + H, :W] + c[:H, :W]
+    return (s / (k * k)).ravel()
 
 
 class StrategyFilm:
@@ -414,6 +508,7 @@ class BidirTracer:
         self.cos_x_in_weights = True           # |cos theta_x| in the first light vertex's density
         self.fraction_in_weights = True        # the light fraction c in the s = 0, 1 weights
         self.dvcc_in_moments = True            # the pilot's camera-only share past x1's s = 1 term
+        self.scale_camera_only = True          # 1 / K on s = 0, 1 alone (False: on every strategy)
         # Merging hooks (engine/core/vcm.py): with vm_weight = vc_weight = 0 these
         # are BIDIR's weights exactly (x + 0.0 == x); VCM sets them per pass to
         # mis(eta) and mis(1 / eta), eta = pi r^2 N (SmallVCM's factors).
@@ -442,7 +537,7 @@ class BidirTracer:
 
     # -- one batch ---------------------------------------------------------------
     def trace(self, pixels, rng, light=None, fraction=1.0, moments=False,
-              light_paths=True) -> BidirBatch:
+              light_paths=True, camera_scale=None) -> BidirBatch:
         """``rng``: the camera stream of ``pixels`` (or a Generator);
         ``light``: the light stream of the lanes' photons (None: ``rng``,
         which must then be a Generator).  ``fraction``: the probability c
@@ -452,7 +547,11 @@ class BidirTracer:
         pass has them (``light_pass``; the weights use c either way), or per
         lane (a job of several passes, ``renderer.pass_group``).
         ``moments``: also keep the pilot's per-pixel moments
-        (``BidirBatch.moments``; the pilot runs at c = 1, tests at others)."""
+        (``BidirBatch.moments``; the pilot runs at c = 1, tests at others).
+        ``camera_scale``: (n,) the weight of each lane's camera-only
+        strategies (s = 0, 1), 1 / K on the K lanes of a pixel that has K
+        camera samples per pass (``renderer.camera_lanes``: one of them with
+        the pixel's light subpath, the others with none)."""
         ctx = self.ctx
         n = len(pixels)
         npix = ctx.camera.num_pixels
@@ -464,6 +563,8 @@ class BidirTracer:
                      moments=bool(moments),
                      light=bool(light_paths) if np.ndim(light_paths) == 0
                      else np.asarray(light_paths, bool))
+        acc.camera_scale = camera_scale
+        acc.scale_all = not self.scale_camera_only
         verts = self._trace_light(n, light, acc)
         self._trace_camera(pixels, camera, verts, acc)
         return acc.batch(n)
@@ -778,6 +879,10 @@ class BidirTracer:
             acc.work[0] += len(idx)
             acc.work[4] += 1
             lane, dvcm, dvc, dvm, chain = (a.take(idx) for a in (lane, dvcm, dvc, dvm, chain))
+            if acc.first_delta is not None:          # the pilot: class and cost per lane
+                acc.lane_vertices += np.bincount(lane, minlength=n)
+                if v == 1:
+                    acc.first_delta[lane[bounds[2]:]] = True
             if share is not None:
                 share = share.take(idx)
             d, beta = d.take(idx, axis=1), beta.take(idx, axis=1)
@@ -1299,6 +1404,15 @@ class _Accum:
         self.radiance = np.zeros((n, 3))
         self.splat_pix, self.splat_val, self.splat_sid = [], [], []
         self.reached = np.zeros(n, bool)
+        # the pilot: per lane, whether its first surface vertex is delta, and
+        # its camera vertices (the camera multiplicity's class and cost)
+        self.first_delta = np.zeros(n, bool) if moments else None
+        self.lane_vertices = np.zeros(n) if moments else None
+        # per lane, the weight of its camera-only strategies (s = 0, 1): 1 / K
+        # on the K camera lanes of a pixel with K camera samples per pass
+        # (renderer.camera_lanes), None: 1 everywhere
+        self.camera_scale = None
+        self.scale_all = False                   # the wrong variant: connections too
         self.keep = keep_strategies
         self.strat = np.zeros((n, REST + 1, 3)) if keep_strategies else None
         self.merged = np.zeros((n, MERGE_BUCKETS, 3)) if keep_strategies and merging else None
@@ -1306,6 +1420,8 @@ class _Accum:
         self.repeats = False                     # camera lanes repeat (Fresnel splitting)
 
     def camera(self, lane, value, s, t, distinct=True):
+        if self.camera_scale is not None and (self.scale_all or (np.ndim(s) == 0 and s < 2)):
+            value = value * self.camera_scale.take(lane)[:, None]
         if distinct and not self.repeats:
             self.radiance[lane] += value
         else:
@@ -1382,4 +1498,5 @@ class _Accum:
                           strategy_camera=self.strat, strategy_splat=strat_splat,
                           strategy_merge=self.merged, nonfinite=self.nonfinite,
                           moments=self.mom, work=tuple(self.work),
-                          moment_pix=splat_pix, moment_val=splat_val)
+                          moment_pix=splat_pix, moment_val=splat_val,
+                          first_delta=self.first_delta, lane_vertices=self.lane_vertices)

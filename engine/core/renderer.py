@@ -104,13 +104,19 @@ class _Jobs:
         p = self.pilot
         if p is None:
             c = 1.0 if self.fraction is None else float(self.fraction)
-            return (pass_index, b, start, stop, c, False, passes)
+            return (pass_index, b, start, stop, c, False, passes, None)
         # The pilot's passes take the render's last sample indices, the passes
         # after it the first ones: the choice depends on samples no later pass
         # uses, and the passes at the chosen c keep Sobol's prefix.
         pilot = pass_index < p.passes
         sample = self.samples - p.passes + pass_index if pilot else pass_index - p.passes
-        return (sample, b, start, stop) + ((1.0, True, 1) if pilot else (p.choice, False, passes))
+        if pilot:
+            return (sample, b, start, stop, 1.0, True, 1, None)
+        mult = p.multiplicity
+        if mult is not None:
+            mult = mult[start:stop]
+            mult = mult if (mult > 1).any() else None
+        return (sample, b, start, stop, p.choice, False, passes, mult)
 
 
 class _PassJobs:
@@ -178,15 +184,52 @@ def _run_job(ctx, tracer, job):
     return _run_batch(ctx, tracer, pass_index, batch, np.arange(start, stop), None, *job[4:])
 
 
+def camera_lanes(pixels, sample, mult, samples):
+    """BIDIR's camera lanes where pixels take K = ``mult`` camera samples per
+    pass (the pilot's choice for the pixels behind a mirror or glass,
+    ``bidir.CAMERA_MULTIPLICITIES``): the base lanes (``pixels`` at their
+    sample indices ``sample``, each with the pixel's light subpath), then
+    K - 1 more lanes per pixel, without light subpaths.  The j-th more lane
+    (j = 1 .. K - 1) of sample i draws sample ``samples + i (K_max - 1) + j - 1``
+    of the pixel's own sequence: past every pass's index, distinct for every
+    (i, j), and the same whatever K is.  Every lane of such a pixel weights
+    its camera-only strategies (s = 0, 1) by 1 / K; its connections and
+    splats keep weight 1 (they are the base lane's alone), so the pixel's
+    pass estimate stays unbiased.  Returns (lane pixels, lane sample
+    indices, camera weights, base row of each more lane)."""
+    from .bidir import CAMERA_MULTIPLICITIES
+    mult = np.asarray(mult, np.int64)
+    reps = mult - 1
+    owner = np.repeat(np.arange(len(pixels)), reps)
+    first = np.cumsum(reps) - reps                   # each pixel's first more lane
+    j = np.arange(len(owner)) - np.repeat(first, reps)          # j - 1
+    base = np.broadcast_to(np.asarray(sample, np.int64), pixels.shape)
+    kmax = max(CAMERA_MULTIPLICITIES)
+    more = samples + base.take(owner) * (kmax - 1) + j
+    scale = 1.0 / mult
+    return (np.concatenate([pixels, pixels.take(owner)]), np.concatenate([base, more]),
+            np.concatenate([scale, scale.take(owner)]), owner)
+
+
+def _fold_lanes(rows, owner, base):
+    """The first ``base`` rows of a per-lane array with the more lanes' rows
+    (``camera_lanes``) added onto their base rows."""
+    out = rows[:base].copy()
+    np.add.at(out, owner, rows[base:])
+    return out
+
+
 def _run_batch(ctx, tracer, pass_index, batch, pixels, chunk=None, fraction=1.0, moments=False,
-               passes=1):
+               passes=1, mult=None):
     """``chunk``: VCM's light subpaths per chunk (vcm.light_chunk of the batch
     size: the same as ``trace_pass`` on the same split).  ``fraction``,
     ``moments``: BIDIR's light fraction and pilot flag (the job's fields).
     ``passes``: the job's passes from ``pass_index`` on (``pass_group``), on
     one set of lanes: every pass's pixels, each lane drawing its own pass's
     numbers, so each pass sums what it would alone; the camera radiance is
-    returned summed over the passes per pixel (``_sum_passes``)."""
+    returned summed over the passes per pixel (``_sum_passes``).
+    ``mult``: BIDIR's camera samples per pass of each pixel (None: 1 each;
+    ``camera_lanes``), folded back into one row per pixel and pass."""
     t0 = time.perf_counter()
     k = int(passes)
     m = len(pixels)                              # one pass's lanes
@@ -195,13 +238,23 @@ def _run_batch(ctx, tracer, pass_index, batch, pixels, chunk=None, fraction=1.0,
         pixels = np.tile(pixels, k)
     else:
         pass_of = pass_index
-    camera = ctx.sampler.stream(pixels, pass_of)
+    base = len(pixels)
+    owner = scale = None
+    if mult is not None:
+        lane_pix, lane_sample, scale, owner = camera_lanes(
+            pixels, pass_of, np.tile(mult, k), ctx.settings.samples)
+        camera = ctx.sampler.stream(lane_pix, lane_sample)
+    else:
+        lane_pix = pixels
+        camera = ctx.sampler.stream(pixels, pass_of)
     if tracer is None or (ctx.settings.method == "BIDIR" and fraction == 0.0
                           and not tracer.keep_strategies):
         # PATH; or BIDIR at c = 0: no light subpaths, so its strategies are
         # PATH's two (s = 0 and s = 1), and the batch runs PATH's camera loop
         # (its MIS weights)
-        radiance = trace_camera_paths(ctx, pixels, camera)
+        radiance = trace_camera_paths(ctx, lane_pix, camera)
+        if owner is not None:
+            radiance = _fold_lanes(radiance * scale[:, None], owner, base)
         out = (radiance, None)
     elif ctx.settings.method == "BIDIR":
         # camera subpaths: the camera stream; light subpaths: photon number
@@ -223,9 +276,19 @@ def _run_batch(ctx, tracer, pass_index, batch, pixels, chunk=None, fraction=1.0,
         # photon numbers near the render's last samples would wrap in uint32
         # onto a later pass's)
         lane = np.ones if moments else np.zeros
-        light = ctx.sampler.stream(lane(len(pixels), np.int64), photons)
-        b = tracer.trace(pixels, camera, light, fraction=fraction, moments=moments,
-                         light_paths=light_paths)
+        if owner is not None:            # the more camera lanes: no light subpaths
+            none = np.zeros(len(owner), np.int64)
+            photons = np.concatenate([np.broadcast_to(photons, pixels.shape), none])
+            light_paths = np.concatenate([np.broadcast_to(light_paths, pixels.shape),
+                                          none.astype(bool)])
+        light = ctx.sampler.stream(lane(len(lane_pix), np.int64), photons)
+        b = tracer.trace(lane_pix, camera, light, fraction=fraction, moments=moments,
+                         light_paths=light_paths, camera_scale=scale)
+        if owner is not None:
+            b.radiance = _fold_lanes(b.radiance, owner, base)
+            if b.strategy_camera is not None:
+                b.strategy_camera = _fold_lanes(b.strategy_camera, owner, base)
+            b.paths = base               # light subpaths per pass: one per pixel
         out = (b.radiance, b)
     elif ctx.settings.method == "VCM":
         # the light subpaths of the whole pass (and its photon grid) are
@@ -407,10 +470,18 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
     fraction = pilot = None
     if s.method == "BIDIR":
         from .bidir import PILOT_MIN_SAMPLES, PILOT_PASSES, LightFractionPilot, light_only_light
-        if s.bidir_light_fraction >= 0:
+        fixed_c = s.bidir_light_fraction >= 0
+        fixed_k = int(s.bidir_camera_samples)           # 0: automatic
+        if (s.samples >= PILOT_MIN_SAMPLES and not light_only_light(scene)
+                and (not fixed_c or fixed_k > 1)):
+            # the pilot chooses c, or K, or both (a fixed K > 1 needs it to
+            # find the pixels behind mirrors and glass)
+            fraction = pilot = LightFractionPilot(
+                npix, PILOT_PASSES, group, cam.width,
+                fraction=s.bidir_light_fraction if fixed_c else None,
+                multiplicity=fixed_k or None)
+        elif fixed_c:
             fraction = s.bidir_light_fraction
-        elif s.samples >= PILOT_MIN_SAMPLES and not light_only_light(scene):
-            fraction = pilot = LightFractionPilot(npix, PILOT_PASSES, group)
         else:
             # too few passes to choose, or light that only light subpaths can
             # carry (a delta sun seen through a mirror or glass): one light
@@ -580,8 +651,12 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
     if fraction is not None:
         # BIDIR: light subpaths per pixel and pass after the pilot (None: the
         # render ended inside the pilot), and the pilot's estimates
+        k = (pilot.report.get("camera_multiplicity", 1) if pilot is not None
+             and pilot.choice is not None else 1)
         bidir_stats = {"bidir_light_fraction": pilot.choice if pilot is not None
                        else float(fraction),
+                       # camera samples per pass of the pixels behind mirrors and glass
+                       "bidir_camera_samples": k,
                        "bidir_pilot": pilot.report if pilot is not None else None,
                        "bidir_pilot_passes_dropped": pilot_passes_dropped}
     image = film.image()

@@ -43,6 +43,12 @@ class RenderSettings:
     # (bidir.LightFractionPilot): < 0 = automatic (a pilot of PILOT_PASSES
     # passes at c = 1 chooses c from bidir.LIGHT_FRACTIONS), or a fixed c in [0, 1].
     bidir_light_fraction: float = -1.0
+    # Camera samples per pass of each pixel whose camera ray meets a mirror or
+    # glass first in the pilot's passes (bidir.CAMERA_MULTIPLICITIES,
+    # renderer.camera_lanes): 0 = automatic (chosen by the pilot with the
+    # light fraction; 1 where no pilot runs), 1-8 fixed (above 1 a pilot runs
+    # to find those pixels, also at a fixed light fraction).
+    bidir_camera_samples: int = 0
     # Owen-scrambled Sobol (DESIGN.md sec. 10); RANDOM: independent uniforms.
     sampler: str = "SOBOL"
     # VCM (engine/core/vcm.py): initial merge radius in scene units (0 = automatic,
@@ -66,6 +72,11 @@ class RenderSettings:
         if not (math.isfinite(self.bidir_light_fraction) and self.bidir_light_fraction <= 1):
             raise ValueError("bidir_light_fraction must be a number <= 1 (< 0: automatic), "
                              f"got {self.bidir_light_fraction!r}")
+        if not (isinstance(self.bidir_camera_samples, int)
+                and not isinstance(self.bidir_camera_samples, bool)
+                and 0 <= self.bidir_camera_samples <= 8):
+            raise ValueError("bidir_camera_samples must be an integer in 0-8 (0: automatic), "
+                             f"got {self.bidir_camera_samples!r}")
         if self.sampler not in SAMPLERS:
             raise ValueError(f"unknown sampler {self.sampler!r}; expected one of {SAMPLERS}")
         if not (self.vcm_radius >= 0 and math.isfinite(self.vcm_radius)):

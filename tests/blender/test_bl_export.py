@@ -149,6 +149,18 @@ def test_light_fraction_setting_reaches_the_core(pl):
     assert dict(log)["bidir_light_fraction"] is True
 
 
+def test_camera_samples_setting_reaches_the_core(pl):
+    p = S.fresh().planelight
+    assert p.to_render_settings().bidir_camera_samples == 0         # automatic
+    p.bidir_camera_samples = 4
+    assert p.to_render_settings().bidir_camera_samples == 4
+    p.method = "BIDIR"
+    log = []
+    for cls in pl.ui.panels.CLASSES:
+        cls.draw(type("P", (), {"layout": _FakeLayout(log)})(), bpy.context)
+    assert dict(log)["bidir_camera_samples"] is True
+
+
 def test_manifest():
     import tomllib
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
