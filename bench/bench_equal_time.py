@@ -13,7 +13,9 @@ the mean on scenes whose error is a rare firefly.
 Each row also splits the mean relMSE into the pixels that see the floor or
 sky directly and those that see glass or a mirror first
 (``metrics.direct_view``); the two parts add up to the mean.
-``--methods`` takes LIGHT variants as ``LIGHT:<region>:<density>``.
+``--methods`` takes LIGHT variants as ``LIGHT:<region>:<density>`` and BIDIR
+at a fixed light fraction and camera samples behind mirrors and glass as
+``BIDIR:<c>:<K>`` (``auto`` for the pilot's choice of either).
 ``--fractions``: BIDIR at the fixed light fractions 0, 1/16, 1/4, 1/2, 1
 (and PATH, LIGHT) instead of the methods.
 ``--pilot``: the automatic BIDIR's pilot on ``--seeds`` seeds from
@@ -239,13 +241,18 @@ def strategy_spread(name, seeds, seed0, samples, fraction):
 
 def method_settings(label):
     """``PATH``, ``BIDIR``, ``LIGHT`` or ``LIGHT:<plane_domain>:<direction_sampling>``
-    (a LIGHT variant of the chart, e.g. ``LIGHT:DISK:LUMINANCE``)."""
+    (a LIGHT variant of the chart, e.g. ``LIGHT:DISK:LUMINANCE``), or
+    ``BIDIR:<c>:<K>`` (a fixed light fraction and camera samples behind
+    mirrors and glass; ``auto`` for either: the pilot's choice)."""
     parts = label.split(":")
     kw = {"method": parts[0]}
-    if len(parts) == 3:
+    if len(parts) == 3 and parts[0] == "BIDIR":
+        kw.update(bidir_light_fraction=-1.0 if parts[1] == "auto" else float(parts[1]),
+                  bidir_camera_samples=0 if parts[2] == "auto" else int(parts[2]))
+    elif len(parts) == 3:
         kw.update(plane_domain=parts[1], direction_sampling=parts[2])
     elif len(parts) != 1:
-        raise SystemExit(f"method {label!r}: want METHOD or LIGHT:REGION:DENSITY")
+        raise SystemExit(f"method {label!r}: want METHOD, LIGHT:REGION:DENSITY or BIDIR:C:K")
     return kw
 
 

@@ -2,7 +2,8 @@
 
 For every scene of ``bench/scenes.py``:
 - the Planelight reference is rendered with the method that converges on it
-  (LIGHT, HULL + PRODUCT, for scenes with caustics; PATH otherwise) as two
+  (VCM for the two caustic scenes, ``SceneSpec.reference``; LIGHT, HULL +
+  PRODUCT, for other scenes with caustics; PATH otherwise) as two
   independent halves (different seeds, equal time budgets).  (A per-pixel
   inverse-variance mix of LIGHT and PATH was tried for the caustic scene and
   dropped: variance maps from probe renders are too unreliable for these

@@ -36,7 +36,7 @@ from scenekit import primitives, recipes  # noqa: E402
 class SceneSpec:
     name: str
     breaks: str          # the one-line statement: which method it is meant to break
-    caustics: bool       # True: reference by LIGHT, no Cycles reference
+    caustics: bool       # True: reference by LIGHT (unless ``reference``), no Cycles reference
     reference: str = ""  # reference method if not the default (LIGHT / PATH)
 
 
