@@ -97,10 +97,13 @@ def pilot(name, seeds, seed0):
 
 def filtered(img, W, k, how):
     """A flat image of width W, box- or median-filtered over k x k pixels."""
+    if how == "box":
+        from engine.core.bidir import box_mean
+        return box_mean(img, W, k)
     H = len(img) // W
     a = np.pad(img.reshape(H, W), k // 2, mode="edge")
     st = np.stack([a[y:y + H, x:x + W] for y in range(k) for x in range(k)])
-    return (np.median(st, axis=0) if how == "median" else st.mean(axis=0)).ravel()
+    return np.median(st, axis=0).ravel()
 
 
 def pilot_mean(pilot):

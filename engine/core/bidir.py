@@ -579,7 +579,7 @@ class BidirTracer:
         slices.  The MIS quantities stay float64 per lane.  The emission
         (once per batch) samples the region with (n, 3) float64 rows."""
         ctx = self.ctx
-        accel, cam, env = ctx.accel, ctx.camera, ctx.env
+        accel, cam = ctx.accel, ctx.camera
         max_vertices = ctx.settings.max_bounces + 1
         mis = self._mis
         N = float(cam.num_pixels)                      # light subpaths per pass
