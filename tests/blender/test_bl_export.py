@@ -107,16 +107,20 @@ class _FakeLayout:
     row = column
 
 
+def _drawn(pl):
+    """{setting: drawn active} of every panel, drawn for the current scene."""
+    log = []
+    for cls in pl.ui.panels.CLASSES:
+        cls.draw(type("P", (), {"layout": _FakeLayout(log)})(), bpy.context)
+    return dict(log)
+
+
 def test_panels_draw_every_setting(pl):
     scene = S.fresh()
     drawn = {}
     for method in ("PATH", "LIGHT", "BIDIR", "VCM"):
         scene.planelight.method = method
-        log = []
-        for cls in pl.ui.panels.CLASSES:
-            fake = type("P", (), {"layout": _FakeLayout(log)})()
-            cls.draw(fake, bpy.context)
-        drawn[method] = dict(log)
+        drawn[method] = _drawn(pl)
     names = set(pl.ui.properties.PlanelightRenderSettings.__annotations__)
     assert set(drawn["PATH"]) == names
     # plane sampling settings are greyed out unless the light tracer is chosen
@@ -143,10 +147,7 @@ def test_light_fraction_setting_reaches_the_core(pl):
     p.bidir_light_fraction = 0.25
     assert p.to_render_settings().bidir_light_fraction == 0.25
     p.method = "BIDIR"
-    log = []
-    for cls in pl.ui.panels.CLASSES:
-        cls.draw(type("P", (), {"layout": _FakeLayout(log)})(), bpy.context)
-    assert dict(log)["bidir_light_fraction"] is True
+    assert _drawn(pl)["bidir_light_fraction"] is True
 
 
 def test_camera_samples_setting_reaches_the_core(pl):
@@ -155,10 +156,7 @@ def test_camera_samples_setting_reaches_the_core(pl):
     p.bidir_camera_samples = 4
     assert p.to_render_settings().bidir_camera_samples == 4
     p.method = "BIDIR"
-    log = []
-    for cls in pl.ui.panels.CLASSES:
-        cls.draw(type("P", (), {"layout": _FakeLayout(log)})(), bpy.context)
-    assert dict(log)["bidir_camera_samples"] is True
+    assert _drawn(pl)["bidir_camera_samples"] is True
 
 
 def test_manifest():
