@@ -18,7 +18,8 @@ light subpath, every lane weights its camera-only strategies (s = 0, 1) by
   against K = 2); with the more lanes drawing the base lane's numbers
   (correlated copies) it does not;
 - the lanes' sample indices are distinct and past every pass's own;
-- the automatic choice renders what the fixed one renders, on any worker count.
+- the automatic choice renders what the fixed one renders, on any worker count;
+  at K = 8 processes and threads render the same bits.
 """
 import functools
 
@@ -185,6 +186,22 @@ def test_automatic_choice_is_the_fixed_one_on_any_worker_count(workers):
         r = render(sc, fixed, processes=processes)
         assert r.stats["bidir_camera_samples"] == k
         assert np.array_equal(auto.image, r.image)
+
+
+@pytest.mark.parametrize("c", [1.0, 0.25])
+def test_eight_camera_samples_render_the_same_on_processes_and_threads(c):
+    """At K = 8 the lanes are long enough that OpenBLAS splits a float32
+    matrix-vector product among its threads (the thread fallback runs the
+    default BLAS threads, a worker process one), and the seams round
+    differently: the camera's cosine at the first vertex was such a product
+    and put 3 values 9.5e-7 apart.  The images must be equal bit for bit."""
+    sc = scenes.scene_caustic_glass()
+    s = RenderSettings(method="BIDIR", samples=10, seed=3, threads=2,
+                       bidir_light_fraction=c, bidir_camera_samples=8)
+    a = render(sc, s, processes=True)
+    b = render(sc, s, processes=False)
+    assert a.stats["worker_mode"] == "processes" and b.stats["worker_mode"] == "threads"
+    assert np.array_equal(a.image, b.image)
 
 
 def test_bad_camera_samples_are_refused():

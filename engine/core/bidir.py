@@ -95,6 +95,15 @@ LIGHT_FRACTIONS = (0.0, 1.0 / 16, 1.0 / 8, 1.0 / 4, 1.0 / 2, 1.0)
 # median 0.21, on the 11 scenes without caustics), so near a tie the
 # camera-only estimator is the better bet.
 QMC_MARGIN = 1.25
+# The same median as a factor on the predicted error of the pixels not behind
+# a mirror or glass when K (CAMERA_MULTIPLICITIES) is weighed against it: the
+# pilot's variance is that of independent samples, but there the camera
+# strategies run on Sobol and converge faster, while behind glass the light
+# comes in rare spikes (a caustic that only camera paths sample) that converge
+# as random samples do.  Unscaled, the other pixels' error was overcounted
+# about 5x, so K stopped at 1-4 where 8 renders the caustic best
+# (``bench/bench_equal_time.py --methods BIDIR:1:8,BIDIR``, caustic, 8 seeds).
+QMC_SMOOTH_GAIN = 0.21
 # passes at c = 1 before the choice (at least 2: a variance; 3: a median of
 # the passes that one rare bright sample does not move, LightFractionPilot)
 PILOT_PASSES = 3
@@ -308,7 +317,10 @@ class LightFractionPilot:
     their cost is K - 1 more camera lanes of D's pilot vertex counts).  The
     pilot chooses c and K in CAMERA_MULTIPLICITIES together, least
 
-        (E_rest(c) + E_D(c) / K) (cost(c) + (K - 1) cost_D(c)),
+        (g E_rest(c) + E_D(c) / K) (cost(c) + (K - 1) cost_D(c)),
+
+    g = QMC_SMOOTH_GAIN (Sobol's gain on the pixels outside D, which the
+    pilot's variance of independent samples leaves out),
 
     treating all of D's variance as the camera strategies' (its connections
     through the delta chain are left out).  ``fraction``/``multiplicity``
@@ -411,7 +423,7 @@ class LightFractionPilot:
                           for c in LIGHT_FRACTIONS])
         Ks = CAMERA_MULTIPLICITIES if self.fixed_k is None else (self.fixed_k,)
         K = np.asarray(Ks, np.float64)
-        eff = ((err_n[:, None] + err_d[:, None] / K[None, :])
+        eff = ((QMC_SMOOTH_GAIN * err_n[:, None] + err_d[:, None] / K[None, :])
                * (cost[:, None] + (K[None, :] - 1.0) * extra[:, None]))      # (c, K)
         eff = np.where(np.isfinite(eff), eff, np.inf)
         best_k = np.argmin(eff, axis=1)
@@ -824,7 +836,16 @@ class BidirTracer:
             # (no distance term: see the first-hit update below).
             dvcm = np.full(n, mis(N * cam.pixel_area))
         else:
-            cos_cam = np.abs(cam.forward.astype(F32) @ d).astype(np.float64)
+            # three products, not forward @ d: OpenBLAS's float32
+            # matrix-vector product splits long lanes among its threads with
+            # different rounding at the seams, so its last bits would depend
+            # on the process's BLAS threads (the workers run one, the thread
+            # fallback the default: their images differed at K = 8 lanes)
+            f = cam.forward.astype(F32)
+            cos_cam = f[0] * d[0]
+            cos_cam += f[1] * d[1]
+            cos_cam += f[2] * d[2]
+            cos_cam = np.abs(cos_cam).astype(np.float64)
             dvcm = mis(N * cam.pixel_area * cos_cam ** 3)  # N / (camera pdf per solid angle)
         dvc = np.zeros(n)
         dvm = np.zeros(n)
