@@ -1,7 +1,7 @@
 """Render the default scene with Planelight, headless (``make demo``).
 
     .venv/bin/python demo/demo.py --exr out/demo.exr --png out/demo.png
-        [--samples 128] [--resolution 480x270] [--seed 0] [--method PATH]
+        [--samples 128] [--resolution 480x270] [--seed 0] [--method BIDIR]
 
 Builds the scene by code (``scenekit.recipes.demo``), registers the extension the
 way Blender imports an installed one (the repository as package
@@ -51,7 +51,7 @@ def main(argv=None):
     ap.add_argument("--resolution", type=parse_resolution, default=(480, 270),
                     help="WIDTHxHEIGHT in pixels")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--method", choices=("PATH", "LIGHT"), default="PATH")
+    ap.add_argument("--method", choices=("PATH", "LIGHT", "BIDIR", "VCM"), default="BIDIR")
     ap.add_argument("--threads", type=int, default=0, help="0 = all cores")
     args = ap.parse_args(argv)
 

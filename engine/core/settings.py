@@ -19,7 +19,10 @@ SAMPLERS = ("SOBOL", "RANDOM")          # engine/core/sampler.py
 
 @dataclass
 class RenderSettings:
-    method: str = "PATH"
+    # BIDIR: within 1.15x of the better of PATH and LIGHT on all 13 chart
+    # scenes and 0.43x the best LIGHT on the caustic (README, chart of
+    # 2026-12-16 10:33-10:53, issue 10's targets)
+    method: str = "BIDIR"
     samples: int = 16            # camera samples per pixel; light paths = samples x pixels
     time_limit: float = 0.0      # seconds, 0 = no limit
     seed: int = 0

@@ -84,7 +84,7 @@ def test_panels_poll_on_engine(pl):
     assert pl.ui.panels.PLANELIGHT_RENDER_PT_sampling.poll(Ctx)
     Ctx.engine = "CYCLES"
     assert not pl.ui.panels.PLANELIGHT_RENDER_PT_environment.poll(Ctx)
-    assert scene.planelight.method == "PATH"
+    assert scene.planelight.method == "BIDIR"
 
 
 class _FakeLayout:

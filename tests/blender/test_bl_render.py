@@ -184,6 +184,7 @@ def test_time_limit_stops_the_render(pl, engine_module, monkeypatch):
     scene = simple_scene(48, 36)
     assert _core(pl, "renderer").pass_group(48 * 36, "PATH") == PASSES_PER_JOB
     clock = FakeClock(monkeypatch, pl, step=0.125)
+    scene.planelight.method = "PATH"        # PATH's jobs (BIDIR's pilot runs one pass a job)
     scene.planelight.time_limit = 1.0
     scene.planelight.samples = 100000
     bpy.ops.render.render()
