@@ -11,6 +11,10 @@ of ``u`` (n, >= 2), a pair that a stratified sampler keeps stratified.  A piecew
 """
 from __future__ import annotations
 
+import collections
+import hashlib
+import threading
+
 import numpy as np
 
 from .distribution import Distribution2D
@@ -111,6 +115,74 @@ def clamp_negative_texels(rgb: np.ndarray, noise_share: float = NEGATIVE_NOISE_S
     return np.maximum(rgb, 0.0), msg
 
 
+# The texel arrays derived from a map (clamped texels, the scaled float64
+# and lane tables, the luminance table) are kept for the last TEXEL_CACHE maps
+# and shared by every Environment of the same map, world strength and
+# interpolation: building them costs 0.2-0.6 s of CPU for a 2k map, and a
+# persistent worker builds a context for every render (each viewport restart,
+# each F12), each worker its own.  Keyed by a hash of the texels; the shared
+# arrays are read-only.
+TEXEL_CACHE = 1
+_TEXELS: "collections.OrderedDict[tuple, _Texels]" = collections.OrderedDict()
+_TEXELS_LOCK = threading.Lock()
+
+
+class _Texels:
+    """A map's derived arrays for one world scale (``Environment``)."""
+
+    def __init__(self, image, scale, closest):
+        self.warnings = []
+        img = np.asarray(image, np.float32)[:, :, :3]
+        bad = ~np.isfinite(img)
+        if bad.any():
+            self.warnings.append(f"Environment image has {int(bad.any(axis=2).sum())} "
+                                 "NaN/Inf texels; they are treated as black.")
+            img = np.where(bad, 0.0, img)
+        img, msg = clamp_negative_texels(img)
+        if msg:
+            self.warnings.append(f"Environment image has {msg}.")
+        self.image = np.ascontiguousarray(img, np.float32)
+        # Pre-scaled float64 texels, flat, for fast gathers in eval().
+        self.flat = self.image.reshape(-1, 3).astype(np.float64) * scale
+        # (texels are >= 0 and finite here)
+        self.img_max = self.image.reshape(-1, 3).max(axis=0).astype(np.float64)
+        # Radiance lanes are float32 unless the world is beyond its range
+        # (float64 then, so such a world still renders finite values).
+        big = float((self.img_max * np.abs(scale)).max()) > RADIANCE32_MAX
+        self.lanes_dtype = np.dtype(np.float64 if big else np.float32)
+        # the texels for the lane kernels (eval_ut3): row i holds texel i and
+        # its right neighbour (u wraps), so a bilinear lookup is two row gathers
+        h, wd = self.image.shape[:2]
+        pairs = np.empty((h, wd, 6), self.lanes_dtype)
+        np.multiply(self.image, scale.astype(self.lanes_dtype), out=pairs[:, :, :3])
+        pairs[:, :-1, 3:] = pairs[:, 1:, :3]
+        pairs[:, -1, 3:] = pairs[:, 0, :3]
+        self.pairs = pairs.reshape(h * wd, 6)
+        self.closest = closest
+        self.table = None                # Environment.luminance_table, built on first use
+        for a in (self.image, self.flat, self.img_max, self.pairs):
+            a.flags.writeable = False
+
+
+def _texels(image, scale, closest) -> _Texels:
+    """The cached ``_Texels`` of (image, scale, closest), built if new."""
+    a = np.ascontiguousarray(image)
+    h = hashlib.blake2b(a.view(np.uint8).reshape(-1), digest_size=16)
+    key = (a.shape, a.dtype.str, h.digest(), np.asarray(scale, np.float64).tobytes(),
+           bool(closest))
+    with _TEXELS_LOCK:
+        t = _TEXELS.get(key)
+        if t is not None:
+            _TEXELS.move_to_end(key)
+            return t
+    t = _Texels(a, scale, closest)
+    with _TEXELS_LOCK:
+        _TEXELS[key] = t
+        while len(_TEXELS) > TEXEL_CACHE:
+            _TEXELS.popitem(last=False)
+    return t
+
+
 class Environment:
     lanes_ut = True                 # eval_ut3: radiance from a sampled (u, t)
 
@@ -129,35 +201,16 @@ class Environment:
         self.M = U @ Vt
         self.closest = str(data.interpolation).lower() == "closest"
         self.image = None
+        self._texels = None
         if data.image is not None:
-            img = np.asarray(data.image, np.float32)[:, :, :3]
-            bad = ~np.isfinite(img)
-            if bad.any():
-                self.warnings.append(f"Environment image has {int(bad.any(axis=2).sum())} "
-                                     "NaN/Inf texels; they are treated as black.")
-                img = np.where(bad, 0.0, img)
-            img, msg = clamp_negative_texels(img)
-            if msg:
-                self.warnings.append(f"Environment image has {msg}.")
-            self.image = np.ascontiguousarray(img, np.float32)
-            # Pre-scaled float64 texels, flat, for fast gathers in eval().
-            self._flat = (self.image.reshape(-1, 3).astype(np.float64) * self.scale)
-        # Radiance lanes are float32 unless the world is beyond its range
-        # (float64 then, so such a world still renders finite values).
-        # (texels are >= 0 and finite here)
-        self._img_max = (self.image.reshape(-1, 3).max(axis=0).astype(np.float64)
-                         if self.image is not None else np.ones(3))
-        big = float((self._img_max * np.abs(self.scale)).max()) > RADIANCE32_MAX
-        self.lanes_dtype = np.dtype(np.float64 if big else np.float32)
-        if self.image is not None:
-            # the texels for the lane kernels (eval_ut3): row i holds texel i and
-            # its right neighbour (u wraps), so a bilinear lookup is two row gathers
-            h, wd = self.image.shape[:2]
-            pairs = np.empty((h, wd, 6), self.lanes_dtype)
-            np.multiply(self.image, self.scale.astype(self.lanes_dtype), out=pairs[:, :, :3])
-            pairs[:, :-1, 3:] = pairs[:, 1:, :3]
-            pairs[:, -1, 3:] = pairs[:, 0, :3]
-            self._pairs = pairs.reshape(h * wd, 6)
+            tx = self._texels = _texels(data.image, self.scale, self.closest)
+            self.warnings += tx.warnings
+            self.image, self._flat, self._pairs = tx.image, tx.flat, tx.pairs
+            self._img_max, self.lanes_dtype = tx.img_max, tx.lanes_dtype
+        else:
+            self._img_max = np.ones(3)
+            big = float(np.abs(self.scale).max()) > RADIANCE32_MAX
+            self.lanes_dtype = np.dtype(np.float64 if big else np.float32)
         self._scale32 = self.scale.astype(self.lanes_dtype)[:, None]
         self._M32 = self.M.astype(np.float32)
         self._identity = bool(np.array_equal(self.M, np.eye(3)))
@@ -269,6 +322,8 @@ class Environment:
         if self._table is None:
             if self.image is None:
                 self._table = np.full(CONSTANT_TABLE, float(luminance(self.scale)))
+            elif self._texels.table is not None:          # built by an earlier render
+                self._table = self._texels.table
             else:
                 Y = luminance(self._flat).reshape(self.image.shape[:2])
                 if not self.closest:
@@ -276,7 +331,8 @@ class Environment:
                     up = np.vstack([Y[:1], Y[:-1]])
                     dn = np.vstack([Y[1:], Y[-1:]])
                     Y = np.maximum(np.maximum(up, dn), Y)
-                self._table = Y
+                Y.flags.writeable = False
+                self._table = self._texels.table = Y
         return self._table
 
     def _texel_areas(self, area, band_texels=1 << 18):

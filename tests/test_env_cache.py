@@ -1,0 +1,104 @@
+"""The environment's texel arrays are shared across renders of the same map
+(``environment._texels``): a persistent worker builds a context for every
+render, and the map's tables cost more than the rest of it.  The cache must
+give what a fresh build gives: the key holds the texels, the world's scale and
+the interpolation, so a change of any of them builds anew; the shared arrays
+are read-only, so no render can change another's."""
+import numpy as np
+import pytest
+
+from engine.core import environment as env_mod
+from engine.core.environment import Environment
+from engine.core.scene_data import EnvironmentData
+
+
+def _map(seed=0, h=16, w=32):
+    return np.random.default_rng(seed).random((h, w, 3)).astype(np.float32) * 4.0
+
+
+def _dirs(n=500):
+    d = np.random.default_rng(7).normal(size=(3, n)).astype(np.float32)
+    return d / np.linalg.norm(d, axis=0)
+
+
+def _fresh(data):
+    env_mod._TEXELS.clear()
+    return Environment(data)
+
+
+def test_the_same_map_shares_its_arrays_and_renders_the_same():
+    img = _map()
+    a = _fresh(EnvironmentData(image=img))
+    ta = a.luminance_table()
+    b = Environment(EnvironmentData(image=img.copy()))          # equal texels, another array
+    assert b._pairs is a._pairs and b._flat is a._flat
+    assert b.luminance_table() is ta
+    c = _fresh(EnvironmentData(image=img))
+    assert c._pairs is not a._pairs
+    np.testing.assert_array_equal(b.eval3(_dirs()), c.eval3(_dirs()))
+    np.testing.assert_array_equal(b.luminance_table(), c.luminance_table())
+
+
+@pytest.mark.parametrize("change", ["texel", "strength", "color", "interpolation"])
+def test_any_change_builds_anew(change):
+    img = _map()
+    a = _fresh(EnvironmentData(image=img))
+    a.luminance_table()
+    kw = dict(image=img)
+    if change == "texel":
+        img2 = img.copy()
+        img2[3, 5, 1] += 1.0
+        kw["image"] = img2
+    elif change == "strength":
+        kw["strength"] = 2.0
+    elif change == "color":
+        kw["color"] = np.array([1.0, 0.5, 1.0])
+    else:
+        kw["interpolation"] = "Closest"
+    b = Environment(EnvironmentData(**kw))
+    c = _fresh(EnvironmentData(**kw))
+    assert b._pairs is not a._pairs
+    np.testing.assert_array_equal(b.eval3(_dirs()), c.eval3(_dirs()))
+    np.testing.assert_array_equal(b.luminance_table(), c.luminance_table())
+    assert not np.array_equal(b.eval3(_dirs()), a.eval3(_dirs())) or change == "interpolation"
+
+
+def _strengths():
+    """(strength 1, strength 2) radiance of one map, each Environment built
+    after the other (the second may hit the cache)."""
+    img = _map()
+    env_mod._TEXELS.clear()
+    one = Environment(EnvironmentData(image=img)).eval3(_dirs())
+    two = Environment(EnvironmentData(image=img, strength=2.0)).eval3(_dirs())
+    return one, two
+
+
+def test_the_key_holds_the_scale(monkeypatch):
+    one, two = _strengths()
+    np.testing.assert_allclose(two, 2.0 * one, rtol=1e-6)
+    # the wrong variant: the world's scale left out of the key, so the second
+    # render gets the first one's scaled texels
+    real, seen = env_mod._texels, {}
+
+    def scale_blind(image, scale, closest):
+        key = (np.asarray(image).shape, bool(closest))
+        if key not in seen:
+            seen[key] = real(image, scale, closest)
+        return seen[key]
+    monkeypatch.setattr(env_mod, "_texels", scale_blind)
+    one, two = _strengths()
+    assert not np.allclose(two, 2.0 * one, rtol=1e-3)
+
+
+def test_shared_arrays_are_read_only():
+    e = _fresh(EnvironmentData(image=_map()))
+    for a in (e.image, e._flat, e._pairs, e.luminance_table()):
+        with pytest.raises(ValueError):
+            a[0] = 0
+
+
+def test_the_cache_holds_the_last_maps_only():
+    env_mod._TEXELS.clear()
+    for s in range(env_mod.TEXEL_CACHE + 3):
+        Environment(EnvironmentData(image=_map(s)))
+    assert len(env_mod._TEXELS) == env_mod.TEXEL_CACHE
