@@ -90,15 +90,21 @@ def convert(data, sd):
     return sd.SceneData(**kw)
 
 
-def scenes(base_root, width, height):
+def default_scene(width, height):
+    """Today's default scene (``scenekit.recipes.demo``), exported."""
     import bpy
     import demo
     from scenekit import primitives, recipes
     demo.import_extension()
     from planelight.engine.export import export_scene
-    out = {}
     scene = recipes.demo(primitives.new_scene(width, height, linear=False))
-    out["now"] = export_scene(bpy.context.evaluated_depsgraph_get(), scene)
+    return export_scene(bpy.context.evaluated_depsgraph_get(), scene)
+
+
+def scenes(base_root, width, height):
+    import bpy
+    out = {"now": default_scene(width, height)}
+    from planelight.engine.export import export_scene
     spec = importlib.util.spec_from_file_location(
         "base_demo_scene", os.path.join(base_root, "bench", "demo_scene.py"))
     m = importlib.util.module_from_spec(spec)

@@ -56,13 +56,7 @@ def main():
     ap.add_argument("--methods", default="PATH,BIDIR")
     args = ap.parse_args()
     W, H = (int(v) for v in args.size.split("x"))
-    import bpy
-    import demo
-    from scenekit import primitives, recipes
-    demo.import_extension()
-    from planelight.engine.export import export_scene
-    scene = recipes.demo(primitives.new_scene(W, H, linear=False))
-    exported = export_scene(bpy.context.evaluated_depsgraph_get(), scene)
+    exported = bench_lean.default_scene(W, H)
     trees = {"base": bench_lean.load_tree(args.base, "rerender_base"),
              "new": bench_lean.load_tree(bench_lean.REPO, "rerender_new")}
     data = {k: bench_lean.convert(exported, t["scene_data"]) for k, t in trees.items()}
