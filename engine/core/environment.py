@@ -118,7 +118,8 @@ def clamp_negative_texels(rgb: np.ndarray, noise_share: float = NEGATIVE_NOISE_S
 # The texel arrays derived from a map (clamped texels, the scaled float64
 # and lane tables, the luminance table) are kept for the last TEXEL_CACHE maps
 # and shared by every Environment of the same map, world strength and
-# interpolation: building them costs 0.2-0.6 s of CPU for a 2k map, and a
+# interpolation: building them costs 0.2-0.6 s of CPU for the default scene's
+# 512x1024 map in a fresh process (0.06 s with warm pages), and a
 # persistent worker builds a context for every render (each viewport restart,
 # each F12), each worker its own.  Keyed by a hash of the texels; the shared
 # arrays are read-only.
