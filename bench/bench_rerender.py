@@ -9,8 +9,8 @@ default scene (``scenekit.recipes.demo``) ``--renders`` times per tree and
 worker count, the trees interleaved render by render so both see the same
 load, and reports the medians over the renders after the first (which starts
 the workers): the render's setup seconds (until the first job runs), the
-workers' CPU outside their jobs, and samples per CPU-second of the whole
-render (the parent's and the workers' CPU).
+workers' CPU outside their jobs, samples per CPU-second of the whole render
+(the parent's and the workers' CPU) and samples per second (wall).
 
     .venv/bin/python bench/bench_rerender.py --base DIR [--size 320x240]
         [--samples 4] [--renders 7] [--workers 1,2] [--methods PATH,BIDIR]
@@ -41,7 +41,7 @@ def render_once(tree, data, method, workers, samples, seed):
     st = r.stats
     cpu = time.process_time() - c0 + st.get("worker_cpu_seconds", 0.0)
     n = st["samples_per_pixel"] * data.camera.width * data.camera.height
-    return dict(setup=st["setup_seconds"],
+    return dict(setup=st["setup_seconds"], sps=st["samples_per_second"],
                 outside=st.get("worker_cpu_seconds", 0.0) - st.get("worker_job_cpu_seconds", 0.0),
                 sps_cpu=n / max(cpu, 1e-9))
 
@@ -65,7 +65,7 @@ def main():
           f"{'none' if env is None else 'x'.join(map(str, env.shape[:2]))}, {args.samples} spp, "
           f"{args.renders} renders (medians of renders 2..); load average {os.getloadavg()[0]:.2f}")
     print(f"{'method':6s} {'w':>2s} {'tree':5s} {'setup s':>8s} {'outside jobs CPU s':>18s} "
-          f"{'samples/cpu-s':>13s}")
+          f"{'samples/cpu-s':>13s} {'samples/s':>10s}")
     for method in args.methods.split(","):
         for workers in (int(w) for w in args.workers.split(",")):
             rows = {k: [] for k in trees}
@@ -77,9 +77,10 @@ def main():
                 later = rows[k][1:] or rows[k]
                 med[k] = {f: float(np.median([r[f] for r in later])) for f in later[0]}
                 print(f"{method:6s} {workers:2d} {k:5s} {med[k]['setup']:8.3f} "
-                      f"{med[k]['outside']:18.3f} {med[k]['sps_cpu']:13.0f}")
+                      f"{med[k]['outside']:18.3f} {med[k]['sps_cpu']:13.0f} {med[k]['sps']:10.0f}")
             print(f"{method:6s} {workers:2d} new/base: setup {med['new']['setup'] / med['base']['setup']:.2f}x, "
-                  f"samples per CPU-s {med['new']['sps_cpu'] / med['base']['sps_cpu']:.2f}x")
+                  f"samples per CPU-s {med['new']['sps_cpu'] / med['base']['sps_cpu']:.2f}x, "
+                  f"per second {med['new']['sps'] / med['base']['sps']:.2f}x")
     for t in trees.values():
         sys.modules[t["renderer"].__name__.rsplit(".", 1)[0] + ".workers"].shutdown()
     print(f"load average {os.getloadavg()[0]:.2f} (end)")

@@ -1,6 +1,7 @@
 """Rendered viewport timing on Blender's default scene, headless (issue 14).
 
     .venv/bin/python bench/bench_viewport.py [--size 1280x720] [--samples 16] [--runs 3]
+        [--methods BIDIR,PATH]
 
 Blender's factory startup (cube, camera, light, gray world) with Planelight,
 the camera view of a ``--size`` viewport (the camera's own projection for the
@@ -14,7 +15,9 @@ drawing.  Per run it reports:
 - main-thread responsiveness: the main thread sleeps 10 ms in a loop while
   the worker renders (what Blender's event loop does between events) and
   the actual gaps show how long the worker keeps it from running (GIL).
-Prints medians over the runs; ``--json`` writes every number.
+Prints medians over the runs; ``--json`` writes every number.  With several
+``--methods`` the runs alternate between them (run k of every method, then
+run k + 1), so each sees the same load.
 """
 import argparse
 import json
@@ -56,8 +59,9 @@ class Context:
         self.region, self.region_data, self.space_data = region, rv3d, Space()
 
 
-def one_run(vp, scene, W, H, samples, seed):
+def one_run(vp, scene, W, H, samples, seed, method):
     import bpy
+    scene.planelight.method = method
     scene.planelight.preview_samples = samples
     scene.planelight.seed = seed
     dg = bpy.context.evaluated_depsgraph_get()
@@ -105,9 +109,12 @@ def main():
     ap.add_argument("--size", default="1280x720")
     ap.add_argument("--samples", type=int, default=16)
     ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--methods", default="BIDIR",
+                    help="comma list; the first is the default method")
     ap.add_argument("--json")
     a = ap.parse_args()
     W, H = (int(v) for v in a.size.split("x"))
+    methods = a.methods.split(",")
     pl = import_extension()
     import bpy
     pl.register()
@@ -115,20 +122,24 @@ def main():
     scene = bpy.context.scene
     scene.render.engine = "PLANELIGHT"
     vp = pl.engine.viewport
-    runs = []
+    runs = {m: [] for m in methods}
     for k in range(a.runs):
-        r = one_run(vp, scene, W, H, a.samples, seed=k)
-        runs.append(r)
-        print(f"run {k}: first image {r['first_image_s']:.2f} s, {r['samples']} spp at "
-              f"{W}x{H} {r['final_s']:.1f} s; redraw every {r['redraw_interval_median_s']:.2f} s "
-              f"(max {r['redraw_interval_max_s']:.2f}); main-thread extra delay median "
-              f"{1000 * r['main_gap_median_s']:.1f} ms, p95 {1000 * r['main_gap_p95_s']:.0f} ms, "
-              f"max {1000 * r['main_gap_max_s']:.0f} ms", flush=True)
-    med = {k: statistics.median(r[k] for r in runs) for k in
-           ("first_image_s", "final_s", "redraw_interval_median_s", "main_gap_median_s",
-            "main_gap_p95_s", "main_gap_max_s")}
-    print("median over runs: " + ", ".join(f"{k} {v:.3f}" for k, v in med.items()))
-    print("stages of the last run: " + "; ".join(runs[-1]["stages"]))
+        for m in methods:
+            r = one_run(vp, scene, W, H, a.samples, k, m)
+            runs[m].append(r)
+            print(f"{m} run {k}: first image {r['first_image_s']:.2f} s, {r['samples']} spp at "
+                  f"{W}x{H} {r['final_s']:.1f} s; redraw every "
+                  f"{r['redraw_interval_median_s']:.2f} s "
+                  f"(max {r['redraw_interval_max_s']:.2f}); main-thread extra delay median "
+                  f"{1000 * r['main_gap_median_s']:.1f} ms, p95 {1000 * r['main_gap_p95_s']:.0f} ms, "
+                  f"max {1000 * r['main_gap_max_s']:.0f} ms", flush=True)
+    med = {}
+    for m in methods:
+        med[m] = {k: statistics.median(r[k] for r in runs[m]) for k in
+                  ("first_image_s", "final_s", "redraw_interval_median_s", "main_gap_median_s",
+                   "main_gap_p95_s", "main_gap_max_s")}
+        print(f"{m} median over runs: " + ", ".join(f"{k} {v:.3f}" for k, v in med[m].items()))
+        print(f"{m} stages of the last run: " + "; ".join(runs[m][-1]["stages"]))
     if a.json:
         with open(a.json, "w") as f:
             json.dump({"runs": runs, "median": med, "load": os.getloadavg()}, f, indent=1)

@@ -231,6 +231,10 @@ class BidirBatch:
     work: tuple = (0, 0, 0, 0, 0, 0)       # counted work (_Accum.work), the pilot's cost model
     first_delta: np.ndarray = None         # (n,) the pilot's lanes whose first vertex is delta
     lane_vertices: np.ndarray = None       # (n,) the pilot's camera vertices per lane
+    # the splat image as rows (renderer.sparse_splats; ``image`` is then None):
+    # the pixels with a nonzero splat sum, increasing, and their sums
+    image_pix: np.ndarray = None
+    image_rows: np.ndarray = None
 
     def moment_totals(self):
         """The pilot's moments summed over the batch's pixels, per candidate c."""
@@ -354,12 +358,20 @@ class LightFractionPilot:
 
     def add(self, pixels, b: BidirBatch):
         """One pilot job's result (in job order)."""
-        self._cur[pixels] += b.radiance @ LUMA
-        self._cur += (b.image @ LUMA) / self.npix       # film: light_sum / (pixels per pass)
+        self._cur[pixels] += luminance_rows(b.radiance)
+        # film: light_sum / (pixels per pass); the splats as rows or an image
+        if b.image is None:
+            self._cur[b.image_pix] += luminance_rows(b.image_rows) / self.npix
+        else:
+            self._cur += luminance_rows(b.image) / self.npix
         self._mom[pixels] += b.moments
-        for k in range(self._mom.shape[1]):
-            self._mom[:, k] += np.bincount(b.moment_pix, weights=b.moment_val[:, k],
-                                           minlength=self.npix)
+        # the splats' moments summed per pixel they hit (in splat order, as a
+        # bincount over the image would), then added: no image-sized work
+        if len(b.moment_pix):
+            hit, at = np.unique(b.moment_pix, return_inverse=True)
+            for k in range(self._mom.shape[1]):
+                self._mom[hit, k] += np.bincount(at, weights=b.moment_val[:, k],
+                                                 minlength=len(hit))
         self._work += np.asarray(b.work, np.float64)
         if b.first_delta is not None:
             self._delta[pixels] += b.first_delta
@@ -444,6 +456,15 @@ class LightFractionPilot:
                        "camera_multiplicity": k,
                        "choice": choice}
         return choice
+
+
+def luminance_rows(rgb):
+    """Rec.709 luminance of (m, 3) rows by three products (not ``rgb @ LUMA``:
+    a BLAS product's last bits may depend on the rows' count and its threads)."""
+    y = rgb[:, 0] * LUMA[0]
+    y += rgb[:, 1] * LUMA[1]
+    y += rgb[:, 2] * LUMA[2]
+    return y
 
 
 def box_mean(img, width, k):

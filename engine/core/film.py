@@ -54,9 +54,14 @@ class Film:
             self.camera_sum[pixels] += radiance
             self.camera_count[pixels] += passes
 
-    def add_light(self, splats: np.ndarray, paths: int, nonfinite: int = 0):
-        """``nonfinite``: splats of these paths the tracer dropped as NaN or Inf."""
-        self.light_sum += splats
+    def add_light(self, splats: np.ndarray, paths: int, nonfinite: int = 0, pixels=None):
+        """``nonfinite``: splats of these paths the tracer dropped as NaN or Inf.
+        ``pixels``: ``splats`` are the rows of these distinct pixels (the others
+        add 0), else the whole image."""
+        if pixels is None:
+            self.light_sum += splats
+        else:
+            self.light_sum[pixels] += splats
         self.light_paths += int(paths)
         self.nonfinite_splats += int(nonfinite)
 

@@ -125,6 +125,8 @@ class LightBatch:
     splat_sum: float           # sum of splat luminances (before / N)
     splat_max: float
     nonfinite: int = 0         # splats dropped because they were NaN or Inf (not in splats)
+    image_pix: np.ndarray = None           # the image as rows (renderer.sparse_splats)
+    image_rows: np.ndarray = None
 
 
 class LightTracer:

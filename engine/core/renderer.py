@@ -282,8 +282,9 @@ def _run_batch(ctx, tracer, pass_index, batch, pixels, chunk=None, fraction=1.0,
             light_paths = np.concatenate([np.broadcast_to(light_paths, pixels.shape),
                                           none.astype(bool)])
         light = ctx.sampler.stream(lane(len(lane_pix), np.int64), photons)
-        b = tracer.trace(lane_pix, camera, light, fraction=fraction, moments=moments,
-                         light_paths=light_paths, camera_scale=scale)
+        b = sparse_splats(tracer.trace(lane_pix, camera, light, fraction=fraction,
+                                       moments=moments, light_paths=light_paths,
+                                       camera_scale=scale))
         if owner is not None:
             b.radiance = _fold_lanes(b.radiance, owner, base)
             if b.strategy_camera is not None:
@@ -299,10 +300,27 @@ def _run_batch(ctx, tracer, pass_index, batch, pixels, chunk=None, fraction=1.0,
         radiance = trace_camera_paths(ctx, pixels, camera, first_diffuse_ends=True)
         photons = pass_of * ctx.camera.num_pixels + pixels         # one sequence (lane 0)
         light = ctx.sampler.stream(np.zeros(len(pixels), np.int64), photons)
-        out = (radiance, tracer.trace(len(pixels), light))
+        out = (radiance, sparse_splats(tracer.trace(len(pixels), light)))
     if k > 1:
         out = _sum_passes(out, k)
     return out, time.perf_counter() - t0
+
+
+def sparse_splats(b):
+    """A LIGHT or BIDIR batch's splat image as rows: the pixels with a nonzero
+    sum and their sums (``image_pix``, ``image_rows``; ``image`` None).  A
+    batch's light subpaths splat into a few of the image's pixels, but the
+    image is the whole frame: at 1280x720 it was 22 MB per job to copy out
+    of the worker's slot and add, in the parent, which adds every job in
+    turn.  The film adds the rows to the same pixels (the others would add
+    0), so the image is the same, bit for bit.  Done in ``_run_batch``, so
+    the thread fallback adds the same rows."""
+    img = b.image
+    if img is None or img.ndim != 2:
+        return b
+    pix = np.flatnonzero(img.any(axis=1))
+    b.image_pix, b.image_rows, b.image = pix, img.take(pix, axis=0), None
+    return b
 
 
 def _sum_passes(out, k):
@@ -512,7 +530,10 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         st["dt_max"] = max(st["dt_max"], dt)
         film.add_camera(pix, radiance, passes)
         if light is not None:
-            film.add_light(light.image, light.paths, getattr(light, "nonfinite", 0))
+            if getattr(light, "image", None) is None:          # rows (sparse_splats)
+                film.add_light(light.image_rows, light.paths, light.nonfinite, light.image_pix)
+            else:
+                film.add_light(light.image, light.paths, getattr(light, "nonfinite", 0))
             if tracer is not None:      # on processes, worker 0 keeps the tracer's totals
                 tracer.record(light)
         if strategy_film is not None:
