@@ -359,11 +359,9 @@ class LightFractionPilot:
     def add(self, pixels, b: BidirBatch):
         """One pilot job's result (in job order)."""
         self._cur[pixels] += luminance_rows(b.radiance)
-        # film: light_sum / (pixels per pass); the splats as rows or an image
-        if b.image is None:
-            self._cur[b.image_pix] += luminance_rows(b.image_rows) / self.npix
-        else:
-            self._cur += luminance_rows(b.image) / self.npix
+        # film: light_sum / (pixels per pass), the splats as rows (every
+        # BIDIR batch of a render: renderer.sparse_splats)
+        self._cur[b.image_pix] += luminance_rows(b.image_rows) / self.npix
         self._mom[pixels] += b.moments
         # the splats' moments summed per pixel they hit (in splat order, as a
         # bincount over the image would), then added: no image-sized work

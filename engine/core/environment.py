@@ -128,10 +128,19 @@ _TEXELS: "collections.OrderedDict[tuple, _Texels]" = collections.OrderedDict()
 _TEXELS_LOCK = threading.Lock()
 
 
-class _Texels:
-    """A map's derived arrays for one world scale (``Environment``)."""
+def _lanes_dtype(img_max, scale):
+    """Radiance lanes are float32 unless the world is beyond its range
+    (float64 then, so such a world still renders finite values)."""
+    big = float((img_max * np.abs(scale)).max()) > RADIANCE32_MAX
+    return np.dtype(np.float64 if big else np.float32)
 
-    def __init__(self, image, scale, closest):
+
+class _Texels:
+    """A map's derived arrays for one world scale (``Environment``; the
+    interpolation enters only the luminance table, built by the
+    Environment, and the cache's key)."""
+
+    def __init__(self, image, scale):
         self.warnings = []
         img = np.asarray(image, np.float32)[:, :, :3]
         bad = ~np.isfinite(img)
@@ -147,10 +156,7 @@ class _Texels:
         self.flat = self.image.reshape(-1, 3).astype(np.float64) * scale
         # (texels are >= 0 and finite here)
         self.img_max = self.image.reshape(-1, 3).max(axis=0).astype(np.float64)
-        # Radiance lanes are float32 unless the world is beyond its range
-        # (float64 then, so such a world still renders finite values).
-        big = float((self.img_max * np.abs(scale)).max()) > RADIANCE32_MAX
-        self.lanes_dtype = np.dtype(np.float64 if big else np.float32)
+        self.lanes_dtype = _lanes_dtype(self.img_max, scale)
         # the texels for the lane kernels (eval_ut3): row i holds texel i and
         # its right neighbour (u wraps), so a bilinear lookup is two row gathers
         h, wd = self.image.shape[:2]
@@ -159,7 +165,6 @@ class _Texels:
         pairs[:, :-1, 3:] = pairs[:, 1:, :3]
         pairs[:, -1, 3:] = pairs[:, 0, :3]
         self.pairs = pairs.reshape(h * wd, 6)
-        self.closest = closest
         self.table = None                # Environment.luminance_table, built on first use
         for a in (self.image, self.flat, self.img_max, self.pairs):
             a.flags.writeable = False
@@ -176,7 +181,7 @@ def _texels(image, scale, closest) -> _Texels:
         if t is not None:
             _TEXELS.move_to_end(key)
             return t
-    t = _Texels(a, scale, closest)
+    t = _Texels(a, scale)
     with _TEXELS_LOCK:
         _TEXELS[key] = t
         while len(_TEXELS) > TEXEL_CACHE:
@@ -210,8 +215,7 @@ class Environment:
             self._img_max, self.lanes_dtype = tx.img_max, tx.lanes_dtype
         else:
             self._img_max = np.ones(3)
-            big = float(np.abs(self.scale).max()) > RADIANCE32_MAX
-            self.lanes_dtype = np.dtype(np.float64 if big else np.float32)
+            self.lanes_dtype = _lanes_dtype(self._img_max, self.scale)
         self._scale32 = self.scale.astype(self.lanes_dtype)[:, None]
         self._M32 = self.M.astype(np.float32)
         self._identity = bool(np.array_equal(self.M, np.eye(3)))

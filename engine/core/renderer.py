@@ -316,8 +316,6 @@ def sparse_splats(b):
     0), so the image is the same, bit for bit.  Done in ``_run_batch``, so
     the thread fallback adds the same rows."""
     img = b.image
-    if img is None or img.ndim != 2:
-        return b
     pix = np.flatnonzero(img.any(axis=1))
     b.image_pix, b.image_rows, b.image = pix, img.take(pix, axis=0), None
     return b
