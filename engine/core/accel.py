@@ -62,9 +62,13 @@ class Accel:
                 self.warnings.append(f"{dropped} degenerate or non-finite triangles ignored.")
         self.index = np.nonzero(keep)[0]                       # Embree prim -> scene triangle
         F = F[keep]
-        self.p0 = V[F[:, 0]] if len(F) else np.zeros((0, 3))
-        self.e1 = V[F[:, 1]] - self.p0 if len(F) else np.zeros((0, 3))
-        self.e2 = V[F[:, 2]] - self.p0 if len(F) else np.zeros((0, 3))
+        # p0, e1, e2 are (n, 3) views of the (9, n) lane table (one copy)
+        self._pos_rows = np.empty((9, len(F)))
+        self.p0, self.e1, self.e2 = (self._pos_rows[k:k + 3].T for k in (0, 3, 6))
+        if len(F):
+            np.take(V, F[:, 0], axis=0, out=self.p0)
+            np.subtract(V[F[:, 1]], self.p0, out=self.e1)
+            np.subtract(V[F[:, 2]], self.p0, out=self.e2)
         ng = np.cross(self.e1, self.e2)
         self.ng = ng / np.maximum(np.linalg.norm(ng, axis=1, keepdims=True), 1e-300)
         ns = N[keep] if len(N) else np.zeros((0, 3, 3))
@@ -95,11 +99,9 @@ class Accel:
         # Lane tables for the (3, n) kernels: one gather per hit for the
         # position (float64: p0, e1, e2 as 9 rows) and one for the normals
         # (float32: ng and the three corner normals as 12 rows).
-        self._pos_rows = np.ascontiguousarray(
-            np.concatenate([self.p0, self.e1, self.e2], axis=1).T) if len(F) else np.zeros((9, 0))
-        self._nrm_rows = np.ascontiguousarray(np.concatenate(
-            [self.ng, self.ns.reshape(-1, 9)], axis=1).T, np.float32) if len(F) \
-            else np.zeros((12, 0), np.float32)
+        self._nrm_rows = np.empty((12, len(F)), np.float32)   # filled row-wise, no float64 block
+        self._nrm_rows[0:3] = self.ng.T
+        self._nrm_rows[3:12] = self.ns.reshape(-1, 9).T
         self._eps32 = float(self.eps)
 
     def commit(self):
