@@ -19,7 +19,14 @@ processes' 2w/1w stands beside the threads' in the same run.
 
     .venv/bin/python bench/bench_workers.py --base /tmp/planelight-base \\
         [--size 320x240] [--samples 2] [--repeats 2] [--big 1000000] \\
-        [--methods PATH,LIGHT,BIDIR,VCM] [--thread-methods VCM] [--no-split]
+        [--methods PATH,LIGHT,BIDIR,VCM] [--thread-methods VCM] [--no-split] [--warm]
+
+Every render of this tree is a cold one by default (the worker count
+alternates, so the workers restart: start, geometry, BVH and the world's tables
+are in its CPU time).  ``--warm`` keeps them alive, as between a user's
+renders of one scene: the worker count is the outer loop and one uncounted
+render per method comes first; the base renders as always (it builds its BVH
+and tables every render).
 
 ``--no-split``: this tree renders with ``glass_split=False`` (Fresnel
 splitting off), so that on the default scene's glass sphere both trees do
@@ -124,6 +131,7 @@ def cpu_children():
     return r.ru_utime + r.ru_stime
 
 
+WARM = False            # --warm: workers kept alive, a render to warm them up first
 EXTRA = None            # --no-split: this tree's settings without Fresnel splitting
 NEW_SETTINGS = None     # this tree's settings module (the base has no glass_split)
 
@@ -159,18 +167,35 @@ def table(label, trees, scenes, methods, samples, repeats, thread_methods=()):
           f"{'/job-cpu-s':>10s} {'rays/s':>10s} {'Embree':>7s} {'wall s':>7s} {'setup s':>7s} "
           f"{'c':>5s}")
     rows = {}
-    for rep in range(repeats):
-        for method in methods:
-            for workers in (1, 2):
-                for name, tree in trees.items():
-                    if method not in getattr(tree["settings"], "METHODS", (method,)):
-                        continue                 # the base predates this method
-                    r = run(tree, scenes[name], method, workers, samples, rep,
-                            True if name == "new" else None)
-                    rows.setdefault((name, method, workers), []).append(r)
-                if method in thread_methods:     # this tree on threads, the same load
-                    r = run(trees["new"], scenes["new"], method, workers, samples, rep, False)
-                    rows.setdefault(("thr", method, workers), []).append(r)
+
+    def one(rep, method, workers):
+        for name, tree in trees.items():
+            if method not in getattr(tree["settings"], "METHODS", (method,)):
+                continue                 # the base predates this method
+            r = run(tree, scenes[name], method, workers, samples, rep,
+                    True if name == "new" else None)
+            rows.setdefault((name, method, workers), []).append(r)
+        if method in thread_methods:     # this tree on threads, the same load
+            r = run(trees["new"], scenes["new"], method, workers, samples, rep, False)
+            rows.setdefault(("thr", method, workers), []).append(r)
+
+    if WARM:
+        # workers kept alive between renders (as for a user's next F12): the
+        # worker count is the outer loop, and one render per method before the
+        # counted ones starts the workers and fills their caches (not counted)
+        for workers in (1, 2):
+            for method in methods:
+                run(trees["new"], scenes["new"], method, workers, samples, 99, True)
+            for rep in range(repeats):
+                for method in methods:
+                    one(rep, method, workers)
+    else:
+        # a new worker count restarts the workers: every render of this tree on
+        # processes is a cold one (start, geometry, BVH, the world's tables)
+        for rep in range(repeats):
+            for method in methods:
+                for workers in (1, 2):
+                    one(rep, method, workers)
     for (name, method, workers), rs in rows.items():
         med = {k: float(np.median([r[k] for r in rs])) for k in rs[0]}
         rows[(name, method, workers)] = med
@@ -271,6 +296,10 @@ def main():
     ap.add_argument("--no-split", action="store_true",
                     help="this tree with glass_split=False (one glass lobe drawn, as in the "
                          "base): the same work per sample on the default scene's glass sphere")
+    ap.add_argument("--warm", action="store_true",
+                    help="keep the workers alive between renders (the worker count as the "
+                         "outer loop, one uncounted render per method first): a user's next "
+                         "render of the same scene, where the default restarts them every render")
     ap.add_argument("--thread-methods", default="VCM",
                     help="methods also rendered by this tree on threads (comma list, or '')")
     ap.add_argument("--skip", default="", help="comma list of: default,big,setup,sweep")
@@ -291,8 +320,9 @@ def main():
     import scenes as tests_scenes
     sys.modules["tests_scenes"] = tests_scenes
     new = {m: importlib.import_module(f"engine.core.{m}") for m in ("renderer", "settings", "scene_data")}
-    global EXTRA, NEW_SETTINGS
+    global EXTRA, NEW_SETTINGS, WARM
     NEW_SETTINGS = new["settings"]
+    WARM = args.warm
     if args.no_split:
         EXTRA = {"glass_split": False}
     print(f"{os.cpu_count()} cores; base {args.base}")

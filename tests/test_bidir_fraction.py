@@ -146,14 +146,14 @@ def test_a_render_ending_in_the_pilot_keeps_its_image():
     """A time limit inside the first pass after the pilot: the image (and the
     last progressive update) is the pilot's, never a black film."""
     shown = []
-    # three batches a pass (24,576 pixels); the clock runs out once the
-    # pilot's passes are shown, so the first pass after it stays partial
+    # three batches a pass (24,576 pixels, min_batches=3); the clock runs out
+    # once the pilot's passes are shown, so the first pass after it stays partial
     P = bidir_mod.PILOT_PASSES
     sc = scenes.furnace_scene(width=192, height=128)
     r = render(sc, RenderSettings(method="BIDIR", samples=50, seed=3, time_limit=10.0,
                                   threads=1),
                clock=lambda: 1e9 if len(shown) >= P else 0.0, update=shown.append,
-               processes=False)
+               processes=False, min_batches=3)
     assert r.stats["bidir_pilot_passes_dropped"] == 0 and r.passes == P
     assert r.stats["samples_per_pixel"] == P
     assert r.image.mean() > 0.5 and len(shown) == P + 1 and shown[-1].mean() > 0.5

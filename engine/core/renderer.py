@@ -32,14 +32,17 @@ from .scene_data import SceneData
 from .settings import RenderSettings
 
 # Batch sizes, chosen by measurement at ONE and TWO workers (bench/bench_batch2w.py,
-# issue 11; 4 runs, load 3-10): each worker's samples per job-CPU-second rise with the
-# batch up to 32k pixels at 2 workers as at 1 (PATH, per worker at 2 w: 8k 0.52-0.55M,
-# 16k 0.54-0.69M, 25.6k 0.65-0.76M, 32k 0.68-0.76M; LIGHT and BIDIR flat or rising
-# from 16k to 25.6k-32k); smaller batches do not scale better (the per-call overhead
-# outweighs the smaller working set).  Idle machine (14:12, load 1.4-1.6), 25.6k
-# against 16k: 2 workers PATH 1.74M against 1.61M samples/s, LIGHT 1.12M against 0.93M.
-BATCH_PIXELS = 1 << 15      # largest batch: the best rate; bounds memory and a batch's time
-MIN_BATCHES = 3             # split a pass in a few (the first image sooner; 320x240: 25.6k) ...
+# issue 11).  Each worker's samples per job-CPU-second rise with the batch: the
+# per-call numpy cost is paid per batch.  2026-12-16 (load 1.3-1.6, medians of 3-5):
+# the default scene at 320x240, 16 spp, one batch a pass (76.8k) against three
+# (25.6k, the rule before): PATH 1.10x at 1 worker and 1.22x at 2, LIGHT 1.04x and
+# 1.12x, BIDIR 1.01x and 1.03x; 256x256 and 512x256 sweeps at 1 worker: PATH +12-16 %
+# from 32k to 64k and +13 % from 64k to 128k, LIGHT +8-12 % to 64k and flat beyond,
+# BIDIR +2-9 % to 64k and flat; 640x480: 64k against 32k +5 % (PATH), +13 % (LIGHT),
+# +9 % (BIDIR) at 1 worker and -1 %, +9 %, +5 % at 2.  A 128k batch costs a BIDIR
+# worker about 70 MB more than a 32k one (224 against 151 MB peak at 512x256).
+BATCH_PIXELS = 1 << 17      # largest batch: the best rate; bounds memory and a batch's time
+MIN_BATCHES = 1             # a pass in as few batches as BATCH_PIXELS allows, split evenly ...
 MIN_BATCH_PIXELS = 1 << 13  # ... but not below 8k pixels, where per-call overhead costs >10 %
 # Small images: whole passes per job up to BATCH_PIXELS lanes (pass_group), at
 # most MAX_PASS_GROUP, so a tiny image still shows its progress (and meets a
@@ -147,8 +150,12 @@ def pass_jobs(method) -> bool:
 
 
 def batch_size(npix: int, batch_pixels: int = BATCH_PIXELS, min_batches: int = MIN_BATCHES) -> int:
-    """Pixels per batch: a function of the image size only (determinism)."""
-    return min(batch_pixels, max(MIN_BATCH_PIXELS, -(-npix // max(min_batches, 1))))
+    """Pixels per batch: a function of the image size only (determinism).  The
+    pass is split into the fewest batches of at most ``batch_pixels`` (at least
+    ``min_batches``), of equal size but the last, so no batch is a small
+    remainder that pays the per-call cost for few lanes."""
+    nb = max(int(min_batches), 1, -(-npix // max(int(batch_pixels), 1)))
+    return min(batch_pixels, max(MIN_BATCH_PIXELS, -(-npix // nb)))
 
 
 def pass_group(npix: int, method: str, batch_pixels: int = BATCH_PIXELS,

@@ -164,14 +164,17 @@ class EscProbe:
 ESC_AT = {"export": ("export", 10), "setup": ("stage", "setup"),
           "first_bounce": ("stage", "first_bounce"),
           "mid_first_pass": ("stage", "mid_first_pass"), "later_pass": ("passes", 2)}
-PER_PASS = 3                # 19200 pixels in batches of 8192 (renderer.MIN_BATCH_PIXELS)
+# 480 x 360 = 172,800 pixels: two batches a pass at the production batch size
+# (renderer.BATCH_PIXELS 131,072, split evenly: 86,400 each); checked in the test
+ESC_W, ESC_H, PER_PASS = 480, 360, 2
 
 
 @pytest.mark.parametrize("method", ["PATH", "LIGHT"])
 @pytest.mark.parametrize("when", list(ESC_AT))
 def test_escape_at_any_point(pl, core, eng, monkeypatch, capfd, method, when):
-    # 160 x 120 = 19200 pixels: three batches per pass at the production batch size
-    scene = base_scene(160, 120)
+    npix = ESC_W * ESC_H
+    assert -(-npix // core.renderer.batch_size(npix)) == PER_PASS
+    scene = base_scene(ESC_W, ESC_H)
     for i in range(30):                                   # enough objects for 10 export polls
         S.add_cube(scene, f"Crate{i}", location=(-3 + 0.2 * i, 2.5, 0.1), size=0.08)
     probe = EscProbe(ESC_AT[when])
@@ -213,7 +216,7 @@ def test_escape_at_any_point(pl, core, eng, monkeypatch, capfd, method, when):
     assert any(m.startswith("Planelight: cancelled after") for _, m in eng.LAST_REPORTS)
     assert "Planelight: cancelled after" in out
     img, _ = S._read_render_result(scene)
-    assert img.shape == (120, 160, 3)
+    assert img.shape == (ESC_H, ESC_W, 3)
     S.assert_clean_render(img)
     if when == "later_pass":
         assert img.mean() > 0.05                            # the partial image is kept
