@@ -4,7 +4,7 @@ CPU-second inside its jobs, per batch size, on the default scene as
 bench_workers.py renders it side by side with the base (no sun, no texture,
 rough metal as a mirror; ``--full`` renders the whole scene).
 
-Every render uses one batch size for all its batches (``min_batches=1``);
+Every render uses one batch size for all its batches (``min_batches=1, min_jobs=1``);
 within a repeat the worker count is the outer loop (a new count restarts the
 workers) and the sizes and methods interleave inside it, so every size sees
 the same load.  Medians over ``--repeats``; the load average is printed.
@@ -68,7 +68,7 @@ def main():
                 for method in methods:
                     s = S.RenderSettings(method=method, samples=args.samples, threads=workers,
                                          seed=rep)
-                    r = R.render(data, s, processes=True, batch_pixels=b, min_batches=1)
+                    r = R.render(data, s, processes=True, batch_pixels=b, min_batches=1, min_jobs=1)
                     st = r.stats
                     assert st["worker_mode"] == "processes" and st["batch_pixels"] == b
                     n = st["samples_per_pixel"] * npix

@@ -242,7 +242,7 @@ def setup_costs(new, sizes, width, height):
 
 def batch_sweep(new, data, methods, sizes, samples, repeats):
     """Samples per CPU-second of ONE worker against the batch size: each render
-    uses one size for every batch (min_batches=1; the image a multiple of every
+    uses one size for every batch (min_batches=1, min_jobs=1; the image a multiple of every
     size), and the CPU counted is the worker's inside its jobs (the per-render
     setup left out).  Also the longest batch's wall time (Esc granularity)
     and the peak resident memory of the worker (a fresh one per render)."""
@@ -259,7 +259,7 @@ def batch_sweep(new, data, methods, sizes, samples, repeats):
             for b in sizes:           # interleaved: every size sees the same load
                 s = S.RenderSettings(method=method, samples=samples, threads=1, seed=rep)
                 W.shutdown()          # a fresh worker: its peak memory is this render's
-                r = R.render(data, s, processes=True, batch_pixels=b, min_batches=1)
+                r = R.render(data, s, processes=True, batch_pixels=b, min_batches=1, min_jobs=1)
                 st = r.stats
                 assert st["worker_mode"] == "processes" and st["batch_pixels"] == b
                 cpu = st["worker_job_cpu_seconds"]

@@ -150,21 +150,21 @@ def test_time_limit_check_needs_the_clock_to_run():
 @pytest.mark.parametrize("method", ["PATH", "VCM"])
 def test_progress_and_updates_are_reported(method):
     """An update after every job: on this small image a job is a group of
-    whole passes (PATH: ``pass_group``, 8 here, the last one short), VCM's
-    one pass each on processes."""
+    whole passes (PATH: ``pass_group``, 8 here at 160 passes, which leave
+    MIN_JOBS jobs), VCM's one pass each on processes."""
     from engine.core.renderer import pass_group
     sc = scenes.scene_flat()
     seen, images = [], []
-    r = render(sc, RenderSettings(samples=20, method=method),
+    r = render(sc, RenderSettings(samples=160, method=method),
                progress=lambda f, s: seen.append((f, s)), update=images.append)
     assert r.stats["worker_mode"] == "processes"
-    group = pass_group(24 * 18, method)
+    group = pass_group(24 * 18, method, passes=160)
     assert group == (8 if method == "PATH" else 1)
-    assert len(images) == -(-20 // group) and images[-1].shape == (18, 24, 3)
+    assert len(images) == -(-160 // group) and images[-1].shape == (18, 24, 3)
     assert np.array_equal(images[-1], r.image)
-    assert seen[-1][0] == pytest.approx(1.0) and "Pass 20/20" in seen[-1][1]
+    assert seen[-1][0] == pytest.approx(1.0) and "Pass 160/160" in seen[-1][1]
     assert [f for f, _ in seen] == sorted(f for f, _ in seen)
-    assert r.stats["samples_per_pixel"] == 20
+    assert r.stats["samples_per_pixel"] == 160
     assert r.stats["rays"] > 0 and 0 < r.stats["embree_share"] <= 1
     assert r.stats["worker_cpu_seconds"] >= r.stats["worker_job_cpu_seconds"] > 0
 
@@ -225,7 +225,7 @@ def test_a_job_of_several_passes_renders_what_its_passes_would(method, kw, proce
     npix = sc.camera.width * sc.camera.height
     s = RenderSettings(method=method, samples=11, seed=4, threads=2, **kw)
     one = render(sc, s, batch_pixels=npix, processes=processes)
-    grouped = render(sc, s, processes=processes)
+    grouped = render(sc, s, processes=processes, min_jobs=1)     # groups of 8 at 11 passes
     assert one.stats["pass_group"] == 1 and grouped.stats["pass_group"] == 8
     assert grouped.passes == one.passes == 11
     assert grouped.stats["samples_per_pixel"] == 11

@@ -35,8 +35,8 @@ from .settings import RenderSettings
 # issue 11).  Each worker's samples per job-CPU-second rise with the batch: the
 # per-call numpy cost is paid per batch.  2026-12-16 (load 1.3-1.6, medians of 3-5):
 # the default scene at 320x240, 16 spp, one batch a pass (76.8k) against three
-# (25.6k, the rule before): PATH 1.10x at 1 worker and 1.22x at 2, LIGHT 1.04x and
-# 1.12x, BIDIR 1.01x and 1.03x; 256x256 and 512x256 sweeps at 1 worker: PATH +12-16 %
+# (25.6k, the rule before): PATH 1.10x at 1 worker and 1.25x at 2, LIGHT 1.04x and
+# 1.11x, BIDIR 1.01x and 1.04x; 256x256 and 512x256 sweeps at 1 worker: PATH +12-16 %
 # from 32k to 64k and +13 % from 64k to 128k, LIGHT +8-12 % to 64k and flat beyond,
 # BIDIR +2-9 % to 64k and flat; 640x480: 64k against 32k +5 % (PATH), +13 % (LIGHT),
 # +9 % (BIDIR) at 1 worker and -1 %, +9 %, +5 % at 2.  A 128k batch costs a BIDIR
@@ -48,6 +48,11 @@ MIN_BATCH_PIXELS = 1 << 13  # ... but not below 8k pixels, where per-call overhe
 # most MAX_PASS_GROUP, so a tiny image still shows its progress (and meets a
 # time limit) within a few passes.
 MAX_PASS_GROUP = 8
+# Bigger batches and groups mean fewer jobs: a short render keeps at least this
+# many (more batches a pass, smaller groups), or its last job's tail leaves
+# workers idle (the 999,698-triangle grid at 160x120, 8 spp, in two jobs of 6
+# and 2 passes: 2 workers 1.27-1.28x one worker)
+MIN_JOBS = 16
 
 
 @dataclass
@@ -149,27 +154,39 @@ def pass_jobs(method) -> bool:
     return method == "VCM"
 
 
-def batch_size(npix: int, batch_pixels: int = BATCH_PIXELS, min_batches: int = MIN_BATCHES) -> int:
-    """Pixels per batch: a function of the image size only (determinism).  The
-    pass is split into the fewest batches of at most ``batch_pixels`` (at least
-    ``min_batches``), of equal size but the last, so no batch is a small
-    remainder that pays the per-call cost for few lanes."""
+def batch_size(npix: int, batch_pixels: int = BATCH_PIXELS, min_batches: int = MIN_BATCHES,
+               passes: int | None = None, min_jobs: int = MIN_JOBS) -> int:
+    """Pixels per batch: a function of the image size and the pass count only,
+    never of the worker count (determinism).  The pass is split into the
+    fewest batches of at most ``batch_pixels`` (at least ``min_batches``), of
+    equal size but the last, so no batch is a small remainder that pays the
+    per-call cost for few lanes; a render of few ``passes`` is split further,
+    so that it still has ``min_jobs`` jobs to share among the workers (down to
+    MIN_BATCH_PIXELS)."""
     nb = max(int(min_batches), 1, -(-npix // max(int(batch_pixels), 1)))
+    if passes:
+        nb = max(nb, -(-int(min_jobs) // max(int(passes), 1)))
     return min(batch_pixels, max(MIN_BATCH_PIXELS, -(-npix // nb)))
 
 
 def pass_group(npix: int, method: str, batch_pixels: int = BATCH_PIXELS,
-               min_batches: int = MIN_BATCHES) -> int:
+               min_batches: int = MIN_BATCHES, passes: int | None = None,
+               min_jobs: int = MIN_JOBS) -> int:
     """Passes per job: 1 where a pass is several batches (``batch_size``);
     where it is one batch, as many whole passes as fit in ``batch_pixels``
     lanes, so a small image (a preview, the chart's 80x60) runs its loops on
     lanes as long as a large one's and pays the per-call numpy cost once
-    for several passes (``bench/bench_pass_cost.py --group``).  A function of
-    the image size and the method only (determinism).  VCM: 1 (a pass's
+    for several passes (``bench/bench_pass_cost.py --group``), but no more
+    than leave a render of ``passes`` ``min_jobs`` jobs.  A function of the image
+    size, the method and the pass count only (determinism).  VCM: 1 (a pass's
     photons are its own)."""
-    if pass_jobs(method) or batch_size(npix, batch_pixels, min_batches) < npix:
+    if pass_jobs(method) or batch_size(npix, batch_pixels, min_batches, passes,
+                                       min_jobs) < npix:
         return 1
-    return max(1, min(MAX_PASS_GROUP, int(batch_pixels) // max(int(npix), 1)))
+    g = min(MAX_PASS_GROUP, int(batch_pixels) // max(int(npix), 1))
+    if passes:
+        g = min(g, int(passes) // max(int(min_jobs), 1))
+    return max(1, g)
 
 
 def _cancelled_result(scene, setup_seconds):
@@ -403,7 +420,7 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
            update=None, batch_pixels: int = BATCH_PIXELS, prepare=None,
            clock=time.perf_counter, accel=None, sampler=None, make_context=None,
            make_light_tracer=None, processes=None, executable=None,
-           min_batches: int = MIN_BATCHES) -> RenderResult:
+           min_batches: int = MIN_BATCHES, min_jobs: int = MIN_JOBS) -> RenderResult:
     """``prepare(ctx, tracer)``, if given, is called once the context (and in
     LIGHT mode the light tracer, else None) is built, before the first pass:
     tests instrument one render's own instances through it (a deliberately
@@ -434,7 +451,10 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
     ``batch_pixels`` and ``min_batches``: the largest batch, and the number of
     batches a pass is split into at least (down to MIN_BATCH_PIXELS); the
     split depends on the image only, so the image does not depend on the
-    worker count (benchmarks pass ``min_batches=1`` to fix the batch size)."""
+    worker count (benchmarks pass ``min_batches=1`` to fix the batch size).
+    ``min_jobs``: a render of few passes is split into at least this many jobs
+    (more batches a pass, smaller pass groups); 1 leaves the split to the
+    image alone."""
     t_start = clock()
     s = settings.validated()
     workers = s.worker_count()
@@ -482,13 +502,13 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         from .bidir import StrategyFilm
         strategy_film = StrategyFilm(npix)
     # The split depends on the image only, never on the thread count (determinism).
-    size = batch_size(npix, batch_pixels, min_batches)
+    size = batch_size(npix, batch_pixels, min_batches, s.samples, min_jobs)
     starts = list(range(0, npix, size))
     # VCM on processes: a job is a whole pass (its batches run inside the worker)
     whole_passes = pool is not None and pass_jobs(s.method)
     per_pass = 1 if whole_passes else len(starts)        # jobs per pass
     # small images: several whole passes per job (a pass is then one batch)
-    group = pass_group(npix, s.method, batch_pixels, min_batches)
+    group = pass_group(npix, s.method, batch_pixels, min_batches, s.samples, min_jobs)
     # BIDIR's light fraction: fixed, or chosen by a pilot (bidir.LightFractionPilot)
     fraction = pilot = None
     if s.method == "BIDIR":

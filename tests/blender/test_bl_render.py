@@ -57,7 +57,7 @@ def test_render_fills_combined(engine_module):
     assert "planelight.rays_per_second" in header and "planelight.embree_share" in header
 
 
-def test_progressive_updates_and_progress(engine_module, monkeypatch):
+def test_progressive_updates_and_progress(pl, engine_module, monkeypatch):
     scene = simple_scene()
     frames = []
     real = engine_module._rgba
@@ -67,9 +67,11 @@ def test_progressive_updates_and_progress(engine_module, monkeypatch):
         return real(image, w, h)
     monkeypatch.setattr(engine_module, "_rgba", spy)
     monkeypatch.setattr(engine_module, "UPDATE_INTERVAL", 0.0)
-    S.render_planelight(scene, samples=4 * PASSES_PER_JOB)
+    # MIN_JOBS jobs of PASSES_PER_JOB passes (fewer passes make smaller groups)
+    jobs = _core(pl, "renderer").MIN_JOBS
+    S.render_planelight(scene, samples=jobs * PASSES_PER_JOB)
     # one update per job (running estimate; a job: PASSES_PER_JOB passes) and the final write
-    assert len(frames) == 4 + 1
+    assert len(frames) == jobs + 1
     assert all(np.isfinite(frames))
 
 

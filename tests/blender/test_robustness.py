@@ -164,9 +164,11 @@ class EscProbe:
 ESC_AT = {"export": ("export", 10), "setup": ("stage", "setup"),
           "first_bounce": ("stage", "first_bounce"),
           "mid_first_pass": ("stage", "mid_first_pass"), "later_pass": ("passes", 2)}
-# 480 x 360 = 172,800 pixels: two batches a pass at the production batch size
-# (renderer.BATCH_PIXELS 131,072, split evenly: 86,400 each); checked in the test
-ESC_W, ESC_H, PER_PASS = 480, 360, 2
+# 640 x 450 = 288,000 pixels: three batches a pass at the production batch size
+# (renderer.BATCH_PIXELS 131,072, split evenly: 96,000 each; checked in the
+# test), so with two workers a third batch of pass 0 is still to run when the
+# first poll after one has finished comes ("mid_first_pass")
+ESC_W, ESC_H, PER_PASS = 640, 450, 3
 
 
 @pytest.mark.parametrize("method", ["PATH", "LIGHT"])
