@@ -53,6 +53,10 @@ MAX_PASS_GROUP = 8
 # workers idle (the 999,698-triangle grid at 160x120, 8 spp, in two jobs of 6
 # and 2 passes: 2 workers 1.27-1.28x one worker)
 MIN_JOBS = 16
+# BIDIR's pilot (bidir.PILOT_PASSES passes, one a job) is a barrier: at least this
+# many batches a pass where a pilot runs (320x240: two of 38.4k, not one of 76.8k),
+# so its three passes are six jobs and two workers finish them together
+PILOT_BATCHES = 2
 
 
 @dataclass
@@ -501,22 +505,29 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
     if s.method in ("BIDIR", "VCM") and s.bidir_strategy_images:
         from .bidir import StrategyFilm
         strategy_film = StrategyFilm(npix)
-    # The split depends on the image only, never on the thread count (determinism).
-    size = batch_size(npix, batch_pixels, min_batches, s.samples, min_jobs)
+    use_pilot = False
+    if s.method == "BIDIR":
+        from .bidir import PILOT_MIN_SAMPLES, PILOT_PASSES, LightFractionPilot, light_only_light
+        fixed_c = s.bidir_light_fraction >= 0
+        fixed_k = int(s.bidir_camera_samples)           # 0: automatic
+        use_pilot = (s.samples >= PILOT_MIN_SAMPLES and not light_only_light(scene)
+                     and (not fixed_c or fixed_k > 1))
+    # The split depends on the image and the settings only, never on the worker
+    # count (determinism).  The pilot's passes end in a barrier (the later
+    # passes wait for its choice): two batches a pass at least, so that two
+    # workers share its last pass rather than one waiting for the other.
+    mb = max(min_batches, PILOT_BATCHES) if use_pilot else min_batches
+    size = batch_size(npix, batch_pixels, mb, s.samples, min_jobs)
     starts = list(range(0, npix, size))
     # VCM on processes: a job is a whole pass (its batches run inside the worker)
     whole_passes = pool is not None and pass_jobs(s.method)
     per_pass = 1 if whole_passes else len(starts)        # jobs per pass
     # small images: several whole passes per job (a pass is then one batch)
-    group = pass_group(npix, s.method, batch_pixels, min_batches, s.samples, min_jobs)
+    group = pass_group(npix, s.method, batch_pixels, mb, s.samples, min_jobs)
     # BIDIR's light fraction: fixed, or chosen by a pilot (bidir.LightFractionPilot)
     fraction = pilot = None
     if s.method == "BIDIR":
-        from .bidir import PILOT_MIN_SAMPLES, PILOT_PASSES, LightFractionPilot, light_only_light
-        fixed_c = s.bidir_light_fraction >= 0
-        fixed_k = int(s.bidir_camera_samples)           # 0: automatic
-        if (s.samples >= PILOT_MIN_SAMPLES and not light_only_light(scene)
-                and (not fixed_c or fixed_k > 1)):
+        if use_pilot:
             # the pilot chooses c, or K, or both (a fixed K > 1 needs it to
             # find the pixels behind mirrors and glass)
             fraction = pilot = LightFractionPilot(
