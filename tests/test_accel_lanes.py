@@ -101,3 +101,59 @@ def test_intersect3_with_a_skip_is_intersect(wrong):
         both = agree & ref.hit
         assert np.allclose(u3[both], ref.u[both], atol=1e-4)
         assert np.allclose(v3[both], ref.v[both], atol=1e-4)
+
+
+def _reference_tables(sc):
+    """The accel's per-triangle arrays computed directly: corner copies,
+    norms, the drop rule and the normal fallback written the plain way."""
+    V = np.asarray(sc.vertices, np.float64)
+    F = np.asarray(sc.triangles, np.int64)
+    p = V[F]
+    with np.errstate(invalid="ignore", over="ignore"):
+        ng = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+        area = np.linalg.norm(ng, axis=1)
+    keep = np.isfinite(p).all(axis=(1, 2)) & (area > 0) & np.isfinite(area)
+    p, ng, area = p[keep], ng[keep], area[keep]
+    ng = ng / area[:, None]
+    ns = np.asarray(sc.normals, np.float64)[keep]
+    bad = ~np.isfinite(ns).all(axis=2) | (np.linalg.norm(ns, axis=2) < 1e-12)
+    ns = np.where(bad[:, :, None], ng[:, None, :], ns)
+    return keep, p[:, 0], p[:, 1] - p[:, 0], p[:, 2] - p[:, 0], ng, ns
+
+
+@pytest.mark.parametrize("wrong", [False, True])
+def test_triangle_tables_match_the_plain_computation(wrong):
+    """The tables built in place and a block at a time (p0, e1, e2 as views of
+    the position rows; the corner normals' float32 rows filled per block, the
+    float64 ones on first use) equal the plain computation, with a NaN and an
+    infinite vertex, a degenerate triangle, and a zero, a tiny and a NaN
+    corner normal among them, and more triangles than one normal block;
+    ``wrong`` skips the normal fallback in the reference (caught)."""
+    import engine.core.accel as A
+    sc = _scene()
+    sc.vertices = np.array(sc.vertices, np.float64)
+    sc.triangles = np.array(sc.triangles)
+    sc.normals = np.array(sc.normals, np.float64)
+    sc.vertices[int(sc.triangles[5, 1])] = np.nan
+    sc.vertices[int(sc.triangles[40, 2]), 1] = np.inf
+    sc.triangles[11] = sc.triangles[11, [0, 0, 2]]
+    sc.normals[20, 1] = 0.0
+    sc.normals[21, 0] = 1e-14
+    sc.normals[22, 2, 1] = np.nan
+    saved = A._NORMAL_BLOCK
+    A._NORMAL_BLOCK = 97                       # several blocks on this small scene
+    try:
+        accel = Accel(sc)
+    finally:
+        A._NORMAL_BLOCK = saved
+    keep, p0, e1, e2, ng, ns = _reference_tables(sc)
+    if wrong:
+        ns = np.asarray(sc.normals, np.float64)[keep]
+    assert accel.num_prims == int(keep.sum()) < len(sc.triangles)
+    assert np.array_equal(accel.index, np.flatnonzero(keep))
+    for got, ref in ((accel.p0, p0), (accel.e1, e1), (accel.e2, e2), (accel.ng, ng)):
+        assert np.array_equal(got, ref)
+    same = np.array_equal(accel.ns, ns, equal_nan=True) and np.array_equal(
+        accel._nrm_rows[3:12], ns.reshape(-1, 9).T.astype(F32), equal_nan=True)
+    assert same != wrong
+    assert np.array_equal(accel._nrm_rows[0:3], ng.T.astype(F32))

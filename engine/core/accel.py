@@ -44,44 +44,62 @@ class Hits:
         self.hit, self.t, self.prim, self.u, self.v = hit, t, prim, u, v
 
 
+_NORMAL_BLOCK = 1 << 16      # prims per block of the normal table's fill
+
+
 class Accel:
     def __init__(self, scene: SceneData):
         self.warnings = []
         V = np.asarray(scene.vertices, np.float64)
         F = np.asarray(scene.triangles, np.int64)
-        N = np.asarray(scene.normals, np.float64)
+        T = len(F)
+        # p0, e1, e2 of every triangle, straight into the (9, n) lane table
+        # ((n, 3) views of it); one pass each, no (T, 3, 3) corner copies (1M
+        # triangles: 0.9 s in a worker, was 1.5-5.8 s with the page faults
+        # of the copies in a fresh process)
+        pos = np.empty((9, T))
+        p0, e1, e2 = (pos[k:k + 3].T for k in (0, 3, 6))
+        if T:
+            np.take(V, F[:, 0], axis=0, out=p0)
+            np.subtract(np.take(V, F[:, 1], axis=0), p0, out=e1)
+            np.subtract(np.take(V, F[:, 2], axis=0), p0, out=e2)
+        with np.errstate(invalid="ignore", over="ignore"):   # non-finite input: dropped below
+            ng = np.cross(e1, e2)
+            sq = ng * ng
+            area2 = np.sqrt(sq[:, 0] + sq[:, 1] + sq[:, 2])
+        del sq
         # Guard the core against what the exporter should already have dropped.
-        keep = np.ones(len(F), bool)
-        if len(F):
-            p = V[F]                                          # (T, 3, 3)
-            ng = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
-            area2 = np.linalg.norm(ng, axis=1)
-            keep = np.isfinite(p).all(axis=(1, 2)) & (area2 > 0) & np.isfinite(area2)
-            dropped = int((~keep).sum())
-            if dropped:
-                self.warnings.append(f"{dropped} degenerate or non-finite triangles ignored.")
+        keep = (area2 > 0) & np.isfinite(area2)
+        if T and not np.isfinite(V).all():                 # (area2 is then NaN or inf too)
+            keep &= np.isfinite(V).all(axis=1)[F].all(axis=1)
+        dropped = int(T - np.count_nonzero(keep))
+        if dropped:
+            self.warnings.append(f"{dropped} degenerate or non-finite triangles ignored.")
+            F, pos, ng, area2 = F[keep], pos[:, keep], ng[keep], area2[keep]
+            p0, e1, e2 = (pos[k:k + 3].T for k in (0, 3, 6))
         self.index = np.nonzero(keep)[0]                       # Embree prim -> scene triangle
-        F = F[keep]
-        # p0, e1, e2 are (n, 3) views of the (9, n) lane table (one copy)
-        self._pos_rows = np.empty((9, len(F)))
-        self.p0, self.e1, self.e2 = (self._pos_rows[k:k + 3].T for k in (0, 3, 6))
-        if len(F):
-            np.take(V, F[:, 0], axis=0, out=self.p0)
-            np.subtract(V[F[:, 1]], self.p0, out=self.e1)
-            np.subtract(V[F[:, 2]], self.p0, out=self.e2)
-        ng = np.cross(self.e1, self.e2)
-        self.ng = ng / np.maximum(np.linalg.norm(ng, axis=1, keepdims=True), 1e-300)
-        ns = N[keep] if len(N) else np.zeros((0, 3, 3))
-        bad = ~np.isfinite(ns).all(axis=2) | (np.linalg.norm(ns, axis=2) < 1e-12)
-        ns = np.where(bad[:, :, None], self.ng[:, None, :], ns)
-        self.ns = ns
+        self._pos_rows, self.p0, self.e1, self.e2 = pos, p0, e1, e2
+        ng /= np.maximum(area2, 1e-300)[:, None]
+        self.ng = ng
+        # The corner normals: the scene's own array is kept (a worker keeps its
+        # geometry copy anyway), the float64 (n, 3, 3) ``ns`` of ``surface``
+        # built on first use; the lane kernels read the float32 table below,
+        # filled a block at a time (1M triangles: no 72 MB float64 copy held,
+        # nor its first-touch cost in a fresh worker).
+        self._normals_in = np.asarray(scene.normals)
+        self._normals_idx = self.index if dropped else None
+        self._ns = None
         self.set_uvs(getattr(scene, "uvs", None), len(keep))
         self.material = np.asarray(scene.material, np.int64)[keep]
         self.object_id = np.asarray(scene.object_id, np.int64)[keep]
         self.num_prims = len(F)
-        lo, hi = (np.vstack([self.p0, self.p0 + self.e1, self.p0 + self.e2]).min(axis=0),
-                  np.vstack([self.p0, self.p0 + self.e1, self.p0 + self.e2]).max(axis=0)) \
-            if len(F) else (np.zeros(3), np.zeros(3))
+        lo, hi = np.zeros(3), np.zeros(3)
+        if len(F):                                   # the corners p0, p0 + e1, p0 + e2
+            c = p0 + e1
+            lo, hi = np.minimum(p0.min(axis=0), c.min(axis=0)), np.maximum(p0.max(axis=0), c.max(axis=0))
+            np.add(p0, e2, out=c)
+            lo, hi = np.minimum(lo, c.min(axis=0)), np.maximum(hi, c.max(axis=0))
+            del c
         self.box = np.stack([lo, hi])
         self.extent = float(max(np.max(hi - lo), 1e-6))
         # Absolute floor of the spawn offset: float32 resolution of the scene's size.
@@ -90,9 +108,8 @@ class Accel:
         if len(F):
             from embreex import rtcore_scene, mesh_construction
             self._scene = rtcore_scene.EmbreeScene()
-            verts = np.ascontiguousarray(V.astype(np.float32))
-            mesh_construction.TriangleMesh(self._scene, verts,
-                                           np.ascontiguousarray(F.astype(np.int32)))
+            verts = np.ascontiguousarray(scene.vertices, np.float32)    # (no copy if float32)
+            mesh_construction.TriangleMesh(self._scene, verts, np.ascontiguousarray(F, np.int32))
         self._lock = threading.Lock()
         self.embree_seconds = 0.0
         self.rays = 0
@@ -101,8 +118,34 @@ class Accel:
         # (float32: ng and the three corner normals as 12 rows).
         self._nrm_rows = np.empty((12, len(F)), np.float32)   # filled row-wise, no float64 block
         self._nrm_rows[0:3] = self.ng.T
-        self._nrm_rows[3:12] = self.ns.reshape(-1, 9).T
+        for b0 in range(0, len(F), _NORMAL_BLOCK):
+            b1 = min(len(F), b0 + _NORMAL_BLOCK)
+            self._nrm_rows[3:12, b0:b1] = self._shading_normals(b0, b1).reshape(-1, 9).T
         self._eps32 = float(self.eps)
+
+    def _shading_normals(self, b0, b1):
+        """float64 (m, 3, 3) corner normals of prims b0..b1: the scene's, with
+        the geometric normal for a zero, tiny or non-finite one."""
+        N, idx = self._normals_in, self._normals_idx
+        if not len(N):
+            return np.repeat(self.ng[b0:b1, None, :], 3, axis=1)
+        ns = (N.take(idx[b0:b1], axis=0) if idx is not None else N[b0:b1]).astype(np.float64)
+        n2 = np.einsum("ijk,ijk->ij", ns, ns)
+        bad = ~np.isfinite(ns).all(axis=2) | ~(n2 >= 1e-24)
+        if bad.any():
+            ns[bad] = np.broadcast_to(self.ng[b0:b1, None, :], ns.shape)[bad]
+        return ns
+
+    @property
+    def ns(self):
+        """float64 (n, 3, 3) corner normals (``surface``; built on first use)."""
+        if self._ns is None:
+            self._ns = self._shading_normals(0, self.num_prims)
+        return self._ns
+
+    @ns.setter
+    def ns(self, value):
+        self._ns = value
 
     def commit(self):
         """Build the BVH now (embreex builds it lazily on the first query)."""

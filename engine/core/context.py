@@ -78,7 +78,7 @@ class RenderContext:
         h = self.accel.intersect(o, d)
         if not h.hit.all():
             return None
-        _, ng, _, _ = self.accel.surface(h)
+        ng = self.accel.ng.take(h.prim, axis=0)
         obj = self.accel.object_id[h.prim]
         if (np.einsum("ij,ij->i", d, ng) > 0).all() and (obj == obj[0]).all():
             names = self.scene.object_names
