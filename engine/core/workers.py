@@ -187,12 +187,10 @@ class WorkerPool:
         try:
             layout = pack_arrays(arrays, geo.buf)
             t0 = time.perf_counter()
-            setup = []
-            # one worker at a time: each build already runs on all cores
-            # (Embree's own threads), and two at once oversubscribe them
-            # (1M triangles, 2 workers: 4.8 s each at once, 1.4 s alone)
-            for p, c, st in zip(self.procs, self.conns, self.started):
+            for c in self.conns:
                 c.send(("geometry", geo.name, layout))
+            setup = []
+            for p, c, st in zip(self.procs, self.conns, self.started):
                 msg = self._recv(c, p, START_TIMEOUT, cancel)
                 if msg[0] != "loaded":
                     raise WorkerStartError(f"a worker could not load the geometry:\n{msg[1]}")
