@@ -55,8 +55,8 @@ class Accel:
         T = len(F)
         # p0, e1, e2 of every triangle, straight into the (9, n) lane table
         # ((n, 3) views of it); one pass each, no (T, 3, 3) corner copies (1M
-        # triangles: 0.9 s in a worker, was 1.5-5.8 s with the page faults
-        # of the copies in a fresh process)
+        # triangles, Accel() in a fresh process: 1.5 s, was 5.4 s, mostly the
+        # first touches of the copies' fresh memory)
         pos = np.empty((9, T))
         p0, e1, e2 = (pos[k:k + 3].T for k in (0, 3, 6))
         if T:

@@ -454,8 +454,8 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
 
     ``batch_pixels`` and ``min_batches``: the largest batch, and the number of
     batches a pass is split into at least (down to MIN_BATCH_PIXELS); the
-    split depends on the image only, so the image does not depend on the
-    worker count (benchmarks pass ``min_batches=1`` to fix the batch size).
+    split depends on the image and the settings only, so the image does not
+    depend on the worker count (benchmarks pass ``min_batches=1`` to fix the batch size).
     ``min_jobs``: a render of few passes is split into at least this many jobs
     (more batches a pass, smaller pass groups); 1 leaves the split to the
     image alone."""
