@@ -25,20 +25,32 @@ def _dense(b):
 
 
 def _one_row_lost(b):
+    """The wrong variant: the job's last nonzero pixel is lost, from the
+    frame-sized image or from rows the tracer binned itself."""
     img = b.image
-    if img is None or img.ndim != 2:
-        return b
-    pix = np.flatnonzero(img.any(axis=1))[:-1]
-    b.image_pix, b.image_rows, b.image = pix, img.take(pix, axis=0), None
+    if img is not None and img.ndim == 2:
+        pix = np.flatnonzero(img.any(axis=1))[:-1]
+        b.image_pix, b.image_rows, b.image = pix, img.take(pix, axis=0), None
+    elif img is None and b.image_pix is not None and len(b.image_pix):
+        b.image_pix, b.image_rows = b.image_pix[:-1], b.image_rows[:-1]
     return b
 
 
 @pytest.mark.parametrize("method", ["LIGHT", "BIDIR"])
-def test_rows_render_the_whole_image_bit_for_bit(method, monkeypatch):
+@pytest.mark.parametrize("rows_below", [None, 0])
+def test_rows_render_the_whole_image_bit_for_bit(method, rows_below, monkeypatch):
+    """Rows as the render makes them (``rows_below`` None: the tracers bin
+    few splats straight to rows, ``light_tracer.splat_rows``; 0: always)
+    against the whole frame-sized image added as it is."""
+    from engine.core import light_tracer
+    below = light_tracer.ROWS_BELOW if rows_below is None else rows_below
+    monkeypatch.setattr(light_tracer, "ROWS_BELOW", below)
     rows = _render(method)
-    monkeypatch.setattr(renderer, "sparse_splats", _dense)
+    monkeypatch.setattr(light_tracer, "ROWS_BELOW", 10 ** 12)     # the tracers' images ...
+    monkeypatch.setattr(renderer, "sparse_splats", _dense)        # ... added whole
     dense = _render(method)
     assert np.array_equal(rows.image, dense.image)
+    monkeypatch.setattr(light_tracer, "ROWS_BELOW", below)
     monkeypatch.setattr(renderer, "sparse_splats", _one_row_lost)
     assert not np.array_equal(_render(method).image, dense.image)
 
@@ -53,3 +65,26 @@ def test_rows_are_the_nonzero_pixels():
                                           splat_max=0.0))
     assert b.image is None and b.image_pix.tolist() == [1, 4]
     np.testing.assert_array_equal(b.image_rows, img[[1, 4]])
+
+
+@pytest.mark.parametrize("wrong", [False, True])
+def test_splat_rows_are_the_image_rows(wrong):
+    """``light_tracer.splat_rows`` against the frame-sized image it stands in
+    for: the same pixels and sums, bit for bit (zero sums left out); None
+    where the splats are too many for the image's size.  ``wrong`` sums the
+    rows in another order (caught: the last bits differ)."""
+    from engine.core.light_tracer import ROWS_BELOW, bin_rgb, splat_rows
+    rng = np.random.default_rng(3)
+    npix, m = 50_000, 4_000
+    px = rng.integers(0, npix // 20, m)               # many splats a pixel
+    val = rng.random((m, 3)) * 10.0 ** rng.uniform(-3, 3, (m, 1))
+    val[:5] = 0.0                                    # a zero-sum pixel at most
+    img = bin_rgb(px, val, npix)
+    ref = np.flatnonzero(img.any(axis=1))
+    order = rng.permutation(m) if wrong else np.arange(m)
+    pix, rows = splat_rows(px[order], val[order], npix)
+    same = np.array_equal(pix, ref) and np.array_equal(rows, img[ref])
+    assert same != wrong
+    many = npix // ROWS_BELOW
+    assert splat_rows(rng.integers(0, npix, many), rng.random((many, 3)), npix) is None
+    assert splat_rows(px[: many - 1], val[: many - 1], npix) is not None

@@ -75,7 +75,7 @@ from .lights import EmissionSplit
 from .texture import surface_color3
 from .path_tracer import _sort_by_kind, _survival, _tables, sample_split
 from .environment import eval_and_pdf3, lanes_env, lanes_sampler, sampled_radiance3
-from .light_tracer import FLUX32_MAX, bin_rgb, finite_rows, max3
+from .light_tracer import FLUX32_MAX, bin_rgb, finite_rows, max3, splat_rows
 
 
 F32 = np.float32
@@ -568,7 +568,7 @@ class BidirTracer:
 
     # -- one batch ---------------------------------------------------------------
     def trace(self, pixels, rng, light=None, fraction=1.0, moments=False,
-              light_paths=True, camera_scale=None) -> BidirBatch:
+              light_paths=True, camera_scale=None, rows=False) -> BidirBatch:
         """``rng``: the camera stream of ``pixels`` (or a Generator);
         ``light``: the light stream of the lanes' photons (None: ``rng``,
         which must then be a Generator).  ``fraction``: the probability c
@@ -598,7 +598,7 @@ class BidirTracer:
         acc.scale_all = not self.scale_camera_only
         verts = self._trace_light(n, light, acc)
         self._trace_camera(pixels, camera, verts, acc)
-        return acc.batch(n)
+        return acc.batch(n, rows=rows)
 
     # -- light subpaths ------------------------------------------------------------
     def _trace_light(self, n, rng, acc):
@@ -1513,30 +1513,43 @@ class _Accum:
         if self.keep:
             self.splat_sid.append(_sid(depth_light + 1, np.ones_like(depth_light)))
 
-    def batch(self, n):
+    def batch(self, n, rows=False):
+        """The batch's result; ``rows``: the t = 1 splats as rows
+        (``image_pix``, ``image_rows``, ``image`` None) where that is cheaper
+        than a frame-sized image (``light_tracer.splat_rows``)."""
         splat_pix = splat_val = None
         if self.mom is not None:             # the splats' pilot moments as rows
             parts = self.mom_splats or [(np.zeros(0, np.int64),
                                          np.zeros((0, len(LIGHT_FRACTIONS))))]
             splat_pix = np.concatenate([p for p, _ in parts])
             splat_val = np.concatenate([v for _, v in parts])
-        image = np.zeros((self.npix, 3))
+        image = sparse = None
         strat_splat = None
         if self.keep:
             strat_splat = np.zeros((self.npix, REST + 1, 3))
         if self.splat_pix:
             px, val = np.concatenate(self.splat_pix), np.concatenate(self.splat_val)
-            image = bin_rgb(px, val, self.npix)
+            if rows and not self.keep:
+                sparse = splat_rows(px, val, self.npix)
+            if sparse is None:
+                image = bin_rgb(px, val, self.npix)
             if self.keep:
                 sid = np.concatenate(self.splat_sid)
                 key = px * (REST + 1) + sid
                 for c in range(3):
                     strat_splat[:, :, c] = np.bincount(
                         key, weights=val[:, c], minlength=self.npix * (REST + 1)).reshape(self.npix, REST + 1)
-        return BidirBatch(radiance=self.radiance, image=image, paths=n,
+        elif rows:
+            sparse = (np.zeros(0, np.int64), np.zeros((0, 3)))
+        if image is None and sparse is None:
+            image = np.zeros((self.npix, 3))
+        out = BidirBatch(radiance=self.radiance, image=image, paths=n,
                           reached_camera=int(self.reached.sum()),
                           strategy_camera=self.strat, strategy_splat=strat_splat,
                           strategy_merge=self.merged, nonfinite=self.nonfinite,
                           moments=self.mom, work=tuple(self.work),
                           moment_pix=splat_pix, moment_val=splat_val,
                           first_delta=self.first_delta, lane_vertices=self.lane_vertices)
+        if sparse is not None:
+            out.image_pix, out.image_rows = sparse
+        return out

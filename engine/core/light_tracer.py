@@ -115,6 +115,28 @@ def bin_rgb(px, val, npix):
     return np.bincount(key, weights=val.ravel(), minlength=3 * npix).reshape(npix, 3)
 
 
+# Splats binned straight to rows when they are this many times fewer than the
+# frame's pixels: a sort of the splats' pixels against a frame-sized image
+# (1920x1080: 3-18 ms against 86-118 ms for 50-200k splats; 320x240: the image
+# costs 3 ms, the sort of 200k splats 17 ms)
+ROWS_BELOW = 4
+
+
+def splat_rows(px, val, npix):
+    """``(pixels, rows)`` where the (m, 3) values ``val`` sum by pixel ``px``
+    to a nonzero row, ascending, or None where the frame-sized image is the
+    cheaper way (many splats on a small image).  The rows are the image's
+    rows bit for bit: bincount adds each pixel's values in the same order."""
+    if len(px) * ROWS_BELOW >= npix:
+        return None
+    pix, inv = np.unique(px, return_inverse=True)
+    rows = bin_rgb(inv.reshape(-1), val, len(pix))
+    keep = np.flatnonzero(rows.any(axis=1))
+    if len(keep) < len(pix):
+        pix, rows = pix.take(keep), rows.take(keep, axis=0)
+    return pix, rows
+
+
 @dataclass
 class LightBatch:
     image: np.ndarray          # (pixels, 3) summed splats (divide by N later)
@@ -187,7 +209,7 @@ class LightTracer:
         return cluster_boxes(np.stack([blo, bhi], axis=1), MAX_BOXES)
 
     # -- one batch ----------------------------------------------------------
-    def trace(self, n: int, rng) -> LightBatch:
+    def trace(self, n: int, rng, rows: bool = False) -> LightBatch:
         """Trace ``n`` light paths; ``rng`` is a ``sampler.Stream`` over the
         photons (lane 0, index = photon number in the render) or a Generator.
 
@@ -328,18 +350,29 @@ class LightTracer:
                 d = wi
             o = accel.spawn3(p, ng, d)
 
-        image = np.zeros((npix, 3))
         splats, splat_sum, splat_max = 0, 0.0, 0.0
+        image, sparse = None, None
         if splat_pix:
             px = np.concatenate(splat_pix)
             val = np.concatenate(splat_val, axis=1)
-            for ch in range(3):
-                image[:, ch] = np.bincount(px, weights=val[ch], minlength=npix)
+            if rows:
+                sparse = splat_rows(px, val.T, npix)
+            if sparse is None:
+                image = np.zeros((npix, 3))
+                for ch in range(3):
+                    image[:, ch] = np.bincount(px, weights=val[ch], minlength=npix)
             lum = LUMA @ val
             splats, splat_sum, splat_max = len(lum), float(lum.sum()), float(lum.max(initial=0.0))
-        return LightBatch(image=image, paths=n, hit_scene=hit_scene,
-                          reached_camera=int(reached.sum()), splats=splats,
-                          splat_sum=splat_sum, splat_max=splat_max, nonfinite=nonfinite)
+        elif rows:
+            sparse = (np.zeros(0, np.int64), np.zeros((0, 3)))
+        else:
+            image = np.zeros((npix, 3))
+        b = LightBatch(image=image, paths=n, hit_scene=hit_scene,
+                       reached_camera=int(reached.sum()), splats=splats,
+                       splat_sum=splat_sum, splat_max=splat_max, nonfinite=nonfinite)
+        if sparse is not None:
+            b.image_pix, b.image_rows = sparse
+        return b
 
     # The BSDF of the light paths on lanes: the lane kernels, or a test's
     # replacement of the (n, 3) hooks through a converting view.

@@ -312,7 +312,7 @@ def _run_batch(ctx, tracer, pass_index, batch, pixels, chunk=None, fraction=1.0,
         light = ctx.sampler.stream(lane(len(lane_pix), np.int64), photons)
         b = sparse_splats(tracer.trace(lane_pix, camera, light, fraction=fraction,
                                        moments=moments, light_paths=light_paths,
-                                       camera_scale=scale))
+                                       camera_scale=scale, rows=True))
         if owner is not None:
             b.radiance = _fold_lanes(b.radiance, owner, base)
             if b.strategy_camera is not None:
@@ -328,7 +328,7 @@ def _run_batch(ctx, tracer, pass_index, batch, pixels, chunk=None, fraction=1.0,
         radiance = trace_camera_paths(ctx, pixels, camera, first_diffuse_ends=True)
         photons = pass_of * ctx.camera.num_pixels + pixels         # one sequence (lane 0)
         light = ctx.sampler.stream(np.zeros(len(pixels), np.int64), photons)
-        out = (radiance, sparse_splats(tracer.trace(len(pixels), light)))
+        out = (radiance, sparse_splats(tracer.trace(len(pixels), light, rows=True)))
     if k > 1:
         out = _sum_passes(out, k)
     return out, time.perf_counter() - t0
@@ -342,8 +342,12 @@ def sparse_splats(b):
     of the worker's slot and add, in the parent, which adds every job in
     turn.  The film adds the rows to the same pixels (the others would add
     0), so the image is the same, bit for bit.  Done in ``_run_batch``, so
-    the thread fallback adds the same rows."""
+    the thread fallback adds the same rows.  A tracer asked for rows
+    (``rows=True``) bins small splat sets straight to rows, not to a
+    frame-sized image (``light_tracer.splat_rows``); those pass as they are."""
     img = b.image
+    if img is None:
+        return b
     pix = np.flatnonzero(img.any(axis=1))
     b.image_pix, b.image_rows, b.image = pix, img.take(pix, axis=0), None
     return b
