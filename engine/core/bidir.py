@@ -75,7 +75,7 @@ from .lights import EmissionSplit
 from .texture import surface_color3
 from .path_tracer import _sort_by_kind, _survival, _tables, sample_split
 from .environment import eval_and_pdf3, lanes_env, lanes_sampler, sampled_radiance3
-from .light_tracer import FLUX32_MAX, bin_rgb, finite_rows, max3, splat_rows
+from .light_tracer import FLUX32_MAX, bin_rgb, finite_rows, max3, splat_fields
 
 
 F32 = np.float32
@@ -1523,33 +1523,23 @@ class _Accum:
                                          np.zeros((0, len(LIGHT_FRACTIONS))))]
             splat_pix = np.concatenate([p for p, _ in parts])
             splat_val = np.concatenate([v for _, v in parts])
-        image = sparse = None
-        strat_splat = None
+        px = val = strat_splat = None
         if self.keep:
             strat_splat = np.zeros((self.npix, REST + 1, 3))
         if self.splat_pix:
             px, val = np.concatenate(self.splat_pix), np.concatenate(self.splat_val)
-            if rows and not self.keep:
-                sparse = splat_rows(px, val, self.npix)
-            if sparse is None:
-                image = bin_rgb(px, val, self.npix)
             if self.keep:
                 sid = np.concatenate(self.splat_sid)
                 key = px * (REST + 1) + sid
                 for c in range(3):
                     strat_splat[:, :, c] = np.bincount(
                         key, weights=val[:, c], minlength=self.npix * (REST + 1)).reshape(self.npix, REST + 1)
-        elif rows:
-            sparse = (np.zeros(0, np.int64), np.zeros((0, 3)))
-        if image is None and sparse is None:
-            image = np.zeros((self.npix, 3))
-        out = BidirBatch(radiance=self.radiance, image=image, paths=n,
+        # (the strategy images are frame-sized anyway: no rows beside them)
+        return BidirBatch(**splat_fields(px, val, self.npix, rows and not self.keep),
+                          radiance=self.radiance, paths=n,
                           reached_camera=int(self.reached.sum()),
                           strategy_camera=self.strat, strategy_splat=strat_splat,
                           strategy_merge=self.merged, nonfinite=self.nonfinite,
                           moments=self.mom, work=tuple(self.work),
                           moment_pix=splat_pix, moment_val=splat_val,
                           first_delta=self.first_delta, lane_vertices=self.lane_vertices)
-        if sparse is not None:
-            out.image_pix, out.image_rows = sparse
-        return out

@@ -137,6 +137,22 @@ def splat_rows(px, val, npix):
     return pix, rows
 
 
+def splat_fields(px, val, npix, rows=False):
+    """A batch's summed splats as the fields of its result (``LightBatch``,
+    ``bidir.BidirBatch``): ``image``, the (npix, 3) sums of the (m, 3) values
+    ``val`` by pixel ``px``; or, asked for ``rows`` where ``splat_rows`` finds
+    them cheaper, ``image_pix`` and ``image_rows`` (``image`` None).  ``px``
+    None: the batch has no splats."""
+    if px is None:
+        if rows:
+            return dict(image=None, image_pix=np.zeros(0, np.int64), image_rows=np.zeros((0, 3)))
+        return dict(image=np.zeros((npix, 3)))
+    sparse = splat_rows(px, val, npix) if rows else None
+    if sparse is None:
+        return dict(image=bin_rgb(px, val, npix))
+    return dict(image=None, image_pix=sparse[0], image_rows=sparse[1])
+
+
 @dataclass
 class LightBatch:
     image: np.ndarray          # (pixels, 3) summed splats (divide by N later)
@@ -351,28 +367,16 @@ class LightTracer:
             o = accel.spawn3(p, ng, d)
 
         splats, splat_sum, splat_max = 0, 0.0, 0.0
-        image, sparse = None, None
+        px = val = None
         if splat_pix:
             px = np.concatenate(splat_pix)
             val = np.concatenate(splat_val, axis=1)
-            if rows:
-                sparse = splat_rows(px, val.T, npix)
-            if sparse is None:
-                image = np.zeros((npix, 3))
-                for ch in range(3):
-                    image[:, ch] = np.bincount(px, weights=val[ch], minlength=npix)
             lum = LUMA @ val
             splats, splat_sum, splat_max = len(lum), float(lum.sum()), float(lum.max(initial=0.0))
-        elif rows:
-            sparse = (np.zeros(0, np.int64), np.zeros((0, 3)))
-        else:
-            image = np.zeros((npix, 3))
-        b = LightBatch(image=image, paths=n, hit_scene=hit_scene,
-                       reached_camera=int(reached.sum()), splats=splats,
-                       splat_sum=splat_sum, splat_max=splat_max, nonfinite=nonfinite)
-        if sparse is not None:
-            b.image_pix, b.image_rows = sparse
-        return b
+            val = val.T
+        return LightBatch(**splat_fields(px, val, npix, rows), paths=n, hit_scene=hit_scene,
+                          reached_camera=int(reached.sum()), splats=splats,
+                          splat_sum=splat_sum, splat_max=splat_max, nonfinite=nonfinite)
 
     # The BSDF of the light paths on lanes: the lane kernels, or a test's
     # replacement of the (n, 3) hooks through a converting view.
