@@ -80,6 +80,24 @@ def test_workers_are_bpy_free_and_report_setup():
     assert r.stats["worker_cpu_seconds"] > 0
 
 
+def test_workers_start_without_numpy_huge_pages_unless_the_user_asks(monkeypatch):
+    # workers.py starts the workers with NUMPY_MADVISE_HUGEPAGE=0 (huge-page
+    # faults on fresh memory cost up to 2.5x of a big scene's setup:
+    # bench/bench_hugepage.py); a value in the user's environment is kept
+    s = RenderSettings(samples=1, threads=1)
+    monkeypatch.delenv("NUMPY_MADVISE_HUGEPAGE", raising=False)
+    W.shutdown()
+    render(_scene(), s, processes=True)
+    assert W._POOL.info["numpy_hugepage"] is False
+    assert "NUMPY_MADVISE_HUGEPAGE" not in os.environ       # the parent's is left as it was
+    monkeypatch.setenv("NUMPY_MADVISE_HUGEPAGE", "1")
+    W.shutdown()
+    render(_scene(), s, processes=True)
+    assert W._POOL.info["numpy_hugepage"] is True
+    assert os.environ["NUMPY_MADVISE_HUGEPAGE"] == "1"
+    W.shutdown()
+
+
 def test_workers_persist_and_reload_geometry():
     s = RenderSettings(samples=1, threads=2)
     render(_scene(), s, processes=True)

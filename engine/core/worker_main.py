@@ -27,6 +27,20 @@ def _load_core(engine_dir):
     return mod
 
 
+def _numpy_hugepage():
+    """Whether this process's numpy advises huge pages for its large arrays
+    (workers.py starts workers with NUMPY_MADVISE_HUGEPAGE=0); None where
+    numpy does not say (a private query, for the setup report only)."""
+    import numpy as np
+    for name in ("numpy._core.multiarray", "numpy.core.multiarray"):
+        try:
+            mod = __import__(name, fromlist=["_get_madvise_hugepage"])
+            return bool(mod._get_madvise_hugepage())
+        except (ImportError, AttributeError):
+            continue
+    return None
+
+
 def _rss() -> int:
     """Resident memory of this process now, in bytes (Linux), else its peak."""
     try:
@@ -57,7 +71,8 @@ def _main(conn, engine_dir, control_name, workers):
     control = shared_memory.SharedMemory(name=control_name)
     conn.send(("ready", {"pid": os.getpid(), "import": time.perf_counter() - _t_started,
                          "cpu": time.process_time(),            # interpreter start + imports
-                         "bpy_loaded": "bpy" in sys.modules}))
+                         "bpy_loaded": "bpy" in sys.modules,
+                         "numpy_hugepage": _numpy_hugepage()}))
     arrays, accel = None, None
 
     def load(geo_name, layout):
