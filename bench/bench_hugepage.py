@@ -21,7 +21,7 @@ Three parts:
 
     .venv/bin/python bench/bench_hugepage.py [--samples 16] [--repeats 3]
         [--methods PATH,LIGHT,BIDIR] [--sizes 1000000,2000000] [--skip fresh,render,setup]
-        [--warm]
+        [--warm] [--grid 1000000 --size 160x120 --samples 8]
 
 ``--warm``: every pool renders once uncounted before the counted render (a
 user's second F12 on the same scene).
@@ -74,7 +74,7 @@ def fresh_memory(repeats):
 def renders(tree, data, methods, samples, repeats, warm):
     from engine.core import workers as W
     kind = "warm (each pool's second render)" if warm else "cold"
-    print(f"\n== {kind} renders, default scene {data.camera.width}x{data.camera.height}, "
+    print(f"\n== {kind} renders, {len(data.triangles)} triangles, {data.camera.width}x{data.camera.height}, "
           f"{samples} spp, median of {repeats}: load {os.getloadavg()[0]:.2f} (start)")
     rows = {}
     for rep in range(repeats):
@@ -143,6 +143,9 @@ def main():
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--methods", default="PATH,LIGHT,BIDIR")
     ap.add_argument("--sizes", default="1000000,2000000")
+    ap.add_argument("--grid", type=int, default=0,
+                    help="render bench_workers' grid of this many triangles, not the default "
+                         "scene (at --size)")
     ap.add_argument("--warm", action="store_true",
                     help="count each pool's second render (the first starts it), not its first")
     ap.add_argument("--skip", default="", help="comma list of: fresh,render,setup")
@@ -159,9 +162,12 @@ def main():
     BW.NEW_SETTINGS = tree["settings"]
     if "render" not in skip:
         w, h = (int(x) for x in a.size.split("x"))
-        import bench_lean
-        # the scene bench_workers renders side by side with the base
-        data, _ = BW.base_compatible(bench_lean.default_scene(w, h), tree["scene_data"])
+        if a.grid:
+            data = BW.big_scene(tree["scene_data"], a.grid, w, h)
+        else:
+            import bench_lean
+            # the scene bench_workers renders side by side with the base
+            data, _ = BW.base_compatible(bench_lean.default_scene(w, h), tree["scene_data"])
         renders(tree, data, a.methods.split(","), a.samples, a.repeats, a.warm)
     if "setup" not in skip:
         w, h = (int(x) for x in a.big_size.split("x"))

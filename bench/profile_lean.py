@@ -28,7 +28,7 @@ def main():
     ap.add_argument("--base", required=True, help="checkout of c650de5 (for its 'then' scene)")
     ap.add_argument("--tree", default=bench_lean.REPO, help="the tree to profile (default: this one)")
     ap.add_argument("--method", default="LIGHT")
-    ap.add_argument("--scene", default="then")
+    ap.add_argument("--scene", default="then", help="then, now or plain (bench_workers' scene)")
     ap.add_argument("--size", default="320x240")
     ap.add_argument("--samples", type=int, default=4)
     ap.add_argument("--top", type=int, default=30)
@@ -41,8 +41,15 @@ def main():
     args = ap.parse_args()
     W, H = (int(v) for v in args.size.split("x"))
     tree = bench_lean.load_tree(args.tree, "prof_tree")
-    data = bench_lean.scenes(os.path.abspath(args.base), W, H)[args.scene]
-    data = bench_lean.convert(data, tree["scene_data"])
+    if args.scene == "plain":
+        # the default scene as bench_workers renders it beside the base
+        # (bench_workers.base_compatible: no sun, no texture, GGX as mirror)
+        import bench_workers
+        data, _ = bench_workers.base_compatible(bench_lean.default_scene(W, H),
+                                                tree["scene_data"])
+    else:
+        data = bench_lean.scenes(os.path.abspath(args.base), W, H)[args.scene]
+        data = bench_lean.convert(data, tree["scene_data"])
     S, R = tree["settings"], tree["renderer"]
     got = {}
     s = S.RenderSettings(method=args.method, samples=1, threads=1, seed=0)
