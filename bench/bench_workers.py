@@ -196,6 +196,10 @@ def table(label, trees, scenes, methods, samples, repeats, thread_methods=()):
             for method in methods:
                 for workers in (1, 2):
                     one(rep, method, workers)
+    # 2w/1w of each repeat's pair of renders (cold: one right after the
+    # other), so a drift of the machine's speed between repeats cancels
+    pairs = {m: [b["sps"] / a["sps"] for a, b in zip(rows[("new", m, 1)], rows[("new", m, 2)])]
+             for m in methods if ("new", m, 1) in rows}
     for (name, method, workers), rs in rows.items():
         med = {k: float(np.median([r[k] for r in rs])) for k in rs[0]}
         rows[(name, method, workers)] = med
@@ -219,6 +223,10 @@ def table(label, trees, scenes, methods, samples, repeats, thread_methods=()):
               f"per CPU-s new/base {n1['sps_cpu'] / b1['sps_cpu']:.2f}x; "
               f"2 workers new/base {n2['sps'] / b2['sps']:.2f}x; "
               f"per worker job-CPU 2w/1w {n2['sps_job'] / n1['sps_job']:.2f}x")
+    for method, q in pairs.items():
+        print(f"{method}: 2w/1w per repeat {' '.join(f'{x:.2f}' for x in q)}: median "
+              f"{np.median(q):.2f}x" + ("" if not WARM else
+                                        " (warm: the 1-worker renders all come first)"))
     print(f"   load average {os.getloadavg()[0]:.2f} (end)")
 
 
