@@ -165,7 +165,7 @@ def table(label, trees, scenes, methods, samples, repeats, thread_methods=()):
     print(f"\n== {label}: load average {os.getloadavg()[0]:.2f} (start)")
     print(f"{'tree':5s} {'method':6s} {'w':>2s} {'samples/s':>10s} {'samples/cpu-s':>13s} "
           f"{'/job-cpu-s':>10s} {'rays/s':>10s} {'Embree':>7s} {'wall s':>7s} {'setup s':>7s} "
-          f"{'c':>5s}")
+          f"{'c':>5s} {'parent CPU s':>12s}")
     rows = {}
 
     def one(rep, method, workers):
@@ -205,7 +205,7 @@ def table(label, trees, scenes, methods, samples, repeats, thread_methods=()):
         rows[(name, method, workers)] = med
         print(f"{name:5s} {method:6s} {workers:2d} {med['sps']:10.0f} {med['sps_cpu']:13.0f} "
               f"{med['sps_job']:10.0f} {med['rps']:10.0f} {med['share']:7.1%} {med['wall']:7.2f} {med['setup']:7.2f} "
-              f"{med['c']:5.2f}")
+              f"{med['c']:5.2f} {med['parent_cpu']:12.3f}")
     for method in methods:
         n1, n2 = rows[("new", method, 1)], rows[("new", method, 2)]
         if ("thr", method, 1) in rows:
