@@ -9,9 +9,11 @@ it; this bench sets it to 1 for the "huge" variant, so both variants run the
 same code in one run, interleaved.
 
 Three parts:
-- fresh memory: a new process allocates and fills four 64 MiB arrays, one
+- fresh memory: a new process allocates and fills eight 64 MiB arrays, one
   after another (each the first touch of its pages), with and without the
-  advice: wall seconds per array;
+  advice: wall seconds per array (on this machine a huge page is slow to
+  fault only when the guest hands out memory the host took back, so the
+  slow ones come and go between runs);
 - cold renders of the default scene as bench_workers renders it (a fresh pool per render: start,
   geometry, BVH, tables and the first touches of every batch buffer are in
   its time), 1 and 2 workers: samples per second (wall) and per CPU-second
@@ -42,7 +44,7 @@ VARIANTS = ("huge", "4k")
 FRESH = r"""
 import time, numpy as np
 keep, out = [], []
-for i in range(4):
+for i in range(8):
     t = time.perf_counter(); keep.append(np.ones(8 << 20)); out.append(time.perf_counter() - t)
 print(" ".join(f"{x:.4f}" for x in out))
 """
@@ -57,7 +59,7 @@ def variant(name):
 
 
 def fresh_memory(repeats):
-    print(f"\n== fresh memory: 4 x 64 MiB in a new process, seconds each: load "
+    print(f"\n== fresh memory: 8 x 64 MiB in a new process, seconds each: load "
           f"{os.getloadavg()[0]:.2f}")
     rows = {v: [] for v in VARIANTS}
     for _ in range(repeats):
@@ -68,7 +70,8 @@ def fresh_memory(repeats):
             rows[v].append([float(x) for x in out])
     for v in VARIANTS:
         a = np.array(rows[v])
-        print(f"{v:5s} first {np.median(a[:, 0]):.3f} s, later ones {np.median(a[:, 1:]):.3f} s")
+        print(f"{v:5s} median {np.median(a):.3f} s, slowest {a.max():.3f} s, "
+              f"{int((a > 0.1).sum())} of {a.size} over 0.1 s")
 
 
 def renders(tree, data, methods, samples, repeats, warm):

@@ -231,8 +231,9 @@ class WorkerPool:
                 # numpy advises transparent huge pages for every array of
                 # 4 MiB or more.  On a virtual machine whose balloon reports
                 # free memory to the host (as here), a huge page's first
-                # fault is a host fault: a fresh 64 MiB array took 0.6-0.8 s
-                # with the advice, 0.03 s without.  That is a big scene's
+                # fault can be a host fault: a fresh 64 MiB array took up
+                # to 0.6-0.8 s with the advice (1-11 in 40), never over
+                # 0.03 s without.  That is a big scene's
                 # setup (1M triangles, 2 workers: 4.2 against 1.7 s) and a
                 # cold render's tables.  Warm renders on 2 workers were as
                 # fast or faster; on 1 worker PATH lost 7 % of its TLB
