@@ -39,6 +39,37 @@ def test_the_same_map_shares_its_arrays_and_renders_the_same():
     np.testing.assert_array_equal(b.luminance_table(), c.luminance_table())
 
 
+def _rot_z(deg):
+    c, s = np.cos(np.radians(deg)), np.sin(np.radians(deg))
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def test_the_luminance_sampler_is_shared_per_rotation():
+    """The LUMINANCE sampler (a 4k map's costs 0.5-0.6 s) is kept with the
+    cached texels: the same map and rotation give the same sampler; another
+    rotation or other texels build their own, and each samples as a fresh
+    build does."""
+    img = _map()
+    u = np.random.default_rng(3).random((400, 3))
+    a = _fresh(EnvironmentData(image=img)).sampler("LUMINANCE")
+    b = Environment(EnvironmentData(image=img.copy())).sampler("LUMINANCE")
+    assert b is a
+    rotated = Environment(EnvironmentData(image=img, mapping=_rot_z(30.0))).sampler("LUMINANCE")
+    assert rotated is not a
+    fresh_rot = _fresh(EnvironmentData(image=img, mapping=_rot_z(30.0))).sampler("LUMINANCE")
+    for got, ref in ((rotated, fresh_rot), (b, _fresh(EnvironmentData(image=img)).sampler(
+            "LUMINANCE"))):
+        w, pdf = got.sample(u)
+        w_ref, pdf_ref = ref.sample(u)
+        np.testing.assert_array_equal(w, w_ref)
+        np.testing.assert_array_equal(pdf, pdf_ref)
+    # the rotation is part of the key: the rotated sampler's directions are not a's
+    assert not np.allclose(rotated.sample(u)[0], a.sample(u)[0])
+    img2 = img.copy()
+    img2[2, 3] += 5.0
+    assert Environment(EnvironmentData(image=img2)).sampler("LUMINANCE") is not a
+
+
 @pytest.mark.parametrize("change", ["texel", "strength", "color", "interpolation"])
 def test_any_change_builds_anew(change):
     img = _map()

@@ -198,6 +198,36 @@ def test_workers_receive_textures_uvs_and_suns(method):
     assert not np.array_equal(a.image, no_sun.image)
 
 
+def test_the_render_message_keeps_its_large_arrays_apart():
+    """``scene_rest`` leaves the world's image and the textures' texels out
+    of the pickled message (they go through one shared-memory block), takes
+    them without copies, and ``attach_arrays`` puts each back in its place
+    (two textures: their order counts)."""
+    import pickle
+    import test_texture
+    from engine.core.texture import TextureData
+    sc = test_texture._scene()
+    t0 = sc.textures[0]
+    t1 = TextureData(texels=np.full((2, 3, 4), 0.25, np.float32), name="second")
+    sc.textures = [t0, t1]
+    rest, arrays = W.scene_rest(sc)
+    assert rest["environment"]["image"] is None
+    assert all(t["texels"] is None for t in rest["textures"])
+    assert arrays[0] is sc.environment.image and arrays[1] is t0.texels and arrays[2] is t1.texels
+    assert rest["camera"]["projection"] is sc.camera.projection            # no deep copies
+    back = W.attach_arrays(pickle.loads(pickle.dumps(rest)), [a.copy() for a in arrays])
+    np.testing.assert_array_equal(back["environment"]["image"], sc.environment.image)
+    assert [t["name"] for t in back["textures"]] == [t0.name, "second"]
+    np.testing.assert_array_equal(back["textures"][0]["texels"], t0.texels)
+    np.testing.assert_array_equal(back["textures"][1]["texels"], t1.texels)
+    # no image: None again (not the empty placeholder)
+    import dataclasses
+    plain = dataclasses.replace(sc, environment=EnvironmentData(color=np.ones(3)), textures=[])
+    rest, arrays = W.scene_rest(plain)
+    assert len(arrays) == 1 and arrays[0].size == 0
+    assert W.attach_arrays(rest, arrays)["environment"]["image"] is None
+
+
 def _track_accels(monkeypatch):
     """The Accel instances built in this process (the parent's BVHs) from now
     on, as a list of weak references that a wrapped ``Accel.__init__`` appends

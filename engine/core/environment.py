@@ -166,6 +166,9 @@ class _Texels:
         pairs[:, -1, 3:] = pairs[:, 0, :3]
         self.pairs = pairs.reshape(h * wd, 6)
         self.table = None                # Environment.luminance_table, built on first use
+        # LUMINANCE samplers of this map, by the mapping's rotation (built on
+        # first use; a 4k map's is 0.5-0.6 s of every render's setup without)
+        self.samplers = {}
         for a in (self.image, self.flat, self.img_max, self.pairs):
             a.flags.writeable = False
 
@@ -360,6 +363,13 @@ class Environment:
         if key not in self._samplers:
             if kind == "UNIFORM":
                 s = UniformSphere()
+            elif kind == "LUMINANCE" and self._texels is not None:
+                # kept with the cached texels: the table is theirs, the
+                # rotation the only other input
+                rot = self.M.tobytes()
+                s = self._texels.samplers.get(rot)
+                if s is None:
+                    s = self._texels.samplers[rot] = TableSampler(self, self.luminance_table())
             elif kind == "LUMINANCE":
                 s = TableSampler(self, self.luminance_table())
             elif kind == "PRODUCT":

@@ -114,11 +114,16 @@ def _main(conn, engine_dir, control_name, workers):
             continue
         if msg[0] != "render":
             continue
-        _, rest, settings_d, sampler_kind, slot_names = msg
+        _, rest, settings_d, sampler_kind, slot_names, world_name, world_layout = msg
         c_render = time.process_time()
         slots = []
         try:
             slots = [shared_memory.SharedMemory(name=n) for n in slot_names]
+            world = shared_memory.SharedMemory(name=world_name)
+            try:                        # the world's image and the textures' texels, copied
+                W.attach_arrays(rest, W.unpack_arrays(world_layout, world.buf, copy=True))
+            finally:
+                world.close()
             scene = sd.SceneData(
                 object_names=rest["object_names"], materials=sd.Materials(**rest["materials"]),
                 camera=sd.CameraData(**rest["camera"]),

@@ -67,20 +67,48 @@ def geometry_key(scene) -> str:
     return h.hexdigest()
 
 
-def scene_rest(scene) -> dict:
-    """The non-geometry part of a SceneData as plain Python/numpy values."""
-    return {
+def _plain(obj) -> dict:
+    """A flat dataclass's fields as a dict of the same objects (``asdict``
+    would deep-copy every array: a 4k world map per worker and render)."""
+    return {f.name: getattr(obj, f.name) for f in fields(obj)}
+
+
+def scene_rest(scene) -> tuple:
+    """The non-geometry part of a SceneData as plain Python/numpy values,
+    and its large arrays apart: ``(rest, arrays)``.  The world's image and
+    the textures' texels are None in ``rest``; ``arrays`` holds them (the
+    image first, an empty array where there is none), to travel once
+    through a shared-memory block, not pickled once per worker
+    (``attach_arrays`` puts them back)."""
+    env = _plain(scene.environment)
+    image = env["image"]
+    env["image"] = None
+    textures = [_plain(t) for t in scene.textures]
+    arrays = [np.zeros((0, 0, 3), np.float32) if image is None else image]
+    for t in textures:
+        arrays.append(t["texels"])
+        t["texels"] = None
+    rest = {
         "object_names": list(scene.object_names),
-        "materials": asdict(scene.materials),
-        "camera": asdict(scene.camera),
-        "environment": asdict(scene.environment),
+        "materials": _plain(scene.materials),
+        "camera": _plain(scene.camera),
+        "environment": env,
+        "has_image": image is not None,
         "warnings": list(scene.warnings),
-        # per-corner UVs, image textures and Sun lamps (pickled with the job;
-        # the textures' texels are copied into each worker)
+        # per-corner UVs and Sun lamps (pickled with the render message)
         "uvs": scene.uvs,
-        "textures": [asdict(t) for t in scene.textures],
-        "suns": [asdict(sun) for sun in scene.suns],
+        "textures": textures,
+        "suns": [_plain(sun) for sun in scene.suns],
     }
+    return rest, arrays
+
+
+def attach_arrays(rest, arrays):
+    """``scene_rest``'s large arrays back into ``rest`` (in place)."""
+    rest["environment"]["image"] = arrays[0] if rest.pop("has_image") else None
+    for t, a in zip(rest["textures"], arrays[1:]):
+        t["texels"] = a
+    return rest
 
 
 def pack_arrays(arrays, buf):
@@ -368,9 +396,14 @@ class WorkerPool:
             try:
                 for _ in range(self.count * slots_per_worker):
                     blocks.append(shm.SharedMemory(create=True, size=max(slot_bytes, 64)))
+                rest, big = scene_rest(scene)
+                world = shm.SharedMemory(create=True, size=packed_size(big))
+                blocks.append(world)
+                layout = pack_arrays(big, world.buf)
                 for w, c in enumerate(self.conns):
-                    c.send(("render", scene_rest(scene), asdict(settings), sampler_kind,
-                            [b.name for b in blocks[w * slots_per_worker:(w + 1) * slots_per_worker]]))
+                    c.send(("render", rest, asdict(settings), sampler_kind,
+                            [b.name for b in blocks[w * slots_per_worker:(w + 1) * slots_per_worker]],
+                            world.name, layout))
                 for w, (c, p) in enumerate(zip(self.conns, self.procs)):
                     try:
                         msg = self._recv(c, p, START_TIMEOUT, cancelled)
