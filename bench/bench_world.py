@@ -1,8 +1,8 @@
 """A big world map's cost per render on workers, against another checkout (issue 11).
 
 The default scene with its world map upsampled ``--scale`` times (4: the
-1024x512 map as 4096x2048, 96 MiB of float32 RGB), PATH at ``--samples``
-spp, on 1 and 2 workers kept alive between renders (the first render of a
+1024x512 map as 4096x2048, 96 MiB of float32 RGB), each of ``--methods``
+at ``--samples`` spp, on 1 and 2 workers kept alive between renders (the first render of a
 pool is not counted).  Every render gets a new copy of the map, as an
 export from Blender would give.  Reported per tree and worker count, as
 medians over ``--repeats``: the render's setup (the parent's wall time from
@@ -13,7 +13,7 @@ render in turn, each on its own pool (both pools stay alive, one renders at a
 time).
 
     .venv/bin/python bench/bench_world.py --base /tmp/planelight-prev [--scale 4]
-        [--samples 4] [--repeats 3]
+        [--samples 4] [--repeats 3] [--methods PATH,LIGHT,BIDIR]
 """
 import argparse
 import os
@@ -32,6 +32,7 @@ def main():
     ap.add_argument("--base", default=None)
     ap.add_argument("--scale", type=int, default=4)
     ap.add_argument("--samples", type=int, default=4)
+    ap.add_argument("--methods", default="PATH")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--size", default="320x240")
     a = ap.parse_args()
@@ -55,6 +56,14 @@ def main():
     scenes = {name: (data if name == "new" else BW.convert(data, t["scene_data"]))
               for name, t in trees.items()}
     rows = {}
+    for method in a.methods.split(","):
+        one_method(trees, scenes, big, method, a, rows)
+    for t in trees.values():
+        t["workers"].shutdown()
+    report(trees, rows)
+
+
+def one_method(trees, scenes, big, method, a, rows):
     for workers in (1, 2):
         for name, t in trees.items():
             t["workers"].shutdown()
@@ -63,22 +72,28 @@ def main():
                 sc = scenes[name]
                 sc = replace(sc, environment=replace(sc.environment, image=big.copy()))
                 if rep == 0:
-                    BW.run(t, sc, "PATH", workers, a.samples, 99, True)   # starts the pool
-                    sc = replace(sc, environment=replace(sc.environment, image=big.copy()))
-                r = BW.run(t, sc, "PATH", workers, a.samples, rep, True)
-                rows.setdefault((name, workers), []).append(r)
-    for t in trees.values():
-        t["workers"].shutdown()
-    print(f"{'tree':5s} {'w':>2s} {'setup s':>8s} {'parent CPU s':>12s} {'wall s':>7s}")
+                    BW.run(t, sc, method, workers, a.samples, 99, True)   # starts the pool
+                    continue
+                r = BW.run(t, sc, method, workers, a.samples, rep, True)
+                rows.setdefault((method, name, workers), []).append(r)
+
+
+def report(trees, rows):
+    print(f"{'method':6s} {'tree':5s} {'w':>2s} {'setup s':>8s} {'parent CPU s':>12s} "
+          f"{'wall s':>7s}")
     med = {}
-    for (name, workers), rs in rows.items():
-        m = med[(name, workers)] = {k: float(np.median([r[k] for r in rs])) for k in rs[0]}
-        print(f"{name:5s} {workers:2d} {m['setup']:8.2f} {m['parent_cpu']:12.2f} {m['wall']:7.2f}")
+    for (method, name, workers), rs in rows.items():
+        m = med[(method, name, workers)] = {k: float(np.median([r[k] for r in rs]))
+                                            for k in rs[0]}
+        print(f"{method:6s} {name:5s} {workers:2d} {m['setup']:8.2f} {m['parent_cpu']:12.2f} "
+              f"{m['wall']:7.2f}")
     if "base" in trees:
-        for workers in (1, 2):
-            n, b = med[("new", workers)], med[("base", workers)]
-            print(f"{workers} worker(s): setup new/base {n['setup'] / b['setup']:.2f}x, parent CPU "
-                  f"{n['parent_cpu'] / b['parent_cpu']:.2f}x")
+        for (method, name, workers) in med:
+            if name != "new":
+                continue
+            n, b = med[(method, "new", workers)], med[(method, "base", workers)]
+            print(f"{method} {workers} worker(s): setup new/base {n['setup'] / b['setup']:.2f}x, "
+                  f"parent CPU {n['parent_cpu'] / b['parent_cpu']:.2f}x")
     print(f"   load {os.getloadavg()[0]:.2f} (end)")
 
 

@@ -70,6 +70,90 @@ def test_the_luminance_sampler_is_shared_per_rotation():
     assert Environment(EnvironmentData(image=img2)).sampler("LUMINANCE") is not a
 
 
+def test_the_product_sampler_is_shared_per_region_and_rotation():
+    """PRODUCT tables (luminance times the region's area(w), per texel) are
+    kept with the texels by the region's class, its area function and its
+    signature: an equal region shares, another box, another class or another
+    rotation builds anew, each sampling as a fresh build; only the last
+    SAMPLER_CACHE samplers stay."""
+    from engine.core import plane
+    img = _map(h=32, w=64)
+    box = np.array([[-1.0, -1.0, 0.0], [1.0, 2.0, 0.5]])
+    u = np.random.default_rng(5).random((300, 3))
+
+    def product(env, region):
+        return env.sampler("PRODUCT", area=region.area)
+
+    a_env = _fresh(EnvironmentData(image=img))
+    a = product(a_env, plane.make_region("HULL", box))
+    b = product(Environment(EnvironmentData(image=img.copy())), plane.make_region("HULL", box))
+    assert b is a
+    other_box = product(Environment(EnvironmentData(image=img)),
+                        plane.make_region("HULL", box * 2.0))
+    other_kind = product(Environment(EnvironmentData(image=img)),
+                         plane.make_region("RECT", box))
+
+    class Skewed(plane.HullRegion):              # the same signature, another area(w)
+        def area(self, w):
+            return super().area(w) * (1.5 + _dirs_z(w))
+    sk = plane.make_region("HULL", box)
+    sk.__class__ = Skewed
+    skewed = product(Environment(EnvironmentData(image=img)), sk)
+    rotated = product(Environment(EnvironmentData(image=img, mapping=_rot_z(40.0))),
+                      plane.make_region("HULL", box))
+    got = [other_box, other_kind, skewed, rotated]
+    assert len({id(x) for x in [a] + got}) == 5
+    refs = [product(_fresh(EnvironmentData(image=img)), plane.make_region("HULL", box * 2.0)),
+            product(_fresh(EnvironmentData(image=img)), plane.make_region("RECT", box)),
+            product(_fresh(EnvironmentData(image=img)), sk),
+            product(_fresh(EnvironmentData(image=img, mapping=_rot_z(40.0))),
+                    plane.make_region("HULL", box))]
+    for g, r in zip(got, refs):
+        w, pdf = g.sample(u)
+        w_ref, pdf_ref = r.sample(u)
+        np.testing.assert_array_equal(w, w_ref)
+        np.testing.assert_array_equal(pdf, pdf_ref)
+    # bounded: one map's cache keeps the last SAMPLER_CACHE samplers
+    env = _fresh(EnvironmentData(image=img))
+    for k in range(env_mod.SAMPLER_CACHE + 2):
+        product(env_mod.Environment(EnvironmentData(image=img)),
+                plane.make_region("HULL", box * (1.0 + k)))
+    assert len(env._texels.samplers) == env_mod.SAMPLER_CACHE
+
+
+def _dirs_z(w):
+    w = np.atleast_2d(np.asarray(w, np.float64))
+    return np.abs(w[:, 2])
+
+
+def test_texel_sums_are_kept_with_the_texels():
+    """lights.world_integral and world_region_power's block luminance are
+    computed once per cached map: a second Environment of the map gets the
+    fresh build's values from the cache, and another map its own."""
+    from engine.core import lights, plane
+    img = _map(h=64, w=128)
+    area = plane.make_region("HULL", np.array([[-1.0, -1.0, 0.0], [1.0, 2.0, 0.5]])).area
+    a = _fresh(EnvironmentData(image=img, mapping=_rot_z(20.0)))
+    ref = (lights.world_integral(a), lights.world_region_power(a, area, max_rows=16))
+    assert set(a._texels.derived) == {"integral", ("blocks", 16)}
+    b = Environment(EnvironmentData(image=img.copy(), mapping=_rot_z(20.0)))
+    assert b._texels is a._texels
+    assert (lights.world_integral(b), lights.world_region_power(b, area, max_rows=16)) == ref
+    # another rotation shares the texels' sums; the region's areas are its own
+    d = Environment(EnvironmentData(image=img, mapping=_rot_z(70.0)))
+    assert d._texels is a._texels
+    got = lights.world_region_power(d, area, max_rows=16)
+    fresh = lights.world_region_power(_fresh(EnvironmentData(image=img, mapping=_rot_z(70.0))),
+                                      area, max_rows=16)
+    assert got == fresh and got != ref[1]
+    img2 = img.copy()
+    img2[:8] *= 3.0
+    c = Environment(EnvironmentData(image=img2, mapping=_rot_z(20.0)))
+    assert c._texels.derived == {}
+    assert lights.world_integral(c) > ref[0]
+    assert lights.world_region_power(c, area, max_rows=16) > ref[1]
+
+
 @pytest.mark.parametrize("change", ["texel", "strength", "color", "interpolation"])
 def test_any_change_builds_anew(change):
     img = _map()

@@ -124,6 +124,7 @@ def clamp_negative_texels(rgb: np.ndarray, noise_share: float = NEGATIVE_NOISE_S
 # each F12), each worker its own.  Keyed by a hash of the texels; the shared
 # arrays are read-only.
 TEXEL_CACHE = 1
+SAMPLER_CACHE = 4           # direction samplers kept per cached map (bench_world.py)
 _TEXELS: "collections.OrderedDict[tuple, _Texels]" = collections.OrderedDict()
 _TEXELS_LOCK = threading.Lock()
 
@@ -166,9 +167,13 @@ class _Texels:
         pairs[:, -1, 3:] = pairs[:, 0, :3]
         self.pairs = pairs.reshape(h * wd, 6)
         self.table = None                # Environment.luminance_table, built on first use
-        # LUMINANCE samplers of this map, by the mapping's rotation (built on
-        # first use; a 4k map's is 0.5-0.6 s of every render's setup without)
-        self.samplers = {}
+        # the last SAMPLER_CACHE direction samplers of this map (LUMINANCE by
+        # the mapping's rotation, PRODUCT by rotation and plane region; built
+        # on first use: a 4k map's cost 0.2-0.6 s of every render's setup)
+        self.samplers = collections.OrderedDict()
+        # other values of the texels alone (lights.world_integral, the block
+        # luminance of lights.world_region_power), by name
+        self.derived = {}
         for a in (self.image, self.flat, self.img_max, self.pairs):
             a.flags.writeable = False
 
@@ -363,23 +368,37 @@ class Environment:
         if key not in self._samplers:
             if kind == "UNIFORM":
                 s = UniformSphere()
-            elif kind == "LUMINANCE" and self._texels is not None:
-                # kept with the cached texels: the table is theirs, the
-                # rotation the only other input
-                rot = self.M.tobytes()
-                s = self._texels.samplers.get(rot)
-                if s is None:
-                    s = self._texels.samplers[rot] = TableSampler(self, self.luminance_table())
             elif kind == "LUMINANCE":
-                s = TableSampler(self, self.luminance_table())
+                s = self._shared_sampler((kind,), lambda: self.luminance_table())
             elif kind == "PRODUCT":
                 if area is None:
                     raise ValueError("PRODUCT sampling needs the plane region's area(w)")
-                s = TableSampler(self, self.luminance_table() * self._texel_areas(area))
+                s = self._shared_sampler(
+                    _area_key(area), lambda: self.luminance_table() * self._texel_areas(area))
             else:
                 raise ValueError(f"unknown direction sampling {kind!r}")
             self._samplers[key] = s
         return self._samplers[key]
+
+    def _shared_sampler(self, key, weights):
+        """A TableSampler of ``weights()``, kept with the cached texels under
+        ``key`` and the rotation (the only inputs besides the texels); a
+        ``key`` of None, or no texels, builds one for this Environment only."""
+        if key is None or self._texels is None:
+            return TableSampler(self, weights())
+        full = key + (self.M.tobytes(),)
+        cache = self._texels.samplers
+        with _TEXELS_LOCK:
+            s = cache.get(full)
+            if s is not None:
+                cache.move_to_end(full)
+                return s
+        s = TableSampler(self, weights())
+        with _TEXELS_LOCK:
+            cache[full] = s
+            while len(cache) > SAMPLER_CACHE:
+                cache.popitem(last=False)
+        return s
 
 
 def put_cols(dst: np.ndarray, idx: np.ndarray, src: np.ndarray) -> None:
@@ -483,6 +502,17 @@ class UniformSphere:
 
     def pdf3(self, w: np.ndarray, ut=None) -> np.ndarray:
         return np.full(w.shape[1], INV_4PI, F32)
+
+
+def _area_key(area):
+    """What a PRODUCT table's ``area(w)`` depends on, for the sampler cache:
+    a plane region's bound ``area`` gives its class, the function itself and
+    the region's ``signature()``; any other callable None (not shared)."""
+    region, func = getattr(area, "__self__", None), getattr(area, "__func__", None)
+    sig = getattr(region, "signature", None)
+    if func is None or sig is None:
+        return None
+    return ("PRODUCT", type(region), func, sig())
 
 
 class TableSampler:

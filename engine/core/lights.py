@@ -365,14 +365,30 @@ class LightSet:
         return w, weight, p_mix, delta
 
 
+def _texel_derived(env, key, build):
+    """A value computed from the world's texels alone, kept with the cached
+    texels (``environment._Texels.derived``) so a persistent worker computes
+    it once per map, not once per render (a 4k map: 8M texels a pass)."""
+    tx = getattr(env, "_texels", None)
+    cache = getattr(tx, "derived", None)
+    if cache is None:
+        return build()
+    if key not in cache:
+        cache[key] = build()
+    return cache[key]
+
+
 def world_integral(env) -> float:
     """Luminance of int L_env(w) dw over the sphere (texel sum)."""
     if env.image is None:
         return float(env.scale @ LUMA) * 4.0 * np.pi
-    h, wd = env.image.shape[:2]
-    Y = (env._flat @ LUMA).reshape(h, wd)
-    sin_t = np.sin(np.pi * (np.arange(h) + 0.5) / h)
-    return float((Y * sin_t[:, None]).sum() * (2.0 * np.pi / wd) * (np.pi / h))
+
+    def build():
+        h, wd = env.image.shape[:2]
+        Y = (env._flat @ LUMA).reshape(h, wd)
+        sin_t = np.sin(np.pi * (np.arange(h) + 0.5) / h)
+        return float((Y * sin_t[:, None]).sum() * (2.0 * np.pi / wd) * (np.pi / h))
+    return _texel_derived(env, "integral", build)
 
 
 def world_region_power(env, area, max_rows=128) -> float:
@@ -383,12 +399,17 @@ def world_region_power(env, area, max_rows=128) -> float:
         h, wd = 64, 128
         Y = np.full((h, wd), float(env.scale @ LUMA))
     else:
-        h, wd = env.image.shape[:2]
-        Y = (env._flat @ LUMA).reshape(h, wd)
-        f = max(1, h // max_rows)
-        if f > 1 and wd >= f:
-            h, wd = h // f, wd // f
-            Y = Y[:h * f, :wd * f].reshape(h, f, wd, f).mean(axis=(1, 3))
+        def build():
+            h, wd = env.image.shape[:2]
+            Y = (env._flat @ LUMA).reshape(h, wd)
+            f = max(1, h // max_rows)
+            if f > 1 and wd >= f:
+                h, wd = h // f, wd // f
+                Y = Y[:h * f, :wd * f].reshape(h, f, wd, f).mean(axis=(1, 3))
+            Y.flags.writeable = False
+            return Y
+        Y = _texel_derived(env, ("blocks", max_rows), build)
+        h, wd = Y.shape
     A = _grid_areas(area, h, wd, env.M)
     sin_t = np.sin(np.pi * (np.arange(h) + 0.5) / h)
     return float((Y * A * sin_t[:, None]).sum() * (2.0 * np.pi / wd) * (np.pi / h))

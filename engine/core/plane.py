@@ -149,6 +149,12 @@ class _Region:
         self.margin = margin_frac * 2.0 * float(np.linalg.norm(self.half))
         self.hit_tol = _HIT_TOL * scale
 
+    def signature(self) -> bytes:
+        """Everything ``area(w)`` and the sampling depend on (the environment's
+        PRODUCT sampler cache keys on it)."""
+        return (str(self.kind).encode() + self.box.tobytes() + self.boxes.tobytes()
+                + np.array([self.scale, self.margin]).tobytes())
+
     # -- the origin plane ---------------------------------------------------
     def _offset(self, w):
         """Distance of the origin plane from the centre: h(w) + margin."""
