@@ -70,6 +70,23 @@ def test_the_luminance_sampler_is_shared_per_rotation():
     assert Environment(EnvironmentData(image=img2)).sampler("LUMINANCE") is not a
 
 
+def test_the_product_sampler_keys_on_the_area_function(monkeypatch):
+    """A region class whose ``area`` is replaced (the class, the signature
+    and the rotation unchanged) gets a sampler of its own."""
+    from engine.core import plane
+    img = _map(h=32, w=64)
+    box = np.array([[-1.0, -1.0, 0.0], [1.0, 2.0, 0.5]])
+    a = _fresh(EnvironmentData(image=img)).sampler("PRODUCT",
+                                                   area=plane.make_region("HULL", box).area)
+    plain = plane.HullRegion.area
+    monkeypatch.setattr(plane.HullRegion, "area", lambda self, w: plain(self, w) * (1.5 + _dirs_z(w)))
+    b = Environment(EnvironmentData(image=img)).sampler("PRODUCT",
+                                                        area=plane.make_region("HULL", box).area)
+    assert b is not a
+    u = np.random.default_rng(2).random((200, 3))
+    assert not np.array_equal(b.sample(u)[1], a.sample(u)[1])
+
+
 def test_the_product_sampler_is_shared_per_region_and_rotation():
     """PRODUCT tables (luminance times the region's area(w), per texel) are
     kept with the texels by the region's class, its area function and its

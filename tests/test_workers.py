@@ -6,6 +6,7 @@ unlinked and no zombie processes after 20 renders and after a cancelled one;
 the fallback to threads when workers cannot start, said once.
 """
 import os
+import sys
 
 import numpy as np
 import pytest
@@ -80,6 +81,7 @@ def test_workers_are_bpy_free_and_report_setup():
     assert r.stats["worker_cpu_seconds"] > 0
 
 
+@pytest.mark.skipif(sys.platform != "linux", reason="numpy advises huge pages on Linux only")
 def test_workers_start_without_numpy_huge_pages_unless_the_user_asks(monkeypatch):
     # workers.py starts the workers with NUMPY_MADVISE_HUGEPAGE=0 (huge-page
     # faults on fresh memory cost up to 2.5x of a big scene's setup:

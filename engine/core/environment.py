@@ -124,7 +124,10 @@ def clamp_negative_texels(rgb: np.ndarray, noise_share: float = NEGATIVE_NOISE_S
 # each F12), each worker its own.  Keyed by a hash of the texels; the shared
 # arrays are read-only.
 TEXEL_CACHE = 1
-SAMPLER_CACHE = 4           # direction samplers kept per cached map (bench_world.py)
+# direction samplers kept per cached map (bench_world.py): a render uses two
+# (the context's LUMINANCE, the light tracer's PRODUCT), and a 4k map's
+# sampler holds about 170 MB, so only the last render's are kept
+SAMPLER_CACHE = 2
 _TEXELS: "collections.OrderedDict[tuple, _Texels]" = collections.OrderedDict()
 _TEXELS_LOCK = threading.Lock()
 
@@ -364,7 +367,8 @@ class Environment:
 
     def sampler(self, kind: str, area=None):
         """Direction sampler 'UNIFORM', 'LUMINANCE' or 'PRODUCT' (needs ``area(w)``)."""
-        key = kind if kind != "PRODUCT" else (kind, id(area))
+        # (the bound method itself, not its id: a temporary's id is reused)
+        key = kind if kind != "PRODUCT" else (kind, area)
         if key not in self._samplers:
             if kind == "UNIFORM":
                 s = UniformSphere()

@@ -417,6 +417,11 @@ class WorkerPool:
                         raise RuntimeError(f"worker {w} could not set up the render:\n{msg[1]}")
                     if w == 0:
                         self.last_report["context_warnings"] = msg[1]["warnings"]
+                # every worker has copied the world's arrays out: free the block now
+                # (a 4k map is 100 MB of /dev/shm)
+                blocks.remove(world)
+                world.close()
+                world.unlink()
                 if on_ready is not None:
                     on_ready()          # the render's clock starts when every worker is set up
                 if skip_queued and time_limit > 0:
