@@ -373,7 +373,7 @@ class Environment:
             if kind == "UNIFORM":
                 s = UniformSphere()
             elif kind == "LUMINANCE":
-                s = self._shared_sampler((kind,), lambda: self.luminance_table())
+                s = self._shared_sampler((kind,), self.luminance_table)
             elif kind == "PRODUCT":
                 if area is None:
                     raise ValueError("PRODUCT sampling needs the plane region's area(w)")

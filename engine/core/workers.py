@@ -243,9 +243,8 @@ class WorkerPool:
         engine_dir = os.path.dirname(entry)
         main = sys.modules.get("__main__")
         saved = {k: main.__dict__[k] for k in ("__file__", "__spec__") if main and k in main.__dict__}
-        env_saved = {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS",
-                                                     "MKL_NUM_THREADS")}
-        hugepage_saved = os.environ.get("NUMPY_MADVISE_HUGEPAGE")
+        blas = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+        env_saved = {k: os.environ.get(k) for k in blas + ("NUMPY_MADVISE_HUGEPAGE",)}
         old_exe = spawn.get_executable()
         t0 = time.perf_counter()
         try:
@@ -253,17 +252,17 @@ class WorkerPool:
             if main is not None:
                 main.__dict__.pop("__file__", None)
                 main.__dict__["__spec__"] = None
-            for k in env_saved:
+            for k in blas:
                 os.environ[k] = "1"
-            if hugepage_saved is None:
+            if env_saved["NUMPY_MADVISE_HUGEPAGE"] is None:
                 # numpy advises transparent huge pages for every array of
                 # 4 MiB or more.  On a virtual machine whose balloon reports
                 # free memory to the host (as here), a huge page's first
                 # fault can be a host fault: a fresh 64 MiB array took up
                 # to 0.6-0.8 s with the advice (1-11 in 40), never over
-                # 0.03 s without.  That is a big scene's
-                # setup (1M triangles, 2 workers: 4.2 against 1.7 s) and a
-                # cold render's tables.  Warm renders on 2 workers were as
+                # 0.03 s without.  That is a big scene's setup (1M
+                # triangles, 2 workers: 4.2 against 1.7 s) and a cold
+                # render's tables.  Warm renders on 2 workers were as
                 # fast or faster; on 1 worker PATH lost 7 % of its TLB
                 # reach (bench/bench_hugepage.py).  A value the user set is
                 # kept.
@@ -292,8 +291,6 @@ class WorkerPool:
                     os.environ.pop(k, None)
                 else:
                     os.environ[k] = v
-            if hugepage_saved is None:
-                os.environ.pop("NUMPY_MADVISE_HUGEPAGE", None)
             if main is not None:
                 main.__dict__.update(saved)
                 if "__spec__" not in saved:
