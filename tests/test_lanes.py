@@ -52,6 +52,9 @@ def test_draw32_sees_an_overridden_uniforms():
 
 
 # --- the distribution's guide tables ---------------------------------------------
+_BELOW = np.nextafter(1.0, 0.0)
+
+
 def _plain_search(d, u_row, u_col):
     r = d._row_search(u_row)
     k = d._column_entry(r, u_col)
@@ -68,6 +71,19 @@ def test_guided_sampling_is_the_plain_search(shape):
     u0, u1 = rng.random(40000), rng.random(40000)
     u0[:500] = np.floor(u0[:500] * 4096) / 4096          # cell boundaries
     u1[:500] = np.floor(u1[:500] * 1024) / 1024
+    # the cdfs' own values and their neighbours: where a guide cell's one
+    # boundary is decided by a single comparison (catches >= written as >)
+    m = min(3000, d.rows)
+    u0[500:500 + m] = d.row_cdf[:m]
+    u0[3500:3500 + m] = np.nextafter(d.row_cdf[:m], 0.0)
+    rr = rng.integers(0, d.rows, 4000)
+    cc = rng.integers(0, d.cols, 4000)
+    edge = d._cond_pad[rr * (d.cols + 1) + cc + 1] - rr
+    u0[6500:10500] = (d.row_cdf[rr] + np.r_[0.0, d.row_cdf][rr]) / 2     # inside row rr
+    u1[6500:10500] = edge
+    u1[10500:14500] = np.nextafter(edge, 0.0)
+    u0[10500:14500] = u0[6500:10500]
+    u0, u1 = np.clip(u0, 0.0, _BELOW), np.clip(u1, 0.0, _BELOW)
     _, _, _, r, c = d.sample_2d(u0, u1)
     r0, c0 = _plain_search(d, u0, u1)
     assert np.array_equal(r, r0) and np.array_equal(c, c0)

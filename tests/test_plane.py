@@ -321,10 +321,10 @@ class PdfTimes13Rect(plane.RectRegion):
 
 class HullForgetsFaceInSampling(plane.HullRegion):
     """Never samples the face with normal +-e_x (area and pdf unchanged)."""
-    def _face_weights(self, w, k):
-        wt = super()._face_weights(w, k).copy()
-        wt[:, 0] = 0.0
-        return wt
+    def _face_weights(self, wt, k):
+        wf = super()._face_weights(wt, k).copy()
+        wf[0] = 0.0
+        return wf
 
 
 class HullForgetsFaceInArea(plane.HullRegion):

@@ -13,6 +13,34 @@ _GUIDES = {}                # the last guide tables built, by their table's hash
 _GUIDES_LOCK = threading.Lock()
 
 
+def _guide_code(a, b):
+    """A guide table's cells from the index the search gives at each cell's
+    two ends, ``a <= b`` (the search is monotone): ``a`` where they agree;
+    ``-2 - a`` where they differ by one, so one comparison with index
+    ``a``'s upper end decides; -1 where the cell spans more (search it)."""
+    return np.where(a == b, a, np.where(b == a + 1, -2 - a, -1))
+
+
+def _guide_resolve(code, x, pad, base, search):
+    """The search's index for lanes whose guide cells hold a boundary
+    (``code < 0`` from ``_guide_code``), exactly as the search gives it: for
+    a cell between ``a`` and ``a + 1``, ``a + 1`` iff ``x`` is at or above
+    entry ``base + a`` of ``pad`` (its ``side="right"`` comparison; ``base``
+    a scalar or one per lane); the other lanes through ``search(rows)`` of
+    those lanes."""
+    out = np.negative(code)
+    out -= 2                                       # a (or -1 for a wide cell)
+    one = np.nonzero(code < -1)[0]
+    if len(one):
+        a = out.take(one)
+        a += base if np.isscalar(base) else base.take(one)
+        out[one] += x.take(one) >= pad.take(a)
+    wide = np.nonzero(code == -1)[0]
+    if len(wide):
+        out[wide] = search(wide)
+    return out
+
+
 class Distribution2D:
     """Sample (u, v) in [0,1)^2 proportionally to a nonnegative (rows, cols) table.
 
@@ -71,18 +99,18 @@ class Distribution2D:
         pad = self._row_pad
         g = getattr(self, "_row_guide", None)
         if g is None:
-            # cells of u_row where every uniform picks one row (both ends of
-            # the cell agree: the search is monotone), else -1
             j = np.arange(ROW_GUIDE_CELLS, dtype=np.float64)
-            a = self._row_search(j / ROW_GUIDE_CELLS)
-            b = self._row_search(np.nextafter((j + 1.0) / ROW_GUIDE_CELLS, 0.0))
-            g = self._row_guide = np.where(a == b, a, -1)
+            g = self._row_guide = _guide_code(
+                self._row_search(j / ROW_GUIDE_CELLS),
+                self._row_search(np.nextafter((j + 1.0) / ROW_GUIDE_CELLS, 0.0)))
         j = (u_row * ROW_GUIDE_CELLS).astype(np.int64)
         np.minimum(j, ROW_GUIDE_CELLS - 1, out=j)
         k = g.take(j)
         amb = np.nonzero(k < 0)[0]
         if len(amb):
-            k[amb] = self._row_search(u_row.take(amb))
+            # entry a + 1 of the padded cdf is row a's upper end
+            k[amb] = _guide_resolve(k.take(amb), u_row.take(amb), pad, 1,
+                                    lambda sel: self._row_search(u_row.take(amb.take(sel))))
         lo = pad.take(k)
         hi = pad.take(k + 1)
         hi -= lo
@@ -136,10 +164,10 @@ class Distribution2D:
         K = GUIDE_CELLS
         r = np.repeat(np.arange(self.rows, dtype=np.int64), K)
         j = np.tile(np.arange(K, dtype=np.float64), self.rows)
-        a = self._column_entry(r, j / K)
-        b = self._column_entry(r, np.nextafter((j + 1.0) / K, 0.0))
-        g = np.where(a == b, a - r * (self.cols + 1) - 1, -1)
-        return g.astype(np.int16 if self.cols < 32767 else np.int32)
+        base = r * (self.cols + 1) + 1
+        a = self._column_entry(r, j / K) - base
+        b = self._column_entry(r, np.nextafter((j + 1.0) / K, 0.0)) - base
+        return _guide_code(a, b).astype(np.int16 if self.cols < 32766 else np.int32)
 
     def _column(self, r, u_col):
         """Column of row ``r`` chosen by ``u_col``, and what is left of
@@ -151,12 +179,18 @@ class Distribution2D:
         np.minimum(j, GUIDE_CELLS - 1, out=j)
         j += r * GUIDE_CELLS
         k = self._guide().take(j).astype(np.int64)
-        amb = np.nonzero(k < 0)[0]                 # -1 in the table: search those lanes
+        amb = np.nonzero(k < 0)[0]                 # a boundary in the cell
+        rf = r.astype(np.float64)
+        if len(amb):
+            ra = r.take(amb)
+            # the row's column a ends at entry base + a + 1 of the padded
+            # table, and the search compares r + u_col with its entries
+            k[amb] = _guide_resolve(
+                k.take(amb), rf.take(amb) + u_col.take(amb), pad, ra * (self.cols + 1) + 1,
+                lambda sel: self._column_entry(ra.take(sel), u_col.take(amb.take(sel)))
+                - ra.take(sel) * (self.cols + 1) - 1)
         k += base
         k += 1
-        if len(amb):
-            k[amb] = self._column_entry(r.take(amb), u_col.take(amb))
-        rf = r.astype(np.float64)
         lo = pad.take(k - 1)
         hi = pad.take(k)
         hi -= lo

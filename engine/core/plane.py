@@ -59,6 +59,7 @@ _CHUNK_ELEMS = 1 << 18   # bound on (rows x boxes) temporaries in BOXES' samplin
 # 5.8 ms, 2^18 3.6 and 13 ms; 2^13-2^16 within 1.5x of the best)
 _COUNT_CHUNK_ELEMS = 1 << 15
 _ONES3 = np.ones(3)
+_NEXT_AXIS = np.array([1, 2, 0], np.intp)      # the axis after each one, cyclically
 
 
 def _select(m, a, b):
@@ -303,15 +304,19 @@ class _FaceRegion(_Region):
         self._cum_face_t = np.ascontiguousarray(np.cumsum(self.face_areas, axis=0).T)
         self._lo_rows = np.ascontiguousarray(self.boxes[:, 0, :].T)     # (3, K)
         self._hi_rows = np.ascontiguousarray(self.boxes[:, 1, :].T)
+        self._face_rows = np.ascontiguousarray(self.face_areas.T)          # (3, K)
 
     def area(self, w):
         """``sum_k A_k(w) = sum_i |w_i| sum_k F_ki``."""
         return np.abs(_dirs(w)) @ self._face_sum
 
-    def _face_weights(self, w, k):
-        """(m, 3) unnormalised probabilities ``|w_i| F_ki`` of the faces of
-        the chosen boxes ``k`` (``None``: the only box)."""
-        return np.abs(w) * (self.face_areas[0] if k is None else np.take(self.face_areas, k, axis=0))
+    def _face_weights(self, wt, k):
+        """(3, n) rows of unnormalised probabilities ``|w_i| F_ki`` of the
+        faces of the chosen boxes ``k`` (``None``: the only box), for the
+        (3, n) rows ``wt`` of the directions."""
+        wf = np.abs(wt)
+        wf *= self.face_areas[0][:, None] if k is None else self._face_rows.take(k, axis=1)
+        return wf
 
     def _face_points(self, w, u):
         """Uniform points on the chosen front faces (before sliding):
@@ -361,22 +366,25 @@ class _FaceRegion(_Region):
             np.clip(u0, 0.0, np.nextafter(1.0, 0.0), out=u0)
             lo = self._lo_rows.take(k, axis=1)
             hi = self._hi_rows.take(k, axis=1)
-        wf = self._face_weights(w, k)                    # (n, 3) |w_i| F_ki
-        c0 = np.ascontiguousarray(wf[:, 0])
-        c1 = c0 + wf[:, 1]
-        ws = c1 + wf[:, 2]
+        # (3, n) rows |w_i| F_ki of the chosen boxes' faces, and the face i
+        # of each line by its cumulative weights (two comparisons)
+        wf = self._face_weights(wt, k)
+        c0 = wf[0]
+        c1 = c0 + wf[1]
+        ws = c1 + wf[2]
         target = u0 * ws
-        # face i: the interval [c_{i-1}, c_i) holding target (an empty one never)
-        i = (target >= c0).astype(np.intp) + (target >= c1)
-        flat = np.arange(n) * 3 + i
-        wfc = np.ascontiguousarray(wf)
-        chosen = np.take(wfc, flat)
+        i = (target >= c0).astype(np.intp)
+        i += target >= c1
+        lanes = np.arange(n)
+        flat = i * n                                     # (face i, lane) in the rows
+        flat += lanes
+        chosen = wf.take(flat)
         bad = np.flatnonzero(chosen <= 0.0)              # rounding at u -> 1
         if len(bad):
-            wb = wfc[bad]
-            i[bad] = 2 - np.argmax(wb[:, ::-1] > 0.0, axis=1)
-            flat = np.arange(n) * 3 + i
-            chosen = np.take(wfc, flat)
+            i[bad] = 2 - np.argmax(wf[::-1, bad] > 0.0, axis=0)
+            flat = i * n
+            flat += lanes
+            chosen = wf.take(flat)
         if u.shape[1] == 2:
             # two columns: the choices are folded into u0, and what is left of
             # it (uniform on [0, 1), independent of the choice) is the first
@@ -388,16 +396,23 @@ class _FaceRegion(_Region):
             second = u[:, 1]
         else:
             first, second = u[:, 1], u[:, 2]
-        x = np.empty((3, n))
-        for a in range(3):
-            # axis a is the face normal (i == a), or the first / second
-            # in-face axis, cyclically after i
-            ua = _select(i == (a + 2) % 3, first, second)
-            inface = hi[a] - lo[a]
-            inface *= ua
-            inface += lo[a]
-            onface = _select(wt[a] >= 0.0, hi[a], lo[a])    # normal sign(w_a) e_a
-            np.copyto(x[a], _select(i == a, onface, inface))
+        # the in-face coordinates put in place (axis i + 1 the first, i + 2
+        # the second, cyclically), the point lo + (hi - lo) u on all three
+        # axes, and then axis i, the face normal, set to the face's own
+        # coordinate (hi where w_i >= 0, else lo) exactly
+        U = np.empty((3, n))
+        nxt = _NEXT_AXIS.take(i)
+        U.put(nxt * n + lanes, first)
+        U.put(_NEXT_AXIS.take(nxt) * n + lanes, second)
+        U.put(flat, 0.0)
+        x = np.subtract(hi, lo)
+        x *= U
+        x += lo
+        if k is None:
+            hi_i, lo_i = self.boxes[0, 1].take(i), self.boxes[0, 0].take(i)
+        else:
+            hi_i, lo_i = hi.take(flat), lo.take(flat)
+        x.put(flat, _select(wt.take(flat) >= 0.0, hi_i, lo_i))
         return x.T
 
     def count(self, w, y):
