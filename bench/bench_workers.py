@@ -19,7 +19,8 @@ processes' 2w/1w stands beside the threads' in the same run.
 
     .venv/bin/python bench/bench_workers.py --base /tmp/planelight-base \\
         [--size 320x240] [--samples 2] [--repeats 2] [--big 1000000] \\
-        [--methods PATH,LIGHT,BIDIR,VCM] [--thread-methods VCM] [--no-split] [--warm]
+        [--methods PATH,LIGHT,BIDIR,VCM] [--thread-methods VCM] [--no-split] [--warm] \\
+        [--ceiling]
 
 Every render of this tree is a cold one by default (the worker count
 alternates, so the workers restart: start, geometry, BVH and the world's tables
@@ -27,6 +28,11 @@ are in its CPU time).  ``--warm`` keeps them alive, as between a user's
 renders of one scene: the worker count is the outer loop and one uncounted
 render per method comes first; the base renders as always (it builds its BVH
 and tables every render).
+
+``--ceiling`` (cold only): after each repeat's pair of renders of a method,
+one process of a compute-only numpy kernel alone and then two at once, and
+the two processes' speed-up (``spin_ceiling``): what the machine gave any two
+processes at that moment, printed beside the renders' 2w/1w and their ratio.
 
 ``--no-split``: this tree renders with ``glass_split=False`` (Fresnel
 splitting off), so that on the default scene's glass sphere both trees do
@@ -131,6 +137,46 @@ def cpu_children():
     return r.ru_utime + r.ru_stime
 
 
+# The machine's own ceiling for 2w/1w (--ceiling): a compute-only numpy loop
+# on an L2-resident array (no memory traffic, no pipes, no Python between
+# steps beyond the loop), run by one process alone and then by two at once
+# (both start their loop at one agreed instant).  Its 2-process speed-up is
+# what any two workers could get from the machine at that moment.
+_SPIN = """import sys, time
+import numpy as np
+a = np.random.default_rng(0).random(65536).astype(np.float32)
+b = np.empty_like(a)
+t_go = float(sys.argv[1])
+while time.time() < t_go:
+    time.sleep(0.001)
+t0 = time.perf_counter()
+for _ in range(int(sys.argv[2])):
+    np.multiply(a, 1.0001, out=b)
+    b += a
+print(time.perf_counter() - t0)
+"""
+SPIN_STEPS = 50_000     # about 0.7 s of one process here
+
+
+def spin_ceiling(steps=SPIN_STEPS):
+    """(alone s, the pair's slower s, 2 x alone / pair): one kernel process
+    alone, then two started together."""
+    import subprocess
+
+    def run(k):
+        go = time.time() + 0.6           # after both interpreters have imported numpy
+        ps = [subprocess.Popen([sys.executable, "-c", _SPIN, repr(go), str(steps)],
+                               stdout=subprocess.PIPE, text=True) for _ in range(k)]
+        return [float(p.communicate()[0]) for p in ps]
+
+    alone = run(1)[0]
+    pair = max(run(2))
+    return alone, pair, 2.0 * alone / pair
+
+
+CEILING = False         # --ceiling: the kernel's pair after every repeat (cold)
+
+
 WARM = False            # --warm: workers kept alive, a render to warm them up first
 EXTRA = None            # --no-split: this tree's settings without Fresnel splitting
 NEW_SETTINGS = None     # this tree's settings module (the base has no glass_split)
@@ -196,10 +242,13 @@ def table(label, trees, scenes, methods, samples, repeats, thread_methods=()):
             for method in methods:
                 for workers in (1, 2):
                     one(rep, method, workers)
+                if CEILING:
+                    rows.setdefault(("ceiling", method), []).append(spin_ceiling())
     # 2w/1w of each repeat's pair of renders (cold: one right after the
     # other), so a drift of the machine's speed between repeats cancels
     pairs = {m: [b["sps"] / a["sps"] for a, b in zip(rows[("new", m, 1)], rows[("new", m, 2)])]
              for m in methods if ("new", m, 1) in rows}
+    ceiling = {m: rows.pop(("ceiling", m)) for m in methods if ("ceiling", m) in rows}
     for (name, method, workers), rs in rows.items():
         med = {k: float(np.median([r[k] for r in rs])) for k in rs[0]}
         rows[(name, method, workers)] = med
@@ -227,6 +276,15 @@ def table(label, trees, scenes, methods, samples, repeats, thread_methods=()):
         print(f"{method}: 2w/1w per repeat {' '.join(f'{x:.2f}' for x in q)}: median "
               f"{np.median(q):.2f}x" + ("" if not WARM else
                                         " (warm: the 1-worker renders all come first)"))
+    for method, cs in ceiling.items():
+        c = [x[2] for x in cs]
+        q = pairs[method]
+        print(f"{method}: machine ceiling (a compute-only kernel, 2 processes against 1, right "
+              f"after each pair) {' '.join(f'{x:.2f}' for x in c)}: median {np.median(c):.2f}x "
+              f"(alone {np.median([x[0] for x in cs]):.2f} s, pair's slower "
+              f"{np.median([x[1] for x in cs]):.2f} s); 2w/1w / ceiling per repeat "
+              f"{' '.join(f'{a / b:.2f}' for a, b in zip(q, c))}: median "
+              f"{np.median([a / b for a, b in zip(q, c)]):.2f}")
     print(f"   load average {os.getloadavg()[0]:.2f} (end)")
 
 
@@ -308,6 +366,9 @@ def main():
                     help="keep the workers alive between renders (the worker count as the "
                          "outer loop, one uncounted render per method first): a user's next "
                          "render of the same scene, where the default restarts them every render")
+    ap.add_argument("--ceiling", action="store_true",
+                    help="after every cold pair of renders, the machine's own 2-process "
+                         "speed-up on a compute-only kernel (spin_ceiling), beside 2w/1w")
     ap.add_argument("--thread-methods", default="VCM",
                     help="methods also rendered by this tree on threads (comma list, or '')")
     ap.add_argument("--skip", default="", help="comma list of: default,big,setup,sweep")
@@ -328,9 +389,10 @@ def main():
     import scenes as tests_scenes
     sys.modules["tests_scenes"] = tests_scenes
     new = {m: importlib.import_module(f"engine.core.{m}") for m in ("renderer", "settings", "scene_data")}
-    global EXTRA, NEW_SETTINGS, WARM
+    global EXTRA, NEW_SETTINGS, WARM, CEILING
     NEW_SETTINGS = new["settings"]
     WARM = args.warm
+    CEILING = args.ceiling and not args.warm
     if args.no_split:
         EXTRA = {"glass_split": False}
     print(f"{os.cpu_count()} cores; base {args.base}")
