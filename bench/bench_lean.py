@@ -13,7 +13,10 @@ Two scenes at ``--size``:
 - ``now``: today's default scene (``scenekit.recipes.demo``: adds a Sun
   lamp, a GGX copper ball and an image-textured cube), which a tree without
   suns, GGX or textures cannot render; its ratio is against the base's
-  ``then`` (what a user of the base got on its default scene).
+  ``then`` (what a user of the base got on its default scene);
+- ``plain`` (only with ``--scenes``): today's default scene as the base can
+  render it (``bench_workers.base_compatible``: no sun, no texture, GGX as
+  mirror), the scene of ``bench_workers``' default table.
 
 Reported per tree, method and scene: samples per CPU-second of the batches
 (CPU time of the rendering thread inside ``_run_batch``, the per-core
@@ -111,6 +114,10 @@ def scenes(base_root, width, height):
     spec.loader.exec_module(m)
     scene = m.new_demo_scene(width, height)
     out["then"] = export_scene(bpy.context.evaluated_depsgraph_get(), scene)
+    # bench_workers' default scene: today's, as the base can render it
+    import bench_workers
+    from engine.core import scene_data
+    out["plain"] = bench_workers.base_compatible(out["now"], scene_data)[0]
     return out
 
 
@@ -134,7 +141,7 @@ def main():
     ap.add_argument("--samples", type=int, default=4)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--methods", default="PATH,LIGHT,BIDIR")
-    ap.add_argument("--scenes", default="then,now")
+    ap.add_argument("--scenes", default="then,now", help="comma list of then, now, plain")
     args = ap.parse_args()
     W, H = (int(v) for v in args.size.split("x"))
     roots = {"base": args.base}
@@ -162,8 +169,9 @@ def main():
     med = {k: {q: float(np.median([r[q] for r in v])) for q in v[0]} for k, v in rows.items()}
     best = {k: max(r["batch"] for r in v) for k, v in rows.items()}
     for (sc, method, t), m in med.items():
-        b = med.get(("then", method, "base"))
-        bb = best.get(("then", method, "base"))
+        ref = "then" if sc == "now" else sc          # the base's own render of the scene
+        b = med.get((ref, method, "base"))
+        bb = best.get((ref, method, "base"))
         ratio = f"{m['batch'] / b['batch']:7.2f}x" if b else ""
         ratio_b = f"{best[(sc, method, t)] / bb:7.2f}x" if bb else ""
         print(f"{sc:5s} {method:6s} {t:5s} {m['batch']:13.0f} {m['total']:9.0f} "

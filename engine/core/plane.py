@@ -163,9 +163,24 @@ class _Region:
 
     def _slide(self, w, x):
         """Slide points ``x`` along their lines ``x + s w`` onto the origin
-        plane (the density per unit perpendicular area is unchanged)."""
-        s = self._offset(w) - np.einsum("ij,ij->i", w, x - self.center)
-        return x + s[:, None] * w
+        plane (the density per unit perpendicular area is unchanged).  On
+        (3, n) rows (no copy for the face points, which are a view of rows):
+        no strided (n, 3) passes; the (n, 3) view of the rows comes back."""
+        wt = np.ascontiguousarray(w.T)
+        xt = np.ascontiguousarray(x.T)
+        c = self.center
+        dot = np.subtract(xt[0], c[0])
+        dot *= wt[0]
+        d = np.empty_like(dot)
+        for a in (1, 2):
+            np.subtract(xt[a], c[a], out=d)
+            d *= wt[a]
+            dot += d
+        s = self._offset(w)
+        s -= dot
+        y = np.multiply(wt, s, out=np.empty_like(xt))
+        y += xt
+        return y.T
 
     def _plane_coords(self, w, y):
         """(t, b) coordinates of the line through ``y``, relative to the centre."""
