@@ -54,6 +54,7 @@ import bpy
 from .core.environment import clamp_negative_texels
 from .core.lights import SunData
 from .core.texture import TextureData
+from .core.smallmat import inverse
 from .core.scene_data import (DIFFUSE, GLASS, GLOSSY, MIRROR, CameraData, EnvironmentData, Materials,
                          SceneData, SceneError)
 
@@ -378,7 +379,7 @@ def _to_world(local, m: np.ndarray):
     with np.errstate(all="ignore"):
         wco = co @ lin.T + t
         try:
-            nmat = np.linalg.inv(lin).T
+            nmat = inverse(lin).T                        # (core/smallmat.py)
         except np.linalg.LinAlgError:                    # flattened by a zero scale
             nmat = np.linalg.pinv(lin).T
         wn = nrm @ nmat.T

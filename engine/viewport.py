@@ -44,6 +44,7 @@ import bpy
 
 from .export import ExportCancelled, export_scene
 from .core.scene_data import CameraData, SceneError
+from .core.smallmat import inverse
 
 PREVIEW_PIXELS = 1 << 16    # largest first image (pixels) before refining
 REDRAW_INTERVAL = 0.05      # seconds: frames closer together than this are skipped
@@ -133,7 +134,7 @@ def view_camera(region, rv3d, space, scene) -> Tuple[CameraData, tuple]:
     W, H = int(region.width), int(region.height)
     rect = view_rect(region, rv3d, space, scene)
     P = sub_window(_np(rv3d.window_matrix), W, H, rect)
-    c2w = np.linalg.inv(_np(rv3d.view_matrix))
+    c2w = inverse(_np(rv3d.view_matrix))          # (core/smallmat.py)
     c2w[:3, :3] /= np.linalg.norm(c2w[:3, :3], axis=0, keepdims=True)
     x0, y0, x1, y1 = rect
     return CameraData(cam_to_world=c2w, projection=P, width=x1 - x0, height=y1 - y0), rect

@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from .scene_data import CameraData, SceneError
+from .smallmat import inverse
 
 
 class Camera:
@@ -45,7 +46,7 @@ class Camera:
         self._b = P[:2, 3] - P[:2, 2]
         if abs(np.linalg.det(self._A)) < 1e-20:
             raise SceneError("The camera projection is degenerate.")
-        self._Ainv = np.linalg.inv(self._A)
+        self._Ainv = inverse(self._A)       # (not np.linalg.inv: smallmat.py)
         # Area of one pixel on the image plane at distance 1.
         self.pixel_area = abs(4.0 / np.linalg.det(self._A)) / (self.width * self.height)
         self.forward = -R[:, 2]
