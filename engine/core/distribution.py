@@ -160,14 +160,25 @@ class Distribution2D:
             self._guide_table = g
         return g
 
-    def _build_guide(self):
+    def _build_guide(self, band_cells=1 << 16):
+        """The guide table, a band of rows at a time: temporaries of 0.5 MB
+        that the allocator reuses, not 4 MB ones per row of the map whose
+        fresh pages a new worker faults in (512x1024: 0.079 s cold, 0.043 s
+        warm in one piece)."""
         K = GUIDE_CELLS
-        r = np.repeat(np.arange(self.rows, dtype=np.int64), K)
-        j = np.tile(np.arange(K, dtype=np.float64), self.rows)
-        base = r * (self.cols + 1) + 1
-        a = self._column_entry(r, j / K) - base
-        b = self._column_entry(r, np.nextafter((j + 1.0) / K, 0.0)) - base
-        return _guide_code(a, b).astype(np.int16 if self.cols < 32766 else np.int32)
+        out = np.empty(self.rows * K, np.int16 if self.cols < 32766 else np.int32)
+        j = np.arange(K, dtype=np.float64)
+        lo, hi = j / K, np.nextafter((j + 1.0) / K, 0.0)
+        step = max(1, band_cells // K)
+        for r0 in range(0, self.rows, step):
+            r1 = min(self.rows, r0 + step)
+            r = np.repeat(np.arange(r0, r1, dtype=np.int64), K)
+            base = r * (self.cols + 1) + 1
+            m = r1 - r0
+            a = self._column_entry(r, np.tile(lo, m)) - base
+            b = self._column_entry(r, np.tile(hi, m)) - base
+            out[r0 * K:r1 * K] = _guide_code(a, b)
+        return out
 
     def _column(self, r, u_col):
         """Column of row ``r`` chosen by ``u_col``, and what is left of

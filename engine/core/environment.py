@@ -355,14 +355,21 @@ class Environment:
         """area(w) at every texel centre, a band of rows at a time (bounded memory)."""
         h, w = self.luminance_table().shape
         out = np.empty((h, w))
-        u = (np.arange(w) + 0.5) / w
+        # ``ut_to_dir`` at the texel centres, whose angles are separable: phi
+        # per column and theta per row, so the sines and cosines are taken
+        # once per column and per row (the same products, 1/1000 of the trig)
+        phi = 2.0 * np.pi * (0.5 - (np.arange(w) + 0.5) / w)
+        cos_p, sin_p = np.cos(phi), np.sin(phi)
         rows = max(1, band_texels // w)
         for r0 in range(0, h, rows):
             r1 = min(h, r0 + rows)
-            t = (np.arange(r0, r1) + 0.5) / h
-            uu, tt = np.meshgrid(u, t)
-            d = ut_to_dir(uu.ravel(), tt.ravel()) @ self.M
-            out[r0:r1] = area(d).reshape(r1 - r0, w)
+            theta = np.pi * ((np.arange(r0, r1) + 0.5) / h)
+            s = np.sin(theta)[:, None]
+            d = np.empty((r1 - r0, w, 3))
+            np.multiply(s, cos_p, out=d[..., 0])
+            np.multiply(s, sin_p, out=d[..., 1])
+            d[..., 2] = np.cos(theta)[:, None]
+            out[r0:r1] = area(d.reshape(-1, 3) @ self.M).reshape(r1 - r0, w)
         return out
 
     def sampler(self, kind: str, area=None):
