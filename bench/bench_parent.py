@@ -1,0 +1,173 @@
+"""What a render costs the process that starts it, and a cold worker's world
+tables, against another checkout (issue 11).
+
+1. ``blas``: the CPU that numpy's OpenBLAS helper threads spend after one
+   call, for ``np.linalg.inv`` and the calls around it, and for
+   ``smallmat.inverse`` (this tree).  Read from /proc/self/task (Linux): the
+   helper threads' user + system time over the call and 0.3 s after it.
+2. ``parent``: the parent's own user and system CPU per warm render
+   (workers kept), per method, for this tree and ``--start``'s, interleaved
+   (one worker; the default scene as bench_workers renders it).
+3. ``tables``: in a fresh Python per tree (as a cold worker), the default
+   world's LUMINANCE and PRODUCT samplers with their column guides: the
+   seconds of each build, median of ``--repeats`` fresh processes.
+
+    .venv/bin/python bench/bench_parent.py --start /tmp/planelight-start \\
+        [--skip blas,parent,tables] [--repeats 3] [--methods PATH,LIGHT,BIDIR]
+"""
+import argparse
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+REPO = os.path.dirname(HERE)
+sys.path.insert(0, HERE)
+sys.path.insert(0, REPO)
+
+
+def helper_cpu():
+    """User + system seconds of every thread of this process but the calling one."""
+    me, tot = str(threading.get_native_id()), 0
+    for t in os.listdir("/proc/self/task"):
+        if t == me:
+            continue
+        try:
+            with open(f"/proc/self/task/{t}/stat") as f:
+                parts = f.read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        tot += int(parts[11]) + int(parts[12])
+    return tot / os.sysconf("SC_CLK_TCK")
+
+
+def blas(repeats):
+    from engine.core.smallmat import inverse
+    A2 = np.array([[1.2, 0.1], [0.0, 1.5]])
+    A3 = np.array([[2.0, 0.1, 0.0], [0.3, 1.5, 0.2], [0.0, 0.1, 3.0]])
+    calls = {"np.linalg.inv 2x2": lambda: np.linalg.inv(A2),
+             "np.linalg.inv 3x3": lambda: np.linalg.inv(A3),
+             "np.linalg.solve 3x3, identity": lambda: np.linalg.solve(A3, np.eye(3)),
+             "np.linalg.solve 3x3, one vector": lambda: np.linalg.solve(A3, np.ones(3)),
+             "np.linalg.det 3x3": lambda: np.linalg.det(A3),
+             "smallmat.inverse 2x2": lambda: inverse(A2),
+             "smallmat.inverse 3x3": lambda: inverse(A3)}
+    print(f"\n== OpenBLAS helper threads' CPU after one call (median of {repeats}; "
+          f"{len(os.listdir('/proc/self/task'))} threads in this process)")
+    for name, fn in calls.items():
+        got = []
+        for _ in range(repeats):
+            time.sleep(0.4)              # any earlier spin is over
+            h0 = helper_cpu()
+            fn()
+            time.sleep(0.3)
+            got.append(helper_cpu() - h0)
+        print(f"{name:34s} {np.median(got):6.3f} s")
+
+
+def parent(start, methods, repeats):
+    import bench_lean
+    import bench_workers
+    trees = {"new": bench_lean.load_tree(REPO, "par_new")}
+    if start:
+        trees["start"] = bench_lean.load_tree(start, "par_start")
+    data = bench_lean.default_scene(320, 240)
+    scenes = {k: bench_lean.convert(bench_workers.base_compatible(data, t["scene_data"])[0],
+                                    t["scene_data"]) for k, t in trees.items()}
+    rows = {}
+    for method in methods:
+        for k, t in trees.items():           # workers started, tables cached
+            S, R = t["settings"], t["renderer"]
+            R.render(scenes[k], S.RenderSettings(method=method, samples=16, threads=1),
+                     processes=True)
+    for rep in range(repeats):
+        for method in methods:
+            for k, t in trees.items():
+                S, R = t["settings"], t["renderer"]
+                r0 = resource.getrusage(resource.RUSAGE_SELF)
+                R.render(scenes[k], S.RenderSettings(method=method, samples=16, threads=1,
+                                                     seed=rep), processes=True)
+                r1 = resource.getrusage(resource.RUSAGE_SELF)
+                rows.setdefault((method, k), []).append(
+                    (r1.ru_utime - r0.ru_utime, r1.ru_stime - r0.ru_stime))
+    print(f"\n== the parent's CPU per warm render (1 worker, 320x240, 16 spp, median of "
+          f"{repeats}; load {os.getloadavg()[0]:.2f})")
+    for (method, k), v in rows.items():
+        u, s = np.median(np.array(v), axis=0)
+        print(f"{method:6s} {k:5s} user {u:.3f} s  system {s:.3f} s  together {u + s:.3f} s")
+    # the trees' workers: each tree keeps its own pool
+    for t in trees.values():
+        sys.modules[t["renderer"].__name__.rsplit(".", 1)[0] + ".workers"].shutdown()
+
+
+_TABLES = """import importlib, importlib.util, os, sys, time
+import numpy as np
+root, env_path = sys.argv[1], sys.argv[2]
+d = os.path.join(root, "engine", "core")
+spec = importlib.util.spec_from_file_location("tcore", os.path.join(d, "__init__.py"),
+                                              submodule_search_locations=[d])
+m = importlib.util.module_from_spec(spec); sys.modules["tcore"] = m; spec.loader.exec_module(m)
+E = importlib.import_module("tcore.environment"); P = importlib.import_module("tcore.plane")
+sd = importlib.import_module("tcore.scene_data")
+img = np.load(env_path)
+env = E.Environment(sd.EnvironmentData(image=img, strength=1.0))
+boxes = np.array([[[-1, -1, 0], [1, 1, 1.0]], [[2, -1, 0], [3, 0, 2.0]]])
+reg = P.make_region("BOXES", np.array([[-1, -1, 0], [3, 1, 2.0]]), boxes)
+out = []
+for kind, area in (("LUMINANCE", None), ("PRODUCT", reg.area)):
+    t0 = time.perf_counter(); s = env.sampler(kind, area); t1 = time.perf_counter()
+    s.dist._guide(); t2 = time.perf_counter()
+    out += [t1 - t0, t2 - t1]
+print(" ".join(f"{x:.4f}" for x in out))
+"""
+
+
+def tables(start, repeats):
+    import bench_lean
+    data = bench_lean.default_scene(320, 240)
+    img = np.asarray(data.environment.image, np.float32)
+    roots = {"new": REPO}
+    if start:
+        roots["start"] = os.path.abspath(start)
+    rows = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "world.npy")
+        np.save(path, img)
+        env = dict(os.environ, OPENBLAS_NUM_THREADS="1", NUMPY_MADVISE_HUGEPAGE="0")
+        for _ in range(repeats):
+            for k, root in roots.items():
+                r = subprocess.run([sys.executable, "-c", _TABLES, root, path], env=env,
+                                   capture_output=True, text=True, check=True)
+                rows.setdefault(k, []).append([float(x) for x in r.stdout.split()])
+    print(f"\n== a cold worker's world tables ({img.shape[1]}x{img.shape[0]} map, a fresh "
+          f"process each, as a worker: NUMPY_MADVISE_HUGEPAGE=0; median of {repeats})")
+    print(f"{'tree':5s} {'LUMINANCE':>10s} {'its guide':>10s} {'PRODUCT':>10s} {'its guide':>10s}")
+    for k, v in rows.items():
+        a = np.median(np.array(v), axis=0)
+        print(f"{k:5s} " + " ".join(f"{x:9.3f}s" for x in a))
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--start", default=None, help="another checkout to compare against")
+    ap.add_argument("--skip", default="", help="comma list of: blas,parent,tables")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--methods", default="PATH,LIGHT,BIDIR")
+    args = ap.parse_args()
+    skip = set(args.skip.split(","))
+    if "blas" not in skip:
+        blas(args.repeats)
+    if "parent" not in skip:
+        parent(args.start, args.methods.split(","), args.repeats)
+    if "tables" not in skip:
+        tables(args.start, args.repeats)
+
+
+if __name__ == "__main__":
+    main()
