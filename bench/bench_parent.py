@@ -124,6 +124,15 @@ for kind, area in (("LUMINANCE", None), ("PRODUCT", reg.area)):
     t0 = time.perf_counter(); s = env.sampler(kind, area); t1 = time.perf_counter()
     s.dist._guide(); t2 = time.perf_counter()
     out += [t1 - t0, t2 - t1]
+if root == sys.argv[3]:     # this tree: where uniform lanes land in the column guide
+    D = importlib.import_module("tcore.distribution")
+    rng = np.random.default_rng(1)
+    for kind, area in (("LUMINANCE", None), ("PRODUCT", reg.area)):
+        d = env.sampler(kind, area).dist
+        r, _ = d._row(rng.random(200000))
+        j = np.minimum((rng.random(200000) * D.GUIDE_CELLS).astype(np.int64), D.GUIDE_CELLS - 1)
+        code = d._guide().take(j + r * D.GUIDE_CELLS)
+        out += [(code >= 0).mean(), (code < -1).mean(), (code == -1).mean()]
 print(" ".join(f"{x:.4f}" for x in out))
 """
 
@@ -142,7 +151,7 @@ def tables(start, repeats):
         env = dict(os.environ, OPENBLAS_NUM_THREADS="1", NUMPY_MADVISE_HUGEPAGE="0")
         for _ in range(repeats):
             for k, root in roots.items():
-                r = subprocess.run([sys.executable, "-c", _TABLES, root, path], env=env,
+                r = subprocess.run([sys.executable, "-c", _TABLES, root, path, REPO], env=env,
                                    capture_output=True, text=True, check=True)
                 rows.setdefault(k, []).append([float(x) for x in r.stdout.split()])
     print(f"\n== a cold worker's world tables ({img.shape[1]}x{img.shape[0]} map, a fresh "
@@ -150,7 +159,12 @@ def tables(start, repeats):
     print(f"{'tree':5s} {'LUMINANCE':>10s} {'its guide':>10s} {'PRODUCT':>10s} {'its guide':>10s}")
     for k, v in rows.items():
         a = np.median(np.array(v), axis=0)
-        print(f"{k:5s} " + " ".join(f"{x:9.3f}s" for x in a))
+        print(f"{k:5s} " + " ".join(f"{x:9.3f}s" for x in a[:4]))
+        if len(a) > 4:
+            for kind, f in zip(("LUMINANCE", "PRODUCT"), (a[4:7], a[7:10])):
+                print(f"      {kind}: of 200k lanes (row by the marginal, a uniform column "
+                      f"cell) {f[0]:.1%} in one-column cells, {f[1]:.1%} in cells of one "
+                      f"boundary (one comparison), {f[2]:.1%} in wider ones (searched)")
 
 
 def main():
