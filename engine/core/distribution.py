@@ -163,8 +163,9 @@ class Distribution2D:
     def _build_guide(self, band_cells=1 << 16):
         """The guide table, a band of rows at a time: temporaries of 0.5 MB
         that the allocator reuses, not 4 MB ones per row of the map whose
-        fresh pages a new worker faults in (512x1024: 0.079 s cold, 0.043 s
-        warm in one piece)."""
+        fresh pages a new worker faults in (``bench/bench_parent.py``, the
+        default 1024x512 map in fresh processes: 0.045-0.058 s in one
+        piece, 0.038-0.040 s in bands)."""
         K = GUIDE_CELLS
         out = np.empty(self.rows * K, np.int16 if self.cols < 32766 else np.int32)
         j = np.arange(K, dtype=np.float64)
