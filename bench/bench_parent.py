@@ -11,9 +11,12 @@ tables, against another checkout (issue 11).
 3. ``tables``: in a fresh Python per tree (as a cold worker), the default
    world's LUMINANCE and PRODUCT samplers with their column guides: the
    seconds of each build, median of ``--repeats`` fresh processes.
+4. ``threads``: renders on threads (the fallback, in the caller's process):
+   the CPU of the threads the process had before them (OpenBLAS's helpers),
+   over each render.
 
     .venv/bin/python bench/bench_parent.py --start /tmp/planelight-start \\
-        [--skip blas,parent,tables] [--repeats 3] [--methods PATH,LIGHT,BIDIR]
+        [--skip blas,parent,tables,threads] [--repeats 3] [--methods PATH,LIGHT,BIDIR]
 """
 import argparse
 import os
@@ -106,6 +109,41 @@ def parent(start, methods, repeats):
         sys.modules[t["renderer"].__name__.rsplit(".", 1)[0] + ".workers"].shutdown()
 
 
+def threads_mode(methods):
+    """The CPU of the threads that existed before the renders (OpenBLAS's
+    helpers, bpy's) during a render on threads (``processes=False``): the
+    render's own pool threads come and go, so they are not counted."""
+    import bench_lean
+    import bench_workers
+    from engine.core import renderer as R, scene_data, settings as S
+    full = bench_lean.default_scene(320, 240)
+    plain = bench_workers.base_compatible(full, scene_data)[0]
+    me = str(threading.get_native_id())
+    before = [t for t in os.listdir("/proc/self/task") if t != me]
+
+    def cpu():
+        tot = 0
+        for t in before:
+            try:
+                with open(f"/proc/self/task/{t}/stat") as f:
+                    parts = f.read().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            tot += int(parts[11]) + int(parts[12])
+        return tot / os.sysconf("SC_CLK_TCK")
+
+    print(f"\n== on threads (2, 320x240, 4 spp): the CPU of the {len(before)} threads this "
+          f"process had before (OpenBLAS's helpers, bpy's), over the render and 0.3 s after")
+    for name, sc in (("default scene", full), ("as the base renders it", plain)):
+        for method in methods:
+            time.sleep(0.3)
+            c0 = cpu()
+            R.render(sc, S.RenderSettings(method=method, samples=4, threads=2, seed=0),
+                     processes=False)
+            time.sleep(0.3)
+            print(f"{name:23s} {method:6s} {cpu() - c0:6.3f} s")
+
+
 _TABLES = """import importlib, importlib.util, os, sys, time
 import numpy as np
 root, env_path = sys.argv[1], sys.argv[2]
@@ -170,7 +208,7 @@ def tables(start, repeats):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--start", default=None, help="another checkout to compare against")
-    ap.add_argument("--skip", default="", help="comma list of: blas,parent,tables")
+    ap.add_argument("--skip", default="", help="comma list of: blas,parent,tables,threads")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--methods", default="PATH,LIGHT,BIDIR")
     args = ap.parse_args()
@@ -181,6 +219,8 @@ def main():
         parent(args.start, args.methods.split(","), args.repeats)
     if "tables" not in skip:
         tables(args.start, args.repeats)
+    if "threads" not in skip:
+        threads_mode(args.methods.split(",") + ["VCM"])
 
 
 if __name__ == "__main__":
