@@ -54,11 +54,14 @@ def blas(repeats):
     from engine.core.smallmat import inverse
     A2 = np.array([[1.2, 0.1], [0.0, 1.5]])
     A3 = np.array([[2.0, 0.1, 0.0], [0.3, 1.5, 0.2], [0.0, 0.1, 3.0]])
+    R3, v3 = np.random.default_rng(0).random((76800, 3)), np.array([0.3, 0.5, 0.2])
     calls = {"np.linalg.inv 2x2": lambda: np.linalg.inv(A2),
              "np.linalg.inv 3x3": lambda: np.linalg.inv(A3),
              "np.linalg.solve 3x3, identity": lambda: np.linalg.solve(A3, np.eye(3)),
              "np.linalg.solve 3x3, one vector": lambda: np.linalg.solve(A3, np.ones(3)),
              "np.linalg.det 3x3": lambda: np.linalg.det(A3),
+             "(76800, 3) @ (3,) float64 (gemv)": lambda: R3 @ v3,
+             "(76800, 3) * (3,), row sums": lambda: (R3 * v3).sum(axis=1),
              "smallmat.inverse 2x2": lambda: inverse(A2),
              "smallmat.inverse 3x3": lambda: inverse(A3)}
     print(f"\n== OpenBLAS helper threads' CPU after one call (median of {repeats}; "
