@@ -253,7 +253,8 @@ def _track_accels(monkeypatch):
 _MODE_STATS = {"wall_seconds", "setup_seconds", "samples_per_second", "rays_per_second",
                "embree_share", "worker_cpu_seconds", "worker_mode", "worker_setup",
                "worker_start_seconds", "worker_bvh_seconds", "worker_memory_mb",
-               "worker_job_cpu_seconds", "worker_setup_cpu_seconds", "batch_seconds_max"}
+               "worker_job_cpu_seconds", "worker_setup_cpu_seconds", "batch_seconds_max",
+               "worker_tail_seconds"}
 
 
 @pytest.mark.parametrize("method", ["PATH", "LIGHT", "BIDIR", "VCM"])
@@ -412,6 +413,10 @@ def test_vcm_cancel_on_processes():
     renders VCM as the threads do."""
     before = len(W.CREATED)
     sc = _scene()
+    # the pool started for this scene first: otherwise (in some test orders)
+    # the Esc below lands while the workers start, and the render returns
+    # cancelled before any pass (test_cancel_while_workers_set_up)
+    render(sc, RenderSettings(method="VCM", samples=1, threads=2, seed=1), processes=True)
     calls = [0]
 
     def cancel():
@@ -427,3 +432,27 @@ def test_vcm_cancel_on_processes():
     s = RenderSettings(method="VCM", samples=2, threads=2, seed=4)
     assert np.array_equal(render(sc, s, processes=True).image,
                           render(sc, s, processes=False).image)
+
+
+def test_the_last_jobs_go_to_idle_workers():
+    """workers.pick_slot: while more jobs are left than workers, the first
+    free slot; for the last ones only a worker with nothing in flight, so no
+    job waits behind a running one while another worker idles.  The check
+    fails with the first free slot always (the policy before)."""
+    # worker 0 runs a job and has its second slot free; worker 1 has nothing
+    free = [(0, 1), (1, 0), (1, 1)]
+    inflight = [[(7, 0)], []]
+    assert W.pick_slot(free, inflight, 5) == 0             # many left: first free slot
+    assert W.pick_slot(free, inflight, 2) == 1             # the last two: worker 1's slot
+    assert free[W.pick_slot(free, inflight, 1)][0] == 1
+    busy = [[(7, 0)], [(8, 0)]]
+    assert W.pick_slot([(0, 1), (1, 1)], busy, 2) is None  # held until a worker is idle
+    assert W.pick_slot([(0, 1), (1, 1)], busy, 3) == 0
+
+
+def test_a_render_reports_the_workers_idle_tail():
+    s = RenderSettings(method="PATH", samples=8, threads=2, seed=1, max_bounces=2)
+    r = render(_scene(), s, processes=True)
+    tail = r.stats["worker_tail_seconds"]
+    assert r.stats["worker_mode"] == "processes" and 0.0 <= tail <= 2 * r.stats["wall_seconds"]
+    assert render(_scene(), s, processes=False).stats["worker_tail_seconds"] == 0.0

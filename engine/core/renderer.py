@@ -739,6 +739,9 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         "worker_setup_cpu_seconds": st["setup_cpu"],
         # processes: the workers' CPU inside the jobs (without each render's setup)
         "worker_job_cpu_seconds": st["job_cpu"] if pool is not None else st["cpu"],
+        # processes: the workers' idle seconds at the end (each one's wait from
+        # its last result to the last one, summed; workers.pick_slot)
+        "worker_tail_seconds": pool.last_tail if pool is not None else 0.0,
         "batch_pixels": size,
         "pass_group": group,                  # whole passes per job (small images)
         "batch_seconds_max": st["dt_max"],    # the longest batch (wall, in its worker)

@@ -188,6 +188,7 @@ class WorkerPool:
         self.closed = False
         self.last_cpu = 0.0             # the workers' CPU seconds in the last render
         self.last_report = {}           # worker 0's context warnings and tracer statistics
+        self.last_tail = 0.0            # the workers' idle seconds at the last render's end
         self.unclaimed_cpu = 0.0        # workers' CPU in start and geometry loads, not yet
                                         # counted by a render (claim_setup_cpu)
         self._lock = threading.Lock()   # one render at a time uses the pool
@@ -472,11 +473,16 @@ class WorkerPool:
         stop = False
         hit_cancel = False
         skipped = False         # a job was skipped: no later job is consumed (job order)
+        last = [None] * self.count   # when each worker's latest result arrived
+        self.last_tail = 0.0
         while True:
             # (BIDIR: the passes after the pilot wait for its choice, _Jobs.ready)
             while (nxt < len(jobs) and free and not stop and nxt - head < ahead
                    and (ready is None or ready(nxt))):
-                w, s = free.pop(0)
+                pick = pick_slot(free, inflight, len(jobs) - nxt)
+                if pick is None:
+                    break
+                w, s = free.pop(pick)
                 recs = None
                 if w == 0 and self._records:     # worker 0's tracer: the totals, in job order
                     recs, self._records = self._records, []
@@ -484,6 +490,11 @@ class WorkerPool:
                 inflight[w].append((nxt, s))
                 nxt += 1
             if head == nxt:
+                # the workers' idle time at the end: each one's wait from its
+                # last result to the render's last (worker-seconds)
+                done = [t for t in last if t is not None]
+                if done:
+                    self.last_tail = sum(max(done) - t for t in done)
                 break
             # 1. Whatever has arrived (each worker answers its jobs in order).
             busy = [w for w in range(self.count) if inflight[w]]
@@ -503,6 +514,7 @@ class WorkerPool:
                     continue
                 k, s = inflight[w].pop(0)
                 msg = self.conns[w].recv()
+                last[w] = time.perf_counter()
                 if msg[0] == "error":
                     raise RuntimeError(f"render worker {w} failed:\n{msg[1]}")
                 if msg[0] == "cancelled":
@@ -538,6 +550,23 @@ class WorkerPool:
                     if cancelled():         # unless it was Esc (then they stop early)
                         self.control.buf[0] = 1
         return hit_cancel
+
+
+def pick_slot(free, inflight, left):
+    """Which of the ``free`` (worker, slot) pairs takes the next job (an index
+    into ``free``), or None to hold it back.  The first free slot, as long
+    as more jobs are left than workers.  For the last ones (``left`` <= the
+    worker count) only a worker with nothing in flight gets a job: queued
+    behind a running one, the job would wait for that worker while another
+    one idles (on this machine a core's speed changes from moment to
+    moment).  The image does not depend on it: results are summed in job
+    order."""
+    if left > len(inflight):
+        return 0
+    for i, (w, _) in enumerate(free):
+        if not inflight[w]:
+            return i
+    return None
 
 
 DEADLINE_AT = 8          # the control block's bytes 8-15: the time limit's end (float64)
