@@ -7,8 +7,13 @@ of that process and the exporter use ``smallmat.inverse`` instead; these
 tests prove it equal to ``inv`` and check that a render on processes, the
 camera and the exporter's world transform call neither ``inv`` nor a
 many-column ``solve`` (the check fails with ``np.linalg.inv`` back in the
-camera: ``test_the_check_sees_an_inv``).
+camera: ``test_the_check_sees_an_inv``).  The kernels' products of many
+3-vectors (``dot_rows``, ``rotate_rows``, ``times_matrix``) are numpy's, and
+a render on threads leaves OpenBLAS's helper threads asleep (that check
+fails with the plane's area back on ``@``).
 """
+import os
+
 import numpy as np
 import pytest
 
@@ -52,8 +57,8 @@ def _forbid_many_column_solves(monkeypatch):
     return calls
 
 
-def _scene():
-    cam = look_at((3.0, -4.0, 2.5), (0, 0, 0.4), width=16, height=12)
+def _scene(width=16, height=12):
+    cam = look_at((3.0, -4.0, 2.5), (0, 0, 0.4), width=width, height=height)
     parts = [(*quad((0, 0, 0), 6.0), 0), (*box((-0.6, -0.6, 0.0), (0.6, 0.6, 1.0)), 0)]
     return assemble(parts, cam, EnvironmentData(color=np.array([0.9, 0.8, 1.0])),
                     materials((DIFFUSE, (0.7, 0.7, 0.7))))
@@ -89,3 +94,67 @@ def test_the_check_sees_an_inv(monkeypatch):
         render(_scene(), RenderSettings(method="PATH", samples=1, threads=1, seed=3),
                processes=True)
     assert calls == ["inv"]
+
+
+# --- the kernels on threads ----------------------------------------------------------
+def test_row_products_are_numpys():
+    from engine.core.smallmat import dot_rows, rotate_rows, times_matrix
+    rng = np.random.default_rng(7)
+    a, m = rng.normal(size=(500, 3)), rng.normal(size=(3, 3))
+    assert np.allclose(dot_rows(a, m[0]), a @ m[0], rtol=1e-12, atol=1e-12)
+    assert np.allclose(dot_rows(a.reshape(50, 10, 3), m[1]), (a @ m[1]).reshape(50, 10),
+                       rtol=1e-12, atol=1e-12)
+    assert np.allclose(times_matrix(a, m), a @ m, rtol=1e-12, atol=1e-12)
+    x = rng.normal(size=(3, 400)).astype(np.float32)
+    r = rotate_rows(m, x)
+    assert r.dtype == np.float32 and np.allclose(r, m.astype(np.float32) @ x, rtol=1e-5,
+                                                 atol=1e-5)
+    assert not np.allclose(times_matrix(a, m), a @ m.T)          # the check sees a transpose
+
+
+def _helper_cpu(before):
+    """User + system seconds of the threads in ``before`` (this process's)."""
+    tot = 0
+    for t in before:
+        try:
+            with open(f"/proc/self/task/{t}/stat") as f:
+                parts = f.read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        tot += int(parts[11]) + int(parts[12])
+    return tot / os.sysconf("SC_CLK_TCK")
+
+
+def _spin_after(fn):
+    import threading
+    import time
+    me = str(threading.get_native_id())
+    before = [t for t in os.listdir("/proc/self/task") if t != me]
+    time.sleep(0.3)
+    c0 = _helper_cpu(before)
+    fn()
+    time.sleep(0.3)
+    return _helper_cpu(before) - c0
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="reads /proc (Linux)")
+@pytest.mark.parametrize("method", ["LIGHT", "BIDIR", "VCM"])
+def test_a_render_on_threads_leaves_openblas_asleep(method, monkeypatch):
+    """On threads (the fallback, the Rendered viewport: Blender's own
+    process) the kernels make no BLAS call that wakes OpenBLAS's helper
+    threads (smallmat.dot_rows and friends instead of (n, 3) @ (3,)): the
+    threads this process had before the render use no CPU during it.  Skipped
+    where one gemv does not wake them (an OpenBLAS on one thread).  The check
+    fails with the plane's area back on ``@``."""
+    from engine.core import plane
+    big = np.random.default_rng(0).random((262144, 3))
+    if _spin_after(lambda: big @ np.ones(3)) < 0.03:
+        pytest.skip("numpy's BLAS does not wake helper threads here")
+    sc = _scene()
+    s = RenderSettings(method=method, samples=2, threads=2, seed=3, max_bounces=3)
+    assert _spin_after(lambda: render(sc, s, processes=False)) < 0.03
+    if method == "LIGHT":         # the wrong variant: one (n, 3) @ (3,) per emission
+        monkeypatch.setattr(plane.BoxesRegion, "area",
+                            lambda self, w: np.abs(plane._dirs(w)) @ self._face_sum)
+        big_sc = _scene(160, 120)
+        assert _spin_after(lambda: render(big_sc, s, processes=False)) >= 0.03

@@ -76,6 +76,7 @@ from .texture import surface_color3
 from .path_tracer import _sort_by_kind, _survival, _tables, sample_split
 from .environment import eval_and_pdf3, lanes_env, lanes_sampler, sampled_radiance3
 from .light_tracer import FLUX32_MAX, bin_rgb, finite_rows, max3, splat_fields
+from .smallmat import dot_rows
 
 
 F32 = np.float32
@@ -459,10 +460,7 @@ class LightFractionPilot:
 def luminance_rows(rgb):
     """Rec.709 luminance of (m, 3) rows by three products (not ``rgb @ LUMA``:
     a BLAS product's last bits may depend on the rows' count and its threads)."""
-    y = rgb[:, 0] * LUMA[0]
-    y += rgb[:, 1] * LUMA[1]
-    y += rgb[:, 2] * LUMA[2]
-    return y
+    return dot_rows(rgb, LUMA)
 
 
 def box_mean(img, width, k):
@@ -1485,7 +1483,7 @@ class _Accum:
         with c0 this batch's fraction (``LightFractionPilot``).  Lanes are
         binned here (the batch's n), splats kept as rows (no image-sized
         work per call)."""
-        lum = rows @ LUMA
+        lum = dot_rows(rows, LUMA)                     # (no BLAS: smallmat.py)
         fin = np.isfinite(lum)
         if not fin.all():
             where, lum = where[fin], lum[fin]

@@ -19,6 +19,7 @@ import numpy as np
 
 from .distribution import Distribution2D
 from .scene_data import EnvironmentData
+from .smallmat import dot_rows, rotate_rows, times_matrix
 
 LUMA = np.array([0.2126, 0.7152, 0.0722])       # Rec.709, Blender's default
 INV_4PI = 1.0 / (4.0 * np.pi)
@@ -32,7 +33,7 @@ RADIANCE32_MAX = 1e30        # radiance lanes beyond this are float64 (float32 t
 
 
 def luminance(rgb: np.ndarray) -> np.ndarray:
-    return rgb @ LUMA
+    return dot_rows(rgb, LUMA)                      # (no BLAS: smallmat.py)
 
 
 def dir_to_ut(d: np.ndarray):
@@ -240,7 +241,7 @@ class Environment:
         """Radiance arriving from directions w (n, 3) -> (n, 3) float64."""
         if self.image is None:
             return np.broadcast_to(self.scale, w.shape).copy()
-        d = w @ self.M.T
+        d = times_matrix(w, self.M.T)
         u, t = dir_to_ut(d)
         h, wd = self.image.shape[:2]
         if self.closest:
@@ -267,7 +268,7 @@ class Environment:
     # -- (3, n) float32 lanes (the camera loop) --------------------------------
     def lookup3(self, w: np.ndarray) -> np.ndarray:
         """World directions (3, n) -> lookup-space directions (the mapping)."""
-        return w if self._identity else self._M32 @ w
+        return w if self._identity else rotate_rows(self._M32, w)
 
     def eval3(self, w: np.ndarray) -> np.ndarray:
         """``eval`` for (3, n) float32 lanes -> (3, n) float32."""
@@ -369,7 +370,7 @@ class Environment:
             np.multiply(s, cos_p, out=d[..., 0])
             np.multiply(s, sin_p, out=d[..., 1])
             d[..., 2] = np.cos(theta)[:, None]
-            out[r0:r1] = area(d.reshape(-1, 3) @ self.M).reshape(r1 - r0, w)
+            out[r0:r1] = area(times_matrix(d.reshape(-1, 3), self.M)).reshape(r1 - r0, w)
         return out
 
     def sampler(self, kind: str, area=None):
@@ -545,7 +546,7 @@ class TableSampler:
         d = ut_to_dir(uu, tt)
         sin_t = np.sqrt(np.maximum(0.0, 1.0 - d[:, 2] ** 2))
         pdf = np.where(sin_t > 0, p_uv / (2.0 * np.pi ** 2 * np.maximum(sin_t, 1e-300)), 0.0)
-        return d @ self.M, pdf
+        return times_matrix(d, self.M), pdf
 
     # -- (3, n) float32 lanes ---------------------------------------------------
     def sample3(self, u0: np.ndarray, u1: np.ndarray):
@@ -560,7 +561,7 @@ class TableSampler:
         d = ut_to_dir3(uu, tt)
         pdf = np.zeros(len(sin_t), F32)
         np.divide(p_uv.astype(F32) * _INV_2PI2_32, sin_t, out=pdf, where=sin_t > 0)
-        return (d if self._identity else self._MT32 @ d), pdf, uu, tt
+        return (d if self._identity else rotate_rows(self._MT32, d)), pdf, uu, tt
 
     def _solid_angle_pdf3(self, p_uv, z):
         sin_t = F32(1.0) - z              # (1 - z)(1 + z): exact near the poles
@@ -577,7 +578,7 @@ class TableSampler:
         """``pdf`` of (3, n) float32 directions; ``ut``: their lookup
         coordinates and lookup-space z, if known (``dir_to_ut3``)."""
         if ut is None:
-            d = w if self._identity else self._M32 @ w
+            d = w if self._identity else rotate_rows(self._M32, w)
             u, t = dir_to_ut3(d)
             z = d[2]
         else:
@@ -585,7 +586,7 @@ class TableSampler:
         return self._solid_angle_pdf3(self.dist.pdf32(u, t), z)
 
     def pdf(self, w: np.ndarray) -> np.ndarray:
-        d = w @ self.M.T
+        d = times_matrix(w, self.M.T)
         u, t = dir_to_ut(d)
         sin_t = np.sqrt(np.maximum(0.0, 1.0 - d[:, 2] ** 2))
         p_uv = self.dist.pdf(u, t)

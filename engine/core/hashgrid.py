@@ -119,7 +119,9 @@ def _d2(a, b):
     force share it, so pairs at exactly the radius agree)."""
     v = np.subtract(a, b, out=a)
     v *= v
-    return v @ _ONES3
+    out = v[:, 0] + v[:, 1]            # (no BLAS: smallmat.py)
+    out += v[:, 2]
+    return out
 
 
 _ONES3 = np.ones(3)

@@ -30,6 +30,7 @@ from .path_tracer import RR_START, _sort_by_kind, _tables
 from .environment import lanes_env, lanes_sampler, sampled_radiance3
 from .lights import EmissionSplit
 from .scene_data import NON_DELTA
+from .smallmat import dot_rows
 
 
 LOW_SHARE = 1e-3    # warn when fewer light paths than this share reach the camera ...
@@ -96,7 +97,9 @@ def finite_rows(a):
     when any entry is; finite rows whose sum overflows, beyond 1e308, count
     as non-finite too).  Replaces ``isfinite(a).all(axis=1)``."""
     with np.errstate(invalid="ignore", over="ignore"):      # inf - inf: NaN, as wanted
-        return np.isfinite(a @ _ONES3)
+        s = a[:, 0] + a[:, 1]                                 # (no BLAS: smallmat.py)
+        s += a[:, 2]
+        return np.isfinite(s)
 
 
 def dot3(a, b):
@@ -371,7 +374,7 @@ class LightTracer:
         if splat_pix:
             px = np.concatenate(splat_pix)
             val = np.concatenate(splat_val, axis=1)
-            lum = LUMA @ val
+            lum = dot_rows(val.T, LUMA)              # (no BLAS: smallmat.py)
             splats, splat_sum, splat_max = len(lum), float(lum.sum()), float(lum.max(initial=0.0))
             val = val.T
         return LightBatch(**splat_fields(px, val, npix, rows), paths=n, hit_scene=hit_scene,

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .smallmat import dot_rows, rotate_rows, times_matrix
 from .environment import (LUMA, Environment, add_cols, eval_and_pdf3, lanes_env, lanes_sampler,
                           put_cols, ut_to_dir)
 
@@ -126,7 +127,7 @@ class Sun:
         sin_t = np.sqrt(np.maximum(F32(0.0), F32(1.0) - cos_t * cos_t))
         phi = F32(2.0 * np.pi) * u1
         local = np.stack([sin_t * np.cos(phi), sin_t * np.sin(phi), cos_t])
-        return np.stack([self.t, self.b, self.direction], axis=1).astype(F32) @ local
+        return rotate_rows(np.stack([self.t, self.b, self.direction], axis=1).astype(F32), local)
 
     def inside3(self, w):
         """Directions (3, n) inside the cone."""
@@ -151,7 +152,7 @@ class Sun:
         return w, np.full(n, 1.0 / self.solid_angle)
 
     def inside(self, w):
-        return (w @ self.direction) >= self.cos_a
+        return dot_rows(w, self.direction) >= self.cos_a     # (no BLAS: smallmat.py)
 
     def pdf(self, w):
         """Solid-angle density of ``sample`` (0 for a delta sun)."""
@@ -385,7 +386,7 @@ def world_integral(env) -> float:
 
     def build():
         h, wd = env.image.shape[:2]
-        Y = (env._flat @ LUMA).reshape(h, wd)
+        Y = dot_rows(env._flat, LUMA).reshape(h, wd)
         sin_t = np.sin(np.pi * (np.arange(h) + 0.5) / h)
         return float((Y * sin_t[:, None]).sum() * (2.0 * np.pi / wd) * (np.pi / h))
     return _texel_derived(env, "integral", build)
@@ -401,7 +402,7 @@ def world_region_power(env, area, max_rows=128) -> float:
     else:
         def build():
             h, wd = env.image.shape[:2]
-            Y = (env._flat @ LUMA).reshape(h, wd)
+            Y = dot_rows(env._flat, LUMA).reshape(h, wd)
             f = max(1, h // max_rows)
             if f > 1 and wd >= f:
                 h, wd = h // f, wd // f
@@ -419,7 +420,7 @@ def _grid_areas(area, h, wd, M):
     u = (np.arange(wd) + 0.5) / wd
     t = (np.arange(h) + 0.5) / h
     uu, tt = np.meshgrid(u, t)
-    return area(ut_to_dir(uu.ravel(), tt.ravel()) @ M).reshape(h, wd)
+    return area(times_matrix(ut_to_dir(uu.ravel(), tt.ravel()), M)).reshape(h, wd)
 
 
 class EmissionSplit:

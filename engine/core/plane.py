@@ -49,6 +49,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .smallmat import dot_rows
+
 KINDS = ("DISK", "RECT", "HULL", "BOXES")
 
 PAD_FRAC = 1e-4          # min box side, relative to the scene size
@@ -159,7 +161,9 @@ class _Region:
     # -- the origin plane ---------------------------------------------------
     def _offset(self, w):
         """Distance of the origin plane from the centre: h(w) + margin."""
-        return np.abs(w) @ self.half + self.margin
+        out = dot_rows(np.abs(w), self.half)               # (no BLAS: smallmat.py)
+        out += self.margin
+        return out
 
     def _slide(self, w, x):
         """Slide points ``x`` along their lines ``x + s w`` onto the origin
@@ -256,7 +260,7 @@ class RectRegion(_Region):
 
     def _half_extents(self, w):
         t, b = frame(w)
-        return np.abs(t) @ self.half, np.abs(b) @ self.half
+        return dot_rows(np.abs(t), self.half), dot_rows(np.abs(b), self.half)
 
     def area(self, w):
         ht, hb = self._half_extents(_dirs(w))
@@ -323,7 +327,7 @@ class _FaceRegion(_Region):
 
     def area(self, w):
         """``sum_k A_k(w) = sum_i |w_i| sum_k F_ki``."""
-        return np.abs(_dirs(w)) @ self._face_sum
+        return dot_rows(np.abs(_dirs(w)), self._face_sum)  # (no BLAS: smallmat.py)
 
     def _face_weights(self, wt, k):
         """(3, n) rows of unnormalised probabilities ``|w_i| F_ki`` of the
