@@ -35,12 +35,11 @@ sys.path.insert(0, HERE)
 sys.path.insert(0, REPO)
 
 
-def helper_cpu():
-    """User + system seconds of every thread of this process but the calling one."""
-    me, tot = str(threading.get_native_id()), 0
-    for t in os.listdir("/proc/self/task"):
-        if t == me:
-            continue
+def threads_cpu(tids):
+    """User + system seconds of the threads ``tids`` of this process (Linux:
+    /proc/self/task; a thread that has ended counts 0)."""
+    tot = 0
+    for t in tids:
         try:
             with open(f"/proc/self/task/{t}/stat") as f:
                 parts = f.read().rsplit(")", 1)[1].split()
@@ -48,6 +47,17 @@ def helper_cpu():
             continue
         tot += int(parts[11]) + int(parts[12])
     return tot / os.sysconf("SC_CLK_TCK")
+
+
+def other_threads():
+    """This process's threads but the calling one."""
+    me = str(threading.get_native_id())
+    return [t for t in os.listdir("/proc/self/task") if t != me]
+
+
+def helper_cpu():
+    """User + system seconds of every thread of this process but the calling one."""
+    return threads_cpu(other_threads())
 
 
 def blas(repeats):
@@ -121,19 +131,10 @@ def threads_mode(methods):
     from engine.core import renderer as R, scene_data, settings as S
     full = bench_lean.default_scene(320, 240)
     plain = bench_workers.base_compatible(full, scene_data)[0]
-    me = str(threading.get_native_id())
-    before = [t for t in os.listdir("/proc/self/task") if t != me]
+    before = other_threads()
 
     def cpu():
-        tot = 0
-        for t in before:
-            try:
-                with open(f"/proc/self/task/{t}/stat") as f:
-                    parts = f.read().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            tot += int(parts[11]) + int(parts[12])
-        return tot / os.sysconf("SC_CLK_TCK")
+        return threads_cpu(before)
 
     print(f"\n== on threads (2, 320x240, 4 spp): the CPU of the {len(before)} threads this "
           f"process had before (OpenBLAS's helpers, bpy's), over the render and 0.3 s after")

@@ -112,29 +112,16 @@ def test_row_products_are_numpys():
     assert not np.allclose(times_matrix(a, m), a @ m.T)          # the check sees a transpose
 
 
-def _helper_cpu(before):
-    """User + system seconds of the threads in ``before`` (this process's)."""
-    tot = 0
-    for t in before:
-        try:
-            with open(f"/proc/self/task/{t}/stat") as f:
-                parts = f.read().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        tot += int(parts[11]) + int(parts[12])
-    return tot / os.sysconf("SC_CLK_TCK")
-
-
 def _spin_after(fn):
-    import threading
+    """CPU of the threads this process had before ``fn`` over it and 0.3 s after."""
     import time
-    me = str(threading.get_native_id())
-    before = [t for t in os.listdir("/proc/self/task") if t != me]
+    from bench.bench_parent import other_threads, threads_cpu
+    before = other_threads()
     time.sleep(0.3)
-    c0 = _helper_cpu(before)
+    c0 = threads_cpu(before)
     fn()
     time.sleep(0.3)
-    return _helper_cpu(before) - c0
+    return threads_cpu(before) - c0
 
 
 @pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="reads /proc (Linux)")
