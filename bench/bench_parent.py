@@ -94,8 +94,8 @@ def parent(start, methods, repeats):
     if start:
         trees["start"] = bench_lean.load_tree(start, "par_start")
     data = bench_lean.default_scene(320, 240)
-    scenes = {k: bench_lean.convert(bench_workers.base_compatible(data, t["scene_data"])[0],
-                                    t["scene_data"]) for k, t in trees.items()}
+    scenes = {k: bench_workers.base_compatible(data, t["scene_data"])[0]
+              for k, t in trees.items()}
     rows = {}
     for method in methods:
         for k, t in trees.items():           # workers started, tables cached

@@ -74,15 +74,14 @@ from .path_tracer import RR_START
 from .lights import EmissionSplit
 from .texture import surface_color3
 from .path_tracer import _sort_by_kind, _survival, _tables, sample_split
-from .environment import eval_and_pdf3, lanes_env, lanes_sampler, sampled_radiance3
+from .environment import (LUMA, eval_and_pdf3, lanes_env, lanes_sampler,  # noqa: F401 (LUMA: bench)
+                          luminance, sampled_radiance3)
 from .light_tracer import FLUX32_MAX, bin_rgb, finite_rows, max3, splat_fields
-from .smallmat import dot_rows
 
 
 F32 = np.float32
 
 
-LUMA = np.array([0.2126, 0.7152, 0.0722])
 MAX_STRATEGY_DEPTH = 4          # per-strategy images for path depths k = 0 .. 4
 _TINY = 1e-12
 
@@ -359,10 +358,10 @@ class LightFractionPilot:
 
     def add(self, pixels, b: BidirBatch):
         """One pilot job's result (in job order)."""
-        self._cur[pixels] += luminance_rows(b.radiance)
+        self._cur[pixels] += luminance(b.radiance)
         # film: light_sum / (pixels per pass), the splats as rows (every
         # BIDIR batch of a render: renderer.sparse_splats)
-        self._cur[b.image_pix] += luminance_rows(b.image_rows) / self.npix
+        self._cur[b.image_pix] += luminance(b.image_rows) / self.npix
         self._mom[pixels] += b.moments
         # the splats' moments summed per pixel they hit (in splat order, as a
         # bincount over the image would), then added: no image-sized work
@@ -455,12 +454,6 @@ class LightFractionPilot:
                        "camera_multiplicity": k,
                        "choice": choice}
         return choice
-
-
-def luminance_rows(rgb):
-    """Rec.709 luminance of (m, 3) rows by three products (not ``rgb @ LUMA``:
-    a BLAS product's last bits may depend on the rows' count and its threads)."""
-    return dot_rows(rgb, LUMA)
 
 
 def box_mean(img, width, k):
@@ -1483,7 +1476,7 @@ class _Accum:
         with c0 this batch's fraction (``LightFractionPilot``).  Lanes are
         binned here (the batch's n), splats kept as rows (no image-sized
         work per call)."""
-        lum = dot_rows(rows, LUMA)                     # (no BLAS: smallmat.py)
+        lum = luminance(rows)                          # (no BLAS: smallmat.py)
         fin = np.isfinite(lum)
         if not fin.all():
             where, lum = where[fin], lum[fin]

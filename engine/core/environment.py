@@ -80,6 +80,28 @@ def ut_to_dir(u: np.ndarray, t: np.ndarray) -> np.ndarray:
     return np.stack([s * np.cos(phi), s * np.sin(phi), np.cos(theta)], axis=-1)
 
 
+def grid_areas(area, h, w, M, band_texels=1 << 18) -> np.ndarray:
+    """(h, w) ``area(d)`` at the centres of an h x w lat-long grid, ``d`` the
+    world direction of each (``ut_to_dir`` times the mapping ``M``), a band
+    of rows at a time (bounded memory).  The angles are separable: phi per
+    column and theta per row, so the sines and cosines are taken once per
+    column and per row (the same products as ``ut_to_dir``'s)."""
+    out = np.empty((h, w))
+    phi = 2.0 * np.pi * (0.5 - (np.arange(w) + 0.5) / w)
+    cos_p, sin_p = np.cos(phi), np.sin(phi)
+    rows = max(1, band_texels // w)
+    for r0 in range(0, h, rows):
+        r1 = min(h, r0 + rows)
+        theta = np.pi * ((np.arange(r0, r1) + 0.5) / h)
+        s = np.sin(theta)[:, None]
+        d = np.empty((r1 - r0, w, 3))
+        np.multiply(s, cos_p, out=d[..., 0])
+        np.multiply(s, sin_p, out=d[..., 1])
+        d[..., 2] = np.cos(theta)[:, None]
+        out[r0:r1] = area(times_matrix(d.reshape(-1, 3), M)).reshape(r1 - r0, w)
+    return out
+
+
 def sample_uniform_sphere(u1, u2):
     z = 1.0 - 2.0 * u1
     r = np.sqrt(np.maximum(0.0, 1.0 - z * z))
@@ -352,26 +374,10 @@ class Environment:
                 self._table = self._texels.table = Y
         return self._table
 
-    def _texel_areas(self, area, band_texels=1 << 18):
-        """area(w) at every texel centre, a band of rows at a time (bounded memory)."""
+    def _texel_areas(self, area):
+        """area(w) at every texel centre (``grid_areas``)."""
         h, w = self.luminance_table().shape
-        out = np.empty((h, w))
-        # ``ut_to_dir`` at the texel centres, whose angles are separable: phi
-        # per column and theta per row, so the sines and cosines are taken
-        # once per column and per row (the same products, 1/1000 of the trig)
-        phi = 2.0 * np.pi * (0.5 - (np.arange(w) + 0.5) / w)
-        cos_p, sin_p = np.cos(phi), np.sin(phi)
-        rows = max(1, band_texels // w)
-        for r0 in range(0, h, rows):
-            r1 = min(h, r0 + rows)
-            theta = np.pi * ((np.arange(r0, r1) + 0.5) / h)
-            s = np.sin(theta)[:, None]
-            d = np.empty((r1 - r0, w, 3))
-            np.multiply(s, cos_p, out=d[..., 0])
-            np.multiply(s, sin_p, out=d[..., 1])
-            d[..., 2] = np.cos(theta)[:, None]
-            out[r0:r1] = area(times_matrix(d.reshape(-1, 3), self.M)).reshape(r1 - r0, w)
-        return out
+        return grid_areas(area, h, w, self.M)
 
     def sampler(self, kind: str, area=None):
         """Direction sampler 'UNIFORM', 'LUMINANCE' or 'PRODUCT' (needs ``area(w)``)."""

@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .smallmat import sum_rows
+
 CELL_MARGIN = 1e-6          # cells are 2r (1 + margin) wide: rounding cannot push the ball out
 _OFFSETS = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], np.int64)
 
@@ -119,12 +121,7 @@ def _d2(a, b):
     force share it, so pairs at exactly the radius agree)."""
     v = np.subtract(a, b, out=a)
     v *= v
-    out = v[:, 0] + v[:, 1]            # (no BLAS: smallmat.py)
-    out += v[:, 2]
-    return out
-
-
-_ONES3 = np.ones(3)
+    return sum_rows(v)                 # (no BLAS: smallmat.py)
 
 
 def brute_force_pairs(points, queries, radius):

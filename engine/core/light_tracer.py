@@ -27,10 +27,10 @@ from . import bsdf, plane
 from . import sampler as smp
 from .texture import surface_color3
 from .path_tracer import RR_START, _sort_by_kind, _tables
-from .environment import lanes_env, lanes_sampler, sampled_radiance3
+from .environment import lanes_env, lanes_sampler, luminance, sampled_radiance3
 from .lights import EmissionSplit
 from .scene_data import NON_DELTA
-from .smallmat import dot_rows
+from .smallmat import sum_rows
 
 
 LOW_SHARE = 1e-3    # warn when fewer light paths than this share reach the camera ...
@@ -62,7 +62,6 @@ def cluster_boxes(boxes: np.ndarray, k: int) -> np.ndarray:
     return np.stack([np.stack([boxes[g, 0].min(axis=0), boxes[g, 1].max(axis=0)]) for g in groups])
 
 
-LUMA = np.array([0.2126, 0.7152, 0.0722])
 
 
 def connection_f(kind, color, alpha, wo, wi, ng, ns, mode=bsdf.IMPORTANCE):
@@ -97,9 +96,7 @@ def finite_rows(a):
     when any entry is; finite rows whose sum overflows, beyond 1e308, count
     as non-finite too).  Replaces ``isfinite(a).all(axis=1)``."""
     with np.errstate(invalid="ignore", over="ignore"):      # inf - inf: NaN, as wanted
-        s = a[:, 0] + a[:, 1]                                 # (no BLAS: smallmat.py)
-        s += a[:, 2]
-        return np.isfinite(s)
+        return np.isfinite(sum_rows(a))                      # (no BLAS: smallmat.py)
 
 
 def dot3(a, b):
@@ -374,7 +371,7 @@ class LightTracer:
         if splat_pix:
             px = np.concatenate(splat_pix)
             val = np.concatenate(splat_val, axis=1)
-            lum = dot_rows(val.T, LUMA)              # (no BLAS: smallmat.py)
+            lum = luminance(val.T)                   # (no BLAS: smallmat.py)
             splats, splat_sum, splat_max = len(lum), float(lum.sum()), float(lum.max(initial=0.0))
             val = val.T
         return LightBatch(**splat_fields(px, val, npix, rows), paths=n, hit_scene=hit_scene,

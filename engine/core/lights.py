@@ -34,9 +34,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .smallmat import dot_rows, rotate_rows, times_matrix
-from .environment import (LUMA, Environment, add_cols, eval_and_pdf3, lanes_env, lanes_sampler,
-                          put_cols, ut_to_dir)
+from .smallmat import dot_rows, rotate_rows
+from .environment import (LUMA, Environment, add_cols, eval_and_pdf3, grid_areas, lanes_env,
+                          lanes_sampler, put_cols)
 
 F32 = np.float32
 
@@ -411,16 +411,9 @@ def world_region_power(env, area, max_rows=128) -> float:
             return Y
         Y = _texel_derived(env, ("blocks", max_rows), build)
         h, wd = Y.shape
-    A = _grid_areas(area, h, wd, env.M)
+    A = grid_areas(area, h, wd, env.M)
     sin_t = np.sin(np.pi * (np.arange(h) + 0.5) / h)
     return float((Y * A * sin_t[:, None]).sum() * (2.0 * np.pi / wd) * (np.pi / h))
-
-
-def _grid_areas(area, h, wd, M):
-    u = (np.arange(wd) + 0.5) / wd
-    t = (np.arange(h) + 0.5) / h
-    uu, tt = np.meshgrid(u, t)
-    return area(times_matrix(ut_to_dir(uu.ravel(), tt.ravel()), M)).reshape(h, wd)
 
 
 class EmissionSplit:

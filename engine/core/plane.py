@@ -60,7 +60,6 @@ _CHUNK_ELEMS = 1 << 18   # bound on (rows x boxes) temporaries in BOXES' samplin
 # L2 cache (measured, K = 8 and 24 boxes, 25600 lines: 2^15 elements 1.6 and
 # 5.8 ms, 2^18 3.6 and 13 ms; 2^13-2^16 within 1.5x of the best)
 _COUNT_CHUNK_ELEMS = 1 << 15
-_ONES3 = np.ones(3)
 _NEXT_AXIS = np.array([1, 2, 0], np.intp)      # the axis after each one, cyclically
 
 

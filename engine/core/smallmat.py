@@ -52,6 +52,14 @@ def dot_rows(a, v) -> np.ndarray:
     return out
 
 
+def sum_rows(a) -> np.ndarray:
+    """``a @ (1, 1, 1)`` for (n, 3) ``a``: ``(a0 + a1) + a2`` (no BLAS, and
+    no products by one)."""
+    out = a[:, 0] + a[:, 1]
+    out += a[:, 2]
+    return out
+
+
 def rotate_rows(m, x) -> np.ndarray:
     """``m @ x`` for a 3x3 ``m`` and (3, n) rows ``x`` (in ``x``'s dtype),
     row by row, without BLAS (a large gemm wakes OpenBLAS's threads too)."""
