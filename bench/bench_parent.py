@@ -14,9 +14,14 @@ tables, against another checkout (issue 11).
 4. ``threads``: renders on threads (the fallback, in the caller's process):
    the CPU of the threads the process had before them (OpenBLAS's helpers),
    over each render.
+5. ``context``: in a fresh Python per tree and method (as a cold worker),
+   the render's context and tracer (what a worker builds for each render)
+   and then the column guides of its direction samplers (built on their
+   first use, inside the first batch): CPU seconds of each, and the
+   resident memory they add, median of ``--repeats`` fresh processes.
 
     .venv/bin/python bench/bench_parent.py --start /tmp/planelight-start \\
-        [--skip blas,parent,tables,threads] [--repeats 3] [--methods PATH,LIGHT,BIDIR]
+        [--skip blas,parent,tables,threads,context] [--repeats 3] [--methods PATH,LIGHT,BIDIR]
 """
 import argparse
 import os
@@ -209,10 +214,77 @@ def tables(start, repeats):
                       f"boundary (one comparison), {f[2]:.1%} in wider ones (searched)")
 
 
+_CONTEXT = """import importlib, importlib.util, os, pickle, sys, time
+import numpy as np
+root, scene_path, method, bench = sys.argv[1:5]
+sys.path.insert(0, bench)
+import bench_lean
+t = bench_lean.load_tree(root, "ccore")
+with open(scene_path, "rb") as f:
+    data = bench_lean.convert(pickle.load(f), t["scene_data"])
+def rss():
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+class Stop(Exception):
+    pass
+out = []
+def prepare(ctx, tracer):
+    c1, m1 = time.process_time(), rss()
+    samplers = [getattr(ctx, "env_sampler", None), getattr(tracer, "directions", None)]
+    for sm in samplers:
+        dist = getattr(sm, "dist", None)
+        if dist is not None:
+            dist._guide()
+    out.extend([c1 - c0, time.process_time() - c1, (m1 - m0) / 2**20, (rss() - m0) / 2**20])
+    raise Stop
+S, R = t["settings"], t["renderer"]
+s = S.RenderSettings(method=method, samples=1, threads=1, seed=0)
+m0, c0 = rss(), time.process_time()
+try:
+    R.render(data, s, processes=False, prepare=prepare)
+except Stop:
+    pass
+print(" ".join(f"{x:.4f}" for x in out))
+"""
+
+
+def context(start, methods, repeats):
+    import pickle
+
+    import bench_lean
+    import bench_workers
+    from engine.core import scene_data
+    data, _ = bench_workers.base_compatible(bench_lean.default_scene(320, 240), scene_data)
+    roots = {"new": REPO}
+    if start:
+        roots["start"] = os.path.abspath(start)
+    rows = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "scene.pickle")
+        with open(path, "wb") as f:
+            pickle.dump(data, f)
+        env = dict(os.environ, OPENBLAS_NUM_THREADS="1", NUMPY_MADVISE_HUGEPAGE="0")
+        for _ in range(repeats):
+            for m in methods:
+                for k, root in roots.items():
+                    r = subprocess.run([sys.executable, "-c", _CONTEXT, root, path, m, HERE],
+                                       env=env, capture_output=True, text=True, check=True)
+                    rows.setdefault((m, k), []).append([float(x) for x in r.stdout.split()])
+    print(f"\n== a cold worker's render context (the default scene as bench_workers renders "
+          f"it, a fresh process each: NUMPY_MADVISE_HUGEPAGE=0; median of {repeats})")
+    print(f"{'method':6s} {'tree':5s} {'context s':>10s} {'guides s':>9s} {'sum s':>7s} "
+          f"{'context MB':>11s} {'with guides MB':>15s}")
+    for (m, k), v in rows.items():
+        a = np.median(np.array(v), axis=0)
+        print(f"{m:6s} {k:5s} {a[0]:10.3f} {a[1]:9.3f} {a[0] + a[1]:7.3f} {a[2]:11.1f} "
+              f"{a[3]:15.1f}")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--start", default=None, help="another checkout to compare against")
-    ap.add_argument("--skip", default="", help="comma list of: blas,parent,tables,threads")
+    ap.add_argument("--skip", default="", help="comma list of: blas,parent,tables,threads,"
+                    "context")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--methods", default="PATH,LIGHT,BIDIR")
     args = ap.parse_args()
@@ -225,6 +297,8 @@ def main():
         tables(args.start, args.repeats)
     if "threads" not in skip:
         threads_mode(args.methods.split(",") + ["VCM"])
+    if "context" not in skip:
+        context(args.start, args.methods.split(","), args.repeats)
 
 
 if __name__ == "__main__":

@@ -90,6 +90,52 @@ def test_guided_sampling_is_the_plain_search(shape):
     assert not np.array_equal(c, _plain_search(d, u0, u0)[1])     # the check sees a wrong column
 
 
+def _searched_guide(d, high=lambda j, K: np.nextafter((j + 1.0) / K, 0.0)):
+    """The guide table as the search gives it at every cell's two ends (the
+    definition that ``Distribution2D._build_guide`` counts instead)."""
+    from engine.core.distribution import GUIDE_CELLS as K, _guide_code
+    j = np.arange(K, dtype=np.float64)
+    r = np.repeat(np.arange(d.rows, dtype=np.int64), K)
+    base = r * (d.cols + 1) + 1
+    a = d._column_entry(r, np.tile(j / K, d.rows)) - base
+    b = d._column_entry(r, np.tile(high(j, K), d.rows)) - base
+    return _guide_code(a, b).astype(np.int64)
+
+
+def _guide_tables():
+    rng = np.random.default_rng(11)
+    out = []
+    for t in range(60):
+        rows, cols = int(rng.integers(1, 70)), int(rng.integers(1, 3000))
+        w = rng.random((rows, cols)) ** (1 + 20 * rng.random())
+        if t % 4 == 1:
+            w[rng.random(w.shape) < 0.7] = 0          # sparse rows: cdfs that round above 1
+        if t % 4 == 2:
+            w = np.exp(rng.normal(0, 20, w.shape))
+        out.append(w)
+    flat = np.ones((40, 1024))                        # every cdf entry on a cell's end
+    flat[:, :300] = 0
+    out += [flat, rng.random((4096, 8)) ** 4, rng.random((512, 1024)) ** 4]
+    return out
+
+
+def test_counted_guide_is_the_searched_guide():
+    """The guide is counted from the cdf entries (distribution._build_guide),
+    not searched for: the same table, cell for cell, on sparse, spiky and
+    flat tables, rows of 8 to 3000 columns and up to 4096 rows (the high
+    end's query rounds differently above row 0); and the padded table
+    increases across rows (cdfs that sum a few ulps above 1 are capped)."""
+    for w in _guide_tables():
+        d = Distribution2D(w)
+        assert (np.diff(d._cond_pad) >= 0).all()
+        assert np.array_equal(d._build_guide().astype(np.int64), _searched_guide(d))
+    # the comparison sees a guide whose high ends were taken at the cell's end
+    # itself (entries exactly on it: the flat table)
+    d = Distribution2D(_guide_tables()[-3])
+    assert not np.array_equal(d._build_guide().astype(np.int64),
+                              _searched_guide(d, high=lambda j, K: (j + 1.0) / K))
+
+
 # --- environment ------------------------------------------------------------------
 def _env(closest=False, mapping=None):
     rng = np.random.default_rng(2)

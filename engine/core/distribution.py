@@ -75,6 +75,10 @@ class Distribution2D:
         empty = row_w <= 0
         if empty.any():
             cond[empty] = (np.arange(self.cols) + 1.0) / self.cols
+        # the cumulative sums (sequential) may end a few ulps above the row
+        # sums (pairwise): capped at 1, so every row ends at 1 and the padded
+        # table increases across rows too (the search, the guide's counts)
+        np.minimum(cond, 1.0, out=cond)
         cond[:, -1] = 1.0
         pad[:, 0] = 0.0
         pad += np.arange(self.rows, dtype=np.float64)[:, None]
@@ -161,24 +165,51 @@ class Distribution2D:
         return g
 
     def _build_guide(self, band_cells=1 << 16):
-        """The guide table, a band of rows at a time: temporaries of 0.5 MB
-        that the allocator reuses, not 4 MB ones per row of the map whose
-        fresh pages a new worker faults in (``bench/bench_parent.py``, the
-        default 1024x512 map in fresh processes: 0.045-0.058 s in one
-        piece, 0.038-0.040 s in bands)."""
+        """The guide table, counted from the cdf entries rather than searched
+        for (the search's index at each cell end, bit for bit; a fresh
+        worker's 1024x512 map: ``bench/bench_parent.py --parts tables``).
+
+        Row r's padded entries are ``fl(r + c)``, so ``d = entry - r`` is
+        exact (Sterbenz), and so is ``d K`` (K a power of two).  The search
+        at a cell's low end ``r + j / K`` (exact) counts the row's entries
+        with ``d <= j / K``, i.e. with ``ceil(d K) <= j``: a cumulative
+        ``bincount`` of ``ceil(d K)``.  At the high end, the query is
+        ``fl(r + nextafter((j + 1) / K, 0))``: either ``r + (j + 1) / K``
+        itself (the same count at j + 1) or the double just below it, with
+        no entry in between (entries are doubles too), which counts the
+        entries with ``d < (j + 1) / K``, i.e. with ``floor(d K) <= j``.
+        Entries of other rows are all below (earlier rows) or above (later
+        rows) a query, or clamped away as the search's index is.  A band of
+        rows at a time (temporaries the allocator reuses)."""
         K = GUIDE_CELLS
-        out = np.empty(self.rows * K, np.int16 if self.cols < 32766 else np.int32)
-        j = np.arange(K, dtype=np.float64)
-        lo, hi = j / K, np.nextafter((j + 1.0) / K, 0.0)
-        step = max(1, band_cells // K)
+        C = self.cols
+        out = np.empty(self.rows * K, np.int16 if C < 32766 else np.int32)
+        pad = self._cond_pad.reshape(self.rows, C + 1)
+        ends = np.arange(1, K + 1, dtype=np.float64) / K            # (j + 1) / K, exact
+        below = np.nextafter(ends, 0.0)
+        step = max(1, band_cells // max(C + 1, K))      # rows a band
         for r0 in range(0, self.rows, step):
             r1 = min(self.rows, r0 + step)
-            r = np.repeat(np.arange(r0, r1, dtype=np.int64), K)
-            base = r * (self.cols + 1) + 1
             m = r1 - r0
-            a = self._column_entry(r, np.tile(lo, m)) - base
-            b = self._column_entry(r, np.tile(hi, m)) - base
-            out[r0 * K:r1 * K] = _guide_code(a, b)
+            rr = np.arange(r0, r1, dtype=np.float64)[:, None]
+            d = pad[r0:r1] - rr                                    # exact
+            d *= K
+            offs = (np.arange(m, dtype=np.int64) * (K + 2))[:, None]
+            counts = []
+            for f in (np.ceil, np.floor):
+                idx = f(d).astype(np.int64)
+                idx += offs
+                counts.append(np.bincount(idx.reshape(-1), minlength=m * (K + 2))
+                              .reshape(m, K + 2).cumsum(axis=1))
+            le, lt = counts                      # entries with ceil(d K) <= i, floor(d K) <= i
+            a = le[:, :K]
+            hit = (rr + below) == (rr + ends)    # the high end's query is the cell's end
+            b = np.where(hit, le[:, 1:K + 1], lt[:, :K])
+            np.clip(a, 1, C, out=a)
+            np.clip(b, 1, C, out=b)
+            a -= 1
+            b -= 1
+            out[r0 * K:r1 * K] = _guide_code(a, b).reshape(-1)
         return out
 
     def _column(self, r, u_col):

@@ -179,8 +179,9 @@ class _Texels:
         if msg:
             self.warnings.append(f"Environment image has {msg}.")
         self.image = np.ascontiguousarray(img, np.float32)
-        # Pre-scaled float64 texels, flat, for fast gathers in eval().
-        self.flat = self.image.reshape(-1, 3).astype(np.float64) * scale
+        self.scale = np.asarray(scale, np.float64)
+        self._flat = self._luminance = None      # built on first use (``flat``, ``luminance``)
+        self._lock = threading.Lock()
         # (texels are >= 0 and finite here)
         self.img_max = self.image.reshape(-1, 3).max(axis=0).astype(np.float64)
         self.lanes_dtype = _lanes_dtype(self.img_max, scale)
@@ -200,8 +201,46 @@ class _Texels:
         # other values of the texels alone (lights.world_integral, the block
         # luminance of lights.world_region_power), by name
         self.derived = {}
-        for a in (self.image, self.flat, self.img_max, self.pairs):
+        for a in (self.image, self.img_max, self.pairs):
             a.flags.writeable = False
+
+    @property
+    def flat(self):
+        """(h w, 3) float64 pre-scaled texels for the (n, 3) ``eval``, built on
+        first use: the lane kernels read ``pairs``, so a PATH or LIGHT worker
+        never builds these 8 bytes a channel (a 1k map: 12.6 MB, about 10 ms
+        of every fresh worker's setup)."""
+        if self._flat is None:
+            with self._lock:
+                if self._flat is None:
+                    f = self.image.reshape(-1, 3).astype(np.float64) * self.scale
+                    f.flags.writeable = False
+                    self._flat = f
+        return self._flat
+
+    def luminance(self):
+        """(h, w) float64 luminance of the scaled texels, computed once (the
+        sampling table, ``lights.world_integral`` and ``world_region_power``
+        read it).  Channel by channel from the float32 texels: the same
+        products and sums as ``luminance(flat)``, bit for bit, without
+        ``flat``."""
+        if self._luminance is None:
+            with self._lock:
+                if self._luminance is None:
+                    h, wd = self.image.shape[:2]
+                    c = self.image.reshape(-1, 3)
+                    y = c[:, 0].astype(np.float64)
+                    y *= self.scale[0]
+                    y *= LUMA[0]
+                    for k in (1, 2):
+                        t = c[:, k].astype(np.float64)
+                        t *= self.scale[k]
+                        t *= LUMA[k]
+                        y += t
+                    y = y.reshape(h, wd)
+                    y.flags.writeable = False
+                    self._luminance = y
+        return self._luminance
 
 
 def _texels(image, scale, closest) -> _Texels:
@@ -245,7 +284,7 @@ class Environment:
         if data.image is not None:
             tx = self._texels = _texels(data.image, self.scale, self.closest)
             self.warnings += tx.warnings
-            self.image, self._flat, self._pairs = tx.image, tx.flat, tx.pairs
+            self.image, self._pairs = tx.image, tx.pairs
             self._img_max, self.lanes_dtype = tx.img_max, tx.lanes_dtype
         else:
             self._img_max = np.ones(3)
@@ -257,6 +296,15 @@ class Environment:
         self._samplers = {}
         if not (self.max_luminance() > 0):
             self.warnings.append("The environment is black: the image will be black.")
+
+    @property
+    def _flat(self):
+        """The map's (h w, 3) float64 scaled texels (``_Texels.flat``, lazy)."""
+        return self._texels.flat
+
+    def texel_luminance(self) -> np.ndarray:
+        """(h, w) float64 luminance of the scaled texels (``_Texels.luminance``)."""
+        return self._texels.luminance()
 
     # -- radiance -----------------------------------------------------------
     def eval(self, w: np.ndarray) -> np.ndarray:
@@ -364,7 +412,7 @@ class Environment:
             elif self._texels.table is not None:          # built by an earlier render
                 self._table = self._texels.table
             else:
-                Y = luminance(self._flat).reshape(self.image.shape[:2])
+                Y = self.texel_luminance()
                 if not self.closest:
                     Y = np.maximum.reduce([np.roll(Y, s, axis=1) for s in (-1, 0, 1)])
                     up = np.vstack([Y[:1], Y[:-1]])

@@ -386,7 +386,7 @@ def world_integral(env) -> float:
 
     def build():
         h, wd = env.image.shape[:2]
-        Y = dot_rows(env._flat, LUMA).reshape(h, wd)
+        Y = env.texel_luminance()
         sin_t = np.sin(np.pi * (np.arange(h) + 0.5) / h)
         return float((Y * sin_t[:, None]).sum() * (2.0 * np.pi / wd) * (np.pi / h))
     return _texel_derived(env, "integral", build)
@@ -402,7 +402,7 @@ def world_region_power(env, area, max_rows=128) -> float:
     else:
         def build():
             h, wd = env.image.shape[:2]
-            Y = dot_rows(env._flat, LUMA).reshape(h, wd)
+            Y = env.texel_luminance()
             f = max(1, h // max_rows)
             if f > 1 and wd >= f:
                 h, wd = h // f, wd // f
