@@ -234,3 +234,33 @@ def test_the_cache_holds_the_last_maps_only():
     for s in range(env_mod.TEXEL_CACHE + 3):
         Environment(EnvironmentData(image=_map(s)))
     assert len(env_mod._TEXELS) == env_mod.TEXEL_CACHE
+
+
+@pytest.mark.parametrize("interp", ["Linear", "Closest"])
+@pytest.mark.parametrize("strength", [1.5, 1e32])
+def test_derived_texel_arrays_are_their_definitions(interp, strength):
+    """What ``_Texels`` and ``luminance_table`` build the fast way (whole
+    texels as void items, a max down a wide view, the neighbourhood max on
+    slices, the luminance channel by channel) is, bit for bit, what the
+    plain expressions give: the bilinear pairs (texel i, its right
+    neighbour, u wrapping) in the lanes' dtype (float64 past float32's
+    range), the texel maximum, the luminance of the scaled float64 texels,
+    and the 3x3 neighbourhood maximum of it (u wraps, t clamps)."""
+    img = _map(3, 9, 13)
+    img[4, 12] = 50.0                                  # on the seam: the wrap matters
+    e = _fresh(EnvironmentData(image=img, strength=strength, interpolation=interp))
+    tx = e._texels
+    dt = np.dtype(np.float64 if strength > 1e30 else np.float32)
+    assert tx.lanes_dtype == dt
+    scaled = (img * e.scale.astype(dt)).astype(dt)
+    want = np.concatenate([scaled, np.roll(scaled, -1, axis=1)], axis=2).reshape(-1, 6)
+    assert tx.pairs.dtype == dt and np.array_equal(tx.pairs, want)
+    assert np.array_equal(tx.img_max, img.reshape(-1, 3).max(axis=0).astype(np.float64))
+    flat = img.reshape(-1, 3).astype(np.float64) * e.scale
+    Y = env_mod.luminance(flat).reshape(img.shape[:2])
+    assert np.array_equal(tx.flat, flat) and np.array_equal(e.texel_luminance(), Y)
+    if interp == "Linear":
+        Y = np.maximum.reduce([np.roll(Y, s, axis=1) for s in (-1, 0, 1)])
+        Y = np.maximum(np.maximum(np.vstack([Y[:1], Y[:-1]]), np.vstack([Y[1:], Y[-1:]])), Y)
+        assert not np.array_equal(Y, e.texel_luminance())     # the filter does something here
+    assert np.array_equal(e.luminance_table(), Y)

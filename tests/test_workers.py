@@ -100,6 +100,26 @@ def test_workers_start_without_numpy_huge_pages_unless_the_user_asks(monkeypatch
     W.shutdown()
 
 
+@pytest.mark.skipif(sys.platform != "linux", reason="a glibc setting")
+def test_workers_keep_a_heap_top_pad_unless_the_user_sets_malloc(monkeypatch):
+    # workers.py starts the workers with MALLOC_TOP_PAD_ (glibc then keeps
+    # freed heap memory for the next batch instead of trimming it and
+    # faulting it in again: bench/bench_malloc.py); a malloc setting in the
+    # user's environment is kept, and the parent's environment is left alone
+    s = RenderSettings(samples=1, threads=1)
+    for k in [k for k in os.environ if k.startswith("MALLOC_") or k == "GLIBC_TUNABLES"]:
+        monkeypatch.delenv(k)
+    W.shutdown()
+    render(_scene(), s, processes=True)
+    assert W._POOL.info["malloc_top_pad"] == str(W.WORKER_TOP_PAD)
+    assert "MALLOC_TOP_PAD_" not in os.environ
+    monkeypatch.setenv("MALLOC_ARENA_MAX", "2")
+    W.shutdown()
+    render(_scene(), s, processes=True)
+    assert W._POOL.info["malloc_top_pad"] is None
+    W.shutdown()
+
+
 def test_workers_persist_and_reload_geometry():
     s = RenderSettings(samples=1, threads=2)
     render(_scene(), s, processes=True)

@@ -80,25 +80,32 @@ def ut_to_dir(u: np.ndarray, t: np.ndarray) -> np.ndarray:
     return np.stack([s * np.cos(phi), s * np.sin(phi), np.cos(theta)], axis=-1)
 
 
-def grid_areas(area, h, w, M, band_texels=1 << 18) -> np.ndarray:
+def grid_areas(area, h, w, M, band_texels=1 << 13) -> np.ndarray:
     """(h, w) ``area(d)`` at the centres of an h x w lat-long grid, ``d`` the
     world direction of each (``ut_to_dir`` times the mapping ``M``), a band
     of rows at a time (bounded memory).  The angles are separable: phi per
     column and theta per row, so the sines and cosines are taken once per
-    column and per row (the same products as ``ut_to_dir``'s)."""
+    column and per row (the same products as ``ut_to_dir``'s).  The
+    directions are built and rotated as (3, n) rows (``rotate_rows`` by
+    ``M.T``: the products and sums of ``d @ M``) and handed to ``area`` as
+    their (n, 3) view, whose columns are contiguous.  Bands of 8k texels:
+    temporaries of 200 kB that the allocator reuses (a 1024x512 grid in a
+    fresh process: 15 ms, against 55 ms in bands of 256k texels, whose
+    fresh pages every band faults in)."""
     out = np.empty((h, w))
     phi = 2.0 * np.pi * (0.5 - (np.arange(w) + 0.5) / w)
     cos_p, sin_p = np.cos(phi), np.sin(phi)
+    MT = np.ascontiguousarray(np.asarray(M, np.float64).T)
     rows = max(1, band_texels // w)
     for r0 in range(0, h, rows):
         r1 = min(h, r0 + rows)
         theta = np.pi * ((np.arange(r0, r1) + 0.5) / h)
         s = np.sin(theta)[:, None]
-        d = np.empty((r1 - r0, w, 3))
-        np.multiply(s, cos_p, out=d[..., 0])
-        np.multiply(s, sin_p, out=d[..., 1])
-        d[..., 2] = np.cos(theta)[:, None]
-        out[r0:r1] = area(times_matrix(d.reshape(-1, 3), M)).reshape(r1 - r0, w)
+        d = np.empty((3, r1 - r0, w))
+        np.multiply(s, cos_p, out=d[0])
+        np.multiply(s, sin_p, out=d[1])
+        d[2] = np.cos(theta)[:, None]
+        out[r0:r1] = area(rotate_rows(MT, d.reshape(3, -1)).T).reshape(r1 - r0, w)
     return out
 
 
@@ -183,15 +190,25 @@ class _Texels:
         self._flat = self._luminance = None      # built on first use (``flat``, ``luminance``)
         self._lock = threading.Lock()
         # (texels are >= 0 and finite here)
-        self.img_max = self.image.reshape(-1, 3).max(axis=0).astype(np.float64)
-        self.lanes_dtype = _lanes_dtype(self.img_max, scale)
-        # the texels for the lane kernels (eval_ut3): row i holds texel i and
-        # its right neighbour (u wraps), so a bilinear lookup is two row gathers
+        # (a max down the rows of (h, 3 w), then of (w, 3): a reduction over
+        # the outer axis of (h w, 3) runs 3 elements at a time, 25x slower)
         h, wd = self.image.shape[:2]
-        pairs = np.empty((h, wd, 6), self.lanes_dtype)
-        np.multiply(self.image, scale.astype(self.lanes_dtype), out=pairs[:, :, :3])
-        pairs[:, :-1, 3:] = pairs[:, 1:, :3]
-        pairs[:, -1, 3:] = pairs[:, 0, :3]
+        self.img_max = (self.image.reshape(h, 3 * wd).max(axis=0).reshape(wd, 3).max(axis=0)
+                        .astype(np.float64))
+        self.lanes_dtype = dt = _lanes_dtype(self.img_max, scale)
+        # the texels for the lane kernels (eval_ut3): row i holds texel i and
+        # its right neighbour (u wraps), so a bilinear lookup is two row
+        # gathers.  Filled as whole texels (one void item of 3 channels), not
+        # channel by channel: 2.4x faster (a fresh worker's setup, every render)
+        scaled = np.multiply(self.image, scale.astype(dt))
+        pairs = np.empty((h, wd, 6), dt)
+        texel = np.dtype((np.void, 3 * dt.itemsize))
+        pv = pairs.view(texel).reshape(h, wd, 2)
+        sv = scaled.view(texel).reshape(h, wd)
+        pv[:, :, 0] = sv
+        pv[:, :-1, 1] = sv[:, 1:]
+        pv[:, -1, 1] = sv[:, 0]
+        del scaled
         self.pairs = pairs.reshape(h * wd, 6)
         self.table = None                # Environment.luminance_table, built on first use
         # the last SAMPLER_CACHE direction samplers of this map (LUMINANCE by
@@ -241,6 +258,21 @@ class _Texels:
                     y.flags.writeable = False
                     self._luminance = y
         return self._luminance
+
+
+def _neighbourhood_max(Y):
+    """The 3x3 neighbourhood maximum of the (h, w) table ``Y`` (u wraps, t
+    clamps), on slices in place: the left and right neighbours, then the
+    rows above and below."""
+    H = np.empty_like(Y)
+    np.maximum(Y[:, :-1], Y[:, 1:], out=H[:, :-1])
+    np.maximum(Y[:, -1], Y[:, 0], out=H[:, -1])
+    np.maximum(H[:, 1:], Y[:, :-1], out=H[:, 1:])
+    np.maximum(H[:, 0], Y[:, -1], out=H[:, 0])
+    M = H.copy()
+    np.maximum(M[1:], H[:-1], out=M[1:])
+    np.maximum(M[:-1], H[1:], out=M[:-1])
+    return M
 
 
 def _texels(image, scale, closest) -> _Texels:
@@ -414,10 +446,7 @@ class Environment:
             else:
                 Y = self.texel_luminance()
                 if not self.closest:
-                    Y = np.maximum.reduce([np.roll(Y, s, axis=1) for s in (-1, 0, 1)])
-                    up = np.vstack([Y[:1], Y[:-1]])
-                    dn = np.vstack([Y[1:], Y[-1:]])
-                    Y = np.maximum(np.maximum(up, dn), Y)
+                    Y = _neighbourhood_max(Y)
                 Y.flags.writeable = False
                 self._table = self._texels.table = Y
         return self._table

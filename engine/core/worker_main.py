@@ -72,7 +72,8 @@ def _main(conn, engine_dir, control_name, workers):
     conn.send(("ready", {"pid": os.getpid(), "import": time.perf_counter() - _t_started,
                          "cpu": time.process_time(),            # interpreter start + imports
                          "bpy_loaded": "bpy" in sys.modules,
-                         "numpy_hugepage": _numpy_hugepage()}))
+                         "numpy_hugepage": _numpy_hugepage(),
+                         "malloc_top_pad": os.environ.get("MALLOC_TOP_PAD_")}))
     arrays, accel = None, None
 
     def load(geo_name, layout):

@@ -57,6 +57,11 @@ class WorkerStartError(RuntimeError):
     """Worker processes could not be started; the render falls back to threads."""
 
 
+# glibc's M_TOP_PAD for the workers (bytes): free heap memory kept for the
+# next batch instead of returned to the system (see WorkerPool._start)
+WORKER_TOP_PAD = 128 << 20
+
+
 def geometry_key(scene) -> str:
     h = hashlib.blake2b(digest_size=16)
     for name in GEOMETRY:
@@ -245,7 +250,8 @@ class WorkerPool:
         main = sys.modules.get("__main__")
         saved = {k: main.__dict__[k] for k in ("__file__", "__spec__") if main and k in main.__dict__}
         blas = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-        env_saved = {k: os.environ.get(k) for k in blas + ("NUMPY_MADVISE_HUGEPAGE",)}
+        env_saved = {k: os.environ.get(k) for k in blas + ("NUMPY_MADVISE_HUGEPAGE",
+                                                            "MALLOC_TOP_PAD_")}
         old_exe = spawn.get_executable()
         t0 = time.perf_counter()
         try:
@@ -268,6 +274,16 @@ class WorkerPool:
                 # reach (bench/bench_hugepage.py).  A value the user set is
                 # kept.
                 os.environ["NUMPY_MADVISE_HUGEPAGE"] = "0"
+            if not any(k.startswith("MALLOC_") or k == "GLIBC_TUNABLES" for k in os.environ):
+                # glibc returns the free top of the heap to the system once it
+                # passes its trim threshold (dynamic, at most 64 MiB), and the
+                # next batch faults the pages in again: LIGHT's batches at
+                # 320x240 did so with 28 MB each (7k minor faults, 8 % of
+                # their CPU time).  A top pad keeps that much free memory in
+                # the heap (bench/bench_malloc.py).  Leaves the dynamic mmap
+                # threshold alone (MALLOC_TRIM_THRESHOLD_ would fix it at
+                # 128 kB); any malloc setting of the user's is kept.
+                os.environ["MALLOC_TOP_PAD_"] = str(WORKER_TOP_PAD)
             if executable:
                 spawn.set_executable(executable)
             for i in range(self.count):
