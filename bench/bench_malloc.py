@@ -7,10 +7,11 @@ again) or set to ``--pad`` bytes ("pad": workers.WORKER_TOP_PAD, what
 workers.py gives its workers).  Per method and setting: the median CPU
 seconds of a batch, its minor page faults and system seconds, and the
 process's resident memory at the end; runs interleaved, median of
-``--repeats``.
+``--repeats``.  ``--extra "K=V ..."``: a third setting ("extra") with those
+malloc variables instead (e.g. ``MALLOC_TRIM_THRESHOLD_=1073741824``).
 
     .venv/bin/python bench/bench_malloc.py [--methods PATH,LIGHT,BIDIR,VCM]
-        [--repeats 3] [--batches 6] [--warm 3] [--pad BYTES]
+        [--repeats 3] [--batches 6] [--warm 3] [--pad BYTES] [--extra "K=V ..."]
 """
 import argparse
 import os
@@ -61,6 +62,7 @@ def main():
     ap.add_argument("--batches", type=int, default=6)
     ap.add_argument("--warm", type=int, default=3)
     ap.add_argument("--pad", type=int, default=None, help="bytes (default: workers.WORKER_TOP_PAD)")
+    ap.add_argument("--extra", default="", help='a third setting: "K=V K2=V2"')
     args = ap.parse_args()
     import pickle
     import tempfile
@@ -76,6 +78,8 @@ def main():
                 if not (k.startswith("MALLOC_") or k == "GLIBC_TUNABLES")}
     base_env.update(OPENBLAS_NUM_THREADS="1", NUMPY_MADVISE_HUGEPAGE="0")
     settings = {"none": base_env, "pad": dict(base_env, MALLOC_TOP_PAD_=str(pad))}
+    if args.extra:
+        settings["extra"] = dict(base_env, **dict(kv.split("=", 1) for kv in args.extra.split()))
     res = {}
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "scene.pickle")

@@ -184,25 +184,42 @@ print(" ".join(f"{x:.4f}" for x in out))
 """
 
 
+def _trees(start):
+    """This tree, and ``--start``'s checkout if given, by label."""
+    roots = {"new": REPO}
+    if start:
+        roots["start"] = os.path.abspath(start)
+    return roots
+
+
+def _worker_env():
+    """A fresh process's environment as workers.py gives a worker's: one BLAS
+    thread, no huge-page advice, the heap's top pad (workers.WORKER_TOP_PAD)."""
+    from engine.core.workers import WORKER_TOP_PAD
+    env = {k: v for k, v in os.environ.items()
+           if not (k.startswith("MALLOC_") or k == "GLIBC_TUNABLES")}
+    env.update(OPENBLAS_NUM_THREADS="1", NUMPY_MADVISE_HUGEPAGE="0",
+               MALLOC_TOP_PAD_=str(WORKER_TOP_PAD))
+    return env
+
+
 def tables(start, repeats):
     import bench_lean
     data = bench_lean.default_scene(320, 240)
     img = np.asarray(data.environment.image, np.float32)
-    roots = {"new": REPO}
-    if start:
-        roots["start"] = os.path.abspath(start)
+    roots = _trees(start)
     rows = {}
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "world.npy")
         np.save(path, img)
-        env = dict(os.environ, OPENBLAS_NUM_THREADS="1", NUMPY_MADVISE_HUGEPAGE="0")
+        env = _worker_env()
         for _ in range(repeats):
             for k, root in roots.items():
                 r = subprocess.run([sys.executable, "-c", _TABLES, root, path, REPO], env=env,
                                    capture_output=True, text=True, check=True)
                 rows.setdefault(k, []).append([float(x) for x in r.stdout.split()])
     print(f"\n== a cold worker's world tables ({img.shape[1]}x{img.shape[0]} map, a fresh "
-          f"process each, as a worker: NUMPY_MADVISE_HUGEPAGE=0; median of {repeats})")
+          f"process each, as a worker's environment; median of {repeats})")
     print(f"{'tree':5s} {'LUMINANCE':>10s} {'its guide':>10s} {'PRODUCT':>10s} {'its guide':>10s}")
     for k, v in rows.items():
         a = np.median(np.array(v), axis=0)
@@ -255,15 +272,13 @@ def context(start, methods, repeats):
     import bench_workers
     from engine.core import scene_data
     data, _ = bench_workers.base_compatible(bench_lean.default_scene(320, 240), scene_data)
-    roots = {"new": REPO}
-    if start:
-        roots["start"] = os.path.abspath(start)
+    roots = _trees(start)
     rows = {}
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "scene.pickle")
         with open(path, "wb") as f:
             pickle.dump(data, f)
-        env = dict(os.environ, OPENBLAS_NUM_THREADS="1", NUMPY_MADVISE_HUGEPAGE="0")
+        env = _worker_env()
         for _ in range(repeats):
             for m in methods:
                 for k, root in roots.items():
@@ -271,7 +286,7 @@ def context(start, methods, repeats):
                                        env=env, capture_output=True, text=True, check=True)
                     rows.setdefault((m, k), []).append([float(x) for x in r.stdout.split()])
     print(f"\n== a cold worker's render context (the default scene as bench_workers renders "
-          f"it, a fresh process each: NUMPY_MADVISE_HUGEPAGE=0; median of {repeats})")
+          f"it, a fresh process each, as a worker's environment; median of {repeats})")
     print(f"{'method':6s} {'tree':5s} {'context s':>10s} {'guides s':>9s} {'sum s':>7s} "
           f"{'context MB':>11s} {'with guides MB':>15s}")
     for (m, k), v in rows.items():
