@@ -36,7 +36,8 @@ processes at that moment, printed beside the renders' 2w/1w and their ratio.
 
 ``--no-split``: this tree renders with ``glass_split=False`` (Fresnel
 splitting off), so that on the default scene's glass sphere both trees do
-the same work per sample.
+the same work per sample.  ``--bidir-fraction C``: this tree's BIDIR with
+the light fraction fixed at C (no pilot, so no barrier after its passes).
 """
 import argparse
 import importlib.util
@@ -362,6 +363,8 @@ def main():
     ap.add_argument("--no-split", action="store_true",
                     help="this tree with glass_split=False (one glass lobe drawn, as in the "
                          "base): the same work per sample on the default scene's glass sphere")
+    ap.add_argument("--bidir-fraction", type=float, default=None,
+                    help="this tree's BIDIR light fraction fixed (no pilot and its barrier)")
     ap.add_argument("--warm", action="store_true",
                     help="keep the workers alive between renders (the worker count as the "
                          "outer loop, one uncounted render per method first): a user's next "
@@ -393,8 +396,12 @@ def main():
     NEW_SETTINGS = new["settings"]
     WARM = args.warm
     CEILING = args.ceiling and not args.warm
-    if args.no_split:
-        EXTRA = {"glass_split": False}
+    if args.no_split or args.bidir_fraction is not None:
+        EXTRA = {}
+        if args.no_split:
+            EXTRA["glass_split"] = False
+        if args.bidir_fraction is not None:
+            EXTRA["bidir_light_fraction"] = args.bidir_fraction
     print(f"{os.cpu_count()} cores; base {args.base}")
 
     if "sweep" not in skip:
