@@ -167,7 +167,7 @@ class Distribution2D:
     def _build_guide(self, band_cells=1 << 16):
         """The guide table, counted from the cdf entries rather than searched
         for (the search's index at each cell end, bit for bit; a fresh
-        worker's 1024x512 map: ``bench/bench_parent.py --parts tables``).
+        worker's 1024x512 map: ``bench/bench_parent.py``'s tables part).
 
         Row r's padded entries are ``fl(r + c)``, so ``d = entry - r`` is
         exact (Sterbenz), and so is ``d K`` (K a power of two).  The search

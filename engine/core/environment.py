@@ -89,9 +89,9 @@ def grid_areas(area, h, w, M, band_texels=1 << 13) -> np.ndarray:
     directions are built and rotated as (3, n) rows (``rotate_rows`` by
     ``M.T``: the products and sums of ``d @ M``) and handed to ``area`` as
     their (n, 3) view, whose columns are contiguous.  Bands of 8k texels:
-    temporaries of 200 kB that the allocator reuses (a 1024x512 grid in a
-    fresh process: 15 ms, against 55 ms in bands of 256k texels, whose
-    fresh pages every band faults in)."""
+    temporaries of 200 kB that the allocator reuses, where bands of 256k
+    texels had fresh pages to fault in, band after band (a fresh worker's
+    PRODUCT table: ``bench/bench_parent.py``'s tables part)."""
     out = np.empty((h, w))
     phi = 2.0 * np.pi * (0.5 - (np.arange(w) + 0.5) / w)
     cos_p, sin_p = np.cos(phi), np.sin(phi)

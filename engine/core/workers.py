@@ -278,7 +278,7 @@ class WorkerPool:
                 # glibc returns the free top of the heap to the system once it
                 # passes its trim threshold (dynamic, at most 64 MiB), and the
                 # next batch faults the pages in again: LIGHT's batches at
-                # 320x240 did so with 28 MB each (7k minor faults, 8 % of
+                # 320x240 did so with 13-32 MB each (3-8k minor faults, 7 % of
                 # their CPU time).  A top pad keeps that much free memory in
                 # the heap (bench/bench_malloc.py).  Leaves the dynamic mmap
                 # threshold alone (MALLOC_TRIM_THRESHOLD_ would fix it at
