@@ -41,6 +41,16 @@ def _guide_resolve(code, x, pad, base, search):
     return out
 
 
+def _cumulative_counts(x, K):
+    """(m, K + 2) per row of the (m, n) integer-valued floats ``x`` (in
+    [0, K + 1]): how many of the row's values are at most i, for i = 0 ..
+    K + 1 (one ``bincount`` over the rows, offset, and a cumulative sum)."""
+    m = x.shape[0]
+    idx = x.astype(np.int64)
+    idx += (np.arange(m, dtype=np.int64) * (K + 2))[:, None]
+    return np.bincount(idx.reshape(-1), minlength=m * (K + 2)).reshape(m, K + 2).cumsum(axis=1)
+
+
 class Distribution2D:
     """Sample (u, v) in [0,1)^2 proportionally to a nonnegative (rows, cols) table.
 
@@ -194,17 +204,16 @@ class Distribution2D:
             rr = np.arange(r0, r1, dtype=np.float64)[:, None]
             d = pad[r0:r1] - rr                                    # exact
             d *= K
-            offs = (np.arange(m, dtype=np.int64) * (K + 2))[:, None]
-            counts = []
-            for f in (np.ceil, np.floor):
-                idx = f(d).astype(np.int64)
-                idx += offs
-                counts.append(np.bincount(idx.reshape(-1), minlength=m * (K + 2))
-                              .reshape(m, K + 2).cumsum(axis=1))
-            le, lt = counts                      # entries with ceil(d K) <= i, floor(d K) <= i
+            le = _cumulative_counts(np.ceil(d), K)       # entries with ceil(d K) <= i
             a = le[:, :K]
-            hit = (rr + below) == (rr + ends)    # the high end's query is the cell's end
-            b = np.where(hit, le[:, 1:K + 1], lt[:, :K])
+            b = le[:, 1:K + 1].copy()
+            # the high end's query is the cell's end itself, except where
+            # adding r rounds it down: row 0 (no rounding), few others
+            hit = (rr + below) == (rr + ends)
+            low = np.flatnonzero(~hit.all(axis=1))
+            if len(low):
+                lt = _cumulative_counts(np.floor(d[low]), K)   # floor(d K) <= i
+                b[low] = np.where(hit[low], b[low], lt[:, :K])
             np.clip(a, 1, C, out=a)
             np.clip(b, 1, C, out=b)
             a -= 1
