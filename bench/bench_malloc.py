@@ -5,9 +5,10 @@ renders it (after ``--warm`` batches), with MALLOC_TOP_PAD_ unset ("none":
 glibc trims the free top of its heap past a dynamic threshold and faults it in
 again) or set to ``--pad`` bytes ("pad": workers.WORKER_TOP_PAD, what
 workers.py gives its workers).  Per method and setting: the median CPU
-seconds of a batch, its minor page faults and system seconds, and the
-process's resident memory at the end; runs interleaved, median of
-``--repeats``.  ``--extra "K=V ..."``: a third setting ("extra") with those
+seconds of a batch, its minor page faults and system seconds, the
+process's resident memory at the end, and the first batch's CPU seconds
+and faults (a fresh heap grows, the direction tables' guides are built);
+runs interleaved, median of ``--repeats``.  ``--extra "K=V ..."``: a third setting ("extra") with those
 malloc variables instead (e.g. ``MALLOC_TRIM_THRESHOLD_=1073741824``).
 
     .venv/bin/python bench/bench_malloc.py [--methods PATH,LIGHT,BIDIR,VCM]
@@ -32,16 +33,18 @@ with open(scene_path, "rb") as f:
     data = pickle.load(f)
 class Stop(Exception):
     pass
-rows = []
+rows, first = [], []
 def prepare(ctx, tracer):
     pix = np.arange(ctx.camera.num_pixels)
     for k in range(1, warm + batches + 1):
         r0, c0 = resource.getrusage(resource.RUSAGE_SELF), time.process_time()
         renderer._run_batch(ctx, tracer, k, 0, pix)
         r1 = resource.getrusage(resource.RUSAGE_SELF)
+        row = (time.process_time() - c0, r1.ru_minflt - r0.ru_minflt, r1.ru_stime - r0.ru_stime)
+        if k == 1:
+            first.extend(row)
         if k > warm:
-            rows.append((time.process_time() - c0, r1.ru_minflt - r0.ru_minflt,
-                         r1.ru_stime - r0.ru_stime))
+            rows.append(row)
     raise Stop
 try:
     renderer.render(data, settings.RenderSettings(method=method, samples=1, threads=1, seed=0),
@@ -51,7 +54,7 @@ except Stop:
 with open("/proc/self/statm") as f:
     rss = int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
 a = np.median(np.array(rows), axis=0)
-print(a[0], a[1], a[2], rss)
+print(a[0], a[1], a[2], rss, first[0], first[1])
 """
 
 
@@ -96,13 +99,13 @@ def main():
           f"{pad} ({pad >> 20} MiB) or unset; median of {args.repeats} runs of the median of "
           f"{args.batches} batches (after {args.warm}); load {os.getloadavg()[0]:.2f}")
     print(f"{'method':6s} {'malloc':6s} {'CPU s':>7s} {'faults':>8s} {'sys s':>7s} {'RSS MB':>7s}"
-          f" {'CPU vs none':>12s}")
+          f" {'CPU vs none':>12s} {'first batch: CPU s':>19s} {'faults':>7s}")
     for m in args.methods.split(","):
         none = np.median(np.array(res[(m, "none")]), axis=0)
         for name in settings:
             a = np.median(np.array(res[(m, name)]), axis=0)
             print(f"{m:6s} {name:6s} {a[0]:7.4f} {a[1]:8.0f} {a[2]:7.4f} {a[3]:7.0f} "
-                  f"{a[0] / none[0]:11.3f}x")
+                  f"{a[0] / none[0]:11.3f}x {a[4]:19.4f} {a[5]:7.0f}")
 
 
 if __name__ == "__main__":
