@@ -116,7 +116,7 @@ def pilot_cap(name, seeds, seed0, samples):
     ref, sd = reference(name)
     W = sd.camera.width
     through = ~metrics.direct_view(sd).ravel()
-    yref = ref.reshape(-1, 3) @ bidir.LUMA
+    yref = metrics.luminance(ref).reshape(-1)
     est = {}
     decide = bidir.LightFractionPilot.decide
 
@@ -151,7 +151,7 @@ def pilot_cap(name, seeds, seed0, samples):
     for seed in range(seed0, seed0 + seeds):
         r = render(sd, RenderSettings(method="BIDIR", samples=samples, seed=seed,
                                       bidir_light_fraction=1.0))
-        y = r.image.reshape(-1, 3).astype(np.float64) @ bidir.LUMA
+        y = metrics.luminance(r.image).reshape(-1)
         e = (y - yref) ** 2 / (yref ** 2 + metrics.REL_EPS) * samples
         m.append((e[~through].sum(), e[through].sum()))
     m = np.array(m)
@@ -169,7 +169,7 @@ def pilot_choice(name, seeds, seed0):
     from engine.core import bidir
     ref, sd = reference(name)
     W = sd.camera.width
-    yref = ref.reshape(-1, 3) @ bidir.LUMA
+    yref = metrics.luminance(ref).reshape(-1)
     decide = bidir.LightFractionPilot.decide
     picks = {}
 

@@ -28,6 +28,7 @@ import pytest
 import scenes
 from engine.core import bidir as bidir_mod
 from engine.core.context import RenderContext
+from engine.core.environment import LUMA
 from engine.core.renderer import render
 from engine.core.settings import RenderSettings
 from stats import agree, mean_se, region_means, render_seeds, z_scores
@@ -316,7 +317,7 @@ def _contributions(sc, c, dvcc=True, seed=5):
     orig = bidir_mod._Accum.moment
 
     def record(self, where, rows, q, splat=False):
-        calls.append((rows @ bidir_mod.LUMA, np.broadcast_to(np.asarray(q, float),
+        calls.append((rows @ LUMA, np.broadcast_to(np.asarray(q, float),
                                                                (len(rows),)).copy()))
         return orig(self, where, rows, q, splat)
     bidir_mod._Accum.moment = record

@@ -74,8 +74,8 @@ from .path_tracer import RR_START
 from .lights import EmissionSplit
 from .texture import surface_color3
 from .path_tracer import _sort_by_kind, _survival, _tables, sample_split
-from .environment import (LUMA, eval_and_pdf3, lanes_env, lanes_sampler,  # noqa: F401 (LUMA: bench)
-                          luminance, sampled_radiance3)
+from .environment import (eval_and_pdf3, lanes_env, lanes_sampler, luminance,
+                          sampled_radiance3)
 from .light_tracer import FLUX32_MAX, bin_rgb, finite_rows, max3, splat_fields
 
 

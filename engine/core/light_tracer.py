@@ -62,8 +62,6 @@ def cluster_boxes(boxes: np.ndarray, k: int) -> np.ndarray:
     return np.stack([np.stack([boxes[g, 0].min(axis=0), boxes[g, 1].max(axis=0)]) for g in groups])
 
 
-
-
 def connection_f(kind, color, alpha, wo, wi, ng, ns, mode=bsdf.IMPORTANCE):
     """``bsdf.eval_terms``' f |cos| for the non-delta kinds, without its two
     pdfs (a camera connection of LIGHT has no MIS weight); returns
@@ -100,12 +98,9 @@ def finite_rows(a):
 
 
 def dot3(a, b):
-    """Row dot products of two (n, 3) arrays: one multiply and a matrix-vector
-    product (about 3x faster than ``einsum('ij,ij->i')`` at n = 10^4)."""
-    return np.multiply(a, b) @ _ONES3
-
-
-_ONES3 = np.ones(3)
+    """Row dot products of two (n, 3) arrays: one multiply and the three
+    columns summed (``smallmat.sum_rows``: no BLAS)."""
+    return sum_rows(np.multiply(a, b))
 
 
 def bin_rgb(px, val, npix):
