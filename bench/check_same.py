@@ -8,6 +8,7 @@ the last bits moves single paths; the estimate must stay the same).
 
     .venv/bin/python bench/check_same.py --base /work/wt-base --start DIR \\
         [--size 320x240] [--samples 4] [--methods PATH,LIGHT] [--seeds 0,1,2] [--block 8]
+        [--scene now|plain]
 """
 import argparse
 import os
@@ -28,6 +29,9 @@ def main():
     ap.add_argument("--samples", type=int, default=4)
     ap.add_argument("--methods", default="PATH,LIGHT")
     ap.add_argument("--seeds", default="0")
+    ap.add_argument("--scene", default="now", choices=("now", "plain"),
+                    help="now: today's default scene; plain: bench_workers' (no sun, no "
+                         "texture, GLOSSY as MIRROR)")
     ap.add_argument("--block", type=int, default=8,
                     help="with 3 or more seeds and images that differ: the k x k block "
                          "means' difference against its standard error")
@@ -35,7 +39,7 @@ def main():
     W, H = (int(v) for v in args.size.split("x"))
     trees = {"start": bench_lean.load_tree(args.start, "same_start"),
              "new": bench_lean.load_tree(bench_lean.REPO, "same_new")}
-    data = bench_lean.scenes(os.path.abspath(args.base), W, H)["now"]
+    data = bench_lean.scenes(os.path.abspath(args.base), W, H)[args.scene]
     for method in args.methods.split(","):
         seen = {"start": [], "new": []}
         for seed in (int(s) for s in args.seeds.split(",")):

@@ -71,10 +71,10 @@ import numpy as np
 from . import bsdf, plane
 from . import sampler as smp
 from .path_tracer import RR_START
-from .lights import EmissionSplit
+from .lights import EmissionSplit, _choose32
 from .texture import surface_color3
 from .path_tracer import _sort_by_kind, _survival, _tables, sample_split
-from .environment import (eval_and_pdf3, lanes_env, lanes_sampler, luminance,
+from .environment import (eval_and_pdf3, lanes_env, lanes_sampler, luminance, put_cols,
                           sampled_radiance3)
 from .light_tracer import FLUX32_MAX, bin_rgb, finite_rows, max3, splat_fields
 
@@ -1001,7 +1001,10 @@ class BidirTracer:
         evaluation (``bsdf.terms3`` on the camera vertices' lanes), one shadow
         query and one plane-pdf evaluation for all.  Per light j:
         p_nee = P_j p_j(w), p_e = Q_j p_j(w) p(y|w).  ``cv``: the non-delta
-        camera vertices of one bounce (``_CameraVertices``)."""
+        camera vertices of one bounce (``_CameraVertices``).  With suns too,
+        every light's directions come from its lane kernel (float32, as
+        PATH's ``_nee_lights``): the world's radiance from its sampled (u, t),
+        a cone's is its constant radiance (its draws lie inside it)."""
         ctx = self.ctx
         accel, env = ctx.accel, ctx.env
         mis = self._mis
@@ -1014,39 +1017,41 @@ class BidirTracer:
             w3, p32, uu, tt = lanes_sampler(ctx.env_sampler).sample3(u32[0], u32[1])
             cand = np.flatnonzero(p32 > 0)
         else:
-            u_nee = rng.draw(smp.camera_nee(cv.depth), 3, lane)   # direction pair, light choice
-            which = self._nee_choice(u_nee)
+            # world and suns: the same lane kernels per light, each light's
+            # lanes drawn on their own (every step is per lane)
+            u32 = rng.draw32(smp.camera_nee(cv.depth), 3, lane)   # direction pair, light choice
+            which = _choose32(ctx.lights.nee_probs, u32[2])
             world = np.flatnonzero(which == 0)
-            wl = np.empty((n, 3))
+            w3 = np.empty((3, n), F32)
             pn = np.zeros(n)
             pj = np.zeros(n)                                   # the sun's own p_j(w)
             groups = []
             P0, _ = self._light_probs(0)
             if len(world):
-                ww, pw = ctx.env_sampler.sample(np.take(u_nee[:, :2], world, axis=0))
-                wl[world] = ww
-                pn[world] = P0 * pw
+                ww, pw, uu, tt = lanes_sampler(ctx.env_sampler).sample3(u32[0].take(world),
+                                                                       u32[1].take(world))
+                put_cols(w3, world, ww)
+                pn[world] = P0 * pw.astype(np.float64)
                 groups.append((0, world, None))
             for k, sun in enumerate(ctx.suns):
                 m = np.flatnonzero(which == k + 1)
                 if not len(m):
                     continue
                 P, _ = self._light_probs(k + 1)
-                wk, pk = sun.sample(np.take(u_nee, m, axis=0))
-                wl[m] = wk
+                put_cols(w3, m, sun.sample3(u32[0].take(m), u32[1].take(m)))
+                pk = 1.0 if sun.delta else 1.0 / sun.solid_angle
                 pj[m] = pk
                 pn[m] = P * pk
                 groups.append((k + 1, m, sun))
             # the world's lanes with p_nee > 0 and every sun's lanes
             keep = np.ones(n, bool)
             if len(world):
-                keep[world] = np.take(pn, world) > 0
+                keep[world] = pw > 0
             cand = np.flatnonzero(keep)
         if not len(cand):
             return
         t = lambda a: a.take(cand, axis=1)                    # noqa: E731
-        wl3 = (w3.take(cand, axis=1) if self.split is None
-               else np.ascontiguousarray(np.take(wl, cand, axis=0).T, F32))
+        wl3 = w3.take(cand, axis=1)
         ngc = t(cv.ng)
         nd = int(np.searchsorted(cand, cv.nd))                # (the lanes are sorted by kind)
         f, p_dir, p_rev = bsdf.terms3(t(cv.color), cv.alpha.take(cand) if cv.alpha is not None
@@ -1064,11 +1069,9 @@ class BidirTracer:
             return
         fv = live.take(vis)                                   # into f, p_dir, p_rev
         sel = cl.take(vis)                                    # into the vertex lanes
-        if self.split is None:
-            w3v = w3.take(sel, axis=1)
-            wv, pnv = w3v.T.astype(np.float64), p32.take(sel).astype(np.float64)
-        else:
-            wv, pnv = np.take(wl, sel, axis=0), np.take(pn, sel)
+        w3v = w3.take(sel, axis=1)
+        wv = w3v.T.astype(np.float64)
+        pnv = (p32 if self.split is None else pn).take(sel).astype(np.float64)
         p_dir = p_dir.take(fv).astype(np.float64)
         p_rev = p_rev.take(fv).astype(np.float64)
         cos_x = (np.abs(bsdf.dot3(ngl.take(vis, axis=1), wll.take(vis, axis=1))).astype(np.float64)
@@ -1087,21 +1090,25 @@ class BidirTracer:
             w_light = np.empty(len(sel))
             p_e = np.empty(len(sel))
             Le = np.empty((len(sel), 3))
-            which_v = np.take(which, sel)
-            for j, _, sun in groups:
+            which_v = which.take(sel)
+            for j, m, sun in groups:
                 g = np.flatnonzero(which_v == j)
                 if not len(g):
                     continue
                 P, Q = self._light_probs(j)
-                pg, wg, rg = np.take(pnv, g), np.take(wv, g, axis=0), np.take(rp, g)
+                pg, rg = pnv.take(g), rp.take(g)
                 if sun is None:
-                    w_light[g] = mis(np.take(p_dir, g) / pg)
-                    p_e[g] = Q * (self.directions.pdf(wg) * rg)
-                    Le[g] = env.eval(wg)
+                    # the world's lanes of the draw (m) hold sel's world lanes in order
+                    rows = np.searchsorted(m, sel.take(g))
+                    wg3 = w3v.take(g, axis=1)
+                    w_light[g] = mis(p_dir.take(g) / pg)
+                    p_e[g] = Q * (lanes_sampler(self.directions).pdf3(wg3).astype(np.float64) * rg)
+                    Le[g] = sampled_radiance3(lanes_env(env), ww, uu, tt, rows).T
                 else:
-                    w_light[g] = 0.0 if sun.delta else mis(np.take(p_dir, g) / pg)
-                    p_e[g] = Q * np.take(np.take(pj, sel), g) * rg
-                    Le[g] = sun.irradiance if sun.delta else sun.eval(wg)
+                    w_light[g] = 0.0 if sun.delta else mis(p_dir.take(g) / pg)
+                    p_e[g] = Q * pj.take(sel.take(g)) * rg
+                    # (a cone's draw lies inside it: its radiance, no test)
+                    Le[g] = sun.irradiance if sun.delta else sun.radiance
         w_cam = mis(self._c(acc) * p_e * cos_x / pnv) * m_rev
         weight = 1.0 / (w_light + 1.0 + w_cam)
         contrib *= Le
@@ -1118,10 +1125,6 @@ class BidirTracer:
         P = float(self.ctx.lights.nee_probs[j]) if self.ctx.lights.select_in_pdf else 1.0
         Q = float(self.split.probs[j]) if self.split_in_pdf else 1.0
         return P, Q
-
-    def _nee_choice(self, u):
-        from .lights import _choose
-        return _choose(self.ctx.lights.nee_probs, u[:, 2])
 
     def _world_photons(self, u_dir):
         """(w, p(w), Le, p_nee(w)) of the world's photons from the (n, 2)
@@ -1490,8 +1493,12 @@ class _Accum:
         if splat:
             self.mom_splats.append((np.asarray(where, np.int64), val))
         else:
-            for k in range(val.shape[1]):
-                self.mom[:, k] += np.bincount(where, weights=val[:, k], minlength=self.n)
+            # one bincount over the flat (lane, candidate) index: each cell
+            # sums the same values in the same order as one column's would
+            K = val.shape[1]
+            key = np.asarray(where, np.int64)[:, None] * K + np.arange(K)
+            self.mom += np.bincount(key.reshape(-1), weights=val.reshape(-1),
+                                    minlength=self.n * K).reshape(self.n, K)
 
     def splat(self, pix, value, depth_light, lane):
         fin = finite_rows(value)

@@ -446,10 +446,6 @@ class _FaceRegion(_Region):
         n, K = w.shape[0], len(self.boxes)
         wt = np.ascontiguousarray(w.T)
         d = np.subtract(y.T, self.center[:, None])
-        s = wt[0] * d[0]
-        s += wt[1] * d[1]
-        s += wt[2] * d[2]
-        d -= wt * s                                       # foot on the centre plane
         P = np.empty((3, n))                              # (y - center) x w
         for i in range(3):
             j, k = (i + 1) % 3, (i + 2) % 3
