@@ -144,8 +144,18 @@ class Distribution2D:
 
     def _column_entry(self, r, u_col):
         """Index into ``_cond_pad`` of the upper end of the texel of row ``r``
-        that ``u_col`` falls in (searchsorted)."""
-        k = self._cond_pad.searchsorted(r.astype(np.float64) + u_col, side="right")
+        that ``u_col`` falls in (searchsorted; the queries sorted first: each
+        search then starts where the last ended, in cache, about twice as
+        fast for the guide's wide cells, the same indices).  (r, u_col) as
+        given; only the order of the searches changes."""
+        q = r.astype(np.float64)
+        q += u_col
+        if len(q) > 64:
+            order = np.argsort(q)
+            k = np.empty(len(q), np.int64)
+            k[order] = self._cond_pad.searchsorted(q.take(order), side="right")
+        else:
+            k = self._cond_pad.searchsorted(q, side="right")
         base = r * (self.cols + 1)
         k -= base
         np.maximum(k, 1, out=k)
