@@ -874,7 +874,9 @@ class BidirTracer:
             miss = np.flatnonzero(~hit)
             if len(miss):
                 wm3 = d.take(miss, axis=1)
-                wm = _rows64(wm3)
+                # (n, 3) views of (3, n) float64 lanes: the region's pdf reads
+                # them back as lanes (no transposing copies either way)
+                wm = wm3.astype(np.float64).T
                 lane_m, beta_m = lane.take(miss), beta.take(miss, axis=1)
                 dvcm_m, dvc_m = dvcm.take(miss), dvc.take(miss)
                 jd = np.full(len(miss), v)
@@ -882,7 +884,7 @@ class BidirTracer:
                 if v > 0:
                     # the radiance and the NEE pdf from one (u, t) lookup
                     Le, p_nee = eval_and_pdf3(env, ctx.env_sampler, wm3)
-                    x_m = _rows64(x_prev.take(miss, axis=1))
+                    x_m = x_prev.take(miss, axis=1).T
                     P0, Q0 = self._light_probs(0)
                     p_e = lanes_sampler(self.directions).pdf3(wm3).astype(np.float64)
                     p_e *= self.pdf_region.pdf(wm, x_m)
@@ -895,9 +897,10 @@ class BidirTracer:
                 else:
                     val = lanes_env(env).eval3(wm3) * beta_m
                     q = 1.0
-                acc.camera(lane_m, _rows64(val), 0, jd + 2)
+                val = _rows64(val)
+                acc.camera(lane_m, val, 0, jd + 2)
                 if acc.mom is not None:
-                    acc.moment(lane_m, _rows64(val), q)
+                    acc.moment(lane_m, val, q)
                 if self.split is not None:
                     self._escape_suns(acc, lane_m, wm, _rows64(beta_m), jd, dvcm_m, dvc_m, x_m)
 
@@ -1076,7 +1079,7 @@ class BidirTracer:
         p_rev = p_rev.take(fv).astype(np.float64)
         cos_x = (np.abs(bsdf.dot3(ngl.take(vis, axis=1), wll.take(vis, axis=1))).astype(np.float64)
                  if self.cos_x_in_weights else 1.0)
-        rp = self.pdf_region.pdf(wv, _rows64(cv.p.take(sel, axis=1)))  # p(y|w) at the camera vertex
+        rp = self.pdf_region.pdf(wv, cv.p.take(sel, axis=1).T)  # p(y|w) at the camera vertex
         m_rev = self.vm_weight + dvcm.take(sel) + dvc.take(sel) * mis(p_rev)
         c3 = cv.beta.take(sel, axis=1).astype(np.float64)
         c3 *= f.take(fv, axis=1)
