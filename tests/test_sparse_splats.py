@@ -88,3 +88,28 @@ def test_splat_rows_are_the_image_rows(wrong):
     many = npix // ROWS_BELOW
     assert splat_rows(rng.integers(0, npix, many), rng.random((many, 3)), npix) is None
     assert splat_rows(px[: many - 1], val[: many - 1], npix) is not None
+
+
+def _add_at(out, idx, val):
+    """The wrong variant: each value added to ``out`` on its own (np.add.at),
+    not each lane's values summed first: other roundings where lanes repeat."""
+    np.add.at(out, idx, val)
+
+
+@pytest.mark.parametrize("m", [300, 3000, 30000])
+def test_add_rgb_is_the_binned_sum(m):
+    """``light_tracer.add_rgb`` (through the distinct lanes when the values
+    are few) adds the same sums as ``out += bin_rgb(...)``, bit for bit,
+    with repeated lanes; the check rejects adding the values one by one."""
+    from engine.core.light_tracer import ADD_UNIQUE_BELOW, add_rgb, bin_rgb
+    rng = np.random.default_rng(m)
+    n = 20000
+    idx = rng.integers(0, n // 50 if m < 1000 else n, m)        # lanes repeat
+    val = rng.random((m, 3)) * 10.0 ** rng.uniform(-3, 3, (m, 1))
+    base = rng.random((n, 3))
+    want = base + bin_rgb(idx, val, n)
+    for add, same in ((add_rgb, True), (_add_at, False)):
+        got = base.copy()
+        add(got, idx, val)
+        assert np.array_equal(got, want) == same, (add.__name__, m)
+    assert (m * ADD_UNIQUE_BELOW < n) == (m < 2000)     # both of add_rgb's ways are seen

@@ -76,7 +76,7 @@ from .texture import surface_color3
 from .path_tracer import _sort_by_kind, _survival, _tables, sample_split
 from .environment import (eval_and_pdf3, lanes_env, lanes_sampler, luminance, put_cols,
                           sampled_radiance3)
-from .light_tracer import FLUX32_MAX, bin_rgb, finite_rows, max3, splat_fields
+from .light_tracer import FLUX32_MAX, add_rgb, finite_rows, max3, splat_fields
 
 
 F32 = np.float32
@@ -1462,7 +1462,7 @@ class _Accum:
         if distinct and not self.repeats:
             self.radiance[lane] += value
         else:
-            self.radiance += bin_rgb(lane, value, self.n)
+            add_rgb(self.radiance, lane, value)
         if self.keep:
             sid = _sid(np.broadcast_to(s, lane.shape), t)
             np.add.at(self.strat, (lane, sid), value)
@@ -1470,7 +1470,7 @@ class _Accum:
     def merge(self, lane, value, depth):
         """Merged radiance (VCM), lanes repeated; ``depth``: each merged path's
         surface vertices (the strategy images keep merges by depth)."""
-        self.radiance += bin_rgb(lane, value, self.n)
+        add_rgb(self.radiance, lane, value)
         if self.merged is not None:
             bucket = np.minimum(depth, MAX_STRATEGY_DEPTH + 1) - 1
             np.add.at(self.merged, (lane, bucket), value)

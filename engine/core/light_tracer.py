@@ -110,6 +110,24 @@ def bin_rgb(px, val, npix):
     return np.bincount(key, weights=val.ravel(), minlength=3 * npix).reshape(npix, 3)
 
 
+# add_rgb bins through the distinct lanes when there are this many times fewer
+# values than lanes (bench/bench_binning.py, 76.8k lanes: 500 values 0.04
+# against 0.20 ms, 2000 0.11 against 0.23 ms, 5000 even)
+ADD_UNIQUE_BELOW = 16
+
+
+def add_rgb(out, idx, val):
+    """``out += bin_rgb(idx, val, len(out))`` with the same sums (each
+    lane's values added in their order, then to ``out``): through the
+    distinct lanes when the values are few, not a bincount as long as out."""
+    n = len(out)
+    if len(idx) * ADD_UNIQUE_BELOW >= n:
+        out += bin_rgb(idx, val, n)
+        return
+    u, inv = np.unique(idx, return_inverse=True)
+    out[u] += bin_rgb(inv.reshape(-1), val, len(u))
+
+
 # Splats binned straight to rows when they are this many times fewer than the
 # frame's pixels: a sort of the splats' pixels against a frame-sized image
 # (1920x1080: 3-18 ms against 86-118 ms for 50-200k splats; 320x240: the image
