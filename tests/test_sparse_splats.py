@@ -96,18 +96,25 @@ def _add_at(out, idx, val):
     np.add.at(out, idx, val)
 
 
+@pytest.mark.parametrize("cols", [3, 6])
 @pytest.mark.parametrize("m", [300, 3000, 30000])
-def test_add_rgb_is_the_binned_sum(m):
+def test_add_rgb_is_the_binned_sum(m, cols):
     """``light_tracer.add_rgb`` (through the distinct lanes when the values
     are few) adds the same sums as ``out += bin_rgb(...)``, bit for bit,
-    with repeated lanes; the check rejects adding the values one by one."""
+    with repeated lanes, for RGB and for the pilot's six candidates (whose
+    moments were one bincount per column); the check rejects adding the
+    values one by one."""
     from engine.core.light_tracer import ADD_UNIQUE_BELOW, add_rgb, bin_rgb
     rng = np.random.default_rng(m)
     n = 20000
     idx = rng.integers(0, n // 50 if m < 1000 else n, m)        # lanes repeat
-    val = rng.random((m, 3)) * 10.0 ** rng.uniform(-3, 3, (m, 1))
-    base = rng.random((n, 3))
+    val = rng.random((m, cols)) * 10.0 ** rng.uniform(-3, 3, (m, 1))
+    base = rng.random((n, cols))
     want = base + bin_rgb(idx, val, n)
+    per_column = base.copy()
+    for k in range(cols):
+        per_column[:, k] += np.bincount(idx, weights=val[:, k], minlength=n)
+    assert np.array_equal(per_column, want)
     for add, same in ((add_rgb, True), (_add_at, False)):
         got = base.copy()
         add(got, idx, val)

@@ -1496,12 +1496,10 @@ class _Accum:
         if splat:
             self.mom_splats.append((np.asarray(where, np.int64), val))
         else:
-            # one bincount over the flat (lane, candidate) index: each cell
-            # sums the same values in the same order as one column's would
-            K = val.shape[1]
-            key = np.asarray(where, np.int64)[:, None] * K + np.arange(K)
-            self.mom += np.bincount(key.reshape(-1), weights=val.reshape(-1),
-                                    minlength=self.n * K).reshape(self.n, K)
+            # one bincount over the flat (lane, candidate) index (through the
+            # distinct lanes when they are few): each cell sums the same
+            # values in the same order as one column's bincount would
+            add_rgb(self.mom, np.asarray(where, np.int64), val)
 
     def splat(self, pix, value, depth_light, lane):
         fin = finite_rows(value)

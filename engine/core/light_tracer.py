@@ -104,10 +104,11 @@ def dot3(a, b):
 
 
 def bin_rgb(px, val, npix):
-    """(npix, 3) sums of the (m, 3) values ``val`` by pixel ``px``: one
-    bincount over the flat (pixel, channel) index."""
-    key = (px[:, None] * 3 + np.arange(3)).ravel()
-    return np.bincount(key, weights=val.ravel(), minlength=3 * npix).reshape(npix, 3)
+    """(npix, C) sums of the (m, C) values ``val`` (C = 3: RGB) by pixel
+    ``px``: one bincount over the flat (pixel, column) index."""
+    C = val.shape[1]
+    key = (px[:, None] * C + np.arange(C)).ravel()
+    return np.bincount(key, weights=val.ravel(), minlength=C * npix).reshape(npix, C)
 
 
 # add_rgb bins through the distinct lanes when there are this many times fewer
@@ -119,7 +120,8 @@ ADD_UNIQUE_BELOW = 16
 def add_rgb(out, idx, val):
     """``out += bin_rgb(idx, val, len(out))`` with the same sums (each
     lane's values added in their order, then to ``out``): through the
-    distinct lanes when the values are few, not a bincount as long as out."""
+    distinct lanes when the values are few, not a bincount as long as out.
+    (n, C) ``out`` and (m, C) ``val``, any C (RGB, the pilot's candidates)."""
     n = len(out)
     if len(idx) * ADD_UNIQUE_BELOW >= n:
         out += bin_rgb(idx, val, n)
