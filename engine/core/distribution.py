@@ -145,9 +145,9 @@ class Distribution2D:
     def _column_entry(self, r, u_col):
         """Index into ``_cond_pad`` of the upper end of the texel of row ``r``
         that ``u_col`` falls in (searchsorted; the queries sorted first: each
-        search then starts where the last ended, in cache, about twice as
-        fast for the guide's wide cells, the same indices).  (r, u_col) as
-        given; only the order of the searches changes."""
+        search then starts where the last ended, in cache: the same indices,
+        2-2.5x faster for the guide's wide cells, ``bench/bench_guide_search.py``).
+        (r, u_col) as given; only the order of the searches changes."""
         q = r.astype(np.float64)
         q += u_col
         if len(q) > 64:
