@@ -1027,25 +1027,23 @@ class BidirTracer:
             world = np.flatnonzero(which == 0)
             w3 = np.empty((3, n), F32)
             pn = np.zeros(n)
-            pj = np.zeros(n)                                   # the sun's own p_j(w)
-            groups = []
+            groups = []                                        # (j, its lanes, sun, p_j(w))
             P0, _ = self._light_probs(0)
             if len(world):
                 ww, pw, uu, tt = lanes_sampler(ctx.env_sampler).sample3(u32[0].take(world),
                                                                        u32[1].take(world))
                 put_cols(w3, world, ww)
                 pn[world] = P0 * pw.astype(np.float64)
-                groups.append((0, world, None))
+                groups.append((0, world, None, None))
             for k, sun in enumerate(ctx.suns):
                 m = np.flatnonzero(which == k + 1)
                 if not len(m):
                     continue
                 P, _ = self._light_probs(k + 1)
                 put_cols(w3, m, sun.sample3(u32[0].take(m), u32[1].take(m)))
-                pk = 1.0 if sun.delta else 1.0 / sun.solid_angle
-                pj[m] = pk
+                pk = 1.0 if sun.delta else 1.0 / sun.solid_angle   # the sun's own p_j(w)
                 pn[m] = P * pk
-                groups.append((k + 1, m, sun))
+                groups.append((k + 1, m, sun, pk))
             # the world's lanes with p_nee > 0 and every sun's lanes
             keep = np.ones(n, bool)
             if len(world):
@@ -1074,7 +1072,7 @@ class BidirTracer:
         sel = cl.take(vis)                                    # into the vertex lanes
         w3v = w3.take(sel, axis=1)
         wv = w3v.T.astype(np.float64)
-        pnv = (p32 if self.split is None else pn).take(sel).astype(np.float64)
+        pnv = p32.take(sel).astype(np.float64) if self.split is None else pn.take(sel)
         p_dir = p_dir.take(fv).astype(np.float64)
         p_rev = p_rev.take(fv).astype(np.float64)
         cos_x = (np.abs(bsdf.dot3(ngl.take(vis, axis=1), wll.take(vis, axis=1))).astype(np.float64)
@@ -1094,7 +1092,7 @@ class BidirTracer:
             p_e = np.empty(len(sel))
             Le = np.empty((len(sel), 3))
             which_v = which.take(sel)
-            for j, m, sun in groups:
+            for j, m, sun, pk in groups:
                 g = np.flatnonzero(which_v == j)
                 if not len(g):
                     continue
@@ -1109,7 +1107,7 @@ class BidirTracer:
                     Le[g] = sampled_radiance3(lanes_env(env), ww, uu, tt, rows).T
                 else:
                     w_light[g] = 0.0 if sun.delta else mis(p_dir.take(g) / pg)
-                    p_e[g] = Q * pj.take(sel.take(g)) * rg
+                    p_e[g] = Q * pk * rg
                     # (a cone's draw lies inside it: its radiance, no test)
                     Le[g] = sun.irradiance if sun.delta else sun.radiance
         w_cam = mis(self._c(acc) * p_e * cos_x / pnv) * m_rev

@@ -210,7 +210,6 @@ class Distribution2D:
         step = max(1, band_cells // max(C + 1, K))      # rows a band
         for r0 in range(0, self.rows, step):
             r1 = min(self.rows, r0 + step)
-            m = r1 - r0
             rr = np.arange(r0, r1, dtype=np.float64)[:, None]
             d = pad[r0:r1] - rr                                    # exact
             d *= K
