@@ -274,7 +274,7 @@ _MODE_STATS = {"wall_seconds", "setup_seconds", "samples_per_second", "rays_per_
                "embree_share", "worker_cpu_seconds", "worker_mode", "worker_setup",
                "worker_start_seconds", "worker_bvh_seconds", "worker_memory_mb",
                "worker_job_cpu_seconds", "worker_setup_cpu_seconds", "batch_seconds_max",
-               "worker_tail_seconds"}
+               "worker_tail_seconds", "worker_guessed_jobs"}
 
 
 @pytest.mark.parametrize("method", ["PATH", "LIGHT", "BIDIR", "VCM"])

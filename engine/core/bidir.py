@@ -95,6 +95,13 @@ LIGHT_FRACTIONS = (0.0, 1.0 / 16, 1.0 / 8, 1.0 / 4, 1.0 / 2, 1.0)
 # median 0.21, on the 11 scenes without caustics), so near a tie the
 # camera-only estimator is the better bet.
 QMC_MARGIN = 1.25
+# The pilot's choice from all passes but its last is a guess the workers may
+# run ahead on (renderer._Jobs.guess) only where its runner-up's predicted
+# error x cost is at least this many times the choice's, both over c and over
+# K: on the demo scene the two-pass runner-up is within 4 % and the third
+# pass changes c and K, on the 1M grid it is 1.56x off and c = 0, K = 1 hold
+# (``bench/bench_pilot_guess.py``)
+GUESS_MARGIN = 1.25
 # The same median as a factor on the predicted error of the pixels not behind
 # a mirror or glass when K (CAMERA_MULTIPLICITIES) is weighed against it: the
 # pilot's variance is that of independent samples, but there the camera
@@ -355,6 +362,10 @@ class LightFractionPilot:
         self.choice = None                 # c, once the pilot's passes are in
         self.multiplicity = None           # (npix,) camera samples per pass, None: 1 each
         self.report = {}
+        # (c, K) from all passes but the last, once they are in: the workers
+        # may run later jobs on it before the choice (exactly the same jobs,
+        # or they are thrown away; workers.WorkerPool._loop)
+        self.provisional = None
 
     def add(self, pixels, b: BidirBatch):
         """One pilot job's result (in job order)."""
@@ -381,6 +392,17 @@ class LightFractionPilot:
         self.done += 1
         if self.done == self.passes:
             self.choice = self.decide()
+        elif self.done == self.passes - 1 and self.done >= 2:
+            choice, _, report = self._decide()
+            if report["decision_margin"] >= GUESS_MARGIN:
+                self.provisional = (choice, report["camera_multiplicity"])
+
+    def provisional_multiplicity(self):
+        """The multiplicities K would give the pixels with a delta first vertex
+        in the pilot's jobs so far (None for K = 1).  A pixel's flag comes
+        from its own jobs only, so it is final once its last pilot job is in."""
+        k = self.provisional[1]
+        return np.where(self._delta > 0, k, 1).astype(np.int8) if k > 1 else None
 
     def variance(self):
         """(npix, candidates): each pixel's predicted variance per pass V(c)
@@ -409,6 +431,12 @@ class LightFractionPilot:
         return med * med + REL_EPS
 
     def decide(self) -> float:
+        """The choice from the passes so far (sets ``multiplicity`` and ``report``)."""
+        choice, self.multiplicity, self.report = self._decide()
+        return choice
+
+    def _decide(self):
+        """(c, multiplicity, report) from the passes so far; changes nothing."""
         P = float(self.done)
         var = self.variance()
         e = var / self.denominator()[:, None]
@@ -443,17 +471,29 @@ class LightFractionPilot:
             k = int(Ks[best_k[LIGHT_FRACTIONS.index(choice)]])
         else:                               # a fixed c comes with a fixed K (renderer)
             choice, k = float(self.fixed_c), int(Ks[0])
-        self.multiplicity = np.where(D, k, 1).astype(np.int8) if k > 1 else None
+        multiplicity = np.where(D, k, 1).astype(np.int8) if k > 1 else None
+        # how far the choice is from its runner-ups: the next least error x
+        # cost over the c (each at its best K) and over the K (at the chosen
+        # c; they differ only where some pixel has a delta first vertex),
+        # over the least; inf where there is no other candidate
+        margin = np.inf
+        for row in (eff[rows, best_k] if self.fixed_c is None else None,
+                    eff[LIGHT_FRACTIONS.index(choice)] if self.fixed_k is None and nd > 0
+                    else None):
+            if row is not None and len(row) > 1:
+                lo, nxt = np.sort(row)[:2]
+                margin = min(margin, nxt / lo if lo > 0 else (1.0 if nxt == 0 else np.inf))
         err = err_n + err_d
-        self.report = {"fractions": list(LIGHT_FRACTIONS),
-                       "relmse_per_pass": [float(x) for x in err],
-                       "cost_per_pass": [float(x) for x in cost],
-                       "work_per_pass": [float(x) for x in self._work / P],
-                       "delta_pixels": int(nd),
-                       "relmse_per_pass_delta": [float(x) for x in err_d],
-                       "camera_multiplicity": k,
-                       "choice": choice}
-        return choice
+        report = {"fractions": list(LIGHT_FRACTIONS),
+                  "relmse_per_pass": [float(x) for x in err],
+                  "cost_per_pass": [float(x) for x in cost],
+                  "work_per_pass": [float(x) for x in self._work / P],
+                  "delta_pixels": int(nd),
+                  "relmse_per_pass_delta": [float(x) for x in err_d],
+                  "camera_multiplicity": k,
+                  "decision_margin": float(margin),
+                  "choice": choice}
+        return choice, multiplicity, report
 
 
 def box_mean(img, width, k):

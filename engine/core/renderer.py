@@ -109,6 +109,23 @@ class _Jobs:
         return p is None or self._first_pass(j)[0] < p.passes or p.choice is not None
 
     def __getitem__(self, j):
+        p = self.pilot
+        return self._job(j, *((None, None) if p is None else (p.choice, p.multiplicity)))
+
+    def guess(self, j):
+        """Job j as it will be if the pilot's choice is its ``provisional``
+        one (c, K, and the multiplicities of the pilot's jobs so far), for a
+        worker that would otherwise wait for the choice; None if there is
+        none yet or job j is the pilot's.  The pool runs a guessed job ahead
+        and keeps its result only if it is the job itself
+        (``workers.same_job``), so the image cannot depend on the guess."""
+        p = self.pilot
+        if (p is None or p.choice is not None or p.provisional is None
+                or not 0 <= j < self.total or self._first_pass(j)[0] < p.passes):
+            return None
+        return self._job(j, p.provisional[0], p.provisional_multiplicity())
+
+    def _job(self, j, choice, multiplicity):
         if not 0 <= j < self.total:
             raise IndexError(j)
         pass_index, b, passes = self._first_pass(j)
@@ -124,11 +141,11 @@ class _Jobs:
         sample = self.samples - p.passes + pass_index if pilot else pass_index - p.passes
         if pilot:
             return (sample, b, start, stop, 1.0, True, 1, None)
-        mult = p.multiplicity
+        mult = multiplicity
         if mult is not None:
             mult = mult[start:stop]
             mult = mult if (mult > 1).any() else None
-        return (sample, b, start, stop, p.choice, False, passes, mult)
+        return (sample, b, start, stop, choice, False, passes, mult)
 
 
 class _PassJobs:
@@ -742,6 +759,9 @@ def render(scene: SceneData, settings: RenderSettings, cancel=None, progress=Non
         # processes: the workers' idle seconds at the end (each one's wait from
         # its last result to the last one, summed; workers.pick_slot)
         "worker_tail_seconds": pool.last_tail if pool is not None else 0.0,
+        # processes, BIDIR: the jobs run ahead of the pilot's choice on its
+        # provisional one (workers.WorkerPool._loop), kept and dropped
+        "worker_guessed_jobs": list(pool.last_guessed) if pool is not None else [0, 0],
         "batch_pixels": size,
         "pass_group": group,                  # whole passes per job (small images)
         "batch_seconds_max": st["dt_max"],    # the longest batch (wall, in its worker)

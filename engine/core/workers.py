@@ -194,6 +194,7 @@ class WorkerPool:
         self.last_cpu = 0.0             # the workers' CPU seconds in the last render
         self.last_report = {}           # worker 0's context warnings and tracer statistics
         self.last_tail = 0.0            # the workers' idle seconds at the last render's end
+        self.last_guessed = [0, 0]      # the last render's jobs run on a guess: kept, dropped
         self.unclaimed_cpu = 0.0        # workers' CPU in start and geometry loads, not yet
                                         # counted by a render (claim_setup_cpu)
         self._lock = threading.Lock()   # one render at a time uses the pool
@@ -478,12 +479,23 @@ class WorkerPool:
         slower one's earlier job with its own slots full (at c = 1/2 on 80x60:
         1.45 of 2 CPU-seconds busy).  Results that arrive early wait in
         ``early``; at most ``count`` of them beyond the slots (each holds a
-        batch's splat image)."""
+        batch's splat image).
+
+        While the next job waits (BIDIR's pilot, ``_Jobs.ready``), a worker
+        with nothing in flight takes the next job as ``jobs.guess`` has it
+        (the pilot's provisional choice).  Once the choice is made, the
+        guessed jobs that are the jobs themselves (``same_job``) count as
+        sent; the others' results are dropped, and the jobs are sent again."""
         from multiprocessing.connection import wait
         free = [(w, s) for s in range(spw) for w in range(self.count)]
         ready = getattr(jobs, "ready", None)
-        inflight = [[] for _ in range(self.count)]   # per worker, in the order sent: (job no., slot)
+        guess = getattr(jobs, "guess", None) if ready is not None else None
+        # per worker, in the order sent: (job no., slot, sent ahead on a guess)
+        inflight = [[] for _ in range(self.count)]
         early = {}              # job no. -> its message, arrived before its turn
+        ahead_jobs = {}         # guessed jobs: job no. -> the guess, then True (kept) or False
+        ahead_msgs = {}         # results of guessed jobs that arrived before the choice
+        self.last_guessed = [0, 0]      # guessed jobs kept, dropped
         ahead = self.count * (spw + 1)   # jobs sent and not yet consumed, at most
         nxt = head = 0          # next job to send, next to consume
         stop = False
@@ -491,7 +503,31 @@ class WorkerPool:
         skipped = False         # a job was skipped: no later job is consumed (job order)
         last = [None] * self.count   # when each worker's latest result arrived
         self.last_tail = 0.0
+        def send(w, s, job):
+            recs = None
+            if w == 0 and self._records:     # worker 0's tracer: the totals, in job order
+                recs, self._records = self._records, []
+            self.conns[w].send(("job", job, s, recs))
+
         while True:
+            if ahead_jobs and nxt < len(jobs) and ready(nxt) and not all(
+                    isinstance(v, bool) for v in ahead_jobs.values()):
+                # the choice is made: the guessed jobs (nxt, nxt + 1, ..) that
+                # are the jobs themselves are sent, from the first other one on
+                # none is
+                keep = True
+                for j in sorted(ahead_jobs):
+                    keep = keep and j == nxt and same_job(jobs[j], ahead_jobs[j])
+                    self.last_guessed[0 if keep else 1] += 1
+                    if keep:
+                        nxt += 1
+                    if j in ahead_msgs:
+                        msg = ahead_msgs.pop(j)
+                        del ahead_jobs[j]
+                        if keep:
+                            early[j] = (jobs[j], msg)
+                    else:
+                        ahead_jobs[j] = keep
             # (BIDIR: the passes after the pilot wait for its choice, _Jobs.ready)
             while (nxt < len(jobs) and free and not stop and nxt - head < ahead
                    and (ready is None or ready(nxt))):
@@ -499,13 +535,23 @@ class WorkerPool:
                 if pick is None:
                     break
                 w, s = free.pop(pick)
-                recs = None
-                if w == 0 and self._records:     # worker 0's tracer: the totals, in job order
-                    recs, self._records = self._records, []
-                self.conns[w].send(("job", jobs[nxt], s, recs))
-                inflight[w].append((nxt, s))
+                send(w, s, jobs[nxt])
+                inflight[w].append((nxt, s, False))
                 nxt += 1
-            if head == nxt:
+            if guess is not None and not stop and nxt < len(jobs) and not ready(nxt):
+                for w in range(self.count):
+                    slot = next((i for i, (fw, _) in enumerate(free) if fw == w), None)
+                    if inflight[w] or slot is None:
+                        continue
+                    j = nxt + len(ahead_jobs)
+                    g = guess(j)
+                    if g is None:
+                        break
+                    _, s = free.pop(slot)
+                    send(w, s, g)
+                    inflight[w].append((j, s, True))
+                    ahead_jobs[j] = g
+            if head == nxt and not any(inflight):
                 # the workers' idle time at the end: each one's wait from its
                 # last result to the render's last (worker-seconds)
                 done = [t for t in last if t is not None]
@@ -513,9 +559,11 @@ class WorkerPool:
                     self.last_tail = sum(max(done) - t for t in done)
                 break
             # 1. Whatever has arrived (each worker answers its jobs in order).
+            # (results of guessed jobs kept when the choice came may wait in
+            # ``early`` with nothing in flight: then straight on to step 2)
             busy = [w for w in range(self.count) if inflight[w]]
-            got = wait([self.conns[w] for w in busy], 0.02)
-            if not got:
+            got = wait([self.conns[w] for w in busy], 0.0 if head in early else 0.02)
+            if not got and head not in early:
                 for w in busy:
                     if not self.procs[w].is_alive():
                         raise RuntimeError(f"render worker {w} died "
@@ -528,7 +576,7 @@ class WorkerPool:
             for w in busy:
                 if self.conns[w] not in got:
                     continue
-                k, s = inflight[w].pop(0)
+                k, s, guessed = inflight[w].pop(0)
                 msg = self.conns[w].recv()
                 last[w] = time.perf_counter()
                 if msg[0] == "error":
@@ -543,8 +591,17 @@ class WorkerPool:
                     else:                      # copied out of the slot, so it can take a job
                         arrays = unpack_arrays(layout, blocks[w * spw + s].buf)
                     msg = ("done", encoded, arrays, dt, wstats)
-                early[k] = (jobs[k], msg)
                 free.append((w, s))
+                if guessed:
+                    state = ahead_jobs[k]
+                    if isinstance(state, bool):      # the choice is made: kept or dropped
+                        del ahead_jobs[k]
+                        if state:
+                            early[k] = (jobs[k], msg)
+                    else:
+                        ahead_msgs[k] = msg
+                    continue
+                early[k] = (jobs[k], msg)
             # 2. Consume in job order.
             while head in early:
                 job, msg = early.pop(head)
@@ -566,6 +623,19 @@ class WorkerPool:
                     if cancelled():         # unless it was Esc (then they stop early)
                         self.control.buf[0] = 1
         return hit_cancel
+
+
+def same_job(a, b) -> bool:
+    """Whether two job tuples are the same job (numbers, or arrays of them)."""
+    if len(a) != len(b):
+        return False
+    for x, y in zip(a, b):
+        if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
+            if x is None or y is None or not np.array_equal(x, y):
+                return False
+        elif x != y:
+            return False
+    return True
 
 
 def pick_slot(free, inflight, left):
