@@ -155,3 +155,34 @@ def test_a_wrong_provisional_choice_leaves_the_image_as_the_threads_render_it(mo
     assert a.stats["worker_guessed_jobs"][0] == 0
     assert a.stats["bidir_light_fraction"] == ref.stats["bidir_light_fraction"]
     assert np.array_equal(a.image, ref.image)
+
+
+def test_esc_while_guessed_jobs_run_leaves_the_pool_clean(monkeypatch):
+    """Esc right after the pilot's second pass, while workers may run guessed
+    jobs: the render stops, their results are waited for (none is left in a
+    pipe), and the next render on the same workers is the threads' image."""
+    from engine.core import bidir
+    from test_workers import _shm_blocks, _zombies
+    real_end = bidir.LightFractionPilot.end_pass
+    seen = [False]
+
+    def end_pass(self):
+        real_end(self)
+        if self.done == self.passes - 1:
+            c, _, report = self._decide()
+            self.provisional = (c, report["camera_multiplicity"])
+            seen[0] = True
+
+    monkeypatch.setattr(bidir.LightFractionPilot, "end_pass", end_pass)
+    sc = scenes.furnace_scene()
+    render(sc, RenderSettings(method="BIDIR", samples=1, threads=2, seed=1), processes=True)
+    before = len(W.CREATED)
+    r = render(sc, RenderSettings(method="BIDIR", samples=64, threads=2, seed=2),
+               cancel=lambda: seen[0], processes=True)
+    assert seen[0] and r.cancelled and r.passes < 64
+    assert _shm_blocks(before) == set()
+    assert not _zombies()
+    monkeypatch.undo()
+    s = RenderSettings(method="BIDIR", samples=8, seed=4, threads=2)
+    assert np.array_equal(render(sc, s, processes=True).image,
+                          render(sc, s, processes=False).image)
