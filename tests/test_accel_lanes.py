@@ -121,14 +121,16 @@ def _reference_tables(sc):
     return keep, p[:, 0], p[:, 1] - p[:, 0], p[:, 2] - p[:, 0], ng, ns
 
 
+@pytest.mark.parametrize("aos", [False, True])
 @pytest.mark.parametrize("wrong", [False, True])
-def test_triangle_tables_match_the_plain_computation(wrong):
+def test_triangle_tables_match_the_plain_computation(wrong, aos):
     """The tables built in place and a block at a time (p0, e1, e2 as views of
     the position rows; the corner normals' float32 rows filled per block, the
     float64 ones on first use) equal the plain computation, with a NaN and an
     infinite vertex, a degenerate triangle, and a zero, a tiny and a NaN
     corner normal among them, and more triangles than one normal block;
-    ``wrong`` skips the normal fallback in the reference (caught)."""
+    ``wrong`` skips the normal fallback in the reference (caught).  ``aos``:
+    the large meshes' layout, a triangle per table row (``accel.AOS_PRIMS``)."""
     import engine.core.accel as A
     sc = _scene()
     sc.vertices = np.array(sc.vertices, np.float64)
@@ -140,12 +142,14 @@ def test_triangle_tables_match_the_plain_computation(wrong):
     sc.normals[20, 1] = 0.0
     sc.normals[21, 0] = 1e-14
     sc.normals[22, 2, 1] = np.nan
-    saved = A._NORMAL_BLOCK
+    saved = A._NORMAL_BLOCK, A.AOS_PRIMS
     A._NORMAL_BLOCK = 97                       # several blocks on this small scene
+    A.AOS_PRIMS = 0 if aos else saved[1]
     try:
         accel = Accel(sc)
     finally:
-        A._NORMAL_BLOCK = saved
+        A._NORMAL_BLOCK, A.AOS_PRIMS = saved
+    assert accel._aos == aos
     keep, p0, e1, e2, ng, ns = _reference_tables(sc)
     if wrong:
         ns = np.asarray(sc.normals, np.float64)[keep]
@@ -153,7 +157,37 @@ def test_triangle_tables_match_the_plain_computation(wrong):
     assert np.array_equal(accel.index, np.flatnonzero(keep))
     for got, ref in ((accel.p0, p0), (accel.e1, e1), (accel.e2, e2), (accel.ng, ng)):
         assert np.array_equal(got, ref)
+    rows = accel._nrm_rows.T if aos else accel._nrm_rows
     same = np.array_equal(accel.ns, ns, equal_nan=True) and np.array_equal(
-        accel._nrm_rows[3:12], ns.reshape(-1, 9).T.astype(F32), equal_nan=True)
+        rows[3:12], ns.reshape(-1, 9).T.astype(F32), equal_nan=True)
     assert same != wrong
-    assert np.array_equal(accel._nrm_rows[0:3], ng.T.astype(F32))
+    assert np.array_equal(rows[0:3], ng.T.astype(F32))
+
+
+@pytest.mark.parametrize("wrong", [False, True])
+def test_both_table_layouts_give_the_same_hit_records(wrong, monkeypatch):
+    """A triangle per table row (large meshes, ``accel.AOS_PRIMS``) and a
+    table row per lane row give the same surface3 records bit for bit, and
+    the same image; ``wrong`` swaps the barycentrics u and v in one layout
+    (caught)."""
+    import engine.core.accel as A
+    from engine.core.renderer import render
+    from engine.core.settings import RenderSettings
+    sc = _scene()
+    rows = Accel(sc)
+    monkeypatch.setattr(A, "AOS_PRIMS", 0)
+    tri = Accel(sc)
+    assert tri._aos and not rows._aos
+    o, d = _rays(6000, 37)
+    h = rows.intersect(o, d)
+    prim = h.prim[h.hit]
+    u, v = h.u[h.hit].astype(F32), h.v[h.hit].astype(F32)
+    a = rows.surface3(prim, u, v)
+    b = tri.surface3(prim, v, u) if wrong else tri.surface3(prim, u, v)
+    same = all(np.array_equal(x, y) for x, y in zip(a, b))
+    assert same != wrong
+    if not wrong:
+        s = RenderSettings(method="BIDIR", samples=2, seed=3, max_bounces=4)
+        img = render(sc, s, processes=False).image
+        monkeypatch.undo()
+        assert np.array_equal(img, render(sc, s, processes=False).image)

@@ -45,6 +45,12 @@ class Hits:
 
 
 _NORMAL_BLOCK = 1 << 16      # prims per block of the normal table's fill
+# From this many triangles on, the hit tables are kept a triangle per row
+# ((T, 9) positions, (T, 12) normals): a hit's gathers then read 2 + 1 cache
+# lines, not one per table row (21), and the tables are far beyond the cache.
+# Below, a table row per lane row gathers faster (the tables stay in cache
+# and no transpose follows).  ``bench/bench_surface.py``.
+AOS_PRIMS = 1 << 18
 
 
 class Accel:
@@ -57,8 +63,9 @@ class Accel:
         # ((n, 3) views of it); one pass each, no (T, 3, 3) corner copies (1M
         # triangles, Accel() in a fresh process: 1.5 s, was 5.4 s, mostly the
         # first touches of the copies' fresh memory)
-        pos = np.empty((9, T))
-        p0, e1, e2 = (pos[k:k + 3].T for k in (0, 3, 6))
+        aos = T >= AOS_PRIMS
+        pos = np.empty((T, 9)) if aos else np.empty((9, T))
+        p0, e1, e2 = ((pos[:, k:k + 3] if aos else pos[k:k + 3].T) for k in (0, 3, 6))
         if T:
             np.take(V, F[:, 0], axis=0, out=p0)
             np.subtract(np.take(V, F[:, 1], axis=0), p0, out=e1)
@@ -75,9 +82,11 @@ class Accel:
         dropped = int(T - np.count_nonzero(keep))
         if dropped:
             self.warnings.append(f"{dropped} degenerate or non-finite triangles ignored.")
-            F, pos, ng, area2 = F[keep], pos[:, keep], ng[keep], area2[keep]
-            p0, e1, e2 = (pos[k:k + 3].T for k in (0, 3, 6))
+            F, ng, area2 = F[keep], ng[keep], area2[keep]
+            pos = pos[keep] if aos else pos[:, keep]
+            p0, e1, e2 = ((pos[:, k:k + 3] if aos else pos[k:k + 3].T) for k in (0, 3, 6))
         self.index = np.nonzero(keep)[0]                       # Embree prim -> scene triangle
+        self._aos = aos
         self._pos_rows, self.p0, self.e1, self.e2 = pos, p0, e1, e2
         ng /= np.maximum(area2, 1e-300)[:, None]
         self.ng = ng
@@ -116,11 +125,18 @@ class Accel:
         # Lane tables for the (3, n) kernels: one gather per hit for the
         # position (float64: p0, e1, e2 as 9 rows) and one for the normals
         # (float32: ng and the three corner normals as 12 rows).
-        self._nrm_rows = np.empty((12, len(F)), np.float32)   # filled row-wise, no float64 block
-        self._nrm_rows[0:3] = self.ng.T
-        for b0 in range(0, len(F), _NORMAL_BLOCK):
-            b1 = min(len(F), b0 + _NORMAL_BLOCK)
-            self._nrm_rows[3:12, b0:b1] = self._shading_normals(b0, b1).reshape(-1, 9).T
+        if aos:
+            self._nrm_rows = np.empty((len(F), 12), np.float32)
+            self._nrm_rows[:, 0:3] = self.ng
+            for b0 in range(0, len(F), _NORMAL_BLOCK):
+                b1 = min(len(F), b0 + _NORMAL_BLOCK)
+                self._nrm_rows[b0:b1, 3:12] = self._shading_normals(b0, b1).reshape(-1, 9)
+        else:
+            self._nrm_rows = np.empty((12, len(F)), np.float32)   # filled row-wise, no float64 block
+            self._nrm_rows[0:3] = self.ng.T
+            for b0 in range(0, len(F), _NORMAL_BLOCK):
+                b1 = min(len(F), b0 + _NORMAL_BLOCK)
+                self._nrm_rows[3:12, b0:b1] = self._shading_normals(b0, b1).reshape(-1, 9).T
         self._eps32 = float(self.eps)
 
     def _shading_normals(self, b0, b1):
@@ -322,29 +338,46 @@ class Accel:
         table rows at a time into two reused buffers (``take(out=)``), so no
         (9, n) or (12, n) block is alive at once: a smaller working set."""
         n = len(prim)
-        rows = self._pos_rows
-        p = np.empty((3, n))
-        e = np.empty((3, n))
-        rows[0:3].take(prim, axis=1, out=p, mode="clip")
-        rows[3:6].take(prim, axis=1, out=e, mode="clip")
-        e *= u
-        p += e
-        rows[6:9].take(prim, axis=1, out=e, mode="clip")
-        e *= v
-        p += e
-        nrm = self._nrm_rows
-        ng = np.empty((3, n), np.float32)
-        ns = np.empty((3, n), np.float32)
-        c = np.empty((3, n), np.float32)
-        nrm[0:3].take(prim, axis=1, out=ng, mode="clip")
         w = np.float32(1.0) - u
         w -= v
-        nrm[3:6].take(prim, axis=1, out=ns, mode="clip")
-        ns *= w
-        nrm[6:9].take(prim, axis=1, out=c, mode="clip")
-        c *= u
-        ns += c
-        nrm[9:12].take(prim, axis=1, out=c, mode="clip")
+        if self._aos:
+            # a row per hit, then lanes (the same sums as below, bit for bit)
+            g = np.ascontiguousarray(self._pos_rows.take(prim, axis=0, mode="clip").T)
+            p, e = g[0:3], g[3:6]
+            e *= u
+            p += e
+            e = g[6:9]
+            e *= v
+            p += e
+            h = np.ascontiguousarray(self._nrm_rows.take(prim, axis=0, mode="clip").T)
+            ng, ns = h[0:3], h[3:6]
+            ns *= w
+            c = h[6:9]
+            c *= u
+            ns += c
+            c = h[9:12]
+        else:
+            rows = self._pos_rows
+            p = np.empty((3, n))
+            e = np.empty((3, n))
+            rows[0:3].take(prim, axis=1, out=p, mode="clip")
+            rows[3:6].take(prim, axis=1, out=e, mode="clip")
+            e *= u
+            p += e
+            rows[6:9].take(prim, axis=1, out=e, mode="clip")
+            e *= v
+            p += e
+            nrm = self._nrm_rows
+            ng = np.empty((3, n), np.float32)
+            ns = np.empty((3, n), np.float32)
+            c = np.empty((3, n), np.float32)
+            nrm[0:3].take(prim, axis=1, out=ng, mode="clip")
+            nrm[3:6].take(prim, axis=1, out=ns, mode="clip")
+            ns *= w
+            nrm[6:9].take(prim, axis=1, out=c, mode="clip")
+            c *= u
+            ns += c
+            nrm[9:12].take(prim, axis=1, out=c, mode="clip")
         c *= v
         ns += c
         ln = ns[0] * ns[0]
