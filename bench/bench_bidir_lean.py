@@ -55,9 +55,6 @@ def build_scenes(wanted, size, big_size, big):
         scene = recipes.demo(primitives.new_scene(*size, linear=False))
         out["default"] = export_scene(bpy.context.evaluated_depsgraph_get(), scene)
     if "grid" in wanted:
-        sys.path.insert(0, os.path.join(REPO, "tests"))
-        import scenes as tests_scenes
-        sys.modules["tests_scenes"] = tests_scenes
         import bench_workers
         from engine.core import scene_data
         out["grid"] = bench_workers.big_scene(scene_data, big, *big_size)

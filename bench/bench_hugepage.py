@@ -157,9 +157,6 @@ def main():
     if "fresh" not in skip:
         fresh_memory(a.repeats)
     import importlib
-    sys.path.insert(0, os.path.join(BW.REPO, "tests"))
-    import scenes as tests_scenes
-    sys.modules["tests_scenes"] = tests_scenes
     tree = {m: importlib.import_module(f"engine.core.{m}")
             for m in ("renderer", "settings", "scene_data")}
     BW.NEW_SETTINGS = tree["settings"]

@@ -31,8 +31,6 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.dirname(HERE)
 sys.path.insert(0, REPO)
 sys.path.insert(0, HERE)
-sys.path.insert(0, os.path.join(REPO, "tests"))
-sys.modules["tests_scenes"] = importlib.import_module("scenes")
 import bench_lean  # noqa: E402
 import bench_workers  # noqa: E402
 

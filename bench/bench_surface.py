@@ -11,7 +11,6 @@ records bit for bit.
         [--repeats 15]
 """
 import argparse
-import importlib
 import os
 import sys
 import time
@@ -22,8 +21,6 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.dirname(HERE)
 sys.path.insert(0, REPO)
 sys.path.insert(0, HERE)
-sys.path.insert(0, os.path.join(REPO, "tests"))
-sys.modules["tests_scenes"] = importlib.import_module("scenes")
 import bench_workers  # noqa: E402
 from engine.core import accel as A  # noqa: E402
 from engine.core import scene_data as sd  # noqa: E402

@@ -111,6 +111,20 @@ def base_compatible(data, sd):
     return out, changed
 
 
+def tests_scenes():
+    """tests/scenes.py (the tests' array-built scenes) as the module
+    ``tests_scenes``, loaded by its path: bench/ has a scenes.py of its own,
+    so ``import scenes`` depends on the order of sys.path."""
+    mod = sys.modules.get("tests_scenes")
+    if mod is None:
+        spec = importlib.util.spec_from_file_location(
+            "tests_scenes", os.path.join(REPO, "tests", "scenes.py"))
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules["tests_scenes"] = mod
+        spec.loader.exec_module(mod)
+    return mod
+
+
 def big_scene(sd, n_tris, width, height):
     """A displaced grid of about n_tris triangles under a sky, seen from above at an angle."""
     k = int(np.sqrt(n_tris / 2))
@@ -125,7 +139,7 @@ def big_scene(sd, n_tris, width, height):
     ng = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
     ng /= np.linalg.norm(ng, axis=1, keepdims=True)
     N = np.repeat(ng[:, None, :], 3, axis=1).astype(np.float32)
-    from tests_scenes import look_at
+    look_at = tests_scenes().look_at
     cam = look_at((6, -8, 6), (0, 0, 0), width=width, height=height)
     return sd.SceneData(vertices=V, triangles=F, normals=N, material=np.zeros(len(F), np.int32),
                         object_id=np.zeros(len(F), np.int32), object_names=["grid"],
@@ -389,8 +403,6 @@ def main():
     thread_methods = set(filter(None, args.thread_methods.split(",")))
 
     sys.path.insert(0, os.path.join(REPO, "tests"))
-    import scenes as tests_scenes
-    sys.modules["tests_scenes"] = tests_scenes
     new = {m: importlib.import_module(f"engine.core.{m}") for m in ("renderer", "settings", "scene_data")}
     global EXTRA, NEW_SETTINGS, WARM, CEILING
     NEW_SETTINGS = new["settings"]
