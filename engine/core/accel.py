@@ -63,9 +63,11 @@ class Accel:
         # ((n, 3) views of it); one pass each, no (T, 3, 3) corner copies (1M
         # triangles, Accel() in a fresh process: 1.5 s, was 5.4 s, mostly the
         # first touches of the copies' fresh memory)
+        # ``rows(table)``: the (rows, T) view of a table in either layout
         aos = T >= AOS_PRIMS
+        rows = (lambda t: t.T) if aos else (lambda t: t)
         pos = np.empty((T, 9)) if aos else np.empty((9, T))
-        p0, e1, e2 = ((pos[:, k:k + 3] if aos else pos[k:k + 3].T) for k in (0, 3, 6))
+        p0, e1, e2 = (rows(pos)[k:k + 3].T for k in (0, 3, 6))
         if T:
             np.take(V, F[:, 0], axis=0, out=p0)
             np.subtract(np.take(V, F[:, 1], axis=0), p0, out=e1)
@@ -84,7 +86,7 @@ class Accel:
             self.warnings.append(f"{dropped} degenerate or non-finite triangles ignored.")
             F, ng, area2 = F[keep], ng[keep], area2[keep]
             pos = pos[keep] if aos else pos[:, keep]
-            p0, e1, e2 = ((pos[:, k:k + 3] if aos else pos[k:k + 3].T) for k in (0, 3, 6))
+            p0, e1, e2 = (rows(pos)[k:k + 3].T for k in (0, 3, 6))
         self.index = np.nonzero(keep)[0]                       # Embree prim -> scene triangle
         self._aos = aos
         self._pos_rows, self.p0, self.e1, self.e2 = pos, p0, e1, e2
@@ -125,18 +127,13 @@ class Accel:
         # Lane tables for the (3, n) kernels: one gather per hit for the
         # position (float64: p0, e1, e2 as 9 rows) and one for the normals
         # (float32: ng and the three corner normals as 12 rows).
-        if aos:
-            self._nrm_rows = np.empty((len(F), 12), np.float32)
-            self._nrm_rows[:, 0:3] = self.ng
-            for b0 in range(0, len(F), _NORMAL_BLOCK):
-                b1 = min(len(F), b0 + _NORMAL_BLOCK)
-                self._nrm_rows[b0:b1, 3:12] = self._shading_normals(b0, b1).reshape(-1, 9)
-        else:
-            self._nrm_rows = np.empty((12, len(F)), np.float32)   # filled row-wise, no float64 block
-            self._nrm_rows[0:3] = self.ng.T
-            for b0 in range(0, len(F), _NORMAL_BLOCK):
-                b1 = min(len(F), b0 + _NORMAL_BLOCK)
-                self._nrm_rows[3:12, b0:b1] = self._shading_normals(b0, b1).reshape(-1, 9).T
+        # (filled a block at a time, no float64 block)
+        self._nrm_rows = np.empty((len(F), 12) if aos else (12, len(F)), np.float32)
+        nrm = rows(self._nrm_rows)
+        nrm[0:3] = self.ng.T
+        for b0 in range(0, len(F), _NORMAL_BLOCK):
+            b1 = min(len(F), b0 + _NORMAL_BLOCK)
+            nrm[3:12, b0:b1] = self._shading_normals(b0, b1).reshape(-1, 9).T
         self._eps32 = float(self.eps)
 
     def _shading_normals(self, b0, b1):
@@ -335,49 +332,44 @@ class Accel:
     def surface3(self, prim: np.ndarray, u: np.ndarray, v: np.ndarray):
         """Hit records as lanes: position (3, n) float64, unit geometric and
         shading normals (3, n) float32, material id (n,).  Gathered three
-        table rows at a time into two reused buffers (``take(out=)``), so no
-        (9, n) or (12, n) block is alive at once: a smaller working set."""
+        table rows at a time into reused buffers (``take(out=)``), so no
+        (9, n) or (12, n) block is alive at once: a smaller working set; on
+        a large mesh (``AOS_PRIMS``) a table row per hit, transposed into
+        lanes once."""
         n = len(prim)
+        if self._aos:
+            # a row per hit, transposed into lanes once; every part below is
+            # a view of those lanes (the same sums, bit for bit)
+            g = np.ascontiguousarray(self._pos_rows.take(prim, axis=0, mode="clip").T)
+            h = np.ascontiguousarray(self._nrm_rows.take(prim, axis=0, mode="clip").T)
+
+            def pos(k, out):
+                return g[k:k + 3]
+
+            def nrm(k, out):
+                return h[k:k + 3]
+        else:
+            def pos(k, out):
+                return self._pos_rows[k:k + 3].take(prim, axis=1, out=out, mode="clip")
+
+            def nrm(k, out):
+                return self._nrm_rows[k:k + 3].take(prim, axis=1, out=out, mode="clip")
+        p = pos(0, np.empty((3, n)))
+        e = pos(3, np.empty((3, n)))
+        e *= u
+        p += e
+        e = pos(6, e)
+        e *= v
+        p += e
+        ng = nrm(0, np.empty((3, n), np.float32))
         w = np.float32(1.0) - u
         w -= v
-        if self._aos:
-            # a row per hit, then lanes (the same sums as below, bit for bit)
-            g = np.ascontiguousarray(self._pos_rows.take(prim, axis=0, mode="clip").T)
-            p, e = g[0:3], g[3:6]
-            e *= u
-            p += e
-            e = g[6:9]
-            e *= v
-            p += e
-            h = np.ascontiguousarray(self._nrm_rows.take(prim, axis=0, mode="clip").T)
-            ng, ns = h[0:3], h[3:6]
-            ns *= w
-            c = h[6:9]
-            c *= u
-            ns += c
-            c = h[9:12]
-        else:
-            rows = self._pos_rows
-            p = np.empty((3, n))
-            e = np.empty((3, n))
-            rows[0:3].take(prim, axis=1, out=p, mode="clip")
-            rows[3:6].take(prim, axis=1, out=e, mode="clip")
-            e *= u
-            p += e
-            rows[6:9].take(prim, axis=1, out=e, mode="clip")
-            e *= v
-            p += e
-            nrm = self._nrm_rows
-            ng = np.empty((3, n), np.float32)
-            ns = np.empty((3, n), np.float32)
-            c = np.empty((3, n), np.float32)
-            nrm[0:3].take(prim, axis=1, out=ng, mode="clip")
-            nrm[3:6].take(prim, axis=1, out=ns, mode="clip")
-            ns *= w
-            nrm[6:9].take(prim, axis=1, out=c, mode="clip")
-            c *= u
-            ns += c
-            nrm[9:12].take(prim, axis=1, out=c, mode="clip")
+        ns = nrm(3, np.empty((3, n), np.float32))
+        ns *= w
+        c = nrm(6, np.empty((3, n), np.float32))
+        c *= u
+        ns += c
+        c = nrm(9, c)
         c *= v
         ns += c
         ln = ns[0] * ns[0]

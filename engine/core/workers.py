@@ -493,8 +493,9 @@ class WorkerPool:
         # per worker, in the order sent: (job no., slot, sent ahead on a guess)
         inflight = [[] for _ in range(self.count)]
         early = {}              # job no. -> its message, arrived before its turn
-        ahead_jobs = {}         # guessed jobs: job no. -> the guess, then True (kept) or False
-        ahead_msgs = {}         # results of guessed jobs that arrived before the choice
+        guessed = {}            # jobs sent on a guess, before the choice: job no. -> the guess
+        guessed_msgs = {}       # their results that arrived before the choice
+        settled = {}            # guessed jobs still in flight after it: job no. -> kept
         self.last_guessed = [0, 0]      # guessed jobs kept, dropped
         ahead = self.count * (spw + 1)   # jobs sent and not yet consumed, at most
         nxt = head = 0          # next job to send, next to consume
@@ -510,24 +511,23 @@ class WorkerPool:
             self.conns[w].send(("job", job, s, recs))
 
         while True:
-            if ahead_jobs and nxt < len(jobs) and ready(nxt) and not all(
-                    isinstance(v, bool) for v in ahead_jobs.values()):
+            if guessed and ready(nxt):
                 # the choice is made: the guessed jobs (nxt, nxt + 1, ..) that
                 # are the jobs themselves are sent, from the first other one on
                 # none is
                 keep = True
-                for j in sorted(ahead_jobs):
-                    keep = keep and j == nxt and same_job(jobs[j], ahead_jobs[j])
+                for j in sorted(guessed):
+                    keep = keep and j == nxt and same_job(jobs[j], guessed[j])
                     self.last_guessed[0 if keep else 1] += 1
                     if keep:
                         nxt += 1
-                    if j in ahead_msgs:
-                        msg = ahead_msgs.pop(j)
-                        del ahead_jobs[j]
+                    if j in guessed_msgs:
+                        msg = guessed_msgs.pop(j)
                         if keep:
                             early[j] = (jobs[j], msg)
                     else:
-                        ahead_jobs[j] = keep
+                        settled[j] = keep
+                guessed.clear()
             # (BIDIR: the passes after the pilot wait for its choice, _Jobs.ready)
             while (nxt < len(jobs) and free and not stop and nxt - head < ahead
                    and (ready is None or ready(nxt))):
@@ -543,14 +543,14 @@ class WorkerPool:
                     slot = next((i for i, (fw, _) in enumerate(free) if fw == w), None)
                     if inflight[w] or slot is None:
                         continue
-                    j = nxt + len(ahead_jobs)
+                    j = nxt + len(guessed)
                     g = guess(j)
                     if g is None:
                         break
                     _, s = free.pop(slot)
                     send(w, s, g)
                     inflight[w].append((j, s, True))
-                    ahead_jobs[j] = g
+                    guessed[j] = g
             if head == nxt and not any(inflight):
                 # the workers' idle time at the end: each one's wait from its
                 # last result to the render's last (worker-seconds)
@@ -576,7 +576,7 @@ class WorkerPool:
             for w in busy:
                 if self.conns[w] not in got:
                     continue
-                k, s, guessed = inflight[w].pop(0)
+                k, s, on_guess = inflight[w].pop(0)
                 msg = self.conns[w].recv()
                 last[w] = time.perf_counter()
                 if msg[0] == "error":
@@ -592,14 +592,11 @@ class WorkerPool:
                         arrays = unpack_arrays(layout, blocks[w * spw + s].buf)
                     msg = ("done", encoded, arrays, dt, wstats)
                 free.append((w, s))
-                if guessed:
-                    state = ahead_jobs[k]
-                    if isinstance(state, bool):      # the choice is made: kept or dropped
-                        del ahead_jobs[k]
-                        if state:
-                            early[k] = (jobs[k], msg)
-                    else:
-                        ahead_msgs[k] = msg
+                if on_guess:
+                    if k in guessed:                 # before the choice
+                        guessed_msgs[k] = msg
+                    elif settled.pop(k):             # kept (dropped: nothing more)
+                        early[k] = (jobs[k], msg)
                     continue
                 early[k] = (jobs[k], msg)
             # 2. Consume in job order.
