@@ -120,3 +120,38 @@ def test_add_rgb_is_the_binned_sum(m, cols):
         add(got, idx, val)
         assert np.array_equal(got, want) == same, (add.__name__, m)
     assert (m * ADD_UNIQUE_BELOW < n) == (m < 2000)     # both of add_rgb's ways are seen
+
+
+@pytest.mark.parametrize("m", [300, 30000])
+def test_add_rgb3_is_add_rgb_on_rows(m):
+    """``light_tracer.add_rgb3`` (BIDIR's and VCM's per-lane radiance, held as
+    (3, n) channel rows) adds the same sums as ``add_rgb`` on the transposed
+    arrays, bit for bit, through both of its ways, also from a transposed
+    (non-contiguous) view; the check rejects adding the values one by one,
+    and the distinct-lane add of ``_Accum.camera3`` equals the (n, 3) fancy
+    add it replaced."""
+    from engine.core.bidir import _Accum
+    from engine.core.light_tracer import add_rgb, add_rgb3
+    rng = np.random.default_rng(m + 1)
+    n = 20000
+    idx = rng.integers(0, n // 50 if m < 1000 else n, m)
+    val = rng.random((m, 3)) * 10.0 ** rng.uniform(-3, 3, (m, 1))
+    base = rng.random((n, 3))
+    want = base.copy()
+    add_rgb(want, idx, val)
+    for rows in (np.ascontiguousarray(val.T), val.T):
+        got = np.ascontiguousarray(base.T)
+        add_rgb3(got, idx, rows)
+        assert np.array_equal(got.T, want)
+    wrong = np.ascontiguousarray(base.T)
+    for c in range(3):
+        np.add.at(wrong[c], idx, val[:, c])
+    assert not np.array_equal(wrong.T, want)
+    lanes = rng.permutation(n)[:m]                       # distinct lanes
+    v = val[:len(lanes)]
+    acc = _Accum(n, 1, False)
+    acc.rad3[:] = base.T
+    acc.camera3(lanes, np.ascontiguousarray(v.T), 0, 2)
+    old = base.copy()
+    old[lanes] += v
+    assert np.array_equal(acc.radiance, old)

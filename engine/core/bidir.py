@@ -76,7 +76,7 @@ from .texture import surface_color3
 from .path_tracer import _sort_by_kind, _survival, _tables, sample_split
 from .environment import (eval_and_pdf3, lanes_env, lanes_sampler, luminance, put_cols,
                           sampled_radiance3)
-from .light_tracer import FLUX32_MAX, add_rgb, finite_rows, max3, splat_fields
+from .light_tracer import FLUX32_MAX, add_rgb, add_rgb3, finite_rows, max3, splat_fields
 
 
 F32 = np.float32
@@ -937,10 +937,10 @@ class BidirTracer:
                 else:
                     val = lanes_env(env).eval3(wm3) * beta_m
                     q = 1.0
-                val = _rows64(val)
-                acc.camera(lane_m, val, 0, jd + 2)
+                val = val.astype(np.float64)
+                acc.camera3(lane_m, val, 0, jd + 2)
                 if acc.mom is not None:
-                    acc.moment(lane_m, val, q)
+                    acc.moment(lane_m, val.T, q)
                 if self.split is not None:
                     self._escape_suns(acc, lane_m, wm, _rows64(beta_m), jd, dvcm_m, dvc_m, x_m)
 
@@ -1121,16 +1121,16 @@ class BidirTracer:
         m_rev = self.vm_weight + dvcm.take(sel) + dvc.take(sel) * mis(p_rev)
         c3 = cv.beta.take(sel, axis=1).astype(np.float64)
         c3 *= f.take(fv, axis=1)
-        contrib = _rows64(c3)
+        contrib = c3
         if self.split is None:
             w_light = mis(p_dir / pnv)
             p_e = lanes_sampler(self.directions).pdf3(w3v).astype(np.float64) * rp
-            Le = sampled_radiance3(lanes_env(env), w3, uu, tt, sel).T.astype(np.float64)
+            Le = sampled_radiance3(lanes_env(env), w3, uu, tt, sel).astype(np.float64)
         else:
             # per visible lane, by light: the same expressions as one light at a time
             w_light = np.empty(len(sel))
             p_e = np.empty(len(sel))
-            Le = np.empty((len(sel), 3))
+            Le = np.empty((3, len(sel)))
             which_v = which.take(sel)
             for j, m, sun, pk in groups:
                 g = np.flatnonzero(which_v == j)
@@ -1144,19 +1144,19 @@ class BidirTracer:
                     wg3 = w3v.take(g, axis=1)
                     w_light[g] = mis(p_dir.take(g) / pg)
                     p_e[g] = Q * (lanes_sampler(self.directions).pdf3(wg3).astype(np.float64) * rg)
-                    Le[g] = sampled_radiance3(lanes_env(env), ww, uu, tt, rows).T
+                    Le[:, g] = sampled_radiance3(lanes_env(env), ww, uu, tt, rows)
                 else:
                     w_light[g] = 0.0 if sun.delta else mis(p_dir.take(g) / pg)
                     p_e[g] = Q * pk * rg
                     # (a cone's draw lies inside it: its radiance, no test)
-                    Le[g] = sun.irradiance if sun.delta else sun.radiance
+                    Le[:, g] = (sun.irradiance if sun.delta else sun.radiance)[:, None]
         w_cam = mis(self._c(acc) * p_e * cos_x / pnv) * m_rev
         weight = 1.0 / (w_light + 1.0 + w_cam)
         contrib *= Le
-        contrib *= (weight / pnv)[:, None]
-        acc.camera(lane.take(sel), contrib, 1, np.full(len(sel), cv.depth + 1))
+        contrib *= weight / pnv
+        acc.camera3(lane.take(sel), contrib, 1, np.full(len(sel), cv.depth + 1))
         if acc.mom is not None:
-            acc.moment(lane.take(sel), contrib, (1.0 + w_light) * weight)
+            acc.moment(lane.take(sel), contrib.T, (1.0 + w_light) * weight)
 
     # -- Sun lamps (lights.py) ------------------------------------------------------
     def _light_probs(self, j):
@@ -1318,13 +1318,12 @@ class BidirTracer:
         contrib *= f_l.take(sel, axis=1)
         contrib *= g("beta", flat)
         contrib *= weight / d2
-        rows = _rows64(contrib)
-        acc.camera(cv.lane.take(c), rows, j + 2, np.full(len(c), cv.depth + 1),
-                   distinct=False)
+        acc.camera3(cv.lane.take(c), contrib, j + 2, np.full(len(c), cv.depth + 1),
+                    distinct=False)
         if acc.mom is not None:      # the camera-only share: s = 1 (light vertex 1), s = 0
             cam_part = g_l * (np.where(j == 0, g("dvcm", flat), 0.0)
                               + g("dvcc", flat) * mis(pl_rev) * self.dvcc_in_moments)
-            acc.moment(cv.lane.take(c), rows, cam_part * weight)
+            acc.moment(cv.lane.take(c), contrib.T, cam_part * weight)
 
     def _merge(self, acc, cv, dvcm, dvm, max_vertices):
         """Photon merging at diffuse camera vertices: none in BIDIR (engine/core/vcm.py)."""
@@ -1476,7 +1475,10 @@ class _Accum:
         # the splats' as (pixel, moments) rows binned by the pilot
         self.mom = np.zeros((n, len(LIGHT_FRACTIONS))) if moments else None
         self.mom_splats = []
-        self.radiance = np.zeros((n, 3))
+        # camera-side radiance per lane, a row per channel: a lane's three
+        # sums are gathered and put back along contiguous rows (2.5x faster
+        # than an (n, 3) fancy-index add), and the lanes' values arrive as rows
+        self.rad3 = np.zeros((3, n))
         self.splat_pix, self.splat_val, self.splat_sid = [], [], []
         self.reached = np.zeros(n, bool)
         # the pilot: per lane, whether its first surface vertex is delta, and
@@ -1494,24 +1496,38 @@ class _Accum:
         self.nonfinite = 0                       # NaN/Inf splats, dropped before binning
         self.repeats = False                     # camera lanes repeat (Fresnel splitting)
 
+    @property
+    def radiance(self):
+        """(n, 3) camera-side radiance per lane."""
+        return np.ascontiguousarray(self.rad3.T)
+
     def camera(self, lane, value, s, t, distinct=True):
+        """``camera3`` for (m, 3) rows ``value``."""
+        self.camera3(lane, value.T, s, t, distinct)
+
+    def camera3(self, lane, value, s, t, distinct=True):
+        """Camera-side radiance (3, m) float64 ``value`` of strategy (s, t) at
+        ``lane``; ``distinct``: no lane twice in the call."""
         if self.camera_scale is not None and (self.scale_all or (np.ndim(s) == 0 and s < 2)):
-            value = value * self.camera_scale.take(lane)[:, None]
+            value = value * self.camera_scale.take(lane)
         if distinct and not self.repeats:
-            self.radiance[lane] += value
+            for c in range(3):
+                r = self.rad3[c]
+                r[lane] = r.take(lane) + value[c]
         else:
-            add_rgb(self.radiance, lane, value)
+            add_rgb3(self.rad3, lane, value)
         if self.keep:
             sid = _sid(np.broadcast_to(s, lane.shape), t)
-            np.add.at(self.strat, (lane, sid), value)
+            np.add.at(self.strat, (lane, sid), value.T)
 
     def merge(self, lane, value, depth):
-        """Merged radiance (VCM), lanes repeated; ``depth``: each merged path's
-        surface vertices (the strategy images keep merges by depth)."""
-        add_rgb(self.radiance, lane, value)
+        """Merged radiance (3, m) float64 (VCM), lanes repeated; ``depth``:
+        each merged path's surface vertices (the strategy images keep merges
+        by depth)."""
+        add_rgb3(self.rad3, lane, value)
         if self.merged is not None:
             bucket = np.minimum(depth, MAX_STRATEGY_DEPTH + 1) - 1
-            np.add.at(self.merged, (lane, bucket), value)
+            np.add.at(self.merged, (lane, bucket), value.T)
 
     def moment(self, where, rows, q, splat=False):
         """The pilot's moments of contributions ``rows`` (m, 3) at lanes (or,

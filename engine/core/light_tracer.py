@@ -130,6 +130,27 @@ def add_rgb(out, idx, val):
     out[u] += bin_rgb(inv.reshape(-1), val, len(u))
 
 
+def add_rgb3(out, idx, val):
+    """``add_rgb`` on channel rows: (C, n) ``out``, (C, m) ``val``; each
+    (channel, lane) cell sums the same values in the same order as
+    ``add_rgb`` on the transposed arrays (one bincount over the flat
+    (channel, lane) index)."""
+    C, n = out.shape
+    if len(idx) * ADD_UNIQUE_BELOW >= n:
+        u, inv = None, idx
+    else:
+        u, inv = np.unique(idx, return_inverse=True)
+        inv = inv.reshape(-1)
+    k = n if u is None else len(u)
+    key = (np.arange(C)[:, None] * k + inv).ravel()
+    sums = np.bincount(key, weights=np.asarray(val, np.float64).ravel(),
+                       minlength=C * k).reshape(C, k)
+    if u is None:
+        out += sums
+    else:
+        out[:, u] += sums
+
+
 # Splats binned straight to rows when they are this many times fewer than the
 # frame's pixels: a sort of the splats' pixels against a frame-sized image
 # (1920x1080: 3-18 ms against 86-118 ms for 50-200k splats; 320x240: the image

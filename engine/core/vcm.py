@@ -400,7 +400,7 @@ class VcmTracer(BidirTracer):
             value /= cos_i.take(keep)                       # the BSDF without the cosine
             value *= ph.beta.take(j, axis=1)
             value *= weight * norm
-            acc.merge(cv.lane.take(c), _rows64(value), cv.depth + ph.depth.take(j) - 1)
+            acc.merge(cv.lane.take(c), value, cv.depth + ph.depth.take(j) - 1)
 
     def summary(self) -> dict:
         out = super().summary()
