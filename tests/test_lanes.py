@@ -198,3 +198,35 @@ def test_eval3_is_eval_terms(wrong):
     same = np.allclose(f3.T, f, rtol=2e-3, atol=1e-5) and np.allclose(p3, pf, rtol=2e-3, atol=1e-5)
     assert same != wrong
     assert MIRROR not in kind and GLASS not in kind
+
+
+@pytest.mark.parametrize("mapping", [None, _rot(0.7)])
+def test_second_pdf_from_the_same_lookup(mapping):
+    """``eval_and_pdf3(env, s, w, other)``: the second sampler's pdf read
+    from the first one's (u, t) is its own ``pdf3(w)``, bit for bit, for a
+    PRODUCT table of the same mapping and for the uniform sphere; a table of
+    another mapping is not read through env's (u, t)."""
+    from engine.core.environment import UniformSphere
+    env = _env(False, mapping)
+    s = env.sampler("LUMINANCE")
+    prod = env.sampler("PRODUCT", area=lambda d: 1.0 + d[:, 2] ** 2)
+    rng = np.random.default_rng(8)
+    w = rng.normal(size=(3, 3000)).astype(F32)
+    w /= np.sqrt((w * w).sum(axis=0))
+    for other in (prod, UniformSphere()):
+        L, p, q = eval_and_pdf3(env, s, w, other)
+        L0, p0 = eval_and_pdf3(env, s, w)
+        assert np.array_equal(L, L0) and np.array_equal(p, p0)
+        assert np.array_equal(q, other.pdf3(w))
+    turned = _env(False, _rot(1.9) if mapping is None else None)
+    t = turned.sampler("PRODUCT", area=lambda d: 1.0 + d[:, 2] ** 2)
+    _, _, q = eval_and_pdf3(env, s, w, t)
+    assert np.array_equal(q, t.pdf3(w))
+    assert not np.allclose(q, t.pdf3(w, dir_to_ut3_and_z(env, w)), rtol=1e-3)
+
+
+def dir_to_ut3_and_z(env, w):
+    """(u, t, z) of w under env's mapping (what ``eval_and_pdf3`` reads)."""
+    from engine.core.environment import dir_to_ut3
+    d = env.lookup3(w)
+    return dir_to_ut3(d) + (d[2],)

@@ -923,10 +923,10 @@ class BidirTracer:
                 x_m = None
                 if v > 0:
                     # the radiance and the NEE pdf from one (u, t) lookup
-                    Le, p_nee = eval_and_pdf3(env, ctx.env_sampler, wm3)
+                    Le, p_nee, p_e = eval_and_pdf3(env, ctx.env_sampler, wm3, self.directions)
                     x_m = x_prev.take(miss, axis=1).T
                     P0, Q0 = self._light_probs(0)
-                    p_e = lanes_sampler(self.directions).pdf3(wm3).astype(np.float64)
+                    p_e = p_e.astype(np.float64)
                     p_e *= self.pdf_region.pdf(wm, x_m)
                     w_nee = (mis(P0 * p_nee.astype(np.float64)) * dvcm_m
                              * (not self.drop_nee_from_weights))

@@ -517,16 +517,32 @@ def add_lanes(dst: np.ndarray, idx: np.ndarray, src: np.ndarray) -> None:
         np.add.at(dst[ch], idx, src[ch])
 
 
-def eval_and_pdf3(env, sampler, w: np.ndarray):
+def _same_lookup(env, sampler):
+    """Does ``sampler`` (a ``TableSampler``) map directions to (u, t) as
+    ``env`` does (the same rotation, so its ``pdf3`` of the same lanes reads
+    the same (u, t, z))?"""
+    return (type(sampler) is TableSampler and sampler._identity == env._identity
+            and np.array_equal(sampler._M32, env._M32))
+
+
+def eval_and_pdf3(env, sampler, w: np.ndarray, other=None):
     """(radiance (3, n), pdf (n,)) of the world at (3, n) float32 directions,
     one (u, t) computation for both when env is an ``Environment`` and
-    sampler its ``TableSampler``."""
+    sampler its ``TableSampler``.  ``other``: a second direction sampler,
+    whose pdf is returned third (from the same (u, t) where it is a
+    ``TableSampler`` of env's mapping: BIDIR's escaped camera rays, the
+    world's and the light paths' directions)."""
     if type(env) is not Environment or type(sampler) is not TableSampler:
-        return lanes_env(env).eval3(w), lanes_sampler(sampler).pdf3(w)
+        out = (lanes_env(env).eval3(w), lanes_sampler(sampler).pdf3(w))
+        return out if other is None else out + (lanes_sampler(other).pdf3(w),)
     d = env.lookup3(w)
     u, t = dir_to_ut3(d)
     Le = env.eval_ut3(u, t)
-    return Le, sampler.pdf3(w, (u, t, d[2]))
+    ut = (u, t, d[2])
+    if other is None:
+        return Le, sampler.pdf3(w, ut)
+    return (Le, sampler.pdf3(w, ut),
+            other.pdf3(w, ut) if _same_lookup(env, other) else lanes_sampler(other).pdf3(w))
 
 
 class _Env3:
