@@ -23,16 +23,8 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.dirname(HERE)
 sys.path.insert(0, REPO)
 sys.path.insert(0, HERE)
-import bench_lean  # noqa: E402
 import bench_workers  # noqa: E402
-
-
-def scene(tree, name, big):
-    if name == "grid":
-        return bench_workers.big_scene(tree["scene_data"], big, 160, 120)
-    data, _ = bench_workers.base_compatible(bench_lean.default_scene(320, 240),
-                                            tree["scene_data"])
-    return data
+from bench_pilot_guess import scene  # noqa: E402   (plain or grid, for one tree)
 
 
 def render(tree, data, method, samples, workers, seed):

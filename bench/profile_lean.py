@@ -3,7 +3,7 @@
 functions by their own time, and Embree's share of the batch time.
 
     .venv/bin/python bench/profile_lean.py --base /work/wt-base [--method LIGHT]
-        [--scene then] [--samples 4] [--top 30] [--sort tottime]
+        [--scene then] [--samples 4] [--top 30] [--sort tottime] [--full]
 """
 import os
 
@@ -38,6 +38,10 @@ def main():
                          "(e.g. take)")
     ap.add_argument("--callees", default=None,
                     help="also print the callees of the functions matching this pattern")
+    ap.add_argument("--full", action="store_true",
+                    help="profile a whole render (one thread, no workers: BIDIR's pilot, "
+                         "its c and K, every pass's batches) instead of --samples passes "
+                         "of batches at c = 1")
     args = ap.parse_args()
     W, H = (int(v) for v in args.size.split("x"))
     tree = bench_lean.load_tree(args.tree, "prof_tree")
@@ -61,17 +65,40 @@ def main():
     run_batch = R._run_batch
     e0 = ctx.accel.embree_seconds
     pr = cProfile.Profile()
-    c0 = time.thread_time()
-    pr.enable()
-    for k in range(1, args.samples + 1):
-        for b, pix in enumerate(batches):
-            run_batch(ctx, tracer, k, b, pix)
-    pr.disable()
-    cpu = time.thread_time() - c0
-    emb = ctx.accel.embree_seconds - e0
-    print(f"{args.method} {args.scene} {W}x{H} {args.samples} spp, batches of {size}: "
-          f"{args.samples * npix / cpu:.0f} samples per CPU-s under the profiler, Embree "
-          f"{emb:.3f} s of {cpu:.3f} s CPU; load {os.getloadavg()[0]:.2f}")
+    if args.full:
+        # the batches run on the render's thread: the profiler on inside each
+        tree["cpu"][0] = 0.0
+
+        def profiled(*a, **k):
+            pr.enable()
+            try:
+                return run_batch(*a, **k)
+            finally:
+                pr.disable()
+
+        R._run_batch = profiled
+        try:
+            r = R.render(data, S.RenderSettings(method=args.method, samples=args.samples,
+                                                threads=1, seed=0), processes=False)
+        finally:
+            R._run_batch = run_batch
+        st = r.stats
+        print(f"{args.method} {args.scene} {W}x{H} {args.samples} spp, a whole render, "
+              f"batches of {st['batch_pixels']}, c = {st.get('bidir_light_fraction')}, "
+              f"K = {st.get('bidir_camera_samples')}: Embree {st['embree_share']:.1%} of "
+              f"the batches' time under the profiler; load {os.getloadavg()[0]:.2f}")
+    else:
+        c0 = time.thread_time()
+        pr.enable()
+        for k in range(1, args.samples + 1):
+            for b, pix in enumerate(batches):
+                run_batch(ctx, tracer, k, b, pix)
+        pr.disable()
+        cpu = time.thread_time() - c0
+        emb = ctx.accel.embree_seconds - e0
+        print(f"{args.method} {args.scene} {W}x{H} {args.samples} spp, batches of {size}: "
+              f"{args.samples * npix / cpu:.0f} samples per CPU-s under the profiler, Embree "
+              f"{emb:.3f} s of {cpu:.3f} s CPU; load {os.getloadavg()[0]:.2f}")
     st = pstats.Stats(pr).strip_dirs().sort_stats(args.sort)
     st.print_stats(args.top)
     if args.callers:
