@@ -1476,8 +1476,9 @@ class _Accum:
         self.mom = np.zeros((n, len(LIGHT_FRACTIONS))) if moments else None
         self.mom_splats = []
         # camera-side radiance per lane, a row per channel: a lane's three
-        # sums are gathered and put back along contiguous rows (2.5x faster
-        # than an (n, 3) fancy-index add), and the lanes' values arrive as rows
+        # sums are gathered and put back along contiguous rows (2.5-2.9x
+        # faster than an (n, 3) fancy-index add: bench/bench_accum.py), and
+        # the lanes' values arrive as rows
         self.rad3 = np.zeros((3, n))
         self.splat_pix, self.splat_val, self.splat_sid = [], [], []
         self.reached = np.zeros(n, bool)

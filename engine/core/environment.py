@@ -529,9 +529,9 @@ def eval_and_pdf3(env, sampler, w: np.ndarray, other=None):
     """(radiance (3, n), pdf (n,)) of the world at (3, n) float32 directions,
     one (u, t) computation for both when env is an ``Environment`` and
     sampler its ``TableSampler``.  ``other``: a second direction sampler,
-    whose pdf is returned third (from the same (u, t) where it is a
-    ``TableSampler`` of env's mapping: BIDIR's escaped camera rays, the
-    world's and the light paths' directions)."""
+    whose pdf is returned third, from the same (u, t) where it is a
+    ``TableSampler`` of env's mapping (BIDIR's escaped camera rays: the
+    pdfs of next event estimation and of the light paths' directions)."""
     if type(env) is not Environment or type(sampler) is not TableSampler:
         out = (lanes_env(env).eval3(w), lanes_sampler(sampler).pdf3(w))
         return out if other is None else out + (lanes_sampler(other).pdf3(w),)
