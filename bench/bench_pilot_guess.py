@@ -76,9 +76,7 @@ def main():
     ap.add_argument("--repeats", type=int, default=15)
     ap.add_argument("--big", type=int, default=1000000)
     args = ap.parse_args()
-    trees = {"base": bench_workers.load_tree(
-                 os.path.join(os.path.abspath(args.base), "engine", "core"), "guess_base"),
-             "new": bench_workers.load_tree(os.path.join(REPO, "engine", "core"), "guess_new")}
+    trees = bench_workers.base_and_new(args.base, "guess")
     for name in args.scenes.split(","):
         spp = SPP[name]
         data = {k: scene(t, name, args.big) for k, t in trees.items()}

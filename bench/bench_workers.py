@@ -65,6 +65,14 @@ def load_tree(engine_dir, name):
                                                                "scene_data")}
 
 
+def base_and_new(base_root, prefix):
+    """{"base": the core of the checkout ``base_root``, "new": this tree's},
+    loaded side by side under names starting with ``prefix``."""
+    return {"base": load_tree(os.path.join(os.path.abspath(base_root), "engine", "core"),
+                              f"{prefix}_base"),
+            "new": load_tree(os.path.join(REPO, "engine", "core"), f"{prefix}_new")}
+
+
 def _known(cls, d):
     """The fields of ``d`` that ``cls`` has (an older tree lacks newer ones); dropped
     fields must hold nothing (None), or the two trees would render different scenes."""

@@ -42,9 +42,7 @@ def main():
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--big", type=int, default=1000000)
     args = ap.parse_args()
-    trees = {"base": bench_workers.load_tree(
-                 os.path.join(os.path.abspath(args.base), "engine", "core"), "ab_base"),
-             "new": bench_workers.load_tree(os.path.join(REPO, "engine", "core"), "ab_new")}
+    trees = bench_workers.base_and_new(args.base, "ab")
     data = {k: scene(t, args.scene, args.big) for k, t in trees.items()}
     print(f"{args.scene}, {args.samples} spp, {args.workers} warm worker(s), "
           f"{args.repeats} repeats; load average {os.getloadavg()[0]:.2f} (start)")

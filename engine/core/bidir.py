@@ -398,10 +398,14 @@ class LightFractionPilot:
                 self.provisional = (choice, report["camera_multiplicity"])
 
     def provisional_multiplicity(self):
-        """The multiplicities K would give the pixels with a delta first vertex
-        in the pilot's jobs so far (None for K = 1).  A pixel's flag comes
-        from its own jobs only, so it is final once its last pilot job is in."""
-        k = self.provisional[1]
+        """The multiplicities the provisional K gives (``_multiplicity``).  A
+        pixel's flag comes from its own jobs only, so it is final once its
+        last pilot job is in."""
+        return self._multiplicity(self.provisional[1])
+
+    def _multiplicity(self, k):
+        """(npix,) camera samples per pass: K for the pixels with a delta first
+        vertex in the pilot's jobs so far, 1 elsewhere (None for K = 1)."""
         return np.where(self._delta > 0, k, 1).astype(np.int8) if k > 1 else None
 
     def variance(self):
@@ -471,7 +475,7 @@ class LightFractionPilot:
             k = int(Ks[best_k[LIGHT_FRACTIONS.index(choice)]])
         else:                               # a fixed c comes with a fixed K (renderer)
             choice, k = float(self.fixed_c), int(Ks[0])
-        multiplicity = np.where(D, k, 1).astype(np.int8) if k > 1 else None
+        multiplicity = self._multiplicity(k)
         # how far the choice is from its runner-ups: the next least error x
         # cost over the c (each at its best K) and over the K (at the chosen
         # c; they differ only where some pixel has a delta first vertex),

@@ -125,7 +125,7 @@ class _Jobs:
             return None
         return self._job(j, p.provisional[0], p.provisional_multiplicity())
 
-    def _job(self, j, choice, multiplicity):
+    def _job(self, j, choice, mult):
         if not 0 <= j < self.total:
             raise IndexError(j)
         pass_index, b, passes = self._first_pass(j)
@@ -141,7 +141,6 @@ class _Jobs:
         sample = self.samples - p.passes + pass_index if pilot else pass_index - p.passes
         if pilot:
             return (sample, b, start, stop, 1.0, True, 1, None)
-        mult = multiplicity
         if mult is not None:
             mult = mult[start:stop]
             mult = mult if (mult > 1).any() else None
