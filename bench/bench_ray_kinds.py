@@ -9,7 +9,7 @@ counts come from the calls' own ray arrays, so they do not depend on the
 machine's speed.
 
     .venv/bin/python bench/bench_ray_kinds.py [--methods PATH,LIGHT,BIDIR,VCM] \\
-        [--scene plain|now] [--size 320x240] [--samples 8]
+        [--scene plain|now] [--size 320x240] [--samples 8] [--no-split]
 """
 import argparse
 import collections
@@ -50,6 +50,8 @@ def main():
     ap.add_argument("--scene", default="plain", help="plain (bench_workers' default) or now")
     ap.add_argument("--size", default="320x240")
     ap.add_argument("--samples", type=int, default=8)
+    ap.add_argument("--no-split", action="store_true",
+                    help="glass_split off (BIDIR and VCM: one camera lane through glass)")
     args = ap.parse_args()
     W, H = (int(v) for v in args.size.split("x"))
     tree = bench_lean.load_tree(bench_lean.REPO, "rays_tree")
@@ -64,10 +66,12 @@ def main():
         for method in args.methods.split(","):
             counts.clear()
             R.render(data, S.RenderSettings(method=method, samples=args.samples, threads=1,
-                                            seed=0), processes=False)
+                                            seed=0, glass_split=not args.no_split),
+                     processes=False)
             n = W * H * args.samples
+            split = ", glass_split off" if args.no_split else ""
             print(f"{method}: {sum(counts.values()) / n:.2f} rays per camera sample "
-                  f"({args.scene}, {W}x{H}, {args.samples} spp)")
+                  f"({args.scene}, {W}x{H}, {args.samples} spp{split})")
             for (query, caller), rays in counts.most_common():
                 print(f"    {query:15s} {caller:36s} {rays / n:6.3f}")
     finally:
