@@ -410,7 +410,6 @@ def main():
     skip = set(args.skip.split(","))
     thread_methods = set(filter(None, args.thread_methods.split(",")))
 
-    sys.path.insert(0, os.path.join(REPO, "tests"))
     new = {m: importlib.import_module(f"engine.core.{m}") for m in ("renderer", "settings", "scene_data")}
     global EXTRA, NEW_SETTINGS, WARM, CEILING
     NEW_SETTINGS = new["settings"]

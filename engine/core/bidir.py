@@ -1123,9 +1123,8 @@ class BidirTracer:
                  if self.cos_x_in_weights else 1.0)
         rp = self.pdf_region.pdf(wv, cv.p.take(sel, axis=1).T)  # p(y|w) at the camera vertex
         m_rev = self.vm_weight + dvcm.take(sel) + dvc.take(sel) * mis(p_rev)
-        c3 = cv.beta.take(sel, axis=1).astype(np.float64)
-        c3 *= f.take(fv, axis=1)
-        contrib = c3
+        contrib = cv.beta.take(sel, axis=1).astype(np.float64)
+        contrib *= f.take(fv, axis=1)
         if self.split is None:
             w_light = mis(p_dir / pnv)
             p_e = lanes_sampler(self.directions).pdf3(w3v).astype(np.float64) * rp

@@ -117,17 +117,26 @@ def bin_rgb(px, val, npix):
 ADD_UNIQUE_BELOW = 16
 
 
+def _add_bins(idx, n):
+    """(u, bins, k) for adding values at lanes ``idx`` of n: the lanes
+    themselves (u None, k = n), or, when the values are few, the distinct
+    lanes u and each value's place among them (k = len(u))."""
+    if len(idx) * ADD_UNIQUE_BELOW >= n:
+        return None, idx, n
+    u, inv = np.unique(idx, return_inverse=True)
+    return u, inv.reshape(-1), len(u)
+
+
 def add_rgb(out, idx, val):
     """``out += bin_rgb(idx, val, len(out))`` with the same sums (each
     lane's values added in their order, then to ``out``): through the
     distinct lanes when the values are few, not a bincount as long as out.
     (n, C) ``out`` and (m, C) ``val``, any C (RGB, the pilot's candidates)."""
-    n = len(out)
-    if len(idx) * ADD_UNIQUE_BELOW >= n:
-        out += bin_rgb(idx, val, n)
-        return
-    u, inv = np.unique(idx, return_inverse=True)
-    out[u] += bin_rgb(inv.reshape(-1), val, len(u))
+    u, bins, k = _add_bins(idx, len(out))
+    if u is None:
+        out += bin_rgb(bins, val, k)
+    else:
+        out[u] += bin_rgb(bins, val, k)
 
 
 def add_rgb3(out, idx, val):
@@ -136,13 +145,8 @@ def add_rgb3(out, idx, val):
     ``add_rgb`` on the transposed arrays (one bincount over the flat
     (channel, lane) index)."""
     C, n = out.shape
-    if len(idx) * ADD_UNIQUE_BELOW >= n:
-        u, inv = None, idx
-    else:
-        u, inv = np.unique(idx, return_inverse=True)
-        inv = inv.reshape(-1)
-    k = n if u is None else len(u)
-    key = (np.arange(C)[:, None] * k + inv).ravel()
+    u, bins, k = _add_bins(idx, n)
+    key = (np.arange(C)[:, None] * k + bins).ravel()
     sums = np.bincount(key, weights=np.asarray(val, np.float64).ravel(),
                        minlength=C * k).reshape(C, k)
     if u is None:
